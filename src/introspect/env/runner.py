@@ -1,0 +1,234 @@
+"""The one episode runner every stage uses (SPEC §3).
+
+An episode lasts ``EPISODE_STEPS`` steps and runs approach -> grasp -> retract
+-> hold. Each phase ends on its own test on the *true* state; if the step limit
+comes first the episode times out there. Who produces the xyz (and yaw)
+command in a phase is a :class:`Driver`: the expert, a learned head, a learner
+being cloned, or the head the choreographer picked. The gripper command always
+follows the phase.
+
+Cloning, recording, choreographer training, evaluation and video differ only
+in the driver they pass (and in the ``on_step`` observer).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Protocol
+
+import numpy as np
+
+from introspect.env.fetch_rot import GOAL_DIM, NET_INPUT_DIM, OBS_DIM, FetchPickAndPlaceRotEnv
+
+PHASES = ("approach", "grasp", "retract", "hold")
+APPROACH, GRASP, RETRACT, HOLD = range(4)
+BEHAVIOURS = PHASES[:3]  # the phases a behaviour drives; hold has no driver
+EPISODE_STEPS = 50
+GRIPPER = (0.05, -0.02, -0.01, -0.01)  # open while approaching, then close and keep closed
+TOLERANCE = (0.015, 0.005, 0.01)  # a phase ends when its target's norm falls below this
+APPROACH_HOVER = np.array([0.0, 0.0, 0.03])  # approach aims 3 cm above the block
+NOISE_STD = 0.1  # SPEC §2: the network input gets level * N(0, 0.1)
+
+
+def phase_target(phase: int, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """The target vector ``t`` of a phase, from the true observation (SPEC §3 table)."""
+    if phase == APPROACH:
+        return obs[6:9] + APPROACH_HOVER
+    if phase == GRASP:
+        return obs[6:9]
+    if phase == RETRACT:
+        return goal - obs[3:6]
+    raise ValueError(f"phase {phase} has no target")
+
+
+class Driver(Protocol):
+    """Who produces the command in each phase. Every method but ``command`` may be a no-op."""
+
+    def start_episode(self, seed: "EpisodeSeed") -> None:
+        """Called after reset, before the first phase."""
+
+    def start_phase(self, phase: int, net_input: np.ndarray) -> None:
+        """A decision point: the start of approach, grasp or retract."""
+
+    def command(self, phase: int, net_input: np.ndarray, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """``[dx, dy, dz, dyaw]`` in [-1, 1] for this step. ``obs``/``goal`` are the true state."""
+        ...
+
+    def end_phase(self, phase: int, completed: bool) -> None:
+        """The phase ended on its test (``completed``) or on the step limit."""
+
+    def end_episode(self, result: "EpisodeResult") -> None:
+        """The episode's outcome, after the last step."""
+
+
+class DriverBase:
+    """No-op implementations of the optional :class:`Driver` methods."""
+
+    def start_episode(self, seed: "EpisodeSeed") -> None:
+        pass
+
+    def start_phase(self, phase: int, net_input: np.ndarray) -> None:
+        pass
+
+    def end_phase(self, phase: int, completed: bool) -> None:
+        pass
+
+    def end_episode(self, result: "EpisodeResult") -> None:
+        pass
+
+
+@dataclass(frozen=True)
+class EpisodeSeed:
+    """Every random stream of one episode, derived from (run seed, episode index, stream).
+
+    Deriving rather than carrying RNG state makes any episode reproducible on its
+    own: a resumed run replays exactly what an uninterrupted one would have.
+    """
+
+    env: int  # Gymnasium reset seed: block position, yaw and goal
+    noise: int  # observation noise on the network input
+    policy: int  # sampling in the learned heads and the choreographer
+
+    @staticmethod
+    def derive(seed: int, episode: int, stream: int = 0) -> "EpisodeSeed":
+        """``stream`` separates e.g. training (0) from evaluation (1) episodes."""
+        ss = np.random.SeedSequence([int(seed), int(stream), int(episode)])
+        env, noise, policy = ss.generate_state(3, dtype=np.uint32)
+        return EpisodeSeed(int(env), int(noise), int(policy))
+
+
+@dataclass
+class StepRecord:
+    """What the ``on_step`` observer sees after each step (arrays are reused: copy to keep)."""
+
+    step: int
+    phase: int
+    net_input: np.ndarray  # the (noisy) network input the command was computed from
+    command: np.ndarray  # [dx, dy, dz, dyaw]
+    obs: np.ndarray  # true observation after the step
+
+
+@dataclass
+class EpisodeResult:
+    success: bool
+    completed: list[bool] = field(default_factory=list)  # approach, grasp, retract outcomes reached
+    phase_steps: list[int] = field(default_factory=list)
+    steps: int = 0
+
+    @property
+    def timed_out_in(self) -> str | None:
+        """The phase the step limit ended, if a driven phase did not complete."""
+        for phase, ok in enumerate(self.completed):
+            if not ok:
+                return PHASES[phase]
+        return None
+
+
+class EpisodeRunner:
+    """Runs 50-step, four-phase episodes on one environment with any driver."""
+
+    def __init__(self, env: FetchPickAndPlaceRotEnv, noise_level: float = 0.0):
+        if not 0.0 <= noise_level <= 1.0:
+            raise ValueError(f"noise level must be in [0, 1], got {noise_level}")
+        self.env = env
+        self.noise_level = float(noise_level)
+        self._action = np.zeros(5, dtype=np.float32)
+        self._net_input = np.zeros(NET_INPUT_DIM, dtype=np.float32)
+        self._noise = np.random.default_rng(0)
+
+    def _observe(self, obs_dict: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        obs, goal = obs_dict["observation"], obs_dict["desired_goal"]
+        x = self._net_input
+        x[:OBS_DIM] = obs
+        x[OBS_DIM : OBS_DIM + GOAL_DIM] = goal
+        if self.noise_level > 0.0:
+            # Only what the networks see is noisy; phase tests and the expert use obs/goal.
+            x += (self.noise_level * self._noise.normal(0.0, NOISE_STD, NET_INPUT_DIM)).astype(np.float32)
+        return obs, goal, x
+
+    def run(
+        self,
+        driver: Driver,
+        seed: EpisodeSeed,
+        on_step: Callable[[StepRecord], None] | None = None,
+    ) -> EpisodeResult:
+        env = self.env
+        obs_dict, _ = env.reset(seed=seed.env)
+        self._noise = np.random.default_rng(seed.noise)
+        obs, goal, net_input = self._observe(obs_dict)
+        driver.start_episode(seed)
+        result = EpisodeResult(success=False)
+        step, info = 0, {"is_success": 0.0}
+        act = self._action
+        for phase in range(HOLD + 1):
+            if step >= EPISODE_STEPS and phase < HOLD:
+                break  # the previous phase timed out: the episode ends there
+            if phase < HOLD:
+                driver.start_phase(phase, net_input)
+            start, done = step, phase == HOLD
+            while step < EPISODE_STEPS:
+                if phase < HOLD:
+                    if np.linalg.norm(phase_target(phase, obs, goal)) < TOLERANCE[phase]:
+                        done = True
+                        break
+                    cmd = driver.command(phase, net_input, obs, goal)
+                    act[:3] = cmd[:3]
+                    act[4] = cmd[3]
+                else:
+                    cmd = _HOLD_COMMAND
+                    act[:3] = 0.0
+                    act[4] = 0.0
+                act[3] = GRIPPER[phase]
+                obs_dict, _, _, _, info = env.step(act)
+                step += 1
+                obs, goal, net_input = self._observe(obs_dict)
+                if on_step is not None:
+                    on_step(StepRecord(step, phase, net_input, cmd, obs))
+            if phase < HOLD:
+                result.completed.append(done)
+                result.phase_steps.append(step - start)
+                driver.end_phase(phase, done)
+                if not done:
+                    break
+        result.steps = step
+        result.success = bool(info["is_success"])
+        driver.end_episode(result)
+        return result
+
+
+_HOLD_COMMAND = np.zeros(4, dtype=np.float32)
+
+
+def make_env(**kwargs) -> FetchPickAndPlaceRotEnv:
+    """The bare environment (no Gymnasium wrappers: the runner enforces the 50-step limit)."""
+    return FetchPickAndPlaceRotEnv(**kwargs)
+
+
+def run_episodes(
+    runner: EpisodeRunner,
+    driver: Driver,
+    episodes: int,
+    seed: int,
+    stream: int = 0,
+    progress: bool = False,
+    desc: str = "episodes",
+) -> list[EpisodeResult]:
+    """Run ``episodes`` episodes with seeds derived from ``(seed, stream, index)``."""
+    from tqdm import tqdm
+
+    results: list[EpisodeResult] = []
+    bar = tqdm(range(episodes), desc=desc, disable=not progress, leave=False, dynamic_ncols=True)
+    for i in bar:
+        results.append(runner.run(driver, EpisodeSeed.derive(seed, i, stream)))
+        if progress and (i % 10 == 9 or i == episodes - 1):
+            bar.set_postfix(success=f"{sum(r.success for r in results) / len(results):.2f}")
+    return results
+
+
+def summarize(results: list[EpisodeResult]) -> dict[str, float | int]:
+    """Success fraction and where episodes timed out."""
+    n = len(results)
+    out: dict[str, float | int] = {"episodes": n, "success": sum(r.success for r in results) / n}
+    for phase in BEHAVIOURS:
+        out[f"timeout_{phase}"] = sum(r.timed_out_in == phase for r in results) / n
+    return out
