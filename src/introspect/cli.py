@@ -103,7 +103,73 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _args_train_behaviours(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", type=Path, required=True, help="output folder (resumed if it holds the same run)")
+    p.add_argument("--noise", type=noise_arg, default=0.0, help="observation noise level in [0, 1]")
+    p.add_argument("--seed", type=seed_arg, default=0, help="run seed (default 0)")
+    p.add_argument("--episodes", type=count, nargs=3, metavar=("A", "G", "R"), default=[2500, 2000, 3000],
+                   help="episodes of the approach, grasp and retract stages (default 2500 2000 3000)")
+    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+
+
+def cmd_train_behaviours(a: argparse.Namespace) -> None:
+    from introspect.behaviours.cloning import CloningConfig, train_behaviours
+
+    cfg = CloningConfig(episodes=tuple(a.episodes), noise=a.noise, seed=a.seed)
+    _emit(train_behaviours(cfg, a.out, progress=not a.json), a.json)
+
+
+def _args_evaluate_behaviours(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--behaviours", type=existing_dir, default=None,
+                   help="folder (or .pt file) of trained behaviours (default: the shipped ones for --noise)")
+    p.add_argument("--episodes", type=count, default=100, help="episodes (default 100)")
+    p.add_argument("--seed", type=seed_arg, default=123, help="evaluation seed (default 123)")
+    p.add_argument("--noise", type=noise_arg, default=0.0, help="observation noise level in [0, 1]")
+    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+
+
+def cmd_evaluate_behaviours(a: argparse.Namespace) -> None:
+    from introspect.behaviours.driver import evaluate_behaviours
+    from introspect.behaviours.io import load_behaviours
+
+    net = load_behaviours(a.behaviours, a.noise)
+    _emit(evaluate_behaviours(net, a.episodes, a.seed, a.noise, progress=not a.json), a.json)
+
+
+def _args_train_choreographer(p: argparse.ArgumentParser) -> None:
+    from introspect.choreographer.readouts import VARIANTS
+
+    p.add_argument("--out", type=Path, required=True, help="run folder (resumed if it holds the same run)")
+    p.add_argument("--variant", required=True, help=f"actor-critic input: {' | '.join(VARIANTS)}")
+    p.add_argument("--behaviours", type=existing_dir, default=None, help="trained behaviours (default: shipped)")
+    p.add_argument("--vae", type=existing_file, default=None, help="trained VAE (required by internal-state variants)")
+    p.add_argument("--episodes", type=count, default=2000, help="training episodes (default 2000)")
+    p.add_argument("--eval-every", type=count, default=100, help="episodes between evaluations (default 100)")
+    p.add_argument("--eval-episodes", type=count, default=100, help="episodes per evaluation (default 100)")
+    p.add_argument("--seed", type=seed_arg, default=0, help="run seed (default 0)")
+    p.add_argument("--noise", type=noise_arg, default=0.0, help="observation noise level in [0, 1]")
+    p.add_argument("--action-selection", choices=["greedy", "sample"], default="greedy",
+                   help="greedy arg-max (reference, default) or sampling from the policy")
+    p.add_argument("--entropy-coef", type=float, default=0.0, help="entropy bonus weight (default 0: reference)")
+    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+
+
+def cmd_train_choreographer(a: argparse.Namespace) -> None:
+    from introspect.pipeline_api import run_choreographer
+
+    _emit(run_choreographer(
+        out=a.out, variant=a.variant, behaviours=a.behaviours, vae=a.vae, episodes=a.episodes,
+        eval_every=a.eval_every, eval_episodes=a.eval_episodes, seed=a.seed, noise=a.noise,
+        action_selection=a.action_selection, entropy_coef=a.entropy_coef, progress=not a.json), a.json)
+
+
 COMMANDS["expert"] = ("run the hand-coded expert", _args_expert, cmd_expert)
+COMMANDS["train-behaviours"] = ("staged behaviour cloning of the reactive behaviours", _args_train_behaviours,
+                                cmd_train_behaviours)
+COMMANDS["evaluate-behaviours"] = ("the learned heads drive all phases in the fixed order",
+                                   _args_evaluate_behaviours, cmd_evaluate_behaviours)
+COMMANDS["train-choreographer"] = ("train the LSTM actor-critic that orders the behaviours (one run)",
+                                   _args_train_choreographer, cmd_train_choreographer)
 
 
 def main(argv: list[str] | None = None) -> int:

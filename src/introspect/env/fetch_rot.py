@@ -23,9 +23,9 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-# gymnasium_robotics prints a notice about Adroit envs to stdout on import; keep
+# gymnasium_robotics prints a notice about Adroit envs on import; keep
 # our stdout clean (``--json`` output is parsed by other tools).
-with contextlib.redirect_stdout(io.StringIO()):
+with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
     from gymnasium_robotics.envs.fetch.pick_and_place import MujocoFetchPickAndPlaceEnv
     from gymnasium_robotics.utils import rotations
 

@@ -1,0 +1,1 @@
+"""Stage 2: the reactive behaviours (feature network + heads), staged behaviour cloning, shipped weights."""

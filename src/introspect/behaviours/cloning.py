@@ -1,0 +1,174 @@
+"""Staged online behaviour cloning (SPEC §4), top to bottom.
+
+Stage k trains the head of behaviour k: in its own phase the learner's action
+drives the robot and takes one Adam step per env step on MSE(action, expert
+command); the expert drives every other phase. Stage 1 (approach) trains the
+feature extractor too; stages 2 and 3 leave it frozen.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from introspect.behaviours.io import BEHAVIOURS_FILE, save_behaviours
+from introspect.behaviours.networks import BEHAVIOUR_NAMES, ReactiveNet
+from introspect.env.expert import expert_command
+from introspect.env.runner import DriverBase, EpisodeRunner, EpisodeSeed, make_env
+from introspect.errors import UsageError
+from introspect.fileio import atomic_torch_save, atomic_write_csv, atomic_write_json, safe_torch_load
+
+
+@dataclass
+class CloningConfig:
+    episodes: tuple[int, int, int] = (2500, 2000, 3000)  # approach, grasp, retract (reference schedule)
+    lr: float = 1e-4  # Adam learning rate
+    noise: float = 0.0  # observation noise level on the network input
+    seed: int = 0  # run seed: init, episodes, sampling
+    checkpoint_every: int = 250  # episodes between resumable checkpoints
+
+    def validate(self) -> None:
+        if len(self.episodes) != 3 or any(int(e) <= 0 for e in self.episodes):
+            raise UsageError(f"--episodes needs three positive counts (approach grasp retract), got {self.episodes}")
+        if not 0.0 <= self.noise <= 1.0:
+            raise UsageError(f"noise level must be in [0, 1], got {self.noise}")
+        if self.seed < 0:
+            raise UsageError(f"seed must be non-negative, got {self.seed}")
+
+    def identity(self) -> dict:
+        """What must match for a directory to be resumed (checkpoint cadence may differ)."""
+        d = asdict(self)
+        d.pop("checkpoint_every")
+        d["episodes"] = list(self.episodes)
+        return d
+
+
+class CloningDriver(DriverBase):
+    """The learner drives (and learns) in its own phase; the expert drives the others."""
+
+    def __init__(self, net: ReactiveNet, stage: int, optimizer: torch.optim.Optimizer):
+        self.net, self.stage, self.opt = net, stage, optimizer
+        self.dims = len(net.head(stage).dims)
+        self.gen = torch.Generator()
+        self.losses: list[float] = []
+        self._out = np.empty(4, dtype=np.float32)
+
+    def start_episode(self, seed: EpisodeSeed) -> None:
+        self.gen.manual_seed(seed.policy)
+        self.losses = []
+
+    def command(self, phase, net_input, obs, goal):
+        expert = expert_command(phase, obs, goal, self._out)
+        if phase != self.stage:
+            return expert
+        x = torch.from_numpy(net_input)
+        if self.stage == 0:
+            feats = self.net.features(x)
+        else:  # FE frozen: no graph through it
+            with torch.no_grad():
+                feats = self.net.features(x)
+        eps = torch.randn(self.dims, generator=self.gen)
+        action = self.net.act(self.stage, feats, eps)
+        target = torch.from_numpy(expert[: self.dims].copy())
+        loss = ((action - target) ** 2).sum()
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.opt.step()
+        self.losses.append(loss.item())
+        out = expert.copy()
+        out[: self.dims] = action.detach().numpy()
+        if self.dims == 3:
+            out[3] = 0.0  # approach/retract heads have no yaw output
+        return out
+
+
+def _stage_optimizer(net: ReactiveNet, stage: int, lr: float) -> torch.optim.Optimizer:
+    params = list(net.head(stage).parameters())
+    if stage == 0:
+        params = net.feature_parameters() + params
+    return torch.optim.Adam(params, lr=lr)
+
+
+LOG_HEADER = ["stage", "episode", "loss", "success"]
+
+
+def train_behaviours(config: CloningConfig, out_dir: str | Path, progress: bool = True) -> dict:
+    """Run (or resume) staged cloning into ``out_dir``; returns a summary dict.
+
+    Writes ``behaviours.pt`` (plain state dict), ``config.json``, ``log.csv`` and,
+    while running, ``checkpoint.pt`` (model, optimizer, stage, episode, log).
+    """
+    from tqdm import tqdm
+
+    config.validate()
+    out = Path(out_dir)
+    cfg_path, ckpt_path = out / "config.json", out / "checkpoint.pt"
+    if cfg_path.exists():
+        old = json.loads(cfg_path.read_text())
+        if old != config.identity():
+            raise UsageError(f"{out} holds a different run (config {old}); choose another --out")
+        if (out / BEHAVIOURS_FILE).exists() and not ckpt_path.exists():
+            return {"status": "complete", "out": str(out)}
+    elif out.exists() and any(out.iterdir()):
+        raise UsageError(f"{out} is not empty and holds no behaviour-cloning run")
+
+    torch.manual_seed(config.seed)
+    net = ReactiveNet()
+    stage, episode, log_rows = 0, 0, []
+    opt = _stage_optimizer(net, stage, config.lr)
+    if ckpt_path.exists():
+        ck = safe_torch_load(ckpt_path, "checkpoint")
+        net.load_state_dict(ck["model"])
+        stage, episode = int(ck["stage"]), int(ck["episode"])
+        log_rows = [list(r) for r in ck["log"]]
+        opt = _stage_optimizer(net, stage, config.lr)
+        opt.load_state_dict(ck["optimizer"])
+    else:
+        atomic_write_json(cfg_path, config.identity())
+
+    runner = EpisodeRunner(make_env(), config.noise)
+    torch.set_num_threads(1)
+
+    def checkpoint(next_stage: int, next_episode: int) -> None:
+        atomic_torch_save(
+            ckpt_path,
+            {"model": net.state_dict(), "optimizer": opt.state_dict(), "stage": next_stage,
+             "episode": next_episode, "log": log_rows},
+        )
+        atomic_write_csv(out / "log.csv", LOG_HEADER, log_rows)
+
+    while stage < 3:
+        driver = CloningDriver(net, stage, opt)
+        n = config.episodes[stage]
+        bar = tqdm(total=n, initial=episode, desc=f"clone {BEHAVIOUR_NAMES[stage]}", disable=not progress,
+                   dynamic_ncols=True)
+        recent: list[tuple[float, bool]] = []
+        while episode < n:
+            res = runner.run(driver, EpisodeSeed.derive(config.seed, episode, stream=stage))
+            loss = float(np.mean(driver.losses)) if driver.losses else float("nan")
+            if not np.isfinite(loss) and driver.losses:
+                raise RuntimeError(f"non-finite cloning loss in stage {BEHAVIOUR_NAMES[stage]}, episode {episode}")
+            log_rows.append([BEHAVIOUR_NAMES[stage], episode, f"{loss:.6g}", int(res.success)])
+            recent = (recent + [(loss, res.success)])[-100:]
+            episode += 1
+            bar.update(1)
+            if progress and episode % 20 == 0:
+                ls = [r[0] for r in recent if np.isfinite(r[0])]
+                bar.set_postfix(loss=f"{np.mean(ls) if ls else float('nan'):.4f}",
+                                success=f"{np.mean([r[1] for r in recent]):.2f}")
+            if episode % config.checkpoint_every == 0 and episode < n:
+                checkpoint(stage, episode)
+        bar.close()
+        stage, episode = stage + 1, 0
+        if stage < 3:
+            opt = _stage_optimizer(net, stage, config.lr)
+        checkpoint(stage, episode)
+
+    save_behaviours(net, out, meta={**config.identity()})
+    atomic_write_csv(out / "log.csv", LOG_HEADER, log_rows)
+    ckpt_path.unlink(missing_ok=True)
+    return {"status": "trained", "out": str(out)}

@@ -1,0 +1,51 @@
+"""Learned heads as drivers of the episode runner."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
+from introspect.env.runner import DriverBase, EpisodeRunner, EpisodeSeed, make_env, run_episodes, summarize
+
+
+class HeadsDriver(DriverBase):
+    """Each phase is driven by a learned head: by default the phase's own (the fixed order).
+
+    ``behaviour_for_phase`` is what the choreographer changes: it sets
+    ``self.behaviour`` at every decision point.
+    """
+
+    def __init__(self, policy: FrozenPolicy):
+        self.policy = policy
+        self.gen = torch.Generator()
+        self.behaviour = 0
+        self._out = np.zeros(4, dtype=np.float32)
+        self._eps = [torch.empty(d) for d in policy.dims]
+
+    def start_episode(self, seed: EpisodeSeed) -> None:
+        self.gen.manual_seed(seed.policy)
+
+    def start_phase(self, phase: int, net_input: np.ndarray) -> None:
+        self.behaviour = phase
+
+    def command(self, phase, net_input, obs, goal):
+        b = self.behaviour
+        feats = self.policy.feature_layers(torch.from_numpy(net_input))[1]
+        eps = torch.randn(self.policy.dims[b], generator=self.gen, out=self._eps[b])
+        action = self.policy.act(b, feats, eps).numpy()
+        out = self._out
+        out[:3] = action[:3]
+        out[3] = action[3] if action.shape[0] == 4 else 0.0  # only the grasp head turns the wrist
+        return out
+
+
+def evaluate_behaviours(
+    net: ReactiveNet, episodes: int, seed: int = 123, noise: float = 0.0, progress: bool = False
+) -> dict:
+    """The learned heads drive all phases in the fixed order; success and time-outs."""
+    torch.set_num_threads(1)
+    runner = EpisodeRunner(make_env(), noise)
+    results = run_episodes(runner, HeadsDriver(FrozenPolicy(net)), episodes, seed, stream=7, progress=progress,
+                           desc="behaviours")
+    return {**summarize(results), "seed": seed, "noise": noise}

@@ -1,0 +1,101 @@
+"""The reactive network of BBRL (SPEC §4): a feature extractor and one head per behaviour.
+
+Module names are the paper's words (``fc1``, ``fc2``, ``approach``, ``grasp``,
+``retract``) because introspection hooks them by name.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from introspect.env.fetch_rot import NET_INPUT_DIM
+
+FEATURES = 128
+LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
+HEAD_DIMS = {"approach": ("x", "y", "z"), "grasp": ("x", "y", "z", "yaw"), "retract": ("x", "y", "z")}
+BEHAVIOUR_NAMES = tuple(HEAD_DIMS)
+
+
+class BehaviourHead(nn.Module):
+    """One behaviour: for each action dimension a mean and a log-std ``Linear(128, 1)``."""
+
+    def __init__(self, dims: tuple[str, ...]):
+        super().__init__()
+        self.dims = dims
+        self.mean = nn.ModuleDict({d: nn.Linear(FEATURES, 1) for d in dims})
+        self.log_std = nn.ModuleDict({d: nn.Linear(FEATURES, 1) for d in dims})
+
+    def forward(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        mean = torch.cat([self.mean[d](features) for d in self.dims], dim=-1)
+        log_std = torch.cat([self.log_std[d](features) for d in self.dims], dim=-1)
+        return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
+
+    def fused(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Weights ``[2d, 128]`` and bias ``[2d]`` (means then log-stds) for one matmul at inference."""
+        layers = [self.mean[d] for d in self.dims] + [self.log_std[d] for d in self.dims]
+        w = torch.cat([layer.weight for layer in layers], dim=0).detach().clone()
+        b = torch.cat([layer.bias for layer in layers], dim=0).detach().clone()
+        return w, b
+
+
+class ReactiveNet(nn.Module):
+    """FE ``fc1 = Linear(29, 128)`` -> ELU -> ``fc2 = Linear(128, 128)`` -> ELU, and three heads."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.fc1 = nn.Linear(NET_INPUT_DIM, FEATURES)
+        self.fc2 = nn.Linear(FEATURES, FEATURES)
+        self.approach = BehaviourHead(HEAD_DIMS["approach"])
+        self.grasp = BehaviourHead(HEAD_DIMS["grasp"])
+        self.retract = BehaviourHead(HEAD_DIMS["retract"])
+
+    def feature_layers(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Post-ELU outputs of fc1 and fc2 (the activations introspection reads)."""
+        h1 = F.elu(self.fc1(x))
+        return h1, F.elu(self.fc2(h1))
+
+    def features(self, x: torch.Tensor) -> torch.Tensor:
+        return self.feature_layers(x)[1]
+
+    def head(self, behaviour: int) -> BehaviourHead:
+        return (self.approach, self.grasp, self.retract)[behaviour]
+
+    def act(self, behaviour: int, features: torch.Tensor, eps: torch.Tensor) -> torch.Tensor:
+        """tanh(mean + std * eps): the reparameterised action of one head."""
+        mean, log_std = self.head(behaviour)(features)
+        return torch.tanh(mean + log_std.exp() * eps)
+
+    def forward(self, x: torch.Tensor) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
+        feats = self.features(x)
+        return {name: self.head(i)(feats) for i, name in enumerate(BEHAVIOUR_NAMES)}
+
+    def feature_parameters(self) -> list[nn.Parameter]:
+        return [*self.fc1.parameters(), *self.fc2.parameters()]
+
+
+class FrozenPolicy:
+    """Inference-only view of a :class:`ReactiveNet`: fused matmuls, no autograd, no allocation
+    of distribution objects. Same maths as ``ReactiveNet.act`` (equal up to float rounding);
+    every inference path uses this one, so results are bit-reproducible."""
+
+    def __init__(self, net: ReactiveNet):
+        with torch.no_grad():
+            self.w1, self.b1 = net.fc1.weight.detach().clone(), net.fc1.bias.detach().clone()
+            self.w2, self.b2 = net.fc2.weight.detach().clone(), net.fc2.bias.detach().clone()
+            self.heads = [net.head(i).fused() for i in range(3)]
+            self.dims = [len(net.head(i).dims) for i in range(3)]
+
+    @torch.no_grad()
+    def feature_layers(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        h1 = F.elu(F.linear(x, self.w1, self.b1))
+        return h1, F.elu(F.linear(h1, self.w2, self.b2))
+
+    @torch.no_grad()
+    def act(self, behaviour: int, features: torch.Tensor, eps: torch.Tensor) -> torch.Tensor:
+        w, b = self.heads[behaviour]
+        d = self.dims[behaviour]
+        out = F.linear(features, w, b)
+        mean, log_std = out[..., :d], out[..., d:].clamp(LOG_STD_MIN, LOG_STD_MAX)
+        return torch.tanh(mean + log_std.exp() * eps)

@@ -1,0 +1,1 @@
+"""Stage 4: the choreographer, an LSTM actor-critic that orders the behaviours."""

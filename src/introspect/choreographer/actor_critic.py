@@ -1,0 +1,63 @@
+"""The choreographer: an LSTM actor-critic that picks a behaviour at each decision point (SPEC §5)."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+HIDDEN = 32
+N_BEHAVIOURS = 3
+
+
+class ActorCritic(nn.Module):
+    """``LSTMCell(d_in, 32)``, critic ``Linear(32, 1)``, actor ``Linear(32, 3)``; Xavier-normal init."""
+
+    def __init__(self, d_in: int):
+        super().__init__()
+        self.lstm = nn.LSTMCell(d_in, HIDDEN)
+        self.critic = nn.Linear(HIDDEN, 1)
+        self.actor = nn.Linear(HIDDEN, N_BEHAVIOURS)
+        for name, p in self.named_parameters():
+            if "weight" in name:
+                nn.init.xavier_normal_(p)
+            else:
+                nn.init.zeros_(p)
+
+    def initial_state(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Reset each episode."""
+        return torch.zeros(1, HIDDEN), torch.zeros(1, HIDDEN)
+
+    def forward(
+        self, x: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]
+    ) -> tuple[torch.Tensor, torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
+        h, c = self.lstm(x.reshape(1, -1), state)
+        return self.critic(h).reshape(()), self.actor(h).reshape(-1), (h, c)
+
+
+def a2c_losses(
+    rewards: list[float],
+    values: list[torch.Tensor],
+    log_probs: list[torch.Tensor],
+    gamma: float,
+    tau: float,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Policy and value loss of one episode (reference A3C update).
+
+    Returns ``R_i = r_i + gamma R_{i+1}`` with ``R`` after the last decision 0;
+    value loss ``sum 0.5 (R_i - V_i)^2``; GAE ``g_i = delta_i + gamma tau g_{i+1}``
+    with ``delta_i = r_i + gamma V_{i+1} - V_i`` (``V`` after the last is 0,
+    values detached in delta); policy loss ``-sum log pi(a_i) g_i``.
+    """
+    R = torch.zeros(())
+    gae = torch.zeros(())
+    next_value = torch.zeros(())
+    policy_loss = torch.zeros(())
+    value_loss = torch.zeros(())
+    for i in reversed(range(len(rewards))):
+        R = gamma * R + rewards[i]
+        value_loss = value_loss + 0.5 * (R - values[i]) ** 2
+        delta = rewards[i] + gamma * next_value - values[i].detach()
+        gae = gae * gamma * tau + delta
+        policy_loss = policy_loss - log_probs[i] * gae
+        next_value = values[i].detach()
+    return policy_loss, value_loss

@@ -1,0 +1,68 @@
+"""What the actor-critic sees: a *readout* of the frozen feature network (SPEC §6 table).
+
+``bbrl`` reads the FE's fc2 output. The four internal-state variants pass the
+FE's activations (fc1 ⊕ fc2, post-ELU: the point the VAE was trained on)
+through the VAE encoder, which starts from the trained VAE and is fine-tuned by
+the actor-critic's loss.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+VARIANTS = ("bbrl", "means_fe", "means", "means_logvar", "sample")
+INTERNAL_STATE_VARIANTS = VARIANTS[1:]
+PAPER_NAMES = {"bbrl": "BBRL", "means_fe": "2A", "means": "2B", "means_logvar": "2C", "sample": "2D"}
+
+
+class Readout(nn.Module):
+    """Maps the FE's post-ELU activations (fc1, fc2) to the actor-critic's input."""
+
+    d_in: int
+
+    def forward(self, fc1: torch.Tensor, fc2: torch.Tensor, gen: torch.Generator | None = None) -> torch.Tensor:
+        raise NotImplementedError
+
+
+class FeatureReadout(Readout):
+    """``bbrl``: the FE's fc2 output (128)."""
+
+    d_in = 128
+
+    def forward(self, fc1, fc2, gen=None):
+        return fc2
+
+
+class InternalStateReadout(Readout):
+    """The VAE encoder on fc1 ⊕ fc2, combined per variant. Its parameters are trainable."""
+
+    def __init__(self, variant: str, encoder: nn.Module):
+        super().__init__()
+        if variant not in INTERNAL_STATE_VARIANTS:
+            raise ValueError(f"not an internal-state variant: {variant}")
+        self.variant = variant
+        self.encoder = encoder  # a module with encode(x) -> (mu, logvar)
+        latent = encoder.latent_dim
+        self.d_in = {"means_fe": 128 + latent, "means": latent, "means_logvar": 2 * latent, "sample": latent}[variant]
+
+    def forward(self, fc1, fc2, gen=None):
+        mu, logvar = self.encoder.encode(torch.cat([fc1, fc2], dim=-1))
+        if self.variant == "means_fe":
+            return torch.cat([fc2, mu], dim=-1)
+        if self.variant == "means":
+            return mu
+        if self.variant == "means_logvar":
+            return torch.cat([mu, logvar], dim=-1)
+        eps = torch.randn(mu.shape, generator=gen)
+        return mu + torch.exp(0.5 * logvar) * eps
+
+
+def make_readout(variant: str, encoder: nn.Module | None = None) -> Readout:
+    if variant == "bbrl":
+        return FeatureReadout()
+    if variant not in INTERNAL_STATE_VARIANTS:
+        raise ValueError(f"unknown variant {variant!r}; choose from {', '.join(VARIANTS)}")
+    if encoder is None:
+        raise ValueError(f"variant {variant} needs a trained VAE (--vae FILE)")
+    return InternalStateReadout(variant, encoder)

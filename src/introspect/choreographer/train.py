@@ -1,0 +1,243 @@
+"""Training the choreographer (SPEC §5), top to bottom.
+
+Per episode: three decision points (start of approach, grasp, retract); at each
+the actor-critic reads the frozen FE through a readout and picks the head that
+drives the phase. Rewards: +1/-1 for the approach and grasp phases completing
+(a time-out stops the episode), +1/-1 for success after retract. One A2C update
+per episode. Greedy evaluation on fixed evaluation seeds every ``eval_every``
+episodes; a checkpoint at every evaluation makes a killed run resume to the
+same numbers.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from introspect.behaviours.driver import HeadsDriver
+from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
+from introspect.choreographer.actor_critic import ActorCritic, a2c_losses
+from introspect.choreographer.readouts import INTERNAL_STATE_VARIANTS, VARIANTS, Readout, make_readout
+from introspect.env.runner import EpisodeResult, EpisodeRunner, EpisodeSeed, make_env
+from introspect.errors import UsageError
+from introspect.fileio import atomic_torch_save, atomic_write_csv, atomic_write_json, read_json, safe_torch_load
+
+EVAL_SEED = 2021  # evaluation episodes are the same for every run, seed and variant
+TRAIN_STREAM, EVAL_STREAM = 0, 1
+
+
+@dataclass
+class ChoreographerConfig:
+    variant: str = "bbrl"  # readout: bbrl | means_fe | means | means_logvar | sample
+    episodes: int = 2000  # training episodes
+    eval_every: int = 100  # training episodes between evaluations
+    eval_episodes: int = 100  # greedy evaluation episodes on fixed seeds
+    seed: int = 0  # run seed: init, training episodes, sampling
+    noise: float = 0.0  # observation noise level on the network input
+    gamma: float = 0.9  # discount
+    tau: float = 1.0  # GAE lambda
+    value_coef: float = 0.5  # weight of the value loss
+    entropy_coef: float = 0.0  # reference: no entropy term
+    max_grad_norm: float = 250.0  # grad-norm clip
+    lr: float = 1e-4  # Adam learning rate (actor-critic and, if any, the encoder)
+    action_selection: str = "greedy"  # greedy (reference) | sample
+
+    def validate(self) -> None:
+        if self.variant not in VARIANTS:
+            raise UsageError(f"unknown variant {self.variant!r}; choose from {', '.join(VARIANTS)}")
+        for name in ("episodes", "eval_every", "eval_episodes"):
+            if int(getattr(self, name)) <= 0:
+                raise UsageError(f"--{name.replace('_', '-')} must be positive, got {getattr(self, name)}")
+        if self.eval_every > self.episodes:
+            raise UsageError(f"--eval-every ({self.eval_every}) is larger than --episodes ({self.episodes})")
+        if not 0.0 <= self.noise <= 1.0:
+            raise UsageError(f"noise level must be in [0, 1], got {self.noise}")
+        if self.action_selection not in ("greedy", "sample"):
+            raise UsageError(f"--action-selection must be greedy or sample, got {self.action_selection!r}")
+        if self.seed < 0:
+            raise UsageError(f"seed must be non-negative, got {self.seed}")
+        if not (math.isfinite(self.entropy_coef) and self.entropy_coef >= 0):
+            raise UsageError(f"--entropy-coef must be a finite non-negative number, got {self.entropy_coef}")
+
+
+class ChoreographerDriver(HeadsDriver):
+    """At each decision point the actor-critic picks the head that drives the phase."""
+
+    def __init__(self, policy: FrozenPolicy, readout: Readout, model: ActorCritic, selection: str, learn: bool):
+        super().__init__(policy)
+        self.readout, self.model = readout, model
+        self.selection, self.learn = selection, learn
+        self.choice_gen = torch.Generator()
+
+    def start_episode(self, seed: EpisodeSeed) -> None:
+        super().start_episode(seed)
+        self.choice_gen.manual_seed(seed.policy + 1)
+        self.state = self.model.initial_state()
+        self.values: list[torch.Tensor] = []
+        self.log_probs: list[torch.Tensor] = []
+        self.entropies: list[torch.Tensor] = []
+        self.rewards: list[float] = []
+        self.choices: list[int] = []
+
+    def start_phase(self, phase: int, net_input: np.ndarray) -> None:
+        fc1, fc2 = self.policy.feature_layers(torch.from_numpy(net_input))
+        with torch.set_grad_enabled(self.learn):
+            x = self.readout(fc1, fc2, self.choice_gen)
+            value, logits, self.state = self.model(x, self.state)
+            log_p = F.log_softmax(logits, dim=-1)
+        if self.selection == "sample":
+            choice = int(torch.multinomial(log_p.detach().exp(), 1, generator=self.choice_gen))
+        else:
+            choice = int(torch.argmax(logits.detach()))
+        self.behaviour = choice
+        self.choices.append(choice)
+        self.values.append(value)
+        self.log_probs.append(log_p[choice])
+        self.entropies.append(-(log_p.exp() * log_p).sum())
+
+    def end_phase(self, phase: int, completed: bool) -> None:
+        if phase < 2:  # approach and grasp: did the phase finish before the step limit?
+            self.rewards.append(1.0 if completed else -1.0)
+
+    def end_episode(self, result: EpisodeResult) -> None:
+        if len(self.choices) == 3:  # the retract decision was made: reward the outcome
+            self.rewards.append(1.0 if result.success else -1.0)
+
+
+TRAIN_HEADER = ["episode", "reward", "success", "value_approach", "value_grasp", "value_retract", "behaviours"]
+EVAL_HEADER = ["episode", "success"]
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.6g}"
+
+
+class RunFailed(RuntimeError):
+    """A numerical fault: the run stops, a diagnostic is saved in its folder."""
+
+
+def evaluate(driver: ChoreographerDriver, runner: EpisodeRunner, episodes: int) -> float:
+    """Greedy evaluation on the fixed evaluation seeds; no learning."""
+    sel, learn = driver.selection, driver.learn
+    driver.selection, driver.learn = "greedy", False
+    wins = 0
+    for j in range(episodes):
+        wins += runner.run(driver, EpisodeSeed.derive(EVAL_SEED, j, EVAL_STREAM)).success
+    driver.selection, driver.learn = sel, learn
+    return wins / episodes
+
+
+def train_choreographer(
+    config: ChoreographerConfig,
+    out_dir: str | Path,
+    behaviours: ReactiveNet,
+    encoder: torch.nn.Module | None = None,
+    progress: bool = True,
+    provenance: dict | None = None,
+) -> dict:
+    """Train (or resume, or return the finished result of) one run into ``out_dir``."""
+    from tqdm import tqdm
+
+    config.validate()
+    if config.variant in INTERNAL_STATE_VARIANTS and encoder is None:
+        raise UsageError(f"variant {config.variant} needs a trained VAE: pass --vae FILE")
+    out = Path(out_dir)
+    cfg_path, ckpt_path, done_path = out / "config.json", out / "checkpoint.pt", out / "result.json"
+    identity = {**asdict(config), **(provenance or {})}
+    if cfg_path.exists():
+        old = read_json(cfg_path, "run config")
+        if old != identity:
+            diff = sorted(k for k in set(old) | set(identity) if old.get(k) != identity.get(k))
+            raise UsageError(f"{out} holds a different run (differs in {', '.join(diff)}); choose another --out")
+        if done_path.exists():
+            return read_json(done_path, "run result")
+    elif out.exists() and any(p.name != "FAILED" for p in out.iterdir()):
+        raise UsageError(f"{out} is not empty and holds no choreographer run")
+
+    torch.set_num_threads(1)
+    torch.manual_seed(config.seed)
+    readout = make_readout(config.variant, encoder)
+    model = ActorCritic(readout.d_in)
+    params = list(model.parameters()) + list(readout.parameters())
+    opt = torch.optim.Adam(params, lr=config.lr)
+    start, train_rows, eval_rows = 0, [], []
+    if ckpt_path.exists():
+        ck = safe_torch_load(ckpt_path, "checkpoint")
+        model.load_state_dict(ck["model"])
+        readout.load_state_dict(ck["readout"])
+        opt.load_state_dict(ck["optimizer"])
+        torch.set_rng_state(ck["torch_rng"])
+        start = int(ck["episode"])
+        train_rows, eval_rows = [list(r) for r in ck["train"]], [list(r) for r in ck["eval"]]
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(cfg_path, identity)
+
+    policy = FrozenPolicy(behaviours)
+    runner = EpisodeRunner(make_env(), config.noise)
+    driver = ChoreographerDriver(policy, readout, model, config.action_selection, learn=True)
+
+    def write_csvs() -> None:
+        atomic_write_csv(out / "train.csv", TRAIN_HEADER, train_rows)
+        atomic_write_csv(out / "eval.csv", EVAL_HEADER, eval_rows)
+
+    bar = tqdm(total=config.episodes, initial=start, desc=f"{config.variant} s{config.seed}", disable=not progress,
+               dynamic_ncols=True)
+    last_eval = float(eval_rows[-1][1]) if eval_rows else float("nan")
+    for episode in range(start, config.episodes):
+        result = runner.run(driver, EpisodeSeed.derive(config.seed, episode, TRAIN_STREAM))
+        policy_loss, value_loss = a2c_losses(driver.rewards, driver.values, driver.log_probs, config.gamma, config.tau)
+        loss = policy_loss + config.value_coef * value_loss
+        if config.entropy_coef:
+            loss = loss - config.entropy_coef * torch.stack(driver.entropies).sum()
+        if not torch.isfinite(loss):
+            atomic_write_text_failed(out, f"non-finite loss {loss.item()} at training episode {episode}")
+            raise RunFailed(f"non-finite loss at episode {episode} in {out}; diagnostic in {out / 'FAILED'}")
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(params, config.max_grad_norm)
+        opt.step()
+        values = [v.item() for v in driver.values] + [None] * (3 - len(driver.values))
+        train_rows.append(
+            [episode + 1, _fmt(sum(driver.rewards)), int(result.success)]
+            + ["" if v is None else _fmt(v) for v in values]
+            + ["-".join(map(str, driver.choices))]
+        )
+        bar.update(1)
+        done = episode + 1
+        if done % config.eval_every == 0 or done == config.episodes:
+            last_eval = evaluate(driver, runner, config.eval_episodes)
+            eval_rows.append([done, _fmt(last_eval)])
+            if not all(torch.isfinite(p).all() for p in params):
+                atomic_write_text_failed(out, f"non-finite weights after training episode {done}")
+                raise RunFailed(f"non-finite weights after episode {done} in {out}; diagnostic in {out / 'FAILED'}")
+            write_csvs()
+            atomic_torch_save(
+                ckpt_path,
+                {"model": model.state_dict(), "readout": readout.state_dict(), "optimizer": opt.state_dict(),
+                 "torch_rng": torch.get_rng_state(), "episode": done, "train": train_rows, "eval": eval_rows},
+            )
+        if progress and done % 10 == 0:
+            v = [r[3:6] for r in train_rows[-50:]]
+            mean_v = [np.mean([float(x[i]) for x in v if x[i] != ""] or [np.nan]) for i in range(3)]
+            bar.set_postfix(eval=f"{last_eval:.2f}", V=" ".join(f"{m:+.2f}" for m in mean_v))
+    bar.close()
+    write_csvs()
+    atomic_torch_save(out / "model.pt", {"model": model.state_dict(), "readout": readout.state_dict()})
+    final = float(eval_rows[-1][1])
+    result = {"variant": config.variant, "seed": config.seed, "noise": config.noise, "episodes": config.episodes,
+              "final_success": final, "out": str(out)}
+    atomic_write_json(done_path, result)
+    ckpt_path.unlink(missing_ok=True)
+    return result
+
+
+def atomic_write_text_failed(out: Path, message: str) -> None:
+    from introspect.fileio import atomic_write_text
+
+    atomic_write_text(out / "FAILED", message + "\n")

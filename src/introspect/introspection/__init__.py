@@ -1,0 +1,41 @@
+"""Introspection: record the feature net's activations, learn a VAE over them, and measure
+how well its latent space separates the robot's behaviours (SPEC §6)."""
+
+from introspect.introspection.recorder import ACTIVATION_TYPES, ActivationRecorder
+from introspect.introspection.separation import (
+    BEHAVIOUR_COLOURS,
+    BEHAVIOUR_NAMES,
+    latent_means,
+    plot_tsne,
+    separation_scores,
+    tsne_2d,
+)
+from introspect.introspection.vae import (
+    INPUT_DIM,
+    N_PARAMETERS,
+    VAE,
+    VAEConfig,
+    load_vae,
+    split_by_episode,
+    train_vae,
+    vae_loss,
+)
+
+__all__ = [
+    "ACTIVATION_TYPES",
+    "ActivationRecorder",
+    "BEHAVIOUR_COLOURS",
+    "BEHAVIOUR_NAMES",
+    "INPUT_DIM",
+    "N_PARAMETERS",
+    "VAE",
+    "VAEConfig",
+    "latent_means",
+    "load_vae",
+    "plot_tsne",
+    "separation_scores",
+    "split_by_episode",
+    "train_vae",
+    "tsne_2d",
+    "vae_loss",
+]

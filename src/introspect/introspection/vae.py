@@ -1,0 +1,275 @@
+"""The paper's VAE over the feature net's 256 activations, its loss, and a resumable trainer."""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import asdict, dataclass
+from typing import Any, Callable, Mapping
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+@dataclass
+class VAEConfig:
+    lr: float = 1e-3  # Adam learning rate (paper)
+    batch_size: int = 128  # minibatch size (paper)
+    epochs: int = 100  # passes over the training split (paper)
+    val_fraction: float = 0.2  # share of *episodes* held out for validation (paper: 80/20)
+    seed: int = 0  # seeds init (torch.manual_seed), episode split, shuffling and sampling
+    latent: int = 50  # latent size (paper); the architecture check expects 50
+    kl_reduction: str = "mean"  # KL averaged over batch x latent; "batchmean" sums it over latent
+
+
+INPUT_DIM = 256  # FE fc1 (128) + fc2 (128) activations
+N_PARAMETERS = 327_812  # total parameters of the paper's architecture
+
+
+class VAE(nn.Module):
+    """Encoder 256→400→128 (ELU) → mean, log-variance (50 each); decoder 50→128→400→256.
+
+    The decoder has no output activation: ELU activations can be negative (down to -1), and
+    a linear output keeps the whole range reachable.
+    """
+
+    def __init__(self, input_dim: int = INPUT_DIM, latent: int = 50) -> None:
+        super().__init__()
+        self.input_dim = input_dim
+        self.latent = latent
+        self.enc1 = nn.Linear(input_dim, 400)
+        self.enc2 = nn.Linear(400, 128)
+        self.mean = nn.Linear(128, latent)
+        self.logvar = nn.Linear(128, latent)
+        self.dec1 = nn.Linear(latent, 128)
+        self.dec2 = nn.Linear(128, 400)
+        self.dec3 = nn.Linear(400, input_dim)
+
+    def encode(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Return ``(mu, logvar)`` of q(z|x)."""
+        h = F.elu(self.enc2(F.elu(self.enc1(x))))
+        return self.mean(h), self.logvar(h)
+
+    @staticmethod
+    def reparameterize(
+        mu: torch.Tensor, logvar: torch.Tensor, generator: torch.Generator | None = None
+    ) -> torch.Tensor:
+        """z = mu + sigma * eps; ``generator`` makes the noise reproducible."""
+        eps = torch.randn(mu.shape, generator=generator, dtype=mu.dtype, device=mu.device)
+        return mu + torch.exp(0.5 * logvar) * eps
+
+    def decode(self, z: torch.Tensor) -> torch.Tensor:
+        return self.dec3(F.elu(self.dec2(F.elu(self.dec1(z)))))
+
+    def forward(
+        self, x: torch.Tensor, generator: torch.Generator | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Return ``(recon, mu, logvar)``; recon is decoded from a sample of q(z|x)."""
+        mu, logvar = self.encode(x)
+        return self.decode(self.reparameterize(mu, logvar, generator)), mu, logvar
+
+
+KL_REDUCTIONS = ("mean", "batchmean")
+
+
+def vae_loss(
+    x: torch.Tensor,
+    recon: torch.Tensor,
+    mu: torch.Tensor,
+    logvar: torch.Tensor,
+    kl_reduction: str = "mean",
+) -> torch.Tensor:
+    """MSE(x, recon) + KL(q(z|x) || N(0, I)).
+
+    MSE is the mean over every element (batch x 256), ``F.mse_loss``'s default. KL, by
+    default (``"mean"``), is likewise the mean over every element (batch x latent), so both
+    terms are per-element averages. ``"batchmean"`` sums KL over the latent dims and averages
+    over the batch: next to a per-element MSE that weights KL 256x more than reconstruction
+    and, on ELU-activation-like data, the posterior collapses (no latent dim carries
+    information, every ``z`` sample is noise), so it is not the default.
+    """
+    mse = F.mse_loss(recon, x, reduction="mean")
+    kl_el = -0.5 * (1 + logvar - mu.pow(2) - logvar.exp())
+    if kl_reduction == "mean":
+        kl = kl_el.mean()
+    elif kl_reduction == "batchmean":
+        kl = kl_el.sum(dim=-1).mean()
+    else:
+        raise ValueError(f"kl_reduction must be one of {KL_REDUCTIONS}, got {kl_reduction!r}")
+    return mse + kl
+
+
+def split_by_episode(
+    episodes: np.ndarray, val_fraction: float, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Boolean ``(train_mask, val_mask)`` rows; each episode's rows all go to one side.
+
+    Steps within an episode are strongly correlated, so a row-level split would leak
+    near-duplicates into validation and make its loss optimistic.
+    """
+    episodes = np.asarray(episodes)
+    if episodes.ndim != 1:
+        raise ValueError(f"episodes must be 1-D, got shape {episodes.shape}")
+    if not 0.0 < val_fraction < 1.0:
+        raise ValueError(f"val_fraction must be in (0, 1), got {val_fraction}")
+    unique = np.unique(episodes)  # sorted, so the split does not depend on row order
+    if len(unique) < 2:
+        raise ValueError(f"need at least 2 episodes to split, got {len(unique)}")
+    n_val = min(max(1, round(len(unique) * val_fraction)), len(unique) - 1)
+    perm = np.random.default_rng(seed).permutation(len(unique))
+    val_eps = unique[perm[:n_val]]
+    val_mask = np.isin(episodes, val_eps)
+    return ~val_mask, val_mask
+
+
+def _mean_loss(
+    vae: VAE, x: torch.Tensor, batch_size: int, generator: torch.Generator, kl_reduction: str
+) -> float:
+    """Row-weighted mean loss over ``x`` without gradients."""
+    total = 0.0
+    with torch.no_grad():
+        for i in range(0, len(x), batch_size):
+            xb = x[i : i + batch_size]
+            recon, mu, logvar = vae(xb, generator)
+            total += vae_loss(xb, recon, mu, logvar, kl_reduction).item() * len(xb)
+    return total / len(x)
+
+
+def _clone_state(state: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    return {k: v.detach().clone() for k, v in state.items()}
+
+
+# Config fields that must agree between a checkpoint and the run resuming it (epochs may grow).
+_RESUME_KEYS = ("lr", "batch_size", "val_fraction", "seed", "latent", "kl_reduction")
+
+
+def train_vae(
+    activations: np.ndarray,
+    episodes: np.ndarray,
+    config: VAEConfig | None = None,
+    progress: bool = False,
+    on_epoch: Callable[[dict[str, float]], None] | None = None,
+    resume: Mapping[str, Any] | None = None,
+    checkpoint_fn: Callable[[dict[str, Any]], None] | None = None,
+) -> tuple[dict[str, torch.Tensor], list[dict[str, float]]]:
+    """Train the VAE; return the best-validation-loss state dict and the per-epoch history.
+
+    History rows are ``{"epoch", "train_loss", "val_loss"}`` (epoch counts from 1).
+    ``on_epoch(row)`` is called after every epoch; ``checkpoint_fn(ckpt)`` gets a dict of
+    tensors and primitives only (``torch.load(weights_only=True)`` can read it back) and
+    ``train_vae(..., resume=ckpt)`` continues from it bit-identically to an uninterrupted run.
+    """
+    config = config or VAEConfig()
+    if config.kl_reduction not in KL_REDUCTIONS:
+        raise ValueError(
+            f"kl_reduction must be one of {KL_REDUCTIONS}, got {config.kl_reduction!r}"
+        )
+    x_all = np.asarray(activations, dtype=np.float32)
+    if x_all.ndim != 2 or x_all.shape[1] != INPUT_DIM:
+        raise ValueError(f"activations must be N x {INPUT_DIM}, got shape {x_all.shape}")
+    if len(episodes) != len(x_all):
+        raise ValueError(f"{len(episodes)} episode ids for {len(x_all)} activation rows")
+    if not np.isfinite(x_all).all():
+        raise ValueError("activations contain NaN or inf")
+    train_mask, val_mask = split_by_episode(episodes, config.val_fraction, config.seed)
+    x_train = torch.from_numpy(x_all[train_mask])
+    x_val = torch.from_numpy(x_all[val_mask])
+
+    torch.manual_seed(config.seed)  # parameter init
+    vae = VAE(latent=config.latent)
+    optimizer = torch.optim.Adam(vae.parameters(), lr=config.lr)
+    # One generator drives shuffling and reparameterisation noise, so its state is the only
+    # randomness a checkpoint has to carry.
+    gen = torch.Generator().manual_seed(config.seed)
+    start_epoch = 0
+    best_val = math.inf
+    best_state = _clone_state(vae.state_dict())
+    history: list[dict[str, float]] = []
+
+    if resume is not None:
+        saved = dict(resume.get("config", {}))
+        mismatched = {k: (saved.get(k), getattr(config, k)) for k in _RESUME_KEYS
+                      if k in saved and saved[k] != getattr(config, k)}
+        if mismatched:
+            raise ValueError(f"checkpoint config differs from this run (saved, now): {mismatched}")
+        vae.load_state_dict(resume["model"])
+        optimizer.load_state_dict(resume["optimizer"])
+        gen.set_state(resume["rng_state"])
+        start_epoch = int(resume["epoch"])
+        best_val = float(resume["best_val_loss"])
+        best_state = _clone_state(resume["best_state"])
+        history = [dict(r) for r in resume["history"]]
+
+    epochs = range(start_epoch, config.epochs)
+    if progress:
+        from tqdm import tqdm
+
+        epochs = tqdm(epochs, desc="vae", initial=start_epoch, total=config.epochs)
+    n = len(x_train)
+    for epoch in epochs:
+        vae.train()
+        perm = torch.randperm(n, generator=gen)
+        total = 0.0
+        for i in range(0, n, config.batch_size):
+            xb = x_train[perm[i : i + config.batch_size]]
+            recon, mu, logvar = vae(xb, gen)
+            loss = vae_loss(xb, recon, mu, logvar, config.kl_reduction)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            total += loss.item() * len(xb)
+        vae.eval()
+        # Validation noise is re-drawn from the same seed every epoch (common random
+        # numbers): epochs are compared on the model, not on the luck of the sample, and it
+        # needs no state in the checkpoint.
+        val_gen = torch.Generator().manual_seed(config.seed + 1)
+        val_loss = _mean_loss(vae, x_val, config.batch_size, val_gen, config.kl_reduction)
+        row = {"epoch": epoch + 1, "train_loss": total / n, "val_loss": val_loss}
+        history.append(row)
+        if val_loss < best_val:
+            best_val = val_loss
+            best_state = _clone_state(vae.state_dict())
+        if progress:
+            epochs.set_postfix(train=f"{row['train_loss']:.4f}", val=f"{val_loss:.4f}")
+        if on_epoch is not None:
+            on_epoch(dict(row))
+        if checkpoint_fn is not None:
+            checkpoint_fn(
+                {
+                    "model": _clone_state(vae.state_dict()),
+                    "optimizer": copy.deepcopy(optimizer.state_dict()),
+                    "epoch": epoch + 1,
+                    "best_state": _clone_state(best_state),
+                    "best_val_loss": best_val,
+                    "history": [dict(r) for r in history],
+                    "rng_state": gen.get_state(),
+                    "config": asdict(config),
+                }
+            )
+    return best_state, history
+
+
+def load_vae(state_dict: Mapping[str, torch.Tensor]) -> VAE:
+    """Build the paper's VAE from a state dict, checking every key and shape first."""
+    vae = VAE()
+    expected = vae.state_dict()
+    missing = [k for k in expected if k not in state_dict]
+    unexpected = [k for k in state_dict if k not in expected]
+    if missing or unexpected:
+        raise ValueError(
+            f"not a VAE state dict: missing keys {missing}, unexpected keys {unexpected}"
+        )
+    for k, v in expected.items():
+        got = state_dict[k]
+        if not isinstance(got, torch.Tensor):
+            raise ValueError(f"VAE state dict key {k!r} is {type(got).__name__}, not a tensor")
+        if tuple(got.shape) != tuple(v.shape):
+            raise ValueError(
+                f"VAE state dict key {k!r} has shape {tuple(got.shape)}, "
+                f"the architecture expects {tuple(v.shape)}"
+            )
+    vae.load_state_dict(state_dict)
+    vae.eval()
+    return vae

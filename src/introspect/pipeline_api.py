@@ -1,0 +1,44 @@
+"""Library entry points shared by the CLI and the sweep workers: load inputs, validate, run one job."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from introspect.errors import UsageError
+
+
+def load_encoder(vae_path: str | Path):
+    """The trained VAE from a weights-only state dict (its encoder is what the readouts use)."""
+    from introspect.fileio import safe_torch_load
+    from introspect.introspection.vae import load_vae
+
+    state = safe_torch_load(vae_path, "VAE")
+    try:
+        return load_vae(state)
+    except (ValueError, KeyError, TypeError, RuntimeError) as exc:
+        raise UsageError(f"VAE {vae_path}: {exc}") from None
+
+
+def run_choreographer(
+    out: str | Path,
+    variant: str,
+    behaviours: str | Path | None = None,
+    vae: str | Path | None = None,
+    progress: bool = False,
+    **fields,
+) -> dict:
+    """Validate everything first (nothing is written on bad input), then train one run."""
+    from introspect.behaviours.io import load_behaviours
+    from introspect.choreographer.readouts import INTERNAL_STATE_VARIANTS
+    from introspect.choreographer.train import ChoreographerConfig, train_choreographer
+
+    config = ChoreographerConfig(variant=variant, **fields)
+    config.validate()
+    if variant in INTERNAL_STATE_VARIANTS and vae is None:
+        raise UsageError(f"variant {variant} needs a trained VAE: pass --vae FILE")
+    if variant == "bbrl" and vae is not None:
+        raise UsageError("variant bbrl reads the feature network only: drop --vae")
+    net = load_behaviours(behaviours, config.noise)
+    encoder = load_encoder(vae) if vae is not None else None
+    provenance = {"behaviours": str(behaviours) if behaviours else "shipped", "vae": str(vae) if vae else None}
+    return train_choreographer(config, out, net, encoder, progress=progress, provenance=provenance)

@@ -1,0 +1,128 @@
+"""The choreographer: A2C arithmetic, decisions, time-outs, determinism, resume (SPEC §5)."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
+from introspect.choreographer import train as train_mod
+from introspect.choreographer.actor_critic import ActorCritic, a2c_losses
+from introspect.choreographer.readouts import make_readout
+from introspect.choreographer.train import ChoreographerConfig, ChoreographerDriver, train_choreographer
+from introspect.env.runner import EpisodeSeed
+from introspect.errors import UsageError
+
+
+def test_a2c_losses_hand_computed():
+    gamma, tau = 0.9, 1.0
+    rewards = [1.0, 1.0, -1.0]
+    v = [torch.tensor(0.5, requires_grad=True), torch.tensor(0.2, requires_grad=True), torch.tensor(-0.1, requires_grad=True)]
+    lp = [torch.tensor(-0.1), torch.tensor(-0.2), torch.tensor(-0.3)]
+    pl, vl = a2c_losses(rewards, v, lp, gamma, tau)
+    # returns: R3 = -1, R2 = 1 + 0.9 * -1 = 0.1, R1 = 1 + 0.9 * 0.1 = 1.09
+    exp_vl = 0.5 * ((1.09 - 0.5) ** 2 + (0.1 - 0.2) ** 2 + (-1 + 0.1) ** 2)
+    # deltas: d3 = -1 - (-0.1) = -0.9; d2 = 1 + 0.9*(-0.1) - 0.2 = 0.71; d1 = 1 + 0.9*0.2 - 0.5 = 0.68
+    g3 = -0.9
+    g2 = 0.71 + 0.9 * g3
+    g1 = 0.68 + 0.9 * g2
+    exp_pl = -(-0.1 * g1 + -0.2 * g2 + -0.3 * g3)
+    assert vl.item() == pytest.approx(exp_vl, abs=1e-6)
+    assert pl.item() == pytest.approx(exp_pl, abs=1e-6)
+    vl.backward()
+    assert v[0].grad.item() == pytest.approx(-(1.09 - 0.5), abs=1e-6)
+
+
+def _still_net():
+    """Heads that output exactly 0: the robot never moves, the approach times out."""
+    net = ReactiveNet()
+    with torch.no_grad():
+        for p in net.parameters():
+            p.zero_()
+        for i in range(3):
+            for layer in net.head(i).log_std.values():
+                layer.bias.fill_(-20.0)
+    return net
+
+
+def test_time_out_ends_episode_with_minus_one_and_no_more_decisions(runner):
+    torch.manual_seed(0)
+    readout = make_readout("bbrl")
+    model = ActorCritic(readout.d_in)
+    d = ChoreographerDriver(FrozenPolicy(_still_net()), readout, model, "greedy", learn=True)
+    r = runner.run(d, EpisodeSeed.derive(0, 0))
+    assert r.timed_out_in == "approach" and r.steps == 50
+    assert d.rewards == [-1.0] and len(d.choices) == 1 and len(d.values) == 1
+
+
+def test_greedy_vs_sample():
+    torch.manual_seed(0)
+    readout = make_readout("bbrl")
+    model = ActorCritic(readout.d_in)
+    with torch.no_grad():
+        model.actor.weight.zero_()
+        model.actor.bias.copy_(torch.tensor([0.0, 1.0, 0.0]))
+    x = np.zeros(29, dtype=np.float32)
+    picks = {}
+    for sel in ("greedy", "sample"):
+        d = ChoreographerDriver(FrozenPolicy(ReactiveNet()), readout, model, sel, learn=False)
+        d.start_episode(EpisodeSeed.derive(0, 0))
+        picks[sel] = []
+        for _ in range(600):
+            d.state = model.initial_state()
+            d.start_phase(0, x)
+            picks[sel].append(d.behaviour)
+    assert set(picks["greedy"]) == {1}
+    freq = np.bincount(picks["sample"], minlength=3) / 600
+    p1 = math.e / (2 + math.e)
+    assert set(picks["sample"]) == {0, 1, 2} and abs(freq[1] - p1) < 0.08
+
+
+def _cfg(**kw):
+    base = dict(variant="bbrl", episodes=6, eval_every=2, eval_episodes=2, seed=1)
+    base.update(kw)
+    return ChoreographerConfig(**base)
+
+
+def test_same_seed_identical_csvs_and_resume_after_interrupt(tmp_path, monkeypatch):
+    torch.manual_seed(0)
+    net = ReactiveNet()
+    train_choreographer(_cfg(), tmp_path / "a", net, progress=False)
+    train_choreographer(_cfg(), tmp_path / "b", net, progress=False)
+    for f in ("train.csv", "eval.csv"):
+        assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes()
+    assert len((tmp_path / "a" / "train.csv").read_text().splitlines()) == 7
+    assert (tmp_path / "a" / "eval.csv").read_text().splitlines()[0] == "episode,success"
+
+    calls = {"n": 0}
+    real = train_mod.evaluate
+
+    def interrupting(*a, **k):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise KeyboardInterrupt
+        return real(*a, **k)
+
+    monkeypatch.setattr(train_mod, "evaluate", interrupting)
+    with pytest.raises(KeyboardInterrupt):
+        train_choreographer(_cfg(), tmp_path / "c", net, progress=False)
+    assert (tmp_path / "c" / "checkpoint.pt").exists() and not (tmp_path / "c" / "result.json").exists()
+    monkeypatch.setattr(train_mod, "evaluate", real)
+    train_choreographer(_cfg(), tmp_path / "c", net, progress=False)
+    for f in ("train.csv", "eval.csv"):
+        assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "c" / f).read_bytes()
+
+
+def test_config_validation_and_mismatch(tmp_path):
+    net = ReactiveNet()
+    with pytest.raises(UsageError, match="unknown variant"):
+        train_choreographer(_cfg(variant="nope"), tmp_path / "x", net, progress=False)
+    with pytest.raises(UsageError, match="larger than"):
+        train_choreographer(_cfg(eval_every=10), tmp_path / "x", net, progress=False)
+    with pytest.raises(UsageError, match="needs a trained VAE"):
+        train_choreographer(_cfg(variant="means"), tmp_path / "x", net, progress=False)
+    assert not (tmp_path / "x").exists()
+    train_choreographer(_cfg(episodes=2), tmp_path / "y", net, progress=False)
+    with pytest.raises(UsageError, match="different run"):
+        train_choreographer(_cfg(episodes=4), tmp_path / "y", net, progress=False)

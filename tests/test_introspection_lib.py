@@ -1,0 +1,249 @@
+"""Introspection library: activation recorder, VAE, episode split, resume, separation, t-SNE."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from introspect.introspection import (
+    N_PARAMETERS,
+    VAE,
+    ActivationRecorder,
+    VAEConfig,
+    latent_means,
+    load_vae,
+    plot_tsne,
+    separation_scores,
+    split_by_episode,
+    train_vae,
+    tsne_2d,
+    vae_loss,
+)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    # Tiny models on a shared 2-core machine: intra-op threads only add contention (a 15-epoch
+    # run takes ~0.5 s on one thread and can take 20 s on two when the other core is busy).
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def _mlp() -> nn.Sequential:
+    torch.manual_seed(0)
+    return nn.Sequential(nn.Linear(4, 8), nn.ReLU(), nn.Linear(8, 6), nn.ELU())
+
+
+class _Functional(nn.Module):
+    """Like the feature net: activations applied with F.elu inside forward."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        torch.manual_seed(1)
+        self.fc1 = nn.Linear(5, 7)
+        self.fc2 = nn.Linear(7, 3)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return F.elu(self.fc2(F.elu(self.fc1(x))))
+
+
+def _no_hooks(model: nn.Module) -> bool:
+    return all(len(m._forward_hooks) == 0 for m in model.modules())
+
+
+# -- recorder ------------------------------------------------------------------------------
+
+
+def test_recorder_post_and_pre_on_sequential():
+    net = _mlp()
+    x = torch.randn(10, 4)
+    h1 = net[0](x)
+    h2 = net[2](torch.relu(h1))
+    with ActivationRecorder(net, ["0", "2"]) as rec:  # post is the default
+        net(x)
+    assert torch.allclose(rec.get("0"), torch.relu(h1))
+    assert torch.allclose(rec.get("2"), F.elu(h2))
+    assert torch.allclose(rec.activations(), torch.cat([torch.relu(h1), F.elu(h2)], -1))
+    assert rec.activations().shape == (10, 14)
+
+    with ActivationRecorder(net, ["2", "0"], point="pre") as rec:
+        net(x)
+    assert torch.allclose(rec.activations(), torch.cat([h2, h1], -1))  # order of names
+    assert _no_hooks(net)
+
+
+def test_recorder_pre_survives_inplace_activation():
+    torch.manual_seed(0)
+    net = nn.Sequential(nn.Linear(3, 5), nn.ReLU(inplace=True))
+    x = torch.randn(20, 3)
+    expected = net[0](x)
+    with ActivationRecorder(net, ["0"], point="pre") as rec:
+        net(x)
+    assert (rec.get("0") < 0).any()
+    assert torch.allclose(rec.get("0"), expected)
+
+
+def test_recorder_shared_activation_instance():
+    torch.manual_seed(0)
+    act = nn.Tanh()
+    net = nn.Sequential(nn.Linear(3, 4), act, nn.Linear(4, 2), act)
+    x = torch.randn(6, 3)
+    with ActivationRecorder(net, ["0", "2"]) as rec:
+        net(x)
+    h1 = torch.tanh(net[0](x))
+    assert torch.allclose(rec.get("0"), h1)
+    assert torch.allclose(rec.get("2"), torch.tanh(net[2](h1)))
+
+
+def test_recorder_functional_activation_and_errors():
+    net = _Functional()
+    x = torch.randn(4, 5)
+    with pytest.raises(ValueError, match="no activation module"):
+        ActivationRecorder(net, ["fc1", "fc2"])
+    with pytest.raises(ValueError, match="unknown module"):
+        ActivationRecorder(net, ["fc1", "fc3"])
+    with ActivationRecorder(net, ["fc1", "fc2"], activation=F.elu) as rec:
+        net(x)
+    a1 = F.elu(net.fc1(x))
+    assert torch.allclose(rec.get("fc1"), a1)
+    assert torch.allclose(rec.get("fc2"), F.elu(net.fc2(a1)))
+    assert _no_hooks(net)
+
+
+def test_recorder_accumulate_and_latest_only():
+    net = _mlp()
+    xs = [torch.randn(3, 4), torch.randn(5, 4)]
+    with ActivationRecorder(net, ["0"], accumulate=True) as rec:
+        for x in xs:
+            net(x)
+    assert rec.activations().shape == (8, 8)
+    assert len(rec.calls("0")) == 2
+    with ActivationRecorder(net, ["0"]) as rec:
+        for x in xs:
+            net(x)
+    assert rec.activations().shape == (5, 8)
+    net(xs[0])  # outside the block: nothing recorded, no hooks
+    assert rec.activations().shape == (5, 8)
+    assert _no_hooks(net)
+
+
+# -- VAE -----------------------------------------------------------------------------------
+
+
+def _clusters(n_ep: int = 20, steps: int = 30, seed: int = 0):
+    """600 rows: three behaviour clusters in 256-d, ``steps`` rows per episode."""
+    rng = np.random.default_rng(seed)
+    labels = np.tile(np.repeat([0, 1, 2], steps // 3), n_ep)
+    episodes = np.repeat(np.arange(n_ep), steps)
+    centres = rng.normal(size=(3, 256)).astype(np.float32)
+    x = centres[labels] + 0.3 * rng.normal(size=(len(labels), 256)).astype(np.float32)
+    return x.astype(np.float32), labels, episodes
+
+
+def test_vae_architecture():
+    vae = VAE()
+    assert sum(p.numel() for p in vae.parameters()) == N_PARAMETERS == 327_812
+    x = torch.randn(7, 256)
+    mu, logvar = vae.encode(x)
+    assert mu.shape == logvar.shape == (7, 50)
+    recon, mu2, _ = vae(x)
+    assert recon.shape == (7, 256) and torch.equal(mu, mu2)
+    assert vae.decode(torch.zeros(2, 50)).shape == (2, 256)
+    g1, g2 = torch.Generator().manual_seed(3), torch.Generator().manual_seed(3)
+    assert torch.equal(vae.reparameterize(mu, logvar, g1), vae.reparameterize(mu, logvar, g2))
+    loss = vae_loss(x, recon, mu, logvar)
+    assert loss.ndim == 0 and torch.isfinite(loss)
+
+
+def test_load_vae_checks_shapes():
+    state = VAE().state_dict()
+    assert isinstance(load_vae(state), VAE)
+    bad = dict(state)
+    bad["enc2.weight"] = torch.zeros(64, 400)
+    with pytest.raises(ValueError, match=r"enc2\.weight.*\(64, 400\).*\(128, 400\)"):
+        load_vae(bad)
+    missing = dict(state)
+    del missing["dec3.bias"]
+    with pytest.raises(ValueError, match="dec3.bias"):
+        load_vae(missing)
+
+
+def test_split_by_episode():
+    episodes = np.repeat(np.arange(37), 5)
+    train, val = split_by_episode(episodes, 0.2, seed=4)
+    assert not (train & val).any() and (train | val).all()
+    assert not set(episodes[train]) & set(episodes[val])
+    assert len(set(episodes[val])) == round(37 * 0.2)
+    t2, v2 = split_by_episode(episodes, 0.2, seed=4)
+    assert np.array_equal(val, v2)
+
+
+def test_train_vae_loss_decreases_and_is_deterministic():
+    x, _, episodes = _clusters()
+    cfg = VAEConfig(epochs=15, batch_size=64)
+    best, history = train_vae(x, episodes, cfg)
+    assert [h["epoch"] for h in history] == list(range(1, 16))
+    assert history[-1]["train_loss"] < 0.7 * history[0]["train_loss"]
+    assert history[-1]["val_loss"] < history[0]["val_loss"]
+    vae = load_vae(best)
+    assert latent_means(vae, x[:10]).shape == (10, 50)
+    best2, history2 = train_vae(x, episodes, VAEConfig(epochs=2, batch_size=64))
+    assert history2 == history[:2]
+
+
+def test_train_vae_resume_is_bit_identical():
+    x, _, episodes = _clusters(n_ep=10)
+    cfg = VAEConfig(epochs=4, batch_size=32, seed=3)
+    ckpts: list[bytes] = []
+
+    def save(ckpt: dict) -> None:
+        buf = io.BytesIO()
+        torch.save(ckpt, buf)
+        ckpts.append(buf.getvalue())
+
+    best_full, hist_full = train_vae(x, episodes, cfg, checkpoint_fn=save)
+    assert len(ckpts) == 4
+    ckpt = torch.load(io.BytesIO(ckpts[1]), weights_only=True)  # after epoch 2
+    assert ckpt["epoch"] == 2
+    best_res, hist_res = train_vae(x, episodes, cfg, resume=ckpt)
+    assert hist_res == hist_full
+    assert best_res.keys() == best_full.keys()
+    assert all(torch.equal(best_res[k], best_full[k]) for k in best_full)
+    with pytest.raises(ValueError, match="seed"):
+        train_vae(x, episodes, VAEConfig(epochs=4, batch_size=32, seed=4), resume=ckpt)
+
+
+# -- separation ----------------------------------------------------------------------------
+
+
+def test_separation_scores_separated_beats_shuffled():
+    rng = np.random.default_rng(0)
+    labels = np.repeat([0, 1, 2], 100)
+    feats = rng.normal(size=(300, 10)) + 4.0 * np.eye(3, 10)[labels]
+    good = separation_scores(feats, labels, seed=0)
+    bad = separation_scores(feats, rng.permutation(labels), seed=0)
+    assert good["knn_accuracy"] > 0.9 > 0.6 > bad["knn_accuracy"]
+    assert good["silhouette"] > 0.2 > bad["silhouette"]
+    assert separation_scores(feats, labels, seed=0) == good
+
+
+def test_tsne_png_written(tmp_path):
+    rng = np.random.default_rng(1)
+    labels = np.repeat([0, 1, 2], 150)
+    feats = rng.normal(size=(450, 8)) + 3.0 * np.eye(3, 8)[labels]
+    emb, index = tsne_2d(feats, seed=0, max_points=300)
+    assert emb.shape == (300, 2) and index.shape == (300,)
+    assert np.all(np.diff(index) > 0)
+    out = tmp_path / "sub" / "tsne.png"
+    plot_tsne(emb, labels[index], out, "latent means")
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert [p.name for p in out.parent.iterdir()] == ["tsne.png"]  # no temp file left
+    with pytest.raises(ValueError):
+        plot_tsne(emb, np.full(300, 3), out, "bad labels")

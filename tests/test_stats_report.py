@@ -1,0 +1,264 @@
+"""Statistics (introspect.experiments.stats) and report (introspect.experiments.report)."""
+
+from __future__ import annotations
+
+import copy
+import csv
+import json
+import re
+
+import numpy as np
+import pytest
+from scipy import stats as sps
+
+from introspect.experiments import report, stats
+
+VARIANTS = ("bbrl", "means_fe", "means", "means_logvar", "sample")
+# first eval episode where each variant's mean curve is >= 0.8 (None: never)
+E80 = {"bbrl": None, "means_fe": 100, "means": 120, "means_logvar": 80, "sample": 160}
+EVAL_EPISODES = list(range(0, 201, 20))  # 11 points
+OFFSETS = (-0.05, 0.0, 0.05)
+
+
+def _curve(variant: str, offset: float) -> list[float]:
+    e80 = E80[variant]
+    out = []
+    for e in EVAL_EPISODES:
+        if e80 is None:
+            base = 0.7 * e / 200
+        elif e >= e80:
+            base = 0.85
+        elif e == e80 - 20:
+            base = 0.5
+        else:
+            base = 0.2 * e / 200
+        out.append(min(1.0, max(0.0, base + (offset if e > 0 else 0.0))))
+    return out
+
+
+def _write_run(path, variant: str, seed: int, offset: float, vidx: int) -> None:
+    path.mkdir(parents=True)
+    with open(path / "eval.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["episode", "success"])
+        for e, s in zip(EVAL_EPISODES, _curve(variant, offset)):
+            w.writerow([e, f"{s:.4f}"])
+    rng = np.random.default_rng(100 * vidx + seed)
+    with open(path / "train.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["episode", "reward", "success", "value_approach", "value_grasp", "value_retract", "behaviours"])
+        for ep in range(1, 201):
+            reached = 1 + (rng.random() < 0.7) + (rng.random() < 0.5)
+            vals = [1.0 + 0.2 * vidx + 0.1 * rng.standard_normal(), 0.5 + 0.1 * vidx, 0.2 + 0.05 * vidx]
+            cells = [f"{v:.4f}" if k < reached else "" for k, v in enumerate(vals)]
+            succ = int(reached == 3 and rng.random() < 0.8)
+            w.writerow([ep, f"{rng.normal(succ * 5, 1):.3f}", succ, *cells, "-".join(map(str, range(reached)))])
+
+
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory):
+    root = tmp_path_factory.mktemp("sweep")
+    keys: dict = {}
+    for vidx, v in enumerate(VARIANTS):
+        dirs = []
+        for seed, off in enumerate(OFFSETS):
+            d = root / "exp2" / v / f"seed{seed}"
+            _write_run(d, v, seed, off, vidx)
+            dirs.append(d)
+        keys[(2, 0.0, v)] = dirs
+    failed = root / "exp2" / "bbrl" / "seed9"
+    failed.mkdir(parents=True)
+    (failed / "FAILED").write_text("RuntimeError: boom\ntraceback...\n")
+    keys[(2, 0.0, "bbrl")] = keys[(2, 0.0, "bbrl")] + [failed]
+    for noise in (0.05, 0.1):
+        for vidx, v in enumerate(VARIANTS[:4]):
+            dirs = []
+            for seed, off in enumerate(OFFSETS[:2]):
+                d = root / f"exp3_{noise}" / v / f"seed{seed}"
+                _write_run(d, v, seed, off, vidx)
+                dirs.append(d)
+            keys[("exp3", noise, v)] = dirs
+    empty = root / "exp3_0.1" / "means" / "seed7"
+    empty.mkdir(parents=True)  # no eval.csv -> failed
+    keys[("exp3", 0.1, "means")] = keys[("exp3", 0.1, "means")] + [empty]
+    summary = stats.summarize_sweep(keys, n_resamples=2000)
+    return root, keys, summary
+
+
+# --------------------------------------------------------------------------- primitives
+
+
+def test_episodes_to_reach():
+    eps = np.array([0, 100, 200, 300])
+    assert stats.episodes_to_reach(eps, [0.1, 0.5, 0.8, 0.9]) == 200
+    assert stats.episodes_to_reach(eps, [0.1, 0.85, 0.7, 0.9]) == 100
+    assert stats.episodes_to_reach(eps, [0.1, 0.5, 0.79, 0.7]) is None
+    assert stats.episodes_to_reach(eps, [0.1, 0.5, 0.6, 0.7], threshold=0.6) == 200
+    # 0.8 computed as a mean over seeds may be 0.7999999...: still counts
+    m = np.mean([[0.7, 0.8, 0.9]], axis=1)[0] * np.ones(4)
+    assert stats.episodes_to_reach(eps, m) == 0
+    assert stats.episodes_to_reach(eps, [np.nan, 0.9, 0.9, 0.9]) == 100
+
+
+def test_welch_matches_scipy():
+    a = [0.71, 0.74, 0.69, 0.77, 0.72]
+    b = [0.62, 0.70, 0.58, 0.66, 0.64]
+    ref = sps.ttest_ind(a, b, equal_var=False)
+    w = stats.welch(a, b)
+    assert w["p"] == pytest.approx(ref.pvalue, rel=1e-12)
+    assert w["t"] == pytest.approx(ref.statistic, rel=1e-12)
+    w1 = stats.welch([0.5], b)
+    assert np.isnan(w1["p"]) and np.isnan(w1["t"]) and w1["n_a"] == 1
+    assert np.isnan(stats.welch([0.5, np.nan], [0.1, 0.2])["p"])
+
+
+def test_bootstrap_ci():
+    rng = np.random.default_rng(1)
+    small = rng.normal(0.5, 0.1, 10)
+    big = rng.normal(0.5, 0.1, 400)
+    lo, hi = stats.bootstrap_ci(small, n_resamples=2000)
+    assert lo <= small.mean() <= hi
+    lo2, hi2 = stats.bootstrap_ci(big, n_resamples=2000)
+    assert lo2 <= big.mean() <= hi2
+    assert hi2 - lo2 < hi - lo
+    assert stats.bootstrap_ci(small, n_resamples=2000) == (lo, hi)  # deterministic
+    assert stats.bootstrap_ci([0.3]) == (0.3, 0.3)
+    assert stats.bootstrap_ci([0.4, 0.4, 0.4]) == pytest.approx((0.4, 0.4))
+    assert all(np.isnan(stats.bootstrap_ci([])))
+    assert stats.bootstrap_ci([0.2, None, np.nan]) == (0.2, 0.2)
+    lo, hi = stats.bootstrap_diff_ci(big + 0.1, big, n_resamples=2000)
+    assert lo <= 0.1 <= hi
+
+
+def test_moving_average_ignores_nan():
+    x = np.array([1.0, np.nan, 3.0, np.nan, np.nan, np.nan])
+    m = stats.moving_average(x, window=2)
+    assert m[0] == 1.0 and m[1] == 1.0 and m[2] == 3.0 and m[3] == 3.0 and np.isnan(m[4])
+
+
+def test_load_run(sweep):
+    root, keys, _ = sweep
+    run = stats.load_run(keys[(2, 0.0, "means")][0])
+    assert run.eval_episodes.tolist() == EVAL_EPISODES
+    assert run.eval_success.shape == (11,)
+    assert run.train_values.shape == (200, 3)
+    assert np.isnan(run.train_values[:, 2]).any() and not np.isnan(run.train_values[:, 0]).any()
+    assert run.train_reward.shape == (200,) and len(run.train_behaviours) == 200
+    with pytest.raises(stats.RunLoadError):
+        stats.load_run(root / "nowhere")
+
+
+# --------------------------------------------------------------------------- sweep summary
+
+
+def test_summarize_sweep(sweep):
+    _, keys, summary = sweep
+    text = json.dumps(summary, allow_nan=False)  # JSON-serialisable, no NaN
+    assert json.loads(text) == summary
+    exp2 = summary["experiment2"]
+    assert list(exp2["variants"]) == list(VARIANTS)
+    for v in VARIANTS:
+        g = exp2["variants"][v]
+        assert g["n_seeds"] == 3
+        assert g["episodes_to_threshold"] == E80[v]
+        assert len(g["success_mean"]) == 11 and len(g["success_ci_low"]) == 11
+        assert g["final_success"]["mean"] == pytest.approx(_curve(v, 0.0)[-1], abs=1e-6)
+        assert set(g["state_values"]) == {"approach", "grasp", "retract"}
+        assert len(g["value_curves"]["approach"]) == 200
+        seeds = g["episodes_to_threshold_seeds"]
+        assert seeds["n_reached"] == (0 if E80[v] is None else 3)
+    # Welch on per-seed mean success equals scipy's
+    a = [np.mean(_curve("means_logvar", o)) for o in OFFSETS]
+    b = [np.mean(_curve("bbrl", o)) for o in OFFSETS]
+    ref = sps.ttest_ind(a, b, equal_var=False).pvalue
+    assert exp2["welch_vs_bbrl"]["means_logvar"]["p"] == pytest.approx(ref, rel=1e-3)
+    assert set(exp2["welch_vs_bbrl"]) == set(VARIANTS) - {"bbrl"}
+    d = exp2["differences_vs_bbrl"]["means_logvar"]
+    assert d["mean_success_gain"]["diff"] == pytest.approx(np.mean(a) - np.mean(b), abs=1e-3)
+    assert d["state_value_diff"]["approach"]["diff"] == pytest.approx(0.6, abs=0.05)
+    assert d["episodes_to_threshold_diff"] is None  # bbrl never reached
+    # experiment 3 per noise level
+    exp3 = summary["experiment3"]
+    assert exp3["noise_levels"] == [0.05, 0.1]
+    assert set(exp3["by_noise"]) == {"0.05", "0.1"}
+    for blk in exp3["by_noise"].values():
+        assert list(blk["variants"]) == list(VARIANTS[:4])
+        assert blk["variants"]["means_fe"]["episodes_to_threshold"] == 100
+    # failed runs listed and excluded
+    failed = {f["run_dir"]: f for f in summary["failed"]}
+    assert len(failed) == 2 and summary["n_runs"] == {"used": 15 + 16, "failed": 2}
+    fr = [f for f in summary["failed"] if f["variant"] == "bbrl"][0]
+    assert fr["reason"] == "RuntimeError: boom" and fr["experiment"] == 2
+    assert exp2["variants"]["bbrl"]["n_seeds"] == 3
+    assert any(f["reason"] == "missing eval.csv" for f in summary["failed"])
+
+
+def test_compare_with_paper(sweep):
+    _, _, summary = sweep
+    rows = stats.compare_with_paper(summary)
+    assert [r["key"] for r in rows] == [c["key"] for c in stats.PAPER_CLAIMS]
+    assert len(rows) >= 11
+    json.dumps(rows, allow_nan=False)
+    by = {r["key"]: r for r in rows}
+    assert all(r["agree"] in (True, False, None) for r in rows)
+    assert by["bbrl_episodes_to_80"]["agree"] is None  # never reached, only 200 episodes
+    assert by["means_fe_episodes_to_80"]["ours"] == 100 and by["means_fe_episodes_to_80"]["agree"] is False
+    assert by["welch_means_logvar"]["agree"] is True  # clearly better than bbrl here
+    assert by["means_logvar_best"]["ours"] == "means_logvar" and by["means_logvar_best"]["agree"] is True
+    # no experiment at all: every claim "cannot tell"
+    assert all(r["agree"] is None for r in stats.compare_with_paper(stats.summarize_sweep({})))
+
+
+# --------------------------------------------------------------------------- report
+
+
+def _tiny_png(path):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(2, 2))
+    FigureCanvasAgg(fig)
+    fig.add_subplot(1, 1, 1).scatter([0, 1], [1, 0])
+    fig.savefig(path, format="png")
+
+
+def test_report(sweep, tmp_path):
+    _, _, summary = sweep
+    tsne = tmp_path / "tsne_in.png"
+    _tiny_png(tsne)
+    out = tmp_path / "out"
+    figures = report.make_figures(summary, out / "figures", {"fig4_tsne": tsne, "video": tmp_path / "none.gif"})
+    names = [p.name for p in figures]
+    assert names == ["fig3_bbrl_success.png", "fig4_tsne.png", "fig5_variants_success.png", "fig6_state_values.png",
+                     "fig7_noise.png", "final_success_bars.png", "train_reward.png"]
+    assert all(p.is_file() and p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in figures)
+    meta = {"preset": "test", "wall_time": 3723.4, "command": "introspect reproduce --preset test",
+            "machine": "2 cores", "date": "2024-01-01"}
+    html_path, md_path = report.write_report(out, summary, figures, meta)
+    html_text, md = html_path.read_text(), md_path.read_text()
+    assert 'src="http' not in html_text and 'href="http' not in html_text and "http://" not in html_text
+    assert not re.search(r"<(script|link)\b", html_text)
+    assert html_text.count("data:image/png;base64,") >= 4
+    assert "How close are we to the paper" in html_text and "cannot tell" in html_text
+    assert "figures/fig3_bbrl_success.png" in md and "figures/fig4_tsne.png" in md
+    assert "Paper Fig. 6" in md and "1h 02m 03s" in md
+    assert "FAILED" in md and "RuntimeError: boom" in html_text
+    assert "Experiment 3" in md and "10 %" in md
+    # deterministic: the same summary gives the same report
+    html_path2, md_path2 = report.write_report(out, json.loads(json.dumps(summary)), figures, meta)
+    assert md_path2.read_text() == md and html_path2.read_text() == html_text
+    assert not list(out.glob(".*tmp"))
+
+
+def test_report_without_experiment3_or_data(sweep, tmp_path):
+    _, _, summary = sweep
+    s = copy.deepcopy(summary)
+    s["experiment3"] = None
+    figs = report.make_figures(s, tmp_path / "a" / "figures")
+    assert "fig7_noise.png" not in [p.name for p in figs] and len(figs) >= 4
+    report.write_report(tmp_path / "a", s, figs, {})
+    empty = stats.summarize_sweep({})
+    assert report.make_figures(empty, tmp_path / "b" / "figures") == []
+    h, m = report.build_report(tmp_path / "b", empty, {"preset": "smoke"})
+    assert "Not run in this sweep" in m.read_text()
+    assert report.write_summary(tmp_path / "b", empty).is_file()
