@@ -163,11 +163,66 @@ def cmd_train_choreographer(a: argparse.Namespace) -> None:
         action_selection=a.action_selection, entropy_coef=a.entropy_coef, progress=not a.json), a.json)
 
 
+def _args_collect(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", type=Path, required=True, help="output .npz file")
+    p.add_argument("--behaviours", type=existing_dir, default=None, help="trained behaviours (default: shipped)")
+    p.add_argument("--episodes", type=count, default=2000, help="expert-driven episodes (default 2000, the paper's)")
+    p.add_argument("--noise", type=noise_arg, default=0.0, help="observation noise level in [0, 1]")
+    p.add_argument("--seed", type=seed_arg, default=0, help="run seed (default 0)")
+    p.add_argument("--point", choices=["post", "pre"], default="post",
+                   help="record after the ELU (default, what the encoder reads) or before it")
+    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+
+
+def cmd_collect(a: argparse.Namespace) -> None:
+    from introspect.behaviours.io import load_behaviours
+    from introspect.introspection.jobs import collect_activations
+
+    if a.out.exists():
+        raise UsageError(f"{a.out} exists; remove it or choose another --out")
+    net = load_behaviours(a.behaviours, a.noise)
+    _emit(collect_activations(net, a.out, a.episodes, a.noise, a.seed, a.point, progress=not a.json), a.json)
+
+
+def _args_train_vae(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--data", type=existing_file, required=True, help="activation dataset (.npz)")
+    p.add_argument("--out", type=Path, required=True, help="output state dict (.pt); losses go to the .csv beside it")
+    p.add_argument("--epochs", type=count, default=100, help="epochs (default 100)")
+    p.add_argument("--seed", type=seed_arg, default=0, help="seed of init, split and batches (default 0)")
+    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+
+
+def cmd_train_vae(a: argparse.Namespace) -> None:
+    from introspect.introspection.jobs import train_vae_job
+    from introspect.introspection.vae import VAEConfig
+
+    _emit(train_vae_job(a.data, a.out, VAEConfig(epochs=a.epochs, seed=a.seed), progress=not a.json), a.json)
+
+
+def _args_tsne(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--data", type=existing_file, required=True, help="activation dataset (.npz)")
+    p.add_argument("--vae", type=existing_file, required=True, help="trained VAE state dict")
+    p.add_argument("--out", type=Path, required=True, help="output PNG (scores go to the .json beside it)")
+    p.add_argument("--seed", type=seed_arg, default=0, help="the VAE's --seed (same validation split; default 0)")
+    p.add_argument("--max-points", type=count, default=3000, help="points embedded by t-SNE (default 3000)")
+    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+
+
+def cmd_tsne(a: argparse.Namespace) -> None:
+    from introspect.introspection.jobs import tsne_job
+
+    _emit(tsne_job(a.data, a.vae, a.out, a.seed, a.max_points), a.json)
+
+
 COMMANDS["expert"] = ("run the hand-coded expert", _args_expert, cmd_expert)
 COMMANDS["train-behaviours"] = ("staged behaviour cloning of the reactive behaviours", _args_train_behaviours,
                                 cmd_train_behaviours)
 COMMANDS["evaluate-behaviours"] = ("the learned heads drive all phases in the fixed order",
                                    _args_evaluate_behaviours, cmd_evaluate_behaviours)
+COMMANDS["collect-activations"] = ("record the feature network's activations on expert episodes", _args_collect,
+                                   cmd_collect)
+COMMANDS["train-vae"] = ("train the VAE on an activation dataset", _args_train_vae, cmd_train_vae)
+COMMANDS["tsne"] = ("experiment 1: t-SNE of the latent and how well it separates behaviours", _args_tsne, cmd_tsne)
 COMMANDS["train-choreographer"] = ("train the LSTM actor-critic that orders the behaviours (one run)",
                                    _args_train_choreographer, cmd_train_choreographer)
 

@@ -43,7 +43,7 @@ class InternalStateReadout(Readout):
             raise ValueError(f"not an internal-state variant: {variant}")
         self.variant = variant
         self.encoder = encoder  # a module with encode(x) -> (mu, logvar)
-        latent = encoder.latent_dim
+        latent = encoder.latent
         self.d_in = {"means_fe": 128 + latent, "means": latent, "means_logvar": 2 * latent, "sample": latent}[variant]
 
     def forward(self, fc1, fc2, gen=None):

@@ -73,6 +73,7 @@ DECISION_POINTS: tuple[str, ...] = ("approach", "grasp", "retract")
 VALUE_WINDOW = 50
 _EPS = 1e-9  # tolerance for "mean curve >= threshold" (0.8 stored as 0.7999999...)
 _CURVE_DECIMALS = 6
+_MAX_CURVE_POINTS = 500  # value / train curves are subsampled to at most this many points
 
 
 class RunLoadError(ValueError):
@@ -376,7 +377,8 @@ def summarize_group(
     missing), ``final_success`` and ``mean_success`` (blocks with mean, std, ci,
     n, per_seed), ``state_values`` (one block per decision point: each seed's mean
     of ``value_*`` over training), ``value_curves`` and ``train_curves``
-    (mean over seeds of each seed's trailing moving average, ``window`` episodes).
+    (mean over seeds of each seed's trailing moving average, ``window`` episodes,
+    subsampled to at most 500 points; ``episodes`` gives their x values).
     """
     if not runs:
         raise ValueError("summarize_group needs at least one run")
@@ -405,13 +407,17 @@ def summarize_group(
     value_curves: dict[str, Any] = {"window": window, "episodes": [], **{d: [] for d in DECISION_POINTS}}
     train_curves: dict[str, Any] = {"window": window, "episodes": [], "reward": [], "success": []}
     if n_train > 0:
+        # every `stride`-th episode of the (already smoothed) curves, always keeping the last one
+        stride = max(1, math.ceil(n_train / _MAX_CURVE_POINTS))
+        keep = np.unique(np.append(np.arange(0, n_train, stride), n_train - 1))
+
         def avg(rows: list[np.ndarray]) -> np.ndarray:
             m = np.stack([moving_average(x[:n_train], window) for x in rows])
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)
-                return _rounded(np.nanmean(m, axis=0))
+                return _rounded(np.nanmean(m, axis=0))[keep]
 
-        eps = runs[0].train_episodes[:n_train]
+        eps = runs[0].train_episodes[:n_train][keep]
         value_curves["episodes"] = eps
         train_curves["episodes"] = eps
         for k, d in enumerate(DECISION_POINTS):

@@ -21,7 +21,7 @@ class VAEConfig:
     val_fraction: float = 0.2  # share of *episodes* held out for validation (paper: 80/20)
     seed: int = 0  # seeds init (torch.manual_seed), episode split, shuffling and sampling
     latent: int = 50  # latent size (paper); the architecture check expects 50
-    kl_reduction: str = "mean"  # KL averaged over batch x latent; "batchmean" sums it over latent
+    kl_reduction: str = "sum"  # "sum": MSE and KL summed per row, batch-averaged (the reference's ELBO)
 
 
 INPUT_DIM = 256  # FE fc1 (128) + fc2 (128) activations
@@ -71,7 +71,7 @@ class VAE(nn.Module):
         return self.decode(self.reparameterize(mu, logvar, generator)), mu, logvar
 
 
-KL_REDUCTIONS = ("mean", "batchmean")
+KL_REDUCTIONS = ("sum", "mean", "batchmean")
 
 
 def vae_loss(
@@ -79,19 +79,24 @@ def vae_loss(
     recon: torch.Tensor,
     mu: torch.Tensor,
     logvar: torch.Tensor,
-    kl_reduction: str = "mean",
+    kl_reduction: str = "sum",
 ) -> torch.Tensor:
     """MSE(x, recon) + KL(q(z|x) || N(0, I)).
 
-    MSE is the mean over every element (batch x 256), ``F.mse_loss``'s default. KL, by
+    ``"sum"`` (default): both MSE and KL summed over their dims and averaged over the
+    batch, the standard ELBO and the reduction of the authors' code (both terms summed).
+
+    Otherwise MSE is the mean over every element (batch x 256), ``F.mse_loss``'s default. KL, by
     default (``"mean"``), is likewise the mean over every element (batch x latent), so both
     terms are per-element averages. ``"batchmean"`` sums KL over the latent dims and averages
     over the batch: next to a per-element MSE that weights KL 256x more than reconstruction
     and, on ELU-activation-like data, the posterior collapses (no latent dim carries
     information, every ``z`` sample is noise), so it is not the default.
     """
-    mse = F.mse_loss(recon, x, reduction="mean")
     kl_el = -0.5 * (1 + logvar - mu.pow(2) - logvar.exp())
+    if kl_reduction == "sum":
+        return (recon - x).pow(2).sum(dim=-1).mean() + kl_el.sum(dim=-1).mean()
+    mse = F.mse_loss(recon, x, reduction="mean")
     if kl_reduction == "mean":
         kl = kl_el.mean()
     elif kl_reduction == "batchmean":

@@ -1,0 +1,168 @@
+"""The introspection stage's jobs: collect the activation dataset, train the VAE, run experiment 1.
+
+Each writes one artifact atomically; the VAE job checkpoints every epoch and resumes.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from introspect.behaviours.networks import ReactiveNet
+from introspect.env.expert import ExpertDriver
+from introspect.env.runner import BEHAVIOURS, EpisodeRunner, EpisodeSeed, make_env
+from introspect.errors import UsageError
+from introspect.fileio import (
+    atomic_savez,
+    atomic_torch_save,
+    atomic_write_csv,
+    atomic_write_json,
+    safe_np_load,
+    safe_torch_load,
+)
+from introspect.introspection.recorder import ActivationRecorder
+from introspect.introspection.vae import VAEConfig, load_vae, train_vae
+
+DATA_STREAM = 3
+ACTIVATION_LAYERS = ("fc1", "fc2")
+
+
+class RecordingDriver(ExpertDriver):
+    """The expert drives; the feature network runs on each step's (noisy) network input."""
+
+    def __init__(self, net: ReactiveNet):
+        super().__init__()
+        self.net = net
+        self.labels: list[int] = []
+        self.episode_ids: list[int] = []
+        self.steps: list[int] = []
+        self.episode = -1
+
+    def start_episode(self, seed):
+        self.episode += 1
+        self.step = 0
+
+    def command(self, phase, net_input, obs, goal):
+        with torch.no_grad():
+            self.net.features(torch.from_numpy(net_input).unsqueeze(0))  # the recorder keeps fc1, fc2 (1 row)
+        self.labels.append(phase)
+        self.episode_ids.append(self.episode)
+        self.steps.append(self.step)
+        self.step += 1
+        return super().command(phase, net_input, obs, goal)
+
+
+def collect_activations(
+    net: ReactiveNet, out: str | Path, episodes: int, noise: float = 0.0, seed: int = 0, point: str = "post",
+    progress: bool = False,
+) -> dict:
+    """Write ``out`` (.npz): activations float32 N×256 (fc1 ⊕ fc2), labels, episodes, steps.
+
+    Hold steps are not kept: the driver is not asked for a command in hold.
+    """
+    from tqdm import tqdm
+
+    torch.set_num_threads(1)
+    runner = EpisodeRunner(make_env(), noise)
+    driver = RecordingDriver(net)
+    with ActivationRecorder(net, list(ACTIVATION_LAYERS), point=point, activation=F.elu, accumulate=True) as rec:
+        for i in tqdm(range(episodes), desc="activations", disable=not progress, dynamic_ncols=True):
+            runner.run(driver, EpisodeSeed.derive(seed, i, DATA_STREAM))
+        acts = rec.activations().numpy().astype(np.float32)
+    labels = np.array(driver.labels, dtype=np.int64)
+    assert acts.shape[0] == labels.shape[0]
+    atomic_savez(
+        out,
+        activations=acts,
+        labels=labels,
+        label_names=np.array(BEHAVIOURS),
+        episodes=np.array(driver.episode_ids, dtype=np.int64),
+        steps=np.array(driver.steps, dtype=np.int64),
+        meta=np.array(json.dumps({"episodes": episodes, "noise": noise, "seed": seed, "point": point})),
+    )
+    return {"rows": int(acts.shape[0]), "episodes": episodes,
+            "per_label": {BEHAVIOURS[k]: int((labels == k).sum()) for k in range(3)}, "out": str(out)}
+
+
+def load_dataset(path: str | Path) -> dict[str, np.ndarray]:
+    data = safe_np_load(path, "activation dataset")
+    for key in ("activations", "labels", "episodes"):
+        if key not in data:
+            raise UsageError(f"activation dataset {path} has no '{key}' array")
+    acts = data["activations"]
+    if acts.ndim != 2 or acts.shape[1] != 256 or len(acts) != len(data["labels"]) or len(acts) != len(data["episodes"]):
+        raise UsageError(f"activation dataset {path}: expected activations N×256 with N labels and episodes, "
+                         f"got {acts.shape}")
+    if len(np.unique(data["episodes"])) < 2:
+        raise UsageError(f"activation dataset {path} holds fewer than 2 episodes: cannot split by episode")
+    if not np.isfinite(acts).all():
+        raise UsageError(f"activation dataset {path} holds NaN or inf")
+    return data
+
+
+VAE_HEADER = ["epoch", "train_loss", "val_loss"]
+
+
+def train_vae_job(data_path: str | Path, out: str | Path, config: VAEConfig, progress: bool = False) -> dict:
+    """Train the VAE on a dataset into ``out`` (a state dict), ``out``.csv (loss per epoch).
+
+    Checkpoints after every epoch into ``out``.ckpt; a killed run resumes.
+    """
+    data = load_dataset(data_path)
+    out = Path(out)
+    log_path, ckpt_path = out.with_suffix(".csv"), out.with_suffix(".ckpt")
+    if out.exists() and not ckpt_path.exists():
+        raise UsageError(f"{out} exists; remove it or choose another --out")
+    torch.set_num_threads(1)
+    resume = safe_torch_load(ckpt_path, "VAE checkpoint") if ckpt_path.exists() else None
+
+    def checkpoint(ck: dict) -> None:
+        atomic_torch_save(ckpt_path, ck)
+        atomic_write_csv(log_path, VAE_HEADER, [[h["epoch"], f"{h['train_loss']:.6g}", f"{h['val_loss']:.6g}"]
+                                                for h in ck["history"]])
+
+    try:
+        best, history = train_vae(data["activations"], data["episodes"], config, progress=progress, resume=resume,
+                                  checkpoint_fn=checkpoint)
+    except ValueError as exc:
+        raise UsageError(f"cannot resume {ckpt_path}: {exc}") from None
+    atomic_write_csv(log_path, VAE_HEADER, [[h["epoch"], f"{h['train_loss']:.6g}", f"{h['val_loss']:.6g}"]
+                                            for h in history])
+    atomic_torch_save(out, best)
+    ckpt_path.unlink(missing_ok=True)
+    best_epoch = min(history, key=lambda h: h["val_loss"])
+    return {"out": str(out), "epochs": len(history), "best_epoch": best_epoch["epoch"],
+            "best_val_loss": best_epoch["val_loss"], "first_val_loss": history[0]["val_loss"],
+            "config": asdict(config)}
+
+
+def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, seed: int = 0,
+             max_points: int = 3000, val_fraction: float = 0.2) -> dict:
+    """Experiment 1: t-SNE of the validation latent means, and separation scores (latent vs raw)."""
+    from introspect.introspection.separation import latent_means, plot_tsne, separation_scores, tsne_2d
+    from introspect.introspection.vae import split_by_episode
+
+    data = load_dataset(data_path)
+    state = safe_torch_load(vae_path, "VAE")
+    try:
+        vae = load_vae(state)
+    except ValueError as exc:
+        raise UsageError(f"VAE {vae_path}: {exc}") from None
+    _, val = split_by_episode(data["episodes"], val_fraction, seed)
+    acts, labels = data["activations"][val], data["labels"][val]
+    mu = latent_means(vae, acts)
+    emb, idx = tsne_2d(mu, seed=seed, max_points=max_points)
+    plot_tsne(emb, labels[idx], out_png, title="VAE latent means (validation set), t-SNE")
+    result = {
+        "png": str(out_png),
+        "rows": int(len(acts)),
+        "latent": separation_scores(mu, labels, seed=seed),
+        "raw_activations": separation_scores(acts, labels, seed=seed),
+    }
+    atomic_write_json(Path(out_png).with_suffix(".json"), result)
+    return result
