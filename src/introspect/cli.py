@@ -214,6 +214,59 @@ def cmd_tsne(a: argparse.Namespace) -> None:
     _emit(tsne_job(a.data, a.vae, a.out, a.seed, a.max_points), a.json)
 
 
+def _args_reproduce(p: argparse.ArgumentParser) -> None:
+    from introspect.experiments.presets import PRESETS
+
+    p.add_argument("--preset", choices=list(PRESETS), default="quick", help="sizes of every stage (default quick)")
+    p.add_argument("--out", type=Path, default=None, help="run folder (default runs/PRESET); resumed if it exists")
+    p.add_argument("--workers", type=count, default=None, help="parallel runs (default: number of cores)")
+    p.add_argument("--backend", choices=["local", "ray"], default="local", help="local process pool or a Ray cluster")
+    p.add_argument("--ray-address", default=None, help="address of a running Ray cluster (default: start one here)")
+    p.add_argument("--seeds", type=count, default=None, help="override: experiment-2 seeds")
+    p.add_argument("--episodes", type=count, default=None, help="override: choreographer training episodes")
+    p.add_argument("--eval-episodes", type=count, default=None, help="override: episodes per evaluation")
+    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+
+
+def cmd_reproduce(a: argparse.Namespace) -> None:
+    from introspect.experiments.pipeline import reproduce
+
+    overrides = {"exp2_seeds": a.seeds, "episodes": a.episodes, "eval_episodes": a.eval_episodes}
+    out = a.out or Path("runs") / a.preset
+    result = reproduce(a.preset, out, a.workers, a.backend, a.ray_address, progress=not a.json,
+                       overrides=overrides, command="introspect " + " ".join(sys.argv[1:]))
+    _emit(result, a.json)
+
+
+def _args_report(p: argparse.ArgumentParser) -> None:
+    p.add_argument("dir", type=existing_dir, help="a reproduce run folder")
+    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+
+
+def cmd_report(a: argparse.Namespace) -> None:
+    from introspect.experiments.pipeline import build
+
+    r = build(a.dir)
+    _emit({"report": str(a.dir / "report.html"), "markdown": str(a.dir / "report.md"), **r}, a.json)
+
+
+def _args_render(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--behaviours", type=existing_dir, default=None, help="trained behaviours (default: shipped)")
+    p.add_argument("--run", type=existing_dir, default=None,
+                   help="a finished train-choreographer folder: its actor-critic picks the behaviours")
+    p.add_argument("--episode", type=int, default=0, help="which evaluation episode (default 0)")
+    p.add_argument("--out", type=Path, required=True, help="output .gif")
+    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+
+
+def cmd_render(a: argparse.Namespace) -> None:
+    from introspect.experiments.render import render_episode
+
+    if a.episode < 0:
+        raise UsageError(f"--episode must be non-negative, got {a.episode}")
+    _emit(render_episode(a.out, a.run, a.behaviours, a.episode), a.json)
+
+
 COMMANDS["expert"] = ("run the hand-coded expert", _args_expert, cmd_expert)
 COMMANDS["train-behaviours"] = ("staged behaviour cloning of the reactive behaviours", _args_train_behaviours,
                                 cmd_train_behaviours)
@@ -225,6 +278,10 @@ COMMANDS["train-vae"] = ("train the VAE on an activation dataset", _args_train_v
 COMMANDS["tsne"] = ("experiment 1: t-SNE of the latent and how well it separates behaviours", _args_tsne, cmd_tsne)
 COMMANDS["train-choreographer"] = ("train the LSTM actor-critic that orders the behaviours (one run)",
                                    _args_train_choreographer, cmd_train_choreographer)
+COMMANDS["reproduce"] = ("the whole pipeline, resumable: figures, numbers and report", _args_reproduce,
+                         cmd_reproduce)
+COMMANDS["report"] = ("rebuild summary.json and the report from finished runs", _args_report, cmd_report)
+COMMANDS["render"] = ("a GIF of one evaluation episode", _args_render, cmd_render)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,71 @@
+"""Presets are data: the sizes of every stage of ``introspect reproduce`` (SPEC §8)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+
+from introspect.choreographer.readouts import VARIANTS
+from introspect.errors import UsageError
+
+
+@dataclass(frozen=True)
+class Preset:
+    name: str
+    train_behaviours: bool = False  # False: use the behaviours shipped in the package
+    behaviour_episodes: tuple[int, int, int] = (2500, 2000, 3000)  # cloning stages (when trained)
+    activation_episodes: int = 2000  # expert episodes recorded for the VAE dataset
+    vae_epochs: int = 100  # VAE training epochs
+    exp2_seeds: int = 10  # experiment 2: seeds per variant
+    exp2_variants: tuple[str, ...] = VARIANTS  # experiment 2: variants
+    exp3_seeds: int = 5  # experiment 3: seeds per variant and noise level (0: skip)
+    exp3_noise: tuple[float, ...] = (0.05, 0.10)  # experiment 3: noise levels
+    exp3_variants: tuple[str, ...] = ("bbrl", "means_fe", "means", "means_logvar")  # the paper drops 2D
+    exp3_episodes: int | None = None  # experiment 3 training episodes (None: same as ``episodes``)
+    episodes: int = 2000  # choreographer training episodes
+    eval_every: int = 100  # episodes between evaluations
+    eval_episodes: int = 100  # episodes per evaluation
+    tsne_points: int = 3000  # points embedded in the t-SNE figure
+    video: bool = True  # render a GIF of the best variant into the report
+
+    def noise_levels(self) -> tuple[float, ...]:
+        return (0.0,) + (self.exp3_noise if self.exp3_seeds > 0 else ())
+
+    def with_overrides(self, **kw) -> "Preset":
+        known = {f.name for f in fields(self)}
+        bad = [k for k in kw if k not in known]
+        if bad:
+            raise UsageError(f"unknown preset field(s): {', '.join(bad)}")
+        p = replace(self, **{k: v for k, v in kw.items() if v is not None})
+        p.validate()
+        return p
+
+    def validate(self) -> None:
+        for name in ("activation_episodes", "vae_epochs", "exp2_seeds", "episodes", "eval_every", "eval_episodes",
+                     "tsne_points"):
+            if getattr(self, name) <= 0:
+                raise UsageError(f"preset field {name} must be positive, got {getattr(self, name)}")
+        if self.eval_every > min(self.episodes, self.exp3_episodes or self.episodes):
+            raise UsageError(f"eval_every ({self.eval_every}) is larger than the training episodes")
+        for v in (*self.exp2_variants, *self.exp3_variants):
+            if v not in VARIANTS:
+                raise UsageError(f"unknown variant {v!r} in preset {self.name}")
+        if "bbrl" not in self.exp2_variants:
+            raise UsageError("experiment 2 needs the bbrl baseline")
+
+
+PRESETS: dict[str, Preset] = {
+    # Everything end to end, tiny: CI runs it. Numbers mean nothing at this size.
+    "smoke": Preset(
+        name="smoke", train_behaviours=True, behaviour_episodes=(4, 4, 4), activation_episodes=8, vae_epochs=3,
+        exp2_seeds=1, exp3_seeds=1, exp3_noise=(0.05,), episodes=12, eval_every=6, eval_episodes=2,
+        tsne_points=200, video=True,
+    ),
+    # Shipped behaviours, 3 seeds of every variant at paper length, smaller evaluation;
+    # experiment 3 with one seed at half length so the whole job fits ~25 min on 2 cores.
+    "quick": Preset(
+        name="quick", train_behaviours=False, activation_episodes=300, vae_epochs=100, exp2_seeds=3,
+        exp3_seeds=1, exp3_episodes=1000, episodes=2000, eval_every=100, eval_episodes=20, tsne_points=2000,
+    ),
+    # SPEC §7 in full: behaviours trained from scratch, 10 seeds (exp. 2), 5 seeds x 2 noise levels (exp. 3).
+    "paper": Preset(name="paper", train_behaviours=True),
+}

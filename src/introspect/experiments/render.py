@@ -1,0 +1,85 @@
+"""``introspect render``: a GIF of one evaluation episode, with phase and chosen behaviour on each frame.
+
+The same episode runner as everywhere else; an ``on_step`` observer grabs the
+offscreen frame (MuJoCo EGL works on CPU-only machines).
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+import torch
+from PIL import Image, ImageDraw
+
+from introspect.behaviours.driver import HeadsDriver
+from introspect.behaviours.io import load_behaviours
+from introspect.behaviours.networks import BEHAVIOUR_NAMES, FrozenPolicy
+from introspect.env.runner import PHASES, EpisodeRunner, EpisodeSeed, make_env
+from introspect.errors import UsageError
+from introspect.fileio import atomic_write_bytes, read_json, safe_torch_load
+
+
+def _choreographer_driver(run_dir: Path, policy: FrozenPolicy):
+    from introspect.choreographer.actor_critic import ActorCritic
+    from introspect.choreographer.readouts import make_readout
+    from introspect.choreographer.train import EVAL_SEED, ChoreographerDriver
+    from introspect.introspection.vae import load_vae
+
+    cfg = read_json(run_dir / "config.json", "run config")
+    ck = safe_torch_load(run_dir / "model.pt", "choreographer model")
+    encoder = None
+    if cfg["variant"] != "bbrl":
+        enc_state = {k[len("encoder."):]: v for k, v in ck["readout"].items() if k.startswith("encoder.")}
+        try:
+            encoder = load_vae(enc_state)
+        except ValueError as exc:
+            raise UsageError(f"{run_dir}/model.pt: {exc}") from None
+    readout = make_readout(cfg["variant"], encoder)
+    model = ActorCritic(readout.d_in)
+    try:
+        model.load_state_dict(ck["model"])
+        readout.load_state_dict(ck["readout"])
+    except (RuntimeError, KeyError) as exc:
+        raise UsageError(f"{run_dir}/model.pt does not match variant {cfg['variant']}: {exc}") from None
+    return ChoreographerDriver(policy, readout, model, "greedy", learn=False), cfg, EVAL_SEED
+
+
+def render_episode(out: str | Path, run_dir: str | Path | None = None, behaviours: str | Path | None = None,
+                   episode: int = 0, size: tuple[int, int] = (320, 240)) -> dict:
+    """Render evaluation episode ``episode``; the choreographer of ``run_dir`` picks behaviours if given."""
+    out = Path(out)
+    if out.suffix.lower() != ".gif":
+        raise UsageError(f"--out must be a .gif file, got {out}")
+    torch.set_num_threads(1)
+    noise = 0.0
+    if run_dir is not None:
+        noise = float(read_json(Path(run_dir) / "config.json", "run config").get("noise", 0.0))
+    policy = FrozenPolicy(load_behaviours(behaviours, noise))
+    if run_dir is not None:
+        driver, cfg, seed = _choreographer_driver(Path(run_dir), policy)
+        title = f"choreographer: {cfg['variant']}"
+    else:
+        driver, seed, title = HeadsDriver(policy), 2021, "fixed order"
+    env = make_env(render_mode="rgb_array", width=size[0], height=size[1])
+    runner = EpisodeRunner(env, noise)
+    frames: list[Image.Image] = []
+
+    def grab(rec) -> None:
+        img = Image.fromarray(np.asarray(env.render()))
+        draw = ImageDraw.Draw(img)
+        behaviour = BEHAVIOUR_NAMES[driver.behaviour] if rec.phase < 3 else "-"
+        draw.rectangle([0, 0, size[0], 30], fill=(0, 0, 0))
+        draw.text((4, 2), f"{title}  step {rec.step:2d}", fill=(255, 255, 255))
+        draw.text((4, 16), f"phase: {PHASES[rec.phase]}   behaviour: {behaviour}", fill=(255, 255, 0))
+        frames.append(img.convert("P", palette=Image.ADAPTIVE))
+
+    from introspect.choreographer.train import EVAL_STREAM
+
+    result = runner.run(driver, EpisodeSeed.derive(seed, episode, EVAL_STREAM), on_step=grab)
+    env.close()
+    buf = io.BytesIO()
+    frames[0].save(buf, format="GIF", save_all=True, append_images=frames[1:], duration=80, loop=0)
+    atomic_write_bytes(out, buf.getvalue())
+    return {"out": str(out), "frames": len(frames), "success": bool(result.success)}
