@@ -107,15 +107,19 @@ def _args_train_behaviours(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, required=True, help="output folder (resumed if it holds the same run)")
     p.add_argument("--noise", type=noise_arg, default=0.0, help="observation noise level in [0, 1]")
     p.add_argument("--seed", type=seed_arg, default=0, help="run seed (default 0)")
-    p.add_argument("--episodes", type=count, nargs=3, metavar=("A", "G", "R"), default=[2500, 2000, 3000],
-                   help="episodes of the approach, grasp and retract stages (default 2500 2000 3000)")
+    p.add_argument("--episodes", type=int, nargs=3, metavar=("A", "G", "R"), default=[2500, 2000, 3000],
+                   help="episodes of the approach, grasp and retract stages (default 2500 2000 3000); "
+                        "with --init a 0 skips that stage")
+    p.add_argument("--init", type=existing_dir, default=None,
+                   help="continue from these trained behaviours instead of a fresh network")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
 
 
 def cmd_train_behaviours(a: argparse.Namespace) -> None:
     from introspect.behaviours.cloning import CloningConfig, train_behaviours
 
-    cfg = CloningConfig(episodes=tuple(a.episodes), noise=a.noise, seed=a.seed)
+    cfg = CloningConfig(episodes=tuple(a.episodes), noise=a.noise, seed=a.seed,
+                        init=str(a.init) if a.init else None)
     _emit(train_behaviours(cfg, a.out, progress=not a.json), a.json)
 
 

@@ -30,10 +30,13 @@ class CloningConfig:
     noise: float = 0.0  # observation noise level on the network input
     seed: int = 0  # run seed: init, episodes, sampling
     checkpoint_every: int = 250  # episodes between resumable checkpoints
+    init: str | None = None  # start from these behaviours (a stage with 0 episodes is then skipped)
 
     def validate(self) -> None:
-        if len(self.episodes) != 3 or any(int(e) <= 0 for e in self.episodes):
-            raise UsageError(f"--episodes needs three positive counts (approach grasp retract), got {self.episodes}")
+        low = 0 if self.init else 1  # continuing from --init may skip stages
+        if len(self.episodes) != 3 or any(int(e) < low for e in self.episodes) or sum(self.episodes) == 0:
+            what = "non-negative" if self.init else "positive"
+            raise UsageError(f"--episodes needs three {what} counts (approach grasp retract), got {self.episodes}")
         if not 0.0 <= self.noise <= 1.0:
             raise UsageError(f"noise level must be in [0, 1], got {self.noise}")
         if self.seed < 0:
@@ -118,7 +121,14 @@ def train_behaviours(config: CloningConfig, out_dir: str | Path, progress: bool 
 
     torch.manual_seed(config.seed)
     net = ReactiveNet()
+    if config.init:
+        from introspect.behaviours.io import load_behaviours
+
+        net.load_state_dict(load_behaviours(config.init).state_dict())
+        net.train()
     stage, episode, log_rows = 0, 0, []
+    while stage < 3 and config.episodes[stage] == 0:
+        stage += 1
     opt = _stage_optimizer(net, stage, config.lr)
     if ckpt_path.exists():
         ck = safe_torch_load(ckpt_path, "checkpoint")
@@ -164,6 +174,8 @@ def train_behaviours(config: CloningConfig, out_dir: str | Path, progress: bool 
                 checkpoint(stage, episode)
         bar.close()
         stage, episode = stage + 1, 0
+        while stage < 3 and config.episodes[stage] == 0:
+            stage += 1
         if stage < 3:
             opt = _stage_optimizer(net, stage, config.lr)
         checkpoint(stage, episode)
