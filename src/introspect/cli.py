@@ -271,6 +271,17 @@ def cmd_render(a: argparse.Namespace) -> None:
     _emit(render_episode(a.out, a.run, a.behaviours, a.episode), a.json)
 
 
+def _args_bench(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--episodes", type=count, default=40, help="episodes per measurement (default 40)")
+    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+
+
+def cmd_bench(a: argparse.Namespace) -> None:
+    from introspect.experiments.bench import run_bench
+
+    _emit(run_bench(a.episodes), a.json)
+
+
 COMMANDS["expert"] = ("run the hand-coded expert", _args_expert, cmd_expert)
 COMMANDS["train-behaviours"] = ("staged behaviour cloning of the reactive behaviours", _args_train_behaviours,
                                 cmd_train_behaviours)
@@ -286,6 +297,7 @@ COMMANDS["reproduce"] = ("the whole pipeline, resumable: figures, numbers and re
                          cmd_reproduce)
 COMMANDS["report"] = ("rebuild summary.json and the report from finished runs", _args_report, cmd_report)
 COMMANDS["render"] = ("a GIF of one evaluation episode", _args_render, cmd_render)
+COMMANDS["bench"] = ("throughput against the physics bound", _args_bench, cmd_bench)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,117 @@
+"""``introspect bench``: training throughput as a ratio to raw MuJoCo stepping, in one process run.
+
+(a) physics: only ``mj_step`` (20 sub-steps) timed, under an expert workload;
+(b) the bare env step; (c) behaviour cloning; (d) choreographer training per
+variant; (e) two training processes against one. Each is env steps per second
+and its ratio to (a).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+
+import mujoco
+import numpy as np
+import torch
+
+from introspect.env.expert import ExpertDriver
+from introspect.env.runner import EPISODE_STEPS, EpisodeRunner, EpisodeSeed, make_env
+
+
+def _physics_and_env(episodes: int) -> tuple[float, float]:
+    """Steps/s of mj_step alone and of env.step, both measured on the same expert episodes."""
+    env = make_env()
+    runner = EpisodeRunner(env, 0.0)
+    phys = [0.0]
+    step_time = [0.0]
+    model, data, n = env.model, env.data, env.n_substeps
+    inner_step, outer_step = env._mujoco_step, env.step
+
+    def timed_physics(action):
+        t = time.perf_counter()
+        mujoco.mj_step(model, data, nstep=n)
+        phys[0] += time.perf_counter() - t
+
+    def timed_step(action):
+        t = time.perf_counter()
+        out = outer_step(action)
+        step_time[0] += time.perf_counter() - t
+        return out
+
+    env._mujoco_step = timed_physics
+    env.step = timed_step
+    driver = ExpertDriver()
+    for i in range(episodes):
+        runner.run(driver, EpisodeSeed.derive(0, i, 9))
+    env._mujoco_step, env.step = inner_step, outer_step
+    steps = episodes * EPISODE_STEPS
+    return steps / phys[0], steps / step_time[0]
+
+
+def _cloning(episodes: int) -> float:
+    from introspect.behaviours.cloning import CloningDriver, _stage_optimizer
+    from introspect.behaviours.networks import ReactiveNet
+
+    torch.manual_seed(0)
+    net = ReactiveNet()
+    runner = EpisodeRunner(make_env(), 0.0)
+    driver = CloningDriver(net, 2, _stage_optimizer(net, 2, 1e-4))
+    t = time.perf_counter()
+    for i in range(episodes):
+        runner.run(driver, EpisodeSeed.derive(0, i))
+    return episodes * EPISODE_STEPS / (time.perf_counter() - t)
+
+
+def _choreographer(variant: str, episodes: int) -> float:
+    """Env steps/s of choreographer training (no evaluation), shipped behaviours, a fresh VAE."""
+    from introspect.behaviours.io import load_behaviours
+    from introspect.behaviours.networks import FrozenPolicy
+    from introspect.choreographer.actor_critic import ActorCritic, a2c_losses
+    from introspect.choreographer.readouts import make_readout
+    from introspect.choreographer.train import ChoreographerDriver
+    from introspect.introspection.vae import VAE
+
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    readout = make_readout(variant, VAE() if variant != "bbrl" else None)
+    model = ActorCritic(readout.d_in)
+    params = list(model.parameters()) + list(readout.parameters())
+    opt = torch.optim.Adam(params, lr=1e-4)
+    driver = ChoreographerDriver(FrozenPolicy(load_behaviours()), readout, model, "greedy", learn=True)
+    runner = EpisodeRunner(make_env(), 0.0)
+    t = time.perf_counter()
+    for i in range(episodes):
+        runner.run(driver, EpisodeSeed.derive(0, i))
+        pl, vl = a2c_losses(driver.rewards, driver.values, driver.log_probs, 0.9, 1.0)
+        opt.zero_grad(set_to_none=True)
+        (pl + 0.5 * vl).backward()
+        torch.nn.utils.clip_grad_norm_(params, 250.0)
+        opt.step()
+    return episodes * EPISODE_STEPS / (time.perf_counter() - t)
+
+
+def run_bench(episodes: int = 40) -> dict:
+    torch.set_num_threads(1)
+    physics, env_step = _physics_and_env(episodes)
+    out: dict = {"episodes_per_measure": episodes, "physics_steps_per_s": round(physics, 1)}
+
+    def add(name: str, sps: float) -> None:
+        out[name] = {"steps_per_s": round(sps, 1), "ratio_to_physics": round(sps / physics, 3)}
+
+    add("env_step", env_step)
+    add("behaviour_cloning", _cloning(episodes))
+    for variant in ("bbrl", "means_fe", "means", "means_logvar", "sample"):
+        add(f"choreographer_{variant}", _choreographer(variant, episodes))
+    one = out["choreographer_bbrl"]["steps_per_s"]
+    with ProcessPoolExecutor(2, mp_context=get_context("spawn")) as pool:
+        list(pool.map(_choreographer, ["bbrl", "bbrl"], [2, 2]))  # warm both workers (imports) outside the timing
+        t = time.perf_counter()
+        rates = list(pool.map(_choreographer, ["bbrl", "bbrl"], [episodes, episodes]))
+        wall = time.perf_counter() - t
+    two = 2 * episodes * EPISODE_STEPS / wall
+    out["two_processes"] = {"steps_per_s": round(two, 1), "speedup_vs_one": round(two / one, 3),
+                            "per_process": [round(r, 1) for r in rates], "cores": os.cpu_count()}
+    return out

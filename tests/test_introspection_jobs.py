@@ -1,0 +1,92 @@
+"""Introspection jobs end to end (SPEC §6): dataset, VAE, t-SNE, and the fine-tuned encoder."""
+
+import json
+import pickle
+
+import numpy as np
+import pytest
+import torch
+
+from introspect.behaviours.io import load_behaviours
+from introspect.choreographer.train import ChoreographerConfig, train_choreographer
+from introspect.errors import UsageError
+from introspect.fileio import safe_np_load, safe_torch_load
+from introspect.introspection.jobs import collect_activations, train_vae_job, tsne_job
+from introspect.introspection.vae import N_PARAMETERS, VAEConfig, load_vae
+
+
+@pytest.fixture(scope="module")
+def artifacts(tmp_path_factory):
+    d = tmp_path_factory.mktemp("intro")
+    net = load_behaviours()
+    info = collect_activations(net, d / "acts.npz", episodes=30, seed=0)
+    vae_info = train_vae_job(d / "acts.npz", d / "vae.pt", VAEConfig(epochs=8, seed=0))
+    return d, info, vae_info
+
+
+def test_dataset_rows_and_labels(artifacts):
+    d, info, _ = artifacts
+    data = safe_np_load(d / "acts.npz")
+    assert info["rows"] > 300
+    assert data["activations"].dtype == np.float32 and data["activations"].shape == (info["rows"], 256)
+    assert set(np.unique(data["labels"])) == {0, 1, 2}
+    assert len(np.unique(data["episodes"])) == 30
+    assert (data["activations"][:, :128] >= -1).all()  # post-ELU
+
+
+def test_vae_checkpoint_shapes_and_falling_loss(artifacts):
+    d, _, vae_info = artifacts
+    state = safe_torch_load(d / "vae.pt")
+    vae = load_vae(state)
+    assert sum(p.numel() for p in vae.parameters()) == N_PARAMETERS == 327812
+    lines = (d / "vae.csv").read_text().splitlines()
+    assert lines[0] == "epoch,train_loss,val_loss" and len(lines) == 9
+    val = [float(x.split(",")[2]) for x in lines[1:]]
+    assert val[-1] < val[0]
+
+
+def test_tsne_png_and_scores(artifacts, tmp_path):
+    d, _, _ = artifacts
+    r = tsne_job(d / "acts.npz", d / "vae.pt", tmp_path / "t.png", max_points=200)
+    assert (tmp_path / "t.png").stat().st_size > 1000
+    assert 0 <= r["latent"]["knn_accuracy"] <= 1 and 0 <= r["raw_activations"]["knn_accuracy"] <= 1
+    assert json.loads((tmp_path / "t.json").read_text())["rows"] == r["rows"]
+
+
+def test_encoder_is_fine_tuned_and_feature_net_is_not(artifacts, tmp_path):
+    d, _, _ = artifacts
+    net = load_behaviours()
+    encoder = load_vae(safe_torch_load(d / "vae.pt"))
+    enc_before = {k: v.clone() for k, v in encoder.state_dict().items() if k.startswith(("enc", "mean", "logvar"))}
+    fe_before = {k: v.clone() for k, v in net.state_dict().items()}
+    cfg = ChoreographerConfig(variant="means_logvar", episodes=4, eval_every=4, eval_episodes=1)
+    train_choreographer(cfg, tmp_path / "run", net, encoder, progress=False)
+    assert any(not torch.equal(v, encoder.state_dict()[k]) for k, v in enc_before.items())
+    assert all(torch.equal(v, net.state_dict()[k]) for k, v in fe_before.items())
+
+
+class _Evil:
+    def __reduce__(self):
+        import os
+
+        return (os.system, (f"touch {_Evil.target}",))
+
+
+def test_crafted_pickle_runs_no_code(tmp_path):
+    _Evil.target = tmp_path / "pwned"
+    bad = tmp_path / "vae.pt"
+    bad.write_bytes(pickle.dumps({"x": _Evil()}))
+    with pytest.raises(UsageError):
+        safe_torch_load(bad)
+    torch.save({"x": _Evil()}, tmp_path / "vae2.pt")
+    with pytest.raises(UsageError):
+        safe_torch_load(tmp_path / "vae2.pt")
+    assert not _Evil.target.exists()
+
+
+def test_bad_dataset_is_a_usage_error(tmp_path):
+    np.savez(tmp_path / "bad.npz", activations=np.zeros((5, 10), dtype=np.float32), labels=np.zeros(5),
+             episodes=np.arange(5))
+    with pytest.raises(UsageError, match="N×256"):
+        train_vae_job(tmp_path / "bad.npz", tmp_path / "v.pt", VAEConfig(epochs=1))
+    assert not (tmp_path / "v.pt").exists()
