@@ -8,6 +8,7 @@ import io
 import json
 import os
 import tempfile
+import warnings
 import zipfile
 from pathlib import Path
 from typing import Any, Iterable
@@ -71,7 +72,9 @@ def safe_torch_load(path: str | os.PathLike, what: str = "checkpoint") -> Any:
     if not path.is_file():
         raise UsageError(f"{what} not found: {path}")
     try:
-        return torch.load(path, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():  # torch warns on odd pickles; the error line below says it all
+            warnings.simplefilter("ignore")
+            return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # unpickling refused, truncated zip, not a torch file...
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise UsageError(f"{what} {path} is not a valid weights-only torch file ({msg[:160]})") from None
