@@ -87,12 +87,12 @@ class FrozenPolicy:
             self.heads = [net.head(i).fused() for i in range(3)]
             self.dims = [len(net.head(i).dims) for i in range(3)]
 
-    @torch.no_grad()
+    # No torch.no_grad() here: the weights are detached copies, so no graph is built anyway,
+    # and the decorator's context switch cost as much as the matmuls.
     def feature_layers(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         h1 = F.elu(F.linear(x, self.w1, self.b1))
         return h1, F.elu(F.linear(h1, self.w2, self.b2))
 
-    @torch.no_grad()
     def act(self, behaviour: int, features: torch.Tensor, eps: torch.Tensor) -> torch.Tensor:
         w, b = self.heads[behaviour]
         d = self.dims[behaviour]

@@ -51,6 +51,19 @@ def yaw_quat(yaw: float) -> np.ndarray:
     return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
 
 
+_EPS4 = np.finfo(np.float64).eps * 4.0
+
+
+def _mat2euler(m: np.ndarray) -> tuple[float, float, float]:
+    """``rotations.mat2euler`` for one matrix with scalar maths (same formulas, no array temporaries)."""
+    # numpy's arctan2, not math.atan2: the two differ in the last bit, and results are pinned.
+    atan2 = np.arctan2
+    cy = np.sqrt(m[2, 2] * m[2, 2] + m[1, 2] * m[1, 2])
+    if cy > _EPS4:
+        return (-atan2(m[1, 2], m[2, 2]), -atan2(-m[0, 2], cy), -atan2(m[0, 1], m[0, 0]))
+    return (0.0, -atan2(-m[0, 2], cy), -atan2(-m[1, 0], m[1, 1]))
+
+
 def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     out = np.empty(4)
     mujoco.mju_mulQuat(out, a, b)
@@ -142,7 +155,7 @@ class FetchPickAndPlaceRotEnv(MujocoFetchPickAndPlaceEnv):
         grip_pos = d.site_xpos[self._grip_site].copy()
         obj_pos = d.site_xpos[self._obj_site].copy()
         obj_mat = d.site_xmat[self._obj_site].reshape(3, 3)
-        obj_rot = rotations.mat2euler(obj_mat)
+        obj_rot = _mat2euler(obj_mat)
         v = self._velbuf
         mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, self._grip_site, v, 0)
         grip_velp = v[3:] * dt
@@ -165,6 +178,21 @@ class FetchPickAndPlaceRotEnv(MujocoFetchPickAndPlaceEnv):
             ]
         )
         return {"observation": obs, "achieved_goal": obj_pos.copy(), "desired_goal": self.goal.copy()}
+
+    # ----------------------------------------------------------------- step
+    def fast_step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], bool]:
+        """What ``step`` does, without its checks, reward and info dict: the runner's hot path.
+
+        The same calls as gymnasium-robotics' ``step``, so both give identical states.
+        """
+        action = np.clip(action, -1.0, 1.0)
+        self._set_action(action)
+        self._mujoco_step(action)
+        self._step_callback()
+        if self.render_mode == "human":
+            self.render()
+        obs = self._get_obs()
+        return obs, bool(self._is_success(obs["achieved_goal"], self.goal))
 
     # ---------------------------------------------------------------- reset
     def _reset_sim(self) -> bool:

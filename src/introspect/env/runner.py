@@ -158,7 +158,7 @@ class EpisodeRunner:
         obs, goal, net_input = self._observe(obs_dict)
         driver.start_episode(seed)
         result = EpisodeResult(success=False)
-        step, info = 0, {"is_success": 0.0}
+        step, success = 0, False
         act = self._action
         for phase in range(HOLD + 1):
             if step >= EPISODE_STEPS and phase < HOLD:
@@ -179,7 +179,7 @@ class EpisodeRunner:
                     act[:3] = 0.0
                     act[4] = 0.0
                 act[3] = GRIPPER[phase]
-                obs_dict, _, _, _, info = env.step(act)
+                obs_dict, success = env.fast_step(act)
                 step += 1
                 obs, goal, net_input = self._observe(obs_dict)
                 if on_step is not None:
@@ -191,7 +191,7 @@ class EpisodeRunner:
                 if not done:
                     break
         result.steps = step
-        result.success = bool(info["is_success"])
+        result.success = success
         driver.end_episode(result)
         return result
 

@@ -28,7 +28,6 @@ def _physics_and_env(episodes: int) -> tuple[float, float]:
     phys = [0.0]
     step_time = [0.0]
     model, data, n = env.model, env.data, env.n_substeps
-    inner_step, outer_step = env._mujoco_step, env.step
 
     def timed_physics(action):
         t = time.perf_counter()
@@ -41,12 +40,14 @@ def _physics_and_env(episodes: int) -> tuple[float, float]:
         step_time[0] += time.perf_counter() - t
         return out
 
+    outer_step = env.fast_step  # the step the runner uses
+
     env._mujoco_step = timed_physics
-    env.step = timed_step
+    env.fast_step = timed_step
     driver = ExpertDriver()
     for i in range(episodes):
         runner.run(driver, EpisodeSeed.derive(0, i, 9))
-    env._mujoco_step, env.step = inner_step, outer_step
+    del env._mujoco_step, env.fast_step  # back to the class methods
     steps = episodes * EPISODE_STEPS
     return steps / phys[0], steps / step_time[0]
 
