@@ -96,3 +96,52 @@ def test_config_validation_property(episodes, eval_every, eval_episodes, noise, 
     else:
         with pytest.raises(UsageError):
             cfg.validate()
+
+
+def _reproduce_cmd(out, *extra):
+    return CLI + ["reproduce", "--preset", "smoke", "--out", str(out), "--workers", "2", "--json", *extra]
+
+
+def _csvs(root):
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*.csv"))}
+
+
+def test_sigkill_reproduce_then_resume_equals_uninterrupted(tmp_path):
+    ref, killed = tmp_path / "ref", tmp_path / "killed"
+    assert subprocess.run(_reproduce_cmd(ref), capture_output=True, timeout=900).returncode == 0
+    proc = subprocess.Popen(_reproduce_cmd(killed), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    deadline = time.time() + 600
+    while time.time() < deadline and not list(killed.glob("runs/**/result.json")):
+        time.sleep(0.1)
+    os.killpg(proc.pid, signal.SIGKILL)  # the driver and its workers, mid-sweep
+    proc.wait()
+    assert not (killed / "report.html").exists()
+    r = subprocess.run(_reproduce_cmd(killed), capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert (ref / "summary.json").read_bytes() == (killed / "summary.json").read_bytes()
+    assert _csvs(ref) == _csvs(killed)
+
+
+def test_nan_in_one_run_fails_that_run_only(tmp_path):
+    out = tmp_path / "nan"
+    env = {**os.environ, "INTROSPECT_INJECT_NAN": "runs/exp2/noise_0.00/means/seed_0"}
+    r = subprocess.run(_reproduce_cmd(out), capture_output=True, text=True, timeout=900, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    result = __import__("json").loads(r.stdout.strip().splitlines()[-1])
+    assert any("means/seed_0" in f for f in result["failed"])
+    failed = out / "runs/exp2/noise_0.00/means/seed_0/FAILED"
+    assert failed.exists() and "non-finite" in failed.read_text()
+    assert len(list((out / "runs").rglob("result.json"))) == 8
+    summary = __import__("json").loads((out / "summary.json").read_text())
+    assert [f["variant"] for f in summary["failed"]] == ["means"]
+    assert "FAILED" in (out / "report.md").read_text() or "failed" in (out / "report.md").read_text().lower()
+
+
+def test_second_reproduce_on_same_dir_exits_2(tmp_path):
+    from introspect.experiments.pipeline import DirectoryLock
+
+    out = tmp_path / "locked"
+    with DirectoryLock(out):
+        r = subprocess.run(_reproduce_cmd(out), capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "in use by pid" in r.stderr and len(r.stderr.strip().splitlines()) == 1

@@ -141,7 +141,7 @@ def cmd_evaluate_behaviours(a: argparse.Namespace) -> None:
 
 
 def _args_train_choreographer(p: argparse.ArgumentParser) -> None:
-    from introspect.choreographer.readouts import VARIANTS
+    from introspect.choreographer import VARIANTS
 
     p.add_argument("--out", type=Path, required=True, help="run folder (resumed if it holds the same run)")
     p.add_argument("--variant", required=True, help=f"actor-critic input: {' | '.join(VARIANTS)}")

@@ -11,9 +11,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-VARIANTS = ("bbrl", "means_fe", "means", "means_logvar", "sample")
-INTERNAL_STATE_VARIANTS = VARIANTS[1:]
-PAPER_NAMES = {"bbrl": "BBRL", "means_fe": "2A", "means": "2B", "means_logvar": "2C", "sample": "2D"}
+from introspect.choreographer import INTERNAL_STATE_VARIANTS, PAPER_NAMES, VARIANTS  # noqa: F401
 
 
 class Readout(nn.Module):

@@ -243,6 +243,7 @@ class RayBackend:
         files = {rel: (root / rel).read_bytes() for rel in job.inputs}
         ref = self.remote.remote(asdict(job), files)
         self.root = root
+        self.jobs[ref] = job
         return ref
 
     def wait_any(self, futures):
@@ -250,11 +251,10 @@ class RayBackend:
         out = []
         for ref in done:
             status, files = self.ray.get(ref)
-            for rel, data in files.items():  # the done-file last, so completion is marked after the rest
-                atomic_write_bytes(self.root / rel, data) if not rel.endswith("result.json") else None
-            for rel, data in files.items():
-                if rel.endswith("result.json"):
-                    atomic_write_bytes(self.root / rel, data)
+            # the done-file last: a kill in between leaves a run that is redone, never a half one
+            done_file = self.jobs.pop(ref).done_file
+            for rel in sorted(files, key=lambda r: r == done_file):
+                atomic_write_bytes(self.root / rel, files[rel])
             out.append((ref, status))
         return out
 

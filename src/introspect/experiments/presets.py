@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
 
-from introspect.choreographer.readouts import VARIANTS
+from introspect.choreographer import VARIANTS
 from introspect.errors import UsageError
 
 
