@@ -64,12 +64,6 @@ def _mat2euler(m: np.ndarray) -> tuple[float, float, float]:
     return (0.0, -atan2(-m[0, 2], cy), -atan2(-m[1, 0], m[1, 1]))
 
 
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    out = np.empty(4)
-    mujoco.mju_mulQuat(out, a, b)
-    return out
-
-
 class FetchPickAndPlaceRotEnv(MujocoFetchPickAndPlaceEnv):
     """``introspect/FetchPickAndPlaceRot-v0``: pick-and-place with wrist yaw.
 
@@ -113,7 +107,7 @@ class FetchPickAndPlaceRotEnv(MujocoFetchPickAndPlaceEnv):
         self._finger_qadr = np.array([m.jnt_qposadr[j] for j in fingers])
         self._finger_dadr = np.array([m.jnt_dofadr[j] for j in fingers])
         # Position actuators take a target relative to the current finger position.
-        self._act_qadr = np.array([m.jnt_qposadr[m.actuator_trnid[i, 0]] for i in range(m.nu)])
+        self._act_qadr_list = [int(m.jnt_qposadr[m.actuator_trnid[i, 0]]) for i in range(m.nu)]
         self._weld_body = None
         for eq_type, o1, o2 in zip(m.eq_type, m.eq_obj1id, m.eq_obj2id):
             if eq_type == mujoco.mjtEq.mjEQ_WELD:
@@ -130,13 +124,18 @@ class FetchPickAndPlaceRotEnv(MujocoFetchPickAndPlaceEnv):
         # orientation is the rest orientation turned by the commanded yaw.
         pos_delta = action[:3] * 0.05
         gripper = float(action[3])
-        self._grip_yaw_cmd = float(
-            np.clip(self._grip_yaw_cmd + MAX_DYAW * float(action[4]), -MAX_GRIP_YAW, MAX_GRIP_YAW)
-        )
+        yaw = min(max(self._grip_yaw_cmd + MAX_DYAW * float(action[4]), -MAX_GRIP_YAW), MAX_GRIP_YAW)
+        self._grip_yaw_cmd = yaw
         d = self.data
-        d.ctrl[:] = d.qpos[self._act_qadr] + gripper
+        qpos, ctrl = d.qpos, d.ctrl
+        for i, adr in enumerate(self._act_qadr_list):
+            ctrl[i] = qpos[adr] + gripper
         d.mocap_pos[0] = d.xpos[self._weld_body] + pos_delta
-        d.mocap_quat[0] = _quat_mul(yaw_quat(self._grip_yaw_cmd), _BASE_QUAT)
+        # yaw_quat(yaw) ⊗ _BASE_QUAT written out: the rest orientation has zero x and z
+        # parts, so this is exactly what mju_mulQuat computes, without the temporaries.
+        c, s = math.cos(yaw / 2) * _BASE_QUAT[0], math.sin(yaw / 2) * _BASE_QUAT[0]
+        quat = d.mocap_quat[0]
+        quat[0], quat[1], quat[2], quat[3] = c, -s, c, s
 
     # ------------------------------------------------------------------ obs
     def grip_yaw(self) -> float:
@@ -185,7 +184,7 @@ class FetchPickAndPlaceRotEnv(MujocoFetchPickAndPlaceEnv):
 
         The same calls as gymnasium-robotics' ``step``, so both give identical states.
         """
-        action = np.clip(action, -1.0, 1.0)
+        action = np.minimum(np.maximum(action, -1.0), 1.0)  # np.clip, without its Python layers
         self._set_action(action)
         self._mujoco_step(action)
         self._step_callback()

@@ -2,8 +2,10 @@
 
 (a) physics: only ``mj_step`` (20 sub-steps) timed, under an expert workload;
 (b) the bare env step; (c) behaviour cloning; (d) choreographer training per
-variant; (e) two training processes against one. Each is env steps per second
-and its ratio to (a).
+variant; (e) two training processes against one. Each is env steps per second,
+its ratio to (a), and for (c)/(d) also the ratio to the physics time of the
+same episodes (``ratio_to_own_physics``: a learner's episodes make other contacts
+than the expert's, so their physics costs differ).
 """
 
 from __future__ import annotations
@@ -19,6 +21,21 @@ import torch
 
 from introspect.env.expert import ExpertDriver
 from introspect.env.runner import EPISODE_STEPS, EpisodeRunner, EpisodeSeed, make_env
+
+
+def _timed_env():
+    """An env whose ``mj_step`` calls are timed: returns (env, [seconds in physics])."""
+    env = make_env()
+    phys = [0.0]
+    model, data, n = env.model, env.data, env.n_substeps
+
+    def timed_physics(action):
+        t = time.perf_counter()
+        mujoco.mj_step(model, data, nstep=n)
+        phys[0] += time.perf_counter() - t
+
+    env._mujoco_step = timed_physics
+    return env, phys
 
 
 def _physics_and_env(episodes: int) -> tuple[float, float]:
@@ -58,12 +75,14 @@ def _cloning(episodes: int) -> float:
 
     torch.manual_seed(0)
     net = ReactiveNet()
-    runner = EpisodeRunner(make_env(), 0.0)
+    env, phys = _timed_env()
+    runner = EpisodeRunner(env, 0.0)
     driver = CloningDriver(net, 2, _stage_optimizer(net, 2, 1e-4))
     t = time.perf_counter()
     for i in range(episodes):
         runner.run(driver, EpisodeSeed.derive(0, i))
-    return episodes * EPISODE_STEPS / (time.perf_counter() - t)
+    steps = episodes * EPISODE_STEPS
+    return steps / (time.perf_counter() - t), steps / phys[0]
 
 
 def _choreographer(variant: str, episodes: int) -> float:
@@ -82,7 +101,8 @@ def _choreographer(variant: str, episodes: int) -> float:
     params = list(model.parameters()) + list(readout.parameters())
     opt = torch.optim.Adam(params, lr=1e-4)
     driver = ChoreographerDriver(FrozenPolicy(load_behaviours()), readout, model, "greedy", learn=True)
-    runner = EpisodeRunner(make_env(), 0.0)
+    env, phys = _timed_env()
+    runner = EpisodeRunner(env, 0.0)
     t = time.perf_counter()
     for i in range(episodes):
         runner.run(driver, EpisodeSeed.derive(0, i))
@@ -91,7 +111,8 @@ def _choreographer(variant: str, episodes: int) -> float:
         (pl + 0.5 * vl).backward()
         torch.nn.utils.clip_grad_norm_(params, 250.0)
         opt.step()
-    return episodes * EPISODE_STEPS / (time.perf_counter() - t)
+    steps = episodes * EPISODE_STEPS
+    return steps / (time.perf_counter() - t), steps / phys[0]
 
 
 def run_bench(episodes: int = 40) -> dict:
@@ -99,18 +120,20 @@ def run_bench(episodes: int = 40) -> dict:
     physics, env_step = _physics_and_env(episodes)
     out: dict = {"episodes_per_measure": episodes, "physics_steps_per_s": round(physics, 1)}
 
-    def add(name: str, sps: float) -> None:
+    def add(name: str, sps: float, own_physics: float | None = None) -> None:
         out[name] = {"steps_per_s": round(sps, 1), "ratio_to_physics": round(sps / physics, 3)}
+        if own_physics is not None:  # the same episodes' own mj_step time: workloads differ in contacts
+            out[name]["ratio_to_own_physics"] = round(sps / own_physics, 3)
 
     add("env_step", env_step)
-    add("behaviour_cloning", _cloning(episodes))
+    add("behaviour_cloning", *_cloning(episodes))
     for variant in ("bbrl", "means_fe", "means", "means_logvar", "sample"):
-        add(f"choreographer_{variant}", _choreographer(variant, episodes))
+        add(f"choreographer_{variant}", *_choreographer(variant, episodes))
     one = out["choreographer_bbrl"]["steps_per_s"]
     with ProcessPoolExecutor(2, mp_context=get_context("spawn")) as pool:
         list(pool.map(_choreographer, ["bbrl", "bbrl"], [2, 2]))  # warm both workers (imports) outside the timing
         t = time.perf_counter()
-        rates = list(pool.map(_choreographer, ["bbrl", "bbrl"], [episodes, episodes]))
+        rates = [r[0] for r in pool.map(_choreographer, ["bbrl", "bbrl"], [episodes, episodes])]
         wall = time.perf_counter() - t
     two = 2 * episodes * EPISODE_STEPS / wall
     out["two_processes"] = {"steps_per_s": round(two, 1), "speedup_vs_one": round(two / one, 3),
