@@ -201,7 +201,7 @@ def runs_by_key(root: Path, preset: Preset) -> dict[tuple[int, float, str], list
         if job.kind == "choreographer":
             exp = int(job.key.split("/")[1][3:])
             cfg = job.args["config"]
-            out.setdefault((exp, cfg["noise"], cfg["variant"]), []).append(str(root / job.output_dir))
+            out.setdefault((exp, cfg["noise"], cfg["variant"]), []).append(job.output_dir)
     return out
 
 
@@ -406,10 +406,10 @@ def build(root: Path, preset: Preset | None = None, wall_time: float | None = No
             preset = Preset(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
         except TypeError as exc:
             raise UsageError(f"{p} is not a preset: {exc}") from None
-    summary = summarize_sweep(runs_by_key(root, preset))
+    summary = summarize_sweep(runs_by_key(root, preset), base=root)
     tsne = root / "figures" / "fig4_tsne.json"
     if tsne.exists():
-        summary["experiment1"] = read_json(tsne, "t-SNE result")
+        summary["experiment1"] = {**read_json(tsne, "t-SNE result"), "png": "figures/fig4_tsne.png"}
     write_summary(root, summary)
     meta_path = root / "meta.json"
     meta = read_json(meta_path, "meta") if meta_path.exists() else {}

@@ -518,8 +518,12 @@ def summarize_sweep(
     threshold: float = 0.8,
     n_resamples: int = 10000,
     seed: int = 0,
+    base: str | Path | None = None,
 ) -> dict[str, Any]:
     """Summary of a whole sweep, JSON-serialisable (NaN → None), deterministic.
+
+    With ``base``, run directories are relative to it and recorded as given, so the
+    summary does not depend on where the sweep folder lives.
 
     ``runs_by_key`` maps ``(experiment, noise, variant)`` to run directories;
     ``experiment`` may be ``2``, ``"2"``, ``"exp2"``... Failed runs (a ``FAILED``
@@ -550,13 +554,15 @@ def summarize_sweep(
     for key in keys:
         exp, noise, variant = _experiment_number(key[0]), float(key[1]), str(key[2])
         for run_dir in runs_by_key[key]:
-            reason = run_failure(run_dir)
+            path = Path(base) / run_dir if base is not None else Path(run_dir)
+            reason = run_failure(path)
             run = None
             if reason is None:
                 try:
-                    run = load_run(run_dir)
+                    run = load_run(path)
+                    run.run_dir = str(run_dir)
                 except (RunLoadError, OSError) as exc:
-                    reason = str(exc)
+                    reason = str(exc).replace(str(path), str(run_dir))
             if run is None:
                 failed.append({"experiment": exp, "noise": noise, "variant": variant,
                                "run_dir": str(run_dir), "reason": reason})
