@@ -90,8 +90,8 @@ class FrozenPolicy:
     # No torch.no_grad() here: the weights are detached copies, so no graph is built anyway,
     # and the decorator's context switch cost as much as the matmuls.
     def feature_layers(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        h1 = F.elu(F.linear(x, self.w1, self.b1))
-        return h1, F.elu(F.linear(h1, self.w2, self.b2))
+        h1 = _elu(F.linear(x, self.w1, self.b1))
+        return h1, _elu(F.linear(h1, self.w2, self.b2))
 
     def act(self, behaviour: int, features: torch.Tensor, eps: torch.Tensor) -> torch.Tensor:
         w, b = self.heads[behaviour]
@@ -99,3 +99,6 @@ class FrozenPolicy:
         out = F.linear(features, w, b)
         mean, log_std = out[..., :d], out[..., d:].clamp(LOG_STD_MIN, LOG_STD_MAX)
         return torch.tanh(mean + log_std.exp() * eps)
+
+
+_elu = torch._C._nn.elu  # F.elu without its Python wrapper: the same kernel, called once per layer and step

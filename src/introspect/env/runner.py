@@ -13,6 +13,7 @@ in the driver they pass (and in the ``on_step`` observer).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
@@ -168,7 +169,8 @@ class EpisodeRunner:
             start, done = step, phase == HOLD
             while step < EPISODE_STEPS:
                 if phase < HOLD:
-                    if np.linalg.norm(phase_target(phase, obs, goal)) < TOLERANCE[phase]:
+                    t = phase_target(phase, obs, goal)
+                    if math.sqrt(t.dot(t)) < TOLERANCE[phase]:  # np.linalg.norm's own formula, minus its overhead
                         done = True
                         break
                     cmd = driver.command(phase, net_input, obs, goal)

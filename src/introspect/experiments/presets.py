@@ -67,5 +67,7 @@ PRESETS: dict[str, Preset] = {
         exp3_seeds=1, exp3_episodes=1000, episodes=2000, eval_every=100, eval_episodes=20, tsne_points=2000,
     ),
     # SPEC §7 in full: behaviours trained from scratch, 10 seeds (exp. 2), 5 seeds x 2 noise levels (exp. 3).
-    "paper": Preset(name="paper", train_behaviours=True),
+    # Retract cloning runs 9 000 episodes, not the reference's 3 000: here 3 000 reach only 23 %
+    # success in the fixed order, 3 000 + 6 000 reach 98 % (README, "Measured here").
+    "paper": Preset(name="paper", train_behaviours=True, behaviour_episodes=(2500, 2000, 9000)),
 }
