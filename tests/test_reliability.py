@@ -145,3 +145,59 @@ def test_second_reproduce_on_same_dir_exits_2(tmp_path):
     with DirectoryLock(out):
         r = subprocess.run(_reproduce_cmd(out), capture_output=True, text=True, timeout=300)
     assert r.returncode == 2 and "in use by pid" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def _kill_when(path_glob_root, pattern, cmd):
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    while time.time() < deadline and not list(path_glob_root.glob(pattern)):
+        time.sleep(0.05)
+    time.sleep(0.2)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+
+
+def _state(path):
+    import torch
+
+    return torch.load(path, weights_only=True)
+
+
+def test_sigkill_train_behaviours_resumes_identically(tmp_path):
+    import torch
+
+    def cmd(out):
+        return CLI + ["train-behaviours", "--out", str(out), "--episodes", "12", "12", "12", "--checkpoint-every", "4",
+                      "--json"]
+
+    ref, killed = tmp_path / "ref", tmp_path / "killed"
+    assert subprocess.run(cmd(ref), capture_output=True, timeout=600).returncode == 0
+    _kill_when(killed, "checkpoint.pt", cmd(killed))
+    assert not (killed / "behaviours.pt").exists()
+    assert subprocess.run(cmd(killed), capture_output=True, timeout=600).returncode == 0
+    assert (ref / "log.csv").read_bytes() == (killed / "log.csv").read_bytes()
+    a, b = _state(ref / "behaviours.pt"), _state(killed / "behaviours.pt")
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_sigkill_train_vae_resumes_identically(tmp_path):
+    import numpy as np
+    import torch
+
+    rng = np.random.default_rng(0)
+    data = tmp_path / "acts.npz"
+    np.savez(data, activations=rng.normal(size=(3000, 256)).astype(np.float32), labels=rng.integers(0, 3, 3000),
+             episodes=np.repeat(np.arange(60), 50))
+
+    def cmd(out):
+        return CLI + ["train-vae", "--data", str(data), "--out", str(out), "--epochs", "30", "--json"]
+
+    ref, killed = tmp_path / "ref.pt", tmp_path / "killed.pt"
+    assert subprocess.run(cmd(ref), capture_output=True, timeout=600).returncode == 0
+    _kill_when(tmp_path, "killed.ckpt", cmd(killed))
+    assert not killed.exists()
+    r = subprocess.run(cmd(killed), capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert ref.with_suffix(".csv").read_bytes() == killed.with_suffix(".csv").read_bytes()
+    a, b = _state(ref), _state(killed)
+    assert all(torch.equal(a[k], b[k]) for k in a)

@@ -112,6 +112,7 @@ def _args_train_behaviours(p: argparse.ArgumentParser) -> None:
                         "with --init a 0 skips that stage")
     p.add_argument("--init", type=existing_dir, default=None,
                    help="continue from these trained behaviours instead of a fresh network")
+    p.add_argument("--checkpoint-every", type=count, default=250, help="episodes between checkpoints (default 250)")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
 
 
@@ -119,7 +120,7 @@ def cmd_train_behaviours(a: argparse.Namespace) -> None:
     from introspect.behaviours.cloning import CloningConfig, train_behaviours
 
     cfg = CloningConfig(episodes=tuple(a.episodes), noise=a.noise, seed=a.seed,
-                        init=str(a.init) if a.init else None)
+                        init=str(a.init) if a.init else None, checkpoint_every=a.checkpoint_every)
     _emit(train_behaviours(cfg, a.out, progress=not a.json), a.json)
 
 
