@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 from typing import Any, Callable
 
-from introspect.errors import UsageError
+from introspect.errors import NumericalFault, UsageError
 
 
 class _Parser(argparse.ArgumentParser):
@@ -313,6 +313,9 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as exc:
         sys.stderr.write(f"introspect {args.command}: error: {exc}\n")
         return 2
+    except NumericalFault as exc:
+        sys.stderr.write(f"introspect {args.command}: failed: {exc}\n")
+        return 1
     except KeyboardInterrupt:
         sys.stderr.write(f"introspect {args.command}: interrupted; run the same command again to resume\n")
         return 130

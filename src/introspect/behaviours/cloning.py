@@ -19,8 +19,14 @@ from introspect.behaviours.io import BEHAVIOURS_FILE, save_behaviours
 from introspect.behaviours.networks import BEHAVIOUR_NAMES, ReactiveNet
 from introspect.env.expert import expert_command
 from introspect.env.runner import DriverBase, EpisodeRunner, EpisodeSeed, make_env
-from introspect.errors import UsageError
-from introspect.fileio import atomic_torch_save, atomic_write_csv, atomic_write_json, safe_torch_load
+from introspect.errors import NumericalFault, UsageError
+from introspect.fileio import (
+    atomic_torch_save,
+    atomic_write_csv,
+    atomic_write_json,
+    atomic_write_text,
+    safe_torch_load,
+)
 
 
 @dataclass
@@ -161,7 +167,9 @@ def train_behaviours(config: CloningConfig, out_dir: str | Path, progress: bool 
             res = runner.run(driver, EpisodeSeed.derive(config.seed, episode, stream=stage))
             loss = float(np.mean(driver.losses)) if driver.losses else float("nan")
             if not np.isfinite(loss) and driver.losses:
-                raise RuntimeError(f"non-finite cloning loss in stage {BEHAVIOUR_NAMES[stage]}, episode {episode}")
+                msg = f"non-finite cloning loss {loss} in stage {BEHAVIOUR_NAMES[stage]}, episode {episode}"
+                atomic_write_text(out / "FAILED", msg + "\n")
+                raise NumericalFault(f"{msg}; diagnostic in {out / 'FAILED'}")
             log_rows.append([BEHAVIOUR_NAMES[stage], episode, f"{loss:.6g}", int(res.success)])
             recent = (recent + [(loss, res.success)])[-100:]
             episode += 1

@@ -24,7 +24,7 @@ from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
 from introspect.choreographer.actor_critic import ActorCritic, a2c_losses
 from introspect.choreographer.readouts import INTERNAL_STATE_VARIANTS, VARIANTS, Readout, make_readout
 from introspect.env.runner import EpisodeResult, EpisodeRunner, EpisodeSeed, make_env
-from introspect.errors import UsageError
+from introspect.errors import NumericalFault, UsageError
 from introspect.fileio import atomic_torch_save, atomic_write_csv, atomic_write_json, read_json, safe_torch_load
 
 EVAL_SEED = 2021  # evaluation episodes are the same for every run, seed and variant
@@ -117,8 +117,6 @@ def _fmt(x: float) -> str:
     return f"{x:.6g}"
 
 
-class RunFailed(RuntimeError):
-    """A numerical fault: the run stops, a diagnostic is saved in its folder."""
 
 
 def evaluate(driver: ChoreographerDriver, runner: EpisodeRunner, episodes: int) -> float:
@@ -197,7 +195,7 @@ def train_choreographer(
             loss = loss - config.entropy_coef * torch.stack(driver.entropies).sum()
         if not torch.isfinite(loss):
             atomic_write_text_failed(out, f"non-finite loss {loss.item()} at training episode {episode}")
-            raise RunFailed(f"non-finite loss at episode {episode} in {out}; diagnostic in {out / 'FAILED'}")
+            raise NumericalFault(f"non-finite loss at episode {episode} in {out}; diagnostic in {out / 'FAILED'}")
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(params, config.max_grad_norm)
@@ -215,7 +213,7 @@ def train_choreographer(
             eval_rows.append([done, _fmt(last_eval)])
             if not all(torch.isfinite(p).all() for p in params):
                 atomic_write_text_failed(out, f"non-finite weights after training episode {done}")
-                raise RunFailed(f"non-finite weights after episode {done} in {out}; diagnostic in {out / 'FAILED'}")
+                raise NumericalFault(f"non-finite weights after episode {done} in {out}; diagnostic in {out / 'FAILED'}")
             write_csvs()
             atomic_torch_save(
                 ckpt_path,

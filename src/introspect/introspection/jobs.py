@@ -16,12 +16,13 @@ import torch.nn.functional as F
 from introspect.behaviours.networks import ReactiveNet
 from introspect.env.expert import ExpertDriver
 from introspect.env.runner import BEHAVIOURS, EpisodeRunner, EpisodeSeed, make_env
-from introspect.errors import UsageError
+from introspect.errors import NumericalFault, UsageError
 from introspect.fileio import (
     atomic_savez,
     atomic_torch_save,
     atomic_write_csv,
     atomic_write_json,
+    atomic_write_text,
     safe_np_load,
     safe_torch_load,
 )
@@ -133,6 +134,11 @@ def train_vae_job(data_path: str | Path, out: str | Path, config: VAEConfig, pro
         raise UsageError(f"cannot resume {ckpt_path}: {exc}") from None
     atomic_write_csv(log_path, VAE_HEADER, [[h["epoch"], f"{h['train_loss']:.6g}", f"{h['val_loss']:.6g}"]
                                             for h in history])
+    bad = [h["epoch"] for h in history if not (np.isfinite(h["train_loss"]) and np.isfinite(h["val_loss"]))]
+    if bad or not all(torch.isfinite(v).all() for v in best.values()):
+        msg = f"non-finite VAE loss or weights (epochs {bad[:5]})"
+        atomic_write_text(out.with_suffix(".FAILED"), msg + "\n")
+        raise NumericalFault(f"{msg}; diagnostic in {out.with_suffix('.FAILED')}")
     atomic_torch_save(out, best)
     ckpt_path.unlink(missing_ok=True)
     best_epoch = min(history, key=lambda h: h["val_loss"])
