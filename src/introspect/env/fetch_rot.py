@@ -179,8 +179,9 @@ class FetchPickAndPlaceRotEnv(MujocoFetchPickAndPlaceEnv):
         return {"observation": obs, "achieved_goal": obj_pos.copy(), "desired_goal": self.goal.copy()}
 
     # ----------------------------------------------------------------- step
-    def fast_step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], bool]:
-        """What ``step`` does, without its checks, reward and info dict: the runner's hot path.
+    def fast_step(self, action: np.ndarray) -> dict[str, np.ndarray]:
+        """What ``step`` does, without its checks, reward, success test and info dict: the
+        runner's hot path (it asks :meth:`is_success` once, after the last step).
 
         The same calls as gymnasium-robotics' ``step``, so both give identical states.
         """
@@ -190,8 +191,11 @@ class FetchPickAndPlaceRotEnv(MujocoFetchPickAndPlaceEnv):
         self._step_callback()
         if self.render_mode == "human":
             self.render()
-        obs = self._get_obs()
-        return obs, bool(self._is_success(obs["achieved_goal"], self.goal))
+        return self._get_obs()
+
+    def is_success(self) -> bool:
+        """The env's success test (block within 5 cm of the goal) on the current state."""
+        return bool(self._is_success(self.data.site_xpos[self._obj_site].copy(), self.goal))
 
     # ---------------------------------------------------------------- reset
     def _reset_sim(self) -> bool:

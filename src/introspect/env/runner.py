@@ -159,7 +159,7 @@ class EpisodeRunner:
         obs, goal, net_input = self._observe(obs_dict)
         driver.start_episode(seed)
         result = EpisodeResult(success=False)
-        step, success = 0, False
+        step = 0
         act = self._action
         for phase in range(HOLD + 1):
             if step >= EPISODE_STEPS and phase < HOLD:
@@ -181,7 +181,7 @@ class EpisodeRunner:
                     act[:3] = 0.0
                     act[4] = 0.0
                 act[3] = GRIPPER[phase]
-                obs_dict, success = env.fast_step(act)
+                obs_dict = env.fast_step(act)
                 step += 1
                 obs, goal, net_input = self._observe(obs_dict)
                 if on_step is not None:
@@ -193,7 +193,7 @@ class EpisodeRunner:
                 if not done:
                     break
         result.steps = step
-        result.success = success
+        result.success = env.is_success()  # success is the env's test at the last step
         driver.end_episode(result)
         return result
 
