@@ -8,7 +8,7 @@ from introspect.behaviours.cloning import CloningConfig, CloningDriver, _stage_o
 from introspect.behaviours.driver import HeadsDriver, evaluate_behaviours
 from introspect.behaviours.io import load_behaviours, save_behaviours
 from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
-from introspect.env.runner import EpisodeSeed, run_episodes
+from introspect.env.runner import EpisodeSeed
 from introspect.errors import UsageError
 
 

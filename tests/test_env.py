@@ -21,20 +21,15 @@ def test_check_env_and_spaces():
     assert obs["observation"].shape == (26,)
 
 
-def test_first_25_entries_match_fetch(env):
+def test_first_25_entries_match_fetch_on_the_step_path(env):
+    """Fetch's own observation code run on our env's data, right after steps: bit-identical."""
     from gymnasium_robotics.envs.fetch.pick_and_place import MujocoFetchPickAndPlaceEnv
-    import mujoco
 
     env.reset(seed=3)
-    for _ in range(4):
-        obs, *_ = env.step(np.array([0.3, -0.2, 0.1, 0.5, 1.0], dtype=np.float32))
-    ref = MujocoFetchPickAndPlaceEnv()
-    ref.reset(seed=0)
-    ref.data.qpos[:] = env.data.qpos
-    ref.data.qvel[:] = env.data.qvel
-    mujoco.mj_forward(ref.model, ref.data)
-    mujoco.mj_forward(env.model, env.data)
-    np.testing.assert_allclose(env._get_obs()["observation"][:25], ref._get_obs()["observation"], atol=1e-12)
+    for k in range(6):
+        obs = env.fast_step(np.array([0.3, -0.2, 0.1, 0.5 - 0.2 * k, 1.0], dtype=np.float32))
+        fetch = MujocoFetchPickAndPlaceEnv._get_obs(env)["observation"]
+        np.testing.assert_array_equal(obs["observation"][:25], fetch)
 
 
 def test_block_yaw_differs_between_seeds(env):

@@ -27,8 +27,8 @@ def _trace(env, driver):
 
 def test_expert_and_heads_episodes_are_pinned(env):
     torch.set_num_threads(1)
-    assert _trace(env, ExpertDriver()) == ("4e311843270617f8", True, [11, 11, 19])
-    assert _trace(env, HeadsDriver(FrozenPolicy(load_behaviours()))) == ("61dd50532be42c20", True, [13, 12, 18])
+    assert _trace(env, ExpertDriver()) == ("f4258687549c92ac", True, [11, 11, 19])
+    assert _trace(env, HeadsDriver(FrozenPolicy(load_behaviours()))) == ("ba7e122985605807", True, [13, 12, 18])
 
 
 def test_choreographer_run_is_pinned(tmp_path):

@@ -12,7 +12,18 @@ def load_encoder(vae_path: str | Path):
     from introspect.fileio import safe_torch_load
     from introspect.introspection.vae import load_vae
 
+    from introspect.behaviours.io import check_state_dict
+    from introspect.fileio import read_json
+    from introspect.introspection.vae import VAE
+
     state = safe_torch_load(vae_path, "VAE")
+    check_state_dict(VAE(), state, f"VAE {vae_path}")  # names the bad key; refuses NaN/inf
+    sidecar = Path(vae_path).with_suffix(".json")
+    if sidecar.exists():
+        point = read_json(sidecar, "VAE info").get("point", "post")
+        if point != "post":
+            raise UsageError(f"VAE {vae_path} was trained on {point}-activation recordings; the readouts feed "
+                             "post-ELU activations, so it would read a different signal than it learned")
     try:
         return load_vae(state)
     except (ValueError, KeyError, TypeError, RuntimeError) as exc:

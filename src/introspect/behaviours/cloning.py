@@ -8,8 +8,7 @@ feature extractor too; stages 2 and 3 leave it frozen.
 
 from __future__ import annotations
 
-import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +24,7 @@ from introspect.fileio import (
     atomic_write_csv,
     atomic_write_json,
     atomic_write_text,
+    read_json,
     safe_torch_load,
 )
 
@@ -117,13 +117,13 @@ def train_behaviours(config: CloningConfig, out_dir: str | Path, progress: bool 
     out = Path(out_dir)
     cfg_path, ckpt_path = out / "config.json", out / "checkpoint.pt"
     if cfg_path.exists():
-        old = json.loads(cfg_path.read_text())
+        old = read_json(cfg_path, "run config")
         if old != config.identity():
             raise UsageError(f"{out} holds a different run (config {old}); choose another --out")
         if (out / BEHAVIOURS_FILE).exists() and not ckpt_path.exists():
             return {"status": "complete", "out": str(out)}
-    elif out.exists() and any(out.iterdir()):
-        raise UsageError(f"{out} is not empty and holds no behaviour-cloning run")
+    elif out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise UsageError(f"{out} is not an empty folder and holds no behaviour-cloning run")
 
     torch.manual_seed(config.seed)
     net = ReactiveNet()

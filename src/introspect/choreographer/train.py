@@ -154,8 +154,10 @@ def train_choreographer(
             raise UsageError(f"{out} holds a different run (differs in {', '.join(diff)}); choose another --out")
         if done_path.exists():
             return read_json(done_path, "run result")
-    elif out.exists() and any(p.name != "FAILED" for p in out.iterdir()):
-        raise UsageError(f"{out} is not empty and holds no choreographer run")
+    elif out.exists() and (not out.is_dir() or any(p.name != "FAILED" for p in out.iterdir())):
+        raise UsageError(f"{out} is not an empty folder and holds no choreographer run")
+    if (out / "FAILED").exists():  # an earlier attempt failed (or was interrupted): this one starts clean
+        (out / "FAILED").unlink()
 
     torch.set_num_threads(1)
     torch.manual_seed(config.seed)

@@ -115,7 +115,8 @@ class FetchPickAndPlaceRotEnv(MujocoFetchPickAndPlaceEnv):
                 self._weld_body = o2 if mocap != -1 else o1
                 break
         self._dt = self.n_substeps * m.opt.timestep
-        self._velbuf = np.zeros(6)
+        self._jacp = np.zeros((3, m.nv))
+        self._jacr = np.zeros((3, m.nv))
         self._ids_ready = True
 
     # --------------------------------------------------------------- action
@@ -155,12 +156,15 @@ class FetchPickAndPlaceRotEnv(MujocoFetchPickAndPlaceEnv):
         obj_pos = d.site_xpos[self._obj_site].copy()
         obj_mat = d.site_xmat[self._obj_site].reshape(3, 3)
         obj_rot = _mat2euler(obj_mat)
-        v = self._velbuf
-        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, self._grip_site, v, 0)
-        grip_velp = v[3:] * dt
-        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, self._obj_site, v, 0)
-        obj_velp = v[3:] * dt - grip_velp
-        obj_velr = v[:3] * dt
+        # Velocities exactly as Fetch computes them (site Jacobian times qvel, with the
+        # kinematics of the last forward pass), not mj_objectVelocity: that reads cvel,
+        # one substep older, and differs from Fetch's entries by a few percent.
+        jacp, jacr, qvel = self._jacp, self._jacr, d.qvel
+        mujoco.mj_jacSite(m, d, jacp, None, self._grip_site)
+        grip_velp = (jacp @ qvel) * dt
+        mujoco.mj_jacSite(m, d, jacp, jacr, self._obj_site)
+        obj_velp = (jacp @ qvel) * dt - grip_velp
+        obj_velr = (jacr @ qvel) * dt
         rel_yaw = wrap_quarter(math.atan2(obj_mat[1, 0], obj_mat[0, 0]) - self.grip_yaw())
         obs = np.concatenate(
             [

@@ -16,7 +16,6 @@ from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 
 import mujoco
-import numpy as np
 import torch
 
 from introspect.env.expert import ExpertDriver

@@ -13,11 +13,9 @@ its output files come back to the driver (no shared disk needed).
 from __future__ import annotations
 
 import fcntl
-import io
 import json
 import os
 import platform
-import shutil
 import sys
 import tempfile
 import time
@@ -27,7 +25,7 @@ from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
 from multiprocessing import get_context
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 from introspect.errors import UsageError
 from introspect.experiments.presets import PRESETS, Preset
@@ -122,7 +120,7 @@ def execute(job_dict: dict, root: str) -> dict:
     try:
         JOB_BODIES[job.kind](Path(root), {**job.args, "key": job.key})
         return {"key": job.key, "status": "done", "seconds": time.time() - start}
-    except BaseException as exc:  # noqa: BLE001 -- a failed run must not stop the sweep
+    except Exception as exc:  # noqa: BLE001 -- a failed run must not stop the sweep (Ctrl-C still does)
         msg = f"{type(exc).__name__}: {exc}".strip().splitlines()[0]
         out = Path(root) / job.output_dir
         if out.is_dir() and job.kind == "choreographer" and not (out / "FAILED").exists():
@@ -173,7 +171,7 @@ def plan(preset: Preset) -> list[list[Job]]:
                             "seed": 0}, (data,), f"introspection/{nk}", vae[noise]))
     waves[3].append(Job("tsne", "tsne", {"data": f"introspection/{_nk(0.0)}/activations.npz", "vae": vae[0.0],
                         "out": "figures/fig4_tsne.png", "seed": 0, "max_points": preset.tsne_points},
-                        (f"introspection/{_nk(0.0)}/activations.npz", vae[0.0]), "figures/fig4_tsne.json",
+                        (f"introspection/{_nk(0.0)}/activations.npz", vae[0.0]), "figures",
                         "figures/fig4_tsne.json"))
     experiments = [(2, 0.0, preset.exp2_variants, preset.exp2_seeds, preset.episodes)]
     experiments += [(3, n, preset.exp3_variants, preset.exp3_seeds, preset.exp3_episodes or preset.episodes)
@@ -217,7 +215,13 @@ class LocalBackend:
 
     def wait_any(self, futures):
         done, _ = wait(futures, return_when=FIRST_COMPLETED)
-        return [(f, f.result()) for f in done]
+        out = []
+        for f in done:
+            try:
+                out.append((f, f.result()))
+            except Exception as exc:  # a worker died (OOM, a crash in native code): that job failed
+                out.append((f, {"key": "?", "status": "failed", "error": f"worker died: {exc!r}"}))
+        return out
 
     def close(self) -> None:
         self.pool.shutdown(wait=True, cancel_futures=True)
@@ -250,7 +254,10 @@ class RayBackend:
         done, _ = self.ray.wait(list(futures), num_returns=1)
         out = []
         for ref in done:
-            status, files = self.ray.get(ref)
+            try:
+                status, files = self.ray.get(ref)
+            except Exception as exc:  # the task's worker died
+                status, files = {"key": self.jobs[ref].key, "status": "failed", "error": f"worker died: {exc!r}"}, {}
             # the done-file last: a kill in between leaves a run that is redone, never a half one
             done_file = self.jobs.pop(ref).done_file
             for rel in sorted(files, key=lambda r: r == done_file):
@@ -308,7 +315,8 @@ def run_jobs(jobs: list[Job], root: Path, backend, progress: bool, bar) -> list[
             job = queue.pop(0)
             futures[backend.submit(job, root)] = job
         for fut, status in backend.wait_any(list(futures)):
-            futures.pop(fut)
+            job = futures.pop(fut)
+            status = {**status, "key": job.key}
             results.append(status)
             if bar is not None:
                 bar.update(1)
@@ -356,6 +364,7 @@ def reproduce(preset_name: str, out: str | Path, workers: int | None = None, bac
                 fatal = [r for r in failures if not r["key"].startswith("runs/")]
                 if fatal:  # a broken upstream artifact: later stages cannot run
                     raise UsageError(f"job {fatal[0]['key']} failed: {fatal[0]['error']}")
+            build(root, preset)  # the summary says which variant is best: the video shows that one
             video = _video_job(root, preset)
             if video is not None and not video.done(root):
                 r = run_jobs([video], root, be, progress, None)
@@ -379,8 +388,8 @@ def _video_job(root: Path, preset: Preset) -> Job | None:
     best = "bbrl"
     if summary_path.exists():
         try:
-            best = json.loads(summary_path.read_text())["experiment2"]["best_variant_by_mean_success"] or "bbrl"
-        except (KeyError, TypeError, ValueError):
+            best = read_json(summary_path, "summary")["experiment2"]["best_variant_by_mean_success"] or "bbrl"
+        except (KeyError, TypeError, UsageError):
             pass
     run = run_dir(2, 0.0, best, 0)
     if not (root / run / "result.json").exists():

@@ -22,6 +22,7 @@ from introspect.fileio import atomic_write_bytes, read_json, safe_torch_load
 
 
 def _choreographer_driver(run_dir: Path, policy: FrozenPolicy):
+    from introspect.choreographer import VARIANTS
     from introspect.choreographer.actor_critic import ActorCritic
     from introspect.choreographer.readouts import make_readout
     from introspect.choreographer.train import EVAL_SEED, ChoreographerDriver
@@ -29,6 +30,9 @@ def _choreographer_driver(run_dir: Path, policy: FrozenPolicy):
 
     cfg = read_json(run_dir / "config.json", "run config")
     ck = safe_torch_load(run_dir / "model.pt", "choreographer model")
+    if not isinstance(cfg, dict) or cfg.get("variant") not in VARIANTS or not isinstance(ck, dict) \
+            or not {"model", "readout"} <= set(ck):
+        raise UsageError(f"{run_dir} is not a finished train-choreographer run (config.json / model.pt)")
     encoder = None
     if cfg["variant"] != "bbrl":
         enc_state = {k[len("encoder."):]: v for k, v in ck["readout"].items() if k.startswith("encoder.")}
@@ -61,7 +65,9 @@ def render_episode(out: str | Path, run_dir: str | Path | None = None, behaviour
         driver, cfg, seed = _choreographer_driver(Path(run_dir), policy)
         title = f"choreographer: {cfg['variant']}"
     else:
-        driver, seed, title = HeadsDriver(policy), 2021, "fixed order"
+        from introspect.choreographer.train import EVAL_SEED
+
+        driver, seed, title = HeadsDriver(policy), EVAL_SEED, "fixed order"
     env = make_env(render_mode="rgb_array", width=size[0], height=size[1])
     runner = EpisodeRunner(env, noise)
     frames: list[Image.Image] = []

@@ -175,6 +175,11 @@ def run_failure(run_dir: str | Path) -> str | None:
     """Why a run counts as failed (a ``FAILED`` file's message, or no ``eval.csv``), else None."""
     run_dir = Path(run_dir)
     failed = run_dir / "FAILED"
+    if (run_dir / "result.json").exists():
+        failed = run_dir / ".no-such-file"  # finished after an earlier failure: the finish counts
+    elif (run_dir / "config.json").exists():  # a real run folder that has not finished
+        if not failed.exists():
+            return "incomplete (no result.json): still running or killed"
     if failed.exists():
         try:
             msg = failed.read_text(errors="replace").strip()

@@ -27,7 +27,7 @@ from introspect.fileio import (
     safe_torch_load,
 )
 from introspect.introspection.recorder import ActivationRecorder
-from introspect.introspection.vae import VAEConfig, load_vae, train_vae
+from introspect.introspection.vae import VAEConfig, train_vae
 
 DATA_STREAM = 3
 ACTIVATION_LAYERS = ("fc1", "fc2")
@@ -103,7 +103,18 @@ def load_dataset(path: str | Path) -> dict[str, np.ndarray]:
         raise UsageError(f"activation dataset {path} holds fewer than 2 episodes: cannot split by episode")
     if not np.isfinite(acts).all():
         raise UsageError(f"activation dataset {path} holds NaN or inf")
+    labels = data["labels"]
+    if labels.dtype.kind not in "iu" or labels.min() < 0 or labels.max() > 2:
+        raise UsageError(f"activation dataset {path}: labels must be integers 0 (approach), 1 (grasp), 2 (retract)")
     return data
+
+
+def dataset_point(data: dict[str, np.ndarray]) -> str:
+    """Where the dataset's activations were recorded ("post" or "pre" the ELU)."""
+    try:
+        return json.loads(str(data["meta"])).get("point", "post")
+    except (KeyError, ValueError, AttributeError):
+        return "post"
 
 
 VAE_HEADER = ["epoch", "train_loss", "val_loss"]
@@ -140,6 +151,8 @@ def train_vae_job(data_path: str | Path, out: str | Path, config: VAEConfig, pro
         atomic_write_text(out.with_suffix(".FAILED"), msg + "\n")
         raise NumericalFault(f"{msg}; diagnostic in {out.with_suffix('.FAILED')}")
     atomic_torch_save(out, best)
+    # what the readouts need to know about this VAE: where its inputs were recorded
+    atomic_write_json(out.with_suffix(".json"), {"point": dataset_point(data), "data": str(data_path)})
     ckpt_path.unlink(missing_ok=True)
     best_epoch = min(history, key=lambda h: h["val_loss"])
     return {"out": str(out), "epochs": len(history), "best_epoch": best_epoch["epoch"],
@@ -153,22 +166,23 @@ def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, s
     from introspect.introspection.separation import latent_means, plot_tsne, separation_scores, tsne_2d
     from introspect.introspection.vae import split_by_episode
 
+    from introspect.pipeline_api import load_encoder
+
     data = load_dataset(data_path)
-    state = safe_torch_load(vae_path, "VAE")
-    try:
-        vae = load_vae(state)
-    except ValueError as exc:
-        raise UsageError(f"VAE {vae_path}: {exc}") from None
+    vae = load_encoder(vae_path)
     _, val = split_by_episode(data["episodes"], val_fraction, seed)
     acts, labels = data["activations"][val], data["labels"][val]
+    if len(acts) < 10 or len(np.unique(labels)) < 2:
+        raise UsageError(f"activation dataset {data_path}: its validation split has {len(acts)} rows and "
+                         f"{len(np.unique(labels))} behaviour(s); t-SNE and separation need more")
     mu = latent_means(vae, acts)
-    emb, idx = tsne_2d(mu, seed=seed, max_points=max_points)
-    plot_tsne(emb, labels[idx], out_png, title="VAE latent means (validation set), t-SNE")
-    result = {
+    result = {  # scores first: nothing is written if they fail
         "png": str(out_png),
         "rows": int(len(acts)),
         "latent": separation_scores(mu, labels, seed=seed),
         "raw_activations": separation_scores(acts, labels, seed=seed),
     }
+    emb, idx = tsne_2d(mu, seed=seed, max_points=max_points)
+    plot_tsne(emb, labels[idx], out_png, title="VAE latent means (validation set), t-SNE")
     atomic_write_json(Path(out_png).with_suffix(".json"), result)
     return result
