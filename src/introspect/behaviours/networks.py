@@ -101,4 +101,6 @@ class FrozenPolicy:
         return torch.tanh(mean + log_std.exp() * eps)
 
 
-_elu = torch._C._nn.elu  # F.elu without its Python wrapper: the same kernel, called once per layer and step
+# F.elu without its Python wrapper (the same kernel, called twice per step); F.elu if a torch
+# release moves the private symbol.
+_elu = getattr(getattr(torch._C, "_nn", None), "elu", None) or F.elu
