@@ -38,37 +38,27 @@ def _timed_env():
 
 
 def _physics_and_env(episodes: int) -> tuple[float, float]:
-    """Steps/s of mj_step alone and of env.step, both measured on the same expert episodes."""
-    env = make_env()
+    """Steps/s of mj_step alone and of the env step the runner uses, on the same expert episodes."""
+    env, phys = _timed_env()
     runner = EpisodeRunner(env, 0.0)
-    phys = [0.0]
     step_time = [0.0]
-    model, data, n = env.model, env.data, env.n_substeps
-
-    def timed_physics(action):
-        t = time.perf_counter()
-        mujoco.mj_step(model, data, nstep=n)
-        phys[0] += time.perf_counter() - t
+    inner_step = env.fast_step
 
     def timed_step(action):
         t = time.perf_counter()
-        out = outer_step(action)
+        out = inner_step(action)
         step_time[0] += time.perf_counter() - t
         return out
 
-    outer_step = env.fast_step  # the step the runner uses
-
-    env._mujoco_step = timed_physics
     env.fast_step = timed_step
     driver = ExpertDriver()
     for i in range(episodes):
         runner.run(driver, EpisodeSeed.derive(0, i, 9))
-    del env._mujoco_step, env.fast_step  # back to the class methods
     steps = episodes * EPISODE_STEPS
     return steps / phys[0], steps / step_time[0]
 
 
-def _cloning(episodes: int) -> float:
+def _cloning(episodes: int) -> tuple[float, float]:
     from introspect.behaviours.cloning import CloningDriver, _stage_optimizer
     from introspect.behaviours.networks import ReactiveNet
 
@@ -84,7 +74,7 @@ def _cloning(episodes: int) -> float:
     return steps / (time.perf_counter() - t), steps / phys[0]
 
 
-def _choreographer(variant: str, episodes: int) -> float:
+def _choreographer(variant: str, episodes: int) -> tuple[float, float]:
     """Env steps/s of choreographer training (no evaluation), shipped behaviours, a fresh VAE."""
     from introspect.behaviours.io import load_behaviours
     from introspect.behaviours.networks import FrozenPolicy
