@@ -29,7 +29,7 @@ def test_first_25_entries_match_fetch_on_the_step_path(env):
     for k in range(6):
         obs = env.fast_step(np.array([0.3, -0.2, 0.1, 0.5 - 0.2 * k, 1.0], dtype=np.float32))
         fetch = MujocoFetchPickAndPlaceEnv._get_obs(env)["observation"]
-        np.testing.assert_array_equal(obs["observation"][:25], fetch)
+        np.testing.assert_array_equal(obs[:25], fetch)
 
 
 def test_block_yaw_differs_between_seeds(env):

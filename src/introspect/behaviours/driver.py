@@ -21,7 +21,6 @@ class HeadsDriver(DriverBase):
         self.gen = torch.Generator()
         self.behaviour = 0
         self._out = np.zeros(4, dtype=np.float32)
-        self._eps = [torch.empty(d) for d in policy.dims]
 
     def start_episode(self, seed: EpisodeSeed) -> None:
         self.gen.manual_seed(seed.policy)
@@ -30,10 +29,7 @@ class HeadsDriver(DriverBase):
         self.behaviour = phase
 
     def command(self, phase, net_input, obs, goal):
-        b = self.behaviour
-        feats = self.policy.feature_layers(torch.from_numpy(net_input))[1]
-        eps = torch.randn(self.policy.dims[b], generator=self.gen, out=self._eps[b])
-        action = self.policy.act(b, feats, eps).numpy()
+        action = self.policy.action(self.behaviour, net_input, self.gen)
         out = self._out
         out[:3] = action[:3]
         out[3] = action[3] if action.shape[0] == 4 else 0.0  # only the grasp head turns the wrist

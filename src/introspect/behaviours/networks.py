@@ -6,6 +6,7 @@ Module names are the paper's words (``fc1``, ``fc2``, ``approach``, ``grasp``,
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -76,9 +77,14 @@ class ReactiveNet(nn.Module):
 
 
 class FrozenPolicy:
-    """Inference-only view of a :class:`ReactiveNet`: fused matmuls, no autograd, no allocation
-    of distribution objects. Same maths as ``ReactiveNet.act`` (equal up to float rounding);
-    every inference path uses this one, so results are bit-reproducible."""
+    """Inference-only view of a :class:`ReactiveNet`: fused head matmuls, no autograd, no
+    distribution objects. Same maths as ``ReactiveNet.act`` (equal up to float rounding);
+    every inference path uses this one, so results are bit-reproducible.
+
+    :meth:`action` is the per-step hot path: it writes into preallocated tensors with
+    in-place kernels (``addmv`` is the kernel ``F.linear`` runs for a 1-D input), so a step
+    costs a dozen small kernel calls and no allocation.
+    """
 
     def __init__(self, net: ReactiveNet):
         with torch.no_grad():
@@ -86,21 +92,49 @@ class FrozenPolicy:
             self.w2, self.b2 = net.fc2.weight.detach().clone(), net.fc2.bias.detach().clone()
             self.heads = [net.head(i).fused() for i in range(3)]
             self.dims = [len(net.head(i).dims) for i in range(3)]
+        self._input_array: np.ndarray | None = None  # the array self._x views
+        self._x = torch.empty(NET_INPUT_DIM)
+        self._h1, self._h2 = torch.empty(FEATURES), torch.empty(FEATURES)
+        self._eps = [torch.empty(d) for d in self.dims]
+        self._head_out = [torch.empty(2 * d) for d in self.dims]  # means then log-stds
+        self._mean = [out[:d] for out, d in zip(self._head_out, self.dims)]  # becomes the action in place
+        self._log_std = [out[d:] for out, d in zip(self._head_out, self.dims)]
+        self._action = [m.numpy() for m in self._mean]
 
     # No torch.no_grad() here: the weights are detached copies, so no graph is built anyway,
     # and the decorator's context switch cost as much as the matmuls.
     def feature_layers(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        h1 = _elu(F.linear(x, self.w1, self.b1))
-        return h1, _elu(F.linear(h1, self.w2, self.b2))
+        """Post-ELU fc1 and fc2 as new tensors (safe to keep, e.g. in an autograd graph)."""
+        h1 = _elu(torch.addmv(self.b1, self.w1, x))
+        return h1, _elu(torch.addmv(self.b2, self.w2, h1))
 
     def act(self, behaviour: int, features: torch.Tensor, eps: torch.Tensor) -> torch.Tensor:
         w, b = self.heads[behaviour]
         d = self.dims[behaviour]
-        out = F.linear(features, w, b)
+        out = torch.addmv(b, w, features)
         mean, log_std = out[..., :d], out[..., d:].clamp(LOG_STD_MIN, LOG_STD_MAX)
         return torch.tanh(mean + log_std.exp() * eps)
 
+    def action(self, behaviour: int, net_input: np.ndarray, gen: torch.Generator) -> np.ndarray:
+        """``act(behaviour, fc2(net_input), eps ~ N(0, 1) from gen)`` as a float32 array that is
+        overwritten by the next call. The same kernels in the same order as :meth:`act`."""
+        if net_input is not self._input_array:  # the runner reuses one input array: view it once
+            self._input_array, self._x = net_input, torch.from_numpy(net_input)
+        h1, h2 = self._h1, self._h2
+        torch.addmv(self.b1, self.w1, self._x, out=h1)
+        _elu_(h1)
+        torch.addmv(self.b2, self.w2, h1, out=h2)
+        _elu_(h2)
+        w, b = self.heads[behaviour]
+        eps = torch.randn(self.dims[behaviour], generator=gen, out=self._eps[behaviour])
+        torch.addmv(b, w, h2, out=self._head_out[behaviour])
+        log_std = self._log_std[behaviour]
+        log_std.clamp_(LOG_STD_MIN, LOG_STD_MAX).exp_().mul_(eps)
+        self._mean[behaviour].add_(log_std).tanh_()
+        return self._action[behaviour]
 
-# F.elu without its Python wrapper (the same kernel, called twice per step); F.elu if a torch
-# release moves the private symbol.
+
+# F.elu without its Python wrapper (the same kernel); F.elu if a torch release moves the
+# private symbols.
 _elu = getattr(getattr(torch._C, "_nn", None), "elu", None) or F.elu
+_elu_ = getattr(getattr(torch._C, "_nn", None), "elu_", None) or F.elu_

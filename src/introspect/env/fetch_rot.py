@@ -54,14 +54,30 @@ def yaw_quat(yaw: float) -> np.ndarray:
 _EPS4 = np.finfo(np.float64).eps * 4.0
 
 
-def _mat2euler(m: np.ndarray) -> tuple[float, float, float]:
-    """``rotations.mat2euler`` for one matrix with scalar maths (same formulas, no array temporaries)."""
-    # numpy's arctan2, not math.atan2: the two differ in the last bit, and results are pinned.
-    atan2 = np.arctan2
-    cy = np.sqrt(m[2, 2] * m[2, 2] + m[1, 2] * m[1, 2])
+def _write_euler(m: list[float], num: np.ndarray, den: np.ndarray, out: np.ndarray) -> None:
+    """``rotations.mat2euler`` of one row-major 3x3 matrix ``m`` (9 floats) into ``out`` (3).
+
+    Fetch's formulas and numpy's arctan2 (math.atan2 differs in the last bit, and results
+    are pinned), as one call over the three angles; ``num``/``den`` are scratch arrays.
+    """
+    m00, m01, m02, m10, m11, m12, _, _, m22 = m
+    cy = math.sqrt(m22 * m22 + m12 * m12)  # sqrt is correctly rounded: the same bits as np.sqrt
     if cy > _EPS4:
-        return (-atan2(m[1, 2], m[2, 2]), -atan2(-m[0, 2], cy), -atan2(m[0, 1], m[0, 0]))
-    return (0.0, -atan2(-m[0, 2], cy), -atan2(-m[1, 0], m[1, 1]))
+        num[0], num[1], num[2] = m12, -m02, m01
+        den[0], den[1], den[2] = m22, cy, m00
+    else:
+        num[0], num[1], num[2] = 0.0, -m02, -m10
+        den[0], den[1], den[2] = 1.0, cy, m11
+    np.arctan2(num, den, out=out)
+    np.negative(out, out=out)
+
+
+def _view(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """``a[idx]`` as a view when the indices are consecutive (they are in Fetch), else a copy."""
+    idx = np.asarray(idx)
+    if np.array_equal(idx, np.arange(idx[0], idx[0] + len(idx))):
+        return a[idx[0] : idx[0] + len(idx)]
+    raise ValueError(f"indices {idx.tolist()} are not consecutive")
 
 
 class FetchPickAndPlaceRotEnv(MujocoFetchPickAndPlaceEnv):
@@ -115,8 +131,24 @@ class FetchPickAndPlaceRotEnv(MujocoFetchPickAndPlaceEnv):
                 self._weld_body = o2 if mocap != -1 else o1
                 break
         self._dt = self.n_substeps * m.opt.timestep
-        self._jacp = np.zeros((3, m.nv))
-        self._jacr = np.zeros((3, m.nv))
+        # Site Jacobians, one 9 x nv buffer: rows 0-2 the gripper's translation, 3-5 the
+        # object's translation, 6-8 its rotation.
+        self._jac = np.zeros((9, m.nv))
+        self._vel = np.zeros(9)
+        self._jac_blocks = (slice(0, 3), slice(3, 6), slice(6, 9))
+        self._euler_num, self._euler_den = np.zeros(3), np.zeros(3)
+        # Views into MjData (its buffers live as long as the env): every `d.site_xpos` access
+        # would build a new array object, and the hot path reads a dozen of them per step.
+        d = self.data
+        self._grip_pos, self._obj_pos = d.site_xpos[self._grip_site], d.site_xpos[self._obj_site]
+        self._obj_mat = d.site_xmat[self._obj_site]  # row-major 3x3, flat
+        self._grip_mat = d.xmat[self._grip_body]
+        self._qpos, self._qvel, self._ctrl = d.qpos, d.qvel, d.ctrl
+        self._finger_qpos = _view(d.qpos, self._finger_qadr)
+        self._finger_qvel = _view(d.qvel, self._finger_dadr)
+        self._weld_pos = d.xpos[self._weld_body]
+        self._mocap_pos, self._mocap_quat = d.mocap_pos[0], d.mocap_quat[0]
+        self._step_obs = np.empty(OBS_DIM)  # fast_step's observation, overwritten every step
         self._ids_ready = True
 
     # --------------------------------------------------------------- action
@@ -127,67 +159,71 @@ class FetchPickAndPlaceRotEnv(MujocoFetchPickAndPlaceEnv):
         gripper = float(action[3])
         yaw = min(max(self._grip_yaw_cmd + MAX_DYAW * float(action[4]), -MAX_GRIP_YAW), MAX_GRIP_YAW)
         self._grip_yaw_cmd = yaw
-        d = self.data
-        qpos, ctrl = d.qpos, d.ctrl
+        qpos, ctrl = self._qpos, self._ctrl
         for i, adr in enumerate(self._act_qadr_list):
             ctrl[i] = qpos[adr] + gripper
-        d.mocap_pos[0] = d.xpos[self._weld_body] + pos_delta
+        self._mocap_pos[:] = self._weld_pos + pos_delta
         # yaw_quat(yaw) ⊗ _BASE_QUAT written out: the rest orientation has zero x and z
         # parts, so this is exactly what mju_mulQuat computes, without the temporaries.
         c, s = math.cos(yaw / 2) * _BASE_QUAT[0], math.sin(yaw / 2) * _BASE_QUAT[0]
-        quat = d.mocap_quat[0]
+        quat = self._mocap_quat
         quat[0], quat[1], quat[2], quat[3] = c, -s, c, s
 
     # ------------------------------------------------------------------ obs
     def grip_yaw(self) -> float:
         """The gripper's yaw about world z relative to its rest orientation."""
-        r = self.data.xmat[self._grip_body].reshape(3, 3) @ _BASE_MAT_T
-        return math.atan2(r[1, 0], r[0, 0])
+        # atan2 of (R @ R_rest^T)[1, 0] and [0, 0]; R_rest^T's first column is exactly
+        # (0, 0, 1), so those entries are R[1, 2] and R[0, 2].
+        r = self._grip_mat
+        return math.atan2(r[5], r[2])
 
     def block_yaw(self) -> float:
-        r = self.data.site_xmat[self._obj_site].reshape(3, 3)
-        return math.atan2(r[1, 0], r[0, 0])
+        r = self._obj_mat
+        return math.atan2(r[3], r[0])
 
     def _get_obs(self) -> dict[str, np.ndarray]:
         if not self._ids_ready:
             self._cache_ids()
+        obs = self._write_obs(np.empty(OBS_DIM))
+        return {"observation": obs, "achieved_goal": obs[3:6].copy(), "desired_goal": self.goal.copy()}
+
+    def _write_obs(self, obs: np.ndarray) -> np.ndarray:
+        """Fill ``obs`` (26 floats) with Fetch's 25 entries and the relative yaw; returns ``obs``."""
         m, d, dt = self.model, self.data, self._dt
-        grip_pos = d.site_xpos[self._grip_site].copy()
-        obj_pos = d.site_xpos[self._obj_site].copy()
-        obj_mat = d.site_xmat[self._obj_site].reshape(3, 3)
-        obj_rot = _mat2euler(obj_mat)
+        grip_pos, obj_pos = self._grip_pos, self._obj_pos
+        obs[0:3] = grip_pos
+        obs[3:6] = obj_pos
+        np.subtract(obj_pos, grip_pos, out=obs[6:9])
+        obs[9:11] = self._finger_qpos
+        obj_mat = self._obj_mat.tolist()
+        _write_euler(obj_mat, self._euler_num, self._euler_den, obs[11:14])
         # Velocities exactly as Fetch computes them (site Jacobian times qvel, with the
         # kinematics of the last forward pass), not mj_objectVelocity: that reads cvel,
         # one substep older, and differs from Fetch's entries by a few percent.
-        jacp, jacr, qvel = self._jacp, self._jacr, d.qvel
-        mujoco.mj_jacSite(m, d, jacp, None, self._grip_site)
-        grip_velp = (jacp @ qvel) * dt
-        mujoco.mj_jacSite(m, d, jacp, jacr, self._obj_site)
-        obj_velp = (jacp @ qvel) * dt - grip_velp
-        obj_velr = (jacr @ qvel) * dt
-        rel_yaw = wrap_quarter(math.atan2(obj_mat[1, 0], obj_mat[0, 0]) - self.grip_yaw())
-        obs = np.concatenate(
-            [
-                grip_pos,
-                obj_pos,
-                obj_pos - grip_pos,
-                d.qpos[self._finger_qadr],
-                obj_rot,
-                obj_velp,
-                obj_velr,
-                grip_velp,
-                d.qvel[self._finger_dadr] * dt,
-                (rel_yaw,),
-            ]
-        )
-        return {"observation": obs, "achieved_goal": obj_pos.copy(), "desired_goal": self.goal.copy()}
+        jac, vel = self._jac, self._vel
+        mujoco.mj_jacSite(m, d, jac[0:3], None, self._grip_site)
+        mujoco.mj_jacSite(m, d, jac[3:6], jac[6:9], self._obj_site)
+        # Three 3-row products, not one 9-row product: BLAS sums a 9-row product's first rows
+        # in another order, and results are pinned.
+        qvel = self._qvel
+        for rows in self._jac_blocks:
+            np.matmul(jac[rows], qvel, out=vel[rows])
+        vel *= dt
+        np.subtract(vel[3:6], vel[0:3], out=obs[14:17])  # the object's velocity relative to the gripper
+        obs[17:20] = vel[6:9]
+        obs[20:23] = vel[0:3]
+        np.multiply(self._finger_qvel, dt, out=obs[23:25])
+        obs[25] = wrap_quarter(math.atan2(obj_mat[3], obj_mat[0]) - self.grip_yaw())
+        return obs
 
     # ----------------------------------------------------------------- step
-    def fast_step(self, action: np.ndarray) -> dict[str, np.ndarray]:
+    def fast_step(self, action: np.ndarray) -> np.ndarray:
         """What ``step`` does, without its checks, reward, success test and info dict: the
         runner's hot path (it asks :meth:`is_success` once, after the last step).
 
         The same calls as gymnasium-robotics' ``step``, so both give identical states.
+        Returns the 26-D observation in a buffer the next ``fast_step`` overwrites; the
+        desired goal is ``self.goal`` (fixed for the episode).
         """
         action = np.minimum(np.maximum(action, -1.0), 1.0)  # np.clip, without its Python layers
         self._set_action(action)
@@ -195,11 +231,11 @@ class FetchPickAndPlaceRotEnv(MujocoFetchPickAndPlaceEnv):
         self._step_callback()
         if self.render_mode == "human":
             self.render()
-        return self._get_obs()
+        return self._write_obs(self._step_obs)
 
     def is_success(self) -> bool:
         """The env's success test (block within 5 cm of the goal) on the current state."""
-        return bool(self._is_success(self.data.site_xpos[self._obj_site].copy(), self.goal))
+        return bool(self._is_success(self._obj_pos.copy(), self.goal))
 
     # ---------------------------------------------------------------- reset
     def _reset_sim(self) -> bool:

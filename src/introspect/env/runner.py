@@ -137,15 +137,15 @@ class EpisodeRunner:
         self._net_input = np.zeros(NET_INPUT_DIM, dtype=np.float32)
         self._noise = np.random.default_rng(0)
 
-    def _observe(self, obs_dict: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        obs, goal = obs_dict["observation"], obs_dict["desired_goal"]
+    def _observe(self, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """The network input: observation ⊕ goal, plus noise (in a buffer reused every step)."""
         x = self._net_input
         x[:OBS_DIM] = obs
         x[OBS_DIM : OBS_DIM + GOAL_DIM] = goal
         if self.noise_level > 0.0:
             # Only what the networks see is noisy; phase tests and the expert use obs/goal.
             x += (self.noise_level * self._noise.normal(0.0, NOISE_STD, NET_INPUT_DIM)).astype(np.float32)
-        return obs, goal, x
+        return x
 
     def run(
         self,
@@ -156,7 +156,8 @@ class EpisodeRunner:
         env = self.env
         obs_dict, _ = env.reset(seed=seed.env)
         self._noise = np.random.default_rng(seed.noise)
-        obs, goal, net_input = self._observe(obs_dict)
+        obs, goal = obs_dict["observation"], env.goal  # the goal is fixed for the episode
+        net_input = self._observe(obs, goal)
         driver.start_episode(seed)
         result = EpisodeResult(success=False)
         step = 0
@@ -181,9 +182,9 @@ class EpisodeRunner:
                     act[:3] = 0.0
                     act[4] = 0.0
                 act[3] = GRIPPER[phase]
-                obs_dict = env.fast_step(act)
+                obs = env.fast_step(act)
                 step += 1
-                obs, goal, net_input = self._observe(obs_dict)
+                net_input = self._observe(obs, goal)
                 if on_step is not None:
                     on_step(StepRecord(step, phase, net_input, cmd, obs))
             if phase < HOLD:
