@@ -126,7 +126,7 @@ class FrozenPolicy:
         torch.addmv(self.b2, self.w2, h1, out=h2)
         _elu_(h2)
         w, b = self.heads[behaviour]
-        eps = torch.randn(self.dims[behaviour], generator=gen, out=self._eps[behaviour])
+        eps = self._eps[behaviour].normal_(generator=gen)  # what torch.randn(d, generator=gen) draws
         torch.addmv(b, w, h2, out=self._head_out[behaviour])
         log_std = self._log_std[behaviour]
         log_std.clamp_(LOG_STD_MIN, LOG_STD_MAX).exp_().mul_(eps)

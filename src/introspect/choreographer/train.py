@@ -117,6 +117,34 @@ def _fmt(x: float) -> str:
     return f"{x:.6g}"
 
 
+def make_learner(
+    config: ChoreographerConfig, encoder: torch.nn.Module | None
+) -> tuple[Readout, ActorCritic, list[torch.nn.Parameter], torch.optim.Optimizer]:
+    """Readout, actor-critic, their parameters and the Adam optimizer over all of them."""
+    readout = make_readout(config.variant, encoder)
+    model = ActorCritic(readout.d_in)
+    params = list(model.parameters()) + list(readout.parameters())
+    # foreach: the per-tensor loop's arithmetic in fewer calls (the pinned runs are bit-identical).
+    return readout, model, params, torch.optim.Adam(params, lr=config.lr, foreach=True)
+
+
+def a2c_update(
+    config: ChoreographerConfig, driver: ChoreographerDriver, params: list[torch.nn.Parameter],
+    opt: torch.optim.Optimizer,
+) -> torch.Tensor:
+    """One A2C step on the episode the driver just ran; returns the loss (non-finite: no step)."""
+    policy_loss, value_loss = a2c_losses(driver.rewards, driver.values, driver.log_probs, config.gamma, config.tau)
+    loss = policy_loss + config.value_coef * value_loss
+    if config.entropy_coef:
+        loss = loss - config.entropy_coef * torch.stack(driver.entropies).sum()
+    if not torch.isfinite(loss):
+        return loss
+    for p in params:  # opt.zero_grad(set_to_none=True), without its profiler hooks
+        p.grad = None
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(params, config.max_grad_norm)
+    opt.step()
+    return loss
 
 
 def evaluate(driver: ChoreographerDriver, runner: EpisodeRunner, episodes: int) -> float:
@@ -161,10 +189,7 @@ def train_choreographer(
 
     torch.set_num_threads(1)
     torch.manual_seed(config.seed)
-    readout = make_readout(config.variant, encoder)
-    model = ActorCritic(readout.d_in)
-    params = list(model.parameters()) + list(readout.parameters())
-    opt = torch.optim.Adam(params, lr=config.lr)
+    readout, model, params, opt = make_learner(config, encoder)
     start, train_rows, eval_rows = 0, [], []
     if ckpt_path.exists():
         ck = safe_torch_load(ckpt_path, "checkpoint")
@@ -191,17 +216,10 @@ def train_choreographer(
     last_eval = float(eval_rows[-1][1]) if eval_rows else float("nan")
     for episode in range(start, config.episodes):
         result = runner.run(driver, EpisodeSeed.derive(config.seed, episode, TRAIN_STREAM))
-        policy_loss, value_loss = a2c_losses(driver.rewards, driver.values, driver.log_probs, config.gamma, config.tau)
-        loss = policy_loss + config.value_coef * value_loss
-        if config.entropy_coef:
-            loss = loss - config.entropy_coef * torch.stack(driver.entropies).sum()
+        loss = a2c_update(config, driver, params, opt)
         if not torch.isfinite(loss):
             atomic_write_text_failed(out, f"non-finite loss {loss.item()} at training episode {episode}")
             raise NumericalFault(f"non-finite loss at episode {episode} in {out}; diagnostic in {out / 'FAILED'}")
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(params, config.max_grad_norm)
-        opt.step()
         values = [v.item() for v in driver.values] + [None] * (3 - len(driver.values))
         train_rows.append(
             [episode + 1, _fmt(sum(driver.rewards)), int(result.success)]

@@ -78,28 +78,20 @@ def _choreographer(variant: str, episodes: int) -> tuple[float, float]:
     """Env steps/s of choreographer training (no evaluation), shipped behaviours, a fresh VAE."""
     from introspect.behaviours.io import load_behaviours
     from introspect.behaviours.networks import FrozenPolicy
-    from introspect.choreographer.actor_critic import ActorCritic, a2c_losses
-    from introspect.choreographer.readouts import make_readout
-    from introspect.choreographer.train import ChoreographerDriver
+    from introspect.choreographer.train import ChoreographerConfig, ChoreographerDriver, a2c_update, make_learner
     from introspect.introspection.vae import VAE
 
     torch.set_num_threads(1)
     torch.manual_seed(0)
-    readout = make_readout(variant, VAE() if variant != "bbrl" else None)
-    model = ActorCritic(readout.d_in)
-    params = list(model.parameters()) + list(readout.parameters())
-    opt = torch.optim.Adam(params, lr=1e-4)
+    config = ChoreographerConfig(variant=variant)
+    readout, model, params, opt = make_learner(config, VAE() if variant != "bbrl" else None)
     driver = ChoreographerDriver(FrozenPolicy(load_behaviours()), readout, model, "greedy", learn=True)
     env, phys = _timed_env()
     runner = EpisodeRunner(env, 0.0)
     t = time.perf_counter()
     for i in range(episodes):
         runner.run(driver, EpisodeSeed.derive(0, i))
-        pl, vl = a2c_losses(driver.rewards, driver.values, driver.log_probs, 0.9, 1.0)
-        opt.zero_grad(set_to_none=True)
-        (pl + 0.5 * vl).backward()
-        torch.nn.utils.clip_grad_norm_(params, 250.0)
-        opt.step()
+        a2c_update(config, driver, params, opt)
     steps = episodes * EPISODE_STEPS
     return steps / (time.perf_counter() - t), steps / phys[0]
 
