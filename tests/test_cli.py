@@ -36,3 +36,20 @@ def test_bad_arguments_exit_2_one_line(args):
     r = run_cli(*args)
     assert r.returncode == 2
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_bench_reports_every_measurement_and_replays_the_same_work():
+    """Tiny budgets: checks what bench measures and that its whole-process replay is the same run,
+    not how fast anything is (speed targets live in the bench's numbers, not in tests)."""
+    r = run_cli("bench", "--episodes", "2", "--process-episodes", "3", "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    variants = ["bbrl", "means_fe", "means", "means_logvar", "sample"]
+    for name in ["env_step", "behaviour_cloning"] + [f"choreographer_{v}" for v in variants]:
+        assert out[name]["steps_per_s"] > 0 and out[name]["ratio_to_physics"] > 0
+    whole = out["whole_process_bbrl"]
+    assert whole["same_work"] is True
+    assert whole["episodes_run"] == 3 + 100  # 3 training episodes, one evaluation of 100
+    assert 0 < whole["physics_s"] < whole["wall_s"]
+    assert out["two_processes"]["per_process"][0] > 0
+    assert run_cli("bench", "--process-episodes", "-1").returncode == 2

@@ -274,13 +274,17 @@ def cmd_render(a: argparse.Namespace) -> None:
 
 def _args_bench(p: argparse.ArgumentParser) -> None:
     p.add_argument("--episodes", type=count, default=40, help="episodes per measurement (default 40)")
+    p.add_argument("--process-episodes", type=int, default=400,
+                   help="training episodes of the whole-process measurement (default 400; 0 skips it)")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
 
 
 def cmd_bench(a: argparse.Namespace) -> None:
     from introspect.experiments.bench import run_bench
 
-    _emit(run_bench(a.episodes), a.json)
+    if a.process_episodes < 0:
+        raise UsageError(f"--process-episodes must be 0 or positive, got {a.process_episodes}")
+    _emit(run_bench(a.episodes, a.process_episodes), a.json)
 
 
 COMMANDS["expert"] = ("run the hand-coded expert", _args_expert, cmd_expert)

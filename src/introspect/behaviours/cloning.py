@@ -61,6 +61,7 @@ class CloningDriver(DriverBase):
 
     def __init__(self, net: ReactiveNet, stage: int, optimizer: torch.optim.Optimizer):
         self.net, self.stage, self.opt = net, stage, optimizer
+        self.params = [p for group in optimizer.param_groups for p in group["params"]]
         self.dims = len(net.head(stage).dims)
         self.gen = torch.Generator()
         self.losses: list[float] = []
@@ -84,7 +85,8 @@ class CloningDriver(DriverBase):
         action = self.net.act(self.stage, feats, eps)
         target = torch.from_numpy(expert[: self.dims].copy())
         loss = ((action - target) ** 2).sum()
-        self.opt.zero_grad(set_to_none=True)
+        for param in self.params:  # opt.zero_grad(set_to_none=True), without its profiler hooks
+            param.grad = None
         loss.backward()
         self.opt.step()
         self.losses.append(loss.item())
@@ -99,7 +101,8 @@ def _stage_optimizer(net: ReactiveNet, stage: int, lr: float) -> torch.optim.Opt
     params = list(net.head(stage).parameters())
     if stage == 0:
         params = net.feature_parameters() + params
-    return torch.optim.Adam(params, lr=lr)
+    # foreach: the per-tensor loop's arithmetic in fewer calls (bit-identical), per env step here
+    return torch.optim.Adam(params, lr=lr, foreach=True)
 
 
 LOG_HEADER = ["stage", "episode", "loss", "success"]

@@ -23,6 +23,7 @@ from introspect.behaviours.driver import HeadsDriver
 from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
 from introspect.choreographer.actor_critic import ActorCritic, a2c_losses
 from introspect.choreographer.readouts import INTERNAL_STATE_VARIANTS, VARIANTS, Readout, make_readout
+from introspect.env.fetch_rot import FetchPickAndPlaceRotEnv
 from introspect.env.runner import EpisodeResult, EpisodeRunner, EpisodeSeed, make_env
 from introspect.errors import NumericalFault, UsageError
 from introspect.fileio import atomic_torch_save, atomic_write_csv, atomic_write_json, read_json, safe_torch_load
@@ -68,10 +69,12 @@ class ChoreographerConfig:
 class ChoreographerDriver(HeadsDriver):
     """At each decision point the actor-critic picks the head that drives the phase."""
 
-    def __init__(self, policy: FrozenPolicy, readout: Readout, model: ActorCritic, selection: str, learn: bool):
+    def __init__(self, policy: FrozenPolicy, readout: Readout, model: ActorCritic, selection: str, learn: bool,
+                 entropy: bool = False):
         super().__init__(policy)
         self.readout, self.model = readout, model
         self.selection, self.learn = selection, learn
+        self.keep_entropy = entropy  # only an entropy bonus needs each decision's entropy (and its graph)
         self.choice_gen = torch.Generator()
 
     def start_episode(self, seed: EpisodeSeed) -> None:
@@ -93,12 +96,13 @@ class ChoreographerDriver(HeadsDriver):
         if self.selection == "sample":
             choice = int(torch.multinomial(log_p.detach().exp(), 1, generator=self.choice_gen))
         else:
-            choice = int(torch.argmax(logits.detach()))
+            choice = int(logits.argmax())
         self.behaviour = choice
         self.choices.append(choice)
         self.values.append(value)
         self.log_probs.append(log_p[choice])
-        self.entropies.append(-(log_p.exp() * log_p).sum())
+        if self.keep_entropy:
+            self.entropies.append(-(log_p.exp() * log_p).sum())
 
     def end_phase(self, phase: int, completed: bool) -> None:
         if phase < 2:  # approach and grasp: did the phase finish before the step limit?
@@ -165,8 +169,12 @@ def train_choreographer(
     encoder: torch.nn.Module | None = None,
     progress: bool = True,
     provenance: dict | None = None,
+    env: FetchPickAndPlaceRotEnv | None = None,
 ) -> dict:
-    """Train (or resume, or return the finished result of) one run into ``out_dir``."""
+    """Train (or resume, or return the finished result of) one run into ``out_dir``.
+
+    ``env``: the environment to run (default: a new one; the bench passes one whose physics it times).
+    """
     from tqdm import tqdm
 
     config.validate()
@@ -204,8 +212,9 @@ def train_choreographer(
         atomic_write_json(cfg_path, identity)
 
     policy = FrozenPolicy(behaviours)
-    runner = EpisodeRunner(make_env(), config.noise)
-    driver = ChoreographerDriver(policy, readout, model, config.action_selection, learn=True)
+    runner = EpisodeRunner(env if env is not None else make_env(), config.noise)
+    driver = ChoreographerDriver(policy, readout, model, config.action_selection, learn=True,
+                                 entropy=config.entropy_coef > 0)
 
     def write_csvs() -> None:
         atomic_write_csv(out / "train.csv", TRAIN_HEADER, train_rows)

@@ -39,6 +39,7 @@ QUARTER = math.pi / 2
 # The gripper's rest orientation in Fetch: quaternion (1, 0, 1, 0) normalised.
 _BASE_QUAT = np.array([1.0, 0.0, 1.0, 0.0]) / math.sqrt(2.0)
 _BASE_MAT_T = rotations.quat2mat(_BASE_QUAT).T
+_BASE_W = float(_BASE_QUAT[0])  # its w (= its y) component
 
 
 def wrap_quarter(angle: float) -> float:
@@ -123,7 +124,7 @@ class FetchPickAndPlaceRotEnv(MujocoFetchPickAndPlaceEnv):
         self._finger_qadr = np.array([m.jnt_qposadr[j] for j in fingers])
         self._finger_dadr = np.array([m.jnt_dofadr[j] for j in fingers])
         # Position actuators take a target relative to the current finger position.
-        self._act_qadr_list = [int(m.jnt_qposadr[m.actuator_trnid[i, 0]]) for i in range(m.nu)]
+        self._act_qadr = np.array([int(m.jnt_qposadr[m.actuator_trnid[i, 0]]) for i in range(m.nu)])
         self._weld_body = None
         for eq_type, o1, o2 in zip(m.eq_type, m.eq_obj1id, m.eq_obj2id):
             if eq_type == mujoco.mjtEq.mjEQ_WELD:
@@ -132,10 +133,11 @@ class FetchPickAndPlaceRotEnv(MujocoFetchPickAndPlaceEnv):
                 break
         self._dt = self.n_substeps * m.opt.timestep
         # Site Jacobians, one 9 x nv buffer: rows 0-2 the gripper's translation, 3-5 the
-        # object's translation, 6-8 its rotation.
+        # object's translation, 6-8 its rotation; velocities likewise.
         self._jac = np.zeros((9, m.nv))
         self._vel = np.zeros(9)
-        self._jac_blocks = (slice(0, 3), slice(3, 6), slice(6, 9))
+        # (Jacobian rows, velocity rows) per site quantity, as views made once.
+        self._jac_blocks = tuple((self._jac[r], self._vel[r]) for r in (slice(0, 3), slice(3, 6), slice(6, 9)))
         self._euler_num, self._euler_den = np.zeros(3), np.zeros(3)
         # Views into MjData (its buffers live as long as the env): every `d.site_xpos` access
         # would build a new array object, and the hot path reads a dozen of them per step.
@@ -149,6 +151,7 @@ class FetchPickAndPlaceRotEnv(MujocoFetchPickAndPlaceEnv):
         self._weld_pos = d.xpos[self._weld_body]
         self._mocap_pos, self._mocap_quat = d.mocap_pos[0], d.mocap_quat[0]
         self._step_obs = np.empty(OBS_DIM)  # fast_step's observation, overwritten every step
+        self._clipped = np.empty(5, dtype=np.float32)  # fast_step's clipped action
         self._ids_ready = True
 
     # --------------------------------------------------------------- action
@@ -159,15 +162,12 @@ class FetchPickAndPlaceRotEnv(MujocoFetchPickAndPlaceEnv):
         gripper = float(action[3])
         yaw = min(max(self._grip_yaw_cmd + MAX_DYAW * float(action[4]), -MAX_GRIP_YAW), MAX_GRIP_YAW)
         self._grip_yaw_cmd = yaw
-        qpos, ctrl = self._qpos, self._ctrl
-        for i, adr in enumerate(self._act_qadr_list):
-            ctrl[i] = qpos[adr] + gripper
-        self._mocap_pos[:] = self._weld_pos + pos_delta
+        np.add(self._qpos[self._act_qadr], gripper, out=self._ctrl)
+        np.add(self._weld_pos, pos_delta, out=self._mocap_pos)
         # yaw_quat(yaw) ⊗ _BASE_QUAT written out: the rest orientation has zero x and z
         # parts, so this is exactly what mju_mulQuat computes, without the temporaries.
-        c, s = math.cos(yaw / 2) * _BASE_QUAT[0], math.sin(yaw / 2) * _BASE_QUAT[0]
-        quat = self._mocap_quat
-        quat[0], quat[1], quat[2], quat[3] = c, -s, c, s
+        c, s = math.cos(yaw / 2) * _BASE_W, math.sin(yaw / 2) * _BASE_W
+        self._mocap_quat[:] = (c, -s, c, s)
 
     # ------------------------------------------------------------------ obs
     def grip_yaw(self) -> float:
@@ -200,18 +200,19 @@ class FetchPickAndPlaceRotEnv(MujocoFetchPickAndPlaceEnv):
         # Velocities exactly as Fetch computes them (site Jacobian times qvel, with the
         # kinematics of the last forward pass), not mj_objectVelocity: that reads cvel,
         # one substep older, and differs from Fetch's entries by a few percent.
-        jac, vel = self._jac, self._vel
-        mujoco.mj_jacSite(m, d, jac[0:3], None, self._grip_site)
-        mujoco.mj_jacSite(m, d, jac[3:6], jac[6:9], self._obj_site)
+        (grip_jacp, grip_velp), (obj_jacp, obj_velp), (obj_jacr, obj_velr) = self._jac_blocks
+        mujoco.mj_jacSite(m, d, grip_jacp, None, self._grip_site)
+        mujoco.mj_jacSite(m, d, obj_jacp, obj_jacr, self._obj_site)
         # Three 3-row products, not one 9-row product: BLAS sums a 9-row product's first rows
         # in another order, and results are pinned.
         qvel = self._qvel
-        for rows in self._jac_blocks:
-            np.matmul(jac[rows], qvel, out=vel[rows])
-        vel *= dt
-        np.subtract(vel[3:6], vel[0:3], out=obs[14:17])  # the object's velocity relative to the gripper
-        obs[17:20] = vel[6:9]
-        obs[20:23] = vel[0:3]
+        np.matmul(grip_jacp, qvel, out=grip_velp)
+        np.matmul(obj_jacp, qvel, out=obj_velp)
+        np.matmul(obj_jacr, qvel, out=obj_velr)
+        self._vel *= dt
+        np.subtract(obj_velp, grip_velp, out=obs[14:17])  # the object's velocity relative to the gripper
+        obs[17:20] = obj_velr
+        obs[20:23] = grip_velp
         np.multiply(self._finger_qvel, dt, out=obs[23:25])
         obs[25] = wrap_quarter(math.atan2(obj_mat[3], obj_mat[0]) - self.grip_yaw())
         return obs
@@ -225,7 +226,9 @@ class FetchPickAndPlaceRotEnv(MujocoFetchPickAndPlaceEnv):
         Returns the 26-D observation in a buffer the next ``fast_step`` overwrites; the
         desired goal is ``self.goal`` (fixed for the episode).
         """
-        action = np.minimum(np.maximum(action, -1.0), 1.0)  # np.clip, without its Python layers
+        # np.clip without its Python layers; into a buffer for the runner's float32 actions
+        buf = self._clipped if action.dtype == np.float32 else None
+        action = np.minimum(np.maximum(action, -1.0, out=buf), 1.0, out=buf)
         self._set_action(action)
         self._mujoco_step(action)
         self._step_callback()

@@ -168,6 +168,11 @@ class EpisodeRunner:
             if phase < HOLD:
                 driver.start_phase(phase, net_input)
             start, done = step, phase == HOLD
+            act[3] = GRIPPER[phase]
+            if phase == HOLD:
+                cmd = _HOLD_COMMAND
+                act[:3] = 0.0
+                act[4] = 0.0
             while step < EPISODE_STEPS:
                 if phase < HOLD:
                     t = phase_target(phase, obs, goal)
@@ -177,11 +182,6 @@ class EpisodeRunner:
                     cmd = driver.command(phase, net_input, obs, goal)
                     act[:3] = cmd[:3]
                     act[4] = cmd[3]
-                else:
-                    cmd = _HOLD_COMMAND
-                    act[:3] = 0.0
-                    act[4] = 0.0
-                act[3] = GRIPPER[phase]
                 obs = env.fast_step(act)
                 step += 1
                 net_input = self._observe(obs, goal)

@@ -2,7 +2,8 @@
 
 (a) physics: only ``mj_step`` (20 sub-steps) timed, under an expert workload;
 (b) the bare env step; (c) behaviour cloning; (d) choreographer training per
-variant; (e) two training processes against one. Each is env steps per second,
+variant; (e) two training processes against one; (f) a whole ``train-choreographer``
+process, start-up included, against the physics time of the same work. Each is env steps per second,
 its ratio to (a), and for (c)/(d) also the ratio to the physics time of the
 same episodes (``ratio_to_own_physics``: a learner's episodes make other contacts
 than the expert's, so their physics costs differ).
@@ -96,7 +97,40 @@ def _choreographer(variant: str, episodes: int) -> tuple[float, float]:
     return steps / (time.perf_counter() - t), steps / phys[0]
 
 
-def run_bench(episodes: int = 40) -> dict:
+def _whole_process(episodes: int) -> dict:
+    """A whole ``introspect train-choreographer --episodes N`` process (start-up, evaluations, checkpoints,
+    CSVs), wall clock, against the mj_step time of the same work: runs are deterministic, so the same
+    run replayed here with timed physics makes exactly the same steps (checked: identical CSVs)."""
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    from introspect.behaviours.io import load_behaviours
+    from introspect.choreographer.train import ChoreographerConfig, train_choreographer
+
+    with tempfile.TemporaryDirectory() as tmp:
+        config = ChoreographerConfig(episodes=episodes, eval_every=min(100, episodes), seed=0)
+        cmd = [sys.executable, "-m", "introspect.cli", "train-choreographer", "--out", f"{tmp}/process",
+               "--variant", "bbrl", "--episodes", str(episodes), "--eval-every", str(config.eval_every),
+               "--seed", "0", "--json"]
+        t = time.perf_counter()
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        wall = time.perf_counter() - t
+        if proc.returncode != 0:
+            raise RuntimeError(f"the timed train-choreographer process failed: {proc.stderr.strip()[-500:]}")
+        env, phys = _timed_env()
+        train_choreographer(config, f"{tmp}/replay", load_behaviours(), progress=False, env=env,
+                            provenance={"behaviours": None, "vae": None})
+        same = all((Path(tmp, "process", f).read_bytes() == Path(tmp, "replay", f).read_bytes())
+                   for f in ("train.csv", "eval.csv"))
+    evaluations = -(-episodes // config.eval_every)  # every eval_every episodes and after the last
+    work = episodes + evaluations * config.eval_episodes  # training + evaluation episodes
+    return {"episodes": episodes, "episodes_run": work, "wall_s": round(wall, 2), "physics_s": round(phys[0], 2),
+            "ratio_to_own_physics": round(phys[0] / wall, 3), "same_work": same}
+
+
+def run_bench(episodes: int = 40, process_episodes: int = 400) -> dict:
     torch.set_num_threads(1)
     physics, env_step = _physics_and_env(episodes)
     out: dict = {"episodes_per_measure": episodes, "physics_steps_per_s": round(physics, 1)}
@@ -119,4 +153,6 @@ def run_bench(episodes: int = 40) -> dict:
     two = 2 * episodes * EPISODE_STEPS / wall
     out["two_processes"] = {"steps_per_s": round(two, 1), "speedup_vs_one": round(two / one, 3),
                             "per_process": [round(r, 1) for r in rates], "cores": os.cpu_count()}
+    if process_episodes:
+        out["whole_process_bbrl"] = _whole_process(process_episodes)
     return out
