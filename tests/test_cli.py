@@ -52,4 +52,8 @@ def test_bench_reports_every_measurement_and_replays_the_same_work():
     assert whole["episodes_run"] == 3 + 100  # 3 training episodes, one evaluation of 100
     assert 0 < whole["physics_s"] < whole["wall_s"]
     assert out["two_processes"]["per_process"][0] > 0
+    from introspect.experiments.bench import format_bench
+
+    table = format_bench(out)  # what `introspect bench` prints without --json
+    assert all(f"choreographer_{v} " in table for v in variants) and "whole train-choreographer process" in table
     assert run_cli("bench", "--process-episodes", "-1").returncode == 2

@@ -280,11 +280,12 @@ def _args_bench(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_bench(a: argparse.Namespace) -> None:
-    from introspect.experiments.bench import run_bench
+    from introspect.experiments.bench import format_bench, run_bench
 
     if a.process_episodes < 0:
         raise UsageError(f"--process-episodes must be 0 or positive, got {a.process_episodes}")
-    _emit(run_bench(a.episodes, a.process_episodes), a.json)
+    result = run_bench(a.episodes, a.process_episodes)
+    print(json.dumps(result, sort_keys=True) if a.json else format_bench(result))
 
 
 COMMANDS["expert"] = ("run the hand-coded expert", _args_expert, cmd_expert)

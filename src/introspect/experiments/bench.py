@@ -156,3 +156,22 @@ def run_bench(episodes: int = 40, process_episodes: int = 400) -> dict:
     if process_episodes:
         out["whole_process_bbrl"] = _whole_process(process_episodes)
     return out
+
+
+def format_bench(out: dict) -> str:
+    """The bench result as a table for people (``--json`` prints the dict itself)."""
+    lines = [f"raw physics (mj_step, expert episodes): {out['physics_steps_per_s']:.0f} env steps/s",
+             f"{'measure':28s} {'steps/s':>9s} {'/ physics':>10s} {'/ own physics':>14s}"]
+    for name, row in out.items():
+        if isinstance(row, dict) and "ratio_to_physics" in row:
+            own = f"{row['ratio_to_own_physics']:.3f}" if "ratio_to_own_physics" in row else "-"
+            lines.append(f"{name:28s} {row['steps_per_s']:9.0f} {row['ratio_to_physics']:10.3f} {own:>14s}")
+    two = out["two_processes"]
+    lines.append(f"2 processes on {two['cores']} cores: {two['steps_per_s']:.0f} steps/s, "
+                 f"{two['speedup_vs_one']:.2f}x one process")
+    if "whole_process_bbrl" in out:
+        w = out["whole_process_bbrl"]
+        lines.append(f"whole train-choreographer process, {w['episodes']} episodes ({w['episodes_run']} with "
+                     f"evaluations), start-up included: {w['wall_s']:.1f} s wall, {w['physics_s']:.1f} s physics "
+                     f"-> {w['ratio_to_own_physics']:.3f}" + ("" if w["same_work"] else " (replay differed!)"))
+    return "\n".join(lines)
