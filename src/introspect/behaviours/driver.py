@@ -30,9 +30,10 @@ class HeadsDriver(DriverBase):
 
     def command(self, phase, net_input, obs, goal):
         action = self.policy.action(self.behaviour, net_input, self.gen)
-        out = self._out
-        out[:3] = action[:3]
-        out[3] = action[3] if action.shape[0] == 4 else 0.0  # only the grasp head turns the wrist
+        if action.shape[0] == 4:  # the grasp head: xyz and the wrist's yaw
+            return action
+        out = self._out  # approach and retract heads: xyz, and out[3] (dyaw) stays 0
+        out[:3] = action
         return out
 
 

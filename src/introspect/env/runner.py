@@ -141,9 +141,9 @@ class EpisodeRunner:
         """The network input: observation ⊕ goal, plus noise (in a buffer reused every step)."""
         x = self._net_input
         x[:OBS_DIM] = obs
-        x[OBS_DIM : OBS_DIM + GOAL_DIM] = goal
         if self.noise_level > 0.0:
             # Only what the networks see is noisy; phase tests and the expert use obs/goal.
+            x[OBS_DIM : OBS_DIM + GOAL_DIM] = goal
             x += (self.noise_level * self._noise.normal(0.0, NOISE_STD, NET_INPUT_DIM)).astype(np.float32)
         return x
 
@@ -157,6 +157,7 @@ class EpisodeRunner:
         obs_dict, _ = env.reset(seed=seed.env)
         self._noise = np.random.default_rng(seed.noise)
         obs, goal = obs_dict["observation"], env.goal  # the goal is fixed for the episode
+        self._net_input[OBS_DIM : OBS_DIM + GOAL_DIM] = goal  # (without noise, written only here)
         net_input = self._observe(obs, goal)
         driver.start_episode(seed)
         result = EpisodeResult(success=False)
