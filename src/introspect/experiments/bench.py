@@ -130,6 +130,12 @@ def _whole_process(episodes: int) -> dict:
             "ratio_to_own_physics": round(phys[0] / wall, 3), "same_work": same}
 
 
+def _warm_worker(hold_s: float) -> None:
+    """Import and run a little, then stay busy ``hold_s`` so that the other worker takes the other task."""
+    _choreographer("bbrl", 2)
+    time.sleep(hold_s)
+
+
 def run_bench(episodes: int = 40, process_episodes: int = 400) -> dict:
     torch.set_num_threads(1)
     physics, env_step = _physics_and_env(episodes)
@@ -144,15 +150,19 @@ def run_bench(episodes: int = 40, process_episodes: int = 400) -> dict:
     add("behaviour_cloning", *_cloning(episodes))
     for variant in ("bbrl", "means_fe", "means", "means_logvar", "sample"):
         add(f"choreographer_{variant}", *_choreographer(variant, episodes))
-    one = out["choreographer_bbrl"]["steps_per_s"]
+    # Both measured in the same two warm worker processes, one right after the other: one run
+    # alone, then two at once (a main-process baseline would differ in more than the core count).
     with ProcessPoolExecutor(2, mp_context=get_context("spawn")) as pool:
-        list(pool.map(_choreographer, ["bbrl", "bbrl"], [2, 2]))  # warm both workers (imports) outside the timing
+        list(pool.map(_warm_worker, [1.0, 1.0]))  # each worker imports and runs a little, outside the timing
+        t = time.perf_counter()
+        pool.submit(_choreographer, "bbrl", episodes).result()
+        one = episodes * EPISODE_STEPS / (time.perf_counter() - t)
         t = time.perf_counter()
         rates = [r[0] for r in pool.map(_choreographer, ["bbrl", "bbrl"], [episodes, episodes])]
-        wall = time.perf_counter() - t
-    two = 2 * episodes * EPISODE_STEPS / wall
-    out["two_processes"] = {"steps_per_s": round(two, 1), "speedup_vs_one": round(two / one, 3),
-                            "per_process": [round(r, 1) for r in rates], "cores": os.cpu_count()}
+        two = 2 * episodes * EPISODE_STEPS / (time.perf_counter() - t)
+    out["two_processes"] = {"steps_per_s": round(two, 1), "one_process_steps_per_s": round(one, 1),
+                            "speedup_vs_one": round(two / one, 3), "per_process": [round(r, 1) for r in rates],
+                            "cores": os.cpu_count()}
     if process_episodes:
         out["whole_process_bbrl"] = _whole_process(process_episodes)
     return out
@@ -168,7 +178,7 @@ def format_bench(out: dict) -> str:
             lines.append(f"{name:28s} {row['steps_per_s']:9.0f} {row['ratio_to_physics']:10.3f} {own:>14s}")
     two = out["two_processes"]
     lines.append(f"2 processes on {two['cores']} cores: {two['steps_per_s']:.0f} steps/s, "
-                 f"{two['speedup_vs_one']:.2f}x one process")
+                 f"{two['speedup_vs_one']:.2f}x one process ({two['one_process_steps_per_s']:.0f})")
     if "whole_process_bbrl" in out:
         w = out["whole_process_bbrl"]
         lines.append(f"whole train-choreographer process, {w['episodes']} episodes ({w['episodes_run']} with "
