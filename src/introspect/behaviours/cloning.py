@@ -15,7 +15,8 @@ import numpy as np
 import torch
 
 from introspect.behaviours.io import BEHAVIOURS_FILE, save_behaviours
-from introspect.behaviours.networks import BEHAVIOUR_NAMES, ReactiveNet
+from introspect.behaviours.networks import ReactiveNet
+from introspect.env import BEHAVIOURS
 from introspect.env.expert import expert_command
 from introspect.env.runner import DriverBase, EpisodeRunner, EpisodeSeed, make_env
 from introspect.errors import NumericalFault, UsageError
@@ -163,17 +164,17 @@ def train_behaviours(config: CloningConfig, out_dir: str | Path, progress: bool 
     while stage < 3:
         driver = CloningDriver(net, stage, opt)
         n = config.episodes[stage]
-        bar = tqdm(total=n, initial=episode, desc=f"clone {BEHAVIOUR_NAMES[stage]}", disable=not progress,
+        bar = tqdm(total=n, initial=episode, desc=f"clone {BEHAVIOURS[stage]}", disable=not progress,
                    dynamic_ncols=True)
         recent: list[tuple[float, bool]] = []
         while episode < n:
             res = runner.run(driver, EpisodeSeed.derive(config.seed, episode, stream=stage))
             loss = float(np.mean(driver.losses)) if driver.losses else float("nan")
             if not np.isfinite(loss) and driver.losses:
-                msg = f"non-finite cloning loss {loss} in stage {BEHAVIOUR_NAMES[stage]}, episode {episode}"
+                msg = f"non-finite cloning loss {loss} in stage {BEHAVIOURS[stage]}, episode {episode}"
                 atomic_write_text(out / "FAILED", msg + "\n")
                 raise NumericalFault(f"{msg}; diagnostic in {out / 'FAILED'}")
-            log_rows.append([BEHAVIOUR_NAMES[stage], episode, f"{loss:.6g}", int(res.success)])
+            log_rows.append([BEHAVIOURS[stage], episode, f"{loss:.6g}", int(res.success)])
             recent = (recent + [(loss, res.success)])[-100:]
             episode += 1
             bar.update(1)

@@ -11,12 +11,12 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from introspect.env import BEHAVIOURS
 from introspect.env.fetch_rot import NET_INPUT_DIM
 
 FEATURES = 128
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
-HEAD_DIMS = {"approach": ("x", "y", "z"), "grasp": ("x", "y", "z", "yaw"), "retract": ("x", "y", "z")}
-BEHAVIOUR_NAMES = tuple(HEAD_DIMS)
+HEAD_DIMS = dict(zip(BEHAVIOURS, [("x", "y", "z"), ("x", "y", "z", "yaw"), ("x", "y", "z")]))  # only grasp turns
 
 
 class BehaviourHead(nn.Module):
@@ -70,7 +70,7 @@ class ReactiveNet(nn.Module):
 
     def forward(self, x: torch.Tensor) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
         feats = self.features(x)
-        return {name: self.head(i)(feats) for i, name in enumerate(BEHAVIOUR_NAMES)}
+        return {name: self.head(i)(feats) for i, name in enumerate(BEHAVIOURS)}
 
     def feature_parameters(self) -> list[nn.Parameter]:
         return [*self.fc1.parameters(), *self.fc2.parameters()]

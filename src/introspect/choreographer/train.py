@@ -24,7 +24,7 @@ from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
 from introspect.choreographer.actor_critic import ActorCritic, a2c_losses
 from introspect.choreographer.readouts import INTERNAL_STATE_VARIANTS, VARIANTS, Readout, make_readout
 from introspect.env.fetch_rot import FetchPickAndPlaceRotEnv
-from introspect.env.runner import EpisodeResult, EpisodeRunner, EpisodeSeed, make_env
+from introspect.env.runner import EpisodeResult, EpisodeRunner, EpisodeSeed, make_env, run_episodes
 from introspect.errors import NumericalFault, UsageError
 from introspect.fileio import atomic_torch_save, atomic_write_csv, atomic_write_json, read_json, safe_torch_load
 
@@ -155,11 +155,11 @@ def evaluate(driver: ChoreographerDriver, runner: EpisodeRunner, episodes: int) 
     """Greedy evaluation on the fixed evaluation seeds; no learning."""
     sel, learn = driver.selection, driver.learn
     driver.selection, driver.learn = "greedy", False
-    wins = 0
-    for j in range(episodes):
-        wins += runner.run(driver, EpisodeSeed.derive(EVAL_SEED, j, EVAL_STREAM)).success
-    driver.selection, driver.learn = sel, learn
-    return wins / episodes
+    try:
+        results = run_episodes(runner, driver, episodes, EVAL_SEED, EVAL_STREAM)
+    finally:
+        driver.selection, driver.learn = sel, learn
+    return sum(r.success for r in results) / episodes
 
 
 def train_choreographer(

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 ENV_ID = "introspect/FetchPickAndPlaceRot-v0"
+PHASES = ("approach", "grasp", "retract", "hold")  # an episode's phases, in order (SPEC §3)
+BEHAVIOURS = PHASES[:3]  # the phases a behaviour drives; the choreographer decides at each one's start
 
 
 def register_envs() -> None:

@@ -19,11 +19,10 @@ from typing import Callable, Protocol
 
 import numpy as np
 
+from introspect.env import BEHAVIOURS, PHASES
 from introspect.env.fetch_rot import GOAL_DIM, NET_INPUT_DIM, OBS_DIM, FetchPickAndPlaceRotEnv
 
-PHASES = ("approach", "grasp", "retract", "hold")
-APPROACH, GRASP, RETRACT, HOLD = range(4)
-BEHAVIOURS = PHASES[:3]  # the phases a behaviour drives; hold has no driver
+APPROACH, GRASP, RETRACT, HOLD = range(len(PHASES))
 EPISODE_STEPS = 50
 GRIPPER = (0.05, -0.02, -0.01, -0.01)  # open while approaching, then close and keep closed
 TOLERANCE = (0.015, 0.005, 0.01)  # a phase ends when its target's norm falls below this

@@ -15,8 +15,8 @@ from PIL import Image, ImageDraw
 
 from introspect.behaviours.driver import HeadsDriver
 from introspect.behaviours.io import load_behaviours
-from introspect.behaviours.networks import BEHAVIOUR_NAMES, FrozenPolicy
-from introspect.env.runner import PHASES, EpisodeRunner, EpisodeSeed, make_env
+from introspect.behaviours.networks import FrozenPolicy
+from introspect.env.runner import BEHAVIOURS, PHASES, EpisodeRunner, EpisodeSeed, make_env
 from introspect.errors import UsageError
 from introspect.fileio import atomic_write_bytes, read_json, safe_torch_load
 
@@ -75,7 +75,7 @@ def render_episode(out: str | Path, run_dir: str | Path | None = None, behaviour
     def grab(rec) -> None:
         img = Image.fromarray(np.asarray(env.render()))
         draw = ImageDraw.Draw(img)
-        behaviour = BEHAVIOUR_NAMES[driver.behaviour] if rec.phase < 3 else "-"
+        behaviour = BEHAVIOURS[driver.behaviour] if rec.phase < 3 else "-"
         draw.rectangle([0, 0, size[0], 30], fill=(0, 0, 0))
         draw.text((4, 2), f"{title}  step {rec.step:2d}", fill=(255, 255, 255))
         draw.text((4, 16), f"phase: {PHASES[rec.phase]}   behaviour: {behaviour}", fill=(255, 255, 0))

@@ -36,6 +36,9 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 from scipy import stats as sps
 
+from introspect.choreographer import VARIANTS
+from introspect.env import BEHAVIOURS
+
 __all__ = [
     "BASELINE",
     "DECISION_POINTS",
@@ -61,7 +64,7 @@ __all__ = [
 
 SCHEMA_VERSION = 1
 BASELINE = "bbrl"
-VARIANT_ORDER: tuple[str, ...] = ("bbrl", "means_fe", "means", "means_logvar", "sample")
+VARIANT_ORDER: tuple[str, ...] = VARIANTS  # the report's order
 VARIANT_LABELS: dict[str, str] = {
     "bbrl": "BBRL (baseline)",
     "means_fe": "2A: means + FE",
@@ -69,7 +72,7 @@ VARIANT_LABELS: dict[str, str] = {
     "means_logvar": "2C: means + log-var",
     "sample": "2D: sample",
 }
-DECISION_POINTS: tuple[str, ...] = ("approach", "grasp", "retract")
+DECISION_POINTS: tuple[str, ...] = BEHAVIOURS  # the choreographer decides at the start of each
 VALUE_WINDOW = 50
 _EPS = 1e-9  # tolerance for "mean curve >= threshold" (0.8 stored as 0.7999999...)
 _CURVE_DECIMALS = 6

@@ -4,7 +4,7 @@ how well its latent space separates the robot's behaviours (SPEC §6)."""
 from introspect.introspection.recorder import ACTIVATION_TYPES, ActivationRecorder
 from introspect.introspection.separation import (
     BEHAVIOUR_COLOURS,
-    BEHAVIOUR_NAMES,
+    BEHAVIOURS,
     latent_means,
     plot_tsne,
     separation_scores,
@@ -25,7 +25,7 @@ __all__ = [
     "ACTIVATION_TYPES",
     "ActivationRecorder",
     "BEHAVIOUR_COLOURS",
-    "BEHAVIOUR_NAMES",
+    "BEHAVIOURS",
     "INPUT_DIM",
     "N_PARAMETERS",
     "VAE",

@@ -9,10 +9,10 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from introspect.env import BEHAVIOURS
 from introspect.fileio import atomic_write_bytes
 from introspect.introspection.vae import VAE
 
-BEHAVIOUR_NAMES: tuple[str, ...] = ("approach", "grasp", "retract")
 BEHAVIOUR_COLOURS: tuple[str, ...] = ("blue", "red", "green")  # as the paper's Fig. 4
 
 
@@ -128,13 +128,13 @@ def plot_tsne(
     lab = np.asarray(labels).astype(int)
     if emb.ndim != 2 or emb.shape[1] != 2 or len(emb) != len(lab):
         raise ValueError(f"need an N x 2 embedding and N labels, got {emb.shape}, {lab.shape}")
-    bad = sorted(set(np.unique(lab).tolist()) - set(range(len(BEHAVIOUR_NAMES))))
+    bad = sorted(set(np.unique(lab).tolist()) - set(range(len(BEHAVIOURS))))
     if bad:
-        raise ValueError(f"labels must be 0/1/2 ({', '.join(BEHAVIOUR_NAMES)}), got {bad}")
+        raise ValueError(f"labels must be 0/1/2 ({', '.join(BEHAVIOURS)}), got {bad}")
     fig = Figure(figsize=(6, 5), dpi=120)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
-    for code, (name, colour) in enumerate(zip(BEHAVIOUR_NAMES, BEHAVIOUR_COLOURS)):
+    for code, (name, colour) in enumerate(zip(BEHAVIOURS, BEHAVIOUR_COLOURS)):
         sel = lab == code
         if sel.any():
             ax.scatter(emb[sel, 0], emb[sel, 1], s=4, c=colour, label=name, alpha=0.7, linewidths=0)
