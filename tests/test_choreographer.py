@@ -10,7 +10,13 @@ from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
 from introspect.choreographer import train as train_mod
 from introspect.choreographer.actor_critic import ActorCritic, a2c_losses
 from introspect.choreographer.readouts import make_readout
-from introspect.choreographer.train import ChoreographerConfig, ChoreographerDriver, train_choreographer
+from introspect.choreographer.train import (
+    ChoreographerConfig,
+    ChoreographerDriver,
+    a2c_update,
+    make_learner,
+    train_choreographer,
+)
 from introspect.env.runner import EpisodeSeed
 from introspect.errors import UsageError
 
@@ -126,3 +132,26 @@ def test_config_validation_and_mismatch(tmp_path):
     train_choreographer(_cfg(episodes=2), tmp_path / "y", net, progress=False)
     with pytest.raises(UsageError, match="different run"):
         train_choreographer(_cfg(episodes=4), tmp_path / "y", net, progress=False)
+
+
+def test_entropy_bonus_enters_the_loss_and_needs_the_drivers_entropies(runner):
+    losses, entropies = [], []
+    for coef in (0.0, 0.5):
+        cfg = ChoreographerConfig(entropy_coef=coef)
+        torch.manual_seed(0)
+        readout, model, params, opt = make_learner(cfg, None)
+        with torch.no_grad():
+            model.actor.bias.copy_(torch.tensor([0.0, 1.0, 0.0]))  # not uniform: the entropy is below its maximum
+        d = ChoreographerDriver(FrozenPolicy(_still_net()), readout, model, "greedy", learn=True, entropy=coef > 0)
+        runner.run(d, EpisodeSeed.derive(0, 0))
+        assert len(d.entropies) == (1 if coef else 0)  # one decision before the time-out
+        losses.append(a2c_update(cfg, d, params, opt).item())
+        entropies += [e.item() for e in d.entropies]
+    assert 0.0 < entropies[0] < math.log(3)
+    assert losses[1] == pytest.approx(losses[0] - 0.5 * entropies[0], abs=1e-6)
+    cfg = ChoreographerConfig(entropy_coef=0.5)
+    readout, model, params, opt = make_learner(cfg, None)
+    d = ChoreographerDriver(FrozenPolicy(_still_net()), readout, model, "greedy", learn=True)  # no entropies kept
+    runner.run(d, EpisodeSeed.derive(0, 0))
+    with pytest.raises(ValueError, match="entropy=True"):
+        a2c_update(cfg, d, params, opt)

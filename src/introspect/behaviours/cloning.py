@@ -147,6 +147,8 @@ def train_behaviours(config: CloningConfig, out_dir: str | Path, progress: bool 
         log_rows = [list(r) for r in ck["log"]]
         opt = _stage_optimizer(net, stage, config.lr)
         opt.load_state_dict(ck["optimizer"])
+        for group in opt.param_groups:  # checkpoints from before foreach was set carry foreach=None
+            group["foreach"] = True
     else:
         atomic_write_json(cfg_path, config.identity())
 

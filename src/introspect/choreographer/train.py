@@ -140,6 +140,8 @@ def a2c_update(
     policy_loss, value_loss = a2c_losses(driver.rewards, driver.values, driver.log_probs, config.gamma, config.tau)
     loss = policy_loss + config.value_coef * value_loss
     if config.entropy_coef:
+        if not driver.keep_entropy:
+            raise ValueError("an entropy bonus needs a ChoreographerDriver built with entropy=True")
         loss = loss - config.entropy_coef * torch.stack(driver.entropies).sum()
     if not torch.isfinite(loss):
         return loss
@@ -204,6 +206,8 @@ def train_choreographer(
         model.load_state_dict(ck["model"])
         readout.load_state_dict(ck["readout"])
         opt.load_state_dict(ck["optimizer"])
+        for group in opt.param_groups:  # checkpoints from before foreach was set carry foreach=None
+            group["foreach"] = True
         torch.set_rng_state(ck["torch_rng"])
         start = int(ck["episode"])
         train_rows, eval_rows = [list(r) for r in ck["train"]], [list(r) for r in ck["eval"]]

@@ -74,7 +74,7 @@ def _write_euler(m: list[float], num: np.ndarray, den: np.ndarray, out: np.ndarr
 
 
 def _view(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    """``a[idx]`` as a view when the indices are consecutive (they are in Fetch), else a copy."""
+    """``a[idx]`` as a view; the indices must be consecutive (they are in Fetch's model)."""
     idx = np.asarray(idx)
     if np.array_equal(idx, np.arange(idx[0], idx[0] + len(idx))):
         return a[idx[0] : idx[0] + len(idx)]

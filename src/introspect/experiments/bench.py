@@ -1,12 +1,13 @@
-"""``introspect bench``: training throughput as a ratio to raw MuJoCo stepping, in one process run.
+"""``introspect bench``: training throughput as a ratio to raw MuJoCo stepping.
 
-(a) physics: only ``mj_step`` (20 sub-steps) timed, under an expert workload;
-(b) the bare env step; (c) behaviour cloning; (d) choreographer training per
-variant; (e) two training processes against one; (f) a whole ``train-choreographer``
-process, start-up included, against the physics time of the same work. Each is env steps per second,
-its ratio to (a), and for (c)/(d) also the ratio to the physics time of the
-same episodes (``ratio_to_own_physics``: a learner's episodes make other contacts
-than the expert's, so their physics costs differ).
+In this process: (a) physics, only ``mj_step`` (20 sub-steps) timed, under an
+expert workload; (b) the bare env step; (c) behaviour cloning; (d) choreographer
+training per variant. Then (e) two training runs in two worker processes
+against one run in the same workers, and (f) a whole ``train-choreographer``
+process, start-up included, against the physics time of the same work. Each is
+env steps per second, its ratio to (a), and for (c), (d) and (f) the ratio to
+the physics time of the same episodes (``ratio_to_own_physics``: a learner's
+episodes make other contacts than the expert's, so their physics costs differ).
 """
 
 from __future__ import annotations
@@ -115,7 +116,7 @@ def _whole_process(episodes: int) -> dict:
                "--variant", "bbrl", "--episodes", str(episodes), "--eval-every", str(config.eval_every),
                "--seed", "0", "--json"]
         t = time.perf_counter()
-        proc = subprocess.run(cmd, capture_output=True, text=True)
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
         wall = time.perf_counter() - t
         if proc.returncode != 0:
             raise RuntimeError(f"the timed train-choreographer process failed: {proc.stderr.strip()[-500:]}")
