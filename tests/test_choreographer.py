@@ -52,14 +52,61 @@ def _still_net():
     return net
 
 
-def test_time_out_ends_episode_with_minus_one_and_no_more_decisions(runner):
+def test_time_out_stop_rule_ends_the_decisions(runner):
     torch.manual_seed(0)
     readout = make_readout("bbrl")
     model = ActorCritic(readout.d_in)
-    d = ChoreographerDriver(FrozenPolicy(_still_net()), readout, model, "greedy", learn=True)
+    d = ChoreographerDriver(FrozenPolicy(_still_net()), readout, model, "greedy", learn=True,
+                            decides_after_timeout=False)
     r = runner.run(d, EpisodeSeed.derive(0, 0))
     assert r.timed_out_in == "approach" and r.steps == 50
     assert d.rewards == [-1.0] and len(d.choices) == 1 and len(d.values) == 1
+
+
+def test_time_out_reference_rule_takes_every_decision_and_a2c_by_hand(runner):
+    """Reference: after a time-out in approach the grasp and retract decisions are still taken
+    (no steps), rewarded -1, -1 (phases not completed) and -1 (no success)."""
+    torch.manual_seed(0)
+    cfg = ChoreographerConfig()
+    assert cfg.timeout_decisions == "reference" and cfg.init == "reference"  # the defaults
+    readout, model, params, opt = make_learner(cfg, None)
+    d = ChoreographerDriver(FrozenPolicy(_still_net()), readout, model, "greedy", learn=True)
+    r = runner.run(d, EpisodeSeed.derive(0, 0))
+    assert r.timed_out_in == "approach" and r.steps == 50 and r.completed == [False]
+    assert d.rewards == [-1.0, -1.0, -1.0] and len(d.choices) == 3 and len(d.values) == 3
+    v = [x.item() for x in d.values]
+    lp = [x.item() for x in d.log_probs]
+    # returns (gamma 0.9): R3 = -1, R2 = -1 + 0.9 * -1 = -1.9, R1 = -1 + 0.9 * -1.9 = -2.71
+    R = [-2.71, -1.9, -1.0]
+    exp_value = 0.5 * sum((R[i] - v[i]) ** 2 for i in range(3))
+    # GAE (tau 1): delta_i = r_i + 0.9 V_{i+1} - V_i (V after the last = 0)
+    d3 = -1.0 - v[2]
+    d2 = -1.0 + 0.9 * v[2] - v[1]
+    d1 = -1.0 + 0.9 * v[1] - v[0]
+    g3 = d3
+    g2 = d2 + 0.9 * g3
+    g1 = d1 + 0.9 * g2
+    exp_policy = -(lp[0] * g1 + lp[1] * g2 + lp[2] * g3)
+    pl, vl = a2c_losses(d.rewards, d.values, d.log_probs, cfg.gamma, cfg.tau)
+    assert vl.item() == pytest.approx(exp_value, abs=1e-5)
+    assert pl.item() == pytest.approx(exp_policy, abs=1e-5)
+    loss = a2c_update(cfg, d, params, opt)
+    assert loss.item() == pytest.approx(exp_policy + 0.5 * exp_value, abs=1e-5)
+
+
+def test_reference_init_keeps_lstm_and_bias_defaults():
+    torch.manual_seed(0)
+    ref = ActorCritic(40)
+    torch.manual_seed(0)
+    old = ActorCritic(40, init="xavier_all")
+    bound = 1 / math.sqrt(32)  # PyTorch's LSTMCell default: U(-1/sqrt(hidden), 1/sqrt(hidden))
+    assert ref.lstm.weight_ih.abs().max() <= bound and ref.lstm.bias_ih.abs().max() > 0
+    assert ref.actor.bias.abs().max() > 0 and ref.critic.bias.abs().max() > 0  # Linear's default biases
+    assert ref.actor.weight.std().item() == pytest.approx(math.sqrt(2 / (32 + 3)), rel=0.35)  # Xavier-normal
+    assert old.actor.bias.abs().max() == 0 and old.lstm.bias_hh.abs().max() == 0
+    assert old.lstm.weight_ih.abs().max() > bound  # Xavier on the LSTM too
+    with pytest.raises(ValueError, match="unknown init"):
+        ActorCritic(40, init="nope")
 
 
 def test_greedy_vs_sample():
@@ -144,11 +191,11 @@ def test_entropy_bonus_enters_the_loss_and_needs_the_drivers_entropies(runner):
             model.actor.bias.copy_(torch.tensor([0.0, 1.0, 0.0]))  # not uniform: the entropy is below its maximum
         d = ChoreographerDriver(FrozenPolicy(_still_net()), readout, model, "greedy", learn=True, entropy=coef > 0)
         runner.run(d, EpisodeSeed.derive(0, 0))
-        assert len(d.entropies) == (1 if coef else 0)  # one decision before the time-out
+        assert len(d.entropies) == (3 if coef else 0)  # three decisions: the time-out does not stop them
         losses.append(a2c_update(cfg, d, params, opt).item())
         entropies += [e.item() for e in d.entropies]
-    assert 0.0 < entropies[0] < math.log(3)
-    assert losses[1] == pytest.approx(losses[0] - 0.5 * entropies[0], abs=1e-6)
+    assert all(0.0 < e < math.log(3) for e in entropies)
+    assert losses[1] == pytest.approx(losses[0] - 0.5 * sum(entropies), abs=1e-5)
     cfg = ChoreographerConfig(entropy_coef=0.5)
     readout, model, params, opt = make_learner(cfg, None)
     d = ChoreographerDriver(FrozenPolicy(_still_net()), readout, model, "greedy", learn=True)  # no entropies kept

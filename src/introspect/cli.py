@@ -156,6 +156,11 @@ def _args_train_choreographer(p: argparse.ArgumentParser) -> None:
     p.add_argument("--action-selection", choices=["greedy", "sample"], default="greedy",
                    help="greedy arg-max (reference, default) or sampling from the policy")
     p.add_argument("--entropy-coef", type=float, default=0.0, help="entropy bonus weight (default 0: reference)")
+    p.add_argument("--init", choices=["reference", "xavier_all"], default="reference",
+                   help="actor-critic init: Xavier on actor/critic weights only (reference, default) or on every "
+                        "weight with zero biases")
+    p.add_argument("--timeout-decisions", choices=["reference", "stop"], default="reference",
+                   help="after a time-out, take the remaining decisions (reference, default) or stop deciding")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
 
 
@@ -165,17 +170,21 @@ def cmd_train_choreographer(a: argparse.Namespace) -> None:
     _emit(run_choreographer(
         out=a.out, variant=a.variant, behaviours=a.behaviours, vae=a.vae, episodes=a.episodes,
         eval_every=a.eval_every, eval_episodes=a.eval_episodes, seed=a.seed, noise=a.noise,
-        action_selection=a.action_selection, entropy_coef=a.entropy_coef, progress=not a.json), a.json)
+        action_selection=a.action_selection, entropy_coef=a.entropy_coef, init=a.init,
+        timeout_decisions=a.timeout_decisions, progress=not a.json), a.json)
 
 
 def _args_collect(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, required=True, help="output .npz file")
     p.add_argument("--behaviours", type=existing_dir, default=None, help="trained behaviours (default: shipped)")
-    p.add_argument("--episodes", type=count, default=2000, help="expert-driven episodes (default 2000, the paper's)")
+    p.add_argument("--episodes", type=count, default=2000, help="recorded episodes (default 2000, the paper's)")
     p.add_argument("--noise", type=noise_arg, default=0.0, help="observation noise level in [0, 1]")
     p.add_argument("--seed", type=seed_arg, default=0, help="run seed (default 0)")
     p.add_argument("--point", choices=["post", "pre"], default="post",
                    help="record after the ELU (default, what the encoder reads) or before it")
+    p.add_argument("--driver", choices=["behaviours", "expert"], default="behaviours",
+                   help="who drives the recorded episodes: the learned heads in the fixed order, sampled "
+                        "(default, the reference's code) or the expert (the paper's text)")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
 
 
@@ -186,7 +195,8 @@ def cmd_collect(a: argparse.Namespace) -> None:
     if a.out.exists():
         raise UsageError(f"{a.out} exists; remove it or choose another --out")
     net = load_behaviours(a.behaviours, a.noise)
-    _emit(collect_activations(net, a.out, a.episodes, a.noise, a.seed, a.point, progress=not a.json), a.json)
+    _emit(collect_activations(net, a.out, a.episodes, a.noise, a.seed, a.point, driver=a.driver,
+                              progress=not a.json), a.json)
 
 
 def _args_train_vae(p: argparse.ArgumentParser) -> None:
@@ -194,6 +204,8 @@ def _args_train_vae(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, required=True, help="output state dict (.pt); losses go to the .csv beside it")
     p.add_argument("--epochs", type=count, default=100, help="epochs (default 100)")
     p.add_argument("--seed", type=seed_arg, default=0, help="seed of init, split and batches (default 0)")
+    p.add_argument("--no-standardize", dest="standardize", action="store_false",
+                   help="train on raw activations (an ablation: the posterior collapses, 0 active units)")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
 
 
@@ -201,7 +213,8 @@ def cmd_train_vae(a: argparse.Namespace) -> None:
     from introspect.introspection.jobs import train_vae_job
     from introspect.introspection.vae import VAEConfig
 
-    _emit(train_vae_job(a.data, a.out, VAEConfig(epochs=a.epochs, seed=a.seed), progress=not a.json), a.json)
+    cfg = VAEConfig(epochs=a.epochs, seed=a.seed, standardize=a.standardize)
+    _emit(train_vae_job(a.data, a.out, cfg, progress=not a.json), a.json)
 
 
 def _args_tsne(p: argparse.ArgumentParser) -> None:
@@ -293,7 +306,7 @@ COMMANDS["train-behaviours"] = ("staged behaviour cloning of the reactive behavi
                                 cmd_train_behaviours)
 COMMANDS["evaluate-behaviours"] = ("the learned heads drive all phases in the fixed order",
                                    _args_evaluate_behaviours, cmd_evaluate_behaviours)
-COMMANDS["collect-activations"] = ("record the feature network's activations on expert episodes", _args_collect,
+COMMANDS["collect-activations"] = ("record the feature network's activations on driven episodes", _args_collect,
                                    cmd_collect)
 COMMANDS["train-vae"] = ("train the VAE on an activation dataset", _args_train_vae, cmd_train_vae)
 COMMANDS["tsne"] = ("experiment 1: t-SNE of the latent and how well it separates behaviours", _args_tsne, cmd_tsne)

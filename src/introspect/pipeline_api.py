@@ -14,9 +14,11 @@ def load_encoder(vae_path: str | Path):
 
     from introspect.behaviours.io import check_state_dict
     from introspect.fileio import read_json
-    from introspect.introspection.vae import VAE
+    from introspect.introspection.vae import SCALER_KEYS, VAE
 
     state = safe_torch_load(vae_path, "VAE")
+    if isinstance(state, dict) and not any(k in state for k in SCALER_KEYS):  # saved before the scaler existed
+        state = {**state, **{k: v for k, v in VAE().state_dict().items() if k in SCALER_KEYS}}
     check_state_dict(VAE(), state, f"VAE {vae_path}")  # names the bad key; refuses NaN/inf
     sidecar = Path(vae_path).with_suffix(".json")
     if sidecar.exists():
@@ -40,12 +42,12 @@ def run_choreographer(
 ) -> dict:
     """Validate everything first (nothing is written on bad input), then train one run."""
     from introspect.behaviours.io import load_behaviours
-    from introspect.choreographer.readouts import INTERNAL_STATE_VARIANTS
+    from introspect.choreographer import VAE_VARIANTS
     from introspect.choreographer.train import ChoreographerConfig, train_choreographer
 
     config = ChoreographerConfig(variant=variant, **fields)
     config.validate()
-    if variant in INTERNAL_STATE_VARIANTS and vae is None:
+    if variant in VAE_VARIANTS and vae is None:
         raise UsageError(f"variant {variant} needs a trained VAE: pass --vae FILE")
     if variant == "bbrl" and vae is not None:
         raise UsageError("variant bbrl reads the feature network only: drop --vae")

@@ -9,19 +9,34 @@ HIDDEN = 32
 N_BEHAVIOURS = 3
 
 
-class ActorCritic(nn.Module):
-    """``LSTMCell(d_in, 32)``, critic ``Linear(32, 1)``, actor ``Linear(32, 3)``; Xavier-normal init."""
+INITS = ("reference", "xavier_all")
 
-    def __init__(self, d_in: int):
+
+class ActorCritic(nn.Module):
+    """``LSTMCell(d_in, 32)``, critic ``Linear(32, 1)``, actor ``Linear(32, 3)``.
+
+    ``init="reference"`` (the authors' code): Xavier-normal on the critic's and actor's weights
+    only; the LSTMCell and every bias keep PyTorch's defaults. ``"xavier_all"``: Xavier-normal
+    on every weight, LSTM's included, and zero biases (this project's first version; with a
+    near-zero input it leaves hidden states ~0.004 and logit gaps ~5e-4).
+    """
+
+    def __init__(self, d_in: int, init: str = "reference"):
         super().__init__()
+        if init not in INITS:
+            raise ValueError(f"unknown init {init!r}; choose from {', '.join(INITS)}")
         self.lstm = nn.LSTMCell(d_in, HIDDEN)
         self.critic = nn.Linear(HIDDEN, 1)
         self.actor = nn.Linear(HIDDEN, N_BEHAVIOURS)
-        for name, p in self.named_parameters():
-            if "weight" in name:
-                nn.init.xavier_normal_(p)
-            else:
-                nn.init.zeros_(p)
+        if init == "reference":
+            for layer in (self.critic, self.actor):
+                nn.init.xavier_normal_(layer.weight)
+        else:
+            for name, p in self.named_parameters():
+                if "weight" in name:
+                    nn.init.xavier_normal_(p)
+                else:
+                    nn.init.zeros_(p)
 
     def initial_state(self) -> tuple[torch.Tensor, torch.Tensor]:
         """Reset each episode."""

@@ -1,6 +1,7 @@
 """What the actor-critic sees: a *readout* of the frozen feature network (SPEC §6 table).
 
-``bbrl`` reads the FE's fc2 output. The four internal-state variants pass the
+``bbrl`` reads the FE's fc2 output; ``bbrl_scaled`` (our control) the same, standardised
+with the fc2 half of the VAE file's input statistics. The four internal-state variants pass the
 FE's activations (fc1 ⊕ fc2, post-ELU: the point the VAE was trained on)
 through the VAE encoder, which starts from the trained VAE and is fine-tuned by
 the actor-critic's loss.
@@ -11,7 +12,9 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from introspect.choreographer import INTERNAL_STATE_VARIANTS, PAPER_NAMES, VARIANTS  # noqa: F401
+from introspect.choreographer import INTERNAL_STATE_VARIANTS, PAPER_NAMES, VAE_VARIANTS, VARIANTS  # noqa: F401
+
+FC1_DIM = 128  # fc2 is the second half of the VAE's 256-d input (fc1 ⊕ fc2)
 
 
 class Readout(nn.Module):
@@ -30,6 +33,22 @@ class FeatureReadout(Readout):
 
     def forward(self, fc1, fc2, gen=None):
         return fc2
+
+
+class ScaledFeatureReadout(Readout):
+    """``bbrl_scaled``: fc2 standardised with the statistics the VAE's encoder uses (frozen buffers).
+
+    It separates "well-scaled inputs help" from "the internal state helps"."""
+
+    d_in = 128
+
+    def __init__(self, encoder: nn.Module):
+        super().__init__()
+        self.register_buffer("mean", encoder.input_mean[FC1_DIM:].detach().clone())
+        self.register_buffer("std", encoder.input_std[FC1_DIM:].detach().clone())
+
+    def forward(self, fc1, fc2, gen=None):
+        return (fc2 - self.mean) / self.std
 
 
 class InternalStateReadout(Readout):
@@ -57,10 +76,13 @@ class InternalStateReadout(Readout):
 
 
 def make_readout(variant: str, encoder: nn.Module | None = None) -> Readout:
+    """The readout of ``variant``; every variant but ``bbrl`` needs the trained VAE (``encoder``)."""
     if variant == "bbrl":
         return FeatureReadout()
-    if variant not in INTERNAL_STATE_VARIANTS:
+    if variant not in VAE_VARIANTS:
         raise ValueError(f"unknown variant {variant!r}; choose from {', '.join(VARIANTS)}")
     if encoder is None:
         raise ValueError(f"variant {variant} needs a trained VAE (--vae FILE)")
+    if variant == "bbrl_scaled":
+        return ScaledFeatureReadout(encoder)
     return InternalStateReadout(variant, encoder)

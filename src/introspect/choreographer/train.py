@@ -2,9 +2,11 @@
 
 Per episode: three decision points (start of approach, grasp, retract); at each
 the actor-critic reads the frozen FE through a readout and picks the head that
-drives the phase. Rewards: +1/-1 for the approach and grasp phases completing
-(a time-out stops the episode), +1/-1 for success after retract. One A2C update
-per episode. Greedy evaluation on fixed evaluation seeds every ``eval_every``
+drives the phase. Rewards: +1/-1 for the approach and grasp phases completing,
++1/-1 for success at the end. After a time-out no more steps are run, but (as in
+the reference) the remaining decisions are still taken, each rewarded -1 for its
+phase and the last ±1 for success: every episode trains all three decision
+points. One A2C update per episode. Greedy evaluation on fixed evaluation seeds every ``eval_every``
 episodes; a checkpoint at every evaluation makes a killed run resume to the
 same numbers.
 """
@@ -21,15 +23,17 @@ import torch.nn.functional as F
 
 from introspect.behaviours.driver import HeadsDriver
 from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
-from introspect.choreographer.actor_critic import ActorCritic, a2c_losses
-from introspect.choreographer.readouts import INTERNAL_STATE_VARIANTS, VARIANTS, Readout, make_readout
+from introspect.choreographer import VAE_VARIANTS, VARIANTS
+from introspect.choreographer.actor_critic import INITS, ActorCritic, a2c_losses
+from introspect.choreographer.readouts import Readout, make_readout
 from introspect.env.fetch_rot import FetchPickAndPlaceRotEnv
-from introspect.env.runner import EpisodeResult, EpisodeRunner, EpisodeSeed, make_env, run_episodes
+from introspect.env.runner import RETRACT, EpisodeResult, EpisodeRunner, EpisodeSeed, make_env, run_episodes
 from introspect.errors import NumericalFault, UsageError
 from introspect.fileio import atomic_torch_save, atomic_write_csv, atomic_write_json, read_json, safe_torch_load
 
 EVAL_SEED = 2021  # evaluation episodes are the same for every run, seed and variant
 TRAIN_STREAM, EVAL_STREAM = 0, 1
+TIMEOUT_DECISIONS = ("reference", "stop")
 
 
 @dataclass
@@ -47,6 +51,8 @@ class ChoreographerConfig:
     max_grad_norm: float = 250.0  # grad-norm clip
     lr: float = 1e-4  # Adam learning rate (actor-critic and, if any, the encoder)
     action_selection: str = "greedy"  # greedy (reference) | sample
+    init: str = "reference"  # reference: Xavier on actor/critic weights only | xavier_all (LSTM too, zero biases)
+    timeout_decisions: str = "reference"  # reference: decisions go on after a time-out | stop: they end there
 
     def validate(self) -> None:
         if self.variant not in VARIANTS:
@@ -62,6 +68,11 @@ class ChoreographerConfig:
             raise UsageError(f"--action-selection must be greedy or sample, got {self.action_selection!r}")
         if self.seed < 0:
             raise UsageError(f"seed must be non-negative, got {self.seed}")
+        if self.init not in INITS:
+            raise UsageError(f"--init must be one of {', '.join(INITS)}, got {self.init!r}")
+        if self.timeout_decisions not in TIMEOUT_DECISIONS:
+            raise UsageError(f"--timeout-decisions must be one of {', '.join(TIMEOUT_DECISIONS)}, "
+                             f"got {self.timeout_decisions!r}")
         if not (math.isfinite(self.entropy_coef) and self.entropy_coef >= 0):
             raise UsageError(f"--entropy-coef must be a finite non-negative number, got {self.entropy_coef}")
 
@@ -70,8 +81,9 @@ class ChoreographerDriver(HeadsDriver):
     """At each decision point the actor-critic picks the head that drives the phase."""
 
     def __init__(self, policy: FrozenPolicy, readout: Readout, model: ActorCritic, selection: str, learn: bool,
-                 entropy: bool = False):
+                 entropy: bool = False, decides_after_timeout: bool = True):
         super().__init__(policy)
+        self.decides_after_timeout = decides_after_timeout  # the runner then visits the phases left unrun
         self.readout, self.model = readout, model
         self.selection, self.learn = selection, learn
         self.keep_entropy = entropy  # only an entropy bonus needs each decision's entropy (and its graph)
@@ -105,11 +117,11 @@ class ChoreographerDriver(HeadsDriver):
             self.entropies.append(-(log_p.exp() * log_p).sum())
 
     def end_phase(self, phase: int, completed: bool) -> None:
-        if phase < 2:  # approach and grasp: did the phase finish before the step limit?
+        if phase < RETRACT:  # approach and grasp: did the phase finish before the step limit?
             self.rewards.append(1.0 if completed else -1.0)
 
     def end_episode(self, result: EpisodeResult) -> None:
-        if len(self.choices) == 3:  # the retract decision was made: reward the outcome
+        if len(self.choices) == 3:  # the retract decision was made (always, by the reference rule): the outcome
             self.rewards.append(1.0 if result.success else -1.0)
 
 
@@ -126,7 +138,7 @@ def make_learner(
 ) -> tuple[Readout, ActorCritic, list[torch.nn.Parameter], torch.optim.Optimizer]:
     """Readout, actor-critic, their parameters and the Adam optimizer over all of them."""
     readout = make_readout(config.variant, encoder)
-    model = ActorCritic(readout.d_in)
+    model = ActorCritic(readout.d_in, config.init)
     params = list(model.parameters()) + list(readout.parameters())
     # foreach: the per-tensor loop's arithmetic in fewer calls (the pinned runs are bit-identical).
     return readout, model, params, torch.optim.Adam(params, lr=config.lr, foreach=True)
@@ -180,7 +192,7 @@ def train_choreographer(
     from tqdm import tqdm
 
     config.validate()
-    if config.variant in INTERNAL_STATE_VARIANTS and encoder is None:
+    if config.variant in VAE_VARIANTS and encoder is None:
         raise UsageError(f"variant {config.variant} needs a trained VAE: pass --vae FILE")
     out = Path(out_dir)
     cfg_path, ckpt_path, done_path = out / "config.json", out / "checkpoint.pt", out / "result.json"
@@ -218,7 +230,8 @@ def train_choreographer(
     policy = FrozenPolicy(behaviours)
     runner = EpisodeRunner(env if env is not None else make_env(), config.noise)
     driver = ChoreographerDriver(policy, readout, model, config.action_selection, learn=True,
-                                 entropy=config.entropy_coef > 0)
+                                 entropy=config.entropy_coef > 0,
+                                 decides_after_timeout=config.timeout_decisions == "reference")
 
     def write_csvs() -> None:
         atomic_write_csv(out / "train.csv", TRAIN_HEADER, train_rows)

@@ -42,7 +42,11 @@ def phase_target(phase: int, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
 
 
 class Driver(Protocol):
-    """Who produces the command in each phase. Every method but ``command`` may be a no-op."""
+    """Who produces the command in each phase. Every method but ``command`` may be a no-op.
+
+    A driver with ``decides_after_timeout = True`` also gets ``start_phase``/``end_phase(phase,
+    False)`` for the driven phases a time-out left unrun (no steps; the choreographer's rule).
+    """
 
     def start_episode(self, seed: "EpisodeSeed") -> None:
         """Called after reset, before the first phase."""
@@ -162,9 +166,11 @@ class EpisodeRunner:
         result = EpisodeResult(success=False)
         step = 0
         act = self._action
+        skipped = HOLD  # the first driven phase the step limit left unrun (HOLD: none)
         for phase in range(HOLD + 1):
             if step >= EPISODE_STEPS and phase < HOLD:
-                break  # the previous phase timed out: the episode ends there
+                skipped = phase  # the previous phase used the last step: no step is left for this one
+                break
             if phase < HOLD:
                 driver.start_phase(phase, net_input)
             start, done = step, phase == HOLD
@@ -192,7 +198,14 @@ class EpisodeRunner:
                 result.phase_steps.append(step - start)
                 driver.end_phase(phase, done)
                 if not done:
+                    skipped = phase + 1
                     break
+        if getattr(driver, "decides_after_timeout", False):
+            # The reference's choreographer: after a time-out it still takes the remaining decisions
+            # (on the last network input; no step is run), each of those phases counting as not completed.
+            for phase in range(skipped, HOLD):
+                driver.start_phase(phase, net_input)
+                driver.end_phase(phase, False)
         result.steps = step
         result.success = env.is_success()  # success is the env's test at the last step
         driver.end_episode(result)

@@ -22,11 +22,11 @@ from introspect.fileio import atomic_write_bytes, read_json, safe_torch_load
 
 
 def _choreographer_driver(run_dir: Path, policy: FrozenPolicy):
-    from introspect.choreographer import VARIANTS
+    from introspect.choreographer import INTERNAL_STATE_VARIANTS, VARIANTS
     from introspect.choreographer.actor_critic import ActorCritic
     from introspect.choreographer.readouts import make_readout
     from introspect.choreographer.train import EVAL_SEED, ChoreographerDriver
-    from introspect.introspection.vae import load_vae
+    from introspect.introspection.vae import VAE, load_vae
 
     cfg = read_json(run_dir / "config.json", "run config")
     ck = safe_torch_load(run_dir / "model.pt", "choreographer model")
@@ -34,7 +34,9 @@ def _choreographer_driver(run_dir: Path, policy: FrozenPolicy):
             or not {"model", "readout"} <= set(ck):
         raise UsageError(f"{run_dir} is not a finished train-choreographer run (config.json / model.pt)")
     encoder = None
-    if cfg["variant"] != "bbrl":
+    if cfg["variant"] == "bbrl_scaled":  # only the VAE's statistics, which model.pt's readout carries
+        encoder = VAE()
+    elif cfg["variant"] in INTERNAL_STATE_VARIANTS:
         enc_state = {k[len("encoder."):]: v for k, v in ck["readout"].items() if k.startswith("encoder.")}
         try:
             encoder = load_vae(enc_state)

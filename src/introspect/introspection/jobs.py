@@ -6,6 +6,7 @@ Each writes one artifact atomically; the VAE job checkpoints every epoch and res
 from __future__ import annotations
 
 import json
+import sys
 from dataclasses import asdict
 from pathlib import Path
 
@@ -27,18 +28,21 @@ from introspect.fileio import (
     safe_torch_load,
 )
 from introspect.introspection.recorder import ActivationRecorder
-from introspect.introspection.vae import VAEConfig, train_vae
+from introspect.introspection.vae import VAEConfig, load_vae, split_by_episode, train_vae, vae_health
 
 DATA_STREAM = 3
 ACTIVATION_LAYERS = ("fc1", "fc2")
 
 
-class RecordingDriver(ExpertDriver):
-    """The expert drives; the feature network runs on each step's (noisy) network input."""
+RECORDING_DRIVERS = ("behaviours", "expert")  # who drives the recorded episodes
 
-    def __init__(self, net: ReactiveNet):
-        super().__init__()
-        self.net = net
+
+class RecordingDriver:
+    """Wraps the driver of the recorded episodes; runs the feature network on each step's (noisy)
+    network input, so the recorder's hooks see every driven step."""
+
+    def __init__(self, inner, net: ReactiveNet):
+        self.inner, self.net = inner, net
         self.labels: list[int] = []
         self.episode_ids: list[int] = []
         self.steps: list[int] = []
@@ -47,6 +51,10 @@ class RecordingDriver(ExpertDriver):
     def start_episode(self, seed):
         self.episode += 1
         self.step = 0
+        self.inner.start_episode(seed)
+
+    def start_phase(self, phase, net_input):
+        self.inner.start_phase(phase, net_input)
 
     def command(self, phase, net_input, obs, goal):
         with torch.no_grad():
@@ -55,38 +63,55 @@ class RecordingDriver(ExpertDriver):
         self.episode_ids.append(self.episode)
         self.steps.append(self.step)
         self.step += 1
-        return super().command(phase, net_input, obs, goal)
+        return self.inner.command(phase, net_input, obs, goal)
+
+    def end_phase(self, phase, completed):
+        self.inner.end_phase(phase, completed)
+
+    def end_episode(self, result):
+        self.inner.end_episode(result)
 
 
 def collect_activations(
     net: ReactiveNet, out: str | Path, episodes: int, noise: float = 0.0, seed: int = 0, point: str = "post",
-    progress: bool = False,
+    driver: str = "behaviours", progress: bool = False,
 ) -> dict:
     """Write ``out`` (.npz): activations float32 N×256 (fc1 ⊕ fc2), labels, episodes, steps.
 
-    Hold steps are not kept: the driver is not asked for a command in hold.
+    ``driver``: ``"behaviours"`` (the reference: the learned heads in the fixed order, sampled) or
+    ``"expert"`` (the paper's text: expert demonstrations). Hold steps are not kept: the driver is
+    not asked for a command in hold.
     """
     from tqdm import tqdm
 
+    from introspect.behaviours.driver import HeadsDriver
+    from introspect.behaviours.networks import FrozenPolicy
+
+    if driver not in RECORDING_DRIVERS:
+        raise UsageError(f"unknown recording driver {driver!r}; choose from {', '.join(RECORDING_DRIVERS)}")
     torch.set_num_threads(1)
     runner = EpisodeRunner(make_env(), noise)
-    driver = RecordingDriver(net)
+    inner = HeadsDriver(FrozenPolicy(net)) if driver == "behaviours" else ExpertDriver()
+    rec_driver = RecordingDriver(inner, net)
+    successes = 0
     with ActivationRecorder(net, list(ACTIVATION_LAYERS), point=point, activation=F.elu, accumulate=True) as rec:
         for i in tqdm(range(episodes), desc="activations", disable=not progress, dynamic_ncols=True):
-            runner.run(driver, EpisodeSeed.derive(seed, i, DATA_STREAM))
+            successes += runner.run(rec_driver, EpisodeSeed.derive(seed, i, DATA_STREAM)).success
         acts = rec.activations().numpy().astype(np.float32)
-    labels = np.array(driver.labels, dtype=np.int64)
+    labels = np.array(rec_driver.labels, dtype=np.int64)
     assert acts.shape[0] == labels.shape[0]
+    meta = {"episodes": episodes, "noise": noise, "seed": seed, "point": point, "driver": driver,
+            "success": successes / episodes}
     atomic_savez(
         out,
         activations=acts,
         labels=labels,
         label_names=np.array(BEHAVIOURS),
-        episodes=np.array(driver.episode_ids, dtype=np.int64),
-        steps=np.array(driver.steps, dtype=np.int64),
-        meta=np.array(json.dumps({"episodes": episodes, "noise": noise, "seed": seed, "point": point})),
+        episodes=np.array(rec_driver.episode_ids, dtype=np.int64),
+        steps=np.array(rec_driver.steps, dtype=np.int64),
+        meta=np.array(json.dumps(meta)),
     )
-    return {"rows": int(acts.shape[0]), "episodes": episodes,
+    return {"rows": int(acts.shape[0]), "episodes": episodes, "driver": driver, "success": successes / episodes,
             "per_label": {BEHAVIOURS[k]: int((labels == k).sum()) for k in range(3)}, "out": str(out)}
 
 
@@ -109,12 +134,27 @@ def load_dataset(path: str | Path) -> dict[str, np.ndarray]:
     return data
 
 
+def dataset_meta(data: dict[str, np.ndarray]) -> dict:
+    """How the dataset was recorded (episodes, noise, seed, point, driver), ``{}`` if unknown."""
+    try:
+        meta = json.loads(str(data["meta"]))
+    except (KeyError, ValueError, AttributeError):
+        return {}
+    return meta if isinstance(meta, dict) else {}
+
+
 def dataset_point(data: dict[str, np.ndarray]) -> str:
     """Where the dataset's activations were recorded ("post" or "pre" the ELU)."""
-    try:
-        return json.loads(str(data["meta"])).get("point", "post")
-    except (KeyError, ValueError, AttributeError):
-        return "post"
+    return dataset_meta(data).get("point", "post")
+
+
+def collapse_warning(health: dict, what: str) -> str | None:
+    """One line saying a VAE's latent is (nearly) empty, or None."""
+    if not health.get("collapsed"):
+        return None
+    return (f"warning: {what} has {health['active_units']} of {health['latent']} active latent units "
+            f"(Var E[z|x] > {health['threshold']}): its posterior has collapsed and the internal state "
+            "carries (almost) no information")
 
 
 VAE_HEADER = ["epoch", "train_loss", "val_loss"]
@@ -150,21 +190,29 @@ def train_vae_job(data_path: str | Path, out: str | Path, config: VAEConfig, pro
         msg = f"non-finite VAE loss or weights (epochs {bad[:5]})"
         atomic_write_text(out.with_suffix(".FAILED"), msg + "\n")
         raise NumericalFault(f"{msg}; diagnostic in {out.with_suffix('.FAILED')}")
+    # Is the latent informative? Measured on the validation split (rows the VAE never trained on).
+    _, val = split_by_episode(data["episodes"], config.val_fraction, config.seed)
+    health = vae_health(load_vae(best), data["activations"][val])
     atomic_torch_save(out, best)
-    # what the readouts need to know about this VAE: where its inputs were recorded
-    atomic_write_json(out.with_suffix(".json"), {"point": dataset_point(data), "data": str(data_path)})
+    # what the readouts need to know about this VAE: where its inputs were recorded, and its health
+    atomic_write_json(out.with_suffix(".json"), {"point": dataset_point(data), "data": str(data_path),
+                                                 "recording": dataset_meta(data), "config": asdict(config),
+                                                 "health": health})
     ckpt_path.unlink(missing_ok=True)
+    warning = collapse_warning(health, f"VAE {out}")
+    if warning:
+        sys.stderr.write(warning + "\n")
     best_epoch = min(history, key=lambda h: h["val_loss"])
     return {"out": str(out), "epochs": len(history), "best_epoch": best_epoch["epoch"],
             "best_val_loss": best_epoch["val_loss"], "first_val_loss": history[0]["val_loss"],
-            "config": asdict(config)}
+            "config": asdict(config), "active_units": health["active_units"], "recon_r2": health["recon_r2"],
+            "collapsed": health["collapsed"], "health": health}
 
 
 def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, seed: int = 0,
              max_points: int = 3000, val_fraction: float = 0.2) -> dict:
     """Experiment 1: t-SNE of the validation latent means, and separation scores (latent vs raw)."""
     from introspect.introspection.separation import latent_means, plot_tsne, separation_scores, tsne_2d
-    from introspect.introspection.vae import split_by_episode
 
     from introspect.pipeline_api import load_encoder
 
@@ -181,6 +229,7 @@ def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, s
         "rows": int(len(acts)),
         "latent": separation_scores(mu, labels, seed=seed),
         "raw_activations": separation_scores(acts, labels, seed=seed),
+        "health": vae_health(vae, acts),
     }
     emb, idx = tsne_2d(mu, seed=seed, max_points=max_points)
     plot_tsne(emb, labels[idx], out_png, title="VAE latent means (validation set), t-SNE")

@@ -22,17 +22,25 @@ class VAEConfig:
     seed: int = 0  # seeds init (torch.manual_seed), episode split, shuffling and sampling
     latent: int = 50  # latent size (paper); the architecture check expects 50
     kl_reduction: str = "sum"  # "sum": MSE and KL summed per row, batch-averaged (the reference's ELBO)
+    standardize: bool = True  # scale each input dim by the training split's mean/std (False: raw, collapses)
+    std_floor: float = 0.1  # a dim's std is at least this fraction of the median std (dead units stay tame)
 
 
 INPUT_DIM = 256  # FE fc1 (128) + fc2 (128) activations
 N_PARAMETERS = 327_812  # total parameters of the paper's architecture
+ACTIVE_UNIT_THRESHOLD = 0.01  # Burda et al. 2016: a latent dim is active if Var_x E[z|x] exceeds this
+COLLAPSED_BELOW = 5  # fewer active units than this: the latent carries (almost) nothing
+SCALER_KEYS = ("input_mean", "input_std")  # buffers: the standardisation, stored inside the VAE file
 
 
 class VAE(nn.Module):
     """Encoder 256→400→128 (ELU) → mean, log-variance (50 each); decoder 50→128→400→256.
 
-    The decoder has no output activation: ELU activations can be negative (down to -1), and
-    a linear output keeps the whole range reachable.
+    Inputs are standardised first with the buffers ``input_mean``/``input_std`` (the training
+    split's statistics, saved in the state dict, so every user of the encoder feeds the scale it
+    learned on; identity when trained with ``standardize=False``). The decoder reconstructs the
+    *standardised* input and has no output activation (the reference ends in an ELU, which
+    cannot reach standardised values below -1).
     """
 
     def __init__(self, input_dim: int = INPUT_DIM, latent: int = 50) -> None:
@@ -46,10 +54,20 @@ class VAE(nn.Module):
         self.dec1 = nn.Linear(latent, 128)
         self.dec2 = nn.Linear(128, 400)
         self.dec3 = nn.Linear(400, input_dim)
+        self.register_buffer("input_mean", torch.zeros(input_dim))
+        self.register_buffer("input_std", torch.ones(input_dim))
+
+    def scale(self, x: torch.Tensor) -> torch.Tensor:
+        """The input as the encoder sees it: ``(x - input_mean) / input_std``."""
+        return (x - self.input_mean) / self.input_std
 
     def encode(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Return ``(mu, logvar)`` of q(z|x)."""
-        h = F.elu(self.enc2(F.elu(self.enc1(x))))
+        """Return ``(mu, logvar)`` of q(z|x) for raw activations ``x``."""
+        return self.encode_scaled(self.scale(x))
+
+    def encode_scaled(self, xs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``encode`` for an input already standardised with :meth:`scale`."""
+        h = F.elu(self.enc2(F.elu(self.enc1(xs))))
         return self.mean(h), self.logvar(h)
 
     @staticmethod
@@ -64,11 +82,64 @@ class VAE(nn.Module):
         return self.dec3(F.elu(self.dec2(F.elu(self.dec1(z)))))
 
     def forward(
-        self, x: torch.Tensor, generator: torch.Generator | None = None
+        self, xs: torch.Tensor, generator: torch.Generator | None = None
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Return ``(recon, mu, logvar)``; recon is decoded from a sample of q(z|x)."""
-        mu, logvar = self.encode(x)
+        """Return ``(recon, mu, logvar)`` for a *standardised* input ``xs = scale(x)``; recon
+        (of ``xs``) is decoded from a sample of q(z|x)."""
+        mu, logvar = self.encode_scaled(xs)
         return self.decode(self.reparameterize(mu, logvar, generator)), mu, logvar
+
+
+def input_statistics(x: np.ndarray, floor: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per-dimension mean and std of ``x`` (N×D); each std is at least ``floor`` × the median std.
+
+    The floor keeps a dimension that barely varies (a dead unit) from being blown up into
+    noise; a zero median (all dims constant) falls back to a std of 1.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    mean, std = x.mean(axis=0), x.std(axis=0)
+    med = float(np.median(std))
+    std = np.maximum(std, floor * med) if med > 0 else np.ones_like(std)
+    return mean.astype(np.float32), std.astype(np.float32)
+
+
+def vae_health(vae: "VAE", activations: np.ndarray, batch_size: int = 4096) -> dict[str, Any]:
+    """Is the latent informative? Measured on ``activations`` (raw, N×256), without sampling.
+
+    - ``active_units``: latent dims whose variance over the data of E[z|x] (the mean) exceeds
+      :data:`ACTIVE_UNIT_THRESHOLD` (Burda et al. 2016);
+    - ``kl_per_dim``: mean KL(q(z_d|x) ‖ N(0, 1)) over the data, per latent dim;
+    - ``recon_r2``: 1 − SSE / SST of the reconstruction decoded from the mean, in the
+      standardised space the VAE models, against predicting each dim's data mean (0: no better).
+    """
+    x = torch.as_tensor(np.asarray(activations, dtype=np.float32))
+    mus, kls, sse = [], [], 0.0
+    with torch.no_grad():
+        xs_all = vae.scale(x)
+        for i in range(0, len(x), batch_size):
+            xs = xs_all[i : i + batch_size]
+            mu, logvar = vae.encode_scaled(xs)
+            mus.append(mu)
+            kls.append((-0.5 * (1 + logvar - mu.pow(2) - logvar.exp())).sum(dim=0))
+            sse += float((vae.decode(mu) - xs).double().pow(2).sum())
+        mu = torch.cat(mus).double()
+        sst = float((xs_all.double() - xs_all.double().mean(dim=0)).pow(2).sum())
+    var_mu = mu.var(dim=0, unbiased=False)
+    kl = (torch.stack(kls).sum(dim=0).double() / len(x))
+    active = int((var_mu > ACTIVE_UNIT_THRESHOLD).sum())
+    return {
+        "rows": int(len(x)),
+        "latent": int(mu.shape[1]),
+        "active_units": active,
+        "threshold": ACTIVE_UNIT_THRESHOLD,
+        "collapsed": active < COLLAPSED_BELOW,
+        "kl_per_dim": [round(float(v), 6) for v in kl],
+        "kl_total": round(float(kl.sum()), 6),
+        "var_mu_per_dim": [round(float(v), 6) for v in var_mu],
+        "mean_abs_mu": round(float(mu.abs().mean()), 6),
+        "recon_r2": round(1.0 - sse / sst, 6) if sst > 0 else float("nan"),
+        "standardized": bool((vae.input_std != 1).any() or (vae.input_mean != 0).any()),
+    }
 
 
 KL_REDUCTIONS = ("sum", "mean", "batchmean")
@@ -147,7 +218,7 @@ def _clone_state(state: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
 
 
 # Config fields that must agree between a checkpoint and the run resuming it (epochs may grow).
-_RESUME_KEYS = ("lr", "batch_size", "val_fraction", "seed", "latent", "kl_reduction")
+_RESUME_KEYS = ("lr", "batch_size", "val_fraction", "seed", "latent", "kl_reduction", "standardize", "std_floor")
 
 
 def train_vae(
@@ -179,11 +250,15 @@ def train_vae(
     if not np.isfinite(x_all).all():
         raise ValueError("activations contain NaN or inf")
     train_mask, val_mask = split_by_episode(episodes, config.val_fraction, config.seed)
-    x_train = torch.from_numpy(x_all[train_mask])
-    x_val = torch.from_numpy(x_all[val_mask])
-
     torch.manual_seed(config.seed)  # parameter init
     vae = VAE(latent=config.latent)
+    if config.standardize:  # the training split's statistics only: validation stays unseen
+        mean, std = input_statistics(x_all[train_mask], config.std_floor)
+        vae.input_mean.copy_(torch.from_numpy(mean))
+        vae.input_std.copy_(torch.from_numpy(std))
+    with torch.no_grad():  # standardised once; the model trains on the scaled rows
+        x_train = vae.scale(torch.from_numpy(x_all[train_mask]))
+        x_val = vae.scale(torch.from_numpy(x_all[val_mask]))
     optimizer = torch.optim.Adam(vae.parameters(), lr=config.lr)
     # One generator drives shuffling and reparameterisation noise, so its state is the only
     # randomness a checkpoint has to carry.
@@ -257,9 +332,15 @@ def train_vae(
 
 
 def load_vae(state_dict: Mapping[str, torch.Tensor]) -> VAE:
-    """Build the paper's VAE from a state dict, checking every key and shape first."""
+    """Build the paper's VAE from a state dict, checking every key and shape first.
+
+    A state dict without the scaler buffers (a VAE saved before they existed) loads as
+    unscaled (identity standardisation), which is how it was trained.
+    """
     vae = VAE()
     expected = vae.state_dict()
+    if not any(k in state_dict for k in SCALER_KEYS):
+        state_dict = {**state_dict, **{k: expected[k] for k in SCALER_KEYS}}
     missing = [k for k in expected if k not in state_dict]
     unexpected = [k for k in state_dict if k not in expected]
     if missing or unexpected:
