@@ -202,3 +202,18 @@ def test_entropy_bonus_enters_the_loss_and_needs_the_drivers_entropies(runner):
     runner.run(d, EpisodeSeed.derive(0, 0))
     with pytest.raises(ValueError, match="entropy=True"):
         a2c_update(cfg, d, params, opt)
+
+
+def test_bbrl_scaled_reads_fc2_standardised_with_the_vaes_statistics():
+    from introspect.introspection.vae import VAE
+
+    vae = VAE()
+    with torch.no_grad():
+        vae.input_mean.copy_(torch.linspace(-1, 1, 256))
+        vae.input_std.copy_(torch.linspace(0.5, 2, 256))
+    readout = make_readout("bbrl_scaled", vae)
+    assert readout.d_in == 128 and not list(readout.parameters())  # nothing to fine-tune
+    fc1, fc2 = torch.randn(128), torch.randn(128)
+    torch.testing.assert_close(readout(fc1, fc2), (fc2 - vae.input_mean[128:]) / vae.input_std[128:])
+    with pytest.raises(ValueError, match="needs a trained VAE"):
+        make_readout("bbrl_scaled")

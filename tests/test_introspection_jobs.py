@@ -45,11 +45,43 @@ def test_vae_checkpoint_shapes_and_falling_loss(artifacts):
     assert val[-1] < val[0]
 
 
+def test_vae_is_informative_and_says_so(artifacts):
+    """Standardised inputs (the default): the latent is used; health is in the result and the sidecar."""
+    d, _, vae_info = artifacts
+    side = json.loads((d / "vae.json").read_text())
+    assert side["health"]["active_units"] == vae_info["active_units"] >= 10
+    assert not vae_info["collapsed"] and vae_info["recon_r2"] > 0.3
+    assert len(side["health"]["kl_per_dim"]) == 50 and side["recording"]["driver"] == "behaviours"
+    vae = load_vae(safe_torch_load(d / "vae.pt"))
+    assert (vae.input_std != 1).all()  # the statistics travel inside the VAE file
+
+
+def test_unscaled_vae_collapses_and_warns(artifacts, tmp_path, capsys):
+    d, _, _ = artifacts
+    info = train_vae_job(d / "acts.npz", tmp_path / "raw.pt", VAEConfig(epochs=8, seed=0, standardize=False))
+    assert info["active_units"] < 5 and info["collapsed"]
+    assert "posterior has collapsed" in capsys.readouterr().err
+
+
+def test_expert_or_behaviours_drive_the_recording(tmp_path):
+    net = load_behaviours()
+    a = collect_activations(net, tmp_path / "e.npz", episodes=3, seed=0, driver="expert")
+    b = collect_activations(net, tmp_path / "b.npz", episodes=3, seed=0, driver="behaviours")
+    assert a["driver"] == "expert" and b["driver"] == "behaviours" and a["success"] == 1.0
+    ea, eb = safe_np_load(tmp_path / "e.npz"), safe_np_load(tmp_path / "b.npz")
+    assert not np.array_equal(ea["activations"][5:40], eb["activations"][5:40])  # different trajectories
+    assert json.loads(str(eb["meta"]))["driver"] == "behaviours"
+    with pytest.raises(UsageError, match="unknown recording driver"):
+        collect_activations(net, tmp_path / "x.npz", episodes=1, driver="nobody")
+    assert not (tmp_path / "x.npz").exists()
+
+
 def test_tsne_png_and_scores(artifacts, tmp_path):
     d, _, _ = artifacts
     r = tsne_job(d / "acts.npz", d / "vae.pt", tmp_path / "t.png", max_points=200)
     assert (tmp_path / "t.png").stat().st_size > 1000
     assert 0 <= r["latent"]["knn_accuracy"] <= 1 and 0 <= r["raw_activations"]["knn_accuracy"] <= 1
+    assert r["health"]["rows"] == r["rows"] and r["health"]["active_units"] >= 10
     assert json.loads((tmp_path / "t.json").read_text())["rows"] == r["rows"]
 
 

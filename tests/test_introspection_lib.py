@@ -247,3 +247,50 @@ def test_tsne_png_written(tmp_path):
     assert [p.name for p in out.parent.iterdir()] == ["tsne.png"]  # no temp file left
     with pytest.raises(ValueError):
         plot_tsne(emb, np.full(300, 3), out, "bad labels")
+
+
+def test_vae_standardises_with_training_split_statistics_and_stores_them():
+    from introspect.introspection.vae import input_statistics, split_by_episode
+
+    rng = np.random.default_rng(0)
+    x = (rng.normal(size=(400, 256)) * np.linspace(0.01, 0.1, 256) + 0.3).astype(np.float32)
+    x[:, 7] = 0.5  # a dead unit: its std is floored, not zero
+    episodes = np.repeat(np.arange(20), 20)
+    state, _ = train_vae(x, episodes, VAEConfig(epochs=1, seed=3))
+    train_mask, _ = split_by_episode(episodes, 0.2, 3)
+    mean, std = input_statistics(x[train_mask], 0.1)
+    np.testing.assert_allclose(state["input_mean"].numpy(), x[train_mask].mean(0), rtol=1e-5, atol=1e-6)
+    assert std[7] == pytest.approx(0.1 * np.median(x[train_mask].std(0)), rel=1e-5)
+    vae = load_vae(state)
+    xt = torch.from_numpy(x[:5])
+    mu_raw, _ = vae.encode(xt)
+    mu_scaled, _ = vae.encode_scaled((xt - torch.from_numpy(mean)) / torch.from_numpy(std))
+    torch.testing.assert_close(mu_raw, mu_scaled, rtol=1e-5, atol=1e-5)
+    raw_state, _ = train_vae(x, episodes, VAEConfig(epochs=1, seed=3, standardize=False))
+    assert (raw_state["input_std"] == 1).all() and (raw_state["input_mean"] == 0).all()
+
+
+def test_vae_without_scaler_buffers_loads_as_unscaled():
+    state = {k: v for k, v in VAE().state_dict().items() if k not in ("input_mean", "input_std")}
+    vae = load_vae(state)
+    assert (vae.input_std == 1).all() and (vae.input_mean == 0).all()
+
+
+def test_vae_health_counts_active_units():
+    from introspect.introspection.vae import vae_health
+
+    torch.manual_seed(0)
+    vae = VAE()
+    x = np.random.default_rng(1).normal(size=(300, 256)).astype(np.float32)
+    with torch.no_grad():  # an encoder whose mean ignores the input: nothing is active, KL ~ 0
+        vae.mean.weight.zero_()
+        vae.mean.bias.zero_()
+        vae.logvar.weight.zero_()
+        vae.logvar.bias.zero_()
+    h = vae_health(vae, x)
+    assert h["active_units"] == 0 and h["collapsed"] and h["kl_total"] == pytest.approx(0.0, abs=1e-6)
+    with torch.no_grad():  # 3 mean dims read the input: exactly those are active
+        vae.mean.weight[:3] = torch.randn(3, 128)
+    h = vae_health(vae, x)
+    assert h["active_units"] == 3 and h["collapsed"] and len(h["kl_per_dim"]) == 50
+    assert h["kl_per_dim"][0] > 0 and h["kl_per_dim"][10] == pytest.approx(0.0, abs=1e-6)

@@ -105,7 +105,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _args_train_behaviours(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, required=True, help="output folder (resumed if it holds the same run)")
-    p.add_argument("--noise", type=noise_arg, default=0.0, help="observation noise level in [0, 1]")
+    p.add_argument("--noise", type=noise_arg, default=0.0,
+                   help="observation noise on the learner's input (default 0; not part of the paper's protocol: "
+                        "the reference clones noise-free and experiment 3 uses those behaviours)")
     p.add_argument("--seed", type=seed_arg, default=0, help="run seed (default 0)")
     p.add_argument("--episodes", type=int, nargs=3, metavar=("A", "G", "R"), default=[2500, 2000, 3000],
                    help="episodes of the approach, grasp and retract stages (default 2500 2000 3000); "
@@ -126,7 +128,7 @@ def cmd_train_behaviours(a: argparse.Namespace) -> None:
 
 def _args_evaluate_behaviours(p: argparse.ArgumentParser) -> None:
     p.add_argument("--behaviours", type=existing_dir, default=None,
-                   help="folder (or .pt file) of trained behaviours (default: the shipped ones for --noise)")
+                   help="folder (or .pt file) of trained behaviours (default: the shipped, noise-free ones)")
     p.add_argument("--episodes", type=count, default=100, help="episodes (default 100)")
     p.add_argument("--seed", type=seed_arg, default=123, help="evaluation seed (default 123)")
     p.add_argument("--noise", type=noise_arg, default=0.0, help="observation noise level in [0, 1]")
@@ -137,7 +139,7 @@ def cmd_evaluate_behaviours(a: argparse.Namespace) -> None:
     from introspect.behaviours.driver import evaluate_behaviours
     from introspect.behaviours.io import load_behaviours
 
-    net = load_behaviours(a.behaviours, a.noise)
+    net = load_behaviours(a.behaviours)
     _emit(evaluate_behaviours(net, a.episodes, a.seed, a.noise, progress=not a.json), a.json)
 
 
@@ -194,7 +196,7 @@ def cmd_collect(a: argparse.Namespace) -> None:
 
     if a.out.exists():
         raise UsageError(f"{a.out} exists; remove it or choose another --out")
-    net = load_behaviours(a.behaviours, a.noise)
+    net = load_behaviours(a.behaviours)
     _emit(collect_activations(net, a.out, a.episodes, a.noise, a.seed, a.point, driver=a.driver,
                               progress=not a.json), a.json)
 

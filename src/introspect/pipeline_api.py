@@ -51,7 +51,7 @@ def run_choreographer(
         raise UsageError(f"variant {variant} needs a trained VAE: pass --vae FILE")
     if variant == "bbrl" and vae is not None:
         raise UsageError("variant bbrl reads the feature network only: drop --vae")
-    net = load_behaviours(behaviours, config.noise)
+    net = load_behaviours(behaviours)
     encoder = load_encoder(vae) if vae is not None else None
     provenance = {"behaviours": str(behaviours) if behaviours else "shipped", "vae": str(vae) if vae else None}
     return train_choreographer(config, out, net, encoder, progress=progress, provenance=provenance)

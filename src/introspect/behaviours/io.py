@@ -11,16 +11,9 @@ from introspect.errors import UsageError
 from introspect.fileio import atomic_torch_save, atomic_write_json, safe_torch_load
 
 BEHAVIOURS_FILE = "behaviours.pt"
-SHIPPED_DIR = Path(__file__).parent / "weights"
-SHIPPED_NOISE = (0.0, 0.05, 0.10)  # the levels shipped: experiment 3 needs the noisy ones
-
-
-def shipped_dir(noise: float = 0.0) -> Path:
-    """Folder of the shipped behaviours trained at ``noise`` (the noise-0 ones for other levels)."""
-    level = min(SHIPPED_NOISE, key=lambda s: abs(s - noise))
-    if abs(level - noise) > 1e-9:
-        level = 0.0
-    return SHIPPED_DIR / f"noise_{level:.2f}"
+# The shipped behaviours, cloned noise-free. Every noise level uses them: the reference's cloning has no
+# noise; experiment 3 puts noise on the inputs of the choreographer's training (SPEC §7).
+SHIPPED_DIR = Path(__file__).parent / "weights" / "noise_0.00"
 
 
 def save_behaviours(net: ReactiveNet, out_dir: str | Path, meta: dict | None = None) -> Path:
@@ -32,13 +25,14 @@ def save_behaviours(net: ReactiveNet, out_dir: str | Path, meta: dict | None = N
     return path
 
 
-def load_behaviours(path: str | Path | None = None, noise: float = 0.0) -> ReactiveNet:
+def load_behaviours(path: str | Path | None = None, noise: float | None = None) -> ReactiveNet:
     """Load a plain state dict (``weights_only=True``) from a folder or a ``.pt`` file.
 
-    ``None`` means the shipped behaviours for ``noise``. Shape mismatches and
-    anything that is not a weights-only state dict raise :class:`UsageError`.
+    ``None`` means the shipped (noise-free) behaviours, whatever the noise level. Shape
+    mismatches and anything that is not a weights-only state dict raise :class:`UsageError`.
+    (``noise`` is ignored and goes away once no caller passes it.)
     """
-    p = shipped_dir(noise) if path is None else Path(path)
+    p = SHIPPED_DIR if path is None else Path(path)
     if p.is_dir():
         p = p / BEHAVIOURS_FILE
     if not p.exists():

@@ -11,9 +11,10 @@ from introspect.errors import UsageError
 @dataclass(frozen=True)
 class Preset:
     name: str
-    train_behaviours: bool = False  # False: use the behaviours shipped in the package
-    behaviour_episodes: tuple[int, int, int] = (2500, 2000, 3000)  # cloning stages (when trained)
-    activation_episodes: int = 2000  # expert episodes recorded for the VAE dataset
+    train_behaviours: bool = False  # False: use the behaviours shipped in the package (noise-free, as trained)
+    behaviour_episodes: tuple[int, int, int] = (2500, 2000, 3000)  # cloning stages, noise-free (when trained)
+    activation_episodes: int = 2000  # episodes recorded for each noise level's VAE dataset
+    activation_driver: str = "behaviours"  # who drives them: behaviours (reference code) | expert (paper text)
     vae_epochs: int = 100  # VAE training epochs
     exp2_seeds: int = 10  # experiment 2: seeds per variant
     exp2_variants: tuple[str, ...] = VARIANTS  # experiment 2: variants
@@ -46,6 +47,9 @@ class Preset:
                 raise UsageError(f"preset field {name} must be positive, got {getattr(self, name)}")
         if self.eval_every > min(self.episodes, self.exp3_episodes or self.episodes):
             raise UsageError(f"eval_every ({self.eval_every}) is larger than the training episodes")
+        if self.activation_driver not in ("behaviours", "expert"):
+            raise UsageError(f"preset field activation_driver must be behaviours or expert, "
+                             f"got {self.activation_driver!r}")
         for v in (*self.exp2_variants, *self.exp3_variants):
             if v not in VARIANTS:
                 raise UsageError(f"unknown variant {v!r} in preset {self.name}")
@@ -60,13 +64,15 @@ PRESETS: dict[str, Preset] = {
         exp2_seeds=1, exp3_seeds=1, exp3_noise=(0.05,), episodes=12, eval_every=6, eval_episodes=2,
         tsne_points=200, video=True,
     ),
-    # Shipped behaviours, 3 seeds of every variant at paper length, smaller evaluation;
-    # experiment 3 with one seed at half length so the whole job fits ~25 min on 2 cores.
+    # Shipped behaviours; experiment 2 with the paper's 10 seeds of every variant (the scaling control
+    # included) at 1 500 episodes, evaluation of 10 episodes every 100; experiment 3 with 3 seeds x 4
+    # variants x 2 noise levels at 800 episodes. Sized to finish within 50 min on 2 cores (README).
     "quick": Preset(
-        name="quick", train_behaviours=False, activation_episodes=300, vae_epochs=100, exp2_seeds=3,
-        exp3_seeds=1, exp3_episodes=1000, episodes=2000, eval_every=100, eval_episodes=20, tsne_points=2000,
+        name="quick", train_behaviours=False, activation_episodes=300, vae_epochs=100, exp2_seeds=10,
+        exp3_seeds=3, exp3_episodes=800, episodes=1500, eval_every=100, eval_episodes=10, tsne_points=2000,
     ),
-    # SPEC §7 in full: behaviours trained from scratch, 10 seeds (exp. 2), 5 seeds x 2 noise levels (exp. 3).
+    # SPEC §7 in full: behaviours trained from scratch (once, noise-free), 10 seeds (exp. 2),
+    # 5 seeds x 2 noise levels (exp. 3).
     # Retract cloning runs 9 000 episodes, not the reference's 3 000: here 3 000 reach only 23 %
     # success in the fixed order, 3 000 + 6 000 reach 98 % (README, "Measured here").
     "paper": Preset(name="paper", train_behaviours=True, behaviour_episodes=(2500, 2000, 9000)),

@@ -62,7 +62,7 @@ def render_episode(out: str | Path, run_dir: str | Path | None = None, behaviour
     noise = 0.0
     if run_dir is not None:
         noise = float(read_json(Path(run_dir) / "config.json", "run config").get("noise", 0.0))
-    policy = FrozenPolicy(load_behaviours(behaviours, noise))
+    policy = FrozenPolicy(load_behaviours(behaviours))
     if run_dir is not None:
         driver, cfg, seed = _choreographer_driver(Path(run_dir), policy)
         title = f"choreographer: {cfg['variant']}"
