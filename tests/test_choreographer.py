@@ -90,8 +90,9 @@ def test_time_out_reference_rule_takes_every_decision_and_a2c_by_hand(runner):
     pl, vl = a2c_losses(d.rewards, d.values, d.log_probs, cfg.gamma, cfg.tau)
     assert vl.item() == pytest.approx(exp_value, abs=1e-5)
     assert pl.item() == pytest.approx(exp_policy, abs=1e-5)
-    loss = a2c_update(cfg, d, params, opt)
-    assert loss.item() == pytest.approx(exp_policy + 0.5 * exp_value, abs=1e-5)
+    losses = a2c_update(cfg, d, params, opt)
+    assert losses.total.item() == pytest.approx(exp_policy + 0.5 * exp_value, abs=1e-5)
+    assert losses.policy.item() == pytest.approx(exp_policy, abs=1e-5)
 
 
 def test_reference_init_keeps_lstm_and_bias_defaults():
@@ -192,7 +193,7 @@ def test_entropy_bonus_enters_the_loss_and_needs_the_drivers_entropies(runner):
         d = ChoreographerDriver(FrozenPolicy(_still_net()), readout, model, "greedy", learn=True, entropy=coef > 0)
         runner.run(d, EpisodeSeed.derive(0, 0))
         assert len(d.entropies) == (3 if coef else 0)  # three decisions: the time-out does not stop them
-        losses.append(a2c_update(cfg, d, params, opt).item())
+        losses.append(a2c_update(cfg, d, params, opt).total.item())
         entropies += [e.item() for e in d.entropies]
     assert all(0.0 < e < math.log(3) for e in entropies)
     assert losses[1] == pytest.approx(losses[0] - 0.5 * sum(entropies), abs=1e-5)
@@ -217,3 +218,16 @@ def test_bbrl_scaled_reads_fc2_standardised_with_the_vaes_statistics():
     torch.testing.assert_close(readout(fc1, fc2), (fc2 - vae.input_mean[128:]) / vae.input_std[128:])
     with pytest.raises(ValueError, match="needs a trained VAE"):
         make_readout("bbrl_scaled")
+
+
+def test_tensorboard_curves_beside_the_csvs(tmp_path):
+    ea = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
+    train_choreographer(_cfg(episodes=4), tmp_path / "run", ReactiveNet(), progress=False)
+    acc = ea.EventAccumulator(str(tmp_path / "run" / "tb"))
+    acc.Reload()
+    tags = set(acc.Tags()["scalars"])
+    assert {"train/success", "train/reward", "value/approach", "value/grasp", "value/retract", "loss/policy",
+            "loss/value", "eval/success"} <= tags
+    rows = (tmp_path / "run" / "train.csv").read_text().splitlines()[1:]
+    assert [e.value for e in acc.Scalars("train/reward")] == [float(r.split(",")[1]) for r in rows]
+    assert [e.step for e in acc.Scalars("eval/success")] == [2, 4]

@@ -14,8 +14,10 @@ same numbers.
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -30,10 +32,13 @@ from introspect.env.fetch_rot import FetchPickAndPlaceRotEnv
 from introspect.env.runner import RETRACT, EpisodeResult, EpisodeRunner, EpisodeSeed, make_env, run_episodes
 from introspect.errors import NumericalFault, UsageError
 from introspect.fileio import atomic_torch_save, atomic_write_csv, atomic_write_json, read_json, safe_torch_load
+from introspect.machine import machine_info
+from introspect.tblog import TensorBoardLog
 
 EVAL_SEED = 2021  # evaluation episodes are the same for every run, seed and variant
 TRAIN_STREAM, EVAL_STREAM = 0, 1
 TIMEOUT_DECISIONS = ("reference", "stop")
+MACHINE_KEY = "machine"  # config.json's record of where the run was made (not compared on resume)
 
 
 @dataclass
@@ -144,11 +149,17 @@ def make_learner(
     return readout, model, params, torch.optim.Adam(params, lr=config.lr, foreach=True)
 
 
+class UpdateLosses(NamedTuple):
+    total: torch.Tensor  # what was minimised: policy + value_coef * value (- entropy bonus)
+    policy: torch.Tensor
+    value: torch.Tensor
+
+
 def a2c_update(
     config: ChoreographerConfig, driver: ChoreographerDriver, params: list[torch.nn.Parameter],
     opt: torch.optim.Optimizer,
-) -> torch.Tensor:
-    """One A2C step on the episode the driver just ran; returns the loss (non-finite: no step)."""
+) -> UpdateLosses:
+    """One A2C step on the episode the driver just ran; returns its losses (non-finite total: no step)."""
     policy_loss, value_loss = a2c_losses(driver.rewards, driver.values, driver.log_probs, config.gamma, config.tau)
     loss = policy_loss + config.value_coef * value_loss
     if config.entropy_coef:
@@ -156,13 +167,13 @@ def a2c_update(
             raise ValueError("an entropy bonus needs a ChoreographerDriver built with entropy=True")
         loss = loss - config.entropy_coef * torch.stack(driver.entropies).sum()
     if not torch.isfinite(loss):
-        return loss
+        return UpdateLosses(loss, policy_loss, value_loss)
     for p in params:  # opt.zero_grad(set_to_none=True), without its profiler hooks
         p.grad = None
     loss.backward()
     torch.nn.utils.clip_grad_norm_(params, config.max_grad_norm)
     opt.step()
-    return loss
+    return UpdateLosses(loss, policy_loss, value_loss)
 
 
 def evaluate(driver: ChoreographerDriver, runner: EpisodeRunner, episodes: int) -> float:
@@ -184,10 +195,12 @@ def train_choreographer(
     progress: bool = True,
     provenance: dict | None = None,
     env: FetchPickAndPlaceRotEnv | None = None,
+    tensorboard: bool = True,
 ) -> dict:
     """Train (or resume, or return the finished result of) one run into ``out_dir``.
 
     ``env``: the environment to run (default: a new one; the bench passes one whose physics it times).
+    ``tensorboard``: also write event files to ``out_dir/tb`` if TensorBoard is installed.
     """
     from tqdm import tqdm
 
@@ -199,6 +212,8 @@ def train_choreographer(
     identity = {**asdict(config), **(provenance or {})}
     if cfg_path.exists():
         old = read_json(cfg_path, "run config")
+        if isinstance(old, dict):  # where it was made is a record, not part of the run's identity
+            old = {k: v for k, v in old.items() if k != MACHINE_KEY}
         if old != identity:
             diff = sorted(k for k in set(old) | set(identity) if old.get(k) != identity.get(k))
             raise UsageError(f"{out} holds a different run (differs in {', '.join(diff)}); choose another --out")
@@ -225,7 +240,7 @@ def train_choreographer(
         train_rows, eval_rows = [list(r) for r in ck["train"]], [list(r) for r in ck["eval"]]
     else:
         out.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(cfg_path, identity)
+        atomic_write_json(cfg_path, {**identity, MACHINE_KEY: machine_info()})
 
     policy = FrozenPolicy(behaviours)
     runner = EpisodeRunner(env if env is not None else make_env(), config.noise)
@@ -237,13 +252,20 @@ def train_choreographer(
         atomic_write_csv(out / "train.csv", TRAIN_HEADER, train_rows)
         atomic_write_csv(out / "eval.csv", EVAL_HEADER, eval_rows)
 
+    # TensorBoard curves when the extra is installed (CSVs stay the source of truth); a resumed run
+    # purges the replayed steps.
+    tb = TensorBoardLog(out / "tb", enabled=tensorboard, purge_step=start + 1 if start else None)
+    if progress and start == 0:
+        sys.stderr.write(tb.hint() + "\n")
     bar = tqdm(total=config.episodes, initial=start, desc=f"{config.variant} s{config.seed}", disable=not progress,
                dynamic_ncols=True)
     last_eval = float(eval_rows[-1][1]) if eval_rows else float("nan")
     for episode in range(start, config.episodes):
         result = runner.run(driver, EpisodeSeed.derive(config.seed, episode, TRAIN_STREAM))
-        loss = a2c_update(config, driver, params, opt)
+        losses = a2c_update(config, driver, params, opt)
+        loss = losses.total
         if not torch.isfinite(loss):
+            tb.close()
             atomic_write_text_failed(out, f"non-finite loss {loss.item()} at training episode {episode}")
             raise NumericalFault(f"non-finite loss at episode {episode} in {out}; diagnostic in {out / 'FAILED'}")
         values = [v.item() for v in driver.values] + [None] * (3 - len(driver.values))
@@ -254,13 +276,19 @@ def train_choreographer(
         )
         bar.update(1)
         done = episode + 1
+        if tb.available:
+            tb.scalars({"train/success": float(result.success), "train/reward": sum(driver.rewards),
+                        "value/approach": values[0], "value/grasp": values[1], "value/retract": values[2],
+                        "loss/policy": losses.policy.item(), "loss/value": losses.value.item()}, done)
         if done % config.eval_every == 0 or done == config.episodes:
             last_eval = evaluate(driver, runner, config.eval_episodes)
             eval_rows.append([done, _fmt(last_eval)])
+            tb.scalar("eval/success", last_eval, done)
             if not all(torch.isfinite(p).all() for p in params):
                 atomic_write_text_failed(out, f"non-finite weights after training episode {done}")
                 raise NumericalFault(f"non-finite weights after episode {done} in {out}; diagnostic in {out / 'FAILED'}")
             write_csvs()
+            tb.flush()  # the curves are at least as far as the checkpoint
             atomic_torch_save(
                 ckpt_path,
                 {"model": model.state_dict(), "readout": readout.state_dict(), "optimizer": opt.state_dict(),
@@ -271,6 +299,7 @@ def train_choreographer(
             mean_v = [np.mean([float(x[i]) for x in v if x[i] != ""] or [np.nan]) for i in range(3)]
             bar.set_postfix(eval=f"{last_eval:.2f}", V=" ".join(f"{m:+.2f}" for m in mean_v))
     bar.close()
+    tb.close()
     write_csvs()
     atomic_torch_save(out / "model.pt", {"model": model.state_dict(), "readout": readout.state_dict()})
     final = float(eval_rows[-1][1])

@@ -1,0 +1,81 @@
+"""Where a result was made: CPU, torch's CPU kernels, library versions.
+
+Floating-point results are bit-identical on one machine; on another CPU (or another
+``ATEN_CPU_CAPABILITY``) their last bits may differ (docs/reproducibility.md). Runs and
+summaries record :func:`machine_info` so a reader knows which numbers to expect to match.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import subprocess
+from importlib import metadata
+
+
+def _version(dist: str) -> str | None:
+    try:
+        return metadata.version(dist)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def _cpuinfo_fields(path: str = "/proc/cpuinfo") -> dict[str, str]:
+    """The first value of every field of /proc/cpuinfo (Linux); {} elsewhere."""
+    fields: dict[str, str] = {}
+    try:
+        with open(path, encoding="utf-8", errors="replace") as f:
+            for line in f:
+                key, sep, value = line.partition(":")
+                if sep:
+                    fields.setdefault(key.strip().lower(), value.strip())
+    except OSError:
+        pass
+    return fields
+
+
+def cpu_model(cpuinfo_path: str = "/proc/cpuinfo") -> str:
+    """A human-readable CPU name: x86 'model name'; arm64 Linux has none, so its hardware or
+    implementer/part ids; macOS's brand string; else what ``platform`` knows."""
+    info = _cpuinfo_fields(cpuinfo_path)
+    for key in ("model name", "hardware", "cpu model", "processor name"):
+        if info.get(key) and not info[key].isdigit():  # arm's 'processor' field is an index
+            return info[key]
+    if "cpu implementer" in info:  # arm64 Linux: e.g. implementer 0x41 (Arm), part 0xd0c (Neoverse N1)
+        return f"{platform.machine()} (implementer {info['cpu implementer']}, part {info.get('cpu part', '?')})"
+    if platform.system() == "Darwin":
+        try:
+            brand = subprocess.run(["sysctl", "-n", "machdep.cpu.brand_string"], capture_output=True, text=True,
+                                   timeout=5).stdout.strip()
+            if brand:
+                return brand
+        except (OSError, subprocess.SubprocessError):
+            pass
+    return platform.processor() or platform.machine() or "unknown"
+
+
+def machine_info() -> dict:
+    """JSON-serialisable facts about this machine and the numeric libraries (torch imported here)."""
+    import torch  # lazily: importing this module stays cheap
+
+    try:
+        capability = str(torch.backends.cpu.get_cpu_capability())
+    except (AttributeError, RuntimeError):  # torch < 2.1 has no get_cpu_capability
+        capability = None
+    try:
+        usable = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        usable = os.cpu_count()
+    return {
+        "cpu": cpu_model(),
+        "cpu_capability": capability,  # the kernels torch dispatches to: DEFAULT, AVX2, AVX512, ...
+        "aten_cpu_capability": os.environ.get("ATEN_CPU_CAPABILITY") or None,  # a forced capability, if set
+        "machine": platform.machine(),
+        "system": platform.system(),
+        "cores": os.cpu_count(),
+        "usable_cores": usable,
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "mujoco": _version("mujoco"),
+        "numpy": _version("numpy"),
+    }
