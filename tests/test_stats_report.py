@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from introspect.experiments import report, stats
+from introspect.experiments import claims, report, stats
 
-VARIANTS = ("bbrl", "means_fe", "means", "means_logvar", "sample")
+VARIANTS = ("bbrl", "bbrl_scaled", "means_fe", "means", "means_logvar", "sample")
+EXP3 = ("bbrl", "means_fe", "means", "means_logvar")
 # first eval episode where each variant's mean curve is >= 0.8 (None: never)
-E80 = {"bbrl": None, "means_fe": 100, "means": 120, "means_logvar": 80, "sample": 160}
+E80 = {"bbrl": None, "bbrl_scaled": 140, "means_fe": 100, "means": 120, "means_logvar": 80, "sample": 160}
 EVAL_EPISODES = list(range(0, 201, 20))  # 11 points
 OFFSETS = (-0.05, 0.0, 0.05)
 
@@ -71,7 +72,7 @@ def sweep(tmp_path_factory):
     (failed / "FAILED").write_text("RuntimeError: boom\ntraceback...\n")
     keys[(2, 0.0, "bbrl")] = keys[(2, 0.0, "bbrl")] + [failed]
     for noise in (0.05, 0.1):
-        for vidx, v in enumerate(VARIANTS[:4]):
+        for vidx, v in enumerate(EXP3):
             dirs = []
             for seed, off in enumerate(OFFSETS[:2]):
                 d = root / f"exp3_{noise}" / v / f"seed{seed}"
@@ -175,18 +176,19 @@ def test_summarize_sweep(sweep):
     assert set(exp2["welch_vs_bbrl"]) == set(VARIANTS) - {"bbrl"}
     d = exp2["differences_vs_bbrl"]["means_logvar"]
     assert d["mean_success_gain"]["diff"] == pytest.approx(np.mean(a) - np.mean(b), abs=1e-3)
-    assert d["state_value_diff"]["approach"]["diff"] == pytest.approx(0.6, abs=0.05)
+    # V(approach) = 1.0 + 0.2 * (index of the variant) + noise
+    assert d["state_value_diff"]["approach"]["diff"] == pytest.approx(0.2 * VARIANTS.index("means_logvar"), abs=0.05)
     assert d["episodes_to_threshold_diff"] is None  # bbrl never reached
     # experiment 3 per noise level
     exp3 = summary["experiment3"]
     assert exp3["noise_levels"] == [0.05, 0.1]
     assert set(exp3["by_noise"]) == {"0.05", "0.1"}
     for blk in exp3["by_noise"].values():
-        assert list(blk["variants"]) == list(VARIANTS[:4])
+        assert list(blk["variants"]) == list(EXP3)
         assert blk["variants"]["means_fe"]["episodes_to_threshold"] == 100
     # failed runs listed and excluded
     failed = {f["run_dir"]: f for f in summary["failed"]}
-    assert len(failed) == 2 and summary["n_runs"] == {"used": 15 + 16, "failed": 2}
+    assert len(failed) == 2 and summary["n_runs"] == {"used": 18 + 16, "failed": 2}
     fr = [f for f in summary["failed"] if f["variant"] == "bbrl"][0]
     assert fr["reason"] == "RuntimeError: boom" and fr["experiment"] == 2
     assert exp2["variants"]["bbrl"]["n_seeds"] == 3
@@ -195,9 +197,9 @@ def test_summarize_sweep(sweep):
 
 def test_compare_with_paper(sweep):
     _, _, summary = sweep
-    rows = stats.compare_with_paper(summary)
-    assert [r["key"] for r in rows] == [c["key"] for c in stats.PAPER_CLAIMS]
-    assert len(rows) >= 11
+    rows = claims.compare_with_paper(summary)
+    assert [r["key"] for r in rows] == [c.key for c in claims.CLAIMS]
+    assert len(rows) >= 11 + 18
     json.dumps(rows, allow_nan=False)
     by = {r["key"]: r for r in rows}
     assert all(r["agree"] in (True, False, None) for r in rows)
@@ -206,7 +208,7 @@ def test_compare_with_paper(sweep):
     assert by["welch_means_logvar"]["agree"] is True  # clearly better than bbrl here
     assert by["means_logvar_best"]["ours"] == "means_logvar" and by["means_logvar_best"]["agree"] is True
     # no experiment at all: every claim "cannot tell"
-    assert all(r["agree"] is None for r in stats.compare_with_paper(stats.summarize_sweep({})))
+    assert all(r["agree"] is None for r in claims.compare_with_paper(stats.summarize_sweep({})))
 
 
 # --------------------------------------------------------------------------- report
@@ -262,3 +264,91 @@ def test_report_without_experiment3_or_data(sweep, tmp_path):
     h, m = report.build_report(tmp_path / "b", empty, {"preset": "smoke"})
     assert "Not run in this sweep" in m.read_text()
     assert report.write_summary(tmp_path / "b", empty).is_file()
+
+
+# --------------------------------------------------------------------------- seed outcomes, VAE health, cost
+
+
+def _run(success, behaviours):
+    n = len(behaviours)
+    return stats.RunCurves("r", np.array([0, 100, 200]), np.array(success, dtype=float),
+                           train_episodes=np.arange(1, n + 1), train_reward=np.zeros(n), train_success=np.zeros(n),
+                           train_values=np.zeros((n, 3)), train_behaviours=list(behaviours))
+
+
+def test_locked_seeds():
+    tail = lambda seq, k, other="0-1-2": [other] * (100 - k) + [seq] * k  # noqa: E731 - last 100 of 1000
+    mixed = ["0-1-2", "0-2-1", "1-0-2"] * 300
+    runs = [
+        _run([0.0, 0.5, 0.9], ["0-2-1"] * 1000),  # reached 80 %: never locked
+        _run([0.0, 0.1, 0.1], mixed + tail("0-2-1", 95)),  # 95 % one wrong order in the last 100: locked
+        _run([0.0, 0.1, 0.1], mixed + tail("0-2-1", 90)),  # exactly 90 %: locked
+        _run([0.0, 0.1, 0.1], mixed + tail("0-2-1", 89)),  # 89 %: not locked
+        _run([0.0, 0.1, 0.1], ["0-2-1"] * 900 + ["0-1-2"] * 100),  # fixed order dominates the tail: not locked
+        _run([0.0, 0.1, 0.1], [""] * 1000),  # no behaviours logged (old run): not locked
+    ]
+    assert [stats.is_locked(r.train_behaviours, False) for r in runs[1:]] == [True, True, False, False, False]
+    g = stats.summarize_group(runs, n_resamples=200)
+    o = g["seed_outcomes"]
+    assert (o["n"], o["reached"], o["locked"], o["undecided"]) == (6, 1, 2, 0)
+    assert [s["locked"] for s in o["per_seed"]] == [False, True, True, False, False, False]
+    assert o["per_seed"][1]["tail_sequence"] == "0-2-1" and o["per_seed"][1]["tail_episodes"] == 100
+    assert "0-1-2" in o["rule"] and "90 %" in o["rule"]
+    # the tail is max(50, 10 %): 200 episodes -> the last 50
+    assert stats.dominant_sequence(["0-1-2"] * 150 + ["2-1-0"] * 50) == ("2-1-0", 1.0, 50)
+    assert stats.is_locked(["2-1-0"] * 49, False) is None  # under 50 episodes: cannot tell
+    assert g["success_per_seed"][1] == [0.0, 0.1, 0.1] and len(g["success_per_seed"]) == 6
+
+
+def test_summary_has_seed_curves_and_control(sweep):
+    _, _, summary = sweep
+    exp2 = summary["experiment2"]
+    g = exp2["variants"]["means"]
+    assert len(g["success_per_seed"]) == 3 and all(len(row) == 11 for row in g["success_per_seed"])
+    assert g["seed_outcomes"]["reached"] == 3 and g["seed_outcomes"]["locked"] == 0
+    assert set(exp2["welch_vs_bbrl_scaled"]) == set(VARIANTS) - {"bbrl", "bbrl_scaled"}
+    assert exp2["differences_vs_bbrl_scaled"]["means"]["mean_success_gain"]["diff"] is not None
+    assert summary["experiment3"]["by_noise"]["0.05"]["welch_vs_bbrl_scaled"] == {}  # no control there
+
+
+def _health(active, collapsed=None):
+    return {"active_units": active, "latent": 50, "kl_per_dim": [0.5 / (i + 1) if i < active else 1e-4
+                                                                 for i in range(50)],
+            "recon_r2": 0.4, "collapsed": active < 5 if collapsed is None else collapsed, "threshold": 0.01,
+            "rows": 3000, "standardize": True}
+
+
+def test_report_vae_health_cost_and_collapse_warning(sweep, tmp_path):
+    _, _, summary = sweep
+    s = copy.deepcopy(summary)
+    s["vae"] = {"0": _health(18), "0.05": _health(16), "0.1": _health(20)}
+    s["sweep_cost"] = {"workers": 2, "wall_seconds": 1234.0, "busy_core_seconds": 2300.0, "efficiency": 0.93,
+                       "physics_seconds": 900.0, "physics_ratio": 0.39,
+                       "by_kind": {"choreographer": {"count": 80, "core_seconds": 2000.0, "share": 0.87,
+                                                     "env_steps": 150000},
+                                   "train-vae": {"count": 3, "core_seconds": 300.0, "share": 0.13, "env_steps": 0}}}
+    s["machine"] = {"cpu": "Test CPU 9000", "torch_cpu_capability": "AVX2", "torch": "2.x"}
+    figs = report.make_figures(s, tmp_path / "ok" / "figures")
+    assert "vae_kl_per_dim.png" in [p.name for p in figs]
+    _, md_path = report.write_report(tmp_path / "ok", s, figs, {})
+    md = md_path.read_text()
+    assert "WARNING" not in md and "†" not in md
+    assert "## Experiment 1" in md and "18 of 50" in md and "figures/vae_kl_per_dim.png" in md
+    assert md.index("figures/vae_kl_per_dim.png") < md.index("## Experiment 2")  # shown in experiment 1
+    assert "## Where the time went" in md and "Test CPU 9000" in md and "| choreographer | 80 |" in md
+    assert "Locked seeds:" in md and " locked seeds |" in md and " seeds reaching 80 % |" in md
+
+    # the noise-0 VAE collapsed: a warning at the top, every variant but bbrl marked with a footnote
+    s["vae"]["0"] = _health(2)
+    html_path, md_path = report.write_report(tmp_path / "bad", s, figs, {})
+    md = md_path.read_text()
+    assert "WARNING" in md and md.index("WARNING") < md.index("## Run")
+    assert "noise 0 %" in md[:md.index("## Run")]
+    exp2 = md[md.index("## Experiment 2"):md.index("## Experiment 3")]
+    assert "2C: means + log-var †" in exp2 and "control: BBRL, scaled fc2 †" in exp2
+    assert "BBRL (baseline) †" not in md and "Reads a collapsed VAE" in exp2
+    exp3 = md[md.index("## Experiment 3"):md.index("## Where the time went")]
+    assert "†" not in exp3  # the noise levels' own VAEs are healthy
+    claims_sec = md[md.index("## How close"):md.index("## Experiment 1")]
+    assert "†" in claims_sec and "| YES |" in md
+    assert 'class="warning"' in html_path.read_text()

@@ -22,32 +22,41 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from introspect.experiments.claims import control_gains, evaluate_claims
 from introspect.experiments.stats import (
     BASELINE,
+    CONTROL,
     DECISION_POINTS,
+    LOCK_RULE,
+    VAE_MIN_ACTIVE_UNITS,
     VARIANT_LABELS,
     VARIANT_ORDER,
-    compare_with_paper,
     to_jsonable,
+    vae_collapsed,
 )
 from introspect.fileio import atomic_write_bytes, atomic_write_text
 
 __all__ = ["CAPTIONS", "FIGURE_ORDER", "build_report", "make_figures", "write_report", "write_summary"]
 
-COLORS = {"bbrl": "#444444", "means_fe": "#1f77b4", "means": "#ff7f0e", "means_logvar": "#2ca02c", "sample": "#d62728"}
-FIGURE_ORDER = ("fig3_bbrl_success", "fig4_tsne", "fig5_variants_success", "fig6_state_values", "fig7_noise",
-                "final_success_bars", "train_reward", "video")
+COLORS = {"bbrl": "#444444", "bbrl_scaled": "#8c564b", "means_fe": "#1f77b4", "means": "#ff7f0e",
+          "means_logvar": "#2ca02c", "sample": "#d62728"}
+DAGGER = "†"
+FIGURE_ORDER = ("fig3_bbrl_success", "fig4_tsne", "vae_kl_per_dim", "fig5_variants_success", "fig6_state_values",
+                "fig7_noise", "final_success_bars", "train_reward", "video")
 CAPTIONS = {
     "fig3_bbrl_success": "Paper Fig. 3 — original BBRL actor-critic success over training "
-                         "(mean ± std over seeds; dashed line: 80 %).",
+                         "(mean ± std over seeds, each seed a thin line; dashed line: 80 %).",
     "fig4_tsne": "Paper Fig. 4 — experiment 1: two-component t-SNE of the VAE latent space, "
                  "coloured by behaviour.",
+    "vae_kl_per_dim": "Not in the paper — VAE health: mean KL(q(z_d|x) ‖ N(0, 1)) of each latent dimension, "
+                      "sorted, one line per noise level (a collapsed latent is flat at 0).",
     "fig5_variants_success": "Paper Fig. 5 — experiment 2: average success of each internal-state variant "
-                             "(2A–2D) beside BBRL (mean ± std over seeds).",
+                             "(2A–2D) beside BBRL and the scaling control (mean ± std over seeds; "
+                             "each seed of the panel's variant a thin line).",
     "fig6_state_values": "Paper Fig. 6 — critic state values at the approach, grasp and retract decision "
                          "points over training (mean over seeds of a 50-episode moving average).",
     "fig7_noise": "Paper Fig. 7 — experiment 3: success under input noise, one panel per noise level "
-                  "(mean ± std over seeds).",
+                  "(mean ± std over seeds, each seed a thin line).",
     "final_success_bars": "Not in the paper — final success and mean success over training per variant, "
                           "with 95 % bootstrap confidence intervals over seeds.",
     "train_reward": "Not in the paper — training episode reward (mean over seeds of a 50-episode moving average).",
@@ -88,11 +97,18 @@ def _save(fig: Figure, path: Path) -> Path:
     return path
 
 
-def _success_band(ax, g: Mapping, color: str, label: str) -> None:
+def _success_band(ax, g: Mapping, color: str, label: str, seeds: bool = True, band: bool = True) -> None:
+    """Mean ± std over seeds, and (``seeds``) each seed's own curve as a thin line under it."""
     x = np.asarray(g["eval_episodes"], dtype=float)
     m, s = 100 * _nan(g["success_mean"]), 100 * _nan(g["success_std"])
-    ax.plot(x, m, color=color, label=f"{label} (n={g['n_seeds']})", lw=1.6)
-    ax.fill_between(x, np.clip(m - s, 0, 100), np.clip(m + s, 0, 100), color=color, alpha=0.18, lw=0)
+    if seeds:
+        for row in g.get("success_per_seed") or []:
+            if len(row) == len(x):
+                ax.plot(x, 100 * _nan(row), color=color, lw=0.6, alpha=0.35, zorder=1)
+    ax.plot(x, m, color=color, label=f"{label} (n={g['n_seeds']})", lw=1.8 if band else 1.2,
+            ls="-" if band else "--", zorder=3)
+    if band:
+        ax.fill_between(x, np.clip(m - s, 0, 100), np.clip(m + s, 0, 100), color=color, alpha=0.15, lw=0, zorder=2)
 
 
 def _style_success(ax, threshold: float = 0.8) -> None:
@@ -132,11 +148,13 @@ def _fig5(summary: Mapping, out: Path) -> Path | None:
     nrows = max(1, math.ceil(len(others) / ncols))
     fig = Figure(figsize=(5.2 * ncols, 3.6 * nrows))
     thr = summary.get("threshold", 0.8)
-    base = variants.get(BASELINE)
+    base, ctl = variants.get(BASELINE), variants.get(CONTROL)
     for i, v in enumerate(others):
         ax = fig.add_subplot(nrows, ncols, i + 1)
         if base and base.get("eval_episodes"):
-            _success_band(ax, base, _color(BASELINE), _label(BASELINE))
+            _success_band(ax, base, _color(BASELINE), _label(BASELINE), seeds=False)
+        if v != CONTROL and ctl and ctl.get("eval_episodes"):
+            _success_band(ax, ctl, _color(CONTROL), _label(CONTROL), seeds=False, band=False)
         _success_band(ax, variants[v], _color(v, i), _label(v))
         _style_success(ax, thr)
         ax.set_title(_label(v))
@@ -186,6 +204,44 @@ def _fig7(summary: Mapping, out: Path) -> Path | None:
         ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
     return _save(fig, out / "fig7_noise.png")
+
+
+def _vae_health_items(summary: Mapping) -> list[tuple[str, Mapping]]:
+    """[(noise key, health)] of ``summary["vae"]``, by noise level."""
+    vae = summary.get("vae") or {}
+
+    def level(k: str) -> float:
+        try:
+            return float(str(k).replace("noise_", ""))
+        except ValueError:
+            return math.inf
+    return [(k, vae[k]) for k in sorted(vae, key=lambda k: (level(k), k)) if isinstance(vae[k], Mapping)]
+
+
+def _noise_text(k: str) -> str:
+    try:
+        return f"{100 * float(str(k).replace('noise_', '')):g} %"
+    except ValueError:
+        return str(k)
+
+
+def _vae_kl(summary: Mapping, out: Path) -> Path | None:
+    items = [(k, h) for k, h in _vae_health_items(summary) if h.get("kl_per_dim")]
+    if not items:
+        return None
+    fig = Figure(figsize=(5.6, 3.4))
+    ax = fig.add_subplot(1, 1, 1)
+    for i, (k, h) in enumerate(items):
+        kl = np.sort(_nan(h["kl_per_dim"]))[::-1]
+        ax.plot(np.arange(1, kl.size + 1), kl, marker=".", ms=3, lw=1.2, color=f"C{i}",
+                label=f"noise {_noise_text(k)}: {h.get('active_units', '?')}/{h.get('latent', kl.size)} active")
+    ax.set_xlabel("latent dimension (sorted by KL)")
+    ax.set_ylabel("mean KL per dimension (nats)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("VAE latent usage")
+    fig.tight_layout()
+    return _save(fig, out / "vae_kl_per_dim.png")
 
 
 def _bars(summary: Mapping, out: Path) -> Path | None:
@@ -245,7 +301,7 @@ def make_figures(summary: Mapping, figures_dir: str | Path,
     out = Path(figures_dir)
     out.mkdir(parents=True, exist_ok=True)
     made: dict[str, Path] = {}
-    for name, fn in (("fig3_bbrl_success", _fig3), ("fig5_variants_success", _fig5),
+    for name, fn in (("fig3_bbrl_success", _fig3), ("vae_kl_per_dim", _vae_kl), ("fig5_variants_success", _fig5),
                      ("fig6_state_values", _fig6), ("fig7_noise", _fig7),
                      ("final_success_bars", _bars), ("train_reward", _reward)):
         p = fn(summary, out)
@@ -342,19 +398,38 @@ def _wall(x: Any) -> str:
     return "—" if x is None else str(x)
 
 
-def _variant_table(block: Mapping, full: bool) -> tuple[list[str], list[list[str]]]:
+def _mark(v: str, collapsed: bool) -> str:
+    """The variant's label, with † when it reads a collapsed VAE (every variant but bbrl)."""
+    return f"{_label(v)} {DAGGER}" if collapsed and v != BASELINE else _label(v)
+
+
+def _seed_counts(g: Mapping) -> tuple[str, str]:
+    o = g.get("seed_outcomes") or {}
+    if not o:
+        return "—", "—"
+    n = o.get("n", g.get("n_seeds"))
+    locked = f"{o.get('locked', 0)}/{n}" + (f" ({o['undecided']} too short to tell)" if o.get("undecided") else "")
+    return f"{o.get('reached', 0)}/{n}", locked
+
+
+def _variant_table(block: Mapping, full: bool, collapsed: bool = False) -> tuple[list[str], list[list[str]]]:
     variants = block.get("variants") or {}
     welch = block.get("welch_vs_bbrl") or {}
     diffs = block.get("differences_vs_bbrl") or {}
+    ctl = CONTROL in variants
+    welch_c = block.get("welch_vs_bbrl_scaled") or {}
+    diffs_c = block.get("differences_vs_bbrl_scaled") or {}
     header = ["variant", "seeds", "episodes to 80 % (mean curve)", "per-seed episodes to 80 % [CI]",
-              "final success [CI]", "mean success [CI]"]
+              "seeds reaching 80 %", "locked seeds", "final success [CI]", "mean success [CI]"]
     if full:
         header += [f"mean V({d}) [CI]" for d in DECISION_POINTS]
     header += ["gain vs bbrl (mean success)", "Welch p vs bbrl"]
+    if ctl:
+        header += ["gain vs control (mean success)", "Welch p vs control"]
     rows = []
     for v in _ordered(variants):
         g = variants[v]
-        row = [_label(v), str(g.get("n_seeds")), _episodes(g), _episodes_seeds(g),
+        row = [_mark(v, collapsed), str(g.get("n_seeds")), _episodes(g), _episodes_seeds(g), *_seed_counts(g),
                _pct_ci(g.get("final_success")), _pct_ci(g.get("mean_success"))]
         if full:
             row += [_num_ci((g.get("state_values") or {}).get(d)) for d in DECISION_POINTS]
@@ -362,11 +437,14 @@ def _variant_table(block: Mapping, full: bool) -> tuple[list[str], list[list[str
             row += ["(baseline)", "(baseline)"]
         else:
             row += [_diff_pp((diffs.get(v) or {}).get("mean_success_gain")), _p(welch.get(v))]
+        if ctl:
+            row += (["(control)", "(control)"] if v == CONTROL else ["—", "—"] if v == BASELINE else
+                    [_diff_pp((diffs_c.get(v) or {}).get("mean_success_gain")), _p(welch_c.get(v))])
         rows.append(row)
     return header, rows
 
 
-def _value_diff_table(block: Mapping) -> tuple[list[str], list[list[str]]] | None:
+def _value_diff_table(block: Mapping, collapsed: bool = False) -> tuple[list[str], list[list[str]]] | None:
     diffs = block.get("differences_vs_bbrl") or {}
     if not diffs:
         return None
@@ -375,7 +453,7 @@ def _value_diff_table(block: Mapping) -> tuple[list[str], list[list[str]]] | Non
     for v in _ordered(diffs):
         d = diffs[v]
         sv = d.get("state_value_diff") or {}
-        row = [_label(v), _diff_pp(d.get("final_success_gain"))]
+        row = [_mark(v, collapsed), _diff_pp(d.get("final_success_gain"))]
         for p in DECISION_POINTS:
             x = sv.get(p) or {}
             if x.get("diff") is None:
@@ -392,9 +470,127 @@ def _figure_caption(path: Path) -> str:
     return CAPTIONS.get(path.stem, path.stem.replace("_", " "))
 
 
+def _footnote(noises: Sequence[str]) -> tuple:
+    return ("p", f"{DAGGER} Reads a collapsed VAE (noise {', '.join(noises)}: fewer than {VAE_MIN_ACTIVE_UNITS} "
+                 "active latent units, see Experiment 1): this number measures a degenerate, (almost) "
+                 "information-free input, not the paper's internal state.")
+
+
+def _collapsed_levels(summary: Mapping) -> list[str]:
+    return [_noise_text(k) for k, h in _vae_health_items(summary)
+            if vae_collapsed(summary, float(str(k).replace("noise_", "")))]
+
+
+def _claims_items(summary: Mapping) -> list[tuple]:
+    cmp_rows = evaluate_claims(summary)
+    counts = {v: sum(1 for r in cmp_rows if r["agree"] is v) for v in (True, False, None)}
+    items: list[tuple] = [("p", f"{counts[True]} claim(s) agree, {counts[False]} disagree, "
+                                f"{counts[None]} cannot be told from this run. Each row's rule is the whole test; "
+                                "the claims and rules are one table, introspect.experiments.claims.CLAIMS.")]
+    header = ["paper's claim", "paper", "ours", "verdict", "note", "rule"]
+
+    def row(r: Mapping) -> list[str]:
+        ours = (r.get("ours_text") or _fmt_value(r["ours"])) + (f" {DAGGER}" if r.get("vae_collapsed") else "")
+        return [r["claim"], _fmt_value(r["paper"]), ours, _verdict(r["agree"]), r.get("note") or "",
+                r.get("rule") or ""]
+
+    for exp, title in ((2, "Experiment 2 (no noise):"), (3, "Experiment 3 (noisy inputs; paper section "
+                                                           "\"Experiment 3\", in words):")):
+        group = [r for r in cmp_rows if r.get("experiment", 2) == exp]
+        if not group:
+            continue
+        rules = {str(r["paper"]): r.get("rule") or "" for r in group}
+        if len(rules) * 3 <= len(group):  # few rules over many rows: state each once, below the table
+            items += [("p", title), ("table", header[:-1], [row(r)[:-1] for r in group]),
+                      ("p", "The rules of these rows:"),
+                      ("table", ["paper", "rule"], [[k, v] for k, v in rules.items()])]
+        else:
+            items += [("p", title), ("table", header, [row(r) for r in group])]
+    if any(r.get("vae_collapsed") for r in cmp_rows):
+        items.append(_footnote(_collapsed_levels(summary)))
+
+    ctl = control_gains(summary)
+    if ctl:
+        def pp(x: Any) -> str:
+            return "—" if x is None else f"{x:+.1f} pp"
+        lines = []
+        for c in ctl:
+            lo, hi = c.get("gain_vs_control_ci_pp") or [None, None]
+            ci = "" if lo is None or hi is None else f" [{lo:+.1f}, {hi:+.1f}]"
+            rem = "—" if c.get("remaining") is None else f"{100 * c['remaining']:.0f} %"
+            lines.append([_mark(c["variant"], c.get("vae_collapsed")), pp(c.get("gain_vs_bbrl_pp")),
+                          pp(c.get("gain_vs_control_pp")) + ci, rem, _p({"p": c.get("welch_p_vs_control")})])
+        items += [("p", "Control (ours, not in the paper): bbrl_scaled feeds the actor-critic the FE's fc2 "
+                        "standardised with the VAE file's input statistics. Of each internal-state variant's gain "
+                        "over bbrl (mean success over training, percentage points), this much remains over the "
+                        "control; what does not remain is explained by input scaling alone."),
+                  ("table", ["variant", "gain vs bbrl", "gain vs control [CI]", "share of the gain that remains",
+                             "Welch p vs control"], lines)]
+    return items
+
+
+def _exp1_items(summary: Mapping, figures: Sequence[Path]) -> list[tuple]:
+    items: list[tuple] = []
+    exp1 = summary.get("experiment1")
+    if exp1:
+        items.append(("p", "The t-SNE of the VAE latent space (paper Fig. 4) is in the figures below."))
+    health = _vae_health_items(summary)
+    if health:
+        rows = []
+        for k, h in health:
+            collapsed = vae_collapsed(summary, float(str(k).replace("noise_", "")))
+            r2 = h.get("recon_r2")
+            std = h.get("standardize", h.get("standardized"))
+            rows.append([_noise_text(k), f"{h.get('active_units', '—')} of {h.get('latent', '—')}",
+                         "—" if r2 is None else f"{r2:.3f}",
+                         "—" if not h.get("kl_per_dim") else f"{sum(x or 0 for x in h['kl_per_dim']):.2f}",
+                         "YES" if collapsed else "no", "—" if std is None else ("yes" if std else "no"),
+                         _fmt_value(h.get("rows"))])
+        items += [("p", "VAE health, one VAE per noise level. Active units: latent dimensions whose variance over "
+                        f"the data of E[z|x] exceeds {health[0][1].get('threshold', 0.01):g} (Burda et al. 2016); "
+                        "reconstruction R²: 1 − SSE/SST of the reconstruction from the mean, against predicting "
+                        f"each dimension's mean (0: no better); collapsed: fewer than {VAE_MIN_ACTIVE_UNITS} active "
+                        "units."),
+                  ("table", ["noise", "active units", "recon R²", "total KL (nats)", "collapsed",
+                             "standardised input", "rows"], rows)]
+        kl = [f for f in figures if f.stem == "vae_kl_per_dim"]
+        if kl:
+            items.append(("figure", kl[0]))
+    return items or [("p", "No VAE health or t-SNE result in this summary.")]
+
+
+def _cost_items(summary: Mapping) -> list[tuple]:
+    items: list[tuple] = []
+    cost = summary.get("sweep_cost") or {}
+    if cost:
+        kinds = cost.get("by_kind") or {}
+        rows = [[k, _fmt_value(b.get("count")), _fmt_value(b.get("core_seconds")), _pct(b.get("share")),
+                 _fmt_value(b.get("env_steps"))]
+                for k, b in sorted(kinds.items(), key=lambda kv: -(kv[1].get("core_seconds") or 0))]
+        items.append(("p", f"Sweep wall time {_wall(cost.get('wall_seconds'))} on {_fmt_value(cost.get('workers'))} "
+                           f"worker(s); {_fmt_value(cost.get('busy_core_seconds'))} busy core-seconds "
+                           f"(efficiency {_pct(cost.get('efficiency'))}: busy core-seconds / (workers × wall)); "
+                           f"physics (MuJoCo stepping) {_fmt_value(cost.get('physics_seconds'))} s, "
+                           f"{_pct(cost.get('physics_ratio'))} of workers × wall. Per kind of job: its "
+                           "core-seconds (the jobs' wall time) and share of the busy core-seconds."))
+        if rows:
+            items.append(("table", ["job kind", "jobs", "core-seconds", "share", "env steps"], rows))
+    machine = summary.get("machine") or {}
+    if machine:
+        text = "; ".join(f"{k}: {v}" for k, v in machine.items()) if isinstance(machine, Mapping) else str(machine)
+        items.append(("p", f"Machine: {text}."))
+    return items
+
+
 def _sections(summary: Mapping, figures: Sequence[Path], meta: Mapping) -> list[tuple[str, list[tuple]]]:
-    """The report as [(heading, [("p", text) | ("table", header, rows) | ("figures",)])]."""
+    """The report as [(heading, [("p", text) | ("table", header, rows) | ("figure", path) | ("figures",)])]."""
     secs: list[tuple[str, list[tuple]]] = []
+    collapsed = _collapsed_levels(summary)
+    if collapsed:
+        secs.append(("⚠ Warning: collapsed VAE", [("p", f"WARNING: the VAE at noise {', '.join(collapsed)} is "
+                     f"collapsed (fewer than {VAE_MIN_ACTIVE_UNITS} active latent units): its posterior is "
+                     "(almost) N(0, I) for every input, so the internal state carries no information. Every "
+                     f"number of a variant that reads it (all but bbrl) is marked {DAGGER}.")]))
 
     meta_keys = ["preset", "wall_time", "command", "machine", "date"]
     names = {"preset": "preset", "wall_time": "wall time", "command": "command", "machine": "machine", "date": "date"}
@@ -406,25 +602,26 @@ def _sections(summary: Mapping, figures: Sequence[Path], meta: Mapping) -> list[
     rows.append(["runs used / failed", f"{n_runs.get('used', 0)} / {n_runs.get('failed', 0)}"])
     secs.append(("Run", [("table", ["", ""], rows)]))
 
-    cmp_rows = compare_with_paper(summary)
-    counts = {v: sum(1 for r in cmp_rows if r["agree"] is v) for v in (True, False, None)}
-    items: list[tuple] = [("p", f"{counts[True]} claim(s) agree, {counts[False]} disagree, "
-                                f"{counts[None]} cannot be told from this run.")]
-    items.append(("table", ["paper's claim", "paper", "ours", "verdict", "note", "rule"],
-                  [[r["claim"], _fmt_value(r["paper"]), _fmt_value(r["ours"]), _verdict(r["agree"]),
-                    r.get("note") or "", r.get("rule") or ""] for r in cmp_rows]))
-    secs.append(("How close are we to the paper", items))
+    secs.append(("How close are we to the paper", _claims_items(summary)))
+    secs.append(("Experiment 1: learning internal states", _exp1_items(summary, figures)))
+
+    def noise_collapsed(blk: Mapping) -> bool:
+        return vae_collapsed(summary, float(blk.get("noise") or 0.0))
 
     exp2 = summary.get("experiment2")
     if exp2:
-        h, r = _variant_table(exp2, full=True)
+        c = noise_collapsed(exp2)
+        h, r = _variant_table(exp2, full=True, collapsed=c)
         items = [("p", f"Noise {100 * float(exp2.get('noise', 0)):g} %. Success in %, 95 % bootstrap CIs over seeds "
                        "in brackets; gains in percentage points (pp). Welch's t-test compares per-seed mean "
-                       "success over training against bbrl."), ("table", h, r)]
-        vd = _value_diff_table(exp2)
+                       "success over training against bbrl (and against the control, bbrl_scaled). Seeds "
+                       "reaching 80 %: on their own evaluation curve; locked: see Methods."), ("table", h, r)]
+        vd = _value_diff_table(exp2, collapsed=c)
         if vd:
             items += [("p", "Differences from bbrl (final success, mean state values over training):"),
                       ("table", *vd)]
+        if c:
+            items.append(_footnote(collapsed))
         secs.append(("Experiment 2: internal-state variants", items))
     else:
         secs.append(("Experiment 2: internal-state variants", [("p", "Not run in this sweep.")]))
@@ -433,13 +630,22 @@ def _sections(summary: Mapping, figures: Sequence[Path], meta: Mapping) -> list[
     if exp3 and exp3.get("by_noise"):
         header = ["noise"]
         rows = []
+        any_c = False
         for k in sorted(exp3["by_noise"], key=float):
-            h, r = _variant_table(exp3["by_noise"][k], full=False)
+            blk = exp3["by_noise"][k]
+            c = noise_collapsed(blk)
+            any_c = any_c or c
+            h, r = _variant_table(blk, full=False, collapsed=c)
             header = ["noise"] + h
             rows += [[f"{100 * float(k):g} %"] + row for row in r]
-        secs.append(("Experiment 3: robustness to noise", [("table", header, rows)]))
+        items = [("table", header, rows)] + ([_footnote(collapsed)] if any_c else [])
+        secs.append(("Experiment 3: robustness to noise", items))
     else:
         secs.append(("Experiment 3: robustness to noise", [("p", "Not run in this sweep.")]))
+
+    cost = _cost_items(summary)
+    if cost:
+        secs.append(("Where the time went", cost))
 
     failed = summary.get("failed") or []
     if failed:
@@ -448,15 +654,21 @@ def _sections(summary: Mapping, figures: Sequence[Path], meta: Mapping) -> list[
             [["FAILED: " + str(f.get("experiment")), _fmt_value(f.get("noise")), str(f.get("variant")),
               str(f.get("run_dir")), str(f.get("reason"))] for f in failed])]))
 
-    secs.append(("Figures", [("figures",)] if figures else [("p", "No figures.")]))
+    placed = {it[1] for _, its in secs for it in its if it[0] == "figure"}
+    rest = [f for f in figures if f not in placed]
+    secs.append(("Figures", [("figures", rest)] if rest else [("p", "No figures.")]))
     secs.append(("Methods", [("p",
-        "Each seed is one sample. Curves show mean ± sample std over seeds. Confidence intervals are 95 % "
+        "Each seed is one sample. Curves show mean ± sample std over seeds, each seed's own curve as a thin "
+        "line. Confidence intervals are 95 % "
         "percentile bootstrap intervals (scipy.stats.bootstrap, 10 000 resamples, fixed seed); a single "
         "seed or constant values give a zero-width interval. Episodes to 80 % is the first evaluation "
         "episode where the mean success curve reaches 80 %; its CI is over the per-seed values of the "
         "seeds that reached 80 % (seeds that never reached it count as missing). Final success is the "
         "last evaluation point; mean success is each seed's mean over its evaluation curve. State values "
-        "are each seed's mean critic value at a decision point over the training episodes that reached it.")]))
+        "are each seed's mean critic value at a decision point over the training episodes that reached it."),
+        ("p", f"Locked seeds: {LOCK_RULE.replace('the threshold', '80 %')} (behaviour indices: 0 approach, "
+              "1 grasp, 2 retract; the train.csv \"behaviours\" column). Such a seed settled on a wrong order "
+              "of behaviours and stopped exploring.")]))
     return secs
 
 
@@ -484,8 +696,8 @@ def _render_md(title: str, secs, figures: Sequence[Path], run_dir: Path) -> str:
                 out.append("|" + "|".join("---" for _ in header) + "|")
                 out += ["| " + " | ".join(_md_cell(c) for c in row) + " |" for row in rows]
                 out.append("")
-            elif it[0] == "figures":
-                for f in figures:
+            elif it[0] in ("figure", "figures"):
+                for f in ([it[1]] if it[0] == "figure" else it[1]):
                     cap = _figure_caption(f)
                     out += [f"![{f.stem}]({_rel(f, run_dir)})", "", f"*{cap}*", ""]
     return "\n".join(out).rstrip() + "\n"
@@ -500,6 +712,7 @@ th,td{border:1px solid #ccc;padding:.3em .55em;text-align:left;vertical-align:to
 th{background:#f3f3f3}
 td.agree{background:#e3f6e3;font-weight:600}td.disagree{background:#fbe3e3;font-weight:600}
 td.cannot-tell{background:#f3f3f3;color:#666;font-weight:600}td.failed{color:#b00;font-weight:600}
+p.warning{background:#fff3cd;border:1px solid #e0b000;padding:.5em .8em;font-weight:600}
 figure{margin:1.2em 0}figure img{max-width:100%;border:1px solid #eee}
 figcaption{font-size:.9em;color:#444;margin-top:.3em}
 code{background:#f6f6f6;padding:0 .2em}
@@ -520,7 +733,8 @@ def _render_html(title: str, secs, figures: Sequence[Path]) -> str:
         out.append(f"<h2>{e(heading)}</h2>")
         for it in items:
             if it[0] == "p":
-                out.append(f"<p>{e(it[1])}</p>")
+                cls = ' class="warning"' if it[1].startswith("WARNING") else ""
+                out.append(f"<p{cls}>{e(it[1])}</p>")
             elif it[0] == "table":
                 header, rows = it[1], it[2]
                 out.append("<table>")
@@ -536,8 +750,8 @@ def _render_html(title: str, secs, figures: Sequence[Path]) -> str:
                         cells.append(f"<td{attr}>{e(str(c))}</td>")
                     out.append("<tr>" + "".join(cells) + "</tr>")
                 out.append("</table>")
-            elif it[0] == "figures":
-                for f in figures:
+            elif it[0] in ("figure", "figures"):
+                for f in ([it[1]] if it[0] == "figure" else it[1]):
                     out.append(f'<figure><img alt="{e(f.stem)}" src="{_data_uri(f)}">'
                                f"<figcaption><b>{e(f.stem)}</b> — {e(_figure_caption(f))}</figcaption></figure>")
     out.append("</body></html>")

@@ -4,7 +4,7 @@ A run directory holds ``eval.csv`` (``episode,success``) and ``train.csv``
 (``episode,reward,success,value_approach,value_grasp,value_retract,behaviours``).
 :func:`summarize_sweep` turns a sweep's run directories into one
 JSON-serialisable summary (NaN → ``None``) that :mod:`introspect.experiments.report`
-renders, and :func:`compare_with_paper` sets our numbers beside the paper's.
+renders; :mod:`introspect.experiments.claims` sets its numbers beside the paper's.
 
 Conventions used throughout (also stated in the report):
 
@@ -19,7 +19,11 @@ Conventions used throughout (also stated in the report):
 * episodes-to-80 % is read off the *mean* success curve over seeds (first
   evaluation episode where it is ≥ the threshold); its CI is over the per-seed
   episodes-to-80 % of the seeds that reached it (seeds that never reach the
-  threshold count as missing; ``n_reached`` says how many did).
+  threshold count as missing; ``n_reached`` says how many did);
+* a seed is *locked* (:func:`seed_outcome`) when its own evaluation curve never
+  reaches the threshold and, over its last 10 % of training episodes (at least
+  50), one behaviour sequence other than the fixed order ``0-1-2`` makes up
+  ≥ 90 % of the episodes: it settled on a wrong order and stopped exploring.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ import csv
 import math
 import re
 import warnings
+from collections import Counter
 from dataclasses import dataclass, field
 from functools import reduce
 from pathlib import Path
@@ -41,8 +46,10 @@ from introspect.env import BEHAVIOURS
 
 __all__ = [
     "BASELINE",
+    "CONTROL",
     "DECISION_POINTS",
-    "PAPER_CLAIMS",
+    "FIXED_ORDER",
+    "LOCK_RULE",
     "RunCurves",
     "RunLoadError",
     "VALUE_WINDOW",
@@ -50,23 +57,28 @@ __all__ = [
     "VARIANT_ORDER",
     "bootstrap_ci",
     "bootstrap_diff_ci",
-    "compare_with_paper",
     "episodes_to_reach",
+    "is_locked",
     "load_run",
     "moving_average",
     "noise_key",
     "run_failure",
+    "seed_outcome",
     "summarize_group",
     "summarize_sweep",
     "to_jsonable",
+    "vae_collapsed",
+    "vae_health",
     "welch",
 ]
 
 SCHEMA_VERSION = 1
 BASELINE = "bbrl"
+CONTROL = "bbrl_scaled"  # our scaling control (not in the paper): bbrl with fc2 standardised
 VARIANT_ORDER: tuple[str, ...] = VARIANTS  # the report's order
 VARIANT_LABELS: dict[str, str] = {
     "bbrl": "BBRL (baseline)",
+    "bbrl_scaled": "control: BBRL, scaled fc2",
     "means_fe": "2A: means + FE",
     "means": "2B: means",
     "means_logvar": "2C: means + log-var",
@@ -77,6 +89,12 @@ VALUE_WINDOW = 50
 _EPS = 1e-9  # tolerance for "mean curve >= threshold" (0.8 stored as 0.7999999...)
 _CURVE_DECIMALS = 6
 _MAX_CURVE_POINTS = 500  # value / train curves are subsampled to at most this many points
+FIXED_ORDER = "-".join(str(i) for i in range(len(BEHAVIOURS)))  # "0-1-2": approach, grasp, retract
+LOCK_TAIL_FRACTION, LOCK_TAIL_MIN, LOCK_SHARE = 0.10, 50, 0.90
+LOCK_RULE = (f"a seed is locked when its evaluation success never reaches the threshold and, in its last "
+             f"{100 * LOCK_TAIL_FRACTION:g} % of training episodes (at least {LOCK_TAIL_MIN}), one behaviour "
+             f"sequence other than the fixed order {FIXED_ORDER} makes up ≥ {100 * LOCK_SHARE:g} % of episodes")
+VAE_MIN_ACTIVE_UNITS = 5  # fewer active latent units than this: the VAE counts as collapsed
 
 
 class RunLoadError(ValueError):
@@ -205,6 +223,42 @@ def episodes_to_reach(episodes: Sequence[float], mean_curve: Sequence[float], th
         raise ValueError("episodes and mean_curve must have the same length")
     hit = np.flatnonzero(np.isfinite(curve) & (curve >= threshold - _EPS))
     return int(ep[hit[0]]) if hit.size else None
+
+
+def dominant_sequence(behaviours: Sequence[str]) -> tuple[str | None, float, int]:
+    """The most frequent behaviour sequence over a run's last training episodes:
+    ``(sequence, share, episodes)``, over the last max(50, 10 %) episodes (all if fewer).
+    Empty cells (old runs, no decision logged) count in the denominator but never win."""
+    n = len(behaviours)
+    k = min(n, max(LOCK_TAIL_MIN, math.ceil(LOCK_TAIL_FRACTION * n)))
+    if k == 0:
+        return None, math.nan, 0
+    counts = Counter(b for b in behaviours[n - k:] if b)
+    if not counts:
+        return None, 0.0, k
+    seq, c = max(counts.items(), key=lambda kv: (kv[1], kv[0] == FIXED_ORDER, kv[0]))
+    return seq, c / k, k
+
+
+def is_locked(behaviours: Sequence[str], reached: bool) -> bool | None:
+    """:data:`LOCK_RULE`. None when the run has fewer than 50 training episodes (cannot tell)."""
+    if reached:
+        return False
+    if len(behaviours) < LOCK_TAIL_MIN:
+        return None
+    seq, share, _ = dominant_sequence(behaviours)
+    return bool(seq is not None and seq != FIXED_ORDER and share >= LOCK_SHARE - _EPS)
+
+
+def seed_outcome(run: RunCurves, episodes: Sequence[float], success: Sequence[float],
+                 threshold: float = 0.8) -> dict[str, Any]:
+    """One seed's outcome: did its own evaluation curve (``success`` at ``episodes``) reach
+    ``threshold``, and is it locked (:func:`is_locked`)?"""
+    e = episodes_to_reach(episodes, success, threshold)
+    seq, share, k = dominant_sequence(run.train_behaviours)
+    return {"reached": e is not None, "episodes_to_threshold": e,
+            "locked": is_locked(run.train_behaviours, e is not None),
+            "tail_sequence": seq, "tail_share": share, "tail_episodes": k}
 
 
 def _finite(samples: Any) -> np.ndarray:
@@ -386,7 +440,10 @@ def summarize_group(
     n, per_seed), ``state_values`` (one block per decision point: each seed's mean
     of ``value_*`` over training), ``value_curves`` and ``train_curves``
     (mean over seeds of each seed's trailing moving average, ``window`` episodes,
-    subsampled to at most 500 points; ``episodes`` gives their x values).
+    subsampled to at most 500 points; ``episodes`` gives their x values),
+    ``success_per_seed`` (each seed's eval curve on ``eval_episodes``) and
+    ``seed_outcomes`` (how many seeds reached the threshold on their own curve and
+    how many are locked, :data:`LOCK_RULE`; ``per_seed`` from :func:`seed_outcome`).
     """
     if not runs:
         raise ValueError("summarize_group needs at least one run")
@@ -400,6 +457,7 @@ def summarize_group(
     lo, hi = _curve_ci(mat, n_resamples, 0.95, seed)
 
     per_seed_ep = [episodes_to_reach(common, row, threshold) for row in mat]
+    outcomes = [seed_outcome(r, common, row, threshold) for r, row in zip(runs, mat)]
     reached = np.array([e for e in per_seed_ep if e is not None], dtype=float)
     ep_lo, ep_hi = bootstrap_ci(reached, n_resamples=n_resamples, seed=seed)
 
@@ -441,6 +499,7 @@ def summarize_group(
         "success_std": _rounded(std),
         "success_ci_low": _rounded(lo),
         "success_ci_high": _rounded(hi),
+        "success_per_seed": _rounded(mat),
         "threshold": threshold,
         "episodes_to_threshold": episodes_to_reach(common, mean, threshold),
         "episodes_to_threshold_seeds": {
@@ -449,6 +508,14 @@ def summarize_group(
             "mean": float(reached.mean()) if reached.size else math.nan,
             "ci": [ep_lo, ep_hi],
             "note": "seeds that never reach the threshold count as missing",
+        },
+        "seed_outcomes": {
+            "n": n,
+            "reached": sum(o["reached"] for o in outcomes),
+            "locked": sum(o["locked"] is True for o in outcomes),
+            "undecided": sum(o["locked"] is None for o in outcomes),
+            "rule": LOCK_RULE,
+            "per_seed": outcomes,
         },
         "final_success": _stat_block(mat[:, -1], n_resamples, seed),
         "mean_success": _stat_block(mat.mean(axis=1), n_resamples, seed),
@@ -510,6 +577,17 @@ def _block(noise: float, groups: dict[str, list[RunCurves]], threshold: float, n
                 },
                 "episodes_to_threshold_diff": (e_v - e_b) if (e_v is not None and e_b is not None) else None,
             }
+    welch_ctl: dict[str, Any] = {}
+    diffs_ctl: dict[str, Any] = {}
+    ctl = variants.get(CONTROL)
+    if ctl is not None:  # our scaling control: does a variant's gain survive well-scaled inputs?
+        for v, g in variants.items():
+            if v in (BASELINE, CONTROL):
+                continue
+            welch_ctl[v] = welch(_arr(g["mean_success"]["per_seed"]), _arr(ctl["mean_success"]["per_seed"]))
+            diffs_ctl[v] = {k: _diff_block(_arr(g[m]["per_seed"]), _arr(ctl[m]["per_seed"]), n_resamples, seed)
+                            for k, m in (("mean_success_gain", "mean_success"),
+                                         ("final_success_gain", "final_success"))}
     ranked = [v for v in variants if variants[v]["mean_success"]["mean"] is not None]
     best = max(ranked, key=lambda v: (variants[v]["mean_success"]["mean"], -_variant_sort_key(v)[0])) if ranked else None
     return to_jsonable({
@@ -517,6 +595,8 @@ def _block(noise: float, groups: dict[str, list[RunCurves]], threshold: float, n
         "variants": variants,
         "welch_vs_bbrl": welch_res,
         "differences_vs_bbrl": diffs,
+        "welch_vs_bbrl_scaled": welch_ctl,
+        "differences_vs_bbrl_scaled": diffs_ctl,
         "best_variant_by_mean_success": best,
     })
 
@@ -553,7 +633,11 @@ def summarize_sweep(
                      final_success_gain: {diff, ci},
                      state_value_diff: {approach|grasp|retract: {diff, ci}},
                      episodes_to_threshold_diff}},
+                 welch_vs_bbrl_scaled: {variant: ...},      # vs the control, if it was run
+                 differences_vs_bbrl_scaled: {variant: {mean_success_gain, final_success_gain}},
                  best_variant_by_mean_success}
+
+    ``vae``, ``sweep_cost``, ``machine`` and ``experiment1`` are added by the pipeline.
     """
     failed: list[dict[str, Any]] = []
     grouped: dict[int, dict[float, dict[str, list[RunCurves]]]] = {}
@@ -603,181 +687,27 @@ def summarize_sweep(
     return to_jsonable(out)
 
 
-# --------------------------------------------------------------------------- paper claims
+# --------------------------------------------------------------------------- reading a summary
 
 
-def _get(summary: Mapping, *path: Any) -> Any:
-    cur: Any = summary
-    for p in path:
-        if not isinstance(cur, Mapping) or p not in cur:
-            return None
-        cur = cur[p]
-    return cur
-
-
-def _exp2_variant(summary: Mapping, variant: str) -> Mapping | None:
-    return _get(summary, "experiment2", "variants", variant)
-
-
-def _episodes_claim(key: str, variant: str, paper: float, lo: float, hi: float, text: str,
-                    never_ok: bool = False) -> dict[str, Any]:
-    rule = (f"agree if our mean curve first reaches the threshold at {lo:g}-{hi:g} episodes"
-            + (" or never within ≥ %g trained episodes" % lo if never_ok else "")
-            + "; cannot tell if the variant was not run" + ("" if never_ok else " or trained too briefly"))
-
-    def extract(summary: Mapping) -> Any:
-        g = _exp2_variant(summary, variant)
-        return None if g is None else g.get("episodes_to_threshold")
-
-    def judge(ours: Any, summary: Mapping) -> tuple[bool | None, str]:
-        g = _exp2_variant(summary, variant)
-        if g is None:
-            return None, f"{variant} not run in experiment 2"
-        last = g.get("last_eval_episode") or 0
-        seeds = f"{g.get('n_seeds')} seed(s); per-seed reached {g['episodes_to_threshold_seeds']['n_reached']}"
-        if ours is None:
-            if last >= lo:
-                if never_ok:
-                    return True, f"never reached within {last} episodes, consistent with 'only after ~{paper:g}' ({seeds})"
-                return False, f"never reached within {last} episodes ({seeds})"
-            return None, f"never reached, but only {last} episodes were evaluated ({seeds})"
-        if ours < lo:
-            return False, f"faster than the paper ({seeds})"
-        if ours > hi:
-            return False, f"slower than the paper ({seeds})"
-        return True, f"within {lo:g}-{hi:g} ({seeds})"
-
-    return {"key": key, "text": text, "paper": paper, "unit": "episodes", "rule": rule,
-            "extract": extract, "judge": judge}
-
-
-def _best_claim() -> dict[str, Any]:
-    def extract(summary: Mapping) -> Any:
-        return _get(summary, "experiment2", "best_variant_by_mean_success")
-
-    def judge(ours: Any, summary: Mapping) -> tuple[bool | None, str]:
-        variants = _get(summary, "experiment2", "variants") or {}
-        if "means_logvar" not in variants or len(variants) < 2:
-            return None, "needs means_logvar and at least one other variant"
-        ms = {v: g["mean_success"]["mean"] for v, g in variants.items()}
-        detail = ", ".join(f"{v} {100 * m:.1f}%" for v, m in ms.items() if m is not None)
-        return ours == "means_logvar", f"mean success over training: {detail}"
-
-    return {"key": "means_logvar_best", "text": "2C (means + log-variance) is the best variant",
-            "paper": "means_logvar", "unit": "variant",
-            "rule": "agree if means_logvar has the highest mean success over training in experiment 2",
-            "extract": extract, "judge": judge}
-
-
-def _gain_claim() -> dict[str, Any]:
-    paper, tol = 3.6, 3.0
-
-    def best(summary: Mapping) -> tuple[str | None, Any]:
-        diffs = _get(summary, "experiment2", "differences_vs_bbrl") or {}
-        cands = [(v, d["mean_success_gain"]["diff"]) for v, d in diffs.items()
-                 if d["mean_success_gain"]["diff"] is not None]
-        if not cands:
-            return None, None
-        return max(cands, key=lambda c: c[1])
-
-    def extract(summary: Mapping) -> Any:
-        v, d = best(summary)
-        return None if d is None else round(100.0 * d, 3)
-
-    def judge(ours: Any, summary: Mapping) -> tuple[bool | None, str]:
-        v, _ = best(summary)
-        if ours is None:
-            return None, "needs bbrl and at least one introspective variant"
-        g = _get(summary, "experiment2", "differences_vs_bbrl", v)
-        ci = g["mean_success_gain"]["ci"]
-        fin = g["final_success_gain"]["diff"]
-        ci_txt = "n/a" if None in ci else f"[{100 * ci[0]:.1f}, {100 * ci[1]:.1f}]"
-        fin_txt = "n/a" if fin is None else f"{100 * fin:+.1f} pp"
-        return (ours > 0 and abs(ours - paper) <= tol,
-                f"best variant {v}: {ours:+.1f} pp, 95% CI {ci_txt}; final-success gain {fin_txt}")
-
-    return {"key": "introspection_success_gain", "text": "introspection adds ~3.6 % success",
-            "paper": paper, "unit": "percentage points",
-            "rule": f"agree if the best variant's gain in mean success over training vs bbrl is > 0 "
-                    f"and within ±{tol:g} pp of {paper:g}",
-            "extract": extract, "judge": judge}
-
-
-def _value_claim(point: str, paper: float) -> dict[str, Any]:
-    def extract(summary: Mapping) -> Any:
-        return _get(summary, "experiment2", "differences_vs_bbrl", "means_logvar", "state_value_diff", point, "diff")
-
-    def judge(ours: Any, summary: Mapping) -> tuple[bool | None, str]:
-        if ours is None:
-            return None, "needs bbrl and means_logvar runs that reached this decision point"
-        ci = _get(summary, "experiment2", "differences_vs_bbrl", "means_logvar", "state_value_diff", point, "ci")
-        ci_txt = "n/a" if not ci or None in ci else f"[{ci[0]:.2f}, {ci[1]:.2f}]"
-        return (ours > 0 and abs(ours - paper) <= 0.5 * paper, f"95% CI {ci_txt}; the value scale depends on the reward scale")
-
-    return {"key": f"means_logvar_value_gain_{point}",
-            "text": f"2C raises the mean {point} state value by {paper:g}",
-            "paper": paper, "unit": "value",
-            "rule": f"agree if our 2C − bbrl difference of mean V({point}) is > 0 and within ±50 % of {paper:g}",
-            "extract": extract, "judge": judge}
-
-
-def _welch_claim(variant: str, label: str, paper: float) -> dict[str, Any]:
-    def extract(summary: Mapping) -> Any:
-        return _get(summary, "experiment2", "welch_vs_bbrl", variant, "p")
-
-    def judge(ours: Any, summary: Mapping) -> tuple[bool | None, str]:
-        w = _get(summary, "experiment2", "welch_vs_bbrl", variant)
-        if w is None:
-            return None, f"needs bbrl and {variant} runs"
-        if ours is None:
-            return None, f"needs ≥ 2 seeds each (have {w.get('n_a')} and {w.get('n_b')})"
-        better = (w["mean_a"] or 0) > (w["mean_b"] or 0)
-        direction = "higher" if better else "not higher"
-        return (better and ours < 0.05,
-                f"{variant} mean success {direction} than bbrl; t = {w['t']:.2f}, n = {w['n_a']} vs {w['n_b']}")
-
-    return {"key": f"welch_{variant}", "text": f"Welch's test {label} vs BBRL: p = {paper:g}",
-            "paper": paper, "unit": "p-value",
-            "rule": "agree if our p < 0.05 and the variant's mean success is higher than bbrl's",
-            "extract": extract, "judge": judge}
-
-
-PAPER_CLAIMS: list[dict[str, Any]] = [
-    _episodes_claim("bbrl_episodes_to_80", "bbrl", 2000, 1500, 2500,
-                    "BBRL reaches 80 % success only after ~2000 episodes", never_ok=True),
-    _episodes_claim("means_fe_episodes_to_80", "means_fe", 700, 400, 1000,
-                    "2A (means + FE) reaches ~80 % at ~700 episodes"),
-    _episodes_claim("means_episodes_to_80", "means", 700, 400, 1000,
-                    "2B (means only) reaches ~80 % at ~700 episodes"),
-    _episodes_claim("means_logvar_episodes_to_80", "means_logvar", 600, 300, 900,
-                    "2C (means + log-variance) converges at ~600 episodes"),
-    _best_claim(),
-    _gain_claim(),
-    _value_claim("approach", 1.02),
-    _value_claim("grasp", 0.55),
-    _value_claim("retract", 0.25),
-    _welch_claim("means_fe", "2A", 0.0259),
-    _welch_claim("means_logvar", "2C", 0.0119),
-]
-"""One entry per claim of SPEC §7: ``key``, ``text``, ``paper`` value, ``unit``,
-``rule`` (plain-language agreement rule), ``extract(summary) -> ours`` and
-``judge(ours, summary) -> (agree: bool | None, note)``."""
-
-
-def compare_with_paper(summary: Mapping) -> list[dict[str, Any]]:
-    """Our number beside each paper claim: ``[{key, claim, paper, ours, agree, note, rule, unit}]``;
-    ``agree`` is None when we cannot tell (variant not run, too few seeds, too short)."""
-    rows = []
-    thr = summary.get("threshold", 0.8) if isinstance(summary, Mapping) else 0.8
-    for c in PAPER_CLAIMS:
+def vae_health(summary: Mapping, noise: float) -> Mapping | None:
+    """The health block of the VAE used at ``noise`` (``summary["vae"]``, keys ``noise_key`` or
+    ``noise_0.05``-style), or None."""
+    for k, h in ((summary.get("vae") if isinstance(summary, Mapping) else None) or {}).items():
         try:
-            ours = c["extract"](summary)
-            agree, note = c["judge"](ours, summary)
-        except (KeyError, TypeError, ValueError, IndexError) as exc:
-            ours, agree, note = None, None, f"not computable from this summary ({type(exc).__name__})"
-        if c["unit"] == "episodes" and thr != 0.8:
-            note = f"{note}; threshold here is {thr:g}, not 0.8"
-        rows.append(to_jsonable({"key": c["key"], "claim": c["text"], "paper": c["paper"], "ours": ours,
-                                 "agree": None if agree is None else bool(agree), "note": note,
-                                 "rule": c["rule"], "unit": c["unit"]}))
-    return rows
+            level = float(str(k).replace("noise_", ""))
+        except ValueError:
+            continue
+        if abs(level - float(noise)) < 1e-9 and isinstance(h, Mapping):
+            return h
+    return None
+
+
+def vae_collapsed(summary: Mapping, noise: float) -> bool:
+    """Is the VAE at ``noise`` collapsed (``collapsed`` set, or fewer than 5 active units)?
+    False when the summary holds no health for it."""
+    h = vae_health(summary, noise)
+    if h is None:
+        return False
+    au = h.get("active_units")
+    return bool(h.get("collapsed")) or (isinstance(au, (int, float)) and au < VAE_MIN_ACTIVE_UNITS)

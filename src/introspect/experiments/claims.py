@@ -1,0 +1,367 @@
+"""The paper's claims as data: what the report compares with the paper, and by what rule.
+
+:data:`CLAIMS` (at the bottom) is the whole comparison, one row per claim: the claim
+in words, the paper's value, the unit, how our value is read from the sweep summary
+(``ours``, a small function of :func:`introspect.experiments.stats.summarize_sweep`'s
+output) and the agreement rule (``rule``: its text is built from the same parameters
+its check uses, so the two cannot drift apart). :func:`evaluate_claims` evaluates
+every row to ``agree`` True / False / None (cannot tell: variant not run, too few
+seeds, trained too briefly). :func:`control_gains` is our scaling control (not a
+claim of the paper): how much of each internal-state variant's gain over ``bbrl``
+remains over ``bbrl_scaled``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping
+
+from introspect.choreographer import INTERNAL_STATE_VARIANTS, PAPER_NAMES
+from introspect.experiments.stats import BASELINE, CONTROL, noise_key, to_jsonable, vae_collapsed
+
+__all__ = ["CLAIMS", "Claim", "Rule", "Undecided", "compare_with_paper", "control_gains", "evaluate_claims"]
+
+_EPS = 1e-9
+PAPER_VARIANTS = (BASELINE, *INTERNAL_STATE_VARIANTS)  # the paper's own (the control is ours)
+EXP3_VARIANTS = ("means_fe", "means", "means_logvar")  # the paper omits 2D under noise
+EXP3_LEVELS = (0.05, 0.10)
+HIGHER_SHARE = 0.90  # "higher throughout training": at >= 90 % of the evaluation points
+
+
+class Undecided(Exception):
+    """Our value cannot be computed from this summary; the message says why."""
+
+
+@dataclass(frozen=True)
+class Rule:
+    text: str  # the rule in words, shown in the report
+    check: Callable[[dict], "bool | None | tuple[bool | None, str]"]  # measurement -> verdict [, note]
+
+
+@dataclass(frozen=True)
+class Claim:
+    key: str
+    text: str  # the paper's claim, in words
+    paper: Any  # the paper's value
+    unit: str
+    ours: Callable[[Mapping], dict]  # summary -> {"value", ["text"], ["note"], fields}; raises Undecided
+    rule: Rule
+    experiment: int = 2
+    noise: float = 0.0
+    variants: tuple[str, ...] = ()  # what the verdict depends on (marks claims read off a collapsed VAE)
+
+
+# --------------------------------------------------------------------------- reading the summary
+
+
+def _get(d: Any, *path: Any) -> Any:
+    for p in path:
+        if not isinstance(d, Mapping) or p not in d:
+            return None
+        d = d[p]
+    return d
+
+
+def _block(summary: Mapping, exp: int, noise: float) -> Mapping:
+    blk = summary.get("experiment2") if exp == 2 else _get(summary, f"experiment{exp}", "by_noise", noise_key(noise))
+    if not blk:
+        raise Undecided(f"experiment {exp}" + (f" at noise {noise:g}" if exp != 2 else "") + " not run")
+    return blk
+
+
+def _group(summary: Mapping, variant: str, exp: int = 2, noise: float = 0.0) -> Mapping:
+    g = _get(_block(summary, exp, noise), "variants", variant)
+    if not g:
+        raise Undecided(f"{variant} not run in experiment {exp}" + (f" at noise {noise:g}" if exp != 2 else ""))
+    return g
+
+
+def _seeds(g: Mapping) -> str:
+    return f"{g.get('n_seeds')} seed(s), {_get(g, 'episodes_to_threshold_seeds', 'n_reached')} reached 80 % alone"
+
+
+def _ci_pp(ci: Any) -> str:
+    return "n/a" if not ci or None in ci else f"[{100 * ci[0]:+.1f}, {100 * ci[1]:+.1f}]"
+
+
+def _ep(e: Any, g: Mapping) -> str:
+    return str(e) if e is not None else f"never (≤ {g.get('last_eval_episode')})"
+
+
+# --------------------------------------------------------------------------- our values
+
+
+def episodes_to_80(variant: str) -> Callable[[Mapping], dict]:
+    """Experiment 2: first episode at which the variant's mean success curve reaches 80 %."""
+    def ours(s: Mapping) -> dict:
+        g = _group(s, variant)
+        return {"value": g.get("episodes_to_threshold"), "last": g.get("last_eval_episode") or 0, "note": _seeds(g)}
+    return ours
+
+
+def best_paper_variant(s: Mapping) -> dict:
+    """Experiment 2: the paper's variant (BBRL, 2A-2D; not our control) with the highest mean success."""
+    variants = {v: g for v, g in (_get(s, "experiment2", "variants") or {}).items() if v in PAPER_VARIANTS}
+    if "means_logvar" not in variants or len(variants) < 2:
+        raise Undecided("needs means_logvar and at least one other variant")
+    ms = {v: _get(g, "mean_success", "mean") for v, g in variants.items()}
+    ms = {v: m for v, m in ms.items() if m is not None}
+    if not ms:
+        raise Undecided("no mean success")
+    return {"value": max(ms, key=ms.get),
+            "note": "mean success over training: " + ", ".join(f"{v} {100 * m:.1f}%" for v, m in ms.items())}
+
+
+def best_introspection_gain(s: Mapping) -> dict:
+    """Experiment 2: the largest gain in mean success over training of an internal-state variant vs bbrl (pp)."""
+    diffs = _get(s, "experiment2", "differences_vs_bbrl") or {}
+    cands = {v: _get(d, "mean_success_gain", "diff") for v, d in diffs.items() if v in INTERNAL_STATE_VARIANTS}
+    cands = {v: d for v, d in cands.items() if d is not None}
+    if not cands:
+        raise Undecided("needs bbrl and at least one internal-state variant")
+    v = max(cands, key=cands.get)
+    fin = _get(diffs, v, "final_success_gain", "diff")
+    return {"value": round(100 * cands[v], 3),
+            "note": f"best variant {v}: 95% CI {_ci_pp(_get(diffs, v, 'mean_success_gain', 'ci'))}; final-success "
+                    f"gain {'n/a' if fin is None else f'{100 * fin:+.1f} pp'}"}
+
+
+def value_gain(point: str, variant: str = "means_logvar") -> Callable[[Mapping], dict]:
+    """Experiment 2: the variant's mean critic value at ``point`` minus bbrl's (means over training)."""
+    def ours(s: Mapping) -> dict:
+        d = _get(s, "experiment2", "differences_vs_bbrl", variant, "state_value_diff", point)
+        if not d or d.get("diff") is None:
+            raise Undecided(f"needs bbrl and {variant} runs that reached this decision point")
+        ci = d.get("ci")
+        return {"value": d["diff"], "note": f"95% CI {'n/a' if not ci or None in ci else f'[{ci[0]:.2f}, {ci[1]:.2f}]'}"
+                                            "; the value scale depends on the reward scale"}
+    return ours
+
+
+def welch_p(variant: str) -> Callable[[Mapping], dict]:
+    """Experiment 2: Welch's t-test p of the variant's per-seed mean success vs bbrl's."""
+    def ours(s: Mapping) -> dict:
+        w = _get(s, "experiment2", "welch_vs_bbrl", variant)
+        if w is None:
+            raise Undecided(f"needs bbrl and {variant} runs")
+        if w.get("p") is None:
+            raise Undecided(f"needs ≥ 2 seeds each (have {w.get('n_a')} and {w.get('n_b')})")
+        higher = (w.get("mean_a") or 0) > (w.get("mean_b") or 0)
+        return {"value": w["p"], "higher": higher,
+                "note": f"{variant} mean success {'higher' if higher else 'not higher'} than bbrl; "
+                        f"t = {w['t']:.2f}, n = {w['n_a']} vs {w['n_b']}"}
+    return ours
+
+
+def episodes_vs_bbrl(variant: str, noise: float, exp: int = 3) -> Callable[[Mapping], dict]:
+    """Episodes to 80 % (mean curves) of the variant and of bbrl at the same noise level."""
+    def ours(s: Mapping) -> dict:
+        g, b = _group(s, variant, exp, noise), _group(s, BASELINE, exp, noise)
+        ev, eb = g.get("episodes_to_threshold"), b.get("episodes_to_threshold")
+        return {"value": f"{_ep(ev, g)} vs {_ep(eb, b)}", "variant": ev, "bbrl": eb,
+                "note": f"{variant}: {_seeds(g)}; bbrl: {_seeds(b)}"}
+    return ours
+
+
+def share_of_points_above_bbrl(variant: str, noise: float, exp: int = 3) -> Callable[[Mapping], dict]:
+    """% of the common evaluation points at which the variant's mean success curve is ≥ bbrl's."""
+    def ours(s: Mapping) -> dict:
+        g, b = _group(s, variant, exp, noise), _group(s, BASELINE, exp, noise)
+        gv = dict(zip(g.get("eval_episodes") or [], g.get("success_mean") or []))
+        bv = dict(zip(b.get("eval_episodes") or [], b.get("success_mean") or []))
+        common = [e for e in sorted(gv) if e in bv and gv[e] is not None and bv[e] is not None]
+        if not common:
+            raise Undecided("no common evaluation episode")
+        share = sum(gv[e] >= bv[e] - _EPS for e in common) / len(common)
+        diff = sum(gv[e] - bv[e] for e in common) / len(common)
+        return {"value": round(100 * share, 1), "text": f"{100 * share:.0f} % of points", "share": share,
+                "mean_diff": diff,
+                "note": f"{len(common)} evaluation points; mean curve {100 * diff:+.1f} pp vs bbrl on average"}
+    return ours
+
+
+def final_gain(variant: str, noise: float, exp: int = 3) -> Callable[[Mapping], dict]:
+    """Final success of the variant minus bbrl's (means over seeds, pp)."""
+    def ours(s: Mapping) -> dict:
+        _group(s, variant, exp, noise)  # raise Undecided if either was not run
+        _group(s, BASELINE, exp, noise)
+        d = _get(_block(s, exp, noise), "differences_vs_bbrl", variant, "final_success_gain")
+        if not d or d.get("diff") is None:
+            raise Undecided("no final success")
+        return {"value": round(100 * d["diff"], 3), "text": f"{100 * d['diff']:+.1f} pp",
+                "note": f"95% CI {_ci_pp(d.get('ci'))} pp"}
+    return ours
+
+
+# --------------------------------------------------------------------------- agreement rules
+
+
+def within(lo: float, hi: float, never_ok: bool = False) -> Rule:
+    def check(m: dict) -> tuple[bool | None, str]:
+        if m["value"] is None:
+            if m["last"] < lo:
+                return None, f"never reached, but only {m['last']} episodes were evaluated"
+            return (True, f"never reached within {m['last']} episodes") if never_ok else \
+                (False, f"never reached within {m['last']} episodes")
+        return (lo <= m["value"] <= hi,
+                "faster than the paper" if m["value"] < lo else "slower than the paper" if m["value"] > hi else "")
+    return Rule(f"agree if our mean curve first reaches 80 % at {lo:g}-{hi:g} episodes"
+                + (f" or never within ≥ {lo:g} evaluated episodes" if never_ok else "")
+                + "; cannot tell if not run" + ("" if never_ok else f" or evaluated for < {lo:g} episodes"), check)
+
+
+def equals(expected: Any) -> Rule:
+    return Rule(f"agree if ours is {expected}", lambda m: m["value"] == expected)
+
+
+def positive_within(paper: float, tol: float) -> Rule:
+    return Rule(f"agree if ours is > 0 and within ±{tol:g} of {paper:g}",
+                lambda m: m["value"] > 0 and abs(m["value"] - paper) <= tol)
+
+
+def positive_within_share(paper: float, share: float) -> Rule:
+    return Rule(f"agree if ours is > 0 and within ±{100 * share:g} % of {paper:g}",
+                lambda m: m["value"] > 0 and abs(m["value"] - paper) <= share * paper)
+
+
+def significant_and_higher(alpha: float = 0.05) -> Rule:
+    return Rule(f"agree if our p < {alpha:g} and the variant's mean success is higher than bbrl's",
+                lambda m: m["higher"] and m["value"] < alpha)
+
+
+def converges_faster() -> Rule:
+    def check(m: dict) -> tuple[bool | None, str]:
+        v, b = m["variant"], m["bbrl"]
+        if v is None and b is None:
+            return None, "neither reached 80 %"
+        if v is None:
+            return False, "the variant never reached 80 %, bbrl did"
+        return (b is None or v < b), ("bbrl never reached 80 %" if b is None else "")
+    return Rule("agree if the variant's mean curve reaches 80 % at an earlier evaluation episode than bbrl's, or "
+                "it does and bbrl never does; disagree if it is later, equal, or only bbrl reaches it; "
+                "cannot tell if neither reaches 80 %", check)
+
+
+def higher_at_share(share: float = HIGHER_SHARE) -> Rule:
+    return Rule(f"agree if the variant's mean success curve is ≥ bbrl's at ≥ {100 * share:g} % of the common "
+                "evaluation points and higher on average over them",
+                lambda m: m["share"] >= share - _EPS and m["mean_diff"] > 0)
+
+
+def greater_than(x: float = 0.0) -> Rule:
+    return Rule(f"agree if ours is > {x:g}: the variant's mean final success over seeds is higher than bbrl's",
+                lambda m: m["value"] > x)
+
+
+def at_most(x: float = 0.0) -> Rule:
+    return Rule(f"agree if ours is ≤ {x:g}: the variant's mean final success over seeds is not higher than bbrl's",
+                lambda m: m["value"] <= x)
+
+
+# --------------------------------------------------------------------------- the table
+
+
+def _exp3_rows(noise: float) -> list[Claim]:
+    at, k = f"at {100 * noise:g} % noise", noise_key(noise)
+    rows = []
+    for v in EXP3_VARIANTS:
+        n = PAPER_NAMES[v]
+        rows += [
+            Claim(f"exp3_{k}_{v}_faster", f"{at}, {n} converges faster than BBRL", "faster",
+                  "episodes to 80 %: variant vs bbrl", episodes_vs_bbrl(v, noise), converges_faster(),
+                  3, noise, (v, BASELINE)),
+            Claim(f"exp3_{k}_{v}_higher_throughout", f"{at}, {n} has higher success than BBRL throughout training",
+                  "higher throughout", "% of eval points ≥ bbrl", share_of_points_above_bbrl(v, noise),
+                  higher_at_share(), 3, noise, (v, BASELINE)),
+            Claim(f"exp3_{k}_{v}_final", f"{at}, {n} " + ("does not end higher than BBRL (the paper's exception)"
+                                                          if v == "means_logvar" else "ends higher than BBRL"),
+                  "not higher" if v == "means_logvar" else "higher", "pp final success vs bbrl",
+                  final_gain(v, noise), at_most(0) if v == "means_logvar" else greater_than(0), 3, noise,
+                  (v, BASELINE)),
+        ]
+    return rows
+
+
+CLAIMS: tuple[Claim, ...] = (
+    # key, the paper's claim, paper value, unit, our value, agreement rule, [experiment, noise, depends on]
+    Claim("bbrl_episodes_to_80", "BBRL reaches 80 % success only after ~2000 episodes", 2000, "episodes",
+          episodes_to_80("bbrl"), within(1500, 2500, never_ok=True), variants=("bbrl",)),
+    Claim("means_fe_episodes_to_80", "2A (means + FE) reaches ~80 % at ~700 episodes", 700, "episodes",
+          episodes_to_80("means_fe"), within(400, 1000), variants=("means_fe",)),
+    Claim("means_episodes_to_80", "2B (means only) reaches ~80 % at ~700 episodes", 700, "episodes",
+          episodes_to_80("means"), within(400, 1000), variants=("means",)),
+    Claim("means_logvar_episodes_to_80", "2C (means + log-variance) converges at ~600 episodes", 600, "episodes",
+          episodes_to_80("means_logvar"), within(300, 900), variants=("means_logvar",)),
+    Claim("means_logvar_best", "2C (means + log-variance) is the best variant (of BBRL, 2A-2D)", "means_logvar",
+          "variant", best_paper_variant, equals("means_logvar"), variants=PAPER_VARIANTS),
+    Claim("introspection_success_gain", "introspection adds ~3.6 % success (best variant's mean success - BBRL's)",
+          3.6, "percentage points", best_introspection_gain, positive_within(3.6, 3.0),
+          variants=PAPER_VARIANTS),
+    Claim("means_logvar_value_gain_approach", "2C raises the mean approach state value by 1.02", 1.02, "value",
+          value_gain("approach"), positive_within_share(1.02, 0.5), variants=("means_logvar", "bbrl")),
+    Claim("means_logvar_value_gain_grasp", "2C raises the mean grasp state value by 0.55", 0.55, "value",
+          value_gain("grasp"), positive_within_share(0.55, 0.5), variants=("means_logvar", "bbrl")),
+    Claim("means_logvar_value_gain_retract", "2C raises the mean retract state value by 0.25", 0.25, "value",
+          value_gain("retract"), positive_within_share(0.25, 0.5), variants=("means_logvar", "bbrl")),
+    Claim("welch_means_fe", "Welch's test 2A vs BBRL: p = 0.0259", 0.0259, "p-value",
+          welch_p("means_fe"), significant_and_higher(0.05), variants=("means_fe", "bbrl")),
+    Claim("welch_means_logvar", "Welch's test 2C vs BBRL: p = 0.0119", 0.0119, "p-value",
+          welch_p("means_logvar"), significant_and_higher(0.05), variants=("means_logvar", "bbrl")),
+    # experiment 3 (section "Experiment 3"), per noise level and variant: faster, higher throughout, final
+    *(c for noise in EXP3_LEVELS for c in _exp3_rows(noise)),
+)
+
+
+def evaluate_claims(summary: Mapping) -> list[dict[str, Any]]:
+    """Every row of :data:`CLAIMS` evaluated on ``summary``: ``[{key, claim, paper, ours, ours_text, agree,
+    note, rule, unit, experiment, noise, vae_collapsed}]``; ``agree`` is None when we cannot tell;
+    ``ours_text`` (or None) is how the report prints ``ours``.
+    ``vae_collapsed``: the verdict reads a variant whose VAE (at that noise) has collapsed."""
+    summary = summary if isinstance(summary, Mapping) else {}
+    thr = summary.get("threshold", 0.8)
+    rows = []
+    for c in CLAIMS:
+        try:
+            m = c.ours(summary)
+            verdict = c.rule.check(m)
+            agree, extra = verdict if isinstance(verdict, tuple) else (verdict, "")
+            ours, text, note = m["value"], m.get("text"), "; ".join(x for x in (extra, m.get("note", "")) if x)
+        except Undecided as exc:
+            ours, text, agree, note = None, None, None, str(exc)
+        except (KeyError, TypeError, ValueError, IndexError) as exc:
+            ours, text, agree, note = None, None, None, f"not computable from this summary ({type(exc).__name__})"
+        if "episodes" in c.unit and thr != 0.8:
+            note = f"{note}; threshold here is {thr:g}, not 0.8"
+        collapsed = any(v != BASELINE and vae_collapsed(summary, c.noise) for v in c.variants)
+        rows.append(to_jsonable({"key": c.key, "claim": c.text, "paper": c.paper, "ours": ours, "ours_text": text,
+                                 "agree": None if agree is None else bool(agree), "note": note,
+                                 "rule": c.rule.text, "unit": c.unit, "experiment": c.experiment,
+                                 "noise": c.noise, "vae_collapsed": collapsed}))
+    return rows
+
+
+compare_with_paper = evaluate_claims  # the name report.py and older callers use
+
+
+def control_gains(summary: Mapping) -> list[dict[str, Any]]:
+    """Our scaling control (experiment 2): for each internal-state variant, its gain in mean success
+    over training vs ``bbrl`` and vs ``bbrl_scaled`` (pp), and the share of the first that remains
+    (None unless the gain over bbrl is positive). Empty when the control was not run."""
+    blk = (summary.get("experiment2") if isinstance(summary, Mapping) else None) or {}
+    if CONTROL not in (blk.get("variants") or {}):
+        return []
+    rows = []
+    for v in INTERNAL_STATE_VARIANTS:
+        vs_b = _get(blk, "differences_vs_bbrl", v, "mean_success_gain") or {}
+        vs_c = _get(blk, "differences_vs_bbrl_scaled", v, "mean_success_gain") or {}
+        if vs_c.get("diff") is None:
+            continue
+        gb, gc = vs_b.get("diff"), vs_c["diff"]
+        rows.append(to_jsonable({
+            "variant": v, "gain_vs_bbrl_pp": None if gb is None else 100 * gb, "gain_vs_control_pp": 100 * gc,
+            "gain_vs_control_ci_pp": [None if x is None else 100 * x for x in (vs_c.get("ci") or [None, None])],
+            "remaining": gc / gb if gb is not None and gb > _EPS else None,
+            "welch_p_vs_control": _get(blk, "welch_vs_bbrl_scaled", v, "p"),
+            "vae_collapsed": vae_collapsed(summary, float(blk.get("noise") or 0.0)),
+        }))
+    return rows

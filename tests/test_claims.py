@@ -1,0 +1,148 @@
+"""The paper's claims as data (introspect.experiments.claims): rules evaluated on synthetic summaries."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from introspect.experiments import claims
+
+EPISODES = list(range(0, 2001, 200))  # 11 evaluation points
+
+
+def _group(e80=None, curve=None, final=0.5, mean=0.4, n=5, reached=None, last=2000):
+    curve = curve if curve is not None else [0.5] * len(EPISODES)
+    return {"n_seeds": n, "episodes_to_threshold": e80, "last_eval_episode": last,
+            "episodes_to_threshold_seeds": {"n_reached": (n if e80 is not None else 0) if reached is None else reached},
+            "eval_episodes": EPISODES, "success_mean": curve,
+            "final_success": {"mean": final}, "mean_success": {"mean": mean}}
+
+
+def _block(noise, variants, final_gain=None):
+    return {"noise": noise, "variants": variants,
+            "differences_vs_bbrl": {v: {"final_success_gain": {"diff": d, "ci": [d - 0.05, d + 0.05]}}
+                                    for v, d in (final_gain or {}).items()}}
+
+
+def _summary(exp2=None, exp3=None, vae=None):
+    s = {"threshold": 0.8, "experiment2": exp2, "experiment3": None}
+    if exp3 is not None:
+        s["experiment3"] = {"noise_levels": sorted(float(k) for k in exp3), "by_noise": exp3}
+    if vae is not None:
+        s["vae"] = vae
+    return s
+
+
+def _rows(summary):
+    rows = claims.evaluate_claims(summary)
+    json.dumps(rows, allow_nan=False)
+    return {r["key"]: r for r in rows}
+
+
+def test_table_is_complete_and_readable():
+    keys = [c.key for c in claims.CLAIMS]
+    assert len(keys) == len(set(keys)) == 11 + 2 * 3 * 3
+    for c in claims.CLAIMS:
+        assert c.text and c.rule.text.startswith("agree if") and c.unit
+    assert "90 %" in claims.higher_at_share().text
+    assert claims.compare_with_paper is claims.evaluate_claims
+
+
+def test_exp2_episodes_claim_agree_disagree_undecided():
+    def row(e80, last=2000):
+        return _rows(_summary(exp2=_block(0.0, {"means_fe": _group(e80, last=last)})))["means_fe_episodes_to_80"]
+
+    assert row(700)["agree"] is True and row(700)["ours"] == 700
+    assert row(100)["agree"] is False and "faster than the paper" in row(100)["note"]
+    assert row(None)["agree"] is False  # never within 2000 episodes
+    assert row(None, last=200)["agree"] is None  # too short to tell
+    r = _rows(_summary())["means_fe_episodes_to_80"]
+    assert r["agree"] is None and "not run" in r["note"]
+    # BBRL never reaching 80 % within >= 1500 episodes agrees with "only after ~2000"
+    b = _rows(_summary(exp2=_block(0.0, {"bbrl": _group(None)})))["bbrl_episodes_to_80"]
+    assert b["agree"] is True
+
+
+def test_best_variant_and_gain_ignore_the_control():
+    variants = {"bbrl": _group(mean=0.40), "bbrl_scaled": _group(mean=0.90), "means_logvar": _group(mean=0.44)}
+    exp2 = _block(0.0, variants)
+    exp2["differences_vs_bbrl"] = {"bbrl_scaled": {"mean_success_gain": {"diff": 0.5, "ci": [0.4, 0.6]}},
+                                   "means_logvar": {"mean_success_gain": {"diff": 0.04, "ci": [0.01, 0.07]},
+                                                    "final_success_gain": {"diff": 0.02}}}
+    rows = _rows(_summary(exp2=exp2))
+    assert rows["means_logvar_best"]["ours"] == "means_logvar" and rows["means_logvar_best"]["agree"] is True
+    assert rows["introspection_success_gain"]["ours"] == pytest.approx(4.0)
+    assert rows["introspection_success_gain"]["agree"] is True  # |4.0 - 3.6| <= 3
+
+
+def _exp3(noise_key, groups, final_gain=None):
+    return {noise_key: _block(float(noise_key), groups, final_gain)}
+
+
+def test_exp3_converges_faster():
+    def verdict(e_v, e_b):
+        s = _summary(exp3=_exp3("0.05", {"bbrl": _group(e_b), "means": _group(e_v)}))
+        return _rows(s)["exp3_0.05_means_faster"]
+
+    assert verdict(400, 1200)["agree"] is True
+    assert verdict(400, 1200)["ours"] == "400 vs 1200"
+    assert verdict(400, None)["agree"] is True  # bbrl never reaches 80 %
+    assert verdict(1200, 400)["agree"] is False
+    assert verdict(400, 400)["agree"] is False  # not faster
+    assert verdict(None, 400)["agree"] is False  # only bbrl reaches it: disagreement
+    assert verdict(None, None)["agree"] is None  # neither: cannot tell
+    assert _rows(_summary())["exp3_0.05_means_faster"]["agree"] is None  # not run
+    # the 10 % row reads its own level
+    s = _summary(exp3=_exp3("0.1", {"bbrl": _group(1000), "means": _group(200)}))
+    assert _rows(s)["exp3_0.1_means_faster"]["agree"] is True and _rows(s)["exp3_0.05_means_faster"]["agree"] is None
+
+
+def test_exp3_higher_throughout_rule():
+    base = [0.3] * 11
+
+    def verdict(curve):
+        s = _summary(exp3=_exp3("0.1", {"bbrl": _group(curve=base), "means_fe": _group(curve=curve)}))
+        return _rows(s)["exp3_0.1_means_fe_higher_throughout"]
+
+    above_10 = [0.2] + [0.6] * 10  # >= bbrl at 10/11 = 90.9 % of the points
+    above_9 = [0.2, 0.2] + [0.6] * 9  # 9/11 = 81.8 %
+    assert verdict(above_10)["agree"] is True and verdict(above_10)["ours"] == pytest.approx(90.9)
+    assert verdict(above_9)["agree"] is False
+    assert verdict(base)["agree"] is False  # equal everywhere is not "higher"
+    assert "90 %" in verdict(base)["rule"]
+
+
+def test_exp3_final_and_the_2c_exception():
+    groups = {"bbrl": _group(), "means_fe": _group(), "means_logvar": _group()}
+    rows = _rows(_summary(exp3=_exp3("0.05", groups, {"means_fe": 0.10, "means_logvar": 0.10})))
+    assert rows["exp3_0.05_means_fe_final"]["agree"] is True and rows["exp3_0.05_means_fe_final"]["ours"] == 10
+    assert rows["exp3_0.05_means_logvar_final"]["paper"] == "not higher"
+    assert rows["exp3_0.05_means_logvar_final"]["agree"] is False  # 2C ended higher: disagrees with the paper
+    rows = _rows(_summary(exp3=_exp3("0.05", groups, {"means_fe": -0.02, "means_logvar": -0.02})))
+    assert rows["exp3_0.05_means_fe_final"]["agree"] is False
+    assert rows["exp3_0.05_means_logvar_final"]["agree"] is True
+
+
+def test_collapsed_vae_marks_dependent_claims():
+    exp2 = _block(0.0, {"bbrl": _group(None), "means_fe": _group(700)})
+    vae = {"0": {"active_units": 2, "latent": 50, "collapsed": False}}  # < 5 active units counts as collapsed
+    rows = _rows(_summary(exp2=exp2, vae=vae))
+    assert rows["means_fe_episodes_to_80"]["vae_collapsed"] is True
+    assert rows["bbrl_episodes_to_80"]["vae_collapsed"] is False  # bbrl reads no VAE
+    assert rows["exp3_0.05_means_fe_faster"]["vae_collapsed"] is False  # another level's VAE
+    healthy = _rows(_summary(exp2=exp2, vae={"0": {"active_units": 18, "latent": 50, "collapsed": False}}))
+    assert not any(r["vae_collapsed"] for r in healthy.values())
+
+
+def test_control_gains():
+    exp2 = _block(0.0, {"bbrl": _group(), "bbrl_scaled": _group(), "means": _group()})
+    exp2["differences_vs_bbrl"] = {"means": {"mean_success_gain": {"diff": 0.20, "ci": [0.1, 0.3]}}}
+    exp2["differences_vs_bbrl_scaled"] = {"means": {"mean_success_gain": {"diff": 0.05, "ci": [-0.02, 0.12]}}}
+    exp2["welch_vs_bbrl_scaled"] = {"means": {"p": 0.3}}
+    (row,) = claims.control_gains(_summary(exp2=exp2))
+    assert row["variant"] == "means"
+    assert row["gain_vs_bbrl_pp"] == pytest.approx(20) and row["gain_vs_control_pp"] == pytest.approx(5)
+    assert row["remaining"] == pytest.approx(0.25) and row["welch_p_vs_control"] == 0.3
+    del exp2["variants"]["bbrl_scaled"]
+    assert claims.control_gains(_summary(exp2=exp2)) == []
