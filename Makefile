@@ -6,12 +6,13 @@ STAMP   = $(VENV)/.installed
 
 export MUJOCO_GL ?= egl
 
-.PHONY: test reproduce install clean bench
+.PHONY: test reproduce install clean bench pins pins-record
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	# torch first and pinned: the CPU build lies on disk here; an open range would pull CUDA.
+	# (The package itself asks only torch>=2.2,<3, so it installs next to any torch 2.x.)
 	$(PY) -m pip install -q torch==2.13.0
 	$(PY) -m pip install -q -e '.[test]'
 	touch $(STAMP)
@@ -27,6 +28,14 @@ reproduce: $(STAMP)
 
 bench: $(STAMP)
 	$(VENV)/bin/introspect bench
+
+# Same-machine, bit-for-bit guard for a speed-up: `make pins-record` before, `make pins` after.
+# (tests/test_pinned.py compares the same pins portably, with a tolerance, on any CPU.)
+pins: $(STAMP)
+	$(PY) scripts/pins.py check
+
+pins-record: $(STAMP)
+	$(PY) scripts/pins.py record
 
 clean:
 	rm -rf $(VENV) build *.egg-info src/*.egg-info

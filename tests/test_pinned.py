@@ -1,45 +1,105 @@
-"""Pinned numbers of short runs: a speed-up of the hot path must not change any result.
+"""Pinned short runs: a speed-up of the hot path must not change any result, on any CPU.
 
-These hashes hold on this project's machines (x86_64, torch 2.13.0 CPU, mujoco 3.11.0, one
-torch thread). If an intended change of behaviour moves them, update them in the same commit.
+The traces are stored in tests/pins/*.npz (``make pins-record``; scripts/pins.py). Here they
+are compared portably: discrete outcomes (success, phase lengths, phases, chosen behaviours,
+rewards) exactly, float traces within ``pins.ATOL`` (2e-5, see scripts/pins.py for the
+measurement), so another CPU's last bits pass and a real change of behaviour fails (the last
+two tests show both). The bit-for-bit check on one machine is ``make pins``.
+
+If an intended change of behaviour moves a pin, re-record (``make pins-record``) in the same commit.
 """
 
-import hashlib
+import importlib.util
+from pathlib import Path
 
 import numpy as np
-import torch
+import pytest
 
+import introspect.env.runner as runner_module
 from introspect.behaviours.driver import HeadsDriver
-from introspect.behaviours.io import load_behaviours
-from introspect.behaviours.networks import FrozenPolicy
-from introspect.choreographer.train import ChoreographerConfig, train_choreographer
-from introspect.env.expert import ExpertDriver
-from introspect.env.runner import EpisodeRunner, EpisodeSeed
+
+_spec = importlib.util.spec_from_file_location("pins", Path(__file__).resolve().parents[1] / "scripts" / "pins.py")
+pins = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(pins)
 
 
-def _trace(env, driver):
-    acc = []
-    runner = EpisodeRunner(env, 0.05)
-    res = runner.run(driver, EpisodeSeed.derive(11, 0),
-                     on_step=lambda rec: acc.append(np.concatenate([rec.obs, rec.command, rec.net_input])))
-    return hashlib.sha256(np.array(acc).tobytes()).hexdigest()[:16], res.success, res.phase_steps
+def _ulp(a: np.ndarray) -> np.ndarray:
+    return np.nextafter(a, np.array(np.inf, dtype=a.dtype))
 
 
-def test_expert_and_heads_episodes_are_pinned(env):
-    torch.set_num_threads(1)
-    assert _trace(env, ExpertDriver()) == ("f4258687549c92ac", True, [11, 11, 19])
-    assert _trace(env, HeadsDriver(FrozenPolicy(load_behaviours()))) == ("ba7e122985605807", True, [13, 12, 18])
+class _Nudged(HeadsDriver):
+    """The learned heads with every command (or the one at step ``at``) passed through ``change``."""
+
+    def __init__(self, change, at=None):
+        super().__init__(pins.heads_driver().policy)
+        self.change, self.at, self.n = change, at, 0
+
+    def command(self, phase, net_input, obs, goal):
+        cmd = super().command(phase, net_input, obs, goal)
+        self.n += 1
+        return self.change(cmd.copy()) if self.at in (None, self.n) else cmd
 
 
-def test_choreographer_run_is_pinned(tmp_path):
-    torch.set_num_threads(1)
-    cfg = ChoreographerConfig(variant="bbrl", episodes=6, eval_every=3, eval_episodes=2, seed=5)
-    train_choreographer(cfg, tmp_path, load_behaviours(), progress=False, provenance={"behaviours": None, "vae": None})
-    assert (tmp_path / "train.csv").read_text().splitlines()[1:] == [
-        "1,-1,0,0.00370557,,,1",
-        "2,-1,0,0.128399,,,1",
-        "3,-1,0,0.0598619,,,2",
-        "4,-1,0,-0.0369836,,,2",
-        "5,-1,0,0.104203,,,1",
-        "6,-1,0,0.0562934,,,2",
-    ]
+def _changed(pin_problems: list[str]) -> set[str]:
+    return {p.split(":")[0] for p in pin_problems}
+
+
+def test_expert_and_heads_episodes_match_their_pins(env):
+    for name, phase_steps in (("expert", [11, 11, 19]), ("heads", [13, 12, 18])):
+        stored, fresh = pins.load(name), pins.PINS[name](env)
+        assert bool(fresh["success"]) and fresh["phase_steps"].tolist() == phase_steps, name
+        assert pins.compare(stored, fresh) == [], name
+
+
+def test_choreographer_run_matches_its_pin(env):
+    stored, fresh = pins.load("choreographer"), pins.choreographer_pin(env)
+    assert len(fresh["episode"]) == pins.CHOREOGRAPHER_RUN["episodes"]
+    assert pins.compare(stored, fresh) == []
+
+
+def test_last_bit_differences_pass(env):
+    stored = pins.load("heads")
+    # A one-ulp change of every stored float passes the portable check but not the bit check.
+    ulp_copy = {k: _ulp(v) if v.dtype.kind == "f" else v for k, v in stored.items()}
+    assert pins.compare(stored, ulp_copy) == []
+    assert _changed(pins.compare(stored, ulp_copy, exact=True)) == {"obs", "command", "net_input"}
+    # A one-ulp change of the heads' output at every step, carried through the physics for a
+    # whole episode: the discrete outcomes stay, the floats move (< 1e-6) within the tolerance.
+    for direction in (np.inf, -np.inf):
+        fresh = pins.episode_trace(env, _Nudged(lambda c, d=direction: np.nextafter(c, np.float32(d))))
+        assert pins.compare(stored, fresh, exact=True) != []
+        assert pins.compare(stored, fresh) == []
+
+
+def test_a_real_behaviour_change_fails(env, monkeypatch):
+    stored = pins.load("heads")
+    # In the stored copy: one command component off by 1e-3; one phase a step longer.
+    copy = {k: v.copy() for k, v in stored.items()}
+    copy["command"][5, 2] += 1e-3
+    copy["phase_steps"][1] += 1
+    assert _changed(pins.compare(stored, copy)) == {"command", "phase_steps"}
+    # Recomputed: one head output off by 1e-3 at one step (the discrete outcomes stay the same).
+    def plus(c):
+        c[0] += 1e-3
+        return c
+
+    fresh = pins.episode_trace(env, _Nudged(plus, at=20))
+    assert fresh["phase_steps"].tolist() == stored["phase_steps"].tolist()
+    assert {"command", "obs", "net_input"} <= _changed(pins.compare(stored, fresh))
+    # Recomputed: a different gripper command while grasping.
+    gripper = list(runner_module.GRIPPER)
+    gripper[runner_module.GRASP] /= 2
+    monkeypatch.setattr(runner_module, "GRIPPER", tuple(gripper))
+    assert "obs" in _changed(pins.compare(stored, pins.heads_pin(env)))
+    # The choreographer pin: another chosen behaviour, a value off by 1e-3.
+    run = pins.load("choreographer")
+    copy = {k: v.copy() for k, v in run.items()}
+    copy["behaviours"][0] = "2" if run["behaviours"][0] != "2" else "0"
+    copy["values"][-1, 0] += 1e-3
+    assert _changed(pins.compare(run, copy)) == {"behaviours", "values"}
+
+
+@pytest.mark.parametrize("name", list(pins.PINS))
+def test_every_pin_is_stored(name):
+    stored = pins.load(name)
+    assert "recorded_on" in stored and set(stored) - set(pins.META)
