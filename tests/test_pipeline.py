@@ -1,14 +1,22 @@
-"""reproduce: the smoke preset end to end, stage skipping, the Ray backend, locking."""
+"""reproduce: the smoke preset end to end, stage skipping, the Ray backend, locking; the job graph's
+scheduling with a fake backend (simulated time, no training), job costs, the progress bar."""
 
+import heapq
 import json
+import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 from introspect.errors import UsageError
+from introspect.experiments import pipeline
 from introspect.experiments.pipeline import DirectoryLock, plan, reproduce
 from introspect.experiments.presets import PRESETS
+
+N_SMOKE_RUNS = sum(j.kind == "choreographer" for j in plan(PRESETS["smoke"]))
+COST_FIELDS = {"kind", "status", "wall_seconds", "cpu_seconds", "env_steps", "physics_seconds", "expected_steps"}
 
 
 @pytest.fixture(scope="module")
@@ -24,7 +32,7 @@ def test_smoke_writes_report_summary_and_figures(smoke_dir):
     for f in ("report.html", "report.md", "summary.json"):
         assert (out / f).stat().st_size > 0
     summary = json.loads((out / "summary.json").read_text())
-    assert set(summary["experiment2"]["variants"]) == {"bbrl", "means_fe", "means", "means_logvar", "sample"}
+    assert set(summary["experiment2"]["variants"]) == set(PRESETS["smoke"].exp2_variants)
     assert summary["experiment3"] is not None
     assert len(list((out / "figures").glob("*.png"))) >= 5
     assert (out / "figures" / "video.gif").exists()
@@ -35,11 +43,28 @@ def test_smoke_writes_report_summary_and_figures(smoke_dir):
 def test_second_run_skips_everything(smoke_dir):
     out, _ = smoke_dir
     stamps = {p: p.stat().st_mtime_ns for p in out.rglob("result.json")}
-    assert len(stamps) == 9
-    waves = plan(PRESETS["smoke"])
-    assert all(job.done(out) for wave in waves for job in wave)
+    assert len(stamps) == N_SMOKE_RUNS
+    assert all(job.done(out) for job in plan(PRESETS["smoke"]))
     reproduce("smoke", out, workers=1, progress=False)
     assert {p: p.stat().st_mtime_ns for p in out.rglob("result.json")} == stamps
+
+
+def test_smoke_costs_and_sweep_cost(smoke_dir):
+    out, _ = smoke_dir
+    for job in plan(PRESETS["smoke"]):
+        cost = json.loads(pipeline.cost_path(out, job.key).read_text())
+        assert COST_FIELDS <= set(cost) and cost["status"] == "done" and cost["wall_seconds"] > 0
+        if job.kind in ("behaviours", "activations", "choreographer"):  # counted where MuJoCo steps
+            assert cost["env_steps"] == job.expected_steps and cost["physics_seconds"] > 0
+    sc = json.loads((out / "summary.json").read_text())["sweep_cost"]
+    sessions = json.loads((out / "costs" / "sweep.json").read_text())["sessions"]
+    assert sessions[0]["workers"] == 2 and sc["workers"] == sessions[-1]["workers"]  # later tests resume it
+    assert 0 < sc["efficiency"] <= 1 and 0 < sc["physics_ratio"] < sc["efficiency"]
+    assert set(sc) == {"workers", "wall_seconds", "busy_core_seconds", "efficiency", "physics_seconds",
+                       "physics_ratio", "by_kind"}
+    assert set(sc["by_kind"]) == {"behaviours", "activations", "vae", "tsne", "choreographer", "video"}
+    assert sc["by_kind"]["choreographer"]["count"] == N_SMOKE_RUNS
+    assert abs(sum(k["share"] for k in sc["by_kind"].values()) - 1) < 1e-3
 
 
 def test_removed_run_is_redone_alone(smoke_dir):
@@ -48,8 +73,7 @@ def test_removed_run_is_redone_alone(smoke_dir):
     before = (run / "train.csv").read_bytes()
     other = out / "runs/exp2/noise_0.00/bbrl/seed_0/result.json"
     stamp = other.stat().st_mtime_ns
-    for p in run.iterdir():
-        p.unlink()
+    shutil.rmtree(run)  # files, and the TensorBoard folder when tensorboard is installed
     reproduce("smoke", out, workers=1, progress=False)
     assert (run / "train.csv").read_bytes() == before  # deterministic
     assert other.stat().st_mtime_ns == stamp
@@ -81,5 +105,173 @@ def test_ray_backend_smoke(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     result = json.loads(r.stdout.strip().splitlines()[-1])
     assert result["failed"] == []
-    assert len(list(out.rglob("result.json"))) == 5
+    assert len(list(out.rglob("result.json"))) == len(PRESETS["smoke"].exp2_variants)
     assert (out / "report.html").exists()
+
+
+# ----------------------------------------------------------------------------- the graph, with a fake backend
+class FakeBackend:
+    """Simulated time: a job takes ``expected_steps`` time units; its done-file appears when it ends."""
+
+    def __init__(self, slots, kill_after=None):
+        self.slots, self.now, self.events, self.heap, self.kill_after = slots, 0.0, [], [], kill_after
+        self.submitted, self.root = [], None
+
+    def submit(self, job, root):
+        assert len(self.heap) < self.slots
+        assert all(job.needs)  # keys only
+        self.submitted.append(job.key)
+        self.events.append((self.now, "start", job.key))
+        heapq.heappush(self.heap, (self.now + job.expected_steps, len(self.submitted), job))
+        return len(self.submitted)
+
+    def wait_any(self, futures):
+        if self.kill_after is not None and sum(e[1] == "end" for e in self.events) >= self.kill_after:
+            raise KeyboardInterrupt  # the sweep is killed
+        end, fut, job = heapq.heappop(self.heap)
+        self.now = end
+        self.events.append((end, "end", job.key))
+        root = self.root
+        (root / job.done_file).parent.mkdir(parents=True, exist_ok=True)
+        (root / job.done_file).write_text("{}")
+        cost = {"key": job.key, "kind": job.kind, "status": "done", "wall_seconds": 1.0, "cpu_seconds": 1.0,
+                "env_steps": job.expected_steps, "physics_seconds": 0.5, "expected_steps": job.expected_steps}
+        return [(fut, {"key": job.key, "status": "done", "cost": cost})]
+
+    def close(self):
+        pass
+
+
+class FakeBar:
+    def __init__(self, total, initial):
+        self.total, self.n = total, initial
+        FakeBar.last = self
+
+    def update(self, n):
+        self.n += n
+
+    def set_postfix(self, **kw):
+        pass
+
+    def close(self):
+        pass
+
+
+@pytest.fixture()
+def fake(monkeypatch):
+    """reproduce() with the fake backend: everything but the jobs and the report. Returns the backend."""
+    monkeypatch.setattr(pipeline, "_progress", FakeBar)
+    monkeypatch.setattr(pipeline, "build", lambda root, preset, **kw: {"failed": []})
+    monkeypatch.setattr(pipeline, "_prepare_video", lambda root, preset, job: job)
+
+    def run(out, workers=2, kill_after=None, **overrides):
+        be = FakeBackend(workers, kill_after)
+        be.root = Path(out)
+        monkeypatch.setattr(pipeline, "LocalBackend", lambda w: be)
+        reproduce("smoke", out, workers=workers, progress=True, overrides=overrides or None)
+        return be
+
+    return run
+
+
+def _time(be, what, key):
+    return next(t for t, w, k in be.events if w == what and k == key)
+
+
+def test_episode_steps_constant_matches_the_runner():
+    from introspect.env.runner import EPISODE_STEPS
+
+    assert pipeline.STEPS_PER_EPISODE == EPISODE_STEPS
+
+
+def test_plan_graph_needs_and_expected_steps():
+    preset = PRESETS["smoke"]
+    jobs = {j.key: j for j in plan(preset)}
+    assert [k for k in jobs if k.startswith("behaviours/")] == ["behaviours/noise_0.00"]  # once, noise-free
+    run = jobs["runs/exp2/noise_0.00/bbrl/seed_0"]
+    assert run.needs == ("behaviours/noise_0.00",) and run.args["vae"] is None
+    assert run.expected_steps == (12 + 2 * 2) * 50  # 12 episodes, an evaluation of 2 every 6
+    scaled = jobs["runs/exp2/noise_0.00/bbrl_scaled/seed_0"]  # reads the VAE file's statistics
+    assert "vae/noise_0.00" in scaled.needs and scaled.args["vae"]
+    exp3 = jobs["runs/exp3/noise_0.05/means/seed_0"]
+    assert exp3.needs == ("behaviours/noise_0.00", "vae/noise_0.05")
+    assert exp3.args["behaviours"] == "behaviours/noise_0.00/behaviours.pt"
+    assert jobs["activations/noise_0.05"].needs == ("behaviours/noise_0.00",)
+    assert jobs["activations/noise_0.05"].args["driver"] in ("behaviours", "expert")
+    assert jobs["behaviours/noise_0.00"].expected_steps == 12 * 50
+    assert set(jobs["video"].needs) == {k for k in jobs if k.startswith("runs/exp2/")}
+    assert all(n in jobs for j in jobs.values() for n in j.needs)
+
+
+def test_bbrl_run_starts_before_any_vae_finishes(fake, tmp_path):
+    be = fake(tmp_path / "s", workers=2, train_behaviours=False)
+    first_vae_end = min(t for t, w, k in be.events if w == "end" and k.startswith("vae/"))
+    assert _time(be, "start", "runs/exp2/noise_0.00/bbrl/seed_0") < first_vae_end
+    assert _time(be, "start", "runs/exp3/noise_0.05/bbrl/seed_0") < first_vae_end
+    for t, w, k in be.events:  # and no job starts before what it needs has ended
+        if w == "start":
+            job = {j.key: j for j in plan(PRESETS["smoke"].with_overrides(train_behaviours=False))}[k]
+            assert all(_time(be, "end", n) <= t for n in job.needs)
+
+
+def test_longest_ready_job_first(fake, tmp_path):
+    be = fake(tmp_path / "s", workers=1)
+    jobs = {j.key: j for j in plan(PRESETS["smoke"])}
+    done: set[str] = set()
+    for t, what, key in be.events:  # with one worker: each start is the largest job ready at that time
+        if what == "end":
+            done.add(key)
+            continue
+        ready = [j for k, j in jobs.items() if k not in done and k not in be.submitted[:be.submitted.index(key)]
+                 and all(n in done for n in j.needs)]
+        assert jobs[key].expected_steps == max(j.expected_steps for j in ready), key
+    assert be.submitted[0] == "behaviours/noise_0.00" and len(be.submitted) == len(jobs)
+
+
+def test_killed_sweep_resumes_without_redoing_finished_jobs(fake, tmp_path):
+    out = tmp_path / "s"
+    with pytest.raises(KeyboardInterrupt):
+        fake(out, workers=2, kill_after=5)
+    finished = {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()}
+    be = fake(out, workers=2)
+    jobs = plan(PRESETS["smoke"])
+    redone = [k for k in be.submitted if next(j for j in jobs if j.key == k).done_file in finished]
+    assert redone == [] and len(be.submitted) == len(jobs) - 5
+    assert FakeBar.last.n == FakeBar.last.total  # it ends full, having started at the finished jobs' steps
+    sessions = json.loads((out / "costs" / "sweep.json").read_text())["sessions"]
+    assert len(sessions) == 2 and all(s["workers"] == 2 for s in sessions)
+
+
+def test_bar_total_is_env_steps(fake, tmp_path):
+    fake(tmp_path / "s", workers=2)
+    jobs = plan(PRESETS["smoke"])
+    assert FakeBar.last.total == sum(j.expected_steps for j in jobs) and FakeBar.last.n == FakeBar.last.total
+
+
+def test_failed_upstream_job_skips_its_dependants_and_ends_with_usage_error(tmp_path):
+    class Failing(FakeBackend):
+        def wait_any(self, futures):
+            (fut, status), = super().wait_any(futures)
+            if status["key"] == "vae/noise_0.05":
+                (self.root / "introspection/noise_0.05/vae.pt").unlink()
+                status = {**status, "status": "failed", "error": "ValueError: broken"}
+            return [(fut, status)]
+
+    be = Failing(2)
+    be.root = tmp_path
+    results = pipeline.run_jobs(plan(PRESETS["smoke"]), tmp_path, be)
+    assert [r["key"] for r in results if r["status"] == "failed"] == ["vae/noise_0.05"]
+    assert not [k for k in be.submitted if k.startswith("runs/exp3/") and "bbrl" not in k]  # they need that VAE
+    assert "runs/exp3/noise_0.05/bbrl/seed_0" in be.submitted and "video" in be.submitted  # the others ran
+    assert pipeline._fatal(results[[r["key"] for r in results].index("vae/noise_0.05")])
+
+
+def test_execute_records_cost_of_a_real_run(tmp_path):
+    job = next(j for j in plan(PRESETS["smoke"].with_overrides(train_behaviours=False, episodes=2, eval_every=2,
+                                                              eval_episodes=1))
+               if j.key == "runs/exp2/noise_0.00/bbrl/seed_0")
+    status = pipeline.execute(__import__("dataclasses").asdict(job), str(tmp_path))
+    assert status["status"] == "done", status
+    cost = status["cost"]
+    assert COST_FIELDS <= set(cost) and cost["env_steps"] == job.expected_steps == 150
+    assert 0 < cost["physics_seconds"] < cost["wall_seconds"] and cost["cpu_seconds"] > 0

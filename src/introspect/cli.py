@@ -291,6 +291,13 @@ def _args_bench(p: argparse.ArgumentParser) -> None:
     p.add_argument("--episodes", type=count, default=40, help="episodes per measurement (default 40)")
     p.add_argument("--process-episodes", type=int, default=400,
                    help="training episodes of the whole-process measurement (default 400; 0 skips it)")
+    from introspect.experiments.presets import PRESETS
+
+    p.add_argument("--sweep-preset", choices=list(PRESETS), default="smoke",
+                   help="preset of the sweep measurement: a whole reproduce, its efficiency and physics ratio "
+                        "(default smoke)")
+    p.add_argument("--sweep-workers", type=count, default=2, help="workers of the sweep measurement (default 2)")
+    p.add_argument("--no-sweep", action="store_true", help="skip the sweep measurement")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
 
 
@@ -299,7 +306,7 @@ def cmd_bench(a: argparse.Namespace) -> None:
 
     if a.process_episodes < 0:
         raise UsageError(f"--process-episodes must be 0 or positive, got {a.process_episodes}")
-    result = run_bench(a.episodes, a.process_episodes)
+    result = run_bench(a.episodes, a.process_episodes, None if a.no_sweep else a.sweep_preset, a.sweep_workers)
     print(json.dumps(result, sort_keys=True) if a.json else format_bench(result))
 
 

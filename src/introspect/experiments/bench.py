@@ -3,11 +3,14 @@
 In this process: (a) physics, only ``mj_step`` (20 sub-steps) timed, under an
 expert workload; (b) the bare env step; (c) behaviour cloning; (d) choreographer
 training per variant. Then (e) two training runs in two worker processes
-against one run in the same workers, and (f) a whole ``train-choreographer``
-process, start-up included, against the physics time of the same work. Each is
-env steps per second, its ratio to (a), and for (c), (d) and (f) the ratio to
-the physics time of the same episodes (``ratio_to_own_physics``: a learner's
-episodes make other contacts than the expert's, so their physics costs differ).
+against one run in the same workers, (f) a whole ``train-choreographer``
+process, start-up included, against the physics time of the same work, and (g)
+a whole ``reproduce`` sweep of a small preset (smoke by default) on 2 workers:
+its efficiency (busy core-seconds / (workers x wall)) and physics ratio (MuJoCo
+seconds / (workers x wall)). (a)-(f) are env steps per second, their ratio to (a),
+and for (c), (d) and (f) the ratio to the physics time of the same episodes
+(``ratio_to_own_physics``: a learner's episodes make other contacts than the
+expert's, so their physics costs differ).
 """
 
 from __future__ import annotations
@@ -137,7 +140,26 @@ def _warm_worker(hold_s: float) -> None:
     time.sleep(hold_s)
 
 
-def run_bench(episodes: int = 40, process_episodes: int = 400) -> dict:
+def _sweep(preset: str, workers: int) -> dict:
+    """A whole ``reproduce`` of ``preset`` into a temporary folder; its ``summary.json``'s sweep cost."""
+    import json
+    import tempfile
+
+    from introspect.experiments.pipeline import reproduce
+
+    with tempfile.TemporaryDirectory() as tmp:
+        r = reproduce(preset, f"{tmp}/sweep", workers=workers, progress=False)
+        with open(r["summary"]) as f:
+            cost = json.load(f).get("sweep_cost") or {}
+    return {"preset": preset, "workers": workers, "wall_s": r["wall_seconds"],
+            "jobs_wall_s": cost.get("wall_seconds"), "busy_core_s": cost.get("busy_core_seconds"),
+            "efficiency": cost.get("efficiency"), "physics_ratio": cost.get("physics_ratio"),
+            "share_by_kind": {k: v["share"] for k, v in (cost.get("by_kind") or {}).items()},
+            "failed": r["failed"]}
+
+
+def run_bench(episodes: int = 40, process_episodes: int = 400, sweep_preset: str | None = "smoke",
+              sweep_workers: int = 2) -> dict:
     torch.set_num_threads(1)
     physics, env_step = _physics_and_env(episodes)
     out: dict = {"episodes_per_measure": episodes, "physics_steps_per_s": round(physics, 1)}
@@ -166,6 +188,8 @@ def run_bench(episodes: int = 40, process_episodes: int = 400) -> dict:
                             "cores": os.cpu_count()}
     if process_episodes:
         out["whole_process_bbrl"] = _whole_process(process_episodes)
+    if sweep_preset:
+        out["sweep"] = _sweep(sweep_preset, sweep_workers)
     return out
 
 
@@ -185,4 +209,11 @@ def format_bench(out: dict) -> str:
         lines.append(f"whole train-choreographer process, {w['episodes']} episodes ({w['episodes_run']} with "
                      f"evaluations), start-up included: {w['wall_s']:.1f} s wall, {w['physics_s']:.1f} s physics "
                      f"-> {w['ratio_to_own_physics']:.3f}" + ("" if w["same_work"] else " (replay differed!)"))
+    if "sweep" in out:
+        s = out["sweep"]
+        kinds = ", ".join(f"{k} {v:.0%}" for k, v in sorted(s["share_by_kind"].items(), key=lambda kv: -kv[1]))
+        lines.append(f"reproduce --preset {s['preset']} --workers {s['workers']}: {s['wall_s']:.1f} s wall "
+                     f"(jobs {s['jobs_wall_s']:.1f} s), efficiency {s['efficiency']:.3f}, physics ratio "
+                     f"{s['physics_ratio']:.3f}; core time: {kinds}"
+                     + (f"; FAILED: {s['failed']}" if s["failed"] else ""))
     return "\n".join(lines)

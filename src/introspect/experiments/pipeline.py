@@ -1,18 +1,24 @@
-"""``introspect reproduce``: the whole pipeline as stages of independent jobs (SPEC §1, §7).
+"""``introspect reproduce``: the whole pipeline as a graph of independent jobs (SPEC §1, §7).
 
-behaviours (per noise) -> activations (per noise) -> VAE (per noise) -> t-SNE and
-choreographer runs (variant x seed x noise) -> statistics -> report.
+behaviours (once, noise-free) -> activations (per noise) -> VAE (per noise) -> t-SNE and
+the choreographer runs that read a VAE; the ``bbrl`` runs need only the behaviours; the
+video follows the experiment-2 runs (it shows the best variant) -> statistics -> report.
 
-Every job writes one artifact under the run folder and is skipped when that
-artifact is complete, so a killed ``reproduce`` goes on where it stopped and
-never redoes a finished run. Jobs run in separate processes: a local process
-pool by default, or a Ray cluster, where a job's input files travel with it and
-its output files come back to the driver (no shared disk needed).
+A job starts as soon as the jobs it ``needs`` are complete; among ready jobs the one
+with the most expected env steps goes first, so the sweep's tail is short. Every job
+writes one artifact under the run folder and is skipped when that artifact is
+complete, so a killed ``reproduce`` goes on where it stopped and never redoes a
+finished run. Jobs run in separate processes: a local process pool by default, or a
+Ray cluster, where a job's input files travel with it and its output files come back
+to the driver (no shared disk needed). Each job's cost (wall, CPU, env steps, physics
+time) goes to ``costs/<job key>.json``; ``summary.json`` gets the sweep's efficiency.
 """
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
+import heapq
 import json
 import os
 import platform
@@ -21,12 +27,14 @@ import tempfile
 import time
 import traceback
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from datetime import datetime, timezone
+from graphlib import TopologicalSorter
 from multiprocessing import get_context
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
+from introspect.choreographer import VAE_VARIANTS
 from introspect.errors import UsageError
 from introspect.experiments.presets import PRESETS, Preset
 from introspect.fileio import atomic_write_bytes, atomic_write_json, read_json
@@ -34,6 +42,29 @@ from introspect.fileio import atomic_write_bytes, atomic_write_json, read_json
 
 def _nk(noise: float) -> str:
     return f"noise_{noise:.2f}"
+
+
+# ----------------------------------------------------------------------------- cost model
+# A job's expected size, in env steps: what the sweep's progress bar counts and what orders
+# ready jobs (largest first). Jobs that step the env count their steps; the others get an
+# estimate of their seconds on one core converted to "step-equivalents" at STEP_RATE.
+STEPS_PER_EPISODE = 50  # = introspect.env.runner.EPISODE_STEPS (a test checks); not imported: plan() stays light
+STEP_RATE = 1300.0  # env steps/s of one training run on one core (bench: ~1 560 physics steps/s x ~0.84)
+ROWS_PER_EPISODE = 40  # activation rows per episode (hold steps are not recorded)
+VAE_SECONDS_PER_ROW_EPOCH = 1.1e-4  # measured: batch 128, one thread, validation pass included
+TSNE_SECONDS = (2.0, 4.5e-3)  # fixed, and per embedded point (scikit-learn, one thread; scores included)
+VIDEO_SECONDS = 5.0  # one rendered evaluation episode and its GIF
+STEPPING_KINDS = ("behaviours", "activations", "choreographer", "video")  # jobs whose physics is timed
+
+
+def _step_equivalents(seconds: float) -> int:
+    return max(1, round(seconds * STEP_RATE))
+
+
+def choreographer_steps(episodes: int, eval_every: int, eval_episodes: int) -> int:
+    """Env steps of one run: training, plus an evaluation every ``eval_every`` episodes and after the last."""
+    evaluations = -(-episodes // eval_every)
+    return (episodes + evaluations * eval_episodes) * STEPS_PER_EPISODE
 
 
 @dataclass(frozen=True)
@@ -46,9 +77,15 @@ class Job:
     inputs: tuple[str, ...] = ()  # files the job reads (shipped to remote workers)
     output_dir: str = ""  # everything the job writes lives here
     done_file: str = ""  # exists only when the job is complete
+    needs: tuple[str, ...] = ()  # keys of the jobs whose outputs it reads
+    expected_steps: int = 0  # env steps (or step-equivalents, see STEP_RATE) it is expected to take
 
     def done(self, root: Path) -> bool:
         return (root / self.done_file).exists()
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Job":
+        return cls(**{**d, "inputs": tuple(d.get("inputs", ())), "needs": tuple(d.get("needs", ()))})
 
 
 # ----------------------------------------------------------------------------- job bodies
@@ -68,7 +105,8 @@ def _behaviours_ref(root: Path, a: dict):
 def _job_activations(root: Path, a: dict) -> None:
     from introspect.introspection.jobs import collect_activations
 
-    collect_activations(_behaviours_ref(root, a), root / a["out"], a["episodes"], a["noise"], a["seed"])
+    collect_activations(_behaviours_ref(root, a), root / a["out"], a["episodes"], a["noise"], a["seed"],
+                        driver=a["driver"])
 
 
 def _job_vae(root: Path, a: dict) -> None:
@@ -110,22 +148,71 @@ JOB_BODIES = {"behaviours": _job_behaviours, "activations": _job_activations, "v
               "choreographer": _job_choreographer, "video": _job_video}
 
 
+class PhysicsMeter:
+    """Counts and times every MuJoCo step of :class:`FetchPickAndPlaceRotEnv` made in this process
+    while active: ``steps`` env steps (each ``n_substeps`` sub-steps in one ``mj_step`` call) and
+    ``seconds`` inside ``mj_step``. Two ``perf_counter`` calls per env step (~0.1 µs against
+    ~600 µs of physics): negligible, measured in the README. Instances that replace
+    ``_mujoco_step`` themselves (the bench's timed env) are not counted."""
+
+    def __init__(self) -> None:
+        self.steps = 0
+        self.seconds = 0.0
+        self._saved: Any = None
+
+    def __enter__(self) -> "PhysicsMeter":
+        import mujoco
+
+        from introspect.env.fetch_rot import FetchPickAndPlaceRotEnv as env_class
+
+        mj_step, clock, meter = mujoco.mj_step, time.perf_counter, self
+
+        def _mujoco_step(env, action):  # what gymnasium-robotics' MujocoRobotEnv._mujoco_step does, timed
+            t = clock()
+            mj_step(env.model, env.data, nstep=env.n_substeps)
+            meter.seconds += clock() - t
+            meter.steps += 1
+
+        self._class, self._saved = env_class, env_class.__dict__.get("_mujoco_step")
+        env_class._mujoco_step = _mujoco_step
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._saved is None:
+            del self._class._mujoco_step
+        else:
+            self._class._mujoco_step = self._saved
+
+
 def execute(job_dict: dict, root: str) -> dict:
-    """Run one job in this process (a pool worker or a Ray task). Never raises: failures are reported."""
+    """Run one job in this process (a pool worker or a Ray task). Never raises: failures are reported.
+
+    The status carries the job's ``cost``: wall and CPU seconds of this process, env steps and
+    the seconds spent in MuJoCo (jobs that step the env; ``None`` for the others)."""
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     import torch
 
     torch.set_num_threads(1)  # one process per core: more threads only oversubscribe
-    job = Job(**{**job_dict, "inputs": tuple(job_dict["inputs"])})
-    start = time.time()
+    job = Job.from_dict(job_dict)
+    meter = PhysicsMeter() if job.kind in STEPPING_KINDS else None
     try:
-        JOB_BODIES[job.kind](Path(root), {**job.args, "key": job.key})
-        return {"key": job.key, "status": "done", "seconds": time.time() - start}
+        with meter if meter is not None else contextlib.nullcontext():
+            JOB_BODIES[job.kind](Path(root), {**job.args, "key": job.key})
+        status = {"key": job.key, "status": "done"}
     except Exception as exc:  # noqa: BLE001 -- a failed run must not stop the sweep (Ctrl-C still does)
         msg = f"{type(exc).__name__}: {exc}".strip().splitlines()[0]
         out = Path(root) / job.output_dir
         if out.is_dir() and job.kind == "choreographer" and not (out / "FAILED").exists():
             atomic_write_bytes(out / "FAILED", (msg + "\n\n" + traceback.format_exc()).encode())
-        return {"key": job.key, "status": "failed", "error": msg, "seconds": time.time() - start}
+        status = {"key": job.key, "status": "failed", "error": msg}
+    wall = time.perf_counter() - wall0
+    status["seconds"] = wall
+    status["cost"] = {"key": job.key, "kind": job.kind, "status": status["status"], "wall_seconds": round(wall, 3),
+                      "cpu_seconds": round(time.process_time() - cpu0, 3),
+                      "env_steps": meter.steps if meter is not None else 0,
+                      "physics_seconds": round(meter.seconds, 3) if meter is not None else None,
+                      "expected_steps": job.expected_steps, "pid": os.getpid(), "host": platform.node()}
+    return status
 
 
 def _execute_remote(job_dict: dict, files: dict[str, bytes]) -> tuple[dict, dict[str, bytes]]:
@@ -148,45 +235,58 @@ def _execute_remote(job_dict: dict, files: dict[str, bytes]) -> tuple[dict, dict
 
 
 # ----------------------------------------------------------------------------- plan
-def plan(preset: Preset) -> list[list[Job]]:
-    """The jobs of a preset in waves; jobs of a wave are independent of each other."""
-    waves: list[list[Job]] = [[], [], [], []]
-    beh: dict[float, str | None] = {}
+def plan(preset: Preset) -> list[Job]:
+    """The jobs of a preset, in a fixed order; each names the jobs it ``needs``."""
+    jobs: list[Job] = []
+    beh: str | None = None  # trained once, noise-free; every noise level uses them (None: the shipped ones)
+    beh_needs: tuple[str, ...] = ()
+    if preset.train_behaviours:
+        out = f"behaviours/{_nk(0.0)}"
+        beh, beh_needs = f"{out}/behaviours.pt", (out,)
+        jobs.append(Job("behaviours", out, {"episodes": list(preset.behaviour_episodes), "noise": 0.0, "seed": 0,
+                                            "out": out}, (), out, beh, (),
+                        sum(preset.behaviour_episodes) * STEPS_PER_EPISODE))
+    binputs = (beh,) if beh else ()
+    rows = preset.activation_episodes * ROWS_PER_EPISODE
     vae: dict[float, str] = {}
     for noise in preset.noise_levels():
         nk = _nk(noise)
-        if preset.train_behaviours:
-            out = f"behaviours/{nk}"
-            waves[0].append(Job("behaviours", f"behaviours/{nk}", {"episodes": list(preset.behaviour_episodes),
-                                "noise": noise, "seed": 0, "out": out}, (), out, f"{out}/behaviours.pt"))
-            beh[noise] = f"{out}/behaviours.pt"
-        else:
-            beh[noise] = None
-        binputs = (beh[noise],) if beh[noise] else ()
         data = f"introspection/{nk}/activations.npz"
-        waves[1].append(Job("activations", f"activations/{nk}", {"behaviours": beh[noise], "noise": noise, "seed": 0,
-                            "episodes": preset.activation_episodes, "out": data}, binputs, data, data))
+        jobs.append(Job("activations", f"activations/{nk}", {"behaviours": beh, "noise": noise, "seed": 0,
+                        "episodes": preset.activation_episodes, "out": data, "driver": preset.activation_driver}, binputs, data, data,
+                        beh_needs, preset.activation_episodes * STEPS_PER_EPISODE))
         vae[noise] = f"introspection/{nk}/vae.pt"
-        waves[2].append(Job("vae", f"vae/{nk}", {"data": data, "out": vae[noise], "epochs": preset.vae_epochs,
-                            "seed": 0}, (data,), f"introspection/{nk}", vae[noise]))
-    waves[3].append(Job("tsne", "tsne", {"data": f"introspection/{_nk(0.0)}/activations.npz", "vae": vae[0.0],
-                        "out": "figures/fig4_tsne.png", "seed": 0, "max_points": preset.tsne_points},
-                        (f"introspection/{_nk(0.0)}/activations.npz", vae[0.0]), "figures",
-                        "figures/fig4_tsne.json"))
+        jobs.append(Job("vae", f"vae/{nk}", {"data": data, "out": vae[noise], "epochs": preset.vae_epochs,
+                        "seed": 0}, (data,), f"introspection/{nk}", vae[noise], (f"activations/{nk}",),
+                        _step_equivalents(preset.vae_epochs * rows * VAE_SECONDS_PER_ROW_EPOCH)))
+    nk0 = _nk(0.0)
+    jobs.append(Job("tsne", "tsne", {"data": f"introspection/{nk0}/activations.npz", "vae": vae[0.0],
+                    "out": "figures/fig4_tsne.png", "seed": 0, "max_points": preset.tsne_points},
+                    (f"introspection/{nk0}/activations.npz", vae[0.0]), "figures", "figures/fig4_tsne.json",
+                    (f"activations/{nk0}", f"vae/{nk0}"),
+                    _step_equivalents(TSNE_SECONDS[0] + TSNE_SECONDS[1] * min(preset.tsne_points, rows))))
     experiments = [(2, 0.0, preset.exp2_variants, preset.exp2_seeds, preset.episodes)]
     experiments += [(3, n, preset.exp3_variants, preset.exp3_seeds, preset.exp3_episodes or preset.episodes)
                     for n in (preset.exp3_noise if preset.exp3_seeds > 0 else ())]
+    exp2_runs: list[str] = []
     for exp, noise, variants, seeds, episodes in experiments:
+        steps = choreographer_steps(episodes, preset.eval_every, preset.eval_episodes)
         for variant in variants:
             for seed in range(seeds):
                 out = run_dir(exp, noise, variant, seed)
                 cfg = {"variant": variant, "episodes": episodes, "eval_every": preset.eval_every,
                        "eval_episodes": preset.eval_episodes, "seed": seed, "noise": noise}
-                v = vae[noise] if variant != "bbrl" else None
-                inputs = tuple(x for x in (beh[noise], v) if x)
-                waves[3].append(Job("choreographer", out, {"config": cfg, "behaviours": beh[noise], "vae": v,
-                                    "out": out}, inputs, out, f"{out}/result.json"))
-    return waves
+                v = vae[noise] if variant in VAE_VARIANTS else None  # the bbrl_scaled control too
+                inputs = tuple(x for x in (beh, v) if x)
+                needs = beh_needs + ((f"vae/{_nk(noise)}",) if v else ())
+                jobs.append(Job("choreographer", out, {"config": cfg, "behaviours": beh, "vae": v, "out": out},
+                                inputs, out, f"{out}/result.json", needs, steps))
+                if exp == 2:
+                    exp2_runs.append(out)
+    if preset.video:  # which run it shows is decided when it is ready (_prepare_video): the best variant's
+        jobs.append(Job("video", "video", {"out": "figures/video.gif", "run": None, "behaviours": beh}, binputs,
+                        "figures/video.gif", "figures/video.gif", tuple(exp2_runs), _step_equivalents(VIDEO_SECONDS)))
+    return jobs
 
 
 def run_dir(exp: int, noise: float, variant: str, seed: int) -> str:
@@ -195,12 +295,34 @@ def run_dir(exp: int, noise: float, variant: str, seed: int) -> str:
 
 def runs_by_key(root: Path, preset: Preset) -> dict[tuple[int, float, str], list[str]]:
     out: dict[tuple[int, float, str], list[str]] = {}
-    for job in plan(preset)[3]:
+    for job in plan(preset):
         if job.kind == "choreographer":
             exp = int(job.key.split("/")[1][3:])
             cfg = job.args["config"]
             out.setdefault((exp, cfg["noise"], cfg["variant"]), []).append(job.output_dir)
     return out
+
+
+def _best_variant(root: Path, preset: Preset) -> str:
+    """Experiment 2's best variant by mean success among the finished runs (``bbrl`` if none)."""
+    from introspect.experiments.stats import summarize_sweep
+
+    try:
+        runs = {k: v for k, v in runs_by_key(root, preset).items() if k[0] == 2}
+        block = summarize_sweep(runs, base=root, n_resamples=100)["experiment2"] or {}
+        return block.get("best_variant_by_mean_success") or "bbrl"
+    except (KeyError, TypeError, ValueError, UsageError):
+        return "bbrl"
+
+
+def _prepare_video(root: Path, preset: Preset, job: Job) -> Job | None:
+    """The video job, once the experiment-2 runs are done: a GIF of one evaluation episode of the
+    best variant (by mean success), or None when that variant's seed-0 run did not finish."""
+    run = run_dir(2, 0.0, _best_variant(root, preset), 0)
+    if not (root / run / "result.json").exists():
+        return None
+    inputs = tuple(x for x in (job.args.get("behaviours"), f"{run}/model.pt", f"{run}/config.json") if x)
+    return replace(job, args={**job.args, "run": run}, inputs=inputs)
 
 
 # ----------------------------------------------------------------------------- backends
@@ -209,6 +331,7 @@ class LocalBackend:
 
     def __init__(self, workers: int):
         self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"))
+        self.slots = workers
 
     def submit(self, job: Job, root: Path):
         return self.pool.submit(execute, asdict(job), str(root))
@@ -228,7 +351,10 @@ class LocalBackend:
 
 
 class RayBackend:
-    """The same jobs as Ray tasks; inputs go with the task, outputs come back to the driver."""
+    """The same jobs as Ray tasks; inputs go with the task, outputs come back to the driver.
+
+    Tasks are submitted when their job is ready, at most one per CPU of the cluster, so the
+    driver's longest-first order holds here too."""
 
     def __init__(self, address: str | None, workers: int):
         try:
@@ -239,6 +365,7 @@ class RayBackend:
         if not ray.is_initialized():
             kw = {"address": address} if address else {"num_cpus": workers}
             ray.init(include_dashboard=False, log_to_driver=False, **kw)
+        self.slots = max(1, int(ray.cluster_resources().get("CPU", workers)))
         self.remote = ray.remote(num_cpus=1)(_execute_remote)
         self.root: Path | None = None
         self.jobs: dict[Any, Job] = {}
@@ -298,31 +425,105 @@ class DirectoryLock:
         self.fh.close()
 
 
+COSTS_DIR = "costs"  # costs/<job key>.json per job, costs/sweep.json: the sessions (workers, wall) of the sweep
+
+
+def cost_path(root: Path, key: str) -> Path:
+    return Path(root) / COSTS_DIR / f"{key}.json"
+
+
+class SweepLog:
+    """Writes each finished job's cost, and this session's workers and wall time (kept current
+    after every job, so a killed sweep's time is counted too) into ``costs/``.
+
+    One folder beside the artifacts, not inside them: the done-files are the artifacts of other
+    commands (a .pt, an .npz, a run's result.json) and a run folder is checked on resume."""
+
+    def __init__(self, root: Path, workers: int, start: float | None = None):
+        self.root, self.start = Path(root), time.time() if start is None else start
+        self.path = self.root / COSTS_DIR / "sweep.json"
+        old = read_json(self.path, "sweep log").get("sessions", []) if self.path.exists() else []
+        self.sessions = [*old, {"workers": workers, "wall_seconds": 0.0,
+                                "started": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC")}]
+
+    def job_finished(self, job: Job, status: dict) -> None:
+        if status.get("cost") is not None:
+            atomic_write_json(cost_path(self.root, job.key), status["cost"])
+        self.save()
+
+    def save(self) -> None:
+        self.sessions[-1]["wall_seconds"] = round(time.time() - self.start, 2)
+        atomic_write_json(self.path, {"sessions": self.sessions})
+
+
 def _progress(total: int, initial: int):
     from tqdm import tqdm
 
-    return tqdm(total=total, initial=initial, desc="sweep", unit="job", dynamic_ncols=True, file=sys.stderr)
+    return tqdm(total=total, initial=initial, desc="sweep", unit="step", unit_scale=True, dynamic_ncols=True,
+                file=sys.stderr)
 
 
-def run_jobs(jobs: list[Job], root: Path, backend, progress: bool, bar) -> list[dict]:
-    pending = [j for j in jobs if not j.done(root)]
+def run_jobs(jobs: list[Job], root: Path, backend, bar=None, prepare: Callable[[Job], Job | None] | None = None,
+             log: SweepLog | None = None) -> list[dict]:
+    """Run the jobs not yet done as a dependency graph; returns the status of every job run.
+
+    A job is submitted as soon as all its ``needs`` are complete (done before, or finished
+    now) and a slot is free; among ready jobs the one with the most ``expected_steps``
+    first (ties: plan order). A failed choreographer run (``runs/...``) counts as complete
+    for its dependants (the video picks a finished one); any other failure leaves its
+    dependants unrun. ``prepare`` may rewrite a job just before it is submitted, or return
+    None to skip it. ``bar`` advances by each finished job's expected steps."""
+    root = Path(root)
+    by_key = {j.key: j for j in jobs}
+    order = {j.key: i for i, j in enumerate(jobs)}
+    graph = TopologicalSorter({j.key: [n for n in j.needs if n in by_key] for j in jobs})
+    graph.prepare()
+    ready: list[tuple[int, int, str]] = []
     futures: dict[Any, Job] = {}
     results: list[dict] = []
-    queue = list(pending)
     limit = getattr(backend, "slots", None) or 10**6
-    while queue or futures:
-        while queue and len(futures) < limit:
-            job = queue.pop(0)
-            futures[backend.submit(job, root)] = job
+
+    def release() -> None:  # newly ready jobs: the done ones pass straight through, the others queue
+        while keys := graph.get_ready():
+            for key in keys:
+                if by_key[key].done(root):
+                    graph.done(key)
+                else:
+                    heapq.heappush(ready, (-by_key[key].expected_steps, order[key], key))
+
+    release()
+    while ready or futures:
+        while ready and len(futures) < limit:
+            job = by_key[heapq.heappop(ready)[2]]
+            run = prepare(job) if prepare is not None else job
+            if run is None:  # nothing to do
+                graph.done(job.key)
+                if bar is not None:
+                    bar.update(job.expected_steps)
+                release()
+                continue
+            futures[backend.submit(run, root)] = run
+        if not futures:
+            break
         for fut, status in backend.wait_any(list(futures)):
             job = futures.pop(fut)
             status = {**status, "key": job.key}
             results.append(status)
+            if log is not None:
+                log.job_finished(job, status)
+            if status["status"] == "done" or job.key.startswith("runs/"):
+                graph.done(job.key)
             if bar is not None:
-                bar.update(1)
+                bar.update(job.expected_steps)
                 failed = sum(r["status"] == "failed" for r in results)
-                bar.set_postfix(running=len(futures), left=len(queue), failed=failed)
+                bar.set_postfix(running=len(futures), ready=len(ready), failed=failed)
+        release()
     return results
+
+
+def _fatal(status: dict) -> bool:
+    """A failure later stages cannot do without (a broken upstream artifact)."""
+    return status["status"] == "failed" and not status["key"].startswith("runs/") and status["key"] != "video"
 
 
 def reproduce(preset_name: str, out: str | Path, workers: int | None = None, backend: str = "local",
@@ -349,30 +550,27 @@ def reproduce(preset_name: str, out: str | Path, workers: int | None = None, bac
     start = time.time()
     with DirectoryLock(root):
         atomic_write_json(preset_path, asdict(preset))
-        waves = plan(preset)
-        total = sum(len(w) for w in waves)
-        done_before = sum(j.done(root) for w in waves for j in w)
-        bar = _progress(total, done_before) if progress else None
+        jobs = plan(preset)
+        total = sum(j.expected_steps for j in jobs)
+        done_before = sum(j.expected_steps for j in jobs if j.done(root))
         be = RayBackend(ray_address, workers) if backend == "ray" else LocalBackend(workers)
-        if backend == "local":
-            be.slots = workers
-        failures: list[dict] = []
+        log = SweepLog(root, be.slots, start)
+        bar = _progress(total, done_before) if progress else None
+
+        def prepare(job: Job) -> Job | None:
+            return _prepare_video(root, preset, job) if job.kind == "video" else job
+
         try:
-            for wave in waves:
-                results = run_jobs(wave, root, be, progress, bar)
-                failures += [r for r in results if r["status"] == "failed"]
-                fatal = [r for r in failures if not r["key"].startswith("runs/")]
-                if fatal:  # a broken upstream artifact: later stages cannot run
-                    raise UsageError(f"job {fatal[0]['key']} failed: {fatal[0]['error']}")
-            build(root, preset)  # the summary says which variant is best: the video shows that one
-            video = _video_job(root, preset)
-            if video is not None and not video.done(root):
-                r = run_jobs([video], root, be, progress, None)
-                failures += [x for x in r if x["status"] == "failed"]
+            results = run_jobs(jobs, root, be, bar, prepare, log)
         finally:
             be.close()
+            log.save()
             if bar is not None:
                 bar.close()
+        failures = [r for r in results if r["status"] == "failed"]
+        fatal = [r for r in failures if _fatal(r)]
+        if fatal:  # a broken upstream artifact: the jobs that need it did not run
+            raise UsageError(f"job {fatal[0]['key']} failed: {fatal[0]['error']}")
         wall = time.time() - start
         report = build(root, preset, wall_time=wall, command=command)
     return {"report": str(root / "report.html"), "markdown": str(root / "report.md"),
@@ -380,30 +578,56 @@ def reproduce(preset_name: str, out: str | Path, workers: int | None = None, bac
             "wall_seconds": round(wall, 1)}
 
 
-def _video_job(root: Path, preset: Preset) -> Job | None:
-    """A GIF of one evaluation episode of the best experiment-2 variant (by mean success)."""
-    if not preset.video:
+# ----------------------------------------------------------------------------- summary
+def sweep_cost(root: Path, preset: Preset) -> dict | None:
+    """Where the sweep's time went, from ``costs/``: busy core-seconds (the jobs' wall time) against
+    ``workers x wall`` of every session (a resumed sweep adds up), MuJoCo's share of it, and per kind
+    of job its count, core-seconds, share of the busy time and env steps. None before any job ran."""
+    root = Path(root)
+    costs = [read_json(p, "job cost") for p in (cost_path(root, j.key) for j in plan(preset)) if p.exists()]
+    log = root / COSTS_DIR / "sweep.json"
+    sessions = read_json(log, "sweep log").get("sessions", []) if log.exists() else []
+    if not costs or not sessions:
         return None
-    summary_path = root / "summary.json"
-    best = "bbrl"
-    if summary_path.exists():
-        try:
-            best = read_json(summary_path, "summary")["experiment2"]["best_variant_by_mean_success"] or "bbrl"
-        except (KeyError, TypeError, UsageError):
-            pass
-    run = run_dir(2, 0.0, best, 0)
-    if not (root / run / "result.json").exists():
-        return None
-    beh = f"behaviours/{_nk(0.0)}/behaviours.pt" if preset.train_behaviours else None
-    inputs = tuple(x for x in (beh, f"{run}/model.pt", f"{run}/config.json") if x)
-    return Job("video", "video", {"out": "figures/video.gif", "run": run, "behaviours": beh}, inputs,
-               "figures/video.gif", "figures/video.gif")
+    wall = sum(s["wall_seconds"] for s in sessions)
+    capacity = sum(s["workers"] * s["wall_seconds"] for s in sessions)
+    busy = sum(c["wall_seconds"] for c in costs)
+    physics = sum(c.get("physics_seconds") or 0.0 for c in costs)
+    by_kind: dict[str, dict] = {}
+    for c in costs:
+        k = by_kind.setdefault(c["kind"], {"count": 0, "core_seconds": 0.0, "share": 0.0, "env_steps": 0})
+        k["count"] += 1
+        k["core_seconds"] += c["wall_seconds"]
+        k["env_steps"] += c.get("env_steps", 0)
+    for k in by_kind.values():
+        k["share"] = round(k["core_seconds"] / busy, 4) if busy else 0.0
+        k["core_seconds"] = round(k["core_seconds"], 1)
+    return {"workers": sessions[-1]["workers"], "wall_seconds": round(wall, 1), "busy_core_seconds": round(busy, 1),
+            "efficiency": round(busy / capacity, 4) if capacity else None, "physics_seconds": round(physics, 1),
+            "physics_ratio": round(physics / capacity, 4) if capacity else None, "by_kind": by_kind}
+
+
+def _vae_health(root: Path, preset: Preset) -> dict:
+    from introspect.experiments.stats import noise_key
+
+    out = {}
+    for noise in preset.noise_levels():
+        p = root / "introspection" / _nk(noise) / "vae.json"
+        if p.exists():
+            try:
+                health = read_json(p, "VAE result").get("health")
+            except (UsageError, AttributeError):
+                continue
+            if health is not None:
+                out[noise_key(noise)] = health
+    return out
 
 
 def build(root: Path, preset: Preset | None = None, wall_time: float | None = None, command: str = "") -> dict:
     """Statistics and report from the finished runs in ``root`` (``introspect report``)."""
     from introspect.experiments.report import build_report, write_summary
     from introspect.experiments.stats import summarize_sweep
+    from introspect.machine import machine_info
 
     root = Path(root)
     if preset is None:
@@ -419,6 +643,13 @@ def build(root: Path, preset: Preset | None = None, wall_time: float | None = No
     tsne = root / "figures" / "fig4_tsne.json"
     if tsne.exists():
         summary["experiment1"] = {**read_json(tsne, "t-SNE result"), "png": "figures/fig4_tsne.png"}
+    cost = sweep_cost(root, preset)
+    if cost is not None:
+        summary["sweep_cost"] = cost
+    vae = _vae_health(root, preset)
+    if vae:
+        summary["vae"] = vae
+    summary["machine"] = machine_info()
     write_summary(root, summary)
     meta_path = root / "meta.json"
     meta = read_json(meta_path, "meta") if meta_path.exists() else {}
