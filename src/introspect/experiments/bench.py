@@ -145,13 +145,19 @@ def _sweep(preset: str, workers: int) -> dict:
     import json
     import tempfile
 
+    from introspect.errors import UsageError
     from introspect.experiments.pipeline import reproduce
 
     with tempfile.TemporaryDirectory() as tmp:
-        r = reproduce(preset, f"{tmp}/sweep", workers=workers, progress=False)
+        t = time.perf_counter()
+        try:
+            r = reproduce(preset, f"{tmp}/sweep", workers=workers, progress=False)
+        except UsageError as exc:  # a broken upstream job: the other measurements still stand
+            return {"preset": preset, "workers": workers, "error": str(exc)}
         with open(r["summary"]) as f:
             cost = json.load(f).get("sweep_cost") or {}
-    return {"preset": preset, "workers": workers, "wall_s": r["wall_seconds"],
+        wall = time.perf_counter() - t  # the report included; the sweep's own wall ends with its last job
+    return {"preset": preset, "workers": workers, "wall_s": round(wall, 1),
             "jobs_wall_s": cost.get("wall_seconds"), "busy_core_s": cost.get("busy_core_seconds"),
             "efficiency": cost.get("efficiency"), "physics_ratio": cost.get("physics_ratio"),
             "share_by_kind": {k: v["share"] for k, v in (cost.get("by_kind") or {}).items()},
@@ -209,11 +215,13 @@ def format_bench(out: dict) -> str:
         lines.append(f"whole train-choreographer process, {w['episodes']} episodes ({w['episodes_run']} with "
                      f"evaluations), start-up included: {w['wall_s']:.1f} s wall, {w['physics_s']:.1f} s physics "
                      f"-> {w['ratio_to_own_physics']:.3f}" + ("" if w["same_work"] else " (replay differed!)"))
-    if "sweep" in out:
+    if "sweep" in out and "error" in out["sweep"]:
+        lines.append(f"reproduce --preset {out['sweep']['preset']}: failed: {out['sweep']['error']}")
+    elif "sweep" in out:
         s = out["sweep"]
         kinds = ", ".join(f"{k} {v:.0%}" for k, v in sorted(s["share_by_kind"].items(), key=lambda kv: -kv[1]))
         lines.append(f"reproduce --preset {s['preset']} --workers {s['workers']}: {s['wall_s']:.1f} s wall "
-                     f"(jobs {s['jobs_wall_s']:.1f} s), efficiency {s['efficiency']:.3f}, physics ratio "
-                     f"{s['physics_ratio']:.3f}; core time: {kinds}"
+                     f"with the report (jobs {s['jobs_wall_s']:.1f} s), efficiency {s['efficiency']:.3f}, "
+                     f"physics ratio {s['physics_ratio']:.3f}; core time: {kinds}"
                      + (f"; FAILED: {s['failed']}" if s["failed"] else ""))
     return "\n".join(lines)

@@ -253,8 +253,8 @@ def plan(preset: Preset) -> list[Job]:
         nk = _nk(noise)
         data = f"introspection/{nk}/activations.npz"
         jobs.append(Job("activations", f"activations/{nk}", {"behaviours": beh, "noise": noise, "seed": 0,
-                        "episodes": preset.activation_episodes, "out": data, "driver": preset.activation_driver}, binputs, data, data,
-                        beh_needs, preset.activation_episodes * STEPS_PER_EPISODE))
+                        "episodes": preset.activation_episodes, "out": data, "driver": preset.activation_driver},
+                        binputs, data, data, beh_needs, preset.activation_episodes * STEPS_PER_EPISODE))
         vae[noise] = f"introspection/{nk}/vae.pt"
         jobs.append(Job("vae", f"vae/{nk}", {"data": data, "out": vae[noise], "epochs": preset.vae_epochs,
                         "seed": 0}, (data,), f"introspection/{nk}", vae[noise], (f"activations/{nk}",),
@@ -503,6 +503,9 @@ def run_jobs(jobs: list[Job], root: Path, backend, bar=None, prepare: Callable[[
                 release()
                 continue
             futures[backend.submit(run, root)] = run
+        if bar is not None:
+            bar.set_postfix(running=len(futures), ready=len(ready),
+                            failed=sum(r["status"] == "failed" for r in results))
         if not futures:
             break
         for fut, status in backend.wait_any(list(futures)):
@@ -515,8 +518,6 @@ def run_jobs(jobs: list[Job], root: Path, backend, bar=None, prepare: Callable[[
                 graph.done(job.key)
             if bar is not None:
                 bar.update(job.expected_steps)
-                failed = sum(r["status"] == "failed" for r in results)
-                bar.set_postfix(running=len(futures), ready=len(ready), failed=failed)
         release()
     return results
 
