@@ -207,7 +207,6 @@ def test_bbrl_run_starts_before_any_vae_finishes(fake, tmp_path):
     be = fake(tmp_path / "s", workers=2, train_behaviours=False)
     first_vae_end = min(t for t, w, k in be.events if w == "end" and k.startswith("vae/"))
     assert _time(be, "start", "runs/exp2/noise_0.00/bbrl/seed_0") < first_vae_end
-    assert _time(be, "start", "runs/exp3/noise_0.05/bbrl/seed_0") < first_vae_end
     for t, w, k in be.events:  # and no job starts before what it needs has ended
         if w == "start":
             job = {j.key: j for j in plan(PRESETS["smoke"].with_overrides(train_behaviours=False))}[k]
@@ -217,15 +216,33 @@ def test_bbrl_run_starts_before_any_vae_finishes(fake, tmp_path):
 def test_longest_ready_job_first(fake, tmp_path):
     be = fake(tmp_path / "s", workers=1)
     jobs = {j.key: j for j in plan(PRESETS["smoke"])}
+    rank = pipeline.critical_path(list(jobs.values()))
+    needed = {n for j in jobs.values() for n in j.needs}
     done: set[str] = set()
-    for t, what, key in be.events:  # with one worker: each start is the largest job ready at that time
+    for t, what, key in be.events:  # with one worker: each start heads the longest chain among the ready jobs
         if what == "end":
             done.add(key)
             continue
-        ready = [j for k, j in jobs.items() if k not in done and k not in be.submitted[:be.submitted.index(key)]
+        ready = [k for k, j in jobs.items() if k not in done and k not in be.submitted[:be.submitted.index(key)]
                  and all(n in done for n in j.needs)]
-        assert jobs[key].expected_steps == max(j.expected_steps for j in ready), key
+        assert rank[key] == max(rank[k] for k in ready), key
+        leaves = [k for k in ready if k not in needed]  # nothing needs them: simply the longest first
+        if key in leaves:
+            assert jobs[key].expected_steps == max(jobs[k].expected_steps for k in leaves)
     assert be.submitted[0] == "behaviours/noise_0.00" and len(be.submitted) == len(jobs)
+    # a chain is its own steps plus its longest dependant's: the noise-0 VAE leads to the video
+    assert rank["vae/noise_0.00"] == jobs["vae/noise_0.00"].expected_steps + max(
+        rank["tsne"], rank["runs/exp2/noise_0.00/means/seed_0"])
+    assert rank["runs/exp3/noise_0.05/bbrl/seed_0"] == jobs["runs/exp3/noise_0.05/bbrl/seed_0"].expected_steps
+
+
+def test_quick_preset_schedule_keeps_both_cores_busy(tmp_path):
+    """Simulated with expected steps as durations: plain longest-first left one core idle for a late VAE."""
+    be = FakeBackend(2)
+    be.root = tmp_path
+    jobs = plan(PRESETS["quick"])
+    pipeline.run_jobs(jobs, tmp_path, be, prepare=lambda j: j)
+    assert sum(j.expected_steps for j in jobs) / (2 * be.now) > 0.99
 
 
 def test_killed_sweep_resumes_without_redoing_finished_jobs(fake, tmp_path):

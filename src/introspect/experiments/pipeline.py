@@ -5,7 +5,8 @@ the choreographer runs that read a VAE; the ``bbrl`` runs need only the behaviou
 video follows the experiment-2 runs (it shows the best variant) -> statistics -> report.
 
 A job starts as soon as the jobs it ``needs`` are complete; among ready jobs the one
-with the most expected env steps goes first, so the sweep's tail is short. Every job
+heading the longest chain of expected env steps goes first (the longest run, among
+runs), so no core waits for a late VAE and the sweep's tail is short. Every job
 writes one artifact under the run folder and is skipped when that artifact is
 complete, so a killed ``reproduce`` goes on where it stopped and never redoes a
 finished run. Jobs run in separate processes: a local process pool by default, or a
@@ -46,7 +47,7 @@ def _nk(noise: float) -> str:
 
 # ----------------------------------------------------------------------------- cost model
 # A job's expected size, in env steps: what the sweep's progress bar counts and what orders
-# ready jobs (largest first). Jobs that step the env count their steps; the others get an
+# ready jobs (the longest chain first, see critical_path). Jobs that step the env count their steps; the others get an
 # estimate of their seconds on one core converted to "step-equivalents" at STEP_RATE.
 STEPS_PER_EPISODE = 50  # = introspect.env.runner.EPISODE_STEPS (a test checks); not imported: plan() stays light
 STEP_RATE = 1300.0  # env steps/s of one training run on one core (bench: ~1 560 physics steps/s x ~0.84)
@@ -463,19 +464,39 @@ def _progress(total: int, initial: int):
                 file=sys.stderr)
 
 
+def critical_path(jobs: list[Job]) -> dict[str, int]:
+    """Per job, the expected steps of the longest chain of jobs that starts with it: its own plus
+    the largest of its dependants'. For a job nothing needs, its own expected steps."""
+    children: dict[str, list[str]] = {j.key: [] for j in jobs}
+    for j in jobs:
+        for n in j.needs:
+            if n in children:
+                children[n].append(j.key)
+    steps = {j.key: j.expected_steps for j in jobs}
+    rank: dict[str, int] = {}
+    for key in reversed(list(TopologicalSorter({j.key: [n for n in j.needs if n in steps] for j in jobs})
+                             .static_order())):
+        rank[key] = steps[key] + max((rank[c] for c in children[key]), default=0)
+    return rank
+
+
 def run_jobs(jobs: list[Job], root: Path, backend, bar=None, prepare: Callable[[Job], Job | None] | None = None,
              log: SweepLog | None = None) -> list[dict]:
     """Run the jobs not yet done as a dependency graph; returns the status of every job run.
 
     A job is submitted as soon as all its ``needs`` are complete (done before, or finished
-    now) and a slot is free; among ready jobs the one with the most ``expected_steps``
-    first (ties: plan order). A failed choreographer run (``runs/...``) counts as complete
+    now) and a slot is free; among ready jobs the one heading the longest chain of expected
+    steps first (:func:`critical_path`; for the runs, which nothing but the video needs, that
+    is the run with the most ``expected_steps``; ties: plan order). Plain longest-first would
+    leave the smallest upstream job (an activation recording) to the end, and its VAE and
+    runs after it, with one core idle. A failed choreographer run (``runs/...``) counts as complete
     for its dependants (the video picks a finished one); any other failure leaves its
     dependants unrun. ``prepare`` may rewrite a job just before it is submitted, or return
     None to skip it. ``bar`` advances by each finished job's expected steps."""
     root = Path(root)
     by_key = {j.key: j for j in jobs}
     order = {j.key: i for i, j in enumerate(jobs)}
+    rank = critical_path(jobs)
     graph = TopologicalSorter({j.key: [n for n in j.needs if n in by_key] for j in jobs})
     graph.prepare()
     ready: list[tuple[int, int, str]] = []
@@ -489,7 +510,7 @@ def run_jobs(jobs: list[Job], root: Path, backend, bar=None, prepare: Callable[[
                 if by_key[key].done(root):
                     graph.done(key)
                 else:
-                    heapq.heappush(ready, (-by_key[key].expected_steps, order[key], key))
+                    heapq.heappush(ready, (-rank[key], order[key], key))
 
     release()
     while ready or futures:
