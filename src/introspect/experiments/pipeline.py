@@ -190,7 +190,7 @@ def execute(job_dict: dict, root: str) -> dict:
 
     The status carries the job's ``cost``: wall and CPU seconds of this process, env steps and
     the seconds spent in MuJoCo (jobs that step the env; ``None`` for the others)."""
-    wall0, cpu0 = time.perf_counter(), time.process_time()
+    wall0, cpu0, started = time.perf_counter(), time.process_time(), time.time()
     import torch
 
     torch.set_num_threads(1)  # one process per core: more threads only oversubscribe
@@ -212,7 +212,8 @@ def execute(job_dict: dict, root: str) -> dict:
                       "cpu_seconds": round(time.process_time() - cpu0, 3),
                       "env_steps": meter.steps if meter is not None else 0,
                       "physics_seconds": round(meter.seconds, 3) if meter is not None else None,
-                      "expected_steps": job.expected_steps, "pid": os.getpid(), "host": platform.node()}
+                      "expected_steps": job.expected_steps, "started": round(started, 3), "pid": os.getpid(),
+                      "host": platform.node()}
     return status
 
 
@@ -327,12 +328,26 @@ def _prepare_video(root: Path, preset: Preset, job: Job) -> Job | None:
 
 
 # ----------------------------------------------------------------------------- backends
+def _warm_up() -> None:
+    """Import what jobs import, in a fresh worker: while the first job (often one that everything
+    needs, the behaviours) runs, the other workers get ready instead of waiting cold."""
+    try:
+        import torch  # noqa: F401
+
+        import introspect.choreographer.train  # noqa: F401
+        import introspect.introspection.jobs  # noqa: F401
+    except Exception:  # noqa: BLE001 -- the job that needs it will report the error
+        pass
+
+
 class LocalBackend:
     """A process pool, one worker per core by default (spawned: no forked torch state)."""
 
     def __init__(self, workers: int):
         self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"))
         self.slots = workers
+        for _ in range(workers):  # start every worker now (the pool would start them one job at a time)
+            self.pool.submit(_warm_up)
 
     def submit(self, job: Job, root: Path):
         return self.pool.submit(execute, asdict(job), str(root))
@@ -444,7 +459,7 @@ class SweepLog:
         self.root, self.start = Path(root), time.time() if start is None else start
         self.path = self.root / COSTS_DIR / "sweep.json"
         old = read_json(self.path, "sweep log").get("sessions", []) if self.path.exists() else []
-        self.sessions = [*old, {"workers": workers, "wall_seconds": 0.0,
+        self.sessions = [*old, {"workers": workers, "wall_seconds": 0.0, "start_time": round(self.start, 3),
                                 "started": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC")}]
 
     def job_finished(self, job: Job, status: dict) -> None:
@@ -585,8 +600,8 @@ def reproduce(preset_name: str, out: str | Path, workers: int | None = None, bac
         try:
             results = run_jobs(jobs, root, be, bar, prepare, log)
         finally:
+            log.save()  # the session's wall: from the start to the last job's result (not the pool's exit)
             be.close()
-            log.save()
             if bar is not None:
                 bar.close()
         failures = [r for r in results if r["status"] == "failed"]
