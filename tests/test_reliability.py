@@ -1,5 +1,6 @@
 """Kill it, feed it garbage: nothing lost, nothing half-written, nothing run."""
 
+import json
 import os
 import signal
 import subprocess
@@ -119,7 +120,10 @@ def test_sigkill_reproduce_then_resume_equals_uninterrupted(tmp_path):
     assert not (killed / "report.html").exists()
     r = subprocess.run(_reproduce_cmd(killed), capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr[-2000:]
-    assert (ref / "summary.json").read_bytes() == (killed / "summary.json").read_bytes()
+    def numbers(path):  # the sweep's timings and the machine are a record of the session, not results
+        return {k: v for k, v in json.loads(path.read_text()).items() if k not in ("sweep_cost", "machine")}
+
+    assert numbers(ref / "summary.json") == numbers(killed / "summary.json")
     assert _csvs(ref) == _csvs(killed)
 
 
@@ -132,7 +136,11 @@ def test_nan_in_one_run_fails_that_run_only(tmp_path):
     assert any("means/seed_0" in f for f in result["failed"])
     failed = out / "runs/exp2/noise_0.00/means/seed_0/FAILED"
     assert failed.exists() and "non-finite" in failed.read_text()
-    assert len(list((out / "runs").rglob("result.json"))) == 8
+    from introspect.experiments.presets import PRESETS
+
+    smoke = PRESETS["smoke"]
+    runs = len(smoke.exp2_variants) * smoke.exp2_seeds + len(smoke.exp3_variants) * smoke.exp3_seeds * len(smoke.exp3_noise)
+    assert len(list((out / "runs").rglob("result.json"))) == runs - 1  # every run but the poisoned one
     summary = __import__("json").loads((out / "summary.json").read_text())
     assert [f["variant"] for f in summary["failed"]] == ["means"]
     assert "FAILED" in (out / "report.md").read_text() or "failed" in (out / "report.md").read_text().lower()

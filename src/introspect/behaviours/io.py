@@ -25,12 +25,11 @@ def save_behaviours(net: ReactiveNet, out_dir: str | Path, meta: dict | None = N
     return path
 
 
-def load_behaviours(path: str | Path | None = None, noise: float | None = None) -> ReactiveNet:
+def load_behaviours(path: str | Path | None = None) -> ReactiveNet:
     """Load a plain state dict (``weights_only=True``) from a folder or a ``.pt`` file.
 
     ``None`` means the shipped (noise-free) behaviours, whatever the noise level. Shape
     mismatches and anything that is not a weights-only state dict raise :class:`UsageError`.
-    (``noise`` is ignored and goes away once no caller passes it.)
     """
     p = SHIPPED_DIR if path is None else Path(path)
     if p.is_dir():

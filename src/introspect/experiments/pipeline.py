@@ -100,7 +100,7 @@ def _job_behaviours(root: Path, a: dict) -> None:
 def _behaviours_ref(root: Path, a: dict):
     from introspect.behaviours.io import load_behaviours
 
-    return load_behaviours(root / a["behaviours"] if a.get("behaviours") else None, a["noise"])
+    return load_behaviours(root / a["behaviours"] if a.get("behaviours") else None)
 
 
 def _job_activations(root: Path, a: dict) -> None:
@@ -129,7 +129,7 @@ def _job_choreographer(root: Path, a: dict) -> None:
     from introspect.pipeline_api import load_encoder
 
     cfg = ChoreographerConfig(**a["config"])
-    net = load_behaviours(root / a["behaviours"] if a.get("behaviours") else None, cfg.noise)
+    net = load_behaviours(root / a["behaviours"] if a.get("behaviours") else None)
     encoder = load_encoder(root / a["vae"]) if a.get("vae") else None
     if os.environ.get("INTROSPECT_INJECT_NAN") == a["key"]:  # fault injection, for the reliability tests
         with __import__("torch").no_grad():

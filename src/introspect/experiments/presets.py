@@ -58,18 +58,21 @@ class Preset:
 
 
 PRESETS: dict[str, Preset] = {
-    # Everything end to end, tiny: CI runs it. Numbers mean nothing at this size.
+    # Everything end to end, tiny: CI runs it. Numbers mean nothing at this size. The expert drives the
+    # recording: behaviours cloned for 4 episodes never finish approach, so they would record one behaviour.
     "smoke": Preset(
-        name="smoke", train_behaviours=True, behaviour_episodes=(4, 4, 4), activation_episodes=8, vae_epochs=3,
+        name="smoke", train_behaviours=True, behaviour_episodes=(4, 4, 4), activation_episodes=8,
+        activation_driver="expert", vae_epochs=3,
         exp2_seeds=1, exp3_seeds=1, exp3_noise=(0.05,), episodes=12, eval_every=6, eval_episodes=2,
         tsne_points=200, video=True,
     ),
     # Shipped behaviours; experiment 2 with the paper's 10 seeds of every variant (the scaling control
     # included) at 1 500 episodes, evaluation of 10 episodes every 100; experiment 3 with 3 seeds x 4
-    # variants x 2 noise levels at 800 episodes. Sized to finish within 50 min on 2 cores (README).
+    # variants x 2 noise levels at 600 episodes; VAEs of 50 epochs (the reference's file is its
+    # 46-epoch state). Sized to finish within 50 min on 2 cores (README: ~6 M env steps).
     "quick": Preset(
-        name="quick", train_behaviours=False, activation_episodes=300, vae_epochs=100, exp2_seeds=10,
-        exp3_seeds=3, exp3_episodes=800, episodes=1500, eval_every=100, eval_episodes=10, tsne_points=2000,
+        name="quick", train_behaviours=False, activation_episodes=300, vae_epochs=50, exp2_seeds=10,
+        exp3_seeds=3, exp3_episodes=600, episodes=1500, eval_every=100, eval_episodes=10, tsne_points=2000,
     ),
     # SPEC §7 in full: behaviours trained from scratch (once, noise-free), 10 seeds (exp. 2),
     # 5 seeds x 2 noise levels (exp. 3).
