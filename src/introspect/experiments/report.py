@@ -533,7 +533,19 @@ def _exp1_items(summary: Mapping, figures: Sequence[Path]) -> list[tuple]:
     items: list[tuple] = []
     exp1 = summary.get("experiment1")
     if exp1:
-        items.append(("p", "The t-SNE of the VAE latent space (paper Fig. 4) is in the figures below."))
+        items.append(("p", "The t-SNE of the VAE latent space (paper Fig. 4) is in the figures below. How well "
+                           f"behaviours separate, on the {_fmt_value(exp1.get('rows'))} validation rows (episodes "
+                           "the VAE never trained on): 5-fold cross-validated k-NN accuracy of the behaviour label "
+                           "(chance: the largest class's share) and the silhouette score (−1 to 1; ≈ 0: no clean "
+                           "clusters), for the 50-d latent means and for the raw 256 activations."))
+        rows = []
+        for key, name in (("latent", "VAE latent means (50)"), ("raw_activations", "raw activations (256)")):
+            sc = exp1.get(key) or {}
+            acc, sd = sc.get("knn_accuracy"), sc.get("knn_accuracy_std")
+            rows.append([name, "—" if acc is None else f"{acc:.3f}" + ("" if sd is None else f" ± {sd:.3f}"),
+                         "—" if sc.get("chance") is None else f"{sc['chance']:.3f}",
+                         "—" if sc.get("silhouette") is None else f"{sc['silhouette']:.3f}"])
+        items.append(("table", ["representation", "k-NN accuracy", "chance", "silhouette"], rows))
     health = _vae_health_items(summary)
     if health:
         rows = []

@@ -18,6 +18,7 @@ from introspect.introspection.vae import (
     load_vae,
     split_by_episode,
     train_vae,
+    vae_health,
     vae_loss,
 )
 
@@ -37,5 +38,6 @@ __all__ = [
     "split_by_episode",
     "train_vae",
     "tsne_2d",
+    "vae_health",
     "vae_loss",
 ]
