@@ -10,8 +10,14 @@ import io  # noqa: E402
 
 # Gymnasium loads gymnasium_robotics as a plugin on import, which prints a notice
 # about Adroit envs to stdout; keep stdout clean (``--json`` output is parsed).
-with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-    import gymnasium  # noqa: F401
+try:
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        import gymnasium  # noqa: F401
+except KeyboardInterrupt:  # Ctrl-C while the heavy imports load (the CLI's handlers are not up yet)
+    import sys
+
+    sys.stderr.write("introspect: interrupted\n")
+    raise SystemExit(130) from None
 
 from introspect.env import ENV_ID, register_envs  # noqa: E402
 

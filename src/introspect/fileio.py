@@ -1,40 +1,148 @@
-"""Atomic writes and safe loads: a half-written file is never read as complete,
-and nothing is ever unpickled."""
+"""Atomic writes, safe loads and the one place that decides what may be written where.
+
+Every file this package writes goes through :func:`atomic_write_bytes`: a temp file in the same
+folder, fsync, a rename, so a half-written file is never read as complete; it honours the
+umask; it refuses to replace anything that is not a regular file (a folder, a device, a FIFO, a
+symlink) or a file the running command reads (its inputs, see :func:`protect_inputs`). Commands
+name their outputs up front (:func:`claim_outputs`): collisions between them, with their inputs,
+and an unwritable destination are refused before any work. Nothing is ever unpickled. Every
+``OSError`` becomes a :class:`UsageError` (bad input) or a :class:`MachineFault` (the machine).
+"""
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import fcntl
+import hashlib
 import io
 import json
 import os
+import platform
+import stat
 import tempfile
 import warnings
 import zipfile
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Iterator, Mapping
 
 import numpy as np
 import torch
 
-from introspect.errors import UsageError
+from introspect.errors import MACHINE_ERRNOS, InUseError, MachineFault, UsageError
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temp file in the same folder and a rename."""
+def os_fault(exc: OSError, action: str, path: str | os.PathLike) -> Exception:
+    """The one-line error for an OSError while doing ``action`` on ``path``: a MachineFault (full
+    disk, read-only filesystem, no permission...) or a UsageError (not a folder, not found...)."""
+    why = exc.strerror or str(exc) or type(exc).__name__
+    msg = f"cannot {action} {path}: {why}".splitlines()[0]
+    return MachineFault(msg) if exc.errno in MACHINE_ERRNOS else UsageError(msg)
+
+
+def _umask() -> int:
+    """The process umask, read without changing it (Linux), else by setting it back at once."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+# (st_dev, st_ino) of the files the running command reads: never written over (see protect_inputs)
+_PROTECTED: dict[tuple[int, int], str] = {}
+
+
+@contextlib.contextmanager
+def protect_inputs(inputs: Mapping[str, str | os.PathLike | None]) -> Iterator[None]:
+    """While active, :func:`atomic_write_bytes` refuses to replace any of these files
+    (``{role: path}``; missing paths and None are ignored)."""
+    added = []
+    for role, p in inputs.items():
+        if p is None:
+            continue
+        try:
+            st = os.stat(p)
+        except OSError:
+            continue
+        key = (st.st_dev, st.st_ino)
+        if key not in _PROTECTED:
+            _PROTECTED[key] = f"{role} {p}"
+            added.append(key)
+    try:
+        yield
+    finally:
+        for key in added:
+            _PROTECTED.pop(key, None)
+
+
+def _kind(mode: int) -> str:
+    for test, name in ((stat.S_ISDIR, "a folder"), (stat.S_ISLNK, "a symbolic link"), (stat.S_ISCHR, "a device"),
+                       (stat.S_ISBLK, "a device"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
+def check_target(path: str | os.PathLike) -> None:
+    """Refuse (UsageError) to write ``path`` if it exists and is not a regular file, or is an input."""
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return
+    except NotADirectoryError:
+        raise UsageError(f"cannot write {path}: a part of its path is a file, not a folder") from None
+    except OSError as exc:
+        raise os_fault(exc, "write", path) from None
+    if not stat.S_ISREG(st.st_mode):
+        raise UsageError(f"refusing to write {path}: it is {_kind(st.st_mode)}, not a regular file")
+    owner = _PROTECTED.get((st.st_dev, st.st_ino))
+    if owner is not None:
+        raise UsageError(f"refusing to write {path}: it is the {owner} this command reads; choose another --out")
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes, exclusive: bool = False) -> None:
+    """Write ``data`` to ``path`` through a temp file in the same folder and a rename.
+
+    ``exclusive``: fail (UsageError) if ``path`` exists by then, instead of replacing it."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    check_target(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise UsageError(f"cannot write {path}: a part of its path is a file, not a folder") from None
+    except OSError as exc:
+        raise os_fault(exc, "create the folder of", path) from None
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as exc:
+        raise os_fault(exc, "write", path) from None
     try:
         with os.fdopen(fd, "wb") as f:
+            os.fchmod(f.fileno(), 0o666 & ~_umask())  # mkstemp makes 0600; outputs follow the umask
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
+        if exclusive:
+            try:
+                os.link(tmp, path)
+            except FileExistsError:
+                raise UsageError(f"{path} exists (written by another process meanwhile); nothing replaced") from None
+            os.unlink(tmp)
+        else:
+            os.replace(tmp, path)
+    except BaseException as exc:
         try:
             os.unlink(tmp)
-        except FileNotFoundError:
+        except OSError:
             pass
+        if isinstance(exc, OSError):
+            raise os_fault(exc, "write", path) from None
         raise
 
 
@@ -60,21 +168,176 @@ def atomic_torch_save(path: str | os.PathLike, obj: Any) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
-def atomic_savez(path: str | os.PathLike, **arrays: np.ndarray) -> None:
+def atomic_savez(path: str | os.PathLike, exclusive: bool = False, **arrays: np.ndarray) -> None:
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
-    atomic_write_bytes(path, buf.getvalue())
+    atomic_write_bytes(path, buf.getvalue(), exclusive=exclusive)
+
+
+# ----------------------------------------------------------------------------- before any work
+def _nearest_existing(path: Path) -> Path:
+    p = path
+    while True:
+        try:
+            os.lstat(p)
+            return p
+        except FileNotFoundError:
+            if p.parent == p:
+                return p
+            p = p.parent
+        except NotADirectoryError:
+            p = p.parent
+        except OSError:
+            return p
+
+
+def check_writable_dir(folder: str | os.PathLike, what: str = "output folder") -> None:
+    """Can files be created in ``folder`` (made if missing)? Checked by creating and removing a temp
+    file in it, or in its nearest existing ancestor: UsageError if a part of it is not a folder,
+    MachineFault if the filesystem is read-only or the permission is missing. Writes nothing."""
+    folder = Path(folder)
+    base = _nearest_existing(folder)
+    try:
+        st = os.stat(base)
+    except OSError as exc:
+        raise os_fault(exc, f"use the {what}", folder) from None
+    if not stat.S_ISDIR(st.st_mode):
+        if base == folder:
+            raise UsageError(f"{what} {folder} is {_kind(st.st_mode)}, not a folder")
+        raise UsageError(f"cannot create the {what} {folder}: {base} is {_kind(st.st_mode)}, not a folder")
+    try:
+        fd, tmp = tempfile.mkstemp(dir=base, prefix=".introspect-probe.", suffix=".tmp")
+    except OSError as exc:
+        raise os_fault(exc, f"write into the {what}", folder if base == folder else base) from None
+    os.close(fd)
+    os.unlink(tmp)
+
+
+def _same(a: Path, b: Path) -> bool:
+    try:
+        if a.exists() and b.exists():
+            return os.path.samefile(a, b)
+    except OSError:
+        pass
+    return a.parent.resolve() / a.name == b.parent.resolve() / b.name
+
+
+def claim_outputs(outputs: Mapping[str, str | os.PathLike], inputs: Mapping[str, str | os.PathLike | None] = {},
+                  option: str = "--out") -> None:
+    """Before any work, for the fixed set of files a command will write (``{role: path}``): no two
+    are the same file, none is one of the command's ``inputs`` (``{role: path}``), each is absent or
+    a regular file, and each folder is writable. UsageError / MachineFault otherwise."""
+    outs = {role: Path(p) for role, p in outputs.items()}
+    ins = {role: Path(p) for role, p in inputs.items() if p is not None}
+    roles = list(outs)
+    for i, a in enumerate(roles):
+        for b in roles[i + 1:]:
+            if _same(outs[a], outs[b]):
+                raise UsageError(f"{option}: the {a} and the {b} would both be {outs[a]}; choose another name")
+        for role, p in ins.items():
+            if _same(outs[a], p):
+                raise UsageError(f"{option}: the {a} would be written over the {role} {p}; choose another name")
+    for p in outs.values():
+        check_target(p)
+    for folder in sorted({str(p.parent) for p in outs.values()}):
+        check_writable_dir(folder)
+
+
+# ----------------------------------------------------------------------------- locks
+class PathLock:
+    """An exclusive ``flock`` on ``lock_file`` (kept: removing it would race), held by this process
+    until exit; a second holder gets one line naming the first (pid and host)."""
+
+    def __init__(self, lock_file: str | os.PathLike, what: str):
+        self.path = Path(lock_file)
+        self.what = what
+        self.fh = None
+
+    def __enter__(self):
+        check_target(self.path)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        except (FileExistsError, NotADirectoryError):
+            raise UsageError(f"cannot lock {self.what}: a part of {self.path.parent} is a file, not a folder") \
+                from None
+        except OSError as exc:
+            raise os_fault(exc, "create", self.path.parent) from None
+        try:
+            self.fh = open(self.path, "a+")
+        except OSError as exc:
+            raise os_fault(exc, "lock", self.what) from None
+        try:
+            fcntl.flock(self.fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self.fh.seek(0)
+            holder = self.fh.read().strip() or "another process"
+            self.fh.close()
+            raise InUseError(f"{self.what} is in use by {holder}; wait for it or choose another --out") from None
+        self.fh.seek(0)
+        self.fh.truncate()
+        self.fh.write(f"pid {os.getpid()} on {platform.node()}\n")
+        self.fh.flush()
+        return self
+
+    def __exit__(self, *exc):
+        fcntl.flock(self.fh, fcntl.LOCK_UN)
+        self.fh.close()
+
+
+class DirectoryLock(PathLock):
+    """An exclusive lock on a run folder (``<folder>/.lock``): two processes on one folder cannot
+    corrupt it (``reproduce``, ``train-choreographer``, ``train-behaviours``)."""
+
+    def __init__(self, root: str | os.PathLike):
+        super().__init__(Path(root) / ".lock", str(root))
+
+
+LOCK_NAME = ".lock"
+
+
+def artifact_lock(path: str | os.PathLike) -> PathLock:
+    """The lock of a single-file artifact (a VAE): ``.<name>.lock`` beside it."""
+    path = Path(path)
+    return PathLock(path.parent / f".{path.name}.lock", str(path))
+
+
+# ----------------------------------------------------------------------------- loads
+def file_sha256(path: str | os.PathLike) -> str:
+    h = hashlib.sha256()
+    try:
+        with open(path, "rb") as f:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                h.update(chunk)
+    except OSError as exc:
+        raise os_fault(exc, "read", path) from None
+    return h.hexdigest()
+
+
+def _readable_file(path: Path, what: str) -> None:
+    try:
+        st = os.stat(path)
+    except (FileNotFoundError, NotADirectoryError):
+        raise UsageError(f"{what} not found: {path}") from None
+    except OSError as exc:
+        raise os_fault(exc, f"read the {what}", path) from None
+    if not stat.S_ISREG(st.st_mode):
+        raise UsageError(f"{what} {path} is {_kind(st.st_mode)}, not a file")
+    if not os.access(path, os.R_OK):
+        raise MachineFault(f"cannot read the {what} {path}: Permission denied")
 
 
 def safe_torch_load(path: str | os.PathLike, what: str = "checkpoint") -> Any:
     """``torch.load(weights_only=True)``: a crafted pickle runs no code; any failure is a UsageError."""
     path = Path(path)
-    if not path.is_file():
-        raise UsageError(f"{what} not found: {path}")
+    _readable_file(path, what)
     try:
         with warnings.catch_warnings():  # torch warns on odd pickles; the error line below says it all
             warnings.simplefilter("ignore")
             return torch.load(path, map_location="cpu", weights_only=True)
+    except OSError as exc:
+        if exc.errno in MACHINE_ERRNOS:
+            raise os_fault(exc, f"read the {what}", path) from None
+        raise UsageError(f"{what} {path} is not a valid weights-only torch file ({exc})") from None
     except Exception as exc:  # unpickling refused, truncated zip, not a torch file...
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise UsageError(f"{what} {path} is not a valid weights-only torch file ({msg[:160]})") from None
@@ -83,12 +346,15 @@ def safe_torch_load(path: str | os.PathLike, what: str = "checkpoint") -> Any:
 def safe_np_load(path: str | os.PathLike, what: str = "dataset") -> dict[str, np.ndarray]:
     """``np.load(allow_pickle=False)`` into a dict; any failure is a UsageError."""
     path = Path(path)
-    if not path.is_file():
-        raise UsageError(f"{what} not found: {path}")
+    _readable_file(path, what)
     try:
         with np.load(path, allow_pickle=False) as z:
             return {k: z[k] for k in z.files}
-    except (ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
+    except OSError as exc:
+        if exc.errno in MACHINE_ERRNOS:
+            raise os_fault(exc, f"read the {what}", path) from None
+        raise UsageError(f"{what} {path} is not a readable .npz without pickles ({str(exc)[:160]})") from None
+    except (ValueError, zipfile.BadZipFile, EOFError, AttributeError, TypeError) as exc:
         raise UsageError(f"{what} {path} is not a readable .npz without pickles ({str(exc)[:160]})") from None
 
 
@@ -96,7 +362,21 @@ def read_json(path: str | os.PathLike, what: str = "file") -> Any:
     path = Path(path)
     try:
         return json.loads(path.read_text())
-    except FileNotFoundError:
+    except (FileNotFoundError, NotADirectoryError):
         raise UsageError(f"{what} not found: {path}") from None
-    except (OSError, ValueError) as exc:
+    except IsADirectoryError:
+        raise UsageError(f"{what} {path} is a folder, not a JSON file") from None
+    except OSError as exc:
+        if exc.errno in MACHINE_ERRNOS:
+            raise os_fault(exc, f"read the {what}", path) from None
         raise UsageError(f"{what} {path} is not valid JSON ({exc})") from None
+    except (ValueError, RecursionError) as exc:
+        raise UsageError(f"{what} {path} is not valid JSON ({str(exc)[:160]})") from None
+
+
+def read_json_dict(path: str | os.PathLike, what: str = "file") -> dict:
+    """:func:`read_json` that must hold a JSON object."""
+    obj = read_json(path, what)
+    if not isinstance(obj, dict):
+        raise UsageError(f"{what} {path} holds a JSON {type(obj).__name__}, not an object")
+    return obj

@@ -13,7 +13,7 @@ def load_encoder(vae_path: str | Path):
     from introspect.introspection.vae import load_vae
 
     from introspect.behaviours.io import check_state_dict
-    from introspect.fileio import read_json
+    from introspect.fileio import read_json_dict
     from introspect.introspection.vae import SCALER_KEYS, VAE
 
     state = safe_torch_load(vae_path, "VAE")
@@ -22,7 +22,7 @@ def load_encoder(vae_path: str | Path):
     check_state_dict(VAE(), state, f"VAE {vae_path}")  # names the bad key; refuses NaN/inf
     sidecar = Path(vae_path).with_suffix(".json")
     if sidecar.exists():
-        point = read_json(sidecar, "VAE info").get("point", "post")
+        point = read_json_dict(sidecar, "VAE info").get("point", "post")
         if point != "post":
             raise UsageError(f"VAE {vae_path} was trained on {point}-activation recordings; the readouts feed "
                              "post-ELU activations, so it would read a different signal than it learned")

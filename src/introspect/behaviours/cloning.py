@@ -21,7 +21,10 @@ from introspect.env.expert import expert_command
 from introspect.env.runner import DriverBase, EpisodeRunner, EpisodeSeed, make_env
 from introspect.errors import NumericalFault, UsageError
 from introspect.fileio import (
+    LOCK_NAME,
+    DirectoryLock,
     atomic_torch_save,
+    check_writable_dir,
     atomic_write_csv,
     atomic_write_json,
     atomic_write_text,
@@ -46,8 +49,10 @@ class CloningConfig:
             raise UsageError(f"--episodes needs three {what} counts (approach grasp retract), got {self.episodes}")
         if not 0.0 <= self.noise <= 1.0:
             raise UsageError(f"noise level must be in [0, 1], got {self.noise}")
-        if self.seed < 0:
-            raise UsageError(f"seed must be non-negative, got {self.seed}")
+        if not 0 <= self.seed <= 2**32 - 1:
+            raise UsageError(f"seed must be in [0, {2**32 - 1}], got {self.seed}")
+        if int(self.checkpoint_every) <= 0:
+            raise UsageError(f"--checkpoint-every must be positive, got {self.checkpoint_every}")
 
     def identity(self) -> dict:
         """What must match for a directory to be resumed (checkpoint cadence may differ)."""
@@ -113,22 +118,53 @@ def train_behaviours(config: CloningConfig, out_dir: str | Path, progress: bool 
     """Run (or resume) staged cloning into ``out_dir``; returns a summary dict.
 
     Writes ``behaviours.pt`` (plain state dict), ``config.json``, ``log.csv`` and,
-    while running, ``checkpoint.pt`` (model, optimizer, stage, episode, log).
+    while running, ``checkpoint.pt`` (model, optimizer, stage, episode, log). ``out_dir/.lock``
+    keeps a second process off the run.
     """
-    from tqdm import tqdm
-
     config.validate()
     out = Path(out_dir)
+    if _cloning_state(out, config) is not None:  # refused or complete, before the lock creates anything
+        return {"status": "complete", "out": str(out)}
+    if config.init:  # the behaviours it starts from are read before the long work, and never written over
+        from introspect.behaviours.io import load_behaviours
+
+        load_behaviours(config.init)
+    check_writable_dir(out, "output folder")
+    with DirectoryLock(out):  # one process per folder; the state is read again under the lock
+        if _cloning_state(out, config) is not None:
+            return {"status": "complete", "out": str(out)}
+        return _train_behaviours_locked(config, out, progress)
+
+
+def _cloning_state(out: Path, config: CloningConfig) -> str | None:
+    """"complete" if ``out`` holds this finished run, None if it is to be started or resumed;
+    UsageError if it holds anything else."""
     cfg_path, ckpt_path = out / "config.json", out / "checkpoint.pt"
     if cfg_path.exists():
         old = read_json(cfg_path, "run config")
         if old != config.identity():
-            raise UsageError(f"{out} holds a different run (config {old}); choose another --out")
+            if isinstance(old, dict):
+                new = config.identity()
+                diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+                raise UsageError(f"{out} holds a different run (differs in {', '.join(diff)}); choose another --out")
+            raise UsageError(f"{cfg_path} holds a JSON {type(old).__name__}, not a run config; choose another --out")
         if (out / BEHAVIOURS_FILE).exists() and not ckpt_path.exists():
-            return {"status": "complete", "out": str(out)}
-    elif out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise UsageError(f"{out} is not an empty folder and holds no behaviour-cloning run")
+            return "complete"
+    elif out.exists() or out.is_symlink():
+        if not out.is_dir():
+            raise UsageError(f"{out} is not a folder; choose another --out")
+        if any(p.name != LOCK_NAME for p in out.iterdir()):
+            raise UsageError(f"{out} is not an empty folder and holds no behaviour-cloning run")
+    return None
 
+
+CKPT_KEYS = ("model", "optimizer", "stage", "episode", "log")
+
+
+def _train_behaviours_locked(config: CloningConfig, out: Path, progress: bool) -> dict:
+    from tqdm import tqdm
+
+    cfg_path, ckpt_path = out / "config.json", out / "checkpoint.pt"
     torch.manual_seed(config.seed)
     net = ReactiveNet()
     if config.init:
@@ -142,11 +178,22 @@ def train_behaviours(config: CloningConfig, out_dir: str | Path, progress: bool 
     opt = _stage_optimizer(net, stage, config.lr)
     if ckpt_path.exists():
         ck = safe_torch_load(ckpt_path, "checkpoint")
-        net.load_state_dict(ck["model"])
-        stage, episode = int(ck["stage"]), int(ck["episode"])
-        log_rows = [list(r) for r in ck["log"]]
-        opt = _stage_optimizer(net, stage, config.lr)
-        opt.load_state_dict(ck["optimizer"])
+        missing = [k for k in CKPT_KEYS if k not in ck] if isinstance(ck, dict) else list(CKPT_KEYS)
+        if missing:
+            raise UsageError(f"checkpoint {ckpt_path} has no {', '.join(repr(k) for k in missing)}; "
+                             "remove it to start the run over")
+        try:
+            net.load_state_dict(ck["model"])
+            stage, episode = int(ck["stage"]), int(ck["episode"])
+            if not (0 <= stage <= 3 and episode >= 0):
+                raise ValueError(f"stage {stage}, episode {episode}")
+            log_rows = [list(r) for r in ck["log"]]
+            opt = _stage_optimizer(net, min(stage, 2), config.lr)
+            opt.load_state_dict(ck["optimizer"])
+        except (KeyError, TypeError, ValueError, RuntimeError, AttributeError, IndexError) as exc:
+            msg = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else type(exc).__name__
+            raise UsageError(f"checkpoint {ckpt_path} does not fit this run ({msg}); remove it to start over") \
+                from None
         for group in opt.param_groups:  # checkpoints from before foreach was set carry foreach=None
             group["foreach"] = True
     else:

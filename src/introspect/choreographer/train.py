@@ -31,7 +31,16 @@ from introspect.choreographer.readouts import Readout, make_readout
 from introspect.env.fetch_rot import FetchPickAndPlaceRotEnv
 from introspect.env.runner import RETRACT, EpisodeResult, EpisodeRunner, EpisodeSeed, make_env, run_episodes
 from introspect.errors import NumericalFault, UsageError
-from introspect.fileio import atomic_torch_save, atomic_write_csv, atomic_write_json, read_json, safe_torch_load
+from introspect.fileio import (
+    LOCK_NAME,
+    DirectoryLock,
+    atomic_torch_save,
+    atomic_write_csv,
+    atomic_write_json,
+    check_writable_dir,
+    read_json,
+    safe_torch_load,
+)
 from introspect.machine import machine_info
 from introspect.tblog import TensorBoardLog
 
@@ -39,6 +48,9 @@ EVAL_SEED = 2021  # evaluation episodes are the same for every run, seed and var
 TRAIN_STREAM, EVAL_STREAM = 0, 1
 TIMEOUT_DECISIONS = ("reference", "stop")
 MACHINE_KEY = "machine"  # config.json's record of where the run was made (not compared on resume)
+MAX_SEED = 2**32 - 1
+CKPT_KEYS = ("model", "readout", "optimizer", "torch_rng", "episode", "train", "eval")
+RUN_FILES = frozenset({"FAILED", LOCK_NAME})  # what an empty run folder may hold: an earlier failure, the lock
 
 
 @dataclass
@@ -71,8 +83,8 @@ class ChoreographerConfig:
             raise UsageError(f"noise level must be in [0, 1], got {self.noise}")
         if self.action_selection not in ("greedy", "sample"):
             raise UsageError(f"--action-selection must be greedy or sample, got {self.action_selection!r}")
-        if self.seed < 0:
-            raise UsageError(f"seed must be non-negative, got {self.seed}")
+        if not 0 <= self.seed <= MAX_SEED:
+            raise UsageError(f"seed must be in [0, {MAX_SEED}], got {self.seed}")
         if self.init not in INITS:
             raise UsageError(f"--init must be one of {', '.join(INITS)}, got {self.init!r}")
         if self.timeout_decisions not in TIMEOUT_DECISIONS:
@@ -201,35 +213,64 @@ def train_choreographer(
 
     ``env``: the environment to run (default: a new one; the bench passes one whose physics it times).
     ``tensorboard``: also write event files to ``out_dir/tb`` if TensorBoard is installed.
+    ``out_dir/.lock`` keeps a second process off the run (InUseError).
     """
-    from tqdm import tqdm
-
     config.validate()
     if config.variant in VAE_VARIANTS and encoder is None:
         raise UsageError(f"variant {config.variant} needs a trained VAE: pass --vae FILE")
     out = Path(out_dir)
-    cfg_path, ckpt_path, done_path = out / "config.json", out / "checkpoint.pt", out / "result.json"
     identity = {**asdict(config), **(provenance or {})}
+    done = _run_state(out, identity)  # refused here, before the lock creates anything
+    if done is not None:
+        return done
+    check_writable_dir(out, "run folder")
+    with DirectoryLock(out):  # one process per run folder; the state is read again under the lock
+        done = _run_state(out, identity)
+        if done is not None:
+            return done
+        return _train_locked(config, out, identity, behaviours, encoder, progress, env, tensorboard)
+
+
+def _run_state(out: Path, identity: dict) -> dict | None:
+    """The result of the finished run in ``out``, or None if it is to be (re)started or resumed;
+    UsageError if ``out`` holds anything else."""
+    cfg_path, done_path = out / "config.json", out / "result.json"
     if cfg_path.exists():
         old = read_json(cfg_path, "run config")
-        if isinstance(old, dict):  # where it was made is a record, not part of the run's identity
-            old = {k: v for k, v in old.items() if k != MACHINE_KEY}
+        if not isinstance(old, dict):
+            raise UsageError(f"{cfg_path} holds a JSON {type(old).__name__}, not a run config; choose another --out")
+        old = {k: v for k, v in old.items() if k != MACHINE_KEY}  # where it was made: a record, not identity
         if old != identity:
             diff = sorted(k for k in set(old) | set(identity) if old.get(k) != identity.get(k))
             raise UsageError(f"{out} holds a different run (differs in {', '.join(diff)}); choose another --out")
         if done_path.exists():
-            return read_json(done_path, "run result")
-    elif out.exists() and (not out.is_dir() or any(p.name != "FAILED" for p in out.iterdir())):
-        raise UsageError(f"{out} is not an empty folder and holds no choreographer run")
-    if (out / "FAILED").exists():  # an earlier attempt failed (or was interrupted): this one starts clean
-        (out / "FAILED").unlink()
+            result = read_json(done_path, "run result")
+            if not isinstance(result, dict):
+                raise UsageError(f"{done_path} holds a JSON {type(result).__name__}, not a run result")
+            return result
+    elif out.exists() or out.is_symlink():
+        if not out.is_dir():
+            raise UsageError(f"{out} is not a folder; choose another --out")
+        try:
+            names = [p.name for p in out.iterdir()]
+        except OSError as exc:
+            from introspect.fileio import os_fault
 
-    torch.set_num_threads(1)
-    torch.manual_seed(config.seed)
-    readout, model, params, opt = make_learner(config, encoder)
-    start, train_rows, eval_rows = 0, [], []
-    if ckpt_path.exists():
-        ck = safe_torch_load(ckpt_path, "checkpoint")
+            raise os_fault(exc, "read the run folder", out) from None
+        if any(n not in RUN_FILES for n in names):
+            raise UsageError(f"{out} is not an empty folder and holds no choreographer run")
+    return None
+
+
+def _restore(ck: object, ckpt_path: Path, model: ActorCritic, readout: Readout, opt: torch.optim.Optimizer) -> tuple:
+    """Load a checkpoint into the learner; UsageError naming what is wrong with it."""
+    if not isinstance(ck, dict):
+        raise UsageError(f"checkpoint {ckpt_path} is not a checkpoint dict; remove it to start the run over")
+    missing = [k for k in CKPT_KEYS if k not in ck]
+    if missing:
+        raise UsageError(f"checkpoint {ckpt_path} has no {', '.join(repr(k) for k in missing)}; "
+                         "remove it to start the run over")
+    try:
         model.load_state_dict(ck["model"])
         readout.load_state_dict(ck["readout"])
         opt.load_state_dict(ck["optimizer"])
@@ -238,6 +279,31 @@ def train_choreographer(
         torch.set_rng_state(ck["torch_rng"])
         start = int(ck["episode"])
         train_rows, eval_rows = [list(r) for r in ck["train"]], [list(r) for r in ck["eval"]]
+    except (KeyError, TypeError, ValueError, RuntimeError, AttributeError, IndexError) as exc:
+        msg = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else type(exc).__name__
+        raise UsageError(f"checkpoint {ckpt_path} does not fit this run ({msg}); remove it to start over") from None
+    if not 0 <= start or len(train_rows) != start:
+        raise UsageError(f"checkpoint {ckpt_path} is inconsistent (episode {start}, {len(train_rows)} training "
+                         "rows); remove it to start the run over")
+    return start, train_rows, eval_rows
+
+
+def _train_locked(config: ChoreographerConfig, out: Path, identity: dict, behaviours: ReactiveNet,
+                  encoder: torch.nn.Module | None, progress: bool, env: FetchPickAndPlaceRotEnv | None,
+                  tensorboard: bool) -> dict:
+    from tqdm import tqdm
+
+    cfg_path, ckpt_path, done_path = out / "config.json", out / "checkpoint.pt", out / "result.json"
+    if (out / "FAILED").exists():  # an earlier attempt failed (or was interrupted): this one starts clean
+        (out / "FAILED").unlink()
+
+    torch.set_num_threads(1)
+    torch.manual_seed(config.seed)
+    readout, model, params, opt = make_learner(config, encoder)
+    start, train_rows, eval_rows = 0, [], []
+    if ckpt_path.exists():
+        start, train_rows, eval_rows = _restore(safe_torch_load(ckpt_path, "checkpoint"), ckpt_path, model,
+                                                readout, opt)
     else:
         out.mkdir(parents=True, exist_ok=True)
         atomic_write_json(cfg_path, {**identity, MACHINE_KEY: machine_info()})

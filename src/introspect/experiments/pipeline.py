@@ -18,11 +18,11 @@ time) goes to ``costs/<job key>.json``; ``summary.json`` gets the sweep's effici
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import heapq
 import json
 import os
 import platform
+import signal
 import sys
 import tempfile
 import time
@@ -36,9 +36,17 @@ from pathlib import Path
 from typing import Any, Callable
 
 from introspect.choreographer import VAE_VARIANTS
-from introspect.errors import UsageError
-from introspect.experiments.presets import PRESETS, Preset
-from introspect.fileio import atomic_write_bytes, atomic_write_json, read_json
+from introspect.errors import InUseError, Interrupted, UsageError
+from introspect.experiments.presets import PRESETS, Preset, preset_from_dict
+from introspect.fileio import (
+    DirectoryLock,
+    atomic_write_bytes,
+    atomic_write_json,
+    check_writable_dir,
+    os_fault,
+    read_json,
+    read_json_dict,
+)
 
 
 def _nk(noise: float) -> str:
@@ -203,7 +211,8 @@ def execute(job_dict: dict, root: str) -> dict:
     except Exception as exc:  # noqa: BLE001 -- a failed run must not stop the sweep (Ctrl-C still does)
         msg = f"{type(exc).__name__}: {exc}".strip().splitlines()[0]
         out = Path(root) / job.output_dir
-        if out.is_dir() and job.kind == "choreographer" and not (out / "FAILED").exists():
+        if out.is_dir() and job.kind == "choreographer" and not (out / "FAILED").exists() \
+                and not isinstance(exc, InUseError):  # a run another process holds is not this one's failure
             atomic_write_bytes(out / "FAILED", (msg + "\n\n" + traceback.format_exc()).encode())
         status = {"key": job.key, "status": "failed", "error": msg}
     wall = time.perf_counter() - wall0
@@ -340,17 +349,80 @@ def _warm_up() -> None:
         pass
 
 
+_IN_JOB = False  # a worker: is a job running (SIGTERM then unwinds it) or is it idle (it exits at once)?
+
+
+class _StopWorker(BaseException):
+    """Raised in a worker by SIGTERM: unwinds the job (temp files removed), then the worker exits.
+    Not an Exception: ``execute`` must not report it as the job's failure."""
+
+
+def _worker_sigterm(signum, frame) -> None:
+    if not _IN_JOB:
+        os._exit(0)
+    raise _StopWorker
+
+
+def _worker_init(parent: int) -> None:
+    """In each pool worker: Ctrl-C is the driver's to handle (it stops the workers); SIGTERM stops
+    the worker quietly; the worker also stops if the driver dies (Linux), so no orphan writes on."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _worker_sigterm)
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG
+    except Exception:  # noqa: BLE001 -- not Linux: the driver's signal handling still stops us
+        pass
+    if os.getppid() != parent:  # the driver died before prctl
+        os._exit(0)
+
+
+def _run_job(job_dict: dict, root: str) -> dict:
+    """:func:`execute` in a pool worker; a SIGTERM meanwhile ends the worker after unwinding the job."""
+    global _IN_JOB
+    _IN_JOB = True
+    try:
+        return execute(job_dict, root)
+    except _StopWorker:
+        os._exit(0)
+    finally:
+        _IN_JOB = False
+
+
+@contextlib.contextmanager
+def _signals_ignored(*sigs: int):
+    """Signals ignored meanwhile (the main thread only): a process started now inherits SIG_IGN."""
+    old = {}
+    try:
+        for sig in sigs:
+            try:
+                old[sig] = signal.signal(sig, signal.SIG_IGN)
+            except (ValueError, OSError):
+                pass
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
 class LocalBackend:
-    """A process pool, one worker per core by default (spawned: no forked torch state)."""
+    """A process pool, one worker per core by default (spawned: no forked torch state).
+
+    Workers ignore Ctrl-C (started with SIGINT ignored, so not even their start-up sees it): the
+    driver stops them with :meth:`abort`, which waits for them before the run folder's lock goes."""
 
     def __init__(self, workers: int):
-        self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"))
+        self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
+                                        initializer=_worker_init, initargs=(os.getpid(),))
         self.slots = workers
-        for _ in range(workers):  # start every worker now (the pool would start them one job at a time)
-            self.pool.submit(_warm_up)
+        with _signals_ignored(signal.SIGINT):
+            for _ in range(workers):  # start every worker now (the pool would start them one job at a time)
+                self.pool.submit(_warm_up)
 
     def submit(self, job: Job, root: Path):
-        return self.pool.submit(execute, asdict(job), str(root))
+        with _signals_ignored(signal.SIGINT):  # a worker that died is replaced here
+            return self.pool.submit(_run_job, asdict(job), str(root))
 
     def wait_any(self, futures):
         done, _ = wait(futures, return_when=FIRST_COMPLETED)
@@ -364,6 +436,23 @@ class LocalBackend:
 
     def close(self) -> None:
         self.pool.shutdown(wait=True, cancel_futures=True)
+
+    def abort(self, timeout: float = 30.0) -> None:
+        """Stop now: SIGTERM to every worker (a running job unwinds, its checkpoint stays), wait for
+        them (SIGKILL after ``timeout`` seconds). Ctrl-C and SIGTERM are ignored meanwhile."""
+        with _signals_ignored(signal.SIGINT, signal.SIGTERM):
+            procs = list((getattr(self.pool, "_processes", None) or {}).values())
+            self.pool.shutdown(wait=False, cancel_futures=True)
+            for p in procs:
+                with contextlib.suppress(Exception):
+                    p.terminate()
+            deadline = time.time() + timeout
+            for p in procs:
+                with contextlib.suppress(Exception):
+                    p.join(max(0.0, deadline - time.time()))
+                    if p.is_alive():
+                        p.kill()
+                        p.join(5)
 
 
 class RayBackend:
@@ -411,36 +500,16 @@ class RayBackend:
     def close(self) -> None:
         pass
 
+    def abort(self) -> None:
+        """Cancel the running tasks (their outputs never come back, so nothing is written)."""
+        with _signals_ignored(signal.SIGINT, signal.SIGTERM):
+            for ref in list(self.jobs):
+                with contextlib.suppress(Exception):
+                    self.ray.cancel(ref, force=True)
+            self.jobs.clear()
+
 
 # ----------------------------------------------------------------------------- driver
-class DirectoryLock:
-    """An exclusive lock on a run folder: two ``reproduce`` on one folder cannot corrupt it."""
-
-    def __init__(self, root: Path):
-        self.path = root / ".lock"
-        self.fh = None
-
-    def __enter__(self):
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.fh = open(self.path, "a+")
-        try:
-            fcntl.flock(self.fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            self.fh.seek(0)
-            holder = self.fh.read().strip() or "another process"
-            self.fh.close()
-            raise UsageError(f"{self.path.parent} is in use by {holder}; wait for it or choose another --out") from None
-        self.fh.seek(0)
-        self.fh.truncate()
-        self.fh.write(f"pid {os.getpid()} on {platform.node()}\n")
-        self.fh.flush()
-        return self
-
-    def __exit__(self, *exc):
-        fcntl.flock(self.fh, fcntl.LOCK_UN)
-        self.fh.close()
-
-
 COSTS_DIR = "costs"  # costs/<job key>.json per job, costs/sweep.json: the sessions (workers, wall) of the sweep
 
 
@@ -458,7 +527,9 @@ class SweepLog:
     def __init__(self, root: Path, workers: int, start: float | None = None):
         self.root, self.start = Path(root), time.time() if start is None else start
         self.path = self.root / COSTS_DIR / "sweep.json"
-        old = read_json(self.path, "sweep log").get("sessions", []) if self.path.exists() else []
+        old = read_json_dict(self.path, "sweep log").get("sessions", []) if self.path.exists() else []
+        if not isinstance(old, list):
+            old = []
         self.sessions = [*old, {"workers": workers, "wall_seconds": 0.0, "start_time": round(self.start, 3),
                                 "started": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC")}]
 
@@ -563,6 +634,54 @@ def _fatal(status: dict) -> bool:
     return status["status"] == "failed" and not status["key"].startswith("runs/") and status["key"] != "video"
 
 
+def _preset_difference(old: dict, new: dict) -> str:
+    diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+    return ", ".join(f"{k} {old.get(k)!r} (this command: {new.get(k)!r})" for k in diff[:6]) + \
+        (f" and {len(diff) - 6} more" if len(diff) > 6 else "")
+
+
+def _check_sweep_folder(root: Path, preset: Preset) -> None:
+    """``root`` is absent, empty, or holds a sweep of exactly this preset (and its overrides)."""
+    try:
+        if root.exists() and not root.is_dir():
+            raise UsageError(f"--out {root} is not a folder; choose another --out")
+        preset_path = root / "preset.json"
+        if preset_path.exists():
+            old = read_json(preset_path, "preset")
+            new = json.loads(json.dumps(asdict(preset)))
+            if not isinstance(old, dict):
+                raise UsageError(f"{preset_path} holds a JSON {type(old).__name__}, not a preset; choose another --out")
+            if old != new:
+                what = (f"preset {new['name']} with other settings" if old.get("name") == new["name"]
+                        else f"a different preset ({old.get('name')})")
+                raise UsageError(f"{root} holds a run of {what}: {_preset_difference(old, new)}; use the same "
+                                 "preset and overrides, or choose another --out")
+        elif root.exists() and any(p.name != ".lock" for p in root.iterdir()):
+            raise UsageError(f"{root} is not empty and holds no reproduce run; choose another --out")
+    except OSError as exc:
+        raise os_fault(exc, "read the run folder", root) from None
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """SIGTERM raises :class:`Interrupted` (a KeyboardInterrupt) in the main thread, as Ctrl-C does,
+    unless a handler is installed already (the CLI's) or this is not the main thread."""
+    old = None
+    try:
+        if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+            def handler(signum, frame):
+                raise Interrupted(signum)
+
+            old = signal.signal(signal.SIGTERM, handler)
+    except (ValueError, OSError):
+        old = None
+    try:
+        yield
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGTERM, old)
+
+
 def reproduce(preset_name: str, out: str | Path, workers: int | None = None, backend: str = "local",
               ray_address: str | None = None, progress: bool = True, overrides: dict | None = None,
               command: str = "") -> dict:
@@ -576,17 +695,13 @@ def reproduce(preset_name: str, out: str | Path, workers: int | None = None, bac
     if backend not in ("local", "ray"):
         raise UsageError(f"unknown backend {backend!r}; choose local or ray")
     root = Path(out)
-    preset_path = root / "preset.json"
-    if preset_path.exists():
-        old = read_json(preset_path, "preset")
-        if old != json.loads(json.dumps(asdict(preset))):
-            raise UsageError(f"{root} holds a run of a different preset ({old.get('name')}); choose another --out")
-    elif root.exists() and any(p.name != ".lock" for p in root.iterdir()):
-        raise UsageError(f"{root} is not empty and holds no reproduce run; choose another --out")
+    _check_sweep_folder(root, preset)
+    check_writable_dir(root, "run folder")
 
     start = time.time()
-    with DirectoryLock(root):
-        atomic_write_json(preset_path, asdict(preset))
+    with _sigterm_as_interrupt(), DirectoryLock(root):
+        _check_sweep_folder(root, preset)  # again, under the lock
+        atomic_write_json(root / "preset.json", asdict(preset))
         jobs = plan(preset)
         total = sum(j.expected_steps for j in jobs)
         done_before = sum(j.expected_steps for j in jobs if j.done(root))
@@ -597,11 +712,19 @@ def reproduce(preset_name: str, out: str | Path, workers: int | None = None, bac
         def prepare(job: Job) -> Job | None:
             return _prepare_video(root, preset, job) if job.kind == "video" else job
 
+        finished = False
         try:
             results = run_jobs(jobs, root, be, bar, prepare, log)
+            finished = True
         finally:
-            log.save()  # the session's wall: from the start to the last job's result (not the pool's exit)
-            be.close()
+            # Interrupted (Ctrl-C, SIGTERM) or failed: the workers are stopped and waited for while the
+            # lock is still held, so nothing writes into the folder once it is released.
+            if not finished and hasattr(be, "abort"):
+                be.abort()
+            else:
+                be.close()
+            with contextlib.suppress(Exception):
+                log.save()  # the session's wall: from the start to the last job's result (not the pool's exit)
             if bar is not None:
                 bar.close()
         failures = [r for r in results if r["status"] == "failed"]
@@ -652,8 +775,8 @@ def _vae_health(root: Path, preset: Preset) -> dict:
         p = root / "introspection" / _nk(noise) / "vae.json"
         if p.exists():
             try:
-                health = read_json(p, "VAE result").get("health")
-            except (UsageError, AttributeError):
+                health = read_json_dict(p, "VAE result").get("health")
+            except UsageError:
                 continue
             if health is not None:
                 out[noise_key(noise)] = health
@@ -669,18 +792,25 @@ def build(root: Path, preset: Preset | None = None, wall_time: float | None = No
     root = Path(root)
     if preset is None:
         p = root / "preset.json"
-        if not p.exists():
-            raise UsageError(f"{root} holds no reproduce run (no preset.json)")
-        d = read_json(p, "preset")
         try:
-            preset = Preset(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
-        except TypeError as exc:
-            raise UsageError(f"{p} is not a preset: {exc}") from None
+            if not root.is_dir():
+                raise UsageError(f"{root} is not a folder")
+            os.listdir(root)  # readable?
+            if not p.exists():
+                raise UsageError(f"{root} holds no reproduce run (no preset.json)")
+        except OSError as exc:
+            raise os_fault(exc, "read the run folder", root) from None
+        preset = preset_from_dict(read_json(p, "preset"), str(p))
+    check_writable_dir(root, "run folder")
+    check_writable_dir(root / "figures", "figures folder")
     summary = summarize_sweep(runs_by_key(root, preset), base=root)
     tsne = root / "figures" / "fig4_tsne.json"
     if tsne.exists():
-        summary["experiment1"] = {**read_json(tsne, "t-SNE result"), "png": "figures/fig4_tsne.png"}
-    cost = sweep_cost(root, preset)
+        summary["experiment1"] = {**read_json_dict(tsne, "t-SNE result"), "png": "figures/fig4_tsne.png"}
+    try:
+        cost = sweep_cost(root, preset)
+    except (UsageError, KeyError, TypeError, AttributeError, ValueError):  # a record of time spent, not a result
+        cost = None
     if cost is not None:
         summary["sweep_cost"] = cost
     vae = _vae_health(root, preset)
@@ -689,7 +819,7 @@ def build(root: Path, preset: Preset | None = None, wall_time: float | None = No
     summary["machine"] = machine_info()
     write_summary(root, summary)
     meta_path = root / "meta.json"
-    meta = read_json(meta_path, "meta") if meta_path.exists() else {}
+    meta = read_json_dict(meta_path, "meta") if meta_path.exists() else {}
     if wall_time is not None:
         meta["wall_time"] = round(meta.get("wall_time", 0.0) + wall_time, 1)
         meta["command"] = command or meta.get("command", "")

@@ -45,6 +45,10 @@ class Preset:
                      "tsne_points"):
             if getattr(self, name) <= 0:
                 raise UsageError(f"preset field {name} must be positive, got {getattr(self, name)}")
+        if self.exp3_seeds < 0:
+            raise UsageError(f"preset field exp3_seeds must be 0 or positive, got {self.exp3_seeds}")
+        if self.tsne_points < 10:
+            raise UsageError(f"preset field tsne_points must be at least 10, got {self.tsne_points}")
         if self.eval_every > min(self.episodes, self.exp3_episodes or self.episodes):
             raise UsageError(f"eval_every ({self.eval_every}) is larger than the training episodes")
         if self.activation_driver not in ("behaviours", "expert"):
@@ -55,6 +59,49 @@ class Preset:
                 raise UsageError(f"unknown variant {v!r} in preset {self.name}")
         if "bbrl" not in self.exp2_variants:
             raise UsageError("experiment 2 needs the bbrl baseline")
+
+
+def _field_ok(name: str, value, default) -> bool:
+    """Does ``value`` (from JSON) have the type of the preset field whose default is ``default``?"""
+    if name == "exp3_episodes":
+        return value is None or (type(value) is int and value > 0)
+    if isinstance(default, bool):
+        return isinstance(value, bool)
+    if isinstance(default, int):
+        return type(value) is int
+    if isinstance(default, str):
+        return isinstance(value, str)
+    if isinstance(default, tuple):
+        if not isinstance(value, (list, tuple)):
+            return False
+        if name == "behaviour_episodes":
+            return len(value) == 3 and all(type(v) is int and v > 0 for v in value)
+        if name == "exp3_noise":
+            return all(type(v) in (int, float) and 0.0 <= v <= 1.0 for v in value)
+        return all(isinstance(v, str) for v in value)
+    return True
+
+
+def preset_from_dict(d, where: str = "preset.json") -> Preset:
+    """A :class:`Preset` from its JSON (``preset.json``), every field's type and value checked."""
+    if not isinstance(d, dict):
+        raise UsageError(f"{where} holds a JSON {type(d).__name__}, not a preset")
+    known = {f.name: f for f in fields(Preset)}
+    unknown = sorted(set(d) - set(known))
+    if unknown:
+        raise UsageError(f"{where}: unknown preset field(s) {', '.join(unknown)}")
+    if not isinstance(d.get("name"), str):
+        raise UsageError(f"{where}: the preset has no name")
+    defaults = {n: f.default for n, f in known.items() if n != "name"}
+    for name, value in d.items():
+        if name != "name" and not _field_ok(name, value, defaults[name]):
+            raise UsageError(f"{where}: preset field {name} has an invalid value {value!r}")
+    p = Preset(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+    try:
+        p.validate()
+    except UsageError as exc:
+        raise UsageError(f"{where}: {exc}") from None
+    return p
 
 
 PRESETS: dict[str, Preset] = {

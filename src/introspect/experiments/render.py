@@ -18,7 +18,7 @@ from introspect.behaviours.io import load_behaviours
 from introspect.behaviours.networks import FrozenPolicy
 from introspect.env.runner import BEHAVIOURS, PHASES, EpisodeRunner, EpisodeSeed, make_env
 from introspect.errors import UsageError
-from introspect.fileio import atomic_write_bytes, read_json, safe_torch_load
+from introspect.fileio import atomic_write_bytes, claim_outputs, protect_inputs, read_json, safe_torch_load
 
 
 def _choreographer_driver(run_dir: Path, policy: FrozenPolicy):
@@ -58,10 +58,22 @@ def render_episode(out: str | Path, run_dir: str | Path | None = None, behaviour
     out = Path(out)
     if out.suffix.lower() != ".gif":
         raise UsageError(f"--out must be a .gif file, got {out}")
+    inputs = {"behaviours": behaviours}
+    if run_dir is not None:
+        inputs.update({"run config": Path(run_dir) / "config.json", "run model": Path(run_dir) / "model.pt"})
+    claim_outputs({"GIF": out}, inputs)  # before any work: not a folder or a device, writable
     torch.set_num_threads(1)
     noise = 0.0
     if run_dir is not None:
-        noise = float(read_json(Path(run_dir) / "config.json", "run config").get("noise", 0.0))
+        if not Path(run_dir).is_dir():
+            raise UsageError(f"--run {run_dir} is not a folder")
+        cfg = read_json(Path(run_dir) / "config.json", "run config")
+        if not isinstance(cfg, dict):
+            raise UsageError(f"{Path(run_dir) / 'config.json'} holds a JSON {type(cfg).__name__}, not a run config")
+        noise = cfg.get("noise", 0.0)
+        if isinstance(noise, bool) or not isinstance(noise, (int, float)) or not 0.0 <= noise <= 1.0:
+            raise UsageError(f"{Path(run_dir) / 'config.json'}: noise {noise!r} is not a level in [0, 1]")
+        noise = float(noise)
     policy = FrozenPolicy(load_behaviours(behaviours))
     if run_dir is not None:
         driver, cfg, seed = _choreographer_driver(Path(run_dir), policy)
@@ -89,5 +101,6 @@ def render_episode(out: str | Path, run_dir: str | Path | None = None, behaviour
     env.close()
     buf = io.BytesIO()
     frames[0].save(buf, format="GIF", save_all=True, append_images=frames[1:], duration=80, loop=0)
-    atomic_write_bytes(out, buf.getvalue())
+    with protect_inputs(inputs):
+        atomic_write_bytes(out, buf.getvalue())
     return {"out": str(out), "frames": len(frames), "success": bool(result.success)}

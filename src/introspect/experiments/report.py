@@ -599,7 +599,10 @@ def _sections(summary: Mapping, figures: Sequence[Path], meta: Mapping) -> list[
         val = meta.get(k)
         rows.append([names.get(k, k), _wall(val) if k == "wall_time" else ("—" if val is None else str(val))])
     n_runs = summary.get("n_runs") or {}
-    rows.append(["runs used / failed", f"{n_runs.get('used', 0)} / {n_runs.get('failed', 0)}"])
+    incomplete = sum(str(f.get("reason", "")).startswith("incomplete") or ": incomplete:" in str(f.get("reason", ""))
+                     for f in (summary.get("failed") or []) if isinstance(f, Mapping))
+    rows.append(["runs used / failed", f"{n_runs.get('used', 0)} / {n_runs.get('failed', 0)}"
+                 + (f" ({incomplete} of them incomplete)" if incomplete else "")])
     secs.append(("Run", [("table", ["", ""], rows)]))
 
     secs.append(("How close are we to the paper", _claims_items(summary)))

@@ -29,6 +29,7 @@ Conventions used throughout (also stated in the report):
 from __future__ import annotations
 
 import csv
+import json
 import math
 import re
 import warnings
@@ -132,6 +133,8 @@ def _float(text: str | None, what: str, allow_empty: bool = False) -> float:
 
 
 def _read_rows(path: Path, required: Sequence[str]) -> list[dict[str, str]]:
+    """The rows of a CSV file; a row with more or fewer fields than the header (a file cut
+    mid-line, a stray comma) is an error, never read as empty cells."""
     try:
         with open(path, newline="") as f:
             reader = csv.DictReader(f)
@@ -139,9 +142,18 @@ def _read_rows(path: Path, required: Sequence[str]) -> list[dict[str, str]]:
             missing = [c for c in required if c not in header]
             if missing:
                 raise RunLoadError(f"{path}: missing column(s) {', '.join(missing)}")
-            return list(reader)
+            rows = []
+            for r in reader:
+                if None in r or None in r.values():
+                    n = sum(v is not None for k, v in r.items() if k is not None) + len(r.get(None) or [])
+                    raise RunLoadError(f"{path}: line {reader.line_num} has {n} fields, the header {len(header)} "
+                                       "(cut short?)")
+                rows.append(r)
+            return rows
     except UnicodeDecodeError:
         raise RunLoadError(f"{path}: not a text CSV file") from None
+    except csv.Error as exc:
+        raise RunLoadError(f"{path}: not a CSV file ({exc})") from None
 
 
 def _dedupe_sorted(episodes: np.ndarray) -> np.ndarray:
@@ -189,7 +201,67 @@ def load_run(run_dir: str | Path) -> RunCurves:
             run.train_episodes, run.train_reward, run.train_success = tep[o], rew[o], tsu[o]
             run.train_values = val[o]
             run.train_behaviours = [beh[i] for i in o]
+    if (run_dir / "config.json").exists():  # a train-choreographer run: it must be whole
+        problem = incomplete_reason(run_dir, run)
+        if problem is not None:
+            raise RunLoadError(f"{run_dir}: incomplete: {problem}")
     return run
+
+
+def promised_evaluations(episodes: int, eval_every: int) -> list[int]:
+    """The evaluation episodes of a run of ``episodes`` (train_choreographer: every ``eval_every``
+    episodes and after the last)."""
+    return sorted(set(range(eval_every, episodes + 1, eval_every)) | {episodes})
+
+
+def _ends_with_newline(path: Path) -> bool:
+    with open(path, "rb") as f:
+        f.seek(0, 2)
+        if f.tell() == 0:
+            return False
+        f.seek(-1, 2)
+        return f.read(1) == b"\n"
+
+
+def incomplete_reason(run_dir: str | Path, run: RunCurves) -> str | None:
+    """Why a train-choreographer run (a folder with ``config.json``) is not whole, or None: its
+    ``eval.csv`` must hold exactly the evaluations and its ``train.csv`` exactly the training episodes
+    its config promises, both ending with a full line, and its last evaluation must be the final
+    success its ``result.json`` states."""
+    run_dir = Path(run_dir)
+    try:
+        cfg = json.loads((run_dir / "config.json").read_text())
+    except (OSError, ValueError) as exc:
+        return f"config.json is unreadable ({str(exc)[:100]})"
+    if not isinstance(cfg, dict):
+        return f"config.json holds a JSON {type(cfg).__name__}, not a run config"
+    n, every = cfg.get("episodes"), cfg.get("eval_every")
+    if type(n) is not int or type(every) is not int or n <= 0 or every <= 0:
+        return f"config.json promises no episode count (episodes {n!r}, eval_every {every!r})"
+    for name in ("eval.csv", "train.csv"):
+        path = run_dir / name
+        if not path.is_file():
+            return f"no {name}"
+        if not _ends_with_newline(path):
+            return f"{name} does not end with a full line (cut short?)"
+    promised = promised_evaluations(n, every)
+    got = [int(e) for e in run.eval_episodes]
+    if got != promised:
+        return (f"eval.csv holds {len(got)} of the {len(promised)} evaluations config.json promises "
+                f"({n} episodes, one every {every}){'' if set(got) <= set(promised) else '; and others'}")
+    tep = [int(e) for e in run.train_episodes]
+    if tep != list(range(1, n + 1)):
+        return f"train.csv holds {len(tep)} of the {n} training episodes config.json promises"
+    result = run_dir / "result.json"
+    if result.exists():
+        try:
+            res = json.loads(result.read_text())
+        except (OSError, ValueError):
+            return "result.json is unreadable"
+        final = res.get("final_success") if isinstance(res, dict) else None
+        if not isinstance(final, (int, float)) or abs(float(final) - float(run.eval_success[-1])) > 1e-5:
+            return f"eval.csv ends at {run.eval_success[-1]:g}, result.json's final success is {final!r}"
+    return None
 
 
 def run_failure(run_dir: str | Path) -> str | None:
@@ -647,7 +719,10 @@ def summarize_sweep(
         exp, noise, variant = _experiment_number(key[0]), float(key[1]), str(key[2])
         for run_dir in runs_by_key[key]:
             path = Path(base) / run_dir if base is not None else Path(run_dir)
-            reason = run_failure(path)
+            try:
+                reason = run_failure(path)
+            except OSError as exc:  # an unreadable run folder
+                reason = f"unreadable: {exc.strerror or exc}"
             run = None
             if reason is None:
                 try:

@@ -6,8 +6,9 @@ Each writes one artifact atomically; the VAE job checkpoints every epoch and res
 from __future__ import annotations
 
 import json
+import os
 import sys
-from dataclasses import asdict
+from dataclasses import asdict, fields
 from pathlib import Path
 
 import numpy as np
@@ -19,11 +20,16 @@ from introspect.env.expert import ExpertDriver
 from introspect.env.runner import BEHAVIOURS, EpisodeRunner, EpisodeSeed, make_env
 from introspect.errors import NumericalFault, UsageError
 from introspect.fileio import (
+    artifact_lock,
     atomic_savez,
     atomic_torch_save,
     atomic_write_csv,
     atomic_write_json,
     atomic_write_text,
+    claim_outputs,
+    file_sha256,
+    protect_inputs,
+    read_json,
     safe_np_load,
     safe_torch_load,
 )
@@ -89,6 +95,7 @@ def collect_activations(
 
     if driver not in RECORDING_DRIVERS:
         raise UsageError(f"unknown recording driver {driver!r}; choose from {', '.join(RECORDING_DRIVERS)}")
+    claim_dataset_output(out)  # before the episodes: a dataset is never replaced, its folder is writable
     torch.set_num_threads(1)
     runner = EpisodeRunner(make_env(), noise)
     inner = HeadsDriver(FrozenPolicy(net)) if driver == "behaviours" else ExpertDriver()
@@ -104,6 +111,7 @@ def collect_activations(
             "success": successes / episodes}
     atomic_savez(
         out,
+        exclusive=True,  # another process may have taken the name meanwhile: refuse, do not replace
         activations=acts,
         labels=labels,
         label_names=np.array(BEHAVIOURS),
@@ -115,20 +123,35 @@ def collect_activations(
             "per_label": {BEHAVIOURS[k]: int((labels == k).sum()) for k in range(3)}, "out": str(out)}
 
 
+def claim_dataset_output(out: str | Path, behaviours: str | Path | None = None) -> None:
+    """collect-activations writes one new file: refuse an existing one, a bad name, an unwritable folder."""
+    out = Path(out)
+    if os.path.lexists(out):
+        raise UsageError(f"{out} exists; remove it or choose another --out")
+    beh = None
+    if behaviours is not None:
+        beh = Path(behaviours) / "behaviours.pt" if Path(behaviours).is_dir() else Path(behaviours)
+    claim_outputs({"dataset": out}, {"behaviours": beh})
+
+
 def load_dataset(path: str | Path) -> dict[str, np.ndarray]:
     data = safe_np_load(path, "activation dataset")
     for key in ("activations", "labels", "episodes"):
         if key not in data:
             raise UsageError(f"activation dataset {path} has no '{key}' array")
-    acts = data["activations"]
-    if acts.ndim != 2 or acts.shape[1] != 256 or len(acts) != len(data["labels"]) or len(acts) != len(data["episodes"]):
-        raise UsageError(f"activation dataset {path}: expected activations N×256 with N labels and episodes, "
-                         f"got {acts.shape}")
+    acts, labels, episodes = data["activations"], data["labels"], data["episodes"]
+    if acts.ndim != 2 or acts.shape[1] != 256 or acts.dtype.kind not in "fiu":
+        raise UsageError(f"activation dataset {path}: expected numeric activations N×256, got {acts.shape} "
+                         f"{acts.dtype}")
+    if labels.ndim != 1 or episodes.ndim != 1 or len(labels) != len(acts) or len(episodes) != len(acts):
+        raise UsageError(f"activation dataset {path}: expected {len(acts)} labels and episode ids (1-D), got "
+                         f"shapes {labels.shape} and {episodes.shape}")
+    if episodes.dtype.kind not in "iu":
+        raise UsageError(f"activation dataset {path}: episode ids must be integers, got {episodes.dtype}")
     if len(np.unique(data["episodes"])) < 2:
         raise UsageError(f"activation dataset {path} holds fewer than 2 episodes: cannot split by episode")
     if not np.isfinite(acts).all():
         raise UsageError(f"activation dataset {path} holds NaN or inf")
-    labels = data["labels"]
     if labels.dtype.kind not in "iu" or labels.min() < 0 or labels.max() > 2:
         raise UsageError(f"activation dataset {path}: labels must be integers 0 (approach), 1 (grasp), 2 (retract)")
     return data
@@ -158,46 +181,114 @@ def collapse_warning(health: dict, what: str) -> str | None:
 
 
 VAE_HEADER = ["epoch", "train_loss", "val_loss"]
+CKPT_KEYS = ("model", "optimizer", "epoch", "best_state", "best_val_loss", "history", "rng_state", "config")
+MAX_SEED = 2**32 - 1  # scikit-learn's random_state (the t-SNE of a VAE uses its seed) takes at most this
+
+
+def vae_outputs(out: str | Path) -> dict[str, Path]:
+    """The fixed set of files ``train-vae --out OUT`` writes, by role."""
+    out = Path(out)
+    return {"VAE": out, "loss log": out.with_suffix(".csv"), "info file": out.with_suffix(".json"),
+            "checkpoint": out.with_suffix(".ckpt"), "failure note": out.with_suffix(".FAILED")}
+
+
+def _vae_log_rows(history: list[dict]) -> list[list]:
+    return [[h["epoch"], f"{h['train_loss']:.6g}", f"{h['val_loss']:.6g}"] for h in history]
+
+
+def _check_resume(ckpt_path: Path, ck: object, config: VAEConfig, data_path: Path, digest: str) -> dict:
+    """The checkpoint, if it is this run's: same data file (sha256), same config (epochs, seed, split...)."""
+    if not isinstance(ck, dict):
+        raise UsageError(f"VAE checkpoint {ckpt_path} is not a checkpoint dict; remove it to start over")
+    missing = [k for k in CKPT_KEYS if k not in ck]
+    if missing:
+        raise UsageError(f"VAE checkpoint {ckpt_path} has no {', '.join(repr(k) for k in missing)}; "
+                         "remove it to start over")
+    saved = ck["config"] if isinstance(ck["config"], dict) else {}
+    now = asdict(config)
+    diff = [k for k in now if k in saved and saved[k] != now[k]]
+    if diff:
+        what = ", ".join(f"{k} (checkpoint {saved[k]!r}, now {now[k]!r})" for k in diff)
+        raise UsageError(f"cannot resume {ckpt_path}: it was started with a different {what}; "
+                         "use the same arguments, or remove it (or choose another --out) to start over")
+    if "data_sha256" in ck and ck["data_sha256"] != digest:
+        raise UsageError(f"cannot resume {ckpt_path}: it was started on a different --data "
+                         f"({ck.get('data', 'another file')}; {data_path} has another sha256); "
+                         "use the same data, or remove it (or choose another --out) to start over")
+    return ck
 
 
 def train_vae_job(data_path: str | Path, out: str | Path, config: VAEConfig, progress: bool = False) -> dict:
-    """Train the VAE on a dataset into ``out`` (a state dict), ``out``.csv (loss per epoch).
+    """Train the VAE on a dataset into ``out`` (a state dict), ``out``.csv (loss per epoch) and
+    ``out``.json (what it was trained on: the data's sha256, the split seed, its health).
 
-    Checkpoints after every epoch into ``out``.ckpt; a killed run resumes.
+    Checkpoints after every epoch into ``out``.ckpt; a killed run resumes, and only on the same data
+    file and arguments. The names are claimed before any work; ``.out.lock`` keeps a second process off.
     """
+    data_path, out = Path(data_path), Path(out)
+    if not 0 <= config.seed <= MAX_SEED:
+        raise UsageError(f"seed must be in [0, {MAX_SEED}], got {config.seed}")
+    names = vae_outputs(out)
+    claim_outputs(names, {"activation dataset": data_path})
+    ckpt_path = names["checkpoint"]
+    _check_fresh(names)  # before the lock creates anything
     data = load_dataset(data_path)
-    out = Path(out)
-    log_path, ckpt_path = out.with_suffix(".csv"), out.with_suffix(".ckpt")
-    if out.exists() and not ckpt_path.exists():
-        raise UsageError(f"{out} exists; remove it or choose another --out")
+    with protect_inputs({"activation dataset": data_path}), artifact_lock(out):
+        digest = file_sha256(data_path)
+        _check_fresh(names)  # again, under the lock
+        resume = None
+        if ckpt_path.exists():
+            resume = _check_resume(ckpt_path, safe_torch_load(ckpt_path, "VAE checkpoint"), config, data_path, digest)
+        return _train_vae_locked(data, data_path, digest, out, names, config, resume, progress)
+
+
+def _check_fresh(names: dict[str, Path]) -> None:
+    """Without a checkpoint (no run in progress), none of the VAE's files may exist: they would belong
+    to another artifact (or to a finished VAE)."""
+    if names["checkpoint"].exists():
+        return
+    if names["VAE"].exists():
+        raise UsageError(f"{names['VAE']} exists; remove it or choose another --out")
+    for role in ("loss log", "info file"):
+        if names[role].exists():
+            raise UsageError(f"{names[role]} exists and belongs to no VAE run in progress (the {role} of "
+                             f"--out {names['VAE']} would replace it); remove it or choose another --out")
+
+
+def _train_vae_locked(data: dict, data_path: Path, digest: str, out: Path, names: dict[str, Path],
+                      config: VAEConfig, resume: dict | None, progress: bool) -> dict:
+    log_path, ckpt_path, info_path = names["loss log"], names["checkpoint"], names["info file"]
     torch.set_num_threads(1)
-    resume = safe_torch_load(ckpt_path, "VAE checkpoint") if ckpt_path.exists() else None
 
     def checkpoint(ck: dict) -> None:
-        atomic_torch_save(ckpt_path, ck)
-        atomic_write_csv(log_path, VAE_HEADER, [[h["epoch"], f"{h['train_loss']:.6g}", f"{h['val_loss']:.6g}"]
-                                                for h in ck["history"]])
+        atomic_torch_save(ckpt_path, {**ck, "data_sha256": digest, "data": str(data_path)})
+        atomic_write_csv(log_path, VAE_HEADER, _vae_log_rows(ck["history"]))
 
     try:
         best, history = train_vae(data["activations"], data["episodes"], config, progress=progress, resume=resume,
                                   checkpoint_fn=checkpoint)
-    except ValueError as exc:
-        raise UsageError(f"cannot resume {ckpt_path}: {exc}") from None
-    atomic_write_csv(log_path, VAE_HEADER, [[h["epoch"], f"{h['train_loss']:.6g}", f"{h['val_loss']:.6g}"]
-                                            for h in history])
+    except (ValueError, KeyError, TypeError, RuntimeError) as exc:
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        if resume is None:
+            if not isinstance(exc, ValueError):
+                raise
+            raise UsageError(f"cannot train a VAE on {data_path}: {msg[:200]}") from None
+        raise UsageError(f"cannot resume {ckpt_path}: {msg[:200]}; remove it to start over") from None
+    atomic_write_csv(log_path, VAE_HEADER, _vae_log_rows(history))
     bad = [h["epoch"] for h in history if not (np.isfinite(h["train_loss"]) and np.isfinite(h["val_loss"]))]
     if bad or not all(torch.isfinite(v).all() for v in best.values()):
         msg = f"non-finite VAE loss or weights (epochs {bad[:5]})"
-        atomic_write_text(out.with_suffix(".FAILED"), msg + "\n")
-        raise NumericalFault(f"{msg}; diagnostic in {out.with_suffix('.FAILED')}")
+        atomic_write_text(names["failure note"], msg + "\n")
+        raise NumericalFault(f"{msg}; diagnostic in {names['failure note']}")
     # Is the latent informative? Measured on the validation split (rows the VAE never trained on).
     _, val = split_by_episode(data["episodes"], config.val_fraction, config.seed)
     health = vae_health(load_vae(best), data["activations"][val])
     atomic_torch_save(out, best)
-    # what the readouts need to know about this VAE: where its inputs were recorded, and its health
-    atomic_write_json(out.with_suffix(".json"), {"point": dataset_point(data), "data": str(data_path),
-                                                 "recording": dataset_meta(data), "config": asdict(config),
-                                                 "health": health})
+    # what the readouts and the t-SNE need to know about this VAE: where its inputs were recorded, which
+    # file exactly (sha256), its validation split, and its health
+    atomic_write_json(info_path, {"point": dataset_point(data), "data": str(data_path), "data_sha256": digest,
+                                  "split_seed": config.seed, "val_fraction": config.val_fraction,
+                                  "recording": dataset_meta(data), "config": asdict(config), "health": health})
     ckpt_path.unlink(missing_ok=True)
     warning = collapse_warning(health, f"VAE {out}")
     if warning:
@@ -209,29 +300,116 @@ def train_vae_job(data_path: str | Path, out: str | Path, config: VAEConfig, pro
             "collapsed": health["collapsed"], "health": health}
 
 
-def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, seed: int = 0,
-             max_points: int = 3000, val_fraction: float = 0.2) -> dict:
-    """Experiment 1: t-SNE of the validation latent means, and separation scores (latent vs raw)."""
+TSNE_RESULT_KEYS = ("latent", "raw_activations")  # what marks a .json as an earlier t-SNE result
+MIN_TSNE_POINTS = 10
+
+
+def tsne_outputs(out_png: str | Path) -> dict[str, Path]:
+    """The fixed set of files ``tsne --out OUT`` writes, by role."""
+    out = Path(out_png)
+    return {"figure": out, "scores file": out.with_suffix(".json")}
+
+
+def vae_info(vae_path: str | Path) -> dict | None:
+    """The VAE's info file (``<vae>.json``, written by train-vae), or None if it has none."""
+    side = Path(vae_path).with_suffix(".json")
+    if not side.exists():
+        return None
+    info = read_json(side, "VAE info")
+    if not isinstance(info, dict):
+        raise UsageError(f"VAE info {side} holds a JSON {type(info).__name__}, not the object train-vae writes")
+    return info
+
+
+def _vae_split(info: dict | None, vae_path: Path, seed: int | None, val_fraction: float | None) -> tuple[int, float]:
+    """The VAE's validation split (seed, fraction): read from its info file; a different --seed is refused."""
+    cfg = info.get("config") if info is not None and isinstance(info.get("config"), dict) else {}
+    vae_seed = info.get("split_seed", cfg.get("seed")) if info is not None else None
+    vae_frac = info.get("val_fraction", cfg.get("val_fraction")) if info is not None else None
+    if vae_seed is not None and (not isinstance(vae_seed, int) or isinstance(vae_seed, bool) or vae_seed < 0):
+        raise UsageError(f"VAE info {vae_path.with_suffix('.json')}: split seed {vae_seed!r} is not a seed")
+    if vae_frac is not None and not (isinstance(vae_frac, (int, float)) and 0 < vae_frac < 1):
+        raise UsageError(f"VAE info {vae_path.with_suffix('.json')}: val_fraction {vae_frac!r} is not in (0, 1)")
+    if seed is not None and vae_seed is not None and seed != vae_seed:
+        raise UsageError(f"--seed {seed} is not the seed of VAE {vae_path} ({vae_seed}): its validation split "
+                         "would hold rows the VAE trained on; drop --seed (the VAE's is used)")
+    if val_fraction is not None and vae_frac is not None and abs(val_fraction - vae_frac) > 1e-12:
+        raise UsageError(f"validation fraction {val_fraction} is not VAE {vae_path}'s ({vae_frac})")
+    split_seed = seed if seed is not None else (vae_seed if vae_seed is not None else 0)
+    if split_seed > MAX_SEED:
+        raise UsageError(f"seed {split_seed} is larger than {MAX_SEED}, which scikit-learn's t-SNE cannot take")
+    return split_seed, float(val_fraction if val_fraction is not None else (vae_frac if vae_frac is not None else 0.2))
+
+
+def _check_pair(info: dict | None, data: dict, data_path: Path, vae_path: Path) -> None:
+    """Refuse a dataset the VAE was not trained on (sha256, else the recording's settings)."""
+    if info is None:
+        return
+    rec, meta = info.get("recording"), dataset_meta(data)
+    diff = []
+    if isinstance(rec, dict) and meta:
+        diff = [k for k in sorted(set(rec) | set(meta)) if rec.get(k) != meta.get(k)]
+    if diff:
+        what = ", ".join(f"{k} (VAE: {rec.get(k)!r}, data: {meta.get(k)!r})" for k in diff)
+        raise UsageError(f"activation dataset {data_path} is not the one VAE {vae_path} was trained on: "
+                         f"its recording differs in {what}")
+    digest = info.get("data_sha256")
+    if isinstance(digest, str) and digest != file_sha256(data_path):
+        raise UsageError(f"activation dataset {data_path} is not the one VAE {vae_path} was trained on "
+                         f"({info.get('data', 'another file')}): its sha256 differs")
+
+
+def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, seed: int | None = None,
+             max_points: int = 3000, val_fraction: float | None = None) -> dict:
+    """Experiment 1: t-SNE of the validation latent means, and separation scores (latent vs raw).
+
+    The validation split is the VAE's (seed and fraction from its info file; a different ``seed`` is
+    refused), and the dataset must be the one it was trained on. The figure and its scores file are
+    claimed before any work; an existing scores file that is not a t-SNE result is never replaced."""
     from introspect.introspection.separation import latent_means, plot_tsne, separation_scores, tsne_2d
 
     from introspect.pipeline_api import load_encoder
 
+    data_path, vae_path, out_png = Path(data_path), Path(vae_path), Path(out_png)
+    if out_png.suffix.lower() != ".png":
+        raise UsageError(f"--out must be a .png file, got {out_png}")
+    if not MIN_TSNE_POINTS <= int(max_points):
+        raise UsageError(f"--max-points must be at least {MIN_TSNE_POINTS}, got {max_points}")
+    names = tsne_outputs(out_png)
+    inputs = {"activation dataset": data_path, "VAE": vae_path, "VAE's info file": vae_path.with_suffix(".json")}
+    claim_outputs(names, inputs)
+    scores = names["scores file"]
+    if scores.exists():
+        old = read_json(scores, "existing scores file")
+        if not (isinstance(old, dict) and all(k in old for k in TSNE_RESULT_KEYS)):
+            raise UsageError(f"{scores} exists and is not a t-SNE result (the scores of --out {out_png} would "
+                             "replace it); remove it or choose another --out")
     data = load_dataset(data_path)
     vae = load_encoder(vae_path)
+    info = vae_info(vae_path)
+    seed, val_fraction = _vae_split(info, vae_path, seed, val_fraction)
+    _check_pair(info, data, data_path, vae_path)
     _, val = split_by_episode(data["episodes"], val_fraction, seed)
     acts, labels = data["activations"][val], data["labels"][val]
-    if len(acts) < 10 or len(np.unique(labels)) < 2:
+    counts = np.unique(labels, return_counts=True)[1]
+    if len(acts) < MIN_TSNE_POINTS or len(counts) < 2 or counts.min() < 2:
         raise UsageError(f"activation dataset {data_path}: its validation split has {len(acts)} rows and "
-                         f"{len(np.unique(labels))} behaviour(s); t-SNE and separation need more")
-    mu = latent_means(vae, acts)
-    result = {  # scores first: nothing is written if they fail
-        "png": str(out_png),
-        "rows": int(len(acts)),
-        "latent": separation_scores(mu, labels, seed=seed),
-        "raw_activations": separation_scores(acts, labels, seed=seed),
-        "health": vae_health(vae, acts),
-    }
-    emb, idx = tsne_2d(mu, seed=seed, max_points=max_points)
-    plot_tsne(emb, labels[idx], out_png, title="VAE latent means (validation set), t-SNE")
-    atomic_write_json(Path(out_png).with_suffix(".json"), result)
+                         f"{len(counts)} behaviour(s) (fewest rows of one: {counts.min() if len(counts) else 0}); "
+                         "t-SNE and separation need more")
+    with protect_inputs(inputs):
+        try:
+            mu = latent_means(vae, acts)
+            result = {  # scores first: nothing is written if they fail
+                "png": str(out_png),
+                "rows": int(len(acts)),
+                "split_seed": seed,
+                "latent": separation_scores(mu, labels, seed=seed),
+                "raw_activations": separation_scores(acts, labels, seed=seed),
+                "health": vae_health(vae, acts),
+            }
+            emb, idx = tsne_2d(mu, seed=seed, max_points=max_points)
+        except ValueError as exc:
+            raise UsageError(f"t-SNE of {data_path}: {str(exc).splitlines()[0][:200]}") from None
+        plot_tsne(emb, labels[idx], out_png, title="VAE latent means (validation set), t-SNE")
+        atomic_write_json(scores, result)
     return result
