@@ -242,7 +242,7 @@ def cmd_train_choreographer(a: argparse.Namespace) -> None:
 def _args_collect(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=out_path, required=True, help="output .npz file")
     p.add_argument("--behaviours", type=existing_dir, default=None, help="trained behaviours (default: shipped)")
-    p.add_argument("--episodes", type=bounded(MAX_RECORDED_EPISODES, "its activations are kept in memory, ~40 kB an episode"),
+    p.add_argument("--episodes", type=bounded(MAX_RECORDED_EPISODES, "activations are kept in memory, ~40 kB an episode"),
                    default=2000, help="recorded episodes (default 2000, the paper's)")
     p.add_argument("--noise", type=noise_arg, default=0.0, help="observation noise level in [0, 1]")
     p.add_argument("--seed", type=seed_arg, default=0, help="run seed (default 0)")
@@ -291,7 +291,8 @@ def _args_tsne(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=out_path, required=True, help="output .png (scores go to the .json beside it)")
     p.add_argument("--seed", type=seed_arg, default=None,
                    help="the VAE's --seed (its validation split; default: read from the VAE's .json, else 0)")
-    p.add_argument("--max-points", type=bounded(MAX_POINTS, "t-SNE is quadratic in memory", low=MIN_POINTS), default=3000,
+    p.add_argument("--max-points", type=bounded(MAX_POINTS, "t-SNE is quadratic in memory", low=MIN_POINTS),
+                   default=3000,
                    help=f"points embedded by t-SNE (default 3000, at least {MIN_POINTS})")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
 
@@ -307,10 +308,12 @@ def _args_reproduce(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--preset", choices=list(PRESETS), default="quick", help="sizes of every stage (default quick)")
     p.add_argument("--out", type=out_path, default=None, help="run folder (default runs/PRESET); resumed if it exists")
-    p.add_argument("--workers", type=bounded(MAX_WORKERS, "one process each"), default=None, help="parallel runs (default: number of cores)")
+    p.add_argument("--workers", type=bounded(MAX_WORKERS, "one process each"), default=None,
+                   help="parallel runs (default: number of cores)")
     p.add_argument("--backend", choices=["local", "ray"], default="local", help="local process pool or a Ray cluster")
     p.add_argument("--ray-address", default=None, help="address of a running Ray cluster (default: start one here)")
-    p.add_argument("--seeds", type=bounded(MAX_SEEDS, "one run per seed and variant"), default=None, help="override: experiment-2 seeds")
+    p.add_argument("--seeds", type=bounded(MAX_SEEDS, "one run per seed and variant"), default=None,
+                   help="override: experiment-2 seeds")
     p.add_argument("--episodes", type=episodes_arg, default=None, help="override: choreographer training episodes")
     p.add_argument("--eval-episodes", type=episodes_arg, default=None, help="override: episodes per evaluation")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
@@ -365,7 +368,8 @@ def _args_bench(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sweep-preset", choices=list(PRESETS), default="smoke",
                    help="preset of the sweep measurement: a whole reproduce, its efficiency and physics ratio "
                         "(default smoke)")
-    p.add_argument("--sweep-workers", type=bounded(MAX_WORKERS, "one process each"), default=2, help="workers of the sweep measurement (default 2)")
+    p.add_argument("--sweep-workers", type=bounded(MAX_WORKERS, "one process each"), default=2,
+                   help="workers of the sweep measurement (default 2)")
     p.add_argument("--no-sweep", action="store_true", help="skip the sweep measurement")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
 

@@ -718,15 +718,17 @@ def reproduce(preset_name: str, out: str | Path, workers: int | None = None, bac
             finished = True
         finally:
             # Interrupted (Ctrl-C, SIGTERM) or failed: the workers are stopped and waited for while the
-            # lock is still held, so nothing writes into the folder once it is released.
-            if not finished and hasattr(be, "abort"):
-                be.abort()
-            else:
-                be.close()
-            with contextlib.suppress(Exception):
-                log.save()  # the session's wall: from the start to the last job's result (not the pool's exit)
-            if bar is not None:
-                bar.close()
+            # lock is still held, so nothing writes into the folder once it is released. A second
+            # Ctrl-C meanwhile is ignored.
+            with _signals_ignored(signal.SIGINT, signal.SIGTERM):
+                if not finished and hasattr(be, "abort"):
+                    be.abort()
+                else:
+                    be.close()
+                with contextlib.suppress(Exception):
+                    log.save()  # the session's wall: from the start to the last job's result (not the pool's exit)
+                if bar is not None:
+                    bar.close()
         failures = [r for r in results if r["status"] == "failed"]
         fatal = [r for r in failures if _fatal(r)]
         if fatal:  # a broken upstream artifact: the jobs that need it did not run

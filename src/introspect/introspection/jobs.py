@@ -188,6 +188,8 @@ MAX_SEED = 2**32 - 1  # scikit-learn's random_state (the t-SNE of a VAE uses its
 def vae_outputs(out: str | Path) -> dict[str, Path]:
     """The fixed set of files ``train-vae --out OUT`` writes, by role."""
     out = Path(out)
+    if out.name in ("", ".", ".."):
+        raise UsageError(f"--out {out} names no file")
     return {"VAE": out, "loss log": out.with_suffix(".csv"), "info file": out.with_suffix(".json"),
             "checkpoint": out.with_suffix(".ckpt"), "failure note": out.with_suffix(".FAILED")}
 
@@ -307,6 +309,8 @@ MIN_TSNE_POINTS = 10
 def tsne_outputs(out_png: str | Path) -> dict[str, Path]:
     """The fixed set of files ``tsne --out OUT`` writes, by role."""
     out = Path(out_png)
+    if out.name in ("", ".", ".."):
+        raise UsageError(f"--out {out} names no file")
     return {"figure": out, "scores file": out.with_suffix(".json")}
 
 
