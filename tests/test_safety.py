@@ -409,11 +409,17 @@ def test_tsne_uses_the_vaes_split_seed(art, scratch):
 
 # ----------------------------------------------------------------------------- 8. one line, not a traceback
 def _as_nobody():
-    os.setgid(65534)
-    os.setuid(65534)
+    """In the child, before exec: root without the capabilities that bypass file permissions
+    (CAP_DAC_OVERRIDE, CAP_DAC_READ_SEARCH), so a folder's mode bits hold as for any user."""
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    for cap in (1, 2):  # PR_CAPBSET_DROP: gone from the capabilities the exec'd program gets
+        if libc.prctl(24, cap, 0, 0, 0) != 0:
+            os._exit(98)
 
 
-@pytest.mark.skipif(not ROOT, reason="runs a command as the unprivileged user nobody")
+@pytest.mark.skipif(not ROOT, reason="drops root's permission override in a child")
 def test_unwritable_output_folder_is_one_line_exit_1_before_work(art, scratch):
     locked = scratch / "ro"
     locked.mkdir()
@@ -701,7 +707,7 @@ def outside(art):
     shutil.rmtree(d, ignore_errors=True)
 
 
-@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                                                   HealthCheck.too_slow])
 @given(data=st.data())
 def test_fuzz_bad_paths_names_values(art, outside, data):

@@ -439,7 +439,10 @@ def main(argv: list[str] | None = None) -> int:
     command = ""
     try:
         parser = build_parser()
-        args = parser.parse_args(argv)
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit as exc:  # --help (0), or one line of bad arguments (2): said already
+            return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
         if args.command is None:
             return _fail("", "error", "choose a command (introspect --help lists them)", 2)
         command = args.command

@@ -367,6 +367,7 @@ def _worker_init(parent: int) -> None:
     """In each pool worker: Ctrl-C is the driver's to handle (it stops the workers); SIGTERM stops
     the worker quietly; the worker also stops if the driver dies (Linux), so no orphan writes on."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # blocked since the driver spawned us
     signal.signal(signal.SIGTERM, _worker_sigterm)
     try:
         import ctypes
@@ -376,6 +377,14 @@ def _worker_init(parent: int) -> None:
         pass
     if os.getppid() != parent:  # the driver died before prctl
         os._exit(0)
+    try:  # tqdm's default lock is a multiprocessing semaphore, which a stopped worker would leak
+        import threading
+
+        from tqdm import tqdm
+
+        tqdm.set_lock(threading.RLock())
+    except Exception:  # noqa: BLE001
+        pass
 
 
 def _run_job(job_dict: dict, root: str) -> dict:
@@ -388,6 +397,22 @@ def _run_job(job_dict: dict, root: str) -> dict:
         os._exit(0)
     finally:
         _IN_JOB = False
+
+
+@contextlib.contextmanager
+def _sigint_blocked():
+    """SIGINT blocked in this thread meanwhile: a process started now inherits the block (through
+    exec), so a Ctrl-C during its start-up stays pending until it ignores SIGINT; here it is
+    delivered when the block ends (not lost)."""
+    try:
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    except (AttributeError, OSError, ValueError):
+        old = None
+    try:
+        yield
+    finally:
+        if old is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 @contextlib.contextmanager
@@ -409,19 +434,19 @@ def _signals_ignored(*sigs: int):
 class LocalBackend:
     """A process pool, one worker per core by default (spawned: no forked torch state).
 
-    Workers ignore Ctrl-C (started with SIGINT ignored, so not even their start-up sees it): the
+    Workers ignore Ctrl-C (started with SIGINT blocked, so not even their start-up sees it): the
     driver stops them with :meth:`abort`, which waits for them before the run folder's lock goes."""
 
     def __init__(self, workers: int):
         self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
                                         initializer=_worker_init, initargs=(os.getpid(),))
         self.slots = workers
-        with _signals_ignored(signal.SIGINT):
+        with _sigint_blocked():
             for _ in range(workers):  # start every worker now (the pool would start them one job at a time)
                 self.pool.submit(_warm_up)
 
     def submit(self, job: Job, root: Path):
-        with _signals_ignored(signal.SIGINT):  # a worker that died is replaced here
+        with _sigint_blocked():  # a worker that died is replaced here
             return self.pool.submit(_run_job, asdict(job), str(root))
 
     def wait_any(self, futures):
