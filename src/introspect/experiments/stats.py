@@ -174,6 +174,11 @@ def load_run(run_dir: str | Path) -> RunCurves:
     eval_path = run_dir / "eval.csv"
     if not eval_path.is_file():
         raise RunLoadError(f"{run_dir}: missing eval.csv")
+    ours = (run_dir / "config.json").exists()  # a train-choreographer run: it must be whole
+    if ours:
+        for name in ("eval.csv", "train.csv"):
+            if (run_dir / name).is_file() and not _ends_with_newline(run_dir / name):
+                raise RunLoadError(f"{run_dir}: incomplete: {name} does not end with a full line (cut short?)")
     rows = _read_rows(eval_path, ("episode", "success"))
     if not rows:
         raise RunLoadError(f"{eval_path}: no evaluation rows")
@@ -201,7 +206,7 @@ def load_run(run_dir: str | Path) -> RunCurves:
             run.train_episodes, run.train_reward, run.train_success = tep[o], rew[o], tsu[o]
             run.train_values = val[o]
             run.train_behaviours = [beh[i] for i in o]
-    if (run_dir / "config.json").exists():  # a train-choreographer run: it must be whole
+    if ours:
         problem = incomplete_reason(run_dir, run)
         if problem is not None:
             raise RunLoadError(f"{run_dir}: incomplete: {problem}")
