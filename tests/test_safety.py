@@ -246,6 +246,11 @@ def _children(pid: int) -> set[int]:
             except OSError:
                 continue
             if int(fields[1]) == pid:
+                try:
+                    if b"resource_tracker" in (d / "cmdline").read_bytes():  # multiprocessing's, not a worker
+                        continue
+                except OSError:
+                    continue
                 kids.add(int(d.name))
     return kids
 
@@ -267,11 +272,19 @@ def _stop_reproduce(out: Path, how: str) -> tuple[subprocess.Popen, str]:
     while time.time() < deadline and not list(out.glob("runs/**/config.json")):
         time.sleep(0.1)
     workers = _children(proc.pid)
-    assert len(workers) >= 2  # the two workers (and multiprocessing's resource tracker)
+    assert len(workers) == 2  # the two workers
     if how == "SIGTERM":
         os.kill(proc.pid, signal.SIGTERM)  # the driver only, as `kill PID` does
     else:
         os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the terminal signals the whole group
+    deadline = time.time() + 120
+    while proc.poll() is None and time.time() < deadline:  # the lock goes last: only when no worker is left
+        try:
+            with DirectoryLock(out):
+                assert not any(_alive(w) for w in workers), "the lock was released while workers still ran"
+        except UsageError:  # still held
+            pass
+        time.sleep(0.02)
     _, err = proc.communicate(timeout=120)
     deadline = time.time() + 30
     while time.time() < deadline and any(_alive(w) for w in workers):
@@ -464,7 +477,11 @@ def test_read_only_filesystem_and_full_disk_are_one_line_exit_1(art, scratch):
                  ["tsne", "--data", art / "data.npz", "--vae", art / "vae.pt", "--out", mnt / "t.png",
                   "--max-points", "100"],
                  ["train-choreographer", "--out", mnt / "run", "--variant", "bbrl", "--episodes", "2",
-                  "--eval-every", "2", "--eval-episodes", "1"]):
+                  "--eval-every", "2", "--eval-episodes", "1"],
+                 ["train-behaviours", "--out", mnt / "b", "--episodes", "2", "2", "2"],
+                 ["collect-activations", "--out", mnt / "a.npz", "--episodes", "2"],
+                 ["render", "--out", mnt / "x.gif"],
+                 ["reproduce", "--preset", "smoke", "--out", mnt / "sweep", "--workers", "1"]):
         r = _in_private_mount(mnt, "size=4k", *args, "--json")  # the model, the PNG, the checkpoint do not fit
         assert r.returncode == 1, r.stderr
         one_line(r.stderr, "no space left")
@@ -707,7 +724,7 @@ def outside(art):
     shutil.rmtree(d, ignore_errors=True)
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                                                   HealthCheck.too_slow])
 @given(data=st.data())
 def test_fuzz_bad_paths_names_values(art, outside, data):

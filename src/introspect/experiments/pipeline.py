@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from introspect.choreographer import VAE_VARIANTS
-from introspect.errors import InUseError, Interrupted, UsageError
+from introspect.errors import InUseError, Interrupted, MachineFault, UsageError
 from introspect.experiments.presets import PRESETS, Preset, preset_from_dict
 from introspect.fileio import (
     DirectoryLock,
@@ -757,7 +757,8 @@ def reproduce(preset_name: str, out: str | Path, workers: int | None = None, bac
         failures = [r for r in results if r["status"] == "failed"]
         fatal = [r for r in failures if _fatal(r)]
         if fatal:  # a broken upstream artifact: the jobs that need it did not run
-            raise UsageError(f"job {fatal[0]['key']} failed: {fatal[0]['error']}")
+            machine = fatal[0]["error"].startswith(("MachineFault", "MemoryError"))  # the disk, not the input
+            raise (MachineFault if machine else UsageError)(f"job {fatal[0]['key']} failed: {fatal[0]['error']}")
         wall = time.time() - start
         report = build(root, preset, wall_time=wall, command=command)
     return {"report": str(root / "report.html"), "markdown": str(root / "report.md"),
