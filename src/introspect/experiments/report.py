@@ -28,9 +28,9 @@ from introspect.experiments.stats import (
     CONTROL,
     DECISION_POINTS,
     LOCK_RULE,
-    VAE_MIN_ACTIVE_UNITS,
     VARIANT_LABELS,
     VARIANT_ORDER,
+    collapse_threshold,
     to_jsonable,
     vae_collapsed,
 )
@@ -470,8 +470,8 @@ def _figure_caption(path: Path) -> str:
     return CAPTIONS.get(path.stem, path.stem.replace("_", " "))
 
 
-def _footnote(noises: Sequence[str]) -> tuple:
-    return ("p", f"{DAGGER} Reads a collapsed VAE (noise {', '.join(noises)}: fewer than {VAE_MIN_ACTIVE_UNITS} "
+def _footnote(noises: Sequence[str], below: int) -> tuple:
+    return ("p", f"{DAGGER} Reads a collapsed VAE (noise {', '.join(noises)}: fewer than {below} "
                  "active latent units, see Experiment 1): this number measures a degenerate, (almost) "
                  "information-free input, not the paper's internal state.")
 
@@ -507,7 +507,7 @@ def _claims_items(summary: Mapping) -> list[tuple]:
         else:
             items += [("p", title), ("table", header, [row(r) for r in group])]
     if any(r.get("vae_collapsed") for r in cmp_rows):
-        items.append(_footnote(_collapsed_levels(summary)))
+        items.append(_footnote(_collapsed_levels(summary), collapse_threshold(summary)))
 
     ctl = control_gains(summary)
     if ctl:
@@ -561,7 +561,7 @@ def _exp1_items(summary: Mapping, figures: Sequence[Path]) -> list[tuple]:
         items += [("p", "VAE health, one VAE per noise level. Active units: latent dimensions whose variance over "
                         f"the data of E[z|x] exceeds {health[0][1].get('threshold', 0.01):g} (Burda et al. 2016); "
                         "reconstruction R²: 1 − SSE/SST of the reconstruction from the mean, against predicting "
-                        f"each dimension's mean (0: no better); collapsed: fewer than {VAE_MIN_ACTIVE_UNITS} active "
+                        f"each dimension's mean (0: no better); collapsed: fewer than {collapse_threshold(summary)} active "
                         "units."),
                   ("table", ["noise", "active units", "recon R²", "total KL (nats)", "collapsed",
                              "standardised input", "rows"], rows)]
@@ -600,7 +600,7 @@ def _sections(summary: Mapping, figures: Sequence[Path], meta: Mapping) -> list[
     collapsed = _collapsed_levels(summary)
     if collapsed:
         secs.append(("⚠ Warning: collapsed VAE", [("p", f"WARNING: the VAE at noise {', '.join(collapsed)} is "
-                     f"collapsed (fewer than {VAE_MIN_ACTIVE_UNITS} active latent units): its posterior is "
+                     f"collapsed (fewer than {collapse_threshold(summary)} active latent units): its posterior is "
                      "(almost) N(0, I) for every input, so the internal state carries no information. Every "
                      f"number of a variant that reads it (all but bbrl) is marked {DAGGER}.")]))
 
@@ -636,7 +636,7 @@ def _sections(summary: Mapping, figures: Sequence[Path], meta: Mapping) -> list[
             items += [("p", "Differences from bbrl (final success, mean state values over training):"),
                       ("table", *vd)]
         if c:
-            items.append(_footnote(collapsed))
+            items.append(_footnote(collapsed, collapse_threshold(summary)))
         secs.append(("Experiment 2: internal-state variants", items))
     else:
         secs.append(("Experiment 2: internal-state variants", [("p", "Not run in this sweep.")]))
@@ -653,7 +653,7 @@ def _sections(summary: Mapping, figures: Sequence[Path], meta: Mapping) -> list[
             h, r = _variant_table(blk, full=False, collapsed=c)
             header = ["noise"] + h
             rows += [[f"{100 * float(k):g} %"] + row for row in r]
-        items = [("table", header, rows)] + ([_footnote(collapsed)] if any_c else [])
+        items = [("table", header, rows)] + ([_footnote(collapsed, collapse_threshold(summary))] if any_c else [])
         secs.append(("Experiment 3: robustness to noise", items))
     else:
         secs.append(("Experiment 3: robustness to noise", [("p", "Not run in this sweep.")]))

@@ -95,7 +95,6 @@ LOCK_TAIL_FRACTION, LOCK_TAIL_MIN, LOCK_SHARE = 0.10, 50, 0.90
 LOCK_RULE = (f"a seed is locked when its evaluation success never reaches the threshold and, in its last "
              f"{100 * LOCK_TAIL_FRACTION:g} % of training episodes (at least {LOCK_TAIL_MIN}), one behaviour "
              f"sequence other than the fixed order {FIXED_ORDER} makes up ≥ {100 * LOCK_SHARE:g} % of episodes")
-VAE_MIN_ACTIVE_UNITS = 5  # fewer active latent units than this: the VAE counts as collapsed
 
 
 class RunLoadError(ValueError):
@@ -783,6 +782,15 @@ def vae_health(summary: Mapping, noise: float) -> Mapping | None:
     return None
 
 
+def collapse_threshold(summary: Mapping) -> int:
+    """Fewer active units than this and a VAE counts as collapsed: the rule its health records
+    (``introspection.vae.COLLAPSED_BELOW``); 5 for summaries from before it was recorded."""
+    for h in (summary.get("vae") or {}).values():
+        if isinstance(h, Mapping) and isinstance(h.get("collapsed_below"), int):
+            return h["collapsed_below"]
+    return 5
+
+
 def vae_collapsed(summary: Mapping, noise: float) -> bool:
     """Is the VAE at ``noise`` collapsed (``collapsed`` set, or fewer than 5 active units)?
     False when the summary holds no health for it."""
@@ -790,4 +798,4 @@ def vae_collapsed(summary: Mapping, noise: float) -> bool:
     if h is None:
         return False
     au = h.get("active_units")
-    return bool(h.get("collapsed")) or (isinstance(au, (int, float)) and au < VAE_MIN_ACTIVE_UNITS)
+    return bool(h.get("collapsed")) or (isinstance(au, (int, float)) and au < collapse_threshold(summary))

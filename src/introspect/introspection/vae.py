@@ -133,6 +133,7 @@ def vae_health(vae: "VAE", activations: np.ndarray, batch_size: int = 4096) -> d
         "active_units": active,
         "threshold": ACTIVE_UNIT_THRESHOLD,
         "collapsed": active < COLLAPSED_BELOW,
+        "collapsed_below": COLLAPSED_BELOW,
         "kl_per_dim": [round(float(v), 6) for v in kl],
         "kl_total": round(float(kl.sum()), 6),
         "var_mu_per_dim": [round(float(v), 6) for v in var_mu],
