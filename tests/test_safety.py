@@ -4,7 +4,6 @@ cleanly: exit 2 (bad input) or 1 (the machine), one line on stderr, nothing over
 from __future__ import annotations
 
 import contextlib
-import csv
 import errno
 import hashlib
 import io

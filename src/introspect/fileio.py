@@ -343,6 +343,17 @@ def safe_torch_load(path: str | os.PathLike, what: str = "checkpoint") -> Any:
         raise UsageError(f"{what} {path} is not a valid weights-only torch file ({msg[:160]})") from None
 
 
+def load_checkpoint(path: str | os.PathLike, keys: Iterable[str], what: str = "checkpoint") -> dict:
+    """A resumable job's checkpoint (:func:`safe_torch_load`), checked to be a dict holding ``keys``."""
+    ck = safe_torch_load(path, what)
+    if not isinstance(ck, dict):
+        raise UsageError(f"{what} {path} is not a checkpoint dict; remove it to start over")
+    missing = [k for k in keys if k not in ck]
+    if missing:
+        raise UsageError(f"{what} {path} has no {', '.join(repr(k) for k in missing)}; remove it to start over")
+    return ck
+
+
 def safe_np_load(path: str | os.PathLike, what: str = "dataset") -> dict[str, np.ndarray]:
     """``np.load(allow_pickle=False)`` into a dict; any failure is a UsageError."""
     path = Path(path)

@@ -22,14 +22,14 @@ from introspect.env.runner import DriverBase, EpisodeRunner, EpisodeSeed, make_e
 from introspect.errors import NumericalFault, UsageError
 from introspect.fileio import (
     LOCK_NAME,
-    DirectoryLock,
     atomic_torch_save,
-    check_writable_dir,
     atomic_write_csv,
     atomic_write_json,
     atomic_write_text,
+    check_writable_dir,
+    DirectoryLock,
+    load_checkpoint,
     read_json,
-    safe_torch_load,
 )
 
 
@@ -177,11 +177,7 @@ def _train_behaviours_locked(config: CloningConfig, out: Path, progress: bool) -
         stage += 1
     opt = _stage_optimizer(net, stage, config.lr)
     if ckpt_path.exists():
-        ck = safe_torch_load(ckpt_path, "checkpoint")
-        missing = [k for k in CKPT_KEYS if k not in ck] if isinstance(ck, dict) else list(CKPT_KEYS)
-        if missing:
-            raise UsageError(f"checkpoint {ckpt_path} has no {', '.join(repr(k) for k in missing)}; "
-                             "remove it to start the run over")
+        ck = load_checkpoint(ckpt_path, CKPT_KEYS)
         try:
             net.load_state_dict(ck["model"])
             stage, episode = int(ck["stage"]), int(ck["episode"])

@@ -33,13 +33,13 @@ from introspect.env.runner import RETRACT, EpisodeResult, EpisodeRunner, Episode
 from introspect.errors import NumericalFault, UsageError
 from introspect.fileio import (
     LOCK_NAME,
-    DirectoryLock,
     atomic_torch_save,
     atomic_write_csv,
     atomic_write_json,
     check_writable_dir,
+    DirectoryLock,
+    load_checkpoint,
     read_json,
-    safe_torch_load,
 )
 from introspect.machine import machine_info
 from introspect.tblog import TensorBoardLog
@@ -262,14 +262,8 @@ def _run_state(out: Path, identity: dict) -> dict | None:
     return None
 
 
-def _restore(ck: object, ckpt_path: Path, model: ActorCritic, readout: Readout, opt: torch.optim.Optimizer) -> tuple:
-    """Load a checkpoint into the learner; UsageError naming what is wrong with it."""
-    if not isinstance(ck, dict):
-        raise UsageError(f"checkpoint {ckpt_path} is not a checkpoint dict; remove it to start the run over")
-    missing = [k for k in CKPT_KEYS if k not in ck]
-    if missing:
-        raise UsageError(f"checkpoint {ckpt_path} has no {', '.join(repr(k) for k in missing)}; "
-                         "remove it to start the run over")
+def _restore(ck: dict, ckpt_path: Path, model: ActorCritic, readout: Readout, opt: torch.optim.Optimizer) -> tuple:
+    """Load a checkpoint (already checked for its keys) into the learner; UsageError naming what is wrong."""
     try:
         model.load_state_dict(ck["model"])
         readout.load_state_dict(ck["readout"])
@@ -302,7 +296,7 @@ def _train_locked(config: ChoreographerConfig, out: Path, identity: dict, behavi
     readout, model, params, opt = make_learner(config, encoder)
     start, train_rows, eval_rows = 0, [], []
     if ckpt_path.exists():
-        start, train_rows, eval_rows = _restore(safe_torch_load(ckpt_path, "checkpoint"), ckpt_path, model,
+        start, train_rows, eval_rows = _restore(load_checkpoint(ckpt_path, CKPT_KEYS), ckpt_path, model,
                                                 readout, opt)
     else:
         out.mkdir(parents=True, exist_ok=True)

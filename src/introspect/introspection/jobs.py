@@ -8,7 +8,7 @@ from __future__ import annotations
 import json
 import os
 import sys
-from dataclasses import asdict, fields
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -28,10 +28,10 @@ from introspect.fileio import (
     atomic_write_text,
     claim_outputs,
     file_sha256,
+    load_checkpoint,
     protect_inputs,
     read_json,
     safe_np_load,
-    safe_torch_load,
 )
 from introspect.introspection.recorder import ActivationRecorder
 from introspect.introspection.vae import VAEConfig, load_vae, split_by_episode, train_vae, vae_health
@@ -198,14 +198,9 @@ def _vae_log_rows(history: list[dict]) -> list[list]:
     return [[h["epoch"], f"{h['train_loss']:.6g}", f"{h['val_loss']:.6g}"] for h in history]
 
 
-def _check_resume(ckpt_path: Path, ck: object, config: VAEConfig, data_path: Path, digest: str) -> dict:
-    """The checkpoint, if it is this run's: same data file (sha256), same config (epochs, seed, split...)."""
-    if not isinstance(ck, dict):
-        raise UsageError(f"VAE checkpoint {ckpt_path} is not a checkpoint dict; remove it to start over")
-    missing = [k for k in CKPT_KEYS if k not in ck]
-    if missing:
-        raise UsageError(f"VAE checkpoint {ckpt_path} has no {', '.join(repr(k) for k in missing)}; "
-                         "remove it to start over")
+def _check_resume(ckpt_path: Path, ck: dict, config: VAEConfig, data_path: Path, digest: str) -> dict:
+    """The checkpoint (already checked for its keys), if it is this run's: same data file (sha256), same
+    config (epochs, seed, split...)."""
     saved = ck["config"] if isinstance(ck["config"], dict) else {}
     now = asdict(config)
     diff = [k for k in now if k in saved and saved[k] != now[k]]
@@ -240,7 +235,8 @@ def train_vae_job(data_path: str | Path, out: str | Path, config: VAEConfig, pro
         _check_fresh(names)  # again, under the lock
         resume = None
         if ckpt_path.exists():
-            resume = _check_resume(ckpt_path, safe_torch_load(ckpt_path, "VAE checkpoint"), config, data_path, digest)
+            resume = _check_resume(ckpt_path, load_checkpoint(ckpt_path, CKPT_KEYS, "VAE checkpoint"), config, data_path,
+                                   digest)
         return _train_vae_locked(data, data_path, digest, out, names, config, resume, progress)
 
 
