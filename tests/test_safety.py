@@ -262,11 +262,17 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
+def _sigint_default() -> None:
+    """In the child: Ctrl-C's default action. A shell without job control starts background jobs (e.g.
+    a CI script run with `&`) with SIGINT ignored, and a Python started that way never sees Ctrl-C."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _stop_reproduce(out: Path, how: str) -> tuple[subprocess.Popen, str]:
     env = {**os.environ, "PYTHONPATH": SRC, "PYTHONDONTWRITEBYTECODE": "1"}
     proc = subprocess.Popen(CLI + ["reproduce", "--preset", "smoke", "--out", str(out), "--workers", "2", "--json"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=_sigint_default)
     deadline = time.time() + 600
     while time.time() < deadline and not list(out.glob("runs/**/config.json")):
         time.sleep(0.1)
@@ -597,7 +603,8 @@ def test_ctrl_c_at_any_moment_of_startup_is_one_line(scratch):
     for i, delay in enumerate((0.05, 0.15, 0.3, 0.5, 0.8, 1.2, 1.8, 2.5)):
         proc = subprocess.Popen(CLI + ["train-choreographer", "--out", str(scratch / f"r{i}"), "--variant", "bbrl",
                                        "--episodes", "400", "--eval-every", "200", "--json"],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                                preexec_fn=_sigint_default)
         time.sleep(delay)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=120)
