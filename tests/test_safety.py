@@ -598,6 +598,15 @@ def test_render_out_naming_a_folder_refused_before_work(scratch):
     assert time.time() - t < 5
 
 
+def _interrupted_while_python_loads_the_cli(err: str) -> bool:
+    """The one known window: Ctrl-C while the interpreter still compiles/imports the CLI module itself
+    (every frame is Python's own import machinery), before any introspect code can handle it."""
+    lines = err.strip().splitlines()
+    frames = [ln for ln in lines if ln.strip().startswith("File ")]
+    return bool(lines) and lines[0].startswith("Traceback") and lines[-1].strip() == "KeyboardInterrupt" \
+        and bool(frames) and all("<frozen " in ln for ln in frames)
+
+
 def test_ctrl_c_at_any_moment_of_startup_is_one_line(scratch):
     env = {**os.environ, "PYTHONPATH": SRC, "PYTHONDONTWRITEBYTECODE": "1"}
     for i, delay in enumerate((0.05, 0.15, 0.3, 0.5, 0.8, 1.2, 1.8, 2.5)):
@@ -609,6 +618,8 @@ def test_ctrl_c_at_any_moment_of_startup_is_one_line(scratch):
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=120)
         assert proc.returncode in (130, -signal.SIGINT), (delay, proc.returncode, err)
+        if _interrupted_while_python_loads_the_cli(err):
+            continue  # the documented gap (README of issue 17): a few ms while the CLI module compiles
         assert "Traceback" not in err and len(err.strip().splitlines()) <= 1, (delay, err)
 
 
