@@ -90,7 +90,8 @@ def art():
     """Small real artifacts in a folder everyone may read (some tests run as an unprivileged user)."""
     from introspect.introspection.jobs import train_vae_job
     from introspect.introspection.vae import VAEConfig
-    from introspect.pipeline_api import run_choreographer
+    from introspect.choreographer.jobs import run_choreographer
+    from introspect.choreographer.train import ChoreographerConfig
 
     d = Path(tempfile.mkdtemp(prefix="introspect-safety-"))
     os.chmod(d, 0o755)
@@ -98,7 +99,7 @@ def art():
     _dataset(d / "noisy.npz", 1, noise=0.05)  # another recording
     _dataset(d / "twin.npz", 2)  # the same recording settings, other rows
     train_vae_job(d / "data.npz", d / "vae.pt", VAEConfig(epochs=2, seed=0))
-    run_choreographer(d / "run", "bbrl", episodes=12, eval_every=6, eval_episodes=1, seed=0)
+    run_choreographer(ChoreographerConfig("bbrl", episodes=12, eval_every=6, eval_episodes=1, seed=0), d / "run")
     for p in d.rglob("*"):
         os.chmod(p, 0o755 if p.is_dir() else 0o644)
     yield d

@@ -130,7 +130,7 @@ def _emit(result: dict[str, Any], as_json: bool) -> None:
 
 # ---------------------------------------------------------------- commands
 def cmd_expert(a: argparse.Namespace) -> None:
-    from introspect.env.expert import evaluate_expert
+    from introspect.env.jobs import evaluate_expert
 
     _emit(evaluate_expert(a.episodes, a.seed, a.noise, progress=not a.json), a.json)
 
@@ -182,7 +182,7 @@ def _args_train_behaviours(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_train_behaviours(a: argparse.Namespace) -> None:
-    from introspect.behaviours.cloning import CloningConfig, train_behaviours
+    from introspect.behaviours.jobs import CloningConfig, train_behaviours
 
     cfg = CloningConfig(episodes=tuple(a.episodes), noise=a.noise, seed=a.seed,
                         init=str(a.init) if a.init else None, checkpoint_every=a.checkpoint_every)
@@ -199,11 +199,9 @@ def _args_evaluate_behaviours(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_evaluate_behaviours(a: argparse.Namespace) -> None:
-    from introspect.behaviours.driver import evaluate_behaviours
-    from introspect.behaviours.io import load_behaviours
+    from introspect.behaviours.jobs import evaluate_behaviours
 
-    net = load_behaviours(a.behaviours)
-    _emit(evaluate_behaviours(net, a.episodes, a.seed, a.noise, progress=not a.json), a.json)
+    _emit(evaluate_behaviours(a.behaviours, a.episodes, a.seed, a.noise, progress=not a.json), a.json)
 
 
 def _args_train_choreographer(p: argparse.ArgumentParser) -> None:
@@ -230,13 +228,14 @@ def _args_train_choreographer(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_train_choreographer(a: argparse.Namespace) -> None:
-    from introspect.pipeline_api import run_choreographer
+    from introspect.choreographer.jobs import run_choreographer
+    from introspect.choreographer.train import ChoreographerConfig
 
-    _emit(run_choreographer(
-        out=a.out, variant=a.variant, behaviours=a.behaviours, vae=a.vae, episodes=a.episodes,
-        eval_every=a.eval_every, eval_episodes=a.eval_episodes, seed=a.seed, noise=a.noise,
-        action_selection=a.action_selection, entropy_coef=a.entropy_coef, init=a.init,
-        timeout_decisions=a.timeout_decisions, progress=not a.json), a.json)
+    config = ChoreographerConfig(
+        variant=a.variant, episodes=a.episodes, eval_every=a.eval_every, eval_episodes=a.eval_episodes,
+        seed=a.seed, noise=a.noise, action_selection=a.action_selection, entropy_coef=a.entropy_coef,
+        init=a.init, timeout_decisions=a.timeout_decisions)
+    _emit(run_choreographer(config, a.out, a.behaviours, a.vae, progress=not a.json), a.json)
 
 
 def _args_collect(p: argparse.ArgumentParser) -> None:
@@ -255,14 +254,9 @@ def _args_collect(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_collect(a: argparse.Namespace) -> None:
-    from introspect.behaviours.io import load_behaviours
     from introspect.introspection.jobs import collect_activations
 
-    from introspect.introspection.jobs import claim_dataset_output
-
-    claim_dataset_output(a.out, a.behaviours)  # before loading anything: the name, the folder, free to write
-    net = load_behaviours(a.behaviours)
-    _emit(collect_activations(net, a.out, a.episodes, a.noise, a.seed, a.point, driver=a.driver,
+    _emit(collect_activations(a.behaviours, a.out, a.episodes, a.noise, a.seed, a.point, driver=a.driver,
                               progress=not a.json), a.json)
 
 

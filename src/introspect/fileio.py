@@ -354,6 +354,34 @@ def load_checkpoint(path: str | os.PathLike, keys: Iterable[str], what: str = "c
     return ck
 
 
+def state_dict_problem(model: torch.nn.Module, state: object, finite: bool = True) -> str | None:
+    """What keeps ``state`` from loading into ``model``, in one line (the first missing or unexpected
+    key, a wrong shape, not a tensor, NaN/inf if ``finite``), or None if it fits."""
+    if not isinstance(state, dict):
+        return "is not a state dict"
+    expected = model.state_dict()
+    missing = [k for k in expected if k not in state]
+    extra = [k for k in state if k not in expected]
+    if missing or extra:
+        return f"does not match the architecture (missing {missing[:3]}, unexpected {extra[:3]})"
+    for k, v in expected.items():
+        got = state[k]
+        if not isinstance(got, torch.Tensor) or got.shape != v.shape:
+            shape = tuple(got.shape) if isinstance(got, torch.Tensor) else type(got).__name__
+            return f"{k} has shape {shape}, expected {tuple(v.shape)}"
+        if finite and not torch.isfinite(got).all():
+            return f"{k} holds NaN or inf"
+    return None
+
+
+def check_state_dict(model: torch.nn.Module, state: object, what: str) -> None:
+    """:func:`state_dict_problem` as a UsageError naming ``what`` (before ``load_state_dict``,
+    whose errors are pages long)."""
+    problem = state_dict_problem(model, state)
+    if problem is not None:
+        raise UsageError(f"{what}{'' if problem.startswith(('is ', 'does ')) else ':'} {problem}")
+
+
 def safe_np_load(path: str | os.PathLike, what: str = "dataset") -> dict[str, np.ndarray]:
     """``np.load(allow_pickle=False)`` into a dict; any failure is a UsageError."""
     path = Path(path)

@@ -14,23 +14,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from introspect.behaviours.io import BEHAVIOURS_FILE, save_behaviours
+from introspect.behaviours.io import BEHAVIOURS_FILE, load_behaviours, save_behaviours
 from introspect.behaviours.networks import ReactiveNet
 from introspect.env import BEHAVIOURS
 from introspect.env.expert import expert_command
-from introspect.env.runner import DriverBase, EpisodeRunner, EpisodeSeed, make_env
+from introspect.env.runner import CLONING_STREAMS, MAX_SEED, DriverBase, EpisodeRunner, EpisodeSeed, make_env
 from introspect.errors import NumericalFault, UsageError
-from introspect.fileio import (
-    LOCK_NAME,
-    atomic_torch_save,
-    atomic_write_csv,
-    atomic_write_json,
-    atomic_write_text,
-    check_writable_dir,
-    DirectoryLock,
-    load_checkpoint,
-    read_json,
-)
+from introspect.fileio import atomic_write_csv
+from introspect.machine import machine_info
+from introspect.rundir import CHECKPOINT_ERRORS, RunDir, checkpoint_mismatch
 
 
 @dataclass
@@ -49,8 +41,8 @@ class CloningConfig:
             raise UsageError(f"--episodes needs three {what} counts (approach grasp retract), got {self.episodes}")
         if not 0.0 <= self.noise <= 1.0:
             raise UsageError(f"noise level must be in [0, 1], got {self.noise}")
-        if not 0 <= self.seed <= 2**32 - 1:
-            raise UsageError(f"seed must be in [0, {2**32 - 1}], got {self.seed}")
+        if not 0 <= self.seed <= MAX_SEED:
+            raise UsageError(f"seed must be in [0, {MAX_SEED}], got {self.seed}")
         if int(self.checkpoint_every) <= 0:
             raise UsageError(f"--checkpoint-every must be positive, got {self.checkpoint_every}")
 
@@ -111,73 +103,46 @@ def _stage_optimizer(net: ReactiveNet, stage: int, lr: float) -> torch.optim.Opt
     return torch.optim.Adam(params, lr=lr, foreach=True)
 
 
+LOG_CSV = "log.csv"  # one row per cloning episode
 LOG_HEADER = ["stage", "episode", "loss", "success"]
 
 
 def train_behaviours(config: CloningConfig, out_dir: str | Path, progress: bool = True) -> dict:
     """Run (or resume) staged cloning into ``out_dir``; returns a summary dict.
 
-    Writes ``behaviours.pt`` (plain state dict), ``config.json``, ``log.csv`` and,
-    while running, ``checkpoint.pt`` (model, optimizer, stage, episode, log). ``out_dir/.lock``
-    keeps a second process off the run.
+    ``out_dir`` is a :class:`~introspect.rundir.RunDir` whose done marker is ``behaviours.pt``
+    (plain state dict); beside it ``config.json``, ``log.csv`` and, while running, ``checkpoint.pt``
+    (model, optimizer, stage, episode, log).
     """
     config.validate()
-    out = Path(out_dir)
-    if _cloning_state(out, config) is not None:  # refused or complete, before the lock creates anything
-        return {"status": "complete", "out": str(out)}
+    run = RunDir(out_dir, "behaviour-cloning run", done_file=BEHAVIOURS_FILE)
+    if run.is_complete(config.identity()):  # refused or complete, before the lock creates anything
+        return {"status": "complete", "out": str(run.path)}
     if config.init:  # the behaviours it starts from are read before the long work, and never written over
-        from introspect.behaviours.io import load_behaviours
-
         load_behaviours(config.init)
-    check_writable_dir(out, "output folder")
-    with DirectoryLock(out):  # one process per folder; the state is read again under the lock
-        if _cloning_state(out, config) is not None:
-            return {"status": "complete", "out": str(out)}
-        return _train_behaviours_locked(config, out, progress)
-
-
-def _cloning_state(out: Path, config: CloningConfig) -> str | None:
-    """"complete" if ``out`` holds this finished run, None if it is to be started or resumed;
-    UsageError if it holds anything else."""
-    cfg_path, ckpt_path = out / "config.json", out / "checkpoint.pt"
-    if cfg_path.exists():
-        old = read_json(cfg_path, "run config")
-        if old != config.identity():
-            if isinstance(old, dict):
-                new = config.identity()
-                diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
-                raise UsageError(f"{out} holds a different run (differs in {', '.join(diff)}); choose another --out")
-            raise UsageError(f"{cfg_path} holds a JSON {type(old).__name__}, not a run config; choose another --out")
-        if (out / BEHAVIOURS_FILE).exists() and not ckpt_path.exists():
-            return "complete"
-    elif out.exists() or out.is_symlink():
-        if not out.is_dir():
-            raise UsageError(f"{out} is not a folder; choose another --out")
-        if any(p.name != LOCK_NAME for p in out.iterdir()):
-            raise UsageError(f"{out} is not an empty folder and holds no behaviour-cloning run")
-    return None
+    result = run.run(config.identity(), lambda: _train_behaviours_locked(config, run, progress))
+    return {"status": "complete", "out": str(run.path)} if result is None else result
 
 
 CKPT_KEYS = ("model", "optimizer", "stage", "episode", "log")
 
 
-def _train_behaviours_locked(config: CloningConfig, out: Path, progress: bool) -> dict:
+def _train_behaviours_locked(config: CloningConfig, run: RunDir, progress: bool) -> dict:
     from tqdm import tqdm
 
-    cfg_path, ckpt_path = out / "config.json", out / "checkpoint.pt"
+    out = run.path
     torch.manual_seed(config.seed)
     net = ReactiveNet()
     if config.init:
-        from introspect.behaviours.io import load_behaviours
-
         net.load_state_dict(load_behaviours(config.init).state_dict())
         net.train()
     stage, episode, log_rows = 0, 0, []
     while stage < 3 and config.episodes[stage] == 0:
         stage += 1
     opt = _stage_optimizer(net, stage, config.lr)
-    if ckpt_path.exists():
-        ck = load_checkpoint(ckpt_path, CKPT_KEYS)
+    ck = run.load_checkpoint(CKPT_KEYS)
+    if ck is not None:
+        run.clear_failure()
         try:
             net.load_state_dict(ck["model"])
             stage, episode = int(ck["stage"]), int(ck["episode"])
@@ -186,25 +151,20 @@ def _train_behaviours_locked(config: CloningConfig, out: Path, progress: bool) -
             log_rows = [list(r) for r in ck["log"]]
             opt = _stage_optimizer(net, min(stage, 2), config.lr)
             opt.load_state_dict(ck["optimizer"])
-        except (KeyError, TypeError, ValueError, RuntimeError, AttributeError, IndexError) as exc:
-            msg = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else type(exc).__name__
-            raise UsageError(f"checkpoint {ckpt_path} does not fit this run ({msg}); remove it to start over") \
-                from None
+        except CHECKPOINT_ERRORS as exc:
+            raise checkpoint_mismatch(run.checkpoint, exc) from None
         for group in opt.param_groups:  # checkpoints from before foreach was set carry foreach=None
             group["foreach"] = True
     else:
-        atomic_write_json(cfg_path, config.identity())
+        run.start(config.identity(), machine_info())
 
     runner = EpisodeRunner(make_env(), config.noise)
     torch.set_num_threads(1)
 
     def checkpoint(next_stage: int, next_episode: int) -> None:
-        atomic_torch_save(
-            ckpt_path,
-            {"model": net.state_dict(), "optimizer": opt.state_dict(), "stage": next_stage,
-             "episode": next_episode, "log": log_rows},
-        )
-        atomic_write_csv(out / "log.csv", LOG_HEADER, log_rows)
+        run.save_checkpoint({"model": net.state_dict(), "optimizer": opt.state_dict(), "stage": next_stage,
+                             "episode": next_episode, "log": log_rows})
+        atomic_write_csv(out / LOG_CSV, LOG_HEADER, log_rows)
 
     while stage < 3:
         driver = CloningDriver(net, stage, opt)
@@ -213,12 +173,11 @@ def _train_behaviours_locked(config: CloningConfig, out: Path, progress: bool) -
                    dynamic_ncols=True)
         recent: list[tuple[float, bool]] = []
         while episode < n:
-            res = runner.run(driver, EpisodeSeed.derive(config.seed, episode, stream=stage))
+            res = runner.run(driver, EpisodeSeed.derive(config.seed, episode, CLONING_STREAMS[stage]))
             loss = float(np.mean(driver.losses)) if driver.losses else float("nan")
             if not np.isfinite(loss) and driver.losses:
                 msg = f"non-finite cloning loss {loss} in stage {BEHAVIOURS[stage]}, episode {episode}"
-                atomic_write_text(out / "FAILED", msg + "\n")
-                raise NumericalFault(f"{msg}; diagnostic in {out / 'FAILED'}")
+                raise NumericalFault(f"{msg}; diagnostic in {run.fail(msg)}")
             log_rows.append([BEHAVIOURS[stage], episode, f"{loss:.6g}", int(res.success)])
             recent = (recent + [(loss, res.success)])[-100:]
             episode += 1
@@ -238,6 +197,6 @@ def _train_behaviours_locked(config: CloningConfig, out: Path, progress: bool) -
         checkpoint(stage, episode)
 
     save_behaviours(net, out, meta={**config.identity()})
-    atomic_write_csv(out / "log.csv", LOG_HEADER, log_rows)
-    ckpt_path.unlink(missing_ok=True)
+    atomic_write_csv(out / LOG_CSV, LOG_HEADER, log_rows)
+    run.finish()
     return {"status": "trained", "out": str(out)}

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
-from introspect.env.runner import DriverBase, EpisodeRunner, EpisodeSeed, make_env, run_episodes, summarize
+from introspect.behaviours.networks import FrozenPolicy
+from introspect.env.runner import DriverBase, EpisodeSeed
 
 
 class HeadsDriver(DriverBase):
@@ -35,14 +35,3 @@ class HeadsDriver(DriverBase):
         out = self._out  # approach and retract heads: xyz, and out[3] (dyaw) stays 0
         out[:3] = action
         return out
-
-
-def evaluate_behaviours(
-    net: ReactiveNet, episodes: int, seed: int = 123, noise: float = 0.0, progress: bool = False
-) -> dict:
-    """The learned heads drive all phases in the fixed order; success and time-outs."""
-    torch.set_num_threads(1)
-    runner = EpisodeRunner(make_env(), noise)
-    results = run_episodes(runner, HeadsDriver(FrozenPolicy(net)), episodes, seed, stream=7, progress=progress,
-                           desc="behaviours")
-    return {**summarize(results), "seed": seed, "noise": noise}

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import torch
 
 from introspect.behaviours.networks import ReactiveNet
 from introspect.errors import UsageError
-from introspect.fileio import atomic_torch_save, atomic_write_json, safe_torch_load
+from introspect.fileio import atomic_torch_save, atomic_write_json, check_state_dict, safe_torch_load
 
 BEHAVIOURS_FILE = "behaviours.pt"
 # The shipped behaviours, cloned noise-free. Every noise level uses them: the reference's cloning has no
@@ -25,15 +24,20 @@ def save_behaviours(net: ReactiveNet, out_dir: str | Path, meta: dict | None = N
     return path
 
 
+def behaviours_file(path: str | Path | None) -> Path:
+    """The state-dict file a ``--behaviours`` argument names: a ``.pt`` file, or a folder's
+    ``behaviours.pt``; None means the shipped one."""
+    p = SHIPPED_DIR if path is None else Path(path)
+    return p / BEHAVIOURS_FILE if p.is_dir() else p
+
+
 def load_behaviours(path: str | Path | None = None) -> ReactiveNet:
     """Load a plain state dict (``weights_only=True``) from a folder or a ``.pt`` file.
 
     ``None`` means the shipped (noise-free) behaviours, whatever the noise level. Shape
     mismatches and anything that is not a weights-only state dict raise :class:`UsageError`.
     """
-    p = SHIPPED_DIR if path is None else Path(path)
-    if p.is_dir():
-        p = p / BEHAVIOURS_FILE
+    p = behaviours_file(path)
     if not p.exists():
         raise UsageError(f"behaviours not found: {p}")
     state = safe_torch_load(p, "behaviours")
@@ -42,21 +46,3 @@ def load_behaviours(path: str | Path | None = None) -> ReactiveNet:
     net.load_state_dict(state)
     net.eval()
     return net
-
-
-def check_state_dict(model: torch.nn.Module, state: object, what: str) -> None:
-    """Raise UsageError naming the first missing/unexpected key or wrong shape."""
-    if not isinstance(state, dict):
-        raise UsageError(f"{what} is not a state dict")
-    expected = model.state_dict()
-    missing = [k for k in expected if k not in state]
-    extra = [k for k in state if k not in expected]
-    if missing or extra:
-        raise UsageError(f"{what} does not match the architecture (missing {missing[:3]}, unexpected {extra[:3]})")
-    for k, v in expected.items():
-        got = state[k]
-        if not isinstance(got, torch.Tensor) or got.shape != v.shape:
-            shape = tuple(got.shape) if isinstance(got, torch.Tensor) else type(got).__name__
-            raise UsageError(f"{what}: {k} has shape {shape}, expected {tuple(v.shape)}")
-        if not torch.isfinite(got).all():
-            raise UsageError(f"{what}: {k} holds NaN or inf")

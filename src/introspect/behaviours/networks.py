@@ -15,6 +15,11 @@ from introspect.env import BEHAVIOURS
 from introspect.env.fetch_rot import NET_INPUT_DIM
 
 FEATURES = 128
+# The activation vector introspection reads (SPEC §6): the feature extractor's layers after their ELU,
+# fc1 ⊕ fc2. ReactiveNet.feature_layers, FrozenPolicy.feature_layers and the recorder all use these.
+FEATURE_LAYERS = ("fc1", "fc2")
+FEATURE_ACTIVATION = F.elu
+ACTIVATION_DIM = len(FEATURE_LAYERS) * FEATURES  # 256
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
 HEAD_DIMS = dict(zip(BEHAVIOURS, [("x", "y", "z"), ("x", "y", "z", "yaw"), ("x", "y", "z")]))  # only grasp turns
 
@@ -54,8 +59,8 @@ class ReactiveNet(nn.Module):
 
     def feature_layers(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Post-ELU outputs of fc1 and fc2 (the activations introspection reads)."""
-        h1 = F.elu(self.fc1(x))
-        return h1, F.elu(self.fc2(h1))
+        h1 = FEATURE_ACTIVATION(self.fc1(x))
+        return h1, FEATURE_ACTIVATION(self.fc2(h1))
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
         return self.feature_layers(x)[1]
@@ -90,8 +95,8 @@ class FrozenPolicy:
         with torch.no_grad():
             self.w1, self.b1 = net.fc1.weight.detach().clone(), net.fc1.bias.detach().clone()
             self.w2, self.b2 = net.fc2.weight.detach().clone(), net.fc2.bias.detach().clone()
-            self.heads = [net.head(i).fused() for i in range(3)]
-            self.dims = [len(net.head(i).dims) for i in range(3)]
+            self.heads = [net.head(i).fused() for i in range(len(BEHAVIOURS))]
+            self.dims = [len(net.head(i).dims) for i in range(len(BEHAVIOURS))]
         self._input_array: np.ndarray | None = None  # the array self._x views
         self._x = torch.empty(NET_INPUT_DIM)
         self._h1, self._h2 = torch.empty(FEATURES), torch.empty(FEATURES)
@@ -134,7 +139,7 @@ class FrozenPolicy:
         return self._action[behaviour]
 
 
-# F.elu without its Python wrapper (the same kernel); F.elu if a torch release moves the
-# private symbols.
+# FEATURE_ACTIVATION (F.elu) without its Python wrapper (the same kernel); F.elu if a torch release
+# moves the private symbols.
 _elu = getattr(getattr(torch._C, "_nn", None), "elu", None) or F.elu
 _elu_ = getattr(getattr(torch._C, "_nn", None), "elu_", None) or F.elu_

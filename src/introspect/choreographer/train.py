@@ -29,28 +29,27 @@ from introspect.choreographer import VAE_VARIANTS, VARIANTS
 from introspect.choreographer.actor_critic import INITS, ActorCritic, a2c_losses
 from introspect.choreographer.readouts import Readout, make_readout
 from introspect.env.fetch_rot import FetchPickAndPlaceRotEnv
-from introspect.env.runner import RETRACT, EpisodeResult, EpisodeRunner, EpisodeSeed, make_env, run_episodes
-from introspect.errors import NumericalFault, UsageError
-from introspect.fileio import (
-    LOCK_NAME,
-    atomic_torch_save,
-    atomic_write_csv,
-    atomic_write_json,
-    check_writable_dir,
-    DirectoryLock,
-    load_checkpoint,
-    read_json,
+from introspect.env import BEHAVIOURS
+from introspect.env.runner import (
+    CHOREOGRAPHER_TRAIN_STREAM,
+    EVAL_SEED,
+    EVAL_STREAM,
+    MAX_SEED,
+    RETRACT,
+    EpisodeResult,
+    EpisodeRunner,
+    EpisodeSeed,
+    make_env,
+    run_episodes,
 )
+from introspect.errors import NumericalFault, UsageError
+from introspect.fileio import atomic_torch_save, atomic_write_csv
 from introspect.machine import machine_info
+from introspect.rundir import CHECKPOINT_ERRORS, EVAL_CSV, MODEL_FILE, TRAIN_CSV, RunDir, checkpoint_mismatch
 from introspect.tblog import TensorBoardLog
 
-EVAL_SEED = 2021  # evaluation episodes are the same for every run, seed and variant
-TRAIN_STREAM, EVAL_STREAM = 0, 1
 TIMEOUT_DECISIONS = ("reference", "stop")
-MACHINE_KEY = "machine"  # config.json's record of where the run was made (not compared on resume)
-MAX_SEED = 2**32 - 1
 CKPT_KEYS = ("model", "readout", "optimizer", "torch_rng", "episode", "train", "eval")
-RUN_FILES = frozenset({"FAILED", LOCK_NAME})  # what an empty run folder may hold: an earlier failure, the lock
 
 
 @dataclass
@@ -138,7 +137,7 @@ class ChoreographerDriver(HeadsDriver):
             self.rewards.append(1.0 if completed else -1.0)
 
     def end_episode(self, result: EpisodeResult) -> None:
-        if len(self.choices) == 3:  # the retract decision was made (always, by the reference rule): the outcome
+        if len(self.choices) == len(BEHAVIOURS):  # the retract decision was made (always, by the reference rule): the outcome
             self.rewards.append(1.0 if result.success else -1.0)
 
 
@@ -209,60 +208,23 @@ def train_choreographer(
     env: FetchPickAndPlaceRotEnv | None = None,
     tensorboard: bool = True,
 ) -> dict:
-    """Train (or resume, or return the finished result of) one run into ``out_dir``.
+    """Train (or resume, or return the finished result of) one run into ``out_dir`` (a
+    :class:`~introspect.rundir.RunDir`: refused if it holds another run, locked while it runs).
 
     ``env``: the environment to run (default: a new one; the bench passes one whose physics it times).
     ``tensorboard``: also write event files to ``out_dir/tb`` if TensorBoard is installed.
-    ``out_dir/.lock`` keeps a second process off the run (InUseError).
     """
     config.validate()
     if config.variant in VAE_VARIANTS and encoder is None:
         raise UsageError(f"variant {config.variant} needs a trained VAE: pass --vae FILE")
-    out = Path(out_dir)
+    run = RunDir(out_dir, "choreographer run")
     identity = {**asdict(config), **(provenance or {})}
-    done = _run_state(out, identity)  # refused here, before the lock creates anything
-    if done is not None:
-        return done
-    check_writable_dir(out, "run folder")
-    with DirectoryLock(out):  # one process per run folder; the state is read again under the lock
-        done = _run_state(out, identity)
-        if done is not None:
-            return done
-        return _train_locked(config, out, identity, behaviours, encoder, progress, env, tensorboard)
+    result = run.run(identity, lambda: _train(config, run, identity, behaviours, encoder, progress, env,
+                                              tensorboard))
+    return run.read_result() if result is None else result
 
 
-def _run_state(out: Path, identity: dict) -> dict | None:
-    """The result of the finished run in ``out``, or None if it is to be (re)started or resumed;
-    UsageError if ``out`` holds anything else."""
-    cfg_path, done_path = out / "config.json", out / "result.json"
-    if cfg_path.exists():
-        old = read_json(cfg_path, "run config")
-        if not isinstance(old, dict):
-            raise UsageError(f"{cfg_path} holds a JSON {type(old).__name__}, not a run config; choose another --out")
-        old = {k: v for k, v in old.items() if k != MACHINE_KEY}  # where it was made: a record, not identity
-        if old != identity:
-            diff = sorted(k for k in set(old) | set(identity) if old.get(k) != identity.get(k))
-            raise UsageError(f"{out} holds a different run (differs in {', '.join(diff)}); choose another --out")
-        if done_path.exists():
-            result = read_json(done_path, "run result")
-            if not isinstance(result, dict):
-                raise UsageError(f"{done_path} holds a JSON {type(result).__name__}, not a run result")
-            return result
-    elif out.exists() or out.is_symlink():
-        if not out.is_dir():
-            raise UsageError(f"{out} is not a folder; choose another --out")
-        try:
-            names = [p.name for p in out.iterdir()]
-        except OSError as exc:
-            from introspect.fileio import os_fault
-
-            raise os_fault(exc, "read the run folder", out) from None
-        if any(n not in RUN_FILES for n in names):
-            raise UsageError(f"{out} is not an empty folder and holds no choreographer run")
-    return None
-
-
-def _restore(ck: dict, ckpt_path: Path, model: ActorCritic, readout: Readout, opt: torch.optim.Optimizer) -> tuple:
+def _restore(ck: dict, run: RunDir, model: ActorCritic, readout: Readout, opt: torch.optim.Optimizer) -> tuple:
     """Load a checkpoint (already checked for its keys) into the learner; UsageError naming what is wrong."""
     try:
         model.load_state_dict(ck["model"])
@@ -273,34 +235,29 @@ def _restore(ck: dict, ckpt_path: Path, model: ActorCritic, readout: Readout, op
         torch.set_rng_state(ck["torch_rng"])
         start = int(ck["episode"])
         train_rows, eval_rows = [list(r) for r in ck["train"]], [list(r) for r in ck["eval"]]
-    except (KeyError, TypeError, ValueError, RuntimeError, AttributeError, IndexError) as exc:
-        msg = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else type(exc).__name__
-        raise UsageError(f"checkpoint {ckpt_path} does not fit this run ({msg}); remove it to start over") from None
+    except CHECKPOINT_ERRORS as exc:
+        raise checkpoint_mismatch(run.checkpoint, exc) from None
     if not 0 <= start or len(train_rows) != start:
-        raise UsageError(f"checkpoint {ckpt_path} is inconsistent (episode {start}, {len(train_rows)} training "
-                         "rows); remove it to start the run over")
+        raise UsageError(f"checkpoint {run.checkpoint} is inconsistent (episode {start}, {len(train_rows)} "
+                         "training rows); remove it to start the run over")
     return start, train_rows, eval_rows
 
 
-def _train_locked(config: ChoreographerConfig, out: Path, identity: dict, behaviours: ReactiveNet,
-                  encoder: torch.nn.Module | None, progress: bool, env: FetchPickAndPlaceRotEnv | None,
-                  tensorboard: bool) -> dict:
-    from tqdm import tqdm
-
-    cfg_path, ckpt_path, done_path = out / "config.json", out / "checkpoint.pt", out / "result.json"
-    if (out / "FAILED").exists():  # an earlier attempt failed (or was interrupted): this one starts clean
-        (out / "FAILED").unlink()
-
+def _train(config: ChoreographerConfig, run: RunDir, identity: dict, behaviours: ReactiveNet,
+           encoder: torch.nn.Module | None, progress: bool, env: FetchPickAndPlaceRotEnv | None,
+           tensorboard: bool) -> dict:
+    """The training loop, in a locked run folder that is new or holds this run unfinished."""
+    out = run.path
     torch.set_num_threads(1)
     torch.manual_seed(config.seed)
     readout, model, params, opt = make_learner(config, encoder)
     start, train_rows, eval_rows = 0, [], []
-    if ckpt_path.exists():
-        start, train_rows, eval_rows = _restore(load_checkpoint(ckpt_path, CKPT_KEYS), ckpt_path, model,
-                                                readout, opt)
+    ck = run.load_checkpoint(CKPT_KEYS)
+    if ck is not None:
+        run.clear_failure()
+        start, train_rows, eval_rows = _restore(ck, run, model, readout, opt)
     else:
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(cfg_path, {**identity, MACHINE_KEY: machine_info()})
+        run.start(identity, machine_info())
 
     policy = FrozenPolicy(behaviours)
     runner = EpisodeRunner(env if env is not None else make_env(), config.noise)
@@ -309,68 +266,85 @@ def _train_locked(config: ChoreographerConfig, out: Path, identity: dict, behavi
                                  decides_after_timeout=config.timeout_decisions == "reference")
 
     def write_csvs() -> None:
-        atomic_write_csv(out / "train.csv", TRAIN_HEADER, train_rows)
-        atomic_write_csv(out / "eval.csv", EVAL_HEADER, eval_rows)
+        atomic_write_csv(out / TRAIN_CSV, TRAIN_HEADER, train_rows)
+        atomic_write_csv(out / EVAL_CSV, EVAL_HEADER, eval_rows)
+
+    def fail(note: str, message: str) -> NumericalFault:  # the diagnostic in FAILED, the fault's line
+        tb.close()
+        return NumericalFault(f"{message} in {out}; diagnostic in {run.fail(note)}")
 
     # TensorBoard curves when the extra is installed (CSVs stay the source of truth); a resumed run
     # purges the replayed steps.
     tb = TensorBoardLog(out / "tb", enabled=tensorboard, purge_step=start + 1 if start else None)
     if progress and start == 0:
         sys.stderr.write(tb.hint() + "\n")
-    bar = tqdm(total=config.episodes, initial=start, desc=f"{config.variant} s{config.seed}", disable=not progress,
-               dynamic_ncols=True)
-    last_eval = float(eval_rows[-1][1]) if eval_rows else float("nan")
+    bar = ProgressBar(config, start, progress)
+    if eval_rows:
+        bar.evaluated(float(eval_rows[-1][1]))
     for episode in range(start, config.episodes):
-        result = runner.run(driver, EpisodeSeed.derive(config.seed, episode, TRAIN_STREAM))
+        result = runner.run(driver, EpisodeSeed.derive(config.seed, episode, CHOREOGRAPHER_TRAIN_STREAM))
         losses = a2c_update(config, driver, params, opt)
-        loss = losses.total
-        if not torch.isfinite(loss):
-            tb.close()
-            atomic_write_text_failed(out, f"non-finite loss {loss.item()} at training episode {episode}")
-            raise NumericalFault(f"non-finite loss at episode {episode} in {out}; diagnostic in {out / 'FAILED'}")
-        values = [v.item() for v in driver.values] + [None] * (3 - len(driver.values))
+        if not torch.isfinite(losses.total):
+            raise fail(f"non-finite loss {losses.total.item()} at training episode {episode}",
+                       f"non-finite loss at episode {episode}")
+        values = [v.item() for v in driver.values] + [None] * (len(BEHAVIOURS) - len(driver.values))
         train_rows.append(
             [episode + 1, _fmt(sum(driver.rewards)), int(result.success)]
             + ["" if v is None else _fmt(v) for v in values]
             + ["-".join(map(str, driver.choices))]
         )
-        bar.update(1)
         done = episode + 1
         if tb.available:
             tb.scalars({"train/success": float(result.success), "train/reward": sum(driver.rewards),
                         "value/approach": values[0], "value/grasp": values[1], "value/retract": values[2],
                         "loss/policy": losses.policy.item(), "loss/value": losses.value.item()}, done)
         if done % config.eval_every == 0 or done == config.episodes:
-            last_eval = evaluate(driver, runner, config.eval_episodes)
-            eval_rows.append([done, _fmt(last_eval)])
-            tb.scalar("eval/success", last_eval, done)
+            success = evaluate(driver, runner, config.eval_episodes)
+            eval_rows.append([done, _fmt(success)])
+            bar.evaluated(success)
+            tb.scalar("eval/success", success, done)
             if not all(torch.isfinite(p).all() for p in params):
-                atomic_write_text_failed(out, f"non-finite weights after training episode {done}")
-                raise NumericalFault(f"non-finite weights after episode {done} in {out}; diagnostic in {out / 'FAILED'}")
+                raise fail(f"non-finite weights after training episode {done}",
+                           f"non-finite weights after episode {done}")
             write_csvs()
             tb.flush()  # the curves are at least as far as the checkpoint
-            atomic_torch_save(
-                ckpt_path,
+            run.save_checkpoint(
                 {"model": model.state_dict(), "readout": readout.state_dict(), "optimizer": opt.state_dict(),
-                 "torch_rng": torch.get_rng_state(), "episode": done, "train": train_rows, "eval": eval_rows},
-            )
-        if progress and done % 10 == 0:
-            v = [r[3:6] for r in train_rows[-50:]]
-            mean_v = [np.mean([float(x[i]) for x in v if x[i] != ""] or [np.nan]) for i in range(3)]
-            bar.set_postfix(eval=f"{last_eval:.2f}", V=" ".join(f"{m:+.2f}" for m in mean_v))
+                 "torch_rng": torch.get_rng_state(), "episode": done, "train": train_rows, "eval": eval_rows})
+        bar.episode(values)
     bar.close()
     tb.close()
     write_csvs()
-    atomic_torch_save(out / "model.pt", {"model": model.state_dict(), "readout": readout.state_dict()})
-    final = float(eval_rows[-1][1])
+    atomic_torch_save(out / MODEL_FILE, {"model": model.state_dict(), "readout": readout.state_dict()})
     result = {"variant": config.variant, "seed": config.seed, "noise": config.noise, "episodes": config.episodes,
-              "final_success": final, "out": str(out)}
-    atomic_write_json(done_path, result)
-    ckpt_path.unlink(missing_ok=True)
+              "final_success": float(eval_rows[-1][1]), "out": str(out)}
+    run.finish(result)
     return result
 
 
-def atomic_write_text_failed(out: Path, message: str) -> None:
-    from introspect.fileio import atomic_write_text
+class ProgressBar:
+    """The run's tqdm bar: episodes, the last evaluation and the mean values of the last 50 episodes."""
 
-    atomic_write_text(out / "FAILED", message + "\n")
+    def __init__(self, config: ChoreographerConfig, start: int, enabled: bool):
+        from tqdm import tqdm
+
+        self.enabled = enabled
+        self.bar = tqdm(total=config.episodes, initial=start, desc=f"{config.variant} s{config.seed}",
+                        disable=not enabled, dynamic_ncols=True)
+        self.last_eval = float("nan")
+        self.recent: list[list[float | None]] = []
+
+    def evaluated(self, success: float) -> None:
+        self.last_eval = success
+
+    def episode(self, values: list[float | None]) -> None:
+        self.bar.update(1)
+        if not self.enabled:
+            return
+        self.recent = (self.recent + [values])[-50:]
+        if self.bar.n % 10 == 0:
+            means = [np.mean([v[i] for v in self.recent if v[i] is not None] or [np.nan]) for i in range(3)]
+            self.bar.set_postfix(eval=f"{self.last_eval:.2f}", V=" ".join(f"{m:+.2f}" for m in means))
+
+    def close(self) -> None:
+        self.bar.close()

@@ -27,12 +27,3 @@ class ExpertDriver(DriverBase):
 
     def command(self, phase, net_input, obs, goal):
         return expert_command(phase, obs, goal, self._out)
-
-
-def evaluate_expert(episodes: int, seed: int = 0, noise: float = 0.0, progress: bool = False) -> dict:
-    """Run the expert for ``episodes`` episodes; noise is applied but never reaches the expert."""
-    from introspect.env.runner import EpisodeRunner, make_env, run_episodes, summarize
-
-    runner = EpisodeRunner(make_env(), noise)
-    out = summarize(run_episodes(runner, ExpertDriver(), episodes, seed, progress=progress, desc="expert"))
-    return {**out, "seed": seed, "noise": noise}

@@ -81,6 +81,20 @@ class DriverBase:
         pass
 
 
+MAX_SEED = 2**32 - 1  # a run seed: what every random generator used here accepts (scikit-learn's at most)
+
+# The streams of EpisodeSeed.derive: within one run seed, episodes of different purposes never share
+# their seeds. The numbers are part of every recorded result (changing one changes the runs).
+CLONING_STREAMS = (0, 1, 2)  # behaviour cloning: stage k's episodes (approach, grasp, retract)
+CHOREOGRAPHER_TRAIN_STREAM = 0  # the choreographer's training episodes
+EVAL_STREAM = 1  # the choreographer's greedy evaluations (always with EVAL_SEED) and the video
+RECORDING_STREAM = 3  # the episodes whose activations are recorded
+EXPERT_STREAM = 0  # ``introspect expert``
+BEHAVIOUR_EVAL_STREAM = 7  # ``introspect evaluate-behaviours``
+BENCH_STREAM = 9  # ``introspect bench``'s timed episodes
+EVAL_SEED = 2021  # the evaluation episodes are the same for every run, seed and variant
+
+
 @dataclass(frozen=True)
 class EpisodeSeed:
     """Every random stream of one episode, derived from (run seed, episode index, stream).
@@ -95,7 +109,7 @@ class EpisodeSeed:
 
     @staticmethod
     def derive(seed: int, episode: int, stream: int = 0) -> "EpisodeSeed":
-        """``stream`` separates e.g. training (0) from evaluation (1) episodes."""
+        """``stream`` separates episodes of different purposes (the ``*_STREAM`` constants above)."""
         ss = np.random.SeedSequence([int(seed), int(stream), int(episode)])
         env, noise, policy = ss.generate_state(3, dtype=np.uint32)
         return EpisodeSeed(int(env), int(noise), int(policy))

@@ -24,7 +24,8 @@ import mujoco
 import torch
 
 from introspect.env.expert import ExpertDriver
-from introspect.env.runner import EPISODE_STEPS, EpisodeRunner, EpisodeSeed, make_env
+from introspect.env.runner import BENCH_STREAM, EPISODE_STEPS, EpisodeRunner, EpisodeSeed, make_env
+from introspect.rundir import EVAL_CSV, TRAIN_CSV
 
 
 def _timed_env():
@@ -58,7 +59,7 @@ def _physics_and_env(episodes: int) -> tuple[float, float]:
     env.fast_step = timed_step
     driver = ExpertDriver()
     for i in range(episodes):
-        runner.run(driver, EpisodeSeed.derive(0, i, 9))
+        runner.run(driver, EpisodeSeed.derive(0, i, BENCH_STREAM))
     steps = episodes * EPISODE_STEPS
     return steps / phys[0], steps / step_time[0]
 
@@ -74,7 +75,7 @@ def _cloning(episodes: int) -> tuple[float, float]:
     driver = CloningDriver(net, 2, _stage_optimizer(net, 2, 1e-4))
     t = time.perf_counter()
     for i in range(episodes):
-        runner.run(driver, EpisodeSeed.derive(0, i))
+        runner.run(driver, EpisodeSeed.derive(0, i, BENCH_STREAM))
     steps = episodes * EPISODE_STEPS
     return steps / (time.perf_counter() - t), steps / phys[0]
 
@@ -95,7 +96,7 @@ def _choreographer(variant: str, episodes: int) -> tuple[float, float]:
     runner = EpisodeRunner(env, 0.0)
     t = time.perf_counter()
     for i in range(episodes):
-        runner.run(driver, EpisodeSeed.derive(0, i))
+        runner.run(driver, EpisodeSeed.derive(0, i, BENCH_STREAM))
         a2c_update(config, driver, params, opt)
     steps = episodes * EPISODE_STEPS
     return steps / (time.perf_counter() - t), steps / phys[0]
@@ -127,7 +128,7 @@ def _whole_process(episodes: int) -> dict:
         train_choreographer(config, f"{tmp}/replay", load_behaviours(), progress=False, env=env,
                             provenance={"behaviours": None, "vae": None})
         same = all((Path(tmp, "process", f).read_bytes() == Path(tmp, "replay", f).read_bytes())
-                   for f in ("train.csv", "eval.csv"))
+                   for f in (TRAIN_CSV, EVAL_CSV))
     evaluations = -(-episodes // config.eval_every)  # every eval_every episodes and after the last
     work = episodes + evaluations * config.eval_episodes  # training + evaluation episodes
     return {"episodes": episodes, "episodes_run": work, "wall_s": round(wall, 2), "physics_s": round(phys[0], 2),

@@ -35,6 +35,7 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any, Callable
 
+from introspect.behaviours.io import BEHAVIOURS_FILE
 from introspect.choreographer import VAE_VARIANTS
 from introspect.errors import InUseError, Interrupted, MachineFault, UsageError
 from introspect.experiments.presets import PRESETS, Preset, preset_from_dict
@@ -47,6 +48,8 @@ from introspect.fileio import (
     read_json,
     read_json_dict,
 )
+from introspect.introspection.io import vae_info_path
+from introspect.rundir import CONFIG_FILE, MODEL_FILE, RESULT_FILE, RunDir
 
 
 def _nk(noise: float) -> str:
@@ -99,22 +102,20 @@ class Job:
 
 # ----------------------------------------------------------------------------- job bodies
 def _job_behaviours(root: Path, a: dict) -> None:
-    from introspect.behaviours.cloning import CloningConfig, train_behaviours
+    from introspect.behaviours.jobs import CloningConfig, train_behaviours
 
     train_behaviours(CloningConfig(episodes=tuple(a["episodes"]), noise=a["noise"], seed=a["seed"]),
                      root / a["out"], progress=False)
 
 
-def _behaviours_ref(root: Path, a: dict):
-    from introspect.behaviours.io import load_behaviours
-
-    return load_behaviours(root / a["behaviours"] if a.get("behaviours") else None)
+def _behaviours_path(root: Path, a: dict) -> Path | None:
+    return root / a["behaviours"] if a.get("behaviours") else None  # None: the shipped behaviours
 
 
 def _job_activations(root: Path, a: dict) -> None:
     from introspect.introspection.jobs import collect_activations
 
-    collect_activations(_behaviours_ref(root, a), root / a["out"], a["episodes"], a["noise"], a["seed"],
+    collect_activations(_behaviours_path(root, a), root / a["out"], a["episodes"], a["noise"], a["seed"],
                         driver=a["driver"])
 
 
@@ -133,24 +134,23 @@ def _job_tsne(root: Path, a: dict) -> None:
 
 def _job_choreographer(root: Path, a: dict) -> None:
     from introspect.behaviours.io import load_behaviours
-    from introspect.choreographer.train import ChoreographerConfig, train_choreographer
-    from introspect.pipeline_api import load_encoder
+    from introspect.choreographer.jobs import SHIPPED, run_choreographer
+    from introspect.choreographer.train import ChoreographerConfig
 
-    cfg = ChoreographerConfig(**a["config"])
-    net = load_behaviours(root / a["behaviours"] if a.get("behaviours") else None)
-    encoder = load_encoder(root / a["vae"]) if a.get("vae") else None
+    net = load_behaviours(_behaviours_path(root, a))
     if os.environ.get("INTROSPECT_INJECT_NAN") == a["key"]:  # fault injection, for the reliability tests
         with __import__("torch").no_grad():
             net.fc1.weight[0, 0] = float("nan")
-    provenance = {"behaviours": a.get("behaviours") or "shipped", "vae": a.get("vae")}
-    train_choreographer(cfg, root / a["out"], net, encoder, progress=False, provenance=provenance)
+    # the inputs as paths relative to the run folder: a run's identity does not depend on where it ran
+    provenance = {"behaviours": a.get("behaviours") or SHIPPED, "vae": a.get("vae")}
+    run_choreographer(ChoreographerConfig(**a["config"]), root / a["out"], net,
+                      root / a["vae"] if a.get("vae") else None, progress=False, provenance=provenance)
 
 
 def _job_video(root: Path, a: dict) -> None:
     from introspect.experiments.render import render_episode
 
-    render_episode(root / a["out"], run_dir=root / a["run"], behaviours=root / a["behaviours"]
-                   if a.get("behaviours") else None)
+    render_episode(root / a["out"], run_dir=root / a["run"], behaviours=_behaviours_path(root, a))
 
 
 JOB_BODIES = {"behaviours": _job_behaviours, "activations": _job_activations, "vae": _job_vae, "tsne": _job_tsne,
@@ -210,10 +210,10 @@ def execute(job_dict: dict, root: str) -> dict:
         status = {"key": job.key, "status": "done"}
     except Exception as exc:  # noqa: BLE001 -- a failed run must not stop the sweep (Ctrl-C still does)
         msg = f"{type(exc).__name__}: {exc}".strip().splitlines()[0]
-        out = Path(root) / job.output_dir
-        if out.is_dir() and job.kind == "choreographer" and not (out / "FAILED").exists() \
+        run = RunDir(Path(root) / job.output_dir, "choreographer run")
+        if run.path.is_dir() and job.kind == "choreographer" and not run.failed.exists() \
                 and not isinstance(exc, InUseError):  # a run another process holds is not this one's failure
-            atomic_write_bytes(out / "FAILED", (msg + "\n\n" + traceback.format_exc()).encode())
+            run.fail(msg + "\n\n" + traceback.format_exc())
         status = {"key": job.key, "status": "failed", "error": msg}
     wall = time.perf_counter() - wall0
     status["seconds"] = wall
@@ -253,7 +253,7 @@ def plan(preset: Preset) -> list[Job]:
     beh_needs: tuple[str, ...] = ()
     if preset.train_behaviours:
         out = f"behaviours/{_nk(0.0)}"
-        beh, beh_needs = f"{out}/behaviours.pt", (out,)
+        beh, beh_needs = f"{out}/{BEHAVIOURS_FILE}", (out,)
         jobs.append(Job("behaviours", out, {"episodes": list(preset.behaviour_episodes), "noise": 0.0, "seed": 0,
                                             "out": out}, (), out, beh, (),
                         sum(preset.behaviour_episodes) * STEPS_PER_EPISODE))
@@ -266,7 +266,7 @@ def plan(preset: Preset) -> list[Job]:
         jobs.append(Job("activations", f"activations/{nk}", {"behaviours": beh, "noise": noise, "seed": 0,
                         "episodes": preset.activation_episodes, "out": data, "driver": preset.activation_driver},
                         binputs, data, data, beh_needs, preset.activation_episodes * STEPS_PER_EPISODE))
-        vae[noise] = f"introspection/{nk}/vae.pt"
+        vae[noise] = vae_file(noise)
         jobs.append(Job("vae", f"vae/{nk}", {"data": data, "out": vae[noise], "epochs": preset.vae_epochs,
                         "seed": 0}, (data,), f"introspection/{nk}", vae[noise], (f"activations/{nk}",),
                         _step_equivalents(preset.vae_epochs * rows * VAE_SECONDS_PER_ROW_EPOCH)))
@@ -291,13 +291,18 @@ def plan(preset: Preset) -> list[Job]:
                 inputs = tuple(x for x in (beh, v) if x)
                 needs = beh_needs + ((f"vae/{_nk(noise)}",) if v else ())
                 jobs.append(Job("choreographer", out, {"config": cfg, "behaviours": beh, "vae": v, "out": out},
-                                inputs, out, f"{out}/result.json", needs, steps))
+                                inputs, out, f"{out}/{RESULT_FILE}", needs, steps))
                 if exp == 2:
                     exp2_runs.append(out)
     if preset.video:  # which run it shows is decided when it is ready (_prepare_video): the best variant's
         jobs.append(Job("video", "video", {"out": "figures/video.gif", "run": None, "behaviours": beh}, binputs,
                         "figures/video.gif", "figures/video.gif", tuple(exp2_runs), _step_equivalents(VIDEO_SECONDS)))
     return jobs
+
+
+def vae_file(noise: float) -> str:
+    """Where the sweep keeps the VAE of a noise level (relative to the run folder)."""
+    return f"introspection/{_nk(noise)}/vae.pt"
 
 
 def run_dir(exp: int, noise: float, variant: str, seed: int) -> str:
@@ -330,9 +335,9 @@ def _prepare_video(root: Path, preset: Preset, job: Job) -> Job | None:
     """The video job, once the experiment-2 runs are done: a GIF of one evaluation episode of the
     best variant (by mean success), or None when that variant's seed-0 run did not finish."""
     run = run_dir(2, 0.0, _best_variant(root, preset), 0)
-    if not (root / run / "result.json").exists():
+    if not (root / run / RESULT_FILE).exists():
         return None
-    inputs = tuple(x for x in (job.args.get("behaviours"), f"{run}/model.pt", f"{run}/config.json") if x)
+    inputs = tuple(x for x in (job.args.get("behaviours"), f"{run}/{MODEL_FILE}", f"{run}/{CONFIG_FILE}") if x)
     return replace(job, args={**job.args, "run": run}, inputs=inputs)
 
 
@@ -800,7 +805,7 @@ def _vae_health(root: Path, preset: Preset) -> dict:
 
     out = {}
     for noise in preset.noise_levels():
-        p = root / "introspection" / _nk(noise) / "vae.json"
+        p = vae_info_path(root / vae_file(noise))
         if p.exists():
             try:
                 health = read_json_dict(p, "VAE result").get("health")

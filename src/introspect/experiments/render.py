@@ -16,23 +16,23 @@ from PIL import Image, ImageDraw
 from introspect.behaviours.driver import HeadsDriver
 from introspect.behaviours.io import load_behaviours
 from introspect.behaviours.networks import FrozenPolicy
-from introspect.env.runner import BEHAVIOURS, PHASES, EpisodeRunner, EpisodeSeed, make_env
+from introspect.env.runner import BEHAVIOURS, EVAL_SEED, EVAL_STREAM, HOLD, PHASES, EpisodeRunner, EpisodeSeed, make_env
 from introspect.errors import UsageError
-from introspect.fileio import atomic_write_bytes, claim_outputs, protect_inputs, read_json, safe_torch_load
+from introspect.fileio import atomic_write_bytes, claim_outputs, protect_inputs, safe_torch_load
+from introspect.rundir import CONFIG_FILE, MODEL_FILE, read_config
 
 
 def _choreographer_driver(run_dir: Path, policy: FrozenPolicy):
     from introspect.choreographer import INTERNAL_STATE_VARIANTS, VARIANTS
     from introspect.choreographer.actor_critic import ActorCritic
     from introspect.choreographer.readouts import make_readout
-    from introspect.choreographer.train import EVAL_SEED, ChoreographerDriver
+    from introspect.choreographer.train import ChoreographerDriver
     from introspect.introspection.vae import VAE, load_vae
 
-    cfg = read_json(run_dir / "config.json", "run config")
-    ck = safe_torch_load(run_dir / "model.pt", "choreographer model")
-    if not isinstance(cfg, dict) or cfg.get("variant") not in VARIANTS or not isinstance(ck, dict) \
-            or not {"model", "readout"} <= set(ck):
-        raise UsageError(f"{run_dir} is not a finished train-choreographer run (config.json / model.pt)")
+    cfg = read_config(run_dir)
+    ck = safe_torch_load(run_dir / MODEL_FILE, "choreographer model")
+    if cfg.get("variant") not in VARIANTS or not isinstance(ck, dict) or not {"model", "readout"} <= set(ck):
+        raise UsageError(f"{run_dir} is not a finished train-choreographer run ({CONFIG_FILE} / {MODEL_FILE})")
     encoder = None
     if cfg["variant"] == "bbrl_scaled":  # only the VAE's statistics, which model.pt's readout carries
         encoder = VAE()
@@ -41,14 +41,14 @@ def _choreographer_driver(run_dir: Path, policy: FrozenPolicy):
         try:
             encoder = load_vae(enc_state)
         except ValueError as exc:
-            raise UsageError(f"{run_dir}/model.pt: {exc}") from None
+            raise UsageError(f"{run_dir / MODEL_FILE}: {exc}") from None
     readout = make_readout(cfg["variant"], encoder)
     model = ActorCritic(readout.d_in)
     try:
         model.load_state_dict(ck["model"])
         readout.load_state_dict(ck["readout"])
     except (RuntimeError, KeyError) as exc:
-        raise UsageError(f"{run_dir}/model.pt does not match variant {cfg['variant']}: {exc}") from None
+        raise UsageError(f"{run_dir / MODEL_FILE} does not match variant {cfg['variant']}: {exc}") from None
     return ChoreographerDriver(policy, readout, model, "greedy", learn=False), cfg, EVAL_SEED
 
 
@@ -60,27 +60,22 @@ def render_episode(out: str | Path, run_dir: str | Path | None = None, behaviour
         raise UsageError(f"--out must be a .gif file, got {out}")
     inputs = {"behaviours": behaviours}
     if run_dir is not None:
-        inputs.update({"run config": Path(run_dir) / "config.json", "run model": Path(run_dir) / "model.pt"})
+        inputs.update({"run config": Path(run_dir) / CONFIG_FILE, "run model": Path(run_dir) / MODEL_FILE})
     claim_outputs({"GIF": out}, inputs)  # before any work: not a folder or a device, writable
     torch.set_num_threads(1)
     noise = 0.0
     if run_dir is not None:
         if not Path(run_dir).is_dir():
             raise UsageError(f"--run {run_dir} is not a folder")
-        cfg = read_json(Path(run_dir) / "config.json", "run config")
-        if not isinstance(cfg, dict):
-            raise UsageError(f"{Path(run_dir) / 'config.json'} holds a JSON {type(cfg).__name__}, not a run config")
-        noise = cfg.get("noise", 0.0)
+        noise = read_config(run_dir).get("noise", 0.0)
         if isinstance(noise, bool) or not isinstance(noise, (int, float)) or not 0.0 <= noise <= 1.0:
-            raise UsageError(f"{Path(run_dir) / 'config.json'}: noise {noise!r} is not a level in [0, 1]")
+            raise UsageError(f"{Path(run_dir) / CONFIG_FILE}: noise {noise!r} is not a level in [0, 1]")
         noise = float(noise)
     policy = FrozenPolicy(load_behaviours(behaviours))
     if run_dir is not None:
         driver, cfg, seed = _choreographer_driver(Path(run_dir), policy)
         title = f"choreographer: {cfg['variant']}"
     else:
-        from introspect.choreographer.train import EVAL_SEED
-
         driver, seed, title = HeadsDriver(policy), EVAL_SEED, "fixed order"
     env = make_env(render_mode="rgb_array", width=size[0], height=size[1])
     runner = EpisodeRunner(env, noise)
@@ -89,13 +84,11 @@ def render_episode(out: str | Path, run_dir: str | Path | None = None, behaviour
     def grab(rec) -> None:
         img = Image.fromarray(np.asarray(env.render()))
         draw = ImageDraw.Draw(img)
-        behaviour = BEHAVIOURS[driver.behaviour] if rec.phase < 3 else "-"
+        behaviour = BEHAVIOURS[driver.behaviour] if rec.phase < HOLD else "-"
         draw.rectangle([0, 0, size[0], 30], fill=(0, 0, 0))
         draw.text((4, 2), f"{title}  step {rec.step:2d}", fill=(255, 255, 255))
         draw.text((4, 16), f"phase: {PHASES[rec.phase]}   behaviour: {behaviour}", fill=(255, 255, 0))
         frames.append(img.convert("P", palette=Image.ADAPTIVE))
-
-    from introspect.choreographer.train import EVAL_STREAM
 
     result = runner.run(driver, EpisodeSeed.derive(seed, episode, EVAL_STREAM), on_step=grab)
     env.close()

@@ -36,6 +36,8 @@ from introspect.experiments.stats import (
 )
 from introspect.fileio import atomic_write_bytes, atomic_write_text
 
+FAILED_LABEL = "FAILED: "  # the first cell of a failed run's row (the HTML marks such rows)
+
 __all__ = ["CAPTIONS", "FIGURE_ORDER", "build_report", "make_figures", "write_report", "write_summary"]
 
 COLORS = {"bbrl": "#444444", "bbrl_scaled": "#8c564b", "means_fe": "#1f77b4", "means": "#ff7f0e",
@@ -666,7 +668,7 @@ def _sections(summary: Mapping, figures: Sequence[Path], meta: Mapping) -> list[
     if failed:
         secs.append((f"Failed runs ({len(failed)}, excluded from all statistics)", [(
             "table", ["experiment", "noise", "variant", "run directory", "reason"],
-            [["FAILED: " + str(f.get("experiment")), _fmt_value(f.get("noise")), str(f.get("variant")),
+            [[FAILED_LABEL + str(f.get("experiment")), _fmt_value(f.get("noise")), str(f.get("variant")),
               str(f.get("run_dir")), str(f.get("reason"))] for f in failed])]))
 
     placed = {it[1] for _, its in secs for it in its if it[0] == "figure"}
@@ -759,7 +761,7 @@ def _render_html(title: str, secs, figures: Sequence[Path]) -> str:
                     cells = []
                     for c in row:
                         cls = {"agree": "agree", "disagree": "disagree", "cannot tell": "cannot-tell"}.get(c)
-                        if cls is None and str(c).startswith("FAILED"):
+                        if cls is None and str(c).startswith(FAILED_LABEL):
                             cls = "failed"
                         attr = f' class="{cls}"' if cls else ""
                         cells.append(f"<td{attr}>{e(str(c))}</td>")

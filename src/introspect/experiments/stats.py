@@ -44,6 +44,7 @@ from scipy import stats as sps
 
 from introspect.choreographer import VARIANTS
 from introspect.env import BEHAVIOURS
+from introspect.rundir import CONFIG_FILE, EVAL_CSV, FAILED_FILE, RESULT_FILE, TRAIN_CSV
 
 __all__ = [
     "BASELINE",
@@ -170,12 +171,12 @@ def load_run(run_dir: str | Path) -> RunCurves:
     Rows are sorted by episode; a repeated episode keeps its last row. Raises
     :class:`RunLoadError` when ``eval.csv`` is missing, empty or malformed."""
     run_dir = Path(run_dir)
-    eval_path = run_dir / "eval.csv"
+    eval_path = run_dir / EVAL_CSV
     if not eval_path.is_file():
         raise RunLoadError(f"{run_dir}: missing eval.csv")
-    ours = (run_dir / "config.json").exists()  # a train-choreographer run: it must be whole
+    ours = (run_dir / CONFIG_FILE).exists()  # a train-choreographer run: it must be whole
     if ours:
-        for name in ("eval.csv", "train.csv"):
+        for name in (EVAL_CSV, TRAIN_CSV):
             if (run_dir / name).is_file() and not _ends_with_newline(run_dir / name):
                 raise RunLoadError(f"{run_dir}: incomplete: {name} does not end with a full line (cut short?)")
     rows = _read_rows(eval_path, ("episode", "success"))
@@ -188,7 +189,7 @@ def load_run(run_dir: str | Path) -> RunCurves:
     order = _dedupe_sorted(ep)
     run = RunCurves(str(run_dir), ep[order], su[order])
 
-    train_path = run_dir / "train.csv"
+    train_path = run_dir / TRAIN_CSV
     if train_path.is_file():
         cols = ("episode", "reward", "success", "value_approach", "value_grasp", "value_retract")
         trows = _read_rows(train_path, cols)
@@ -234,7 +235,7 @@ def incomplete_reason(run_dir: str | Path, run: RunCurves) -> str | None:
     success its ``result.json`` states."""
     run_dir = Path(run_dir)
     try:
-        cfg = json.loads((run_dir / "config.json").read_text())
+        cfg = json.loads((run_dir / CONFIG_FILE).read_text())
     except (OSError, ValueError) as exc:
         return f"config.json is unreadable ({str(exc)[:100]})"
     if not isinstance(cfg, dict):
@@ -242,7 +243,7 @@ def incomplete_reason(run_dir: str | Path, run: RunCurves) -> str | None:
     n, every = cfg.get("episodes"), cfg.get("eval_every")
     if type(n) is not int or type(every) is not int or n <= 0 or every <= 0:
         return f"config.json promises no episode count (episodes {n!r}, eval_every {every!r})"
-    for name in ("eval.csv", "train.csv"):
+    for name in (EVAL_CSV, TRAIN_CSV):
         path = run_dir / name
         if not path.is_file():
             return f"no {name}"
@@ -256,7 +257,7 @@ def incomplete_reason(run_dir: str | Path, run: RunCurves) -> str | None:
     tep = [int(e) for e in run.train_episodes]
     if tep != list(range(1, n + 1)):
         return f"train.csv holds {len(tep)} of the {n} training episodes config.json promises"
-    result = run_dir / "result.json"
+    result = run_dir / RESULT_FILE
     if result.exists():
         try:
             res = json.loads(result.read_text())
@@ -271,10 +272,10 @@ def incomplete_reason(run_dir: str | Path, run: RunCurves) -> str | None:
 def run_failure(run_dir: str | Path) -> str | None:
     """Why a run counts as failed (a ``FAILED`` file's message, or no ``eval.csv``), else None."""
     run_dir = Path(run_dir)
-    failed = run_dir / "FAILED"
-    if (run_dir / "result.json").exists():
+    failed = run_dir / FAILED_FILE
+    if (run_dir / RESULT_FILE).exists():
         failed = run_dir / ".no-such-file"  # finished after an earlier failure: the finish counts
-    elif (run_dir / "config.json").exists():  # a real run folder that has not finished
+    elif (run_dir / CONFIG_FILE).exists():  # a real run folder that has not finished
         if not failed.exists():
             return "incomplete (no result.json): still running or killed"
     if failed.exists():
@@ -283,7 +284,7 @@ def run_failure(run_dir: str | Path) -> str | None:
         except OSError:
             msg = ""
         return msg.splitlines()[0][:500] if msg else "FAILED (no message)"
-    if not (run_dir / "eval.csv").is_file():
+    if not (run_dir / EVAL_CSV).is_file():
         return "missing eval.csv" if run_dir.is_dir() else "run directory missing"
     return None
 

@@ -13,11 +13,11 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
-from introspect.behaviours.networks import ReactiveNet
+from introspect.behaviours.io import behaviours_file, load_behaviours
+from introspect.behaviours.networks import ACTIVATION_DIM, FEATURE_ACTIVATION, FEATURE_LAYERS, ReactiveNet
 from introspect.env.expert import ExpertDriver
-from introspect.env.runner import BEHAVIOURS, EpisodeRunner, EpisodeSeed, make_env
+from introspect.env.runner import BEHAVIOURS, MAX_SEED, RECORDING_STREAM, EpisodeRunner, EpisodeSeed, make_env
 from introspect.errors import NumericalFault, UsageError
 from introspect.fileio import (
     artifact_lock,
@@ -33,11 +33,10 @@ from introspect.fileio import (
     read_json,
     safe_np_load,
 )
+from introspect.introspection.io import load_vae_file, vae_info, vae_info_path, vae_outputs
 from introspect.introspection.recorder import ActivationRecorder
 from introspect.introspection.vae import VAEConfig, load_vae, split_by_episode, train_vae, vae_health
 
-DATA_STREAM = 3
-ACTIVATION_LAYERS = ("fc1", "fc2")
 
 
 RECORDING_DRIVERS = ("behaviours", "expert")  # who drives the recorded episodes
@@ -79,14 +78,15 @@ class RecordingDriver:
 
 
 def collect_activations(
-    net: ReactiveNet, out: str | Path, episodes: int, noise: float = 0.0, seed: int = 0, point: str = "post",
-    driver: str = "behaviours", progress: bool = False,
+    behaviours: ReactiveNet | str | Path | None, out: str | Path, episodes: int, noise: float = 0.0,
+    seed: int = 0, point: str = "post", driver: str = "behaviours", progress: bool = False,
 ) -> dict:
     """Write ``out`` (.npz): activations float32 N×256 (fc1 ⊕ fc2), labels, episodes, steps.
 
-    ``driver``: ``"behaviours"`` (the reference: the learned heads in the fixed order, sampled) or
-    ``"expert"`` (the paper's text: expert demonstrations). Hold steps are not kept: the driver is
-    not asked for a command in hold.
+    ``behaviours``: the network, or where to load it from (None: the shipped behaviours); ``out`` is
+    claimed before it is loaded. ``driver``: ``"behaviours"`` (the reference: the learned heads in
+    the fixed order, sampled) or ``"expert"`` (the paper's text: expert demonstrations). Hold steps
+    are not kept: the driver is not asked for a command in hold.
     """
     from tqdm import tqdm
 
@@ -95,15 +95,18 @@ def collect_activations(
 
     if driver not in RECORDING_DRIVERS:
         raise UsageError(f"unknown recording driver {driver!r}; choose from {', '.join(RECORDING_DRIVERS)}")
-    claim_dataset_output(out)  # before the episodes: a dataset is never replaced, its folder is writable
+    # before loading or running anything: a dataset is never replaced, its folder is writable
+    claim_dataset_output(out, None if isinstance(behaviours, ReactiveNet) else behaviours)
+    net = behaviours if isinstance(behaviours, ReactiveNet) else load_behaviours(behaviours)
     torch.set_num_threads(1)
     runner = EpisodeRunner(make_env(), noise)
     inner = HeadsDriver(FrozenPolicy(net)) if driver == "behaviours" else ExpertDriver()
     rec_driver = RecordingDriver(inner, net)
     successes = 0
-    with ActivationRecorder(net, list(ACTIVATION_LAYERS), point=point, activation=F.elu, accumulate=True) as rec:
+    with ActivationRecorder(net, list(FEATURE_LAYERS), point=point, activation=FEATURE_ACTIVATION,
+                            accumulate=True) as rec:
         for i in tqdm(range(episodes), desc="activations", disable=not progress, dynamic_ncols=True):
-            successes += runner.run(rec_driver, EpisodeSeed.derive(seed, i, DATA_STREAM)).success
+            successes += runner.run(rec_driver, EpisodeSeed.derive(seed, i, RECORDING_STREAM)).success
         acts = rec.activations().numpy().astype(np.float32)
     labels = np.array(rec_driver.labels, dtype=np.int64)
     assert acts.shape[0] == labels.shape[0]
@@ -130,7 +133,7 @@ def claim_dataset_output(out: str | Path, behaviours: str | Path | None = None) 
         raise UsageError(f"{out} exists; remove it or choose another --out")
     beh = None
     if behaviours is not None:
-        beh = Path(behaviours) / "behaviours.pt" if Path(behaviours).is_dir() else Path(behaviours)
+        beh = behaviours_file(behaviours)
     claim_outputs({"dataset": out}, {"behaviours": beh})
 
 
@@ -140,8 +143,8 @@ def load_dataset(path: str | Path) -> dict[str, np.ndarray]:
         if key not in data:
             raise UsageError(f"activation dataset {path} has no '{key}' array")
     acts, labels, episodes = data["activations"], data["labels"], data["episodes"]
-    if acts.ndim != 2 or acts.shape[1] != 256 or acts.dtype.kind not in "fiu":
-        raise UsageError(f"activation dataset {path}: expected numeric activations N×256, got {acts.shape} "
+    if acts.ndim != 2 or acts.shape[1] != ACTIVATION_DIM or acts.dtype.kind not in "fiu":
+        raise UsageError(f"activation dataset {path}: expected numeric activations N×{ACTIVATION_DIM}, got {acts.shape} "
                          f"{acts.dtype}")
     if labels.ndim != 1 or episodes.ndim != 1 or len(labels) != len(acts) or len(episodes) != len(acts):
         raise UsageError(f"activation dataset {path}: expected {len(acts)} labels and episode ids (1-D), got "
@@ -182,16 +185,6 @@ def collapse_warning(health: dict, what: str) -> str | None:
 
 VAE_HEADER = ["epoch", "train_loss", "val_loss"]
 CKPT_KEYS = ("model", "optimizer", "epoch", "best_state", "best_val_loss", "history", "rng_state", "config")
-MAX_SEED = 2**32 - 1  # scikit-learn's random_state (the t-SNE of a VAE uses its seed) takes at most this
-
-
-def vae_outputs(out: str | Path) -> dict[str, Path]:
-    """The fixed set of files ``train-vae --out OUT`` writes, by role."""
-    out = Path(out)
-    if out.name in ("", ".", ".."):
-        raise UsageError(f"--out {out} names no file")
-    return {"VAE": out, "loss log": out.with_suffix(".csv"), "info file": out.with_suffix(".json"),
-            "checkpoint": out.with_suffix(".ckpt"), "failure note": out.with_suffix(".FAILED")}
 
 
 def _vae_log_rows(history: list[dict]) -> list[list]:
@@ -310,26 +303,15 @@ def tsne_outputs(out_png: str | Path) -> dict[str, Path]:
     return {"figure": out, "scores file": out.with_suffix(".json")}
 
 
-def vae_info(vae_path: str | Path) -> dict | None:
-    """The VAE's info file (``<vae>.json``, written by train-vae), or None if it has none."""
-    side = Path(vae_path).with_suffix(".json")
-    if not side.exists():
-        return None
-    info = read_json(side, "VAE info")
-    if not isinstance(info, dict):
-        raise UsageError(f"VAE info {side} holds a JSON {type(info).__name__}, not the object train-vae writes")
-    return info
-
-
 def _vae_split(info: dict | None, vae_path: Path, seed: int | None, val_fraction: float | None) -> tuple[int, float]:
     """The VAE's validation split (seed, fraction): read from its info file; a different --seed is refused."""
     cfg = info.get("config") if info is not None and isinstance(info.get("config"), dict) else {}
     vae_seed = info.get("split_seed", cfg.get("seed")) if info is not None else None
     vae_frac = info.get("val_fraction", cfg.get("val_fraction")) if info is not None else None
     if vae_seed is not None and (not isinstance(vae_seed, int) or isinstance(vae_seed, bool) or vae_seed < 0):
-        raise UsageError(f"VAE info {vae_path.with_suffix('.json')}: split seed {vae_seed!r} is not a seed")
+        raise UsageError(f"VAE info {vae_info_path(vae_path)}: split seed {vae_seed!r} is not a seed")
     if vae_frac is not None and not (isinstance(vae_frac, (int, float)) and 0 < vae_frac < 1):
-        raise UsageError(f"VAE info {vae_path.with_suffix('.json')}: val_fraction {vae_frac!r} is not in (0, 1)")
+        raise UsageError(f"VAE info {vae_info_path(vae_path)}: val_fraction {vae_frac!r} is not in (0, 1)")
     if seed is not None and vae_seed is not None and seed != vae_seed:
         raise UsageError(f"--seed {seed} is not the seed of VAE {vae_path} ({vae_seed}): its validation split "
                          "would hold rows the VAE trained on; drop --seed (the VAE's is used)")
@@ -368,15 +350,13 @@ def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, s
     claimed before any work; an existing scores file that is not a t-SNE result is never replaced."""
     from introspect.introspection.separation import latent_means, plot_tsne, separation_scores, tsne_2d
 
-    from introspect.pipeline_api import load_encoder
-
     data_path, vae_path, out_png = Path(data_path), Path(vae_path), Path(out_png)
     if out_png.suffix.lower() != ".png":
         raise UsageError(f"--out must be a .png file, got {out_png}")
     if not MIN_TSNE_POINTS <= int(max_points):
         raise UsageError(f"--max-points must be at least {MIN_TSNE_POINTS}, got {max_points}")
     names = tsne_outputs(out_png)
-    inputs = {"activation dataset": data_path, "VAE": vae_path, "VAE's info file": vae_path.with_suffix(".json")}
+    inputs = {"activation dataset": data_path, "VAE": vae_path, "VAE's info file": vae_info_path(vae_path)}
     claim_outputs(names, inputs)
     scores = names["scores file"]
     if scores.exists():
@@ -385,7 +365,7 @@ def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, s
             raise UsageError(f"{scores} exists and is not a t-SNE result (the scores of --out {out_png} would "
                              "replace it); remove it or choose another --out")
     data = load_dataset(data_path)
-    vae = load_encoder(vae_path)
+    vae = load_vae_file(vae_path)
     info = vae_info(vae_path)
     seed, val_fraction = _vae_split(info, vae_path, seed, val_fraction)
     _check_pair(info, data, data_path, vae_path)

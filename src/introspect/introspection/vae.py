@@ -12,6 +12,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from introspect.fileio import state_dict_problem
+
 
 @dataclass
 class VAEConfig:
@@ -342,21 +344,9 @@ def load_vae(state_dict: Mapping[str, torch.Tensor]) -> VAE:
     expected = vae.state_dict()
     if not any(k in state_dict for k in SCALER_KEYS):
         state_dict = {**state_dict, **{k: expected[k] for k in SCALER_KEYS}}
-    missing = [k for k in expected if k not in state_dict]
-    unexpected = [k for k in state_dict if k not in expected]
-    if missing or unexpected:
-        raise ValueError(
-            f"not a VAE state dict: missing keys {missing}, unexpected keys {unexpected}"
-        )
-    for k, v in expected.items():
-        got = state_dict[k]
-        if not isinstance(got, torch.Tensor):
-            raise ValueError(f"VAE state dict key {k!r} is {type(got).__name__}, not a tensor")
-        if tuple(got.shape) != tuple(v.shape):
-            raise ValueError(
-                f"VAE state dict key {k!r} has shape {tuple(got.shape)}, "
-                f"the architecture expects {tuple(v.shape)}"
-            )
+    problem = state_dict_problem(vae, state_dict, finite=False)  # NaN weights: the caller's to refuse
+    if problem is not None:
+        raise ValueError(f"not a VAE state dict: {problem}")
     vae.load_state_dict(state_dict)
     vae.eval()
     return vae

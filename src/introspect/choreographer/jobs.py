@@ -1,0 +1,40 @@
+"""The choreographer stage's entry point, called by the CLI (``train-choreographer``) and the sweep."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from introspect.behaviours.io import load_behaviours
+from introspect.behaviours.networks import ReactiveNet
+from introspect.choreographer import VAE_VARIANTS
+from introspect.choreographer.train import ChoreographerConfig, train_choreographer
+from introspect.errors import UsageError
+from introspect.introspection.io import load_vae_file
+
+SHIPPED = "shipped"  # the provenance of the behaviours when none are given
+
+
+def run_choreographer(
+    config: ChoreographerConfig,
+    out: str | Path,
+    behaviours: ReactiveNet | str | Path | None = None,
+    vae: str | Path | None = None,
+    progress: bool = False,
+    provenance: dict | None = None,
+) -> dict:
+    """Validate everything first (nothing is written on bad input), load the inputs, train one run.
+
+    ``behaviours``: the network, or a trained-behaviours folder or file (None: the shipped ones); ``vae``: the VAE file
+    the internal-state variants and the control read. ``provenance`` (default: these paths as given)
+    is part of the run's identity in its ``config.json``."""
+    config.validate()
+    if config.variant in VAE_VARIANTS and vae is None:
+        raise UsageError(f"variant {config.variant} needs a trained VAE: pass --vae FILE")
+    if config.variant == "bbrl" and vae is not None:
+        raise UsageError("variant bbrl reads the feature network only: drop --vae")
+    net = behaviours if isinstance(behaviours, ReactiveNet) else load_behaviours(behaviours)
+    encoder = load_vae_file(vae) if vae is not None else None
+    if provenance is None:
+        given = "given" if isinstance(behaviours, ReactiveNet) else str(behaviours) if behaviours else SHIPPED
+        provenance = {"behaviours": given, "vae": str(vae) if vae else None}
+    return train_choreographer(config, out, net, encoder, progress=progress, provenance=provenance)
