@@ -11,7 +11,7 @@ from introspect.behaviours.io import load_behaviours
 from introspect.choreographer.train import ChoreographerConfig, train_choreographer
 from introspect.errors import UsageError
 from introspect.fileio import safe_np_load, safe_torch_load
-from introspect.introspection.jobs import collect_activations, train_vae_job, tsne_job
+from introspect.introspection.jobs import RecordingConfig, TsneConfig, collect_activations, train_vae_job, tsne_job
 from introspect.introspection.vae import N_PARAMETERS, VAEConfig, load_vae
 
 
@@ -19,7 +19,7 @@ from introspect.introspection.vae import N_PARAMETERS, VAEConfig, load_vae
 def artifacts(tmp_path_factory):
     d = tmp_path_factory.mktemp("intro")
     net = load_behaviours()
-    info = collect_activations(net, d / "acts.npz", episodes=30, seed=0)
+    info = collect_activations(net, d / "acts.npz", RecordingConfig(episodes=30, seed=0))
     vae_info = train_vae_job(d / "acts.npz", d / "vae.pt", VAEConfig(epochs=8, seed=0))
     return d, info, vae_info
 
@@ -65,20 +65,20 @@ def test_unscaled_vae_collapses_and_warns(artifacts, tmp_path, capsys):
 
 def test_expert_or_behaviours_drive_the_recording(tmp_path):
     net = load_behaviours()
-    a = collect_activations(net, tmp_path / "e.npz", episodes=3, seed=0, driver="expert")
-    b = collect_activations(net, tmp_path / "b.npz", episodes=3, seed=0, driver="behaviours")
+    a = collect_activations(net, tmp_path / "e.npz", RecordingConfig(episodes=3, seed=0, driver="expert"))
+    b = collect_activations(net, tmp_path / "b.npz", RecordingConfig(episodes=3, seed=0, driver="behaviours"))
     assert a["driver"] == "expert" and b["driver"] == "behaviours" and a["success"] == 1.0
     ea, eb = safe_np_load(tmp_path / "e.npz"), safe_np_load(tmp_path / "b.npz")
     assert not np.array_equal(ea["activations"][5:40], eb["activations"][5:40])  # different trajectories
     assert json.loads(str(eb["meta"]))["driver"] == "behaviours"
     with pytest.raises(UsageError, match="unknown recording driver"):
-        collect_activations(net, tmp_path / "x.npz", episodes=1, driver="nobody")
+        collect_activations(net, tmp_path / "x.npz", RecordingConfig(episodes=1, driver="nobody"))
     assert not (tmp_path / "x.npz").exists()
 
 
 def test_tsne_png_and_scores(artifacts, tmp_path):
     d, _, _ = artifacts
-    r = tsne_job(d / "acts.npz", d / "vae.pt", tmp_path / "t.png", max_points=200)
+    r = tsne_job(d / "acts.npz", d / "vae.pt", tmp_path / "t.png", TsneConfig(max_points=200))
     assert (tmp_path / "t.png").stat().st_size > 1000
     assert 0 <= r["latent"]["knn_accuracy"] <= 1 and 0 <= r["raw_activations"]["knn_accuracy"] <= 1
     assert r["health"]["rows"] == r["rows"] and r["health"]["active_units"] >= 10

@@ -12,7 +12,7 @@ import pytest
 
 from introspect.errors import UsageError
 from introspect.experiments import pipeline
-from introspect.experiments.pipeline import DirectoryLock, plan, reproduce
+from introspect.experiments.pipeline import DirectoryLock, SweepConfig, plan, reproduce
 from introspect.experiments.presets import PRESETS
 
 N_SMOKE_RUNS = sum(j.kind == "choreographer" for j in plan(PRESETS["smoke"]))
@@ -22,7 +22,7 @@ COST_FIELDS = {"kind", "status", "wall_seconds", "cpu_seconds", "env_steps", "ph
 @pytest.fixture(scope="module")
 def smoke_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("smoke") / "run"
-    result = reproduce("smoke", out, workers=2, progress=False)
+    result = reproduce(SweepConfig("smoke", workers=2), out, progress=False)
     return out, result
 
 
@@ -45,7 +45,7 @@ def test_second_run_skips_everything(smoke_dir):
     stamps = {p: p.stat().st_mtime_ns for p in out.rglob("result.json")}
     assert len(stamps) == N_SMOKE_RUNS
     assert all(job.done(out) for job in plan(PRESETS["smoke"]))
-    reproduce("smoke", out, workers=1, progress=False)
+    reproduce(SweepConfig("smoke", workers=1), out, progress=False)
     assert {p: p.stat().st_mtime_ns for p in out.rglob("result.json")} == stamps
 
 
@@ -74,7 +74,7 @@ def test_removed_run_is_redone_alone(smoke_dir):
     other = out / "runs/exp2/noise_0.00/bbrl/seed_0/result.json"
     stamp = other.stat().st_mtime_ns
     shutil.rmtree(run)  # files, and the TensorBoard folder when tensorboard is installed
-    reproduce("smoke", out, workers=1, progress=False)
+    reproduce(SweepConfig("smoke", workers=1), out, progress=False)
     assert (run / "train.csv").read_bytes() == before  # deterministic
     assert other.stat().st_mtime_ns == stamp
 
@@ -82,7 +82,7 @@ def test_removed_run_is_redone_alone(smoke_dir):
 def test_other_preset_in_same_dir_is_refused(smoke_dir):
     out, _ = smoke_dir
     with pytest.raises(UsageError, match="different preset"):
-        reproduce("quick", out, workers=1, progress=False)
+        reproduce(SweepConfig("quick", workers=1), out, progress=False)
 
 
 def test_lock_refuses_a_second_holder(tmp_path):
@@ -95,9 +95,9 @@ def test_lock_refuses_a_second_holder(tmp_path):
 def test_ray_backend_smoke(tmp_path):
     pytest.importorskip("ray")
     code = (
-        "import json,sys; from introspect.experiments.pipeline import reproduce;"
-        "r = reproduce('smoke', sys.argv[1], workers=2, backend='ray', progress=False,"
-        " overrides={'exp3_seeds': 0, 'video': False});"
+        "import json,sys; from introspect.experiments.pipeline import SweepConfig, reproduce;"
+        "r = reproduce(SweepConfig('smoke', workers=2, backend='ray',"
+        " overrides={'exp3_seeds': 0, 'video': False}), sys.argv[1], progress=False);"
         "print(json.dumps(r))"
     )
     out = tmp_path / "ray"
@@ -168,7 +168,7 @@ def fake(monkeypatch):
         be = FakeBackend(workers, kill_after)
         be.root = Path(out)
         monkeypatch.setattr(pipeline, "LocalBackend", lambda w: be)
-        reproduce("smoke", out, workers=workers, progress=True, overrides=overrides or None)
+        reproduce(SweepConfig("smoke", workers=workers, overrides=overrides), out, progress=True)
         return be
 
     return run

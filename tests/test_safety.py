@@ -209,13 +209,13 @@ def test_two_train_choreographer_at_once_end_with_one_whole_run(scratch):
 def test_run_finished_by_another_process_while_this_one_waited_is_not_redone(scratch, monkeypatch):
     """The issue's SIGSTOP case: the state is read again under the lock."""
     from introspect.behaviours.io import load_behaviours
-    from introspect.choreographer import train as train_mod
+    from introspect import rundir as lock_mod  # where run folders take their lock
     from introspect.choreographer.train import ChoreographerConfig, train_choreographer
 
     net = load_behaviours()
     cfg = ChoreographerConfig(variant="bbrl", episodes=6, eval_every=3, eval_episodes=1)
     out = scratch / "run"
-    real_lock = train_mod.DirectoryLock
+    real_lock = lock_mod.DirectoryLock
 
     def stamp():
         return {p.name: (p.stat().st_mtime_ns, p.read_bytes()) for p in out.iterdir() if p.is_file()
@@ -225,12 +225,12 @@ def test_run_finished_by_another_process_while_this_one_waited_is_not_redone(scr
 
     class LateLock(real_lock):  # the other process ran the whole run while this one was paused
         def __enter__(self):
-            monkeypatch.setattr(train_mod, "DirectoryLock", real_lock)
+            monkeypatch.setattr(lock_mod, "DirectoryLock", real_lock)
             train_choreographer(cfg, out, net, progress=False, tensorboard=False)
             stamps.append(stamp())
             return super().__enter__()
 
-    monkeypatch.setattr(train_mod, "DirectoryLock", LateLock)
+    monkeypatch.setattr(lock_mod, "DirectoryLock", LateLock)
     result = train_choreographer(cfg, out, net, progress=False, tensorboard=False)
     assert stamps and stamp() == stamps[0]  # nothing redone, nothing rewritten
     assert result["episodes"] == 6 and len((out / "train.csv").read_text().splitlines()) == 7
@@ -417,11 +417,11 @@ def test_tsne_refuses_data_the_vae_was_not_trained_on(art, scratch):
 
 
 def test_tsne_uses_the_vaes_split_seed(art, scratch):
-    from introspect.introspection.jobs import train_vae_job, tsne_job
+    from introspect.introspection.jobs import TsneConfig, train_vae_job, tsne_job
     from introspect.introspection.vae import VAEConfig
 
     train_vae_job(art / "data.npz", scratch / "v3.pt", VAEConfig(epochs=1, seed=3))
-    r = tsne_job(art / "data.npz", scratch / "v3.pt", scratch / "t.png", max_points=100)
+    r = tsne_job(art / "data.npz", scratch / "v3.pt", scratch / "t.png", TsneConfig(max_points=100))
     assert r["split_seed"] == 3
     assert json.loads((scratch / "v3.json").read_text())["split_seed"] == 3
 

@@ -10,22 +10,12 @@ import json
 import os
 import signal
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
 from introspect.errors import Interrupted, MachineFault, NumericalFault, UsageError, os_error_line
-
-# Upper bounds of the size arguments: beyond them a command would run for months or exhaust memory,
-# which is never what was meant (a typo, an extra zero). Seeds: what every RNG used here accepts.
-MAX_SEED = 2**32 - 1  # scikit-learn's random_state (t-SNE, cross-validation) takes at most this
-MAX_EPISODES = 10_000_000  # ~110 core-hours of one run's physics (50 steps of ~0.8 ms per episode)
-MAX_RECORDED_EPISODES = 1_000_000  # activations are kept in memory: ~40 kB per episode (40 GB here)
-MAX_EPOCHS = 1_000_000
-MAX_POINTS = 1_000_000
-MIN_POINTS = 10  # t-SNE (its perplexity must stay below the number of points) and 5-NN scores need a few
-MAX_WORKERS = 1024
-MAX_SEEDS = 1000
-
+from introspect.options import ConfigError
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, exit 2 (argparse prints the whole usage)
@@ -33,62 +23,7 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-# ---------------------------------------------------------------- validators
-def _int(text: str, what: str) -> int:
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
-
-
-def count(text: str) -> int:
-    """A positive integer (at most 10**9)."""
-    value = _int(text, "a positive integer")
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    if value > 10**9:
-        raise argparse.ArgumentTypeError(f"{value} is too large (at most 1000000000)")
-    return value
-
-
-def bounded(limit: int, why: str, low: int = 1) -> Callable[[str], int]:
-    """An integer in [low, limit]; above it, one line saying why the limit is there."""
-    def parse(text: str) -> int:
-        value = _int(text, "a positive integer" if low == 1 else f"an integer >= {low}")
-        if value < low:
-            raise argparse.ArgumentTypeError(
-                f"expected a positive integer, got {value}" if low == 1 else f"must be at least {low}, got {value}")
-        if value > limit:
-            raise argparse.ArgumentTypeError(f"{value} is more than the limit {limit} ({why})")
-        return value
-    parse.__name__ = "integer"
-    return parse
-
-
-episodes_arg = bounded(MAX_EPISODES, "about 110 core-hours of physics per run already")
-epochs_arg = bounded(MAX_EPOCHS, "far beyond any useful VAE training")
-
-
-def seed_arg(text: str) -> int:
-    value = _int(text, "a non-negative integer seed")
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer seed, got {value}")
-    if value > MAX_SEED:
-        raise argparse.ArgumentTypeError(f"seed {value} is larger than {MAX_SEED} (2**32 - 1, what every "
-                                         "random generator used here accepts)")
-    return value
-
-
-def noise_arg(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a noise level in [0, 1], got {text!r}") from None
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"noise level must be in [0, 1], got {value}")
-    return value
-
-
+# ---------------------------------------------------------------- paths (every other option is a config field)
 def _exists(p: Path) -> bool:
     try:
         return p.exists()
@@ -120,6 +55,15 @@ def out_path(text: str) -> Path:
     return Path(text)
 
 
+def _json_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+
+
+def _behaviours_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--behaviours", type=existing_dir, default=None,
+                   help="folder (or .pt file) of trained behaviours (default: the shipped, noise-free ones)")
+
+
 def _emit(result: dict[str, Any], as_json: bool) -> None:
     if as_json:
         print(json.dumps(result, sort_keys=True))
@@ -128,207 +72,178 @@ def _emit(result: dict[str, Any], as_json: bool) -> None:
             print(f"{key}: {value}")
 
 
+@dataclass(frozen=True)
+class Command:
+    """One subcommand: its help line, its config class (whose fields are its options; imported only
+    when the command runs or shows its help), its other arguments (paths, ``--json``) and its body."""
+
+    help: str
+    config: Callable[[], type] | None
+    add_arguments: Callable[[argparse.ArgumentParser], None]
+    run: Callable[[argparse.Namespace, Any], None]
+    required: tuple[str, ...] = ()  # config fields with no default on the command line
+
+
+def _options(cmd: Command, p: argparse.ArgumentParser) -> None:
+    from introspect.options import add_options
+
+    cmd.add_arguments(p)
+    if cmd.config is not None:
+        add_options(p, cmd.config(), required=cmd.required)
+
+
+def _config(cmd: Command, a: argparse.Namespace) -> Any:
+    from introspect.options import config_from_args
+
+    return config_from_args(cmd.config(), a) if cmd.config is not None else None
+
+
 # ---------------------------------------------------------------- commands
-def cmd_expert(a: argparse.Namespace) -> None:
+def _expert_config() -> type:
+    from introspect.env.jobs import ExpertConfig
+
+    return ExpertConfig
+
+
+def cmd_expert(a: argparse.Namespace, config) -> None:
     from introspect.env.jobs import evaluate_expert
 
-    _emit(evaluate_expert(a.episodes, a.seed, a.noise, progress=not a.json), a.json)
-
-
-# name -> (help, add_arguments, run); filled below, in the order `--help` lists them.
-COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], None]]] = {}
-
-
-def _args_expert(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--episodes", type=episodes_arg, default=100, help="episodes to run (default 100)")
-    p.add_argument("--seed", type=seed_arg, default=0, help="run seed (default 0)")
-    p.add_argument("--noise", type=noise_arg, default=0.0, help="observation noise level in [0, 1] (never reaches the expert)")
-    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(
-        prog="introspect",
-        description="Robot introspection: learn internal states of a BBRL controller from its neuron activations.",
-    )
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for name, (help_text, add_args, _) in COMMANDS.items():
-        add_args(sub.add_parser(name, help=help_text, description=help_text))
-    return parser
-
-
-def _stage_episodes(text: str) -> int:
-    value = _int(text, "an episode count")
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative episode count, got {value}")
-    if value > MAX_EPISODES:
-        raise argparse.ArgumentTypeError(f"{value} is more than the limit {MAX_EPISODES} (about 110 core-hours)")
-    return value
+    _emit(evaluate_expert(config, progress=not a.json), a.json)
 
 
 def _args_train_behaviours(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=out_path, required=True, help="output folder (resumed if it holds the same run)")
-    p.add_argument("--noise", type=noise_arg, default=0.0,
-                   help="observation noise on the learner's input (default 0; not part of the paper's protocol: "
-                        "the reference clones noise-free and experiment 3 uses those behaviours)")
-    p.add_argument("--seed", type=seed_arg, default=0, help="run seed (default 0)")
-    p.add_argument("--episodes", type=_stage_episodes, nargs=3, metavar=("A", "G", "R"), default=[2500, 2000, 3000],
-                   help="episodes of the approach, grasp and retract stages (default 2500 2000 3000); "
-                        "with --init a 0 skips that stage")
-    p.add_argument("--init", type=existing_dir, default=None,
-                   help="continue from these trained behaviours instead of a fresh network")
-    p.add_argument("--checkpoint-every", type=count, default=250, help="episodes between checkpoints (default 250)")
-    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    _json_flag(p)
 
 
-def cmd_train_behaviours(a: argparse.Namespace) -> None:
-    from introspect.behaviours.jobs import CloningConfig, train_behaviours
+def _cloning_config() -> type:
+    from introspect.behaviours.jobs import CloningConfig
 
-    cfg = CloningConfig(episodes=tuple(a.episodes), noise=a.noise, seed=a.seed,
-                        init=str(a.init) if a.init else None, checkpoint_every=a.checkpoint_every)
-    _emit(train_behaviours(cfg, a.out, progress=not a.json), a.json)
+    return CloningConfig
+
+
+def cmd_train_behaviours(a: argparse.Namespace, config) -> None:
+    from introspect.behaviours.jobs import train_behaviours
+
+    _emit(train_behaviours(config, a.out, progress=not a.json), a.json)
 
 
 def _args_evaluate_behaviours(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--behaviours", type=existing_dir, default=None,
-                   help="folder (or .pt file) of trained behaviours (default: the shipped, noise-free ones)")
-    p.add_argument("--episodes", type=episodes_arg, default=100, help="episodes (default 100)")
-    p.add_argument("--seed", type=seed_arg, default=123, help="evaluation seed (default 123)")
-    p.add_argument("--noise", type=noise_arg, default=0.0, help="observation noise level in [0, 1]")
-    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    _behaviours_flag(p)
+    _json_flag(p)
 
 
-def cmd_evaluate_behaviours(a: argparse.Namespace) -> None:
+def _evaluation_config() -> type:
+    from introspect.behaviours.jobs import EvaluationConfig
+
+    return EvaluationConfig
+
+
+def cmd_evaluate_behaviours(a: argparse.Namespace, config) -> None:
     from introspect.behaviours.jobs import evaluate_behaviours
 
-    _emit(evaluate_behaviours(a.behaviours, a.episodes, a.seed, a.noise, progress=not a.json), a.json)
+    _emit(evaluate_behaviours(a.behaviours, config, progress=not a.json), a.json)
 
 
 def _args_train_choreographer(p: argparse.ArgumentParser) -> None:
-    from introspect.choreographer import VARIANTS
-
     p.add_argument("--out", type=out_path, required=True, help="run folder (resumed if it holds the same run)")
-    p.add_argument("--variant", required=True, help=f"actor-critic input: {' | '.join(VARIANTS)}")
-    p.add_argument("--behaviours", type=existing_dir, default=None, help="trained behaviours (default: shipped)")
+    _behaviours_flag(p)
     p.add_argument("--vae", type=existing_file, default=None, help="trained VAE (required by internal-state variants)")
-    p.add_argument("--episodes", type=episodes_arg, default=2000, help="training episodes (default 2000)")
-    p.add_argument("--eval-every", type=episodes_arg, default=100, help="episodes between evaluations (default 100)")
-    p.add_argument("--eval-episodes", type=episodes_arg, default=100, help="episodes per evaluation (default 100)")
-    p.add_argument("--seed", type=seed_arg, default=0, help="run seed (default 0)")
-    p.add_argument("--noise", type=noise_arg, default=0.0, help="observation noise level in [0, 1]")
-    p.add_argument("--action-selection", choices=["greedy", "sample"], default="greedy",
-                   help="greedy arg-max (reference, default) or sampling from the policy")
-    p.add_argument("--entropy-coef", type=float, default=0.0, help="entropy bonus weight (default 0: reference)")
-    p.add_argument("--init", choices=["reference", "xavier_all"], default="reference",
-                   help="actor-critic init: Xavier on actor/critic weights only (reference, default) or on every "
-                        "weight with zero biases")
-    p.add_argument("--timeout-decisions", choices=["reference", "stop"], default="reference",
-                   help="after a time-out, take the remaining decisions (reference, default) or stop deciding")
-    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    _json_flag(p)
 
 
-def cmd_train_choreographer(a: argparse.Namespace) -> None:
-    from introspect.choreographer.jobs import run_choreographer
+def _choreographer_config() -> type:
     from introspect.choreographer.train import ChoreographerConfig
 
-    config = ChoreographerConfig(
-        variant=a.variant, episodes=a.episodes, eval_every=a.eval_every, eval_episodes=a.eval_episodes,
-        seed=a.seed, noise=a.noise, action_selection=a.action_selection, entropy_coef=a.entropy_coef,
-        init=a.init, timeout_decisions=a.timeout_decisions)
+    return ChoreographerConfig
+
+
+def cmd_train_choreographer(a: argparse.Namespace, config) -> None:
+    from introspect.choreographer.jobs import run_choreographer
+
     _emit(run_choreographer(config, a.out, a.behaviours, a.vae, progress=not a.json), a.json)
 
 
 def _args_collect(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=out_path, required=True, help="output .npz file")
-    p.add_argument("--behaviours", type=existing_dir, default=None, help="trained behaviours (default: shipped)")
-    p.add_argument("--episodes", type=bounded(MAX_RECORDED_EPISODES, "activations are kept in memory, ~40 kB an episode"),
-                   default=2000, help="recorded episodes (default 2000, the paper's)")
-    p.add_argument("--noise", type=noise_arg, default=0.0, help="observation noise level in [0, 1]")
-    p.add_argument("--seed", type=seed_arg, default=0, help="run seed (default 0)")
-    p.add_argument("--point", choices=["post", "pre"], default="post",
-                   help="record after the ELU (default, what the encoder reads) or before it")
-    p.add_argument("--driver", choices=["behaviours", "expert"], default="behaviours",
-                   help="who drives the recorded episodes: the learned heads in the fixed order, sampled "
-                        "(default, the reference's code) or the expert (the paper's text)")
-    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    _behaviours_flag(p)
+    _json_flag(p)
 
 
-def cmd_collect(a: argparse.Namespace) -> None:
+def _recording_config() -> type:
+    from introspect.introspection.jobs import RecordingConfig
+
+    return RecordingConfig
+
+
+def cmd_collect(a: argparse.Namespace, config) -> None:
     from introspect.introspection.jobs import collect_activations
 
-    _emit(collect_activations(a.behaviours, a.out, a.episodes, a.noise, a.seed, a.point, driver=a.driver,
-                              progress=not a.json), a.json)
+    _emit(collect_activations(a.behaviours, a.out, config, progress=not a.json), a.json)
 
 
 def _args_train_vae(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", type=existing_file, required=True, help="activation dataset (.npz)")
     p.add_argument("--out", type=out_path, required=True,
                    help="output state dict (.pt); beside it: losses (.csv), info (.json), checkpoint (.ckpt)")
-    p.add_argument("--epochs", type=epochs_arg, default=100, help="epochs (default 100)")
-    p.add_argument("--seed", type=seed_arg, default=0, help="seed of init, split and batches (default 0)")
-    p.add_argument("--no-standardize", dest="standardize", action="store_false",
-                   help="train on raw activations (an ablation: the posterior collapses, 0 active units)")
-    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    _json_flag(p)
 
 
-def cmd_train_vae(a: argparse.Namespace) -> None:
-    from introspect.introspection.jobs import train_vae_job
+def _vae_config() -> type:
     from introspect.introspection.vae import VAEConfig
 
-    cfg = VAEConfig(epochs=a.epochs, seed=a.seed, standardize=a.standardize)
-    _emit(train_vae_job(a.data, a.out, cfg, progress=not a.json), a.json)
+    return VAEConfig
+
+
+def cmd_train_vae(a: argparse.Namespace, config) -> None:
+    from introspect.introspection.jobs import train_vae_job
+
+    _emit(train_vae_job(a.data, a.out, config, progress=not a.json), a.json)
 
 
 def _args_tsne(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", type=existing_file, required=True, help="activation dataset (.npz)")
     p.add_argument("--vae", type=existing_file, required=True, help="trained VAE state dict")
     p.add_argument("--out", type=out_path, required=True, help="output .png (scores go to the .json beside it)")
-    p.add_argument("--seed", type=seed_arg, default=None,
-                   help="the VAE's --seed (its validation split; default: read from the VAE's .json, else 0)")
-    p.add_argument("--max-points", type=bounded(MAX_POINTS, "t-SNE is quadratic in memory", low=MIN_POINTS),
-                   default=3000,
-                   help=f"points embedded by t-SNE (default 3000, at least {MIN_POINTS})")
-    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    _json_flag(p)
 
 
-def cmd_tsne(a: argparse.Namespace) -> None:
+def _tsne_config() -> type:
+    from introspect.introspection.jobs import TsneConfig
+
+    return TsneConfig
+
+
+def cmd_tsne(a: argparse.Namespace, config) -> None:
     from introspect.introspection.jobs import tsne_job
 
-    _emit(tsne_job(a.data, a.vae, a.out, a.seed, a.max_points), a.json)
+    _emit(tsne_job(a.data, a.vae, a.out, config), a.json)
 
 
 def _args_reproduce(p: argparse.ArgumentParser) -> None:
-    from introspect.experiments.presets import PRESETS
-
-    p.add_argument("--preset", choices=list(PRESETS), default="quick", help="sizes of every stage (default quick)")
     p.add_argument("--out", type=out_path, default=None, help="run folder (default runs/PRESET); resumed if it exists")
-    p.add_argument("--workers", type=bounded(MAX_WORKERS, "one process each"), default=None,
-                   help="parallel runs (default: number of cores)")
-    p.add_argument("--backend", choices=["local", "ray"], default="local", help="local process pool or a Ray cluster")
-    p.add_argument("--ray-address", default=None, help="address of a running Ray cluster (default: start one here)")
-    p.add_argument("--seeds", type=bounded(MAX_SEEDS, "one run per seed and variant"), default=None,
-                   help="override: experiment-2 seeds")
-    p.add_argument("--episodes", type=episodes_arg, default=None, help="override: choreographer training episodes")
-    p.add_argument("--eval-episodes", type=episodes_arg, default=None, help="override: episodes per evaluation")
-    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    _json_flag(p)
 
 
-def cmd_reproduce(a: argparse.Namespace) -> None:
+def _sweep_config() -> type:
+    from introspect.experiments.pipeline import SweepConfig
+
+    return SweepConfig
+
+
+def cmd_reproduce(a: argparse.Namespace, config) -> None:
     from introspect.experiments.pipeline import reproduce
 
-    overrides = {"exp2_seeds": a.seeds, "episodes": a.episodes, "eval_episodes": a.eval_episodes}
-    out = a.out or Path("runs") / a.preset
-    result = reproduce(a.preset, out, a.workers, a.backend, a.ray_address, progress=not a.json,
-                       overrides=overrides, command="introspect " + " ".join(sys.argv[1:]))
-    _emit(result, a.json)
+    out = a.out or Path("runs") / config.preset
+    _emit(reproduce(config, out, progress=not a.json, command="introspect " + " ".join(sys.argv[1:])), a.json)
 
 
 def _args_report(p: argparse.ArgumentParser) -> None:
     p.add_argument("dir", type=existing_dir, help="a reproduce run folder")
-    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    _json_flag(p)
 
 
-def cmd_report(a: argparse.Namespace) -> None:
+def cmd_report(a: argparse.Namespace, config) -> None:
     from introspect.experiments.pipeline import build
 
     r = build(a.dir)
@@ -336,63 +251,79 @@ def cmd_report(a: argparse.Namespace) -> None:
 
 
 def _args_render(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--behaviours", type=existing_dir, default=None, help="trained behaviours (default: shipped)")
+    _behaviours_flag(p)
     p.add_argument("--run", type=existing_dir, default=None,
                    help="a finished train-choreographer folder: its actor-critic picks the behaviours")
-    p.add_argument("--episode", type=bounded(2**31 - 1, "an episode index", low=0), default=0,
-                   help="which evaluation episode (default 0)")
     p.add_argument("--out", type=out_path, required=True, help="output .gif")
-    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    _json_flag(p)
 
 
-def cmd_render(a: argparse.Namespace) -> None:
+def _render_config() -> type:
+    from introspect.experiments.render import RenderConfig
+
+    return RenderConfig
+
+
+def cmd_render(a: argparse.Namespace, config) -> None:
     from introspect.experiments.render import render_episode
 
-    if a.episode < 0:
-        raise UsageError(f"--episode must be non-negative, got {a.episode}")
-    _emit(render_episode(a.out, a.run, a.behaviours, a.episode), a.json)
+    _emit(render_episode(a.out, a.run, a.behaviours, config), a.json)
 
 
-def _args_bench(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--episodes", type=episodes_arg, default=40, help="episodes per measurement (default 40)")
-    p.add_argument("--process-episodes", type=bounded(MAX_EPISODES, "about 110 core-hours", low=0), default=400,
-                   help="training episodes of the whole-process measurement (default 400; 0 skips it)")
-    from introspect.experiments.presets import PRESETS
+def _bench_config() -> type:
+    from introspect.experiments.bench import BenchConfig
 
-    p.add_argument("--sweep-preset", choices=list(PRESETS), default="smoke",
-                   help="preset of the sweep measurement: a whole reproduce, its efficiency and physics ratio "
-                        "(default smoke)")
-    p.add_argument("--sweep-workers", type=bounded(MAX_WORKERS, "one process each"), default=2,
-                   help="workers of the sweep measurement (default 2)")
-    p.add_argument("--no-sweep", action="store_true", help="skip the sweep measurement")
-    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    return BenchConfig
 
 
-def cmd_bench(a: argparse.Namespace) -> None:
+def cmd_bench(a: argparse.Namespace, config) -> None:
     from introspect.experiments.bench import format_bench, run_bench
 
-    if a.process_episodes < 0:
-        raise UsageError(f"--process-episodes must be 0 or positive, got {a.process_episodes}")
-    result = run_bench(a.episodes, a.process_episodes, None if a.no_sweep else a.sweep_preset, a.sweep_workers)
+    result = run_bench(config)
     print(json.dumps(result, sort_keys=True) if a.json else format_bench(result))
 
 
-COMMANDS["expert"] = ("run the hand-coded expert", _args_expert, cmd_expert)
-COMMANDS["train-behaviours"] = ("staged behaviour cloning of the reactive behaviours", _args_train_behaviours,
-                                cmd_train_behaviours)
-COMMANDS["evaluate-behaviours"] = ("the learned heads drive all phases in the fixed order",
-                                   _args_evaluate_behaviours, cmd_evaluate_behaviours)
-COMMANDS["collect-activations"] = ("record the feature network's activations on driven episodes", _args_collect,
-                                   cmd_collect)
-COMMANDS["train-vae"] = ("train the VAE on an activation dataset", _args_train_vae, cmd_train_vae)
-COMMANDS["tsne"] = ("experiment 1: t-SNE of the latent and how well it separates behaviours", _args_tsne, cmd_tsne)
-COMMANDS["train-choreographer"] = ("train the LSTM actor-critic that orders the behaviours (one run)",
-                                   _args_train_choreographer, cmd_train_choreographer)
-COMMANDS["reproduce"] = ("the whole pipeline, resumable: figures, numbers and report", _args_reproduce,
-                         cmd_reproduce)
-COMMANDS["report"] = ("rebuild summary.json and the report from finished runs", _args_report, cmd_report)
-COMMANDS["render"] = ("a GIF of one evaluation episode", _args_render, cmd_render)
-COMMANDS["bench"] = ("throughput against the physics bound", _args_bench, cmd_bench)
+# name -> Command, in the order `--help` lists them.
+COMMANDS: dict[str, Command] = {
+    "expert": Command("run the hand-coded expert", _expert_config, _json_flag, cmd_expert),
+    "train-behaviours": Command("staged behaviour cloning of the reactive behaviours", _cloning_config,
+                                _args_train_behaviours, cmd_train_behaviours),
+    "evaluate-behaviours": Command("the learned heads drive all phases in the fixed order", _evaluation_config,
+                                   _args_evaluate_behaviours, cmd_evaluate_behaviours),
+    "collect-activations": Command("record the feature network's activations on driven episodes",
+                                   _recording_config, _args_collect, cmd_collect),
+    "train-vae": Command("train the VAE on an activation dataset", _vae_config, _args_train_vae, cmd_train_vae),
+    "tsne": Command("experiment 1: t-SNE of the latent and how well it separates behaviours", _tsne_config,
+                    _args_tsne, cmd_tsne),
+    "train-choreographer": Command("train the LSTM actor-critic that orders the behaviours (one run)",
+                                   _choreographer_config, _args_train_choreographer, cmd_train_choreographer,
+                                   required=("variant",)),
+    "reproduce": Command("the whole pipeline, resumable: figures, numbers and report", _sweep_config,
+                         _args_reproduce, cmd_reproduce),
+    "report": Command("rebuild summary.json and the report from finished runs", None, _args_report, cmd_report),
+    "render": Command("a GIF of one evaluation episode", _render_config, _args_render, cmd_render),
+    "bench": Command("throughput against the physics bound", _bench_config, _json_flag, cmd_bench),
+}
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser; only ``command``'s options are built (a config's module is imported only for the
+    command that uses it, so ``introspect --help`` and every command start fast)."""
+    parser = _Parser(
+        prog="introspect",
+        description="Robot introspection: learn internal states of a BBRL controller from its neuron activations.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name, cmd in COMMANDS.items():
+        p = sub.add_parser(name, help=cmd.help, description=cmd.help)
+        if name == command:
+            _options(cmd, p)
+    return parser
+
+
+def _command_in(argv: list[str]) -> str | None:
+    """The subcommand named in ``argv`` (its first non-option word), if any."""
+    return next((w for w in argv if not w.startswith("-")), None)
 
 
 _SIGNALLED: list[int] = []  # the signals received while a command ran (an interrupt can surface as another error)
@@ -432,7 +363,8 @@ def main(argv: list[str] | None = None) -> int:
     old = _install_handlers()
     command = ""
     try:
-        parser = build_parser()
+        argv = sys.argv[1:] if argv is None else [str(x) for x in argv]
+        parser = build_parser(_command_in(argv))
         try:
             args = parser.parse_args(argv)
         except SystemExit as exc:  # --help (0), or one line of bad arguments (2): said already
@@ -440,8 +372,15 @@ def main(argv: list[str] | None = None) -> int:
         if args.command is None:
             return _fail("", "error", "choose a command (introspect --help lists them)", 2)
         command = args.command
-        _, _, run = COMMANDS[args.command]
-        run(args)
+        cmd = COMMANDS[command]
+        cmd.run(args, _config(cmd, args))
+    except ConfigError as exc:  # a config field: named by its flag
+        from introspect.options import flag_of
+
+        flag = flag_of(COMMANDS[command].config(), exc.field) if COMMANDS[command].config else exc.field
+        text = str(exc)
+        text = flag + text[len(exc.field):] if text.startswith(exc.field + " ") else f"{flag}: {text}"
+        return _fail(command, "error", text, 2)
     except UsageError as exc:
         return _fail(command, "error", str(exc), 2)
     except (NumericalFault, MachineFault) as exc:

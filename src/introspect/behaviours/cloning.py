@@ -18,33 +18,44 @@ from introspect.behaviours.io import BEHAVIOURS_FILE, load_behaviours, save_beha
 from introspect.behaviours.networks import ReactiveNet
 from introspect.env import BEHAVIOURS
 from introspect.env.expert import expert_command
-from introspect.env.runner import CLONING_STREAMS, MAX_SEED, DriverBase, EpisodeRunner, EpisodeSeed, make_env
-from introspect.errors import NumericalFault, UsageError
+from introspect.env.runner import CLONING_STREAMS, DriverBase, EpisodeRunner, EpisodeSeed, make_env
+from introspect.errors import NumericalFault
 from introspect.fileio import atomic_write_csv
 from introspect.machine import machine_info
+from introspect.options import (
+    EPISODES_WHY,
+    MAX_EPISODES,
+    ConfigError,
+    check_fields,
+    episodes_option,
+    noise_option,
+    option,
+    seed_option,
+)
 from introspect.rundir import CHECKPOINT_ERRORS, RunDir, checkpoint_mismatch
 
 
 @dataclass
 class CloningConfig:
-    episodes: tuple[int, int, int] = (2500, 2000, 3000)  # approach, grasp, retract (reference schedule)
-    lr: float = 1e-4  # Adam learning rate
-    noise: float = 0.0  # observation noise level on the network input
-    seed: int = 0  # run seed: init, episodes, sampling
-    checkpoint_every: int = 250  # episodes between resumable checkpoints
-    init: str | None = None  # start from these behaviours (a stage with 0 episodes is then skipped)
+    episodes: tuple[int, int, int] = option(
+        (2500, 2000, 3000), "episodes of the approach, grasp and retract stages (reference schedule); with "
+        "--init a 0 skips that stage", low=0, high=MAX_EPISODES, why=EPISODES_WHY, metavar=("A", "G", "R"))
+    lr: float = option(1e-4, "Adam learning rate", low=0.0)
+    noise: float = noise_option("observation noise on the learner's input, in [0, 1] (not part of the paper's "
+                                "protocol: the reference clones noise-free and experiment 3 uses those behaviours)")
+    seed: int = seed_option(0, "run seed: init, episodes, sampling")
+    checkpoint_every: int = episodes_option(250, "episodes between resumable checkpoints")
+    init: str | None = option(None, "continue from these trained behaviours (a folder or .pt) instead of a fresh "
+                              "network")
 
     def validate(self) -> None:
+        """ConfigError naming the first field out of its bounds (see :mod:`introspect.options`)."""
+        check_fields(self)
         low = 0 if self.init else 1  # continuing from --init may skip stages
         if len(self.episodes) != 3 or any(int(e) < low for e in self.episodes) or sum(self.episodes) == 0:
             what = "non-negative" if self.init else "positive"
-            raise UsageError(f"--episodes needs three {what} counts (approach grasp retract), got {self.episodes}")
-        if not 0.0 <= self.noise <= 1.0:
-            raise UsageError(f"noise level must be in [0, 1], got {self.noise}")
-        if not 0 <= self.seed <= MAX_SEED:
-            raise UsageError(f"seed must be in [0, {MAX_SEED}], got {self.seed}")
-        if int(self.checkpoint_every) <= 0:
-            raise UsageError(f"--checkpoint-every must be positive, got {self.checkpoint_every}")
+            raise ConfigError("episodes", f"episodes needs three {what} counts (approach grasp retract), "
+                              f"got {self.episodes}")
 
     def identity(self) -> dict:
         """What must match for a directory to be resumed (checkpoint cadence may differ)."""

@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -15,20 +16,30 @@ from introspect.behaviours.driver import HeadsDriver
 from introspect.behaviours.io import load_behaviours
 from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
 from introspect.env.runner import BEHAVIOUR_EVAL_STREAM, EpisodeRunner, make_env, run_episodes, summarize
+from introspect.options import check_fields, episodes_option, noise_option, seed_option
 
-__all__ = ["CloningConfig", "evaluate_behaviours", "train_behaviours"]
+__all__ = ["CloningConfig", "EvaluationConfig", "evaluate_behaviours", "train_behaviours"]
 
 
-def evaluate_behaviours(
-    behaviours: ReactiveNet | str | Path | None, episodes: int, seed: int = 123, noise: float = 0.0,
-    progress: bool = False,
-) -> dict:
+@dataclass
+class EvaluationConfig:
+    episodes: int = episodes_option(100, "episodes")
+    seed: int = seed_option(123, "evaluation seed")
+    noise: float = noise_option("observation noise level in [0, 1]")
+
+    def validate(self) -> None:
+        check_fields(self)
+
+
+def evaluate_behaviours(behaviours: ReactiveNet | str | Path | None, config: EvaluationConfig,
+                        progress: bool = False) -> dict:
     """The learned heads drive all phases in the fixed order; success and time-outs.
 
     ``behaviours``: the network, or where to load it from (None: the shipped behaviours)."""
+    config.validate()
     net = behaviours if isinstance(behaviours, ReactiveNet) else load_behaviours(behaviours)
     torch.set_num_threads(1)
-    runner = EpisodeRunner(make_env(), noise)
-    results = run_episodes(runner, HeadsDriver(FrozenPolicy(net)), episodes, seed, BEHAVIOUR_EVAL_STREAM,
-                           progress=progress, desc="behaviours")
-    return {**summarize(results), "seed": seed, "noise": noise}
+    runner = EpisodeRunner(make_env(), config.noise)
+    results = run_episodes(runner, HeadsDriver(FrozenPolicy(net)), config.episodes, config.seed,
+                           BEHAVIOUR_EVAL_STREAM, progress=progress, desc="behaviours")
+    return {**summarize(results), "seed": config.seed, "noise": config.noise}

@@ -13,7 +13,6 @@ same numbers.
 
 from __future__ import annotations
 
-import math
 import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -34,7 +33,6 @@ from introspect.env.runner import (
     CHOREOGRAPHER_TRAIN_STREAM,
     EVAL_SEED,
     EVAL_STREAM,
-    MAX_SEED,
     RETRACT,
     EpisodeResult,
     EpisodeRunner,
@@ -45,6 +43,7 @@ from introspect.env.runner import (
 from introspect.errors import NumericalFault, UsageError
 from introspect.fileio import atomic_torch_save, atomic_write_csv
 from introspect.machine import machine_info
+from introspect.options import ConfigError, check_fields, episodes_option, noise_option, option, seed_option
 from introspect.rundir import CHECKPOINT_ERRORS, EVAL_CSV, MODEL_FILE, TRAIN_CSV, RunDir, checkpoint_mismatch
 from introspect.tblog import TensorBoardLog
 
@@ -54,43 +53,30 @@ CKPT_KEYS = ("model", "readout", "optimizer", "torch_rng", "episode", "train", "
 
 @dataclass
 class ChoreographerConfig:
-    variant: str = "bbrl"  # readout: bbrl | means_fe | means | means_logvar | sample
-    episodes: int = 2000  # training episodes
-    eval_every: int = 100  # training episodes between evaluations
-    eval_episodes: int = 100  # greedy evaluation episodes on fixed seeds
-    seed: int = 0  # run seed: init, training episodes, sampling
-    noise: float = 0.0  # observation noise level on the network input
-    gamma: float = 0.9  # discount
-    tau: float = 1.0  # GAE lambda
-    value_coef: float = 0.5  # weight of the value loss
-    entropy_coef: float = 0.0  # reference: no entropy term
-    max_grad_norm: float = 250.0  # grad-norm clip
-    lr: float = 1e-4  # Adam learning rate (actor-critic and, if any, the encoder)
-    action_selection: str = "greedy"  # greedy (reference) | sample
-    init: str = "reference"  # reference: Xavier on actor/critic weights only | xavier_all (LSTM too, zero biases)
-    timeout_decisions: str = "reference"  # reference: decisions go on after a time-out | stop: they end there
+    variant: str = option("bbrl", "actor-critic input (SPEC §6)", choices=VARIANTS)
+    episodes: int = episodes_option(2000, "training episodes")
+    eval_every: int = episodes_option(100, "training episodes between evaluations")
+    eval_episodes: int = episodes_option(100, "greedy evaluation episodes on the fixed evaluation seeds")
+    seed: int = seed_option(0, "run seed: init, training episodes, sampling")
+    noise: float = noise_option("observation noise level on the network input, in [0, 1]")
+    gamma: float = option(0.9, "discount", low=0.0, high=1.0)
+    tau: float = option(1.0, "GAE lambda", low=0.0, high=1.0)
+    value_coef: float = option(0.5, "weight of the value loss", low=0.0)
+    entropy_coef: float = option(0.0, "entropy bonus weight (reference: 0, none)", low=0.0)
+    max_grad_norm: float = option(250.0, "gradient-norm clip", low=0.0)
+    lr: float = option(1e-4, "Adam learning rate (actor-critic and, if any, the fine-tuned encoder)", low=0.0)
+    action_selection: str = option("greedy", "greedy arg-max (reference) or sampling from the policy",
+                                   choices=("greedy", "sample"))
+    init: str = option("reference", "actor-critic init: Xavier on the actor/critic weights only (reference) "
+                       "or on every weight with zero biases", choices=INITS)
+    timeout_decisions: str = option("reference", "after a time-out, take the remaining decisions (reference) "
+                                    "or stop deciding", choices=TIMEOUT_DECISIONS)
 
     def validate(self) -> None:
-        if self.variant not in VARIANTS:
-            raise UsageError(f"unknown variant {self.variant!r}; choose from {', '.join(VARIANTS)}")
-        for name in ("episodes", "eval_every", "eval_episodes"):
-            if int(getattr(self, name)) <= 0:
-                raise UsageError(f"--{name.replace('_', '-')} must be positive, got {getattr(self, name)}")
+        """ConfigError naming the first field out of its bounds (see :mod:`introspect.options`)."""
+        check_fields(self)
         if self.eval_every > self.episodes:
-            raise UsageError(f"--eval-every ({self.eval_every}) is larger than --episodes ({self.episodes})")
-        if not 0.0 <= self.noise <= 1.0:
-            raise UsageError(f"noise level must be in [0, 1], got {self.noise}")
-        if self.action_selection not in ("greedy", "sample"):
-            raise UsageError(f"--action-selection must be greedy or sample, got {self.action_selection!r}")
-        if not 0 <= self.seed <= MAX_SEED:
-            raise UsageError(f"seed must be in [0, {MAX_SEED}], got {self.seed}")
-        if self.init not in INITS:
-            raise UsageError(f"--init must be one of {', '.join(INITS)}, got {self.init!r}")
-        if self.timeout_decisions not in TIMEOUT_DECISIONS:
-            raise UsageError(f"--timeout-decisions must be one of {', '.join(TIMEOUT_DECISIONS)}, "
-                             f"got {self.timeout_decisions!r}")
-        if not (math.isfinite(self.entropy_coef) and self.entropy_coef >= 0):
-            raise UsageError(f"--entropy-coef must be a finite non-negative number, got {self.entropy_coef}")
+            raise ConfigError("eval_every", f"eval_every ({self.eval_every}) is larger than episodes ({self.episodes})")
 
 
 class ChoreographerDriver(HeadsDriver):

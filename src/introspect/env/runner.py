@@ -81,8 +81,6 @@ class DriverBase:
         pass
 
 
-MAX_SEED = 2**32 - 1  # a run seed: what every random generator used here accepts (scikit-learn's at most)
-
 # The streams of EpisodeSeed.derive: within one run seed, episodes of different purposes never share
 # their seeds. The numbers are part of every recorded result (changing one changes the runs).
 CLONING_STREAMS = (0, 1, 2)  # behaviour cloning: stage k's episodes (approach, grasp, retract)

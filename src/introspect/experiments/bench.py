@@ -18,6 +18,7 @@ from __future__ import annotations
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
 from multiprocessing import get_context
 
 import mujoco
@@ -25,6 +26,16 @@ import torch
 
 from introspect.env.expert import ExpertDriver
 from introspect.env.runner import BENCH_STREAM, EPISODE_STEPS, EpisodeRunner, EpisodeSeed, make_env
+from introspect.experiments.presets import PRESETS
+from introspect.options import (
+    EPISODES_WHY,
+    MAX_EPISODES,
+    MAX_WORKERS,
+    WORKERS_WHY,
+    check_fields,
+    episodes_option,
+    option,
+)
 from introspect.rundir import EVAL_CSV, TRAIN_CSV
 
 
@@ -147,12 +158,12 @@ def _sweep(preset: str, workers: int) -> dict:
     import tempfile
 
     from introspect.errors import UsageError
-    from introspect.experiments.pipeline import reproduce
+    from introspect.experiments.pipeline import SweepConfig, reproduce
 
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
         try:
-            r = reproduce(preset, f"{tmp}/sweep", workers=workers, progress=False)
+            r = reproduce(SweepConfig(preset, workers=workers), f"{tmp}/sweep", progress=False)
         except UsageError as exc:  # a broken upstream job: the other measurements still stand
             return {"preset": preset, "workers": workers, "error": str(exc)}
         with open(r["summary"]) as f:
@@ -165,8 +176,25 @@ def _sweep(preset: str, workers: int) -> dict:
             "failed": r["failed"]}
 
 
-def run_bench(episodes: int = 40, process_episodes: int = 400, sweep_preset: str | None = "smoke",
-              sweep_workers: int = 2) -> dict:
+@dataclass
+class BenchConfig:
+    episodes: int = episodes_option(40, "episodes per measurement")
+    process_episodes: int = option(400, "training episodes of the whole-process measurement (0 skips it)", low=0,
+                                   high=MAX_EPISODES, why=EPISODES_WHY)
+    sweep: bool = option(True, "skip the sweep measurement", flag="--no-sweep")
+    sweep_preset: str = option("smoke", "preset of the sweep measurement: a whole reproduce, its efficiency and "
+                               "physics ratio", choices=tuple(PRESETS))
+    sweep_workers: int = option(2, "workers of the sweep measurement", low=1, high=MAX_WORKERS, why=WORKERS_WHY)
+
+    def validate(self) -> None:
+        check_fields(self)
+
+
+def run_bench(config: BenchConfig) -> dict:
+    """Every measurement of ``introspect bench`` (see the module docstring), as one dict."""
+    config.validate()
+    episodes, process_episodes, sweep_workers = config.episodes, config.process_episodes, config.sweep_workers
+    sweep_preset = config.sweep_preset if config.sweep else None
     torch.set_num_threads(1)
     physics, env_step = _physics_and_env(episodes)
     out: dict = {"episodes_per_measure": episodes, "physics_steps_per_s": round(physics, 1)}

@@ -49,6 +49,7 @@ from introspect.fileio import (
     read_json_dict,
 )
 from introspect.introspection.io import vae_info_path
+from introspect.options import MAX_WORKERS, WORKERS_WHY, check_fields, episodes_option, option
 from introspect.rundir import CONFIG_FILE, MODEL_FILE, RESULT_FILE, RunDir
 
 
@@ -115,8 +116,10 @@ def _behaviours_path(root: Path, a: dict) -> Path | None:
 def _job_activations(root: Path, a: dict) -> None:
     from introspect.introspection.jobs import collect_activations
 
-    collect_activations(_behaviours_path(root, a), root / a["out"], a["episodes"], a["noise"], a["seed"],
-                        driver=a["driver"])
+    from introspect.introspection.jobs import RecordingConfig
+
+    config = RecordingConfig(episodes=a["episodes"], noise=a["noise"], seed=a["seed"], driver=a["driver"])
+    collect_activations(_behaviours_path(root, a), root / a["out"], config)
 
 
 def _job_vae(root: Path, a: dict) -> None:
@@ -127,9 +130,9 @@ def _job_vae(root: Path, a: dict) -> None:
 
 
 def _job_tsne(root: Path, a: dict) -> None:
-    from introspect.introspection.jobs import tsne_job
+    from introspect.introspection.jobs import TsneConfig, tsne_job
 
-    tsne_job(root / a["data"], root / a["vae"], root / a["out"], a["seed"], a["max_points"])
+    tsne_job(root / a["data"], root / a["vae"], root / a["out"], TsneConfig(a["seed"], a["max_points"]))
 
 
 def _job_choreographer(root: Path, a: dict) -> None:
@@ -712,18 +715,38 @@ def _sigterm_as_interrupt():
             signal.signal(signal.SIGTERM, old)
 
 
-def reproduce(preset_name: str, out: str | Path, workers: int | None = None, backend: str = "local",
-              ray_address: str | None = None, progress: bool = True, overrides: dict | None = None,
-              command: str = "") -> dict:
+BACKENDS = ("local", "ray")
+MAX_SEEDS = 1000
+
+
+@dataclass
+class SweepConfig:
+    preset: str = option("quick", "sizes of every stage", choices=tuple(PRESETS))
+    workers: int | None = option(None, "parallel runs (default: number of cores)", low=1, high=MAX_WORKERS,
+                                 why=WORKERS_WHY)
+    backend: str = option("local", "local process pool or a Ray cluster", choices=BACKENDS)
+    ray_address: str | None = option(None, "address of a running Ray cluster (default: start one here)")
+    seeds: int | None = option(None, "override: experiment-2 seeds", low=1, high=MAX_SEEDS,
+                               why="one run per seed and variant")
+    episodes: int | None = episodes_option(None, "override: choreographer training episodes")
+    eval_episodes: int | None = episodes_option(None, "override: episodes per evaluation")
+    overrides: dict = option(None, "any other preset field: {name: value}", cli=False, default_factory=dict)
+
+    def validate(self) -> None:
+        check_fields(self)
+
+    def settings(self) -> Preset:
+        """The preset with this sweep's overrides (validated)."""
+        return PRESETS[self.preset].with_overrides(
+            **{"exp2_seeds": self.seeds, "episodes": self.episodes, "eval_episodes": self.eval_episodes,
+               **self.overrides})
+
+
+def reproduce(config: SweepConfig, out: str | Path, progress: bool = True, command: str = "") -> dict:
     """Run (or resume) the whole pipeline into ``out``; returns where the report is and what failed."""
-    if preset_name not in PRESETS:
-        raise UsageError(f"unknown preset {preset_name!r}; choose from {', '.join(PRESETS)}")
-    preset = PRESETS[preset_name].with_overrides(**(overrides or {}))
-    workers = workers or os.cpu_count() or 1
-    if workers <= 0:
-        raise UsageError(f"--workers must be positive, got {workers}")
-    if backend not in ("local", "ray"):
-        raise UsageError(f"unknown backend {backend!r}; choose local or ray")
+    config.validate()
+    preset = config.settings()
+    workers, backend, ray_address = config.workers or os.cpu_count() or 1, config.backend, config.ray_address
     root = Path(out)
     _check_sweep_folder(root, preset)
     check_writable_dir(root, "run folder")

@@ -7,6 +7,7 @@ offscreen frame (MuJoCo EGL works on CPU-only machines).
 from __future__ import annotations
 
 import io
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,7 @@ from introspect.behaviours.networks import FrozenPolicy
 from introspect.env.runner import BEHAVIOURS, EVAL_SEED, EVAL_STREAM, HOLD, PHASES, EpisodeRunner, EpisodeSeed, make_env
 from introspect.errors import UsageError
 from introspect.fileio import atomic_write_bytes, claim_outputs, protect_inputs, safe_torch_load
+from introspect.options import check_fields, option
 from introspect.rundir import CONFIG_FILE, MODEL_FILE, read_config
 
 
@@ -52,9 +54,21 @@ def _choreographer_driver(run_dir: Path, policy: FrozenPolicy):
     return ChoreographerDriver(policy, readout, model, "greedy", learn=False), cfg, EVAL_SEED
 
 
+@dataclass
+class RenderConfig:
+    episode: int = option(0, "which evaluation episode", low=0, high=2**31 - 1, why="an episode index")
+    size: tuple[int, int] = option((320, 240), "frame width and height in pixels", low=16, high=4096, cli=False)
+
+    def validate(self) -> None:
+        check_fields(self)
+
+
 def render_episode(out: str | Path, run_dir: str | Path | None = None, behaviours: str | Path | None = None,
-                   episode: int = 0, size: tuple[int, int] = (320, 240)) -> dict:
-    """Render evaluation episode ``episode``; the choreographer of ``run_dir`` picks behaviours if given."""
+                   config: RenderConfig | None = None) -> dict:
+    """Render one evaluation episode; the choreographer of ``run_dir`` picks behaviours if given."""
+    config = config or RenderConfig()
+    config.validate()
+    episode, size = config.episode, config.size
     out = Path(out)
     if out.suffix.lower() != ".gif":
         raise UsageError(f"--out must be a .gif file, got {out}")

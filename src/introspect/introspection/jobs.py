@@ -8,7 +8,7 @@ from __future__ import annotations
 import json
 import os
 import sys
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +17,7 @@ import torch
 from introspect.behaviours.io import behaviours_file, load_behaviours
 from introspect.behaviours.networks import ACTIVATION_DIM, FEATURE_ACTIVATION, FEATURE_LAYERS, ReactiveNet
 from introspect.env.expert import ExpertDriver
-from introspect.env.runner import BEHAVIOURS, MAX_SEED, RECORDING_STREAM, EpisodeRunner, EpisodeSeed, make_env
+from introspect.env.runner import BEHAVIOURS, RECORDING_STREAM, EpisodeRunner, EpisodeSeed, make_env
 from introspect.errors import NumericalFault, UsageError
 from introspect.fileio import (
     artifact_lock,
@@ -33,13 +33,15 @@ from introspect.fileio import (
     read_json,
     safe_np_load,
 )
+from introspect.options import MAX_SEED, check_fields, episodes_option, noise_option, option, seed_option
 from introspect.introspection.io import load_vae_file, vae_info, vae_info_path, vae_outputs
-from introspect.introspection.recorder import ActivationRecorder
+from introspect.introspection.recorder import POINTS, ActivationRecorder
 from introspect.introspection.vae import VAEConfig, load_vae, split_by_episode, train_vae, vae_health
 
 
 
 RECORDING_DRIVERS = ("behaviours", "expert")  # who drives the recorded episodes
+MAX_RECORDED_EPISODES = 1_000_000  # activations are kept in memory: ~40 kB per episode (40 GB here)
 
 
 class RecordingDriver:
@@ -77,24 +79,36 @@ class RecordingDriver:
         self.inner.end_episode(result)
 
 
-def collect_activations(
-    behaviours: ReactiveNet | str | Path | None, out: str | Path, episodes: int, noise: float = 0.0,
-    seed: int = 0, point: str = "post", driver: str = "behaviours", progress: bool = False,
-) -> dict:
+@dataclass
+class RecordingConfig:
+    episodes: int = episodes_option(2000, "recorded episodes (the paper's 2000)", high=MAX_RECORDED_EPISODES,
+                                    why="activations are kept in memory, ~40 kB an episode")
+    noise: float = noise_option("observation noise level in [0, 1]")
+    seed: int = seed_option(0, "run seed")
+    point: str = option("post", "record after the ELU (what the encoder reads) or before it", choices=POINTS)
+    driver: str = option("behaviours", "who drives the recorded episodes: the learned heads in the fixed order, "
+                         "sampled (the reference's code) or the expert (the paper's text)", choices=RECORDING_DRIVERS)
+
+    def validate(self) -> None:
+        check_fields(self)
+
+
+def collect_activations(behaviours: ReactiveNet | str | Path | None, out: str | Path,
+                        config: RecordingConfig, progress: bool = False) -> dict:
     """Write ``out`` (.npz): activations float32 N×256 (fc1 ⊕ fc2), labels, episodes, steps.
 
     ``behaviours``: the network, or where to load it from (None: the shipped behaviours); ``out`` is
-    claimed before it is loaded. ``driver``: ``"behaviours"`` (the reference: the learned heads in
-    the fixed order, sampled) or ``"expert"`` (the paper's text: expert demonstrations). Hold steps
-    are not kept: the driver is not asked for a command in hold.
+    claimed before it is loaded. ``config.driver``: ``"behaviours"`` (the reference: the learned
+    heads in the fixed order, sampled) or ``"expert"`` (the paper's text: expert demonstrations).
+    Hold steps are not kept: the driver is not asked for a command in hold.
     """
     from tqdm import tqdm
 
     from introspect.behaviours.driver import HeadsDriver
     from introspect.behaviours.networks import FrozenPolicy
 
-    if driver not in RECORDING_DRIVERS:
-        raise UsageError(f"unknown recording driver {driver!r}; choose from {', '.join(RECORDING_DRIVERS)}")
+    config.validate()
+    episodes, noise, seed, point, driver = config.episodes, config.noise, config.seed, config.point, config.driver
     # before loading or running anything: a dataset is never replaced, its folder is writable
     claim_dataset_output(out, None if isinstance(behaviours, ReactiveNet) else behaviours)
     net = behaviours if isinstance(behaviours, ReactiveNet) else load_behaviours(behaviours)
@@ -216,8 +230,7 @@ def train_vae_job(data_path: str | Path, out: str | Path, config: VAEConfig, pro
     file and arguments. The names are claimed before any work; ``.out.lock`` keeps a second process off.
     """
     data_path, out = Path(data_path), Path(out)
-    if not 0 <= config.seed <= MAX_SEED:
-        raise UsageError(f"seed must be in [0, {MAX_SEED}], got {config.seed}")
+    config.validate()
     names = vae_outputs(out)
     claim_outputs(names, {"activation dataset": data_path})
     ckpt_path = names["checkpoint"]
@@ -292,7 +305,8 @@ def _train_vae_locked(data: dict, data_path: Path, digest: str, out: Path, names
 
 
 TSNE_RESULT_KEYS = ("latent", "raw_activations")  # what marks a .json as an earlier t-SNE result
-MIN_TSNE_POINTS = 10
+MIN_TSNE_POINTS = 10  # t-SNE (its perplexity must stay below the number of points) and 5-NN scores need a few
+MAX_POINTS = 1_000_000
 
 
 def tsne_outputs(out_png: str | Path) -> dict[str, Path]:
@@ -341,8 +355,20 @@ def _check_pair(info: dict | None, data: dict, data_path: Path, vae_path: Path) 
                          f"({info.get('data', 'another file')}): its sha256 differs")
 
 
-def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, seed: int | None = None,
-             max_points: int = 3000, val_fraction: float | None = None) -> dict:
+@dataclass
+class TsneConfig:
+    seed: int | None = seed_option(None, "the VAE's --seed (its validation split; default: read from the VAE's "
+                                   ".json, else 0)")
+    max_points: int = option(3000, f"points embedded by t-SNE (at least {MIN_TSNE_POINTS})", low=MIN_TSNE_POINTS,
+                             high=MAX_POINTS, why="t-SNE is quadratic in memory")
+    val_fraction: float | None = option(None, "the VAE's validation fraction (default: from its .json, else 0.2)",
+                                        cli=False)
+
+    def validate(self) -> None:
+        check_fields(self)
+
+
+def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, config: TsneConfig) -> dict:
     """Experiment 1: t-SNE of the validation latent means, and separation scores (latent vs raw).
 
     The validation split is the VAE's (seed and fraction from its info file; a different ``seed`` is
@@ -353,8 +379,8 @@ def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, s
     data_path, vae_path, out_png = Path(data_path), Path(vae_path), Path(out_png)
     if out_png.suffix.lower() != ".png":
         raise UsageError(f"--out must be a .png file, got {out_png}")
-    if not MIN_TSNE_POINTS <= int(max_points):
-        raise UsageError(f"--max-points must be at least {MIN_TSNE_POINTS}, got {max_points}")
+    config.validate()
+    seed, max_points, val_fraction = config.seed, config.max_points, config.val_fraction
     names = tsne_outputs(out_png)
     inputs = {"activation dataset": data_path, "VAE": vae_path, "VAE's info file": vae_info_path(vae_path)}
     claim_outputs(names, inputs)

@@ -15,6 +15,7 @@ from torch import nn
 from torch.utils.hooks import RemovableHandle
 
 Point = Literal["pre", "post"]
+POINTS = ("post", "pre")  # after the layer's activation function (what the encoder reads) or before it
 
 # Modules that count as "the activation that follows a layer" when looking one up in the
 # parent. Softmax and friends are left out: they are output heads, not hidden nonlinearities.
@@ -95,7 +96,7 @@ class ActivationRecorder:
             raise ValueError("ActivationRecorder needs at least one module name")
         if len(set(names)) != len(names):
             raise ValueError(f"duplicate module names: {list(names)}")
-        if point not in ("pre", "post"):
+        if point not in POINTS:
             raise ValueError(f"point must be 'pre' or 'post', got {point!r}")
         modules = dict(model.named_modules())
         unknown = [n for n in names if n not in modules or n == ""]

@@ -13,19 +13,32 @@ import torch.nn.functional as F
 from torch import nn
 
 from introspect.fileio import state_dict_problem
+from introspect.options import check_fields, option, seed_option
+
+KL_REDUCTIONS = ("sum", "mean", "batchmean")
+MAX_EPOCHS = 1_000_000
 
 
 @dataclass
 class VAEConfig:
-    lr: float = 1e-3  # Adam learning rate (paper)
-    batch_size: int = 128  # minibatch size (paper)
-    epochs: int = 100  # passes over the training split (paper)
-    val_fraction: float = 0.2  # share of *episodes* held out for validation (paper: 80/20)
-    seed: int = 0  # seeds init (torch.manual_seed), episode split, shuffling and sampling
-    latent: int = 50  # latent size (paper); the architecture check expects 50
-    kl_reduction: str = "sum"  # "sum": MSE and KL summed per row, batch-averaged (the reference's ELBO)
-    standardize: bool = True  # scale each input dim by the training split's mean/std (False: raw, collapses)
-    std_floor: float = 0.1  # a dim's std is at least this fraction of the median std (dead units stay tame)
+    lr: float = option(1e-3, "Adam learning rate (paper)", low=0.0)
+    batch_size: int = option(128, "minibatch size (paper)", low=1, high=10**7)
+    epochs: int = option(100, "passes over the training split (paper)", low=1, high=MAX_EPOCHS,
+                         why="far beyond any useful VAE training")
+    val_fraction: float = option(0.2, "share of *episodes* held out for validation (paper: 80/20)", low=0.01,
+                                 high=0.99)
+    seed: int = seed_option(0, "seed of init (torch.manual_seed), episode split, shuffling and sampling")
+    latent: int = option(50, "latent size (paper); the architecture check expects 50", cli=False)
+    kl_reduction: str = option("sum", "sum: MSE and KL summed per row, batch-averaged (the reference's ELBO)",
+                               choices=KL_REDUCTIONS)
+    standardize: bool = option(True, "train on raw activations (an ablation: the posterior collapses, 0 active "
+                               "units)", flag="--no-standardize")
+    std_floor: float = option(0.1, "a dim's std is at least this fraction of the median std (dead units stay "
+                              "tame)", low=0.0)
+
+    def validate(self) -> None:
+        """ConfigError naming the first field out of its bounds (see :mod:`introspect.options`)."""
+        check_fields(self)
 
 
 INPUT_DIM = 256  # FE fc1 (128) + fc2 (128) activations
@@ -145,7 +158,6 @@ def vae_health(vae: "VAE", activations: np.ndarray, batch_size: int = 4096) -> d
     }
 
 
-KL_REDUCTIONS = ("sum", "mean", "batchmean")
 
 
 def vae_loss(

@@ -1,0 +1,157 @@
+"""Options declared once: on the fields of the config dataclasses.
+
+Each field of a config says its default, a one-line help and its bounds or choices (``option``,
+``seed_option``...). From that one declaration:
+
+- ``check_fields(config)`` (called by each config's ``validate()``) refuses a value out of bounds
+  with a :class:`ConfigError` naming the field, for library users and the CLI alike;
+- ``add_options(parser, Config)`` gives the command line a ``--field-name`` per field, with the
+  field's default and help; ``config_from_args(Config, args)`` builds the config back;
+- the CLI names a ConfigError's field by its flag (``episodes`` -> ``--episodes``).
+
+Torch-free and light: ``introspect --help`` imports this.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Sequence
+
+from introspect.errors import UsageError
+
+MAX_SEED = 2**32 - 1  # what every random generator used here accepts (scikit-learn's random_state at most)
+MAX_EPISODES = 10_000_000  # ~110 core-hours of one run's physics (50 steps of ~0.8 ms per episode)
+EPISODES_WHY = "about 110 core-hours of physics per run already"
+MAX_WORKERS = 1024
+WORKERS_WHY = "one process each"
+
+
+class ConfigError(UsageError):
+    """A config field holds a value it cannot take: ``field`` names it, the message says why (and
+    names it too). The CLI prefixes the field's flag: ``--episodes: episodes must be positive...``."""
+
+    def __init__(self, field: str, message: str):
+        super().__init__(message)
+        self.field = field
+
+
+def option(default: Any, help: str, *, low: float | None = None, high: float | None = None, why: str = "",
+           choices: Sequence[Any] | None = None, flag: str | None = None, cli: bool = True,
+           metavar: Any = None, default_factory: Any = None) -> Any:
+    """A config field: ``default``, a one-line ``help``, and what it may hold (``low``/``high``,
+    inclusive; ``why`` says why ``high`` is there; ``choices``). ``flag``: the CLI name when it is not
+    ``--field-name`` (e.g. ``--no-standardize``); ``cli=False``: not on the command line."""
+    meta = {"help": help, "low": low, "high": high, "why": why, "choices": tuple(choices) if choices else None,
+            "flag": flag, "cli": cli, "metavar": metavar}
+    if default_factory is not None:
+        return dataclasses.field(default_factory=default_factory, metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def seed_option(default: int | None = 0, help: str = "run seed") -> Any:
+    return option(default, help, low=0, high=MAX_SEED,
+                  why="2**32 - 1, what every random generator used here accepts")
+
+
+def noise_option(help: str = "observation noise level in [0, 1]") -> Any:
+    return option(0.0, help, low=0.0, high=1.0)
+
+
+def episodes_option(default: int, help: str, high: int = MAX_EPISODES, why: str = EPISODES_WHY) -> Any:
+    return option(default, help, low=1, high=high, why=why)
+
+
+def check_fields(config: Any) -> None:
+    """Every field of ``config`` within its declared bounds and choices, every float finite
+    (ConfigError naming the first field that is not)."""
+    for f in dataclasses.fields(config):
+        value, meta = getattr(config, f.name), f.metadata
+        if meta.get("choices") is not None and value not in meta["choices"]:
+            raise ConfigError(f.name, f"unknown {f.name.replace('_', ' ')} {value!r}; choose from "
+                                      f"{', '.join(map(str, meta['choices']))}")
+        low, high = meta.get("low"), meta.get("high")
+        for v in value if isinstance(value, (tuple, list)) else (value,):
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ConfigError(f.name, f"{f.name} must be a finite number, got {v!r}")
+            if v is None or (low is None and high is None):
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ConfigError(f.name, f"{f.name} must be a number, got {v!r}")
+            if low is not None and v < low:
+                bound = ("positive" if low == 1 else f"in [{_num(low)}, {_num(high)}]" if high is not None
+                         else f"at least {_num(low)}")
+                raise ConfigError(f.name, f"{f.name} must be {bound}, got {v!r}")
+            if high is not None and v > high:
+                raise ConfigError(f.name, f"{f.name} must be at most {_num(high)}{_why(meta)}, got {v!r}")
+
+
+def _num(x: float) -> str:
+    return str(x) if isinstance(x, int) else f"{x:g}"
+
+
+def _why(meta: Any) -> str:
+    return f" ({meta['why']})" if meta.get("why") else ""
+
+
+def flag_of(config_cls: type, field: str) -> str:
+    """The command-line flag of a config field."""
+    for f in dataclasses.fields(config_cls):
+        if f.name == field:
+            return f.metadata.get("flag") or "--" + field.replace("_", "-")
+    return "--" + field.replace("_", "-")
+
+
+def _parse(kind: str):
+    """argparse ``type`` for a field's annotation (checks of range come later, in check_fields)."""
+    base = kind.replace(" | None", "").replace("Optional[", "").rstrip("]")
+    if base.startswith("int") or base.startswith("tuple[int"):
+        return int
+    if base.startswith("float"):
+        return float
+    return str
+
+
+def add_options(parser: Any, config_cls: type, only: Sequence[str] | None = None,
+                required: Sequence[str] = ()) -> None:
+    """One argument per field of ``config_cls`` (those in ``only`` if given), in field order.
+
+    bool fields become switches (``flag`` names the one that flips the default); tuple fields take
+    as many values as their default has; ``required`` fields have no default on the command line."""
+    for f in dataclasses.fields(config_cls):
+        meta = f.metadata
+        if not meta.get("cli", True) or (only is not None and f.name not in only):
+            continue
+        default = f.default if f.default is not dataclasses.MISSING else None
+        flag = meta.get("flag") or "--" + f.name.replace("_", "-")
+        help_text = meta.get("help", "")
+        if str(f.type) == "bool":
+            parser.add_argument(flag, dest=f.name, action="store_false" if default else "store_true",
+                                help=help_text)
+            continue
+        kw: dict[str, Any] = {"dest": f.name, "type": _parse(str(f.type)), "help": help_text}
+        if meta.get("choices") is not None:  # checked by validate(), like every other bound
+            kw["metavar"] = "|".join(map(str, meta["choices"]))
+        if meta.get("metavar") is not None:
+            kw["metavar"] = meta["metavar"]
+        if isinstance(default, tuple):
+            kw["nargs"] = len(default)
+        if f.name in required:
+            kw["required"] = True
+        else:
+            kw["default"] = list(default) if isinstance(default, tuple) else default
+            if default is not None:
+                shown = " ".join(map(str, default)) if isinstance(default, tuple) else default
+                kw["help"] = f"{help_text} (default {shown})"
+        parser.add_argument(flag, **kw)
+
+
+def config_from_args(config_cls: type, args: Any, **extra: Any) -> Any:
+    """The config whose fields the parsed ``args`` hold (fields not on the command line keep their
+    defaults; ``extra`` sets others)."""
+    values = {}
+    for f in dataclasses.fields(config_cls):
+        if hasattr(args, f.name):
+            v = getattr(args, f.name)
+            values[f.name] = tuple(v) if isinstance(v, list) else v
+    return config_cls(**{**values, **extra})
