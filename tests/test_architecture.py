@@ -49,13 +49,17 @@ def test_no_module_imports_from_a_later_stage(path):
 
 def test_every_stage_has_its_entry_point_module():
     for stage in STAGES:
-        if stage != "experiments":  # its entry points are reproduce (pipeline.py), report, render, bench
-            assert (SRC / stage / "jobs.py").is_file(), stage
+        assert (SRC / stage / "jobs.py").is_file(), stage
     assert not (SRC / "pipeline_api.py").exists()
+    for cmd in cli.COMMANDS.values():  # the command line reaches a stage through its jobs module only
+        assert cmd.config is None or cmd.config.split(":")[0].endswith(".jobs"), cmd.config
+    called = {n.module for n in ast.walk(ast.parse(Path(cli.__file__).read_text()))
+              if isinstance(n, ast.ImportFrom) and n.module and n.module.count(".") >= 2}
+    assert all(m.endswith(".jobs") for m in called), called
 
 
 def _configs():
-    return {name: cmd.config() for name, cmd in cli.COMMANDS.items() if cmd.config is not None}
+    return {name: cmd.config_class() for name, cmd in cli.COMMANDS.items() if cmd.config is not None}
 
 
 @pytest.mark.parametrize("command", sorted(_configs()))
@@ -63,7 +67,7 @@ def test_the_command_line_defaults_are_the_configs(command):
     """Parsing a command with only its required arguments gives the config's own defaults: an option's
     default lives on its config field and nowhere else."""
     cmd = cli.COMMANDS[command]
-    config_cls = cmd.config()
+    config_cls = cmd.config_class()
     p = argparse.ArgumentParser()
     add_options(p, config_cls, required=cmd.required)
     required = {f: "bbrl" for f in cmd.required}

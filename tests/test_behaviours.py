@@ -6,7 +6,7 @@ import torch
 
 from introspect.behaviours.cloning import CloningConfig, CloningDriver, _stage_optimizer, train_behaviours
 from introspect.behaviours.driver import HeadsDriver
-from introspect.behaviours.jobs import EvaluationConfig, evaluate_behaviours
+from introspect.behaviours.jobs import BehaviourEvaluationConfig, evaluate_behaviours
 from introspect.behaviours.io import load_behaviours, save_behaviours
 from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
 from introspect.env.runner import EpisodeSeed
@@ -105,5 +105,5 @@ def test_train_behaviours_tiny_and_resume_is_complete(tmp_path):
     with pytest.raises(UsageError, match="different run"):
         train_behaviours(CloningConfig(episodes=(2, 2, 3)), tmp_path / "b", progress=False)
     net = load_behaviours(tmp_path / "b")
-    out = evaluate_behaviours(net, EvaluationConfig(episodes=2, seed=1))
+    out = evaluate_behaviours(net, BehaviourEvaluationConfig(episodes=2, seed=1))
     assert out["episodes"] == 2

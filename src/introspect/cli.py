@@ -6,6 +6,7 @@ Bad input exits 2 with one line on stderr and writes nothing.
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import signal
@@ -74,37 +75,34 @@ def _emit(result: dict[str, Any], as_json: bool) -> None:
 
 @dataclass(frozen=True)
 class Command:
-    """One subcommand: its help line, its config class (whose fields are its options; imported only
-    when the command runs or shows its help), its other arguments (paths, ``--json``) and its body."""
+    """One subcommand: its help line, its config class (``"module:Class"``, whose fields are its
+    options; imported only when the command runs or shows its help), its other arguments (paths,
+    ``--json``) and its body."""
 
     help: str
-    config: Callable[[], type] | None
+    config: str | None
     add_arguments: Callable[[argparse.ArgumentParser], None]
     run: Callable[[argparse.Namespace, Any], None]
     required: tuple[str, ...] = ()  # config fields with no default on the command line
 
+    def config_class(self) -> type:
+        module, name = str(self.config).split(":")
+        return getattr(importlib.import_module(module), name)
 
-def _options(cmd: Command, p: argparse.ArgumentParser) -> None:
-    from introspect.options import add_options
+    def add_options(self, p: argparse.ArgumentParser) -> None:
+        from introspect.options import add_options
 
-    cmd.add_arguments(p)
-    if cmd.config is not None:
-        add_options(p, cmd.config(), required=cmd.required)
+        self.add_arguments(p)
+        if self.config is not None:
+            add_options(p, self.config_class(), required=self.required)
 
+    def config_from(self, a: argparse.Namespace) -> Any:
+        from introspect.options import config_from_args
 
-def _config(cmd: Command, a: argparse.Namespace) -> Any:
-    from introspect.options import config_from_args
-
-    return config_from_args(cmd.config(), a) if cmd.config is not None else None
+        return config_from_args(self.config_class(), a) if self.config is not None else None
 
 
 # ---------------------------------------------------------------- commands
-def _expert_config() -> type:
-    from introspect.env.jobs import ExpertConfig
-
-    return ExpertConfig
-
-
 def cmd_expert(a: argparse.Namespace, config) -> None:
     from introspect.env.jobs import evaluate_expert
 
@@ -116,12 +114,6 @@ def _args_train_behaviours(p: argparse.ArgumentParser) -> None:
     _json_flag(p)
 
 
-def _cloning_config() -> type:
-    from introspect.behaviours.jobs import CloningConfig
-
-    return CloningConfig
-
-
 def cmd_train_behaviours(a: argparse.Namespace, config) -> None:
     from introspect.behaviours.jobs import train_behaviours
 
@@ -131,12 +123,6 @@ def cmd_train_behaviours(a: argparse.Namespace, config) -> None:
 def _args_evaluate_behaviours(p: argparse.ArgumentParser) -> None:
     _behaviours_flag(p)
     _json_flag(p)
-
-
-def _evaluation_config() -> type:
-    from introspect.behaviours.jobs import EvaluationConfig
-
-    return EvaluationConfig
 
 
 def cmd_evaluate_behaviours(a: argparse.Namespace, config) -> None:
@@ -152,12 +138,6 @@ def _args_train_choreographer(p: argparse.ArgumentParser) -> None:
     _json_flag(p)
 
 
-def _choreographer_config() -> type:
-    from introspect.choreographer.train import ChoreographerConfig
-
-    return ChoreographerConfig
-
-
 def cmd_train_choreographer(a: argparse.Namespace, config) -> None:
     from introspect.choreographer.jobs import run_choreographer
 
@@ -168,12 +148,6 @@ def _args_collect(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=out_path, required=True, help="output .npz file")
     _behaviours_flag(p)
     _json_flag(p)
-
-
-def _recording_config() -> type:
-    from introspect.introspection.jobs import RecordingConfig
-
-    return RecordingConfig
 
 
 def cmd_collect(a: argparse.Namespace, config) -> None:
@@ -189,12 +163,6 @@ def _args_train_vae(p: argparse.ArgumentParser) -> None:
     _json_flag(p)
 
 
-def _vae_config() -> type:
-    from introspect.introspection.vae import VAEConfig
-
-    return VAEConfig
-
-
 def cmd_train_vae(a: argparse.Namespace, config) -> None:
     from introspect.introspection.jobs import train_vae_job
 
@@ -208,12 +176,6 @@ def _args_tsne(p: argparse.ArgumentParser) -> None:
     _json_flag(p)
 
 
-def _tsne_config() -> type:
-    from introspect.introspection.jobs import TsneConfig
-
-    return TsneConfig
-
-
 def cmd_tsne(a: argparse.Namespace, config) -> None:
     from introspect.introspection.jobs import tsne_job
 
@@ -225,14 +187,8 @@ def _args_reproduce(p: argparse.ArgumentParser) -> None:
     _json_flag(p)
 
 
-def _sweep_config() -> type:
-    from introspect.experiments.pipeline import SweepConfig
-
-    return SweepConfig
-
-
 def cmd_reproduce(a: argparse.Namespace, config) -> None:
-    from introspect.experiments.pipeline import reproduce
+    from introspect.experiments.jobs import reproduce
 
     out = a.out or Path("runs") / config.preset
     _emit(reproduce(config, out, progress=not a.json, command="introspect " + " ".join(sys.argv[1:])), a.json)
@@ -244,9 +200,9 @@ def _args_report(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_report(a: argparse.Namespace, config) -> None:
-    from introspect.experiments.pipeline import build
+    from introspect.experiments.jobs import report
 
-    r = build(a.dir)
+    r = report(a.dir)
     _emit({"report": str(a.dir / "report.html"), "markdown": str(a.dir / "report.md"), **r}, a.json)
 
 
@@ -258,26 +214,14 @@ def _args_render(p: argparse.ArgumentParser) -> None:
     _json_flag(p)
 
 
-def _render_config() -> type:
-    from introspect.experiments.render import RenderConfig
-
-    return RenderConfig
-
-
 def cmd_render(a: argparse.Namespace, config) -> None:
-    from introspect.experiments.render import render_episode
+    from introspect.experiments.jobs import render_episode
 
     _emit(render_episode(a.out, a.run, a.behaviours, config), a.json)
 
 
-def _bench_config() -> type:
-    from introspect.experiments.bench import BenchConfig
-
-    return BenchConfig
-
-
 def cmd_bench(a: argparse.Namespace, config) -> None:
-    from introspect.experiments.bench import format_bench, run_bench
+    from introspect.experiments.jobs import format_bench, run_bench
 
     result = run_bench(config)
     print(json.dumps(result, sort_keys=True) if a.json else format_bench(result))
@@ -285,24 +229,40 @@ def cmd_bench(a: argparse.Namespace, config) -> None:
 
 # name -> Command, in the order `--help` lists them.
 COMMANDS: dict[str, Command] = {
-    "expert": Command("run the hand-coded expert", _expert_config, _json_flag, cmd_expert),
-    "train-behaviours": Command("staged behaviour cloning of the reactive behaviours", _cloning_config,
-                                _args_train_behaviours, cmd_train_behaviours),
-    "evaluate-behaviours": Command("the learned heads drive all phases in the fixed order", _evaluation_config,
-                                   _args_evaluate_behaviours, cmd_evaluate_behaviours),
-    "collect-activations": Command("record the feature network's activations on driven episodes",
-                                   _recording_config, _args_collect, cmd_collect),
-    "train-vae": Command("train the VAE on an activation dataset", _vae_config, _args_train_vae, cmd_train_vae),
-    "tsne": Command("experiment 1: t-SNE of the latent and how well it separates behaviours", _tsne_config,
-                    _args_tsne, cmd_tsne),
-    "train-choreographer": Command("train the LSTM actor-critic that orders the behaviours (one run)",
-                                   _choreographer_config, _args_train_choreographer, cmd_train_choreographer,
-                                   required=("variant",)),
-    "reproduce": Command("the whole pipeline, resumable: figures, numbers and report", _sweep_config,
-                         _args_reproduce, cmd_reproduce),
-    "report": Command("rebuild summary.json and the report from finished runs", None, _args_report, cmd_report),
-    "render": Command("a GIF of one evaluation episode", _render_config, _args_render, cmd_render),
-    "bench": Command("throughput against the physics bound", _bench_config, _json_flag, cmd_bench),
+    "expert": Command(
+        "run the hand-coded expert (observation noise is applied but never reaches it)",
+        "introspect.env.jobs:EvaluationConfig", _json_flag, cmd_expert),
+    "train-behaviours": Command(
+        "staged behaviour cloning of the reactive behaviours",
+        "introspect.behaviours.jobs:CloningConfig", _args_train_behaviours, cmd_train_behaviours),
+    "evaluate-behaviours": Command(
+        "the learned heads drive all phases in the fixed order",
+        "introspect.behaviours.jobs:BehaviourEvaluationConfig", _args_evaluate_behaviours, cmd_evaluate_behaviours),
+    "collect-activations": Command(
+        "record the feature network's activations on driven episodes",
+        "introspect.introspection.jobs:RecordingConfig", _args_collect, cmd_collect),
+    "train-vae": Command(
+        "train the VAE on an activation dataset",
+        "introspect.introspection.jobs:VAEConfig", _args_train_vae, cmd_train_vae),
+    "tsne": Command(
+        "experiment 1: t-SNE of the latent and how well it separates behaviours",
+        "introspect.introspection.jobs:TsneConfig", _args_tsne, cmd_tsne),
+    "train-choreographer": Command(
+        "train the LSTM actor-critic that orders the behaviours (one run)",
+        "introspect.choreographer.jobs:ChoreographerConfig", _args_train_choreographer, cmd_train_choreographer,
+        required=("variant",)),
+    "reproduce": Command(
+        "the whole pipeline, resumable: figures, numbers and report",
+        "introspect.experiments.jobs:SweepConfig", _args_reproduce, cmd_reproduce),
+    "report": Command(
+        "rebuild summary.json and the report from finished runs",
+        None, _args_report, cmd_report),
+    "render": Command(
+        "a GIF of one evaluation episode",
+        "introspect.experiments.jobs:RenderConfig", _args_render, cmd_render),
+    "bench": Command(
+        "throughput against the physics bound",
+        "introspect.experiments.jobs:BenchConfig", _json_flag, cmd_bench),
 }
 
 
@@ -317,7 +277,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     for name, cmd in COMMANDS.items():
         p = sub.add_parser(name, help=cmd.help, description=cmd.help)
         if name == command:
-            _options(cmd, p)
+            cmd.add_options(p)
     return parser
 
 
@@ -373,11 +333,11 @@ def main(argv: list[str] | None = None) -> int:
             return _fail("", "error", "choose a command (introspect --help lists them)", 2)
         command = args.command
         cmd = COMMANDS[command]
-        cmd.run(args, _config(cmd, args))
+        cmd.run(args, cmd.config_from(args))
     except ConfigError as exc:  # a config field: named by its flag
         from introspect.options import flag_of
 
-        flag = flag_of(COMMANDS[command].config(), exc.field) if COMMANDS[command].config else exc.field
+        flag = flag_of(COMMANDS[command].config_class(), exc.field) if COMMANDS[command].config else exc.field
         text = str(exc)
         text = flag + text[len(exc.field):] if text.startswith(exc.field + " ") else f"{flag}: {text}"
         return _fail(command, "error", text, 2)

@@ -38,12 +38,13 @@ class ConfigError(UsageError):
 
 def option(default: Any, help: str, *, low: float | None = None, high: float | None = None, why: str = "",
            choices: Sequence[Any] | None = None, flag: str | None = None, cli: bool = True,
-           metavar: Any = None, default_factory: Any = None) -> Any:
+           metavar: Any = None, label: str = "", default_factory: Any = None) -> Any:
     """A config field: ``default``, a one-line ``help``, and what it may hold (``low``/``high``,
     inclusive; ``why`` says why ``high`` is there; ``choices``). ``flag``: the CLI name when it is not
-    ``--field-name`` (e.g. ``--no-standardize``); ``cli=False``: not on the command line."""
+    ``--field-name`` (e.g. ``--no-standardize``); ``cli=False``: not on the command line; ``label``:
+    what an unknown choice is called in the error (default: the field's name)."""
     meta = {"help": help, "low": low, "high": high, "why": why, "choices": tuple(choices) if choices else None,
-            "flag": flag, "cli": cli, "metavar": metavar}
+            "flag": flag, "cli": cli, "metavar": metavar, "label": label}
     if default_factory is not None:
         return dataclasses.field(default_factory=default_factory, metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
@@ -68,7 +69,7 @@ def check_fields(config: Any) -> None:
     for f in dataclasses.fields(config):
         value, meta = getattr(config, f.name), f.metadata
         if meta.get("choices") is not None and value not in meta["choices"]:
-            raise ConfigError(f.name, f"unknown {f.name.replace('_', ' ')} {value!r}; choose from "
+            raise ConfigError(f.name, f"unknown {meta.get('label') or f.name.replace('_', ' ')} {value!r}; choose from "
                                       f"{', '.join(map(str, meta['choices']))}")
         low, high = meta.get("low"), meta.get("high")
         for v in value if isinstance(value, (tuple, list)) else (value,):
@@ -79,11 +80,10 @@ def check_fields(config: Any) -> None:
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ConfigError(f.name, f"{f.name} must be a number, got {v!r}")
             if low is not None and v < low:
-                bound = ("positive" if low == 1 else f"in [{_num(low)}, {_num(high)}]" if high is not None
-                         else f"at least {_num(low)}")
+                bound = "positive" if low == 1 else f"at least {_num(low)}"
                 raise ConfigError(f.name, f"{f.name} must be {bound}, got {v!r}")
             if high is not None and v > high:
-                raise ConfigError(f.name, f"{f.name} must be at most {_num(high)}{_why(meta)}, got {v!r}")
+                raise ConfigError(f.name, f"{f.name} {v!r} is more than the limit {_num(high)}{_why(meta)}")
 
 
 def _num(x: float) -> str:
@@ -92,6 +92,14 @@ def _num(x: float) -> str:
 
 def _why(meta: Any) -> str:
     return f" ({meta['why']})" if meta.get("why") else ""
+
+
+class Config:
+    """Base of the config dataclasses: ``validate()`` checks every field's declared bounds; a config
+    with rules across fields adds them after ``super().validate()``."""
+
+    def validate(self) -> None:
+        check_fields(self)
 
 
 def flag_of(config_cls: type, field: str) -> str:

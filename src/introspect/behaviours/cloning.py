@@ -25,8 +25,8 @@ from introspect.machine import machine_info
 from introspect.options import (
     EPISODES_WHY,
     MAX_EPISODES,
+    Config,
     ConfigError,
-    check_fields,
     episodes_option,
     noise_option,
     option,
@@ -36,7 +36,7 @@ from introspect.rundir import CHECKPOINT_ERRORS, RunDir, checkpoint_mismatch
 
 
 @dataclass
-class CloningConfig:
+class CloningConfig(Config):
     episodes: tuple[int, int, int] = option(
         (2500, 2000, 3000), "episodes of the approach, grasp and retract stages (reference schedule); with "
         "--init a 0 skips that stage", low=0, high=MAX_EPISODES, why=EPISODES_WHY, metavar=("A", "G", "R"))
@@ -50,7 +50,7 @@ class CloningConfig:
 
     def validate(self) -> None:
         """ConfigError naming the first field out of its bounds (see :mod:`introspect.options`)."""
-        check_fields(self)
+        super().validate()
         low = 0 if self.init else 1  # continuing from --init may skip stages
         if len(self.episodes) != 3 or any(int(e) < low for e in self.episodes) or sum(self.episodes) == 0:
             what = "non-negative" if self.init else "positive"

@@ -16,22 +16,18 @@ from introspect.behaviours.driver import HeadsDriver
 from introspect.behaviours.io import load_behaviours
 from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
 from introspect.env.runner import BEHAVIOUR_EVAL_STREAM, EpisodeRunner, make_env, run_episodes, summarize
-from introspect.options import check_fields, episodes_option, noise_option, seed_option
+from introspect.env.jobs import EvaluationConfig
+from introspect.options import seed_option
 
-__all__ = ["CloningConfig", "EvaluationConfig", "evaluate_behaviours", "train_behaviours"]
+__all__ = ["BehaviourEvaluationConfig", "CloningConfig", "evaluate_behaviours", "train_behaviours"]
 
 
 @dataclass
-class EvaluationConfig:
-    episodes: int = episodes_option(100, "episodes")
+class BehaviourEvaluationConfig(EvaluationConfig):
     seed: int = seed_option(123, "evaluation seed")
-    noise: float = noise_option("observation noise level in [0, 1]")
-
-    def validate(self) -> None:
-        check_fields(self)
 
 
-def evaluate_behaviours(behaviours: ReactiveNet | str | Path | None, config: EvaluationConfig,
+def evaluate_behaviours(behaviours: ReactiveNet | str | Path | None, config: BehaviourEvaluationConfig,
                         progress: bool = False) -> dict:
     """The learned heads drive all phases in the fixed order; success and time-outs.
 

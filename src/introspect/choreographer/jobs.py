@@ -11,6 +11,8 @@ from introspect.choreographer.train import ChoreographerConfig, train_choreograp
 from introspect.errors import UsageError
 from introspect.introspection.io import load_vae_file
 
+__all__ = ["ChoreographerConfig", "run_choreographer"]
+
 SHIPPED = "shipped"  # the provenance of the behaviours when none are given
 
 

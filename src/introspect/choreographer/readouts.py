@@ -82,7 +82,7 @@ def make_readout(variant: str, encoder: nn.Module | None = None) -> Readout:
     if variant not in VAE_VARIANTS:
         raise ValueError(f"unknown variant {variant!r}; choose from {', '.join(VARIANTS)}")
     if encoder is None:
-        raise ValueError(f"variant {variant} needs a trained VAE (--vae FILE)")
+        raise ValueError(f"variant {variant} needs a trained VAE encoder")
     if variant == "bbrl_scaled":
         return ScaledFeatureReadout(encoder)
     return InternalStateReadout(variant, encoder)

@@ -43,7 +43,7 @@ from introspect.env.runner import (
 from introspect.errors import NumericalFault, UsageError
 from introspect.fileio import atomic_torch_save, atomic_write_csv
 from introspect.machine import machine_info
-from introspect.options import ConfigError, check_fields, episodes_option, noise_option, option, seed_option
+from introspect.options import Config, ConfigError, episodes_option, noise_option, option, seed_option
 from introspect.rundir import CHECKPOINT_ERRORS, EVAL_CSV, MODEL_FILE, TRAIN_CSV, RunDir, checkpoint_mismatch
 from introspect.tblog import TensorBoardLog
 
@@ -52,7 +52,7 @@ CKPT_KEYS = ("model", "readout", "optimizer", "torch_rng", "episode", "train", "
 
 
 @dataclass
-class ChoreographerConfig:
+class ChoreographerConfig(Config):
     variant: str = option("bbrl", "actor-critic input (SPEC §6)", choices=VARIANTS)
     episodes: int = episodes_option(2000, "training episodes")
     eval_every: int = episodes_option(100, "training episodes between evaluations")
@@ -74,7 +74,7 @@ class ChoreographerConfig:
 
     def validate(self) -> None:
         """ConfigError naming the first field out of its bounds (see :mod:`introspect.options`)."""
-        check_fields(self)
+        super().validate()
         if self.eval_every > self.episodes:
             raise ConfigError("eval_every", f"eval_every ({self.eval_every}) is larger than episodes ({self.episodes})")
 
@@ -202,7 +202,7 @@ def train_choreographer(
     """
     config.validate()
     if config.variant in VAE_VARIANTS and encoder is None:
-        raise UsageError(f"variant {config.variant} needs a trained VAE: pass --vae FILE")
+        raise UsageError(f"variant {config.variant} needs a trained VAE: pass its encoder")
     run = RunDir(out_dir, "choreographer run")
     identity = {**asdict(config), **(provenance or {})}
     result = run.run(identity, lambda: _train(config, run, identity, behaviours, encoder, progress, env,

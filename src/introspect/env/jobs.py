@@ -6,20 +6,19 @@ from dataclasses import dataclass
 
 from introspect.env.expert import ExpertDriver
 from introspect.env.runner import EXPERT_STREAM, EpisodeRunner, make_env, run_episodes, summarize
-from introspect.options import check_fields, episodes_option, noise_option, seed_option
+from introspect.options import Config, episodes_option, noise_option, seed_option
 
 
 @dataclass
-class ExpertConfig:
+class EvaluationConfig(Config):
+    """Episodes run to measure a fixed policy (the expert; the learned behaviours)."""
+
     episodes: int = episodes_option(100, "episodes to run")
     seed: int = seed_option(0, "run seed")
-    noise: float = noise_option("observation noise level in [0, 1] (applied, but never reaches the expert)")
-
-    def validate(self) -> None:
-        check_fields(self)
+    noise: float = noise_option("observation noise level in [0, 1]")
 
 
-def evaluate_expert(config: ExpertConfig, progress: bool = False) -> dict:
+def evaluate_expert(config: EvaluationConfig, progress: bool = False) -> dict:
     """Run the expert for ``config.episodes`` episodes: success and where episodes timed out."""
     config.validate()
     runner = EpisodeRunner(make_env(), config.noise)

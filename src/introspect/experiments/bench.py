@@ -32,7 +32,7 @@ from introspect.options import (
     MAX_EPISODES,
     MAX_WORKERS,
     WORKERS_WHY,
-    check_fields,
+    Config,
     episodes_option,
     option,
 )
@@ -177,7 +177,7 @@ def _sweep(preset: str, workers: int) -> dict:
 
 
 @dataclass
-class BenchConfig:
+class BenchConfig(Config):
     episodes: int = episodes_option(40, "episodes per measurement")
     process_episodes: int = option(400, "training episodes of the whole-process measurement (0 skips it)", low=0,
                                    high=MAX_EPISODES, why=EPISODES_WHY)
@@ -186,8 +186,6 @@ class BenchConfig:
                                "physics ratio", choices=tuple(PRESETS))
     sweep_workers: int = option(2, "workers of the sweep measurement", low=1, high=MAX_WORKERS, why=WORKERS_WHY)
 
-    def validate(self) -> None:
-        check_fields(self)
 
 
 def run_bench(config: BenchConfig) -> dict:

@@ -49,7 +49,7 @@ from introspect.fileio import (
     read_json_dict,
 )
 from introspect.introspection.io import vae_info_path
-from introspect.options import MAX_WORKERS, WORKERS_WHY, check_fields, episodes_option, option
+from introspect.options import MAX_WORKERS, WORKERS_WHY, Config, episodes_option, option
 from introspect.rundir import CONFIG_FILE, MODEL_FILE, RESULT_FILE, RunDir
 
 
@@ -720,7 +720,7 @@ MAX_SEEDS = 1000
 
 
 @dataclass
-class SweepConfig:
+class SweepConfig(Config):
     preset: str = option("quick", "sizes of every stage", choices=tuple(PRESETS))
     workers: int | None = option(None, "parallel runs (default: number of cores)", low=1, high=MAX_WORKERS,
                                  why=WORKERS_WHY)
@@ -732,8 +732,6 @@ class SweepConfig:
     eval_episodes: int | None = episodes_option(None, "override: episodes per evaluation")
     overrides: dict = option(None, "any other preset field: {name: value}", cli=False, default_factory=dict)
 
-    def validate(self) -> None:
-        check_fields(self)
 
     def settings(self) -> Preset:
         """The preset with this sweep's overrides (validated)."""

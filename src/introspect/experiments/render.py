@@ -20,7 +20,7 @@ from introspect.behaviours.networks import FrozenPolicy
 from introspect.env.runner import BEHAVIOURS, EVAL_SEED, EVAL_STREAM, HOLD, PHASES, EpisodeRunner, EpisodeSeed, make_env
 from introspect.errors import UsageError
 from introspect.fileio import atomic_write_bytes, claim_outputs, protect_inputs, safe_torch_load
-from introspect.options import check_fields, option
+from introspect.options import Config, option
 from introspect.rundir import CONFIG_FILE, MODEL_FILE, read_config
 
 
@@ -55,12 +55,10 @@ def _choreographer_driver(run_dir: Path, policy: FrozenPolicy):
 
 
 @dataclass
-class RenderConfig:
+class RenderConfig(Config):
     episode: int = option(0, "which evaluation episode", low=0, high=2**31 - 1, why="an episode index")
     size: tuple[int, int] = option((320, 240), "frame width and height in pixels", low=16, high=4096, cli=False)
 
-    def validate(self) -> None:
-        check_fields(self)
 
 
 def render_episode(out: str | Path, run_dir: str | Path | None = None, behaviours: str | Path | None = None,

@@ -33,7 +33,7 @@ from introspect.fileio import (
     read_json,
     safe_np_load,
 )
-from introspect.options import MAX_SEED, check_fields, episodes_option, noise_option, option, seed_option
+from introspect.options import MAX_SEED, Config, episodes_option, noise_option, option, seed_option
 from introspect.introspection.io import load_vae_file, vae_info, vae_info_path, vae_outputs
 from introspect.introspection.recorder import POINTS, ActivationRecorder
 from introspect.introspection.vae import VAEConfig, load_vae, split_by_episode, train_vae, vae_health
@@ -80,17 +80,16 @@ class RecordingDriver:
 
 
 @dataclass
-class RecordingConfig:
+class RecordingConfig(Config):
     episodes: int = episodes_option(2000, "recorded episodes (the paper's 2000)", high=MAX_RECORDED_EPISODES,
                                     why="activations are kept in memory, ~40 kB an episode")
     noise: float = noise_option("observation noise level in [0, 1]")
     seed: int = seed_option(0, "run seed")
     point: str = option("post", "record after the ELU (what the encoder reads) or before it", choices=POINTS)
     driver: str = option("behaviours", "who drives the recorded episodes: the learned heads in the fixed order, "
-                         "sampled (the reference's code) or the expert (the paper's text)", choices=RECORDING_DRIVERS)
+                         "sampled (the reference's code) or the expert (the paper's text)", choices=RECORDING_DRIVERS,
+                         label="recording driver")
 
-    def validate(self) -> None:
-        check_fields(self)
 
 
 def collect_activations(behaviours: ReactiveNet | str | Path | None, out: str | Path,
@@ -356,7 +355,7 @@ def _check_pair(info: dict | None, data: dict, data_path: Path, vae_path: Path) 
 
 
 @dataclass
-class TsneConfig:
+class TsneConfig(Config):
     seed: int | None = seed_option(None, "the VAE's --seed (its validation split; default: read from the VAE's "
                                    ".json, else 0)")
     max_points: int = option(3000, f"points embedded by t-SNE (at least {MIN_TSNE_POINTS})", low=MIN_TSNE_POINTS,
@@ -364,8 +363,6 @@ class TsneConfig:
     val_fraction: float | None = option(None, "the VAE's validation fraction (default: from its .json, else 0.2)",
                                         cli=False)
 
-    def validate(self) -> None:
-        check_fields(self)
 
 
 def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, config: TsneConfig) -> dict:

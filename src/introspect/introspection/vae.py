@@ -13,14 +13,14 @@ import torch.nn.functional as F
 from torch import nn
 
 from introspect.fileio import state_dict_problem
-from introspect.options import check_fields, option, seed_option
+from introspect.options import Config, option, seed_option
 
 KL_REDUCTIONS = ("sum", "mean", "batchmean")
 MAX_EPOCHS = 1_000_000
 
 
 @dataclass
-class VAEConfig:
+class VAEConfig(Config):
     lr: float = option(1e-3, "Adam learning rate (paper)", low=0.0)
     batch_size: int = option(128, "minibatch size (paper)", low=1, high=10**7)
     epochs: int = option(100, "passes over the training split (paper)", low=1, high=MAX_EPOCHS,
@@ -38,7 +38,7 @@ class VAEConfig:
 
     def validate(self) -> None:
         """ConfigError naming the first field out of its bounds (see :mod:`introspect.options`)."""
-        check_fields(self)
+        super().validate()
 
 
 INPUT_DIM = 256  # FE fc1 (128) + fc2 (128) activations
