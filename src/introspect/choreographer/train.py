@@ -329,7 +329,8 @@ class ProgressBar:
             return
         self.recent = (self.recent + [values])[-50:]
         if self.bar.n % 10 == 0:
-            means = [np.mean([v[i] for v in self.recent if v[i] is not None] or [np.nan]) for i in range(3)]
+            means = [np.mean([v[i] for v in self.recent if v[i] is not None] or [np.nan])
+                     for i in range(len(BEHAVIOURS))]
             self.bar.set_postfix(eval=f"{self.last_eval:.2f}", V=" ".join(f"{m:+.2f}" for m in means))
 
     def close(self) -> None:

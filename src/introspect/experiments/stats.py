@@ -538,9 +538,9 @@ def summarize_group(
     reached = np.array([e for e in per_seed_ep if e is not None], dtype=float)
     ep_lo, ep_hi = bootstrap_ci(reached, n_resamples=n_resamples, seed=seed)
 
-    values = np.full((n, 3), np.nan)
+    values = np.full((n, len(DECISION_POINTS)), np.nan)
     for i, r in enumerate(runs):
-        for k in range(3):
+        for k in range(len(DECISION_POINTS)):
             col = r.train_values[:, k] if r.train_values.size else np.zeros(0)
             col = col[np.isfinite(col)]
             if col.size:

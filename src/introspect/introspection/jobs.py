@@ -136,7 +136,7 @@ def collect_activations(behaviours: ReactiveNet | str | Path | None, out: str | 
         meta=np.array(json.dumps(meta)),
     )
     return {"rows": int(acts.shape[0]), "episodes": episodes, "driver": driver, "success": successes / episodes,
-            "per_label": {BEHAVIOURS[k]: int((labels == k).sum()) for k in range(3)}, "out": str(out)}
+            "per_label": {BEHAVIOURS[k]: int((labels == k).sum()) for k in range(len(BEHAVIOURS))}, "out": str(out)}
 
 
 def claim_dataset_output(out: str | Path, behaviours: str | Path | None = None) -> None:
