@@ -202,8 +202,7 @@ def _args_report(p: argparse.ArgumentParser) -> None:
 def cmd_report(a: argparse.Namespace, config) -> None:
     from introspect.experiments.jobs import report
 
-    r = report(a.dir)
-    _emit({"report": str(a.dir / "report.html"), "markdown": str(a.dir / "report.md"), **r}, a.json)
+    _emit(report(a.dir), a.json)
 
 
 def _args_render(p: argparse.ArgumentParser) -> None:

@@ -110,14 +110,17 @@ def flag_of(config_cls: type, field: str) -> str:
     return "--" + field.replace("_", "-")
 
 
-def _parse(kind: str):
-    """argparse ``type`` for a field's annotation (checks of range come later, in check_fields)."""
-    base = kind.replace(" | None", "").replace("Optional[", "").rstrip("]")
-    if base.startswith("int") or base.startswith("tuple[int"):
-        return int
-    if base.startswith("float"):
-        return float
-    return str
+# argparse ``type`` per field annotation (the annotations are strings: ``from __future__ import
+# annotations``); bounds are checked later, by check_fields. Any other annotation is a programming error.
+_PARSERS = {"int": int, "int | None": int, "float": float, "float | None": float, "str": str, "str | None": str,
+            "tuple[int, int, int]": int, "tuple[int, int]": int}
+
+
+def _parse(field: dataclasses.Field) -> Any:
+    try:
+        return _PARSERS[str(field.type)]
+    except KeyError:
+        raise TypeError(f"option {field.name}: annotation {field.type!r} has no command-line parser") from None
 
 
 def add_options(parser: Any, config_cls: type, only: Sequence[str] | None = None,
@@ -137,7 +140,7 @@ def add_options(parser: Any, config_cls: type, only: Sequence[str] | None = None
             parser.add_argument(flag, dest=f.name, action="store_false" if default else "store_true",
                                 help=help_text)
             continue
-        kw: dict[str, Any] = {"dest": f.name, "type": _parse(str(f.type)), "help": help_text}
+        kw: dict[str, Any] = {"dest": f.name, "type": _parse(f), "help": help_text}
         if meta.get("choices") is not None:  # checked by validate(), like every other bound
             kw["metavar"] = "|".join(map(str, meta["choices"]))
         if meta.get("metavar") is not None:
@@ -159,7 +162,7 @@ def config_from_args(config_cls: type, args: Any, **extra: Any) -> Any:
     defaults; ``extra`` sets others)."""
     values = {}
     for f in dataclasses.fields(config_cls):
-        if hasattr(args, f.name):
+        if f.metadata.get("cli", True) and hasattr(args, f.name):
             v = getattr(args, f.name)
             values[f.name] = tuple(v) if isinstance(v, list) else v
     return config_cls(**{**values, **extra})

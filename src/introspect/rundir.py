@@ -7,7 +7,8 @@ A run folder holds one training run (behaviour cloning, or one choreographer run
   folder whose ``config.json`` differs holds another run and is refused (UsageError).
 - ``checkpoint.pt``: present while the run is unfinished; resuming loads it (weights-only).
 - the done marker (``result.json`` for a choreographer run, ``behaviours.pt`` for cloning): written
-  last. With it and without a checkpoint, the run is complete and is never run again.
+  after every other artifact. A folder holding it is complete and is never run again (the
+  checkpoint is removed just after; one left by a kill in between is ignored).
 - ``FAILED``: the diagnostic of a numerical fault or a crash; removed when the run starts again.
 - ``.lock``: held by the process that runs it (a second one is refused, naming the first).
 
@@ -73,7 +74,7 @@ class RunDir:
                 diff = sorted(k for k in set(old) | set(identity) if old.get(k) != identity.get(k))
                 raise UsageError(f"{self.path} holds a different run (differs in {', '.join(diff)}); "
                                  "choose another --out")
-            return self.done.exists() and not self.checkpoint.exists()
+            return self.done.exists()
         if self.path.exists() or self.path.is_symlink():
             if not self.path.is_dir():
                 raise UsageError(f"{self.path} is not a folder; choose another --out")
@@ -120,12 +121,14 @@ class RunDir:
         return load_checkpoint(self.checkpoint, keys) if self.checkpoint.exists() else None
 
     def finish(self, result: dict | None = None) -> None:
-        """The done marker (``result`` as ``result.json``, if given) then no checkpoint: complete."""
+        """The done marker (``result`` as ``result.json``, if given; else the caller has written it),
+        then the checkpoint goes."""
         if result is not None:
             atomic_write_json(self.done, result)
         self.checkpoint.unlink(missing_ok=True)
 
     def read_result(self) -> dict:
+        """A finished choreographer run's ``result.json``."""
         result = read_json(self.path / RESULT_FILE, "run result")
         if not isinstance(result, dict):
             raise UsageError(f"{self.path / RESULT_FILE} holds a JSON {type(result).__name__}, not a run result")

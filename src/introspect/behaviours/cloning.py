@@ -27,7 +27,6 @@ from introspect.options import (
     MAX_EPISODES,
     Config,
     ConfigError,
-    episodes_option,
     noise_option,
     option,
     seed_option,
@@ -44,13 +43,19 @@ class CloningConfig(Config):
     noise: float = noise_option("observation noise on the learner's input, in [0, 1] (not part of the paper's "
                                 "protocol: the reference clones noise-free and experiment 3 uses those behaviours)")
     seed: int = seed_option(0, "run seed: init, episodes, sampling")
-    checkpoint_every: int = episodes_option(250, "episodes between resumable checkpoints")
+    checkpoint_every: int = option(250, "episodes between resumable checkpoints", low=1, high=10**9)
     init: str | None = option(None, "continue from these trained behaviours (a folder or .pt) instead of a fresh "
                               "network")
+
+    def __post_init__(self) -> None:
+        if self.init is not None:  # one spelling of a path: part of the run's identity
+            self.init = str(Path(self.init))
 
     def validate(self) -> None:
         """ConfigError naming the first field out of its bounds (see :mod:`introspect.options`)."""
         super().validate()
+        if self.init is not None and not Path(self.init).exists():
+            raise ConfigError("init", f"init: not found: {self.init}")
         low = 0 if self.init else 1  # continuing from --init may skip stages
         if len(self.episodes) != 3 or any(int(e) < low for e in self.episodes) or sum(self.episodes) == 0:
             what = "non-negative" if self.init else "positive"
@@ -72,6 +77,7 @@ class CloningDriver(DriverBase):
         self.net, self.stage, self.opt = net, stage, optimizer
         self.params = [p for group in optimizer.param_groups for p in group["params"]]
         self.dims = len(net.head(stage).dims)
+        self.turns = "yaw" in net.head(stage).dims  # only the grasp head commands the wrist's yaw
         self.gen = torch.Generator()
         self.losses: list[float] = []
         self._out = np.empty(4, dtype=np.float32)
@@ -101,7 +107,7 @@ class CloningDriver(DriverBase):
         self.losses.append(loss.item())
         out = expert.copy()
         out[: self.dims] = action.detach().numpy()
-        if self.dims == 3:
+        if not self.turns:
             out[3] = 0.0  # approach/retract heads have no yaw output
         return out
 
@@ -148,7 +154,7 @@ def _train_behaviours_locked(config: CloningConfig, run: RunDir, progress: bool)
         net.load_state_dict(load_behaviours(config.init).state_dict())
         net.train()
     stage, episode, log_rows = 0, 0, []
-    while stage < 3 and config.episodes[stage] == 0:
+    while stage < len(BEHAVIOURS) and config.episodes[stage] == 0:
         stage += 1
     opt = _stage_optimizer(net, stage, config.lr)
     ck = run.load_checkpoint(CKPT_KEYS)
@@ -157,10 +163,10 @@ def _train_behaviours_locked(config: CloningConfig, run: RunDir, progress: bool)
         try:
             net.load_state_dict(ck["model"])
             stage, episode = int(ck["stage"]), int(ck["episode"])
-            if not (0 <= stage <= 3 and episode >= 0):
+            if not (0 <= stage <= len(BEHAVIOURS) and episode >= 0):
                 raise ValueError(f"stage {stage}, episode {episode}")
             log_rows = [list(r) for r in ck["log"]]
-            opt = _stage_optimizer(net, min(stage, 2), config.lr)
+            opt = _stage_optimizer(net, min(stage, len(BEHAVIOURS) - 1), config.lr)
             opt.load_state_dict(ck["optimizer"])
         except CHECKPOINT_ERRORS as exc:
             raise checkpoint_mismatch(run.checkpoint, exc) from None
@@ -177,7 +183,7 @@ def _train_behaviours_locked(config: CloningConfig, run: RunDir, progress: bool)
                              "episode": next_episode, "log": log_rows})
         atomic_write_csv(out / LOG_CSV, LOG_HEADER, log_rows)
 
-    while stage < 3:
+    while stage < len(BEHAVIOURS):
         driver = CloningDriver(net, stage, opt)
         n = config.episodes[stage]
         bar = tqdm(total=n, initial=episode, desc=f"clone {BEHAVIOURS[stage]}", disable=not progress,
@@ -201,13 +207,13 @@ def _train_behaviours_locked(config: CloningConfig, run: RunDir, progress: bool)
                 checkpoint(stage, episode)
         bar.close()
         stage, episode = stage + 1, 0
-        while stage < 3 and config.episodes[stage] == 0:
+        while stage < len(BEHAVIOURS) and config.episodes[stage] == 0:
             stage += 1
-        if stage < 3:
+        if stage < len(BEHAVIOURS):
             opt = _stage_optimizer(net, stage, config.lr)
         checkpoint(stage, episode)
 
-    save_behaviours(net, out, meta={**config.identity()})
     atomic_write_csv(out / LOG_CSV, LOG_HEADER, log_rows)
+    save_behaviours(net, out, meta={**config.identity()})  # the done marker, last
     run.finish()
     return {"status": "trained", "out": str(out)}

@@ -16,11 +16,13 @@ SHIPPED_DIR = Path(__file__).parent / "weights" / "noise_0.00"
 
 
 def save_behaviours(net: ReactiveNet, out_dir: str | Path, meta: dict | None = None) -> Path:
+    """``behaviours.pt`` (a plain state dict), after its ``behaviours.json`` (``meta``): the state dict
+    is written last, so a folder holding it holds everything."""
     out = Path(out_dir)
     path = out / BEHAVIOURS_FILE
-    atomic_torch_save(path, net.state_dict())
     if meta is not None:
         atomic_write_json(out / "behaviours.json", meta)
+    atomic_torch_save(path, net.state_dict())
     return path
 
 

@@ -20,6 +20,11 @@ FEATURES = 128
 FEATURE_LAYERS = ("fc1", "fc2")
 FEATURE_ACTIVATION = F.elu
 ACTIVATION_DIM = len(FEATURE_LAYERS) * FEATURES  # 256
+
+
+def activation_vector(fc1: torch.Tensor, fc2: torch.Tensor) -> torch.Tensor:
+    """fc1 ⊕ fc2 (post-ELU): what the recorder stores and the VAE encoder reads."""
+    return torch.cat([fc1, fc2], dim=-1)
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
 HEAD_DIMS = dict(zip(BEHAVIOURS, [("x", "y", "z"), ("x", "y", "z", "yaw"), ("x", "y", "z")]))  # only grasp turns
 

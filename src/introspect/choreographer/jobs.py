@@ -27,16 +27,18 @@ def run_choreographer(
     """Validate everything first (nothing is written on bad input), load the inputs, train one run.
 
     ``behaviours``: the network, or a trained-behaviours folder or file (None: the shipped ones); ``vae``: the VAE file
-    the internal-state variants and the control read. ``provenance`` (default: these paths as given)
-    is part of the run's identity in its ``config.json``."""
+    the internal-state variants and the control read. ``provenance`` (default: these paths as given;
+    required with an in-memory network) is part of the run's identity in its ``config.json``."""
     config.validate()
     if config.variant in VAE_VARIANTS and vae is None:
         raise UsageError(f"variant {config.variant} needs a trained VAE: pass --vae FILE")
     if config.variant == "bbrl" and vae is not None:
         raise UsageError("variant bbrl reads the feature network only: drop --vae")
+    if isinstance(behaviours, ReactiveNet) and provenance is None:
+        raise UsageError("an in-memory network needs provenance={'behaviours': ..., 'vae': ...}: where it came "
+                         "from is part of the run's identity (a resumed run must use the same one)")
     net = behaviours if isinstance(behaviours, ReactiveNet) else load_behaviours(behaviours)
     encoder = load_vae_file(vae) if vae is not None else None
     if provenance is None:
-        given = "given" if isinstance(behaviours, ReactiveNet) else str(behaviours) if behaviours else SHIPPED
-        provenance = {"behaviours": given, "vae": str(vae) if vae else None}
+        provenance = {"behaviours": str(behaviours) if behaviours else SHIPPED, "vae": str(vae) if vae else None}
     return train_choreographer(config, out, net, encoder, progress=progress, provenance=provenance)

@@ -12,9 +12,10 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from introspect.behaviours.networks import FEATURES, activation_vector
 from introspect.choreographer import INTERNAL_STATE_VARIANTS, PAPER_NAMES, VAE_VARIANTS, VARIANTS  # noqa: F401
 
-FC1_DIM = 128  # fc2 is the second half of the VAE's 256-d input (fc1 ⊕ fc2)
+FC2_START = FEATURES  # fc2 is the second half of the activation vector fc1 ⊕ fc2 (the VAE's input)
 
 
 class Readout(nn.Module):
@@ -29,7 +30,7 @@ class Readout(nn.Module):
 class FeatureReadout(Readout):
     """``bbrl``: the FE's fc2 output (128)."""
 
-    d_in = 128
+    d_in = FEATURES
 
     def forward(self, fc1, fc2, gen=None):
         return fc2
@@ -40,12 +41,12 @@ class ScaledFeatureReadout(Readout):
 
     It separates "well-scaled inputs help" from "the internal state helps"."""
 
-    d_in = 128
+    d_in = FEATURES
 
     def __init__(self, encoder: nn.Module):
         super().__init__()
-        self.register_buffer("mean", encoder.input_mean[FC1_DIM:].detach().clone())
-        self.register_buffer("std", encoder.input_std[FC1_DIM:].detach().clone())
+        self.register_buffer("mean", encoder.input_mean[FC2_START:].detach().clone())
+        self.register_buffer("std", encoder.input_std[FC2_START:].detach().clone())
 
     def forward(self, fc1, fc2, gen=None):
         return (fc2 - self.mean) / self.std
@@ -61,10 +62,10 @@ class InternalStateReadout(Readout):
         self.variant = variant
         self.encoder = encoder  # a module with encode(x) -> (mu, logvar)
         latent = encoder.latent
-        self.d_in = {"means_fe": 128 + latent, "means": latent, "means_logvar": 2 * latent, "sample": latent}[variant]
+        self.d_in = {"means_fe": FEATURES + latent, "means": latent, "means_logvar": 2 * latent, "sample": latent}[variant]
 
     def forward(self, fc1, fc2, gen=None):
-        mu, logvar = self.encoder.encode(torch.cat([fc1, fc2], dim=-1))
+        mu, logvar = self.encoder.encode(activation_vector(fc1, fc2))
         if self.variant == "means_fe":
             return torch.cat([fc2, mu], dim=-1)
         if self.variant == "means":

@@ -81,15 +81,17 @@ class DriverBase:
         pass
 
 
-# The streams of EpisodeSeed.derive: within one run seed, episodes of different purposes never share
-# their seeds. The numbers are part of every recorded result (changing one changes the runs).
+# The streams of EpisodeSeed.derive. Within one run, episodes of different purposes never share their
+# seeds (runs of different kinds may reuse a number: they never mix). The numbers are part of every
+# recorded result: changing one changes the runs.
 CLONING_STREAMS = (0, 1, 2)  # behaviour cloning: stage k's episodes (approach, grasp, retract)
 CHOREOGRAPHER_TRAIN_STREAM = 0  # the choreographer's training episodes
 EVAL_STREAM = 1  # the choreographer's greedy evaluations (always with EVAL_SEED) and the video
 RECORDING_STREAM = 3  # the episodes whose activations are recorded
 EXPERT_STREAM = 0  # ``introspect expert``
 BEHAVIOUR_EVAL_STREAM = 7  # ``introspect evaluate-behaviours``
-BENCH_STREAM = 9  # ``introspect bench``'s timed episodes
+BENCH_STREAM = 9  # ``introspect bench``: the physics and env-step episodes
+BENCH_TRAINING_STREAM = 0  # ``introspect bench``: the cloning and choreographer-training episodes
 EVAL_SEED = 2021  # the evaluation episodes are the same for every run, seed and variant
 
 

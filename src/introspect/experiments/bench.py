@@ -25,7 +25,7 @@ import mujoco
 import torch
 
 from introspect.env.expert import ExpertDriver
-from introspect.env.runner import BENCH_STREAM, EPISODE_STEPS, EpisodeRunner, EpisodeSeed, make_env
+from introspect.env.runner import BENCH_STREAM, BENCH_TRAINING_STREAM, EPISODE_STEPS, EpisodeRunner, EpisodeSeed, make_env
 from introspect.experiments.presets import PRESETS
 from introspect.options import (
     EPISODES_WHY,
@@ -86,7 +86,7 @@ def _cloning(episodes: int) -> tuple[float, float]:
     driver = CloningDriver(net, 2, _stage_optimizer(net, 2, 1e-4))
     t = time.perf_counter()
     for i in range(episodes):
-        runner.run(driver, EpisodeSeed.derive(0, i, BENCH_STREAM))
+        runner.run(driver, EpisodeSeed.derive(0, i, BENCH_TRAINING_STREAM))
     steps = episodes * EPISODE_STEPS
     return steps / (time.perf_counter() - t), steps / phys[0]
 
@@ -107,7 +107,7 @@ def _choreographer(variant: str, episodes: int) -> tuple[float, float]:
     runner = EpisodeRunner(env, 0.0)
     t = time.perf_counter()
     for i in range(episodes):
-        runner.run(driver, EpisodeSeed.derive(0, i, BENCH_STREAM))
+        runner.run(driver, EpisodeSeed.derive(0, i, BENCH_TRAINING_STREAM))
         a2c_update(config, driver, params, opt)
     steps = episodes * EPISODE_STEPS
     return steps / (time.perf_counter() - t), steps / phys[0]

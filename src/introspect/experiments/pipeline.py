@@ -36,9 +36,10 @@ from pathlib import Path
 from typing import Any, Callable
 
 from introspect.behaviours.io import BEHAVIOURS_FILE
+from introspect.env.runner import EPISODE_STEPS
 from introspect.choreographer import VAE_VARIANTS
 from introspect.errors import InUseError, Interrupted, MachineFault, UsageError
-from introspect.experiments.presets import PRESETS, Preset, preset_from_dict
+from introspect.experiments.presets import PRESET_FILE, PRESETS, Preset, preset_from_dict
 from introspect.fileio import (
     DirectoryLock,
     atomic_write_bytes,
@@ -61,7 +62,7 @@ def _nk(noise: float) -> str:
 # A job's expected size, in env steps: what the sweep's progress bar counts and what orders
 # ready jobs (the longest chain first, see critical_path). Jobs that step the env count their steps; the others get an
 # estimate of their seconds on one core converted to "step-equivalents" at STEP_RATE.
-STEPS_PER_EPISODE = 50  # = introspect.env.runner.EPISODE_STEPS (a test checks); not imported: plan() stays light
+STEPS_PER_EPISODE = EPISODE_STEPS
 STEP_RATE = 1300.0  # env steps/s of one training run on one core (bench: ~1 560 physics steps/s x ~0.84)
 ROWS_PER_EPISODE = 40  # activation rows per episode (hold steps are not recorded)
 VAE_SECONDS_PER_ROW_EPOCH = 1.1e-4  # measured: batch 128, one thread, validation pass included
@@ -114,17 +115,14 @@ def _behaviours_path(root: Path, a: dict) -> Path | None:
 
 
 def _job_activations(root: Path, a: dict) -> None:
-    from introspect.introspection.jobs import collect_activations
-
-    from introspect.introspection.jobs import RecordingConfig
+    from introspect.introspection.jobs import RecordingConfig, collect_activations
 
     config = RecordingConfig(episodes=a["episodes"], noise=a["noise"], seed=a["seed"], driver=a["driver"])
     collect_activations(_behaviours_path(root, a), root / a["out"], config)
 
 
 def _job_vae(root: Path, a: dict) -> None:
-    from introspect.introspection.jobs import train_vae_job
-    from introspect.introspection.vae import VAEConfig
+    from introspect.introspection.jobs import VAEConfig, train_vae_job
 
     train_vae_job(root / a["data"], root / a["out"], VAEConfig(epochs=a["epochs"], seed=a["seed"]))
 
@@ -137,8 +135,7 @@ def _job_tsne(root: Path, a: dict) -> None:
 
 def _job_choreographer(root: Path, a: dict) -> None:
     from introspect.behaviours.io import load_behaviours
-    from introspect.choreographer.jobs import SHIPPED, run_choreographer
-    from introspect.choreographer.train import ChoreographerConfig
+    from introspect.choreographer.jobs import SHIPPED, ChoreographerConfig, run_choreographer
 
     net = load_behaviours(_behaviours_path(root, a))
     if os.environ.get("INTROSPECT_INJECT_NAN") == a["key"]:  # fault injection, for the reliability tests
@@ -265,7 +262,7 @@ def plan(preset: Preset) -> list[Job]:
     vae: dict[float, str] = {}
     for noise in preset.noise_levels():
         nk = _nk(noise)
-        data = f"introspection/{nk}/activations.npz"
+        data = activations_file(noise)
         jobs.append(Job("activations", f"activations/{nk}", {"behaviours": beh, "noise": noise, "seed": 0,
                         "episodes": preset.activation_episodes, "out": data, "driver": preset.activation_driver},
                         binputs, data, data, beh_needs, preset.activation_episodes * STEPS_PER_EPISODE))
@@ -274,9 +271,9 @@ def plan(preset: Preset) -> list[Job]:
                         "seed": 0}, (data,), f"introspection/{nk}", vae[noise], (f"activations/{nk}",),
                         _step_equivalents(preset.vae_epochs * rows * VAE_SECONDS_PER_ROW_EPOCH)))
     nk0 = _nk(0.0)
-    jobs.append(Job("tsne", "tsne", {"data": f"introspection/{nk0}/activations.npz", "vae": vae[0.0],
+    jobs.append(Job("tsne", "tsne", {"data": activations_file(0.0), "vae": vae[0.0],
                     "out": "figures/fig4_tsne.png", "seed": 0, "max_points": preset.tsne_points},
-                    (f"introspection/{nk0}/activations.npz", vae[0.0]), "figures", "figures/fig4_tsne.json",
+                    (activations_file(0.0), vae[0.0]), "figures", "figures/fig4_tsne.json",
                     (f"activations/{nk0}", f"vae/{nk0}"),
                     _step_equivalents(TSNE_SECONDS[0] + TSNE_SECONDS[1] * min(preset.tsne_points, rows))))
     experiments = [(2, 0.0, preset.exp2_variants, preset.exp2_seeds, preset.episodes)]
@@ -301,6 +298,11 @@ def plan(preset: Preset) -> list[Job]:
         jobs.append(Job("video", "video", {"out": "figures/video.gif", "run": None, "behaviours": beh}, binputs,
                         "figures/video.gif", "figures/video.gif", tuple(exp2_runs), _step_equivalents(VIDEO_SECONDS)))
     return jobs
+
+
+def activations_file(noise: float) -> str:
+    """Where the sweep keeps the activation dataset of a noise level (relative to the run folder)."""
+    return f"introspection/{_nk(noise)}/activations.npz"
 
 
 def vae_file(noise: float) -> str:
@@ -678,7 +680,7 @@ def _check_sweep_folder(root: Path, preset: Preset) -> None:
     try:
         if root.exists() and not root.is_dir():
             raise UsageError(f"--out {root} is not a folder; choose another --out")
-        preset_path = root / "preset.json"
+        preset_path = root / PRESET_FILE
         if preset_path.exists():
             old = read_json(preset_path, "preset")
             new = json.loads(json.dumps(asdict(preset)))
@@ -752,7 +754,7 @@ def reproduce(config: SweepConfig, out: str | Path, progress: bool = True, comma
     start = time.time()
     with _sigterm_as_interrupt(), DirectoryLock(root):
         _check_sweep_folder(root, preset)  # again, under the lock
-        atomic_write_json(root / "preset.json", asdict(preset))
+        atomic_write_json(root / PRESET_FILE, asdict(preset))
         jobs = plan(preset)
         total = sum(j.expected_steps for j in jobs)
         done_before = sum(j.expected_steps for j in jobs if j.done(root))
@@ -787,8 +789,7 @@ def reproduce(config: SweepConfig, out: str | Path, progress: bool = True, comma
             raise (MachineFault if machine else UsageError)(f"job {fatal[0]['key']} failed: {fatal[0]['error']}")
         wall = time.time() - start
         report = build(root, preset, wall_time=wall, command=command)
-    return {"report": str(root / "report.html"), "markdown": str(root / "report.md"),
-            "summary": str(root / "summary.json"), "failed": [f["key"] for f in failures] + report["failed"],
+    return {**report_paths(root), "failed": [f["key"] for f in failures] + report["failed"],
             "wall_seconds": round(wall, 1)}
 
 
@@ -845,13 +846,13 @@ def build(root: Path, preset: Preset | None = None, wall_time: float | None = No
 
     root = Path(root)
     if preset is None:
-        p = root / "preset.json"
+        p = root / PRESET_FILE
         try:
             if not root.is_dir():
                 raise UsageError(f"{root} is not a folder")
             os.listdir(root)  # readable?
             if not p.exists():
-                raise UsageError(f"{root} holds no reproduce run (no preset.json)")
+                raise UsageError(f"{root} holds no reproduce run (no {PRESET_FILE})")
         except OSError as exc:
             raise os_fault(exc, "read the run folder", root) from None
         preset = preset_from_dict(read_json(p, "preset"), str(p))
@@ -883,4 +884,12 @@ def build(root: Path, preset: Preset | None = None, wall_time: float | None = No
     atomic_write_json(meta_path, meta)
     extra = {"fig4_tsne": root / "figures" / "fig4_tsne.png", "video": root / "figures" / "video.gif"}
     build_report(root, summary, meta, {k: v for k, v in extra.items() if v.exists()})
-    return {"failed": [f["run_dir"] for f in summary.get("failed", [])]}
+    return {**report_paths(root), "failed": [f["run_dir"] for f in summary.get("failed", [])]}
+
+
+def report_paths(root: Path) -> dict[str, str]:
+    """Where a sweep's report and summary are."""
+    from introspect.experiments.report import REPORT_HTML, REPORT_MD, SUMMARY_JSON
+
+    return {"report": str(Path(root) / REPORT_HTML), "markdown": str(Path(root) / REPORT_MD),
+            "summary": str(Path(root) / SUMMARY_JSON)}

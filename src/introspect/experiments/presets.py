@@ -82,7 +82,10 @@ def _field_ok(name: str, value, default) -> bool:
     return True
 
 
-def preset_from_dict(d, where: str = "preset.json") -> Preset:
+PRESET_FILE = "preset.json"  # a sweep folder's record of its preset (and overrides)
+
+
+def preset_from_dict(d, where: str = PRESET_FILE) -> Preset:
     """A :class:`Preset` from its JSON (``preset.json``), every field's type and value checked."""
     if not isinstance(d, dict):
         raise UsageError(f"{where} holds a JSON {type(d).__name__}, not a preset")

@@ -37,6 +37,7 @@ from introspect.experiments.stats import (
 from introspect.fileio import atomic_write_bytes, atomic_write_text
 
 FAILED_LABEL = "FAILED: "  # the first cell of a failed run's row (the HTML marks such rows)
+REPORT_HTML, REPORT_MD, SUMMARY_JSON = "report.html", "report.md", "summary.json"  # in the sweep's folder
 
 __all__ = ["CAPTIONS", "FIGURE_ORDER", "build_report", "make_figures", "write_report", "write_summary"]
 
@@ -790,7 +791,7 @@ def write_report(run_dir: str | Path, summary: Mapping, figures: Sequence[str | 
     if meta.get("preset"):
         title += f" (preset: {meta['preset']})"
     secs = _sections(summary, figs, meta)
-    html_path, md_path = run_dir / "report.html", run_dir / "report.md"
+    html_path, md_path = run_dir / REPORT_HTML, run_dir / REPORT_MD
     atomic_write_text(md_path, _render_md(title, secs, figs, run_dir))
     atomic_write_text(html_path, _render_html(title, secs, figs))
     return html_path, md_path
@@ -798,7 +799,7 @@ def write_report(run_dir: str | Path, summary: Mapping, figures: Sequence[str | 
 
 def write_summary(run_dir: str | Path, summary: Mapping) -> Path:
     """Write ``run_dir/summary.json`` atomically (sorted keys, NaN → null)."""
-    path = Path(run_dir) / "summary.json"
+    path = Path(run_dir) / SUMMARY_JSON
     atomic_write_text(path, json.dumps(to_jsonable(summary), indent=1, sort_keys=True, allow_nan=False) + "\n")
     return path
 

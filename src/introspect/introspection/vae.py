@@ -12,6 +12,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from introspect.behaviours.networks import ACTIVATION_DIM
 from introspect.fileio import state_dict_problem
 from introspect.options import Config, option, seed_option
 
@@ -36,12 +37,8 @@ class VAEConfig(Config):
     std_floor: float = option(0.1, "a dim's std is at least this fraction of the median std (dead units stay "
                               "tame)", low=0.0)
 
-    def validate(self) -> None:
-        """ConfigError naming the first field out of its bounds (see :mod:`introspect.options`)."""
-        super().validate()
 
-
-INPUT_DIM = 256  # FE fc1 (128) + fc2 (128) activations
+INPUT_DIM = ACTIVATION_DIM  # the activation vector: FE fc1 (128) ⊕ fc2 (128), post-ELU
 N_PARAMETERS = 327_812  # total parameters of the paper's architecture
 ACTIVE_UNIT_THRESHOLD = 0.01  # Burda et al. 2016: a latent dim is active if Var_x E[z|x] exceeds this
 COLLAPSED_BELOW = 5  # fewer active units than this: the latent carries (almost) nothing
