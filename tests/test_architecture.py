@@ -93,6 +93,10 @@ def test_check_fields_names_the_field_and_the_cli_its_flag(capsys):
                      "0"]) == 2
     line = capsys.readouterr().err.strip()
     assert line.splitlines() == [line] and "--eval-episodes must be positive, got 0" in line
+    assert cli.main(["train-choreographer", "--out", "/nonexistent/x", "--variant", "bbrl", "--episodes", "10",
+                     "--eval-every", "20"]) == 2
+    assert "--eval-every (20) is larger than --episodes (10)" in capsys.readouterr().err  # both fields as flags
+    assert isinstance(err.value, ValueError)  # a bad value, for library callers too
 
 
 def test_a_bool_field_is_a_switch_named_by_its_flag():

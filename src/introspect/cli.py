@@ -9,6 +9,7 @@ import argparse
 import importlib
 import json
 import os
+import re
 import signal
 import sys
 from dataclasses import dataclass
@@ -336,9 +337,12 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:  # a config field: named by its flag
         from introspect.options import flag_of
 
-        flag = flag_of(COMMANDS[command].config_class(), exc.field) if COMMANDS[command].config else exc.field
-        text = str(exc)
+        config = COMMANDS[command].config_class() if COMMANDS[command].config else None
+        flag = flag_of(config, exc.field) if config else exc.field
+        text = str(exc)  # the field as the flag the user typed: where the message starts with it, ...
         text = flag + text[len(exc.field):] if text.startswith(exc.field + " ") else f"{flag}: {text}"
+        for name in exc.fields[1:]:  # ... and the other fields of a rule across fields, wherever named
+            text = re.sub(rf"(?<![\w-]){re.escape(name)}(?!\w)", flag_of(config, name) if config else name, text)
         return _fail(command, "error", text, 2)
     except UsageError as exc:
         return _fail(command, "error", str(exc), 2)

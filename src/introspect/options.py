@@ -27,13 +27,14 @@ MAX_WORKERS = 1024
 WORKERS_WHY = "one process each"
 
 
-class ConfigError(UsageError):
-    """A config field holds a value it cannot take: ``field`` names it, the message says why (and
-    names it too). The CLI prefixes the field's flag: ``--episodes: episodes must be positive...``."""
+class ConfigError(UsageError, ValueError):
+    """A config field holds a value it cannot take: ``field`` names it, the message says why (naming
+    it, and the other fields of a rule across fields, ``also``). The CLI writes each of them as its
+    flag: ``--episodes must be positive, got 0``. A bad value: also a ValueError for library callers."""
 
-    def __init__(self, field: str, message: str):
+    def __init__(self, field: str, message: str, also: tuple[str, ...] = ()):
         super().__init__(message)
-        self.field = field
+        self.field, self.fields = field, (field, *also)
 
 
 def option(default: Any, help: str, *, low: float | None = None, high: float | None = None, why: str = "",

@@ -76,7 +76,8 @@ class ChoreographerConfig(Config):
         """ConfigError naming the first field out of its bounds (see :mod:`introspect.options`)."""
         super().validate()
         if self.eval_every > self.episodes:
-            raise ConfigError("eval_every", f"eval_every ({self.eval_every}) is larger than episodes ({self.episodes})")
+            raise ConfigError("eval_every", f"eval_every ({self.eval_every}) is larger than episodes "
+                              f"({self.episodes})", also=("episodes",))
 
 
 class ChoreographerDriver(HeadsDriver):

@@ -250,10 +250,7 @@ def train_vae(
     ``train_vae(..., resume=ckpt)`` continues from it bit-identically to an uninterrupted run.
     """
     config = config or VAEConfig()
-    if config.kl_reduction not in KL_REDUCTIONS:
-        raise ValueError(
-            f"kl_reduction must be one of {KL_REDUCTIONS}, got {config.kl_reduction!r}"
-        )
+    config.validate()  # a ConfigError (a ValueError) naming the field out of its bounds
     x_all = np.asarray(activations, dtype=np.float32)
     if x_all.ndim != 2 or x_all.shape[1] != INPUT_DIM:
         raise ValueError(f"activations must be N x {INPUT_DIM}, got shape {x_all.shape}")
