@@ -15,10 +15,18 @@ import numpy as np
 import torch
 
 from introspect.behaviours.io import BEHAVIOURS_FILE, load_behaviours, save_behaviours
-from introspect.behaviours.networks import ReactiveNet
+from introspect.behaviours.networks import APPROACH_INPUTS, FE_INITS, ReactiveNet
 from introspect.env import BEHAVIOURS
-from introspect.env.expert import expert_command
-from introspect.env.runner import CLONING_STREAMS, DriverBase, EpisodeRunner, EpisodeSeed, make_env
+from introspect.env.expert import XYZ_GAIN, expert_command
+from introspect.env.runner import (
+    CLONING_STREAMS,
+    RETRACT,
+    DriverBase,
+    EpisodeRunner,
+    EpisodeSeed,
+    make_env,
+    phase_target,
+)
 from introspect.errors import NumericalFault
 from introspect.fileio import atomic_write_csv
 from introspect.machine import machine_info
@@ -33,6 +41,9 @@ from introspect.options import (
 )
 from introspect.rundir import CHECKPOINT_ERRORS, RunDir, checkpoint_mismatch
 
+TARGETS = ("unclipped", "clipped")
+RETRACT_STEPS = ("per_dimension", "joint")
+
 
 @dataclass
 class CloningConfig(Config):
@@ -46,6 +57,15 @@ class CloningConfig(Config):
     checkpoint_every: int = option(250, "episodes between resumable checkpoints", low=1, high=10**9)
     init: str | None = option(None, "continue from these trained behaviours (a folder or .pt) instead of a fresh "
                               "network")
+    fe_init: str = option("xavier_normal", "a fresh network's FE weights: Xavier-normal (reference) or PyTorch's "
+                          "default (the behaviours shipped before issue 21)", choices=FE_INITS)
+    targets: str = option("unclipped", "xyz targets: the unclipped 6*t (reference, every stage) or the expert's "
+                          "command clipped to [-1, 1]", choices=TARGETS)
+    approach_input: str = option("true", "what the FE reads in the approach phase: the true observation, or one "
+                                 "whose relative z carries the +0.03 hover offset (reference); stored with the "
+                                 "behaviours, every later stage feeds them the same", choices=tuple(APPROACH_INPUTS))
+    retract_steps: str = option("per_dimension", "retract stage: one Adam step per action dimension, three per env "
+                                "step (reference), or one step on the summed loss", choices=RETRACT_STEPS)
 
     def __post_init__(self) -> None:
         if self.init is not None:  # one spelling of a path: part of the run's identity
@@ -71,10 +91,19 @@ class CloningConfig(Config):
 
 
 class CloningDriver(DriverBase):
-    """The learner drives (and learns) in its own phase; the expert drives the others."""
+    """The learner drives (and learns) in its own phase; the expert drives the others.
 
-    def __init__(self, net: ReactiveNet, stage: int, optimizer: torch.optim.Optimizer):
+    ``unclipped``: the xyz target is 6*t itself, not the expert's command clipped to [-1, 1] (the
+    reference: a tanh action chases targets it cannot reach). ``per_dimension``: in the retract stage one
+    Adam step per action dimension's squared error, as the reference's loop; its ``zero_grad`` (torch 1.3)
+    zeroed the gradients rather than dropping them, so every step also moves the other dimensions' layers
+    by their Adam momentum, and so does ours. Otherwise one step on the summed error."""
+
+    def __init__(self, net: ReactiveNet, stage: int, optimizer: torch.optim.Optimizer,
+                 unclipped: bool = False, per_dimension: bool = False):
         self.net, self.stage, self.opt = net, stage, optimizer
+        self.unclipped = unclipped
+        self.per_dimension = per_dimension and stage == RETRACT
         self.params = [p for group in optimizer.param_groups for p in group["params"]]
         self.dims = len(net.head(stage).dims)
         self.turns = "yaw" in net.head(stage).dims  # only the grasp head commands the wrist's yaw
@@ -98,18 +127,31 @@ class CloningDriver(DriverBase):
                 feats = self.net.features(x)
         eps = torch.randn(self.dims, generator=self.gen)
         action = self.net.act(self.stage, feats, eps)
-        target = torch.from_numpy(expert[: self.dims].copy())
-        loss = ((action - target) ** 2).sum()
-        for param in self.params:  # opt.zero_grad(set_to_none=True), without its profiler hooks
-            param.grad = None
-        loss.backward()
-        self.opt.step()
-        self.losses.append(loss.item())
+        target_np = expert[: self.dims].copy()
+        if self.unclipped:  # xyz only; the grasp head's yaw target stays the expert's
+            target_np[:3] = XYZ_GAIN * phase_target(phase, obs, goal)
+        target = torch.from_numpy(target_np)
+        errors = (action - target) ** 2
+        if self.per_dimension:  # each dimension's own step; the action was computed once, before them
+            for d in range(self.dims):
+                self._step(errors[d], retain_graph=d < self.dims - 1, keep_zero_grads=True)
+        else:
+            self._step(errors.sum())
+        self.losses.append(float(errors.detach().sum()))
         out = expert.copy()
         out[: self.dims] = action.detach().numpy()
         if not self.turns:
             out[3] = 0.0  # approach/retract heads have no yaw output
         return out
+
+    def _step(self, loss: torch.Tensor, retain_graph: bool = False, keep_zero_grads: bool = False) -> None:
+        for param in self.params:  # opt.zero_grad(set_to_none=not keep_zero_grads), without its profiler hooks
+            if keep_zero_grads and param.grad is not None:
+                param.grad.zero_()
+            else:
+                param.grad = None
+        loss.backward(retain_graph=retain_graph)
+        self.opt.step()
 
 
 def _stage_optimizer(net: ReactiveNet, stage: int, lr: float) -> torch.optim.Optimizer:
@@ -149,7 +191,7 @@ def _train_behaviours_locked(config: CloningConfig, run: RunDir, progress: bool)
 
     out = run.path
     torch.manual_seed(config.seed)
-    net = ReactiveNet()
+    net = ReactiveNet(config.fe_init, config.approach_input)
     if config.init:
         net.load_state_dict(load_behaviours(config.init).state_dict())
         net.train()
@@ -175,7 +217,8 @@ def _train_behaviours_locked(config: CloningConfig, run: RunDir, progress: bool)
     else:
         run.start(config.identity(), machine_info())
 
-    runner = EpisodeRunner(make_env(), config.noise)
+    # the FE's approach input is the network's (from --init, when continuing from trained behaviours)
+    runner = EpisodeRunner(make_env(), config.noise, float(net.approach_input_offset))
     torch.set_num_threads(1)
 
     def checkpoint(next_stage: int, next_episode: int) -> None:
@@ -184,7 +227,8 @@ def _train_behaviours_locked(config: CloningConfig, run: RunDir, progress: bool)
         atomic_write_csv(out / LOG_CSV, LOG_HEADER, log_rows)
 
     while stage < len(BEHAVIOURS):
-        driver = CloningDriver(net, stage, opt)
+        driver = CloningDriver(net, stage, opt, unclipped=config.targets == "unclipped",
+                               per_dimension=config.retract_steps == "per_dimension")
         n = config.episodes[stage]
         bar = tqdm(total=n, initial=episode, desc=f"clone {BEHAVIOURS[stage]}", disable=not progress,
                    dynamic_ncols=True)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import torch
 
 from introspect.behaviours.networks import ReactiveNet
 from introspect.errors import UsageError
@@ -43,6 +44,8 @@ def load_behaviours(path: str | Path | None = None) -> ReactiveNet:
     if not p.exists():
         raise UsageError(f"behaviours not found: {p}")
     state = safe_torch_load(p, "behaviours")
+    if isinstance(state, dict) and "approach_input_offset" not in state:
+        state["approach_input_offset"] = torch.tensor(0.0)  # cloned before the FE's input convention was stored
     net = ReactiveNet()
     check_state_dict(net, state, f"behaviours {p}")
     net.load_state_dict(state)

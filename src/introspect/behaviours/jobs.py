@@ -35,7 +35,8 @@ def evaluate_behaviours(behaviours: ReactiveNet | str | Path | None, config: Beh
     config.validate()
     net = behaviours if isinstance(behaviours, ReactiveNet) else load_behaviours(behaviours)
     torch.set_num_threads(1)
-    runner = EpisodeRunner(make_env(), config.noise)
-    results = run_episodes(runner, HeadsDriver(FrozenPolicy(net)), config.episodes, config.seed,
+    policy = FrozenPolicy(net)
+    runner = EpisodeRunner(make_env(), config.noise, policy.approach_input_offset)
+    results = run_episodes(runner, HeadsDriver(policy), config.episodes, config.seed,
                            BEHAVIOUR_EVAL_STREAM, progress=progress, desc="behaviours")
     return {**summarize(results), "seed": config.seed, "noise": config.noise}

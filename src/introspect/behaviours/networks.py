@@ -51,13 +51,29 @@ class BehaviourHead(nn.Module):
         return w, b
 
 
+# How the FE's Linear weights start (SPEC §4): Xavier-normal (reference, ``bbrl/models/feature_net.py``)
+# or PyTorch's default (the behaviours shipped before issue 21). Biases and heads keep PyTorch's default.
+FE_INITS = ("xavier_normal", "pytorch")
+# What the FE reads in the approach phase (SPEC §4, reference): the true observation, or one whose relative z
+# (``obs[8]``) carries the approach's +0.03 hover offset, as the reference edits it in place before the
+# network sees it. It is a property of the trained behaviours, so it travels in their state dict.
+APPROACH_INPUTS = {"true": 0.0, "hover": 0.03}
+
+
 class ReactiveNet(nn.Module):
     """FE ``fc1 = Linear(29, 128)`` -> ELU -> ``fc2 = Linear(128, 128)`` -> ELU, and three heads."""
 
-    def __init__(self) -> None:
+    def __init__(self, fe_init: str = "xavier_normal", approach_input: str = "true") -> None:
         super().__init__()
+        if fe_init not in FE_INITS:
+            raise ValueError(f"unknown FE init {fe_init!r}; choose from {', '.join(FE_INITS)}")
+        # added to the relative-z input in the approach phase (EpisodeRunner): see APPROACH_INPUTS
+        self.register_buffer("approach_input_offset", torch.tensor(APPROACH_INPUTS[approach_input]))
         self.fc1 = nn.Linear(NET_INPUT_DIM, FEATURES)
         self.fc2 = nn.Linear(FEATURES, FEATURES)
+        if fe_init == "xavier_normal":
+            nn.init.xavier_normal_(self.fc1.weight)
+            nn.init.xavier_normal_(self.fc2.weight)
         self.approach = BehaviourHead(HEAD_DIMS["approach"])
         self.grasp = BehaviourHead(HEAD_DIMS["grasp"])
         self.retract = BehaviourHead(HEAD_DIMS["retract"])
@@ -102,6 +118,7 @@ class FrozenPolicy:
             self.w2, self.b2 = net.fc2.weight.detach().clone(), net.fc2.bias.detach().clone()
             self.heads = [net.head(i).fused() for i in range(len(BEHAVIOURS))]
             self.dims = [len(net.head(i).dims) for i in range(len(BEHAVIOURS))]
+            self.approach_input_offset = float(net.approach_input_offset)  # what the runner must feed it
         self._input_array: np.ndarray | None = None  # the array self._x views
         self._x = torch.empty(NET_INPUT_DIM)
         self._h1, self._h2 = torch.empty(FEATURES), torch.empty(FEATURES)

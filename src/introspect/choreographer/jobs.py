@@ -6,7 +6,6 @@ from pathlib import Path
 
 from introspect.behaviours.io import load_behaviours
 from introspect.behaviours.networks import ReactiveNet
-from introspect.choreographer import VAE_VARIANTS
 from introspect.choreographer.train import ChoreographerConfig, train_choreographer
 from introspect.errors import UsageError
 from introspect.introspection.io import load_vae_file
@@ -30,9 +29,10 @@ def run_choreographer(
     the internal-state variants and the control read. ``provenance`` (default: these paths as given;
     required with an in-memory network) is part of the run's identity in its ``config.json``."""
     config.validate()
-    if config.variant in VAE_VARIANTS and vae is None:
-        raise UsageError(f"variant {config.variant} needs a trained VAE: pass --vae FILE")
-    if config.variant == "bbrl" and vae is not None:
+    if config.uses_vae() and vae is None:
+        raise UsageError(f"variant {config.variant}{' with --fc2-centre' if config.fc2_centre else ''} needs a "
+                         "trained VAE: pass --vae FILE")
+    if not config.uses_vae() and vae is not None:
         raise UsageError("variant bbrl reads the feature network only: drop --vae")
     if isinstance(behaviours, ReactiveNet) and provenance is None:
         raise UsageError("an in-memory network needs provenance={'behaviours': ..., 'vae': ...}: where it came "

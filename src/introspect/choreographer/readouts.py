@@ -36,6 +36,22 @@ class FeatureReadout(Readout):
         return fc2
 
 
+class DiagnosticFeatureReadout(Readout):
+    """``bbrl`` with a diagnostic change of its input: ``gain * (fc2 - mean)``, ``mean`` the VAE file's fc2
+    mean or 0 (frozen buffers). Not a variant of the paper: it measures how BBRL's speed depends on the
+    scale and offset of what it reads."""
+
+    d_in = FEATURES
+
+    def __init__(self, gain: float, mean: torch.Tensor | None):
+        super().__init__()
+        self.register_buffer("gain", torch.tensor(float(gain)))
+        self.register_buffer("mean", torch.zeros(FEATURES) if mean is None else mean.detach().clone())
+
+    def forward(self, fc1, fc2, gen=None):
+        return (fc2 - self.mean) * self.gain
+
+
 class ScaledFeatureReadout(Readout):
     """``bbrl_scaled``: fc2 standardised with the statistics the VAE's encoder uses (frozen buffers).
 
@@ -76,10 +92,16 @@ class InternalStateReadout(Readout):
         return mu + torch.exp(0.5 * logvar) * eps
 
 
-def make_readout(variant: str, encoder: nn.Module | None = None) -> Readout:
-    """The readout of ``variant``; every variant but ``bbrl`` needs the trained VAE (``encoder``)."""
+def make_readout(variant: str, encoder: nn.Module | None = None, fc2_gain: float = 1.0,
+                 fc2_centre: bool = False) -> Readout:
+    """The readout of ``variant``; every variant but ``bbrl`` needs the trained VAE (``encoder``).
+    ``fc2_gain`` / ``fc2_centre`` (bbrl only, the latter with ``encoder``): :class:`DiagnosticFeatureReadout`."""
     if variant == "bbrl":
-        return FeatureReadout()
+        if fc2_gain == 1.0 and not fc2_centre:
+            return FeatureReadout()
+        if fc2_centre and encoder is None:
+            raise ValueError("fc2_centre needs the VAE file's statistics (its encoder)")
+        return DiagnosticFeatureReadout(fc2_gain, encoder.input_mean[FC2_START:] if fc2_centre else None)
     if variant not in VAE_VARIANTS:
         raise ValueError(f"unknown variant {variant!r}; choose from {', '.join(VARIANTS)}")
     if encoder is None:

@@ -33,6 +33,8 @@ from introspect.env.runner import (
     CHOREOGRAPHER_TRAIN_STREAM,
     EVAL_SEED,
     EVAL_STREAM,
+    GRASP,
+    REFERENCE_CHOREOGRAPHER_GRIPPER,
     RETRACT,
     EpisodeResult,
     EpisodeRunner,
@@ -48,6 +50,7 @@ from introspect.rundir import CHECKPOINT_ERRORS, EVAL_CSV, MODEL_FILE, TRAIN_CSV
 from introspect.tblog import TensorBoardLog
 
 TIMEOUT_DECISIONS = ("reference", "stop")
+PHASE_COMMANDS = ("reference", "ours")
 CKPT_KEYS = ("model", "readout", "optimizer", "torch_rng", "episode", "train", "eval")
 
 
@@ -71,6 +74,13 @@ class ChoreographerConfig(Config):
                        "or on every weight with zero biases", choices=INITS)
     timeout_decisions: str = option("reference", "after a time-out, take the remaining decisions (reference) "
                                     "or stop deciding", choices=TIMEOUT_DECISIONS)
+    phase_commands: str = option("reference", "reference: gripper -0.01 in the grasp phase and the wrist's yaw only "
+                                 "from the grasp head in the grasp phase; ours: the cloning expert's -0.02 and the "
+                                 "grasp head's yaw wherever it is chosen", choices=PHASE_COMMANDS)
+    fc2_gain: float = option(1.0, "diagnostic, bbrl only: the actor-critic reads fc2 times this (not a variant of "
+                             "the paper)", low=1e-6, high=1e6)
+    fc2_centre: bool = option(False, "diagnostic, bbrl only: the actor-critic reads fc2 minus the VAE file's fc2 "
+                              "mean (needs --vae; not a variant of the paper)")
 
     def validate(self) -> None:
         """ConfigError naming the first field out of its bounds (see :mod:`introspect.options`)."""
@@ -78,15 +88,27 @@ class ChoreographerConfig(Config):
         if self.eval_every > self.episodes:
             raise ConfigError("eval_every", f"eval_every ({self.eval_every}) is larger than episodes "
                               f"({self.episodes})", also=("episodes",))
+        if self.variant != "bbrl" and (self.fc2_gain != 1.0 or self.fc2_centre):
+            field = "fc2_gain" if self.fc2_gain != 1.0 else "fc2_centre"
+            raise ConfigError(field, f"{field} is a diagnostic of the bbrl readout only (variant {self.variant})",
+                              also=("variant",))
+
+    def uses_vae(self) -> bool:
+        """Does this run read a VAE file (the encoder, or only its input statistics)?"""
+        return self.variant in VAE_VARIANTS or self.fc2_centre
 
 
 class ChoreographerDriver(HeadsDriver):
     """At each decision point the actor-critic picks the head that drives the phase."""
 
     def __init__(self, policy: FrozenPolicy, readout: Readout, model: ActorCritic, selection: str, learn: bool,
-                 entropy: bool = False, decides_after_timeout: bool = True):
+                 entropy: bool = False, decides_after_timeout: bool = True, phase_commands: str = "reference"):
         super().__init__(policy)
         self.decides_after_timeout = decides_after_timeout  # the runner then visits the phases left unrun
+        self.reference_commands = phase_commands == "reference"
+        if self.reference_commands:  # the runner reads it: the gripper command of each phase
+            self.gripper = REFERENCE_CHOREOGRAPHER_GRIPPER
+        self._turnless = np.zeros(4, dtype=np.float32)
         self.readout, self.model = readout, model
         self.selection, self.learn = selection, learn
         self.keep_entropy = entropy  # only an entropy bonus needs each decision's entropy (and its graph)
@@ -119,6 +141,14 @@ class ChoreographerDriver(HeadsDriver):
         if self.keep_entropy:
             self.entropies.append(-(log_p.exp() * log_p).sum())
 
+    def command(self, phase, net_input, obs, goal):
+        cmd = super().command(phase, net_input, obs, goal)
+        if self.reference_commands and phase != GRASP and self.behaviour == GRASP:
+            out = self._turnless  # the reference turns the wrist only with the grasp head in the grasp phase
+            out[:3] = cmd[:3]
+            return out
+        return cmd
+
     def end_phase(self, phase: int, completed: bool) -> None:
         if phase < RETRACT:  # approach and grasp: did the phase finish before the step limit?
             self.rewards.append(1.0 if completed else -1.0)
@@ -140,7 +170,7 @@ def make_learner(
     config: ChoreographerConfig, encoder: torch.nn.Module | None
 ) -> tuple[Readout, ActorCritic, list[torch.nn.Parameter], torch.optim.Optimizer]:
     """Readout, actor-critic, their parameters and the Adam optimizer over all of them."""
-    readout = make_readout(config.variant, encoder)
+    readout = make_readout(config.variant, encoder, fc2_gain=config.fc2_gain, fc2_centre=config.fc2_centre)
     model = ActorCritic(readout.d_in, config.init)
     params = list(model.parameters()) + list(readout.parameters())
     # foreach: the per-tensor loop's arithmetic in fewer calls (the pinned runs are bit-identical).
@@ -202,7 +232,7 @@ def train_choreographer(
     ``tensorboard``: also write event files to ``out_dir/tb`` if TensorBoard is installed.
     """
     config.validate()
-    if config.variant in VAE_VARIANTS and encoder is None:
+    if config.uses_vae() and encoder is None:
         raise UsageError(f"variant {config.variant} needs a trained VAE: pass its encoder")
     run = RunDir(out_dir, "choreographer run")
     identity = {**asdict(config), **(provenance or {})}
@@ -247,10 +277,11 @@ def _train(config: ChoreographerConfig, run: RunDir, identity: dict, behaviours:
         run.start(identity, machine_info())
 
     policy = FrozenPolicy(behaviours)
-    runner = EpisodeRunner(env if env is not None else make_env(), config.noise)
+    runner = EpisodeRunner(env if env is not None else make_env(), config.noise, policy.approach_input_offset)
     driver = ChoreographerDriver(policy, readout, model, config.action_selection, learn=True,
                                  entropy=config.entropy_coef > 0,
-                                 decides_after_timeout=config.timeout_decisions == "reference")
+                                 decides_after_timeout=config.timeout_decisions == "reference",
+                                 phase_commands=config.phase_commands)
 
     def write_csvs() -> None:
         atomic_write_csv(out / TRAIN_CSV, TRAIN_HEADER, train_rows)

@@ -24,9 +24,13 @@ from introspect.env.fetch_rot import GOAL_DIM, NET_INPUT_DIM, OBS_DIM, FetchPick
 
 APPROACH, GRASP, RETRACT, HOLD = range(len(PHASES))
 EPISODE_STEPS = 50
-GRIPPER = (0.05, -0.02, -0.01, -0.01)  # open while approaching, then close and keep closed
+GRIPPER = (0.05, -0.02, -0.01, -0.01)  # open while approaching, then close and keep closed (the expert's)
+# The reference's choreographer closes at -0.01 in the grasp phase (its cloning expert at -0.02). A driver
+# with a ``gripper`` attribute (4 commands, one per phase) sets the phases' gripper commands.
+REFERENCE_CHOREOGRAPHER_GRIPPER = (0.05, -0.01, -0.01, -0.01)
 TOLERANCE = (0.015, 0.005, 0.01)  # a phase ends when its target's norm falls below this
 APPROACH_HOVER = np.array([0.0, 0.0, 0.03])  # approach aims 3 cm above the block
+REL_Z = 8  # the observation's relative z (block - gripper), the entry the hover offset moves
 NOISE_STD = 0.1  # SPEC §2: the network input gets level * N(0, 0.1)
 
 
@@ -44,6 +48,7 @@ def phase_target(phase: int, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
 class Driver(Protocol):
     """Who produces the command in each phase. Every method but ``command`` may be a no-op.
 
+    A driver with a ``gripper`` tuple sets the gripper command of each phase (default ``GRIPPER``).
     A driver with ``decides_after_timeout = True`` also gets ``start_phase``/``end_phase(phase,
     False)`` for the driven phases a time-out left unrun (no steps; the choreographer's rule).
     """
@@ -145,19 +150,27 @@ class EpisodeResult:
 class EpisodeRunner:
     """Runs 50-step, four-phase episodes on one environment with any driver."""
 
-    def __init__(self, env: FetchPickAndPlaceRotEnv, noise_level: float = 0.0):
+    def __init__(self, env: FetchPickAndPlaceRotEnv, noise_level: float = 0.0, approach_input_offset: float = 0.0):
+        """``approach_input_offset``: added to the network input's relative z (``obs[8]``) after every
+        approach-phase step, before the noise (the reference's in-place hover edit; the behaviours'
+        ``FrozenPolicy.approach_input_offset`` says what they were trained on). The reset observation,
+        and so the first decision, is unedited; the last approach input (the second decision's, and the
+        first grasp step's) is edited, as in the reference."""
         if not 0.0 <= noise_level <= 1.0:
             raise ValueError(f"noise level must be in [0, 1], got {noise_level}")
         self.env = env
         self.noise_level = float(noise_level)
+        self.approach_input_offset = np.float32(approach_input_offset)
         self._action = np.zeros(5, dtype=np.float32)
         self._net_input = np.zeros(NET_INPUT_DIM, dtype=np.float32)
         self._noise = np.random.default_rng(0)
 
-    def _observe(self, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    def _observe(self, obs: np.ndarray, goal: np.ndarray, phase: int = HOLD) -> np.ndarray:
         """The network input: observation ⊕ goal, plus noise (in a buffer reused every step)."""
         x = self._net_input
         x[:OBS_DIM] = obs
+        if phase == APPROACH and self.approach_input_offset:
+            x[REL_Z] += self.approach_input_offset
         if self.noise_level > 0.0:
             # Only what the networks see is noisy; phase tests and the expert use obs/goal.
             x[OBS_DIM : OBS_DIM + GOAL_DIM] = goal
@@ -181,6 +194,7 @@ class EpisodeRunner:
         step = 0
         act = self._action
         skipped = HOLD  # the first driven phase the step limit left unrun (HOLD: none)
+        gripper = getattr(driver, "gripper", GRIPPER)
         for phase in range(HOLD + 1):
             if step >= EPISODE_STEPS and phase < HOLD:
                 skipped = phase  # the previous phase used the last step: no step is left for this one
@@ -188,7 +202,7 @@ class EpisodeRunner:
             if phase < HOLD:
                 driver.start_phase(phase, net_input)
             start, done = step, phase == HOLD
-            act[3] = GRIPPER[phase]
+            act[3] = gripper[phase]
             if phase == HOLD:
                 cmd = _HOLD_COMMAND
                 act[:3] = 0.0
@@ -204,7 +218,7 @@ class EpisodeRunner:
                     act[4] = cmd[3]
                 obs = env.fast_step(act)
                 step += 1
-                net_input = self._observe(obs, goal)
+                net_input = self._observe(obs, goal, phase)
                 if on_step is not None:
                     on_step(StepRecord(step, phase, net_input, cmd, obs))
             if phase < HOLD:

@@ -102,9 +102,10 @@ def _choreographer(variant: str, episodes: int) -> tuple[float, float]:
     torch.manual_seed(0)
     config = ChoreographerConfig(variant=variant)
     readout, model, params, opt = make_learner(config, VAE() if variant != "bbrl" else None)
-    driver = ChoreographerDriver(FrozenPolicy(load_behaviours()), readout, model, "greedy", learn=True)
+    policy = FrozenPolicy(load_behaviours())
+    driver = ChoreographerDriver(policy, readout, model, "greedy", learn=True)
     env, phys = _timed_env()
-    runner = EpisodeRunner(env, 0.0)
+    runner = EpisodeRunner(env, 0.0, policy.approach_input_offset)
     t = time.perf_counter()
     for i in range(episodes):
         runner.run(driver, EpisodeSeed.derive(0, i, BENCH_TRAINING_STREAM))

@@ -44,14 +44,20 @@ def _choreographer_driver(run_dir: Path, policy: FrozenPolicy):
             encoder = load_vae(enc_state)
         except ValueError as exc:
             raise UsageError(f"{run_dir / MODEL_FILE}: {exc}") from None
-    readout = make_readout(cfg["variant"], encoder)
+    if cfg.get("fc2_centre"):
+        encoder = VAE()  # the mean is in model.pt's readout
+    readout = make_readout(cfg["variant"], encoder, fc2_gain=float(cfg.get("fc2_gain", 1.0)),
+                           fc2_centre=bool(cfg.get("fc2_centre", False)))
     model = ActorCritic(readout.d_in)
     try:
         model.load_state_dict(ck["model"])
         readout.load_state_dict(ck["readout"])
     except (RuntimeError, KeyError) as exc:
         raise UsageError(f"{run_dir / MODEL_FILE} does not match variant {cfg['variant']}: {exc}") from None
-    return ChoreographerDriver(policy, readout, model, "greedy", learn=False), cfg, EVAL_SEED
+    # runs from before the field existed used our phase commands
+    driver = ChoreographerDriver(policy, readout, model, "greedy", learn=False,
+                                 phase_commands=cfg.get("phase_commands", "ours"))
+    return driver, cfg, EVAL_SEED
 
 
 @dataclass
@@ -90,7 +96,7 @@ def render_episode(out: str | Path, run_dir: str | Path | None = None, behaviour
     else:
         driver, seed, title = HeadsDriver(policy), EVAL_SEED, "fixed order"
     env = make_env(render_mode="rgb_array", width=size[0], height=size[1])
-    runner = EpisodeRunner(env, noise)
+    runner = EpisodeRunner(env, noise, policy.approach_input_offset)
     frames: list[Image.Image] = []
 
     def grab(rec) -> None:

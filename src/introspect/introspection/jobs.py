@@ -112,7 +112,7 @@ def collect_activations(behaviours: ReactiveNet | str | Path | None, out: str | 
     claim_dataset_output(out, None if isinstance(behaviours, ReactiveNet) else behaviours)
     net = behaviours if isinstance(behaviours, ReactiveNet) else load_behaviours(behaviours)
     torch.set_num_threads(1)
-    runner = EpisodeRunner(make_env(), noise)
+    runner = EpisodeRunner(make_env(), noise, float(net.approach_input_offset))
     inner = HeadsDriver(FrozenPolicy(net)) if driver == "behaviours" else ExpertDriver()
     rec_driver = RecordingDriver(inner, net)
     successes = 0
