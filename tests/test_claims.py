@@ -42,7 +42,7 @@ def _rows(summary):
 
 def test_table_is_complete_and_readable():
     keys = [c.key for c in claims.CLAIMS]
-    assert len(keys) == len(set(keys)) == 11 + 2 * 3 * 3
+    assert len(keys) == len(set(keys)) == 12 + 2 * 3 * 3
     for c in claims.CLAIMS:
         assert c.text and c.rule.text.startswith("agree if") and c.unit
     assert "90 %" in claims.higher_at_share().text
@@ -59,9 +59,64 @@ def test_exp2_episodes_claim_agree_disagree_undecided():
     assert row(None, last=200)["agree"] is None  # too short to tell
     r = _rows(_summary())["means_fe_episodes_to_80"]
     assert r["agree"] is None and "not run" in r["note"]
-    # BBRL never reaching 80 % within >= 1500 episodes agrees with "only after ~2000"
-    b = _rows(_summary(exp2=_block(0.0, {"bbrl": _group(None)})))["bbrl_episodes_to_80"]
-    assert b["agree"] is True
+    # BBRL never reaching 80 %: cannot tell before 2 500 evaluated episodes, disagree after; never "agree"
+    def bbrl(e80, last):
+        return _rows(_summary(exp2=_block(0.0, {"bbrl": _group(e80, last=last)})))["bbrl_episodes_to_80"]["agree"]
+
+    assert bbrl(None, 1500) is None and bbrl(None, 2000) is None
+    assert bbrl(None, 2500) is False and bbrl(None, 5000) is False
+    assert bbrl(1800, 2000) is True and bbrl(900, 2000) is False
+
+
+def _outcomes(group, locked, n=10):
+    group["n_seeds"] = n
+    group["seed_outcomes"] = {"reached": n - locked, "locked": locked, "undecided": 0}
+    return group
+
+
+def test_bbrl_learns_needs_few_locked_seeds_and_final_success():
+    def row(locked, final, n=10):
+        exp2 = _block(0.0, {"bbrl": _outcomes(_group(final=final), locked, n)})
+        return _rows(_summary(exp2=exp2))["bbrl_learns"]
+
+    assert row(2, 0.6)["agree"] is True and row(0, 0.95)["agree"] is True
+    assert row(3, 0.9)["agree"] is False  # too many locked
+    assert row(1, 0.55)["agree"] is False  # too little final success
+    assert row(1, 0.8, n=5)["agree"] is True and row(2, 0.8, n=5)["agree"] is False  # 2 of 10 -> 1 of 5
+    assert _rows(_summary())["bbrl_learns"]["agree"] is None
+
+
+def test_a_mostly_locked_bbrl_gets_no_agree_on_any_bbrl_row():
+    """6 of 10 BBRL seeds locked: every row about BBRL, or against it, is disagree or cannot tell."""
+    curve = [0.0] * 5 + [0.95] * 6
+    good = {"n_seeds": 10, "curve": curve}
+    variants = {"bbrl": _outcomes(_group(None, curve=[0.3] * 11, final=0.4, mean=0.25), 6)}
+    for v in ("means_fe", "means", "means_logvar", "sample"):
+        variants[v] = _outcomes(_group(600, curve=good["curve"], final=0.95, mean=0.8), 0)
+    exp2 = _block(0.0, variants, final_gain={v: 0.55 for v in variants if v != "bbrl"})
+    for v in variants:
+        if v != "bbrl":
+            exp2["differences_vs_bbrl"][v].update({
+                "mean_success_gain": {"diff": 0.55, "ci": [0.5, 0.6]},
+                "state_value_diff": {p: {"diff": x, "ci": [x - 0.1, x + 0.1]}
+                                     for p, x in (("approach", 1.0), ("grasp", 0.5), ("retract", 0.25))}})
+    exp2["welch_vs_bbrl"] = {v: {"p": 0.001, "t": 5.0, "n_a": 10, "n_b": 10, "mean_a": 0.8, "mean_b": 0.25}
+                             for v in variants if v != "bbrl"}
+    exp3 = {}
+    for noise in claims.EXP3_LEVELS:
+        vs = {"bbrl": _outcomes(_group(None, curve=[0.2] * 11, final=0.2), 6)}
+        vs.update({v: _outcomes(_group(600, curve=curve, final=0.95), 0) for v in claims.EXP3_VARIANTS})
+        exp3[f"{noise:.2f}"] = _block(noise, vs, final_gain={v: 0.7 for v in claims.EXP3_VARIANTS})
+    rows = _rows(_summary(exp2=exp2, exp3=exp3))
+    about_bbrl = [c.key for c in claims.CLAIMS if "bbrl" in c.variants]
+    assert len(about_bbrl) >= 10
+    agreed = [k for k in about_bbrl if rows[k]["agree"] is True]
+    assert agreed == []
+    assert rows["bbrl_learns"]["agree"] is False
+    assert "locked in 6 of 10" in rows["welch_means_fe"]["note"]
+    # the same summary with a learning BBRL (1 of 10 locked) does agree on the comparisons
+    exp2["variants"]["bbrl"]["seed_outcomes"]["locked"] = 1
+    assert _rows(_summary(exp2=exp2, exp3=exp3))["welch_means_fe"]["agree"] is True
 
 
 def test_best_variant_and_gain_ignore_the_control():

@@ -26,6 +26,9 @@ PAPER_VARIANTS = (BASELINE, *INTERNAL_STATE_VARIANTS)  # the paper's own (the co
 EXP3_VARIANTS = ("means_fe", "means", "means_logvar")  # the paper omits 2D under noise
 EXP3_LEVELS = (0.05, 0.10)
 HIGHER_SHARE = 0.90  # "higher throughout training": at >= 90 % of the evaluation points
+# "BBRL learns" (Fig. orig): at most this many locked seeds (of 10; scaled to the seeds run) and this mean final
+# success. A comparison with a baseline most of whose seeds are locked is not judged ("cannot tell").
+BBRL_MAX_LOCKED, BBRL_LOCKED_OF, BBRL_MIN_FINAL = 2, 10, 0.60
 
 
 class Undecided(Exception):
@@ -84,6 +87,13 @@ def _ci_pp(ci: Any) -> str:
     return "n/a" if not ci or None in ci else f"[{100 * ci[0]:+.1f}, {100 * ci[1]:+.1f}]"
 
 
+def locked_seeds(g: Mapping) -> tuple[int | None, int | None]:
+    """(locked seeds, seeds) of a group, from its seed outcomes (None, n if they were not recorded)."""
+    o = g.get("seed_outcomes") or {}
+    n = g.get("n_seeds")
+    return (o["locked"] if isinstance(o.get("locked"), int) else None), (n if isinstance(n, int) else None)
+
+
 def _ep(e: Any, g: Mapping) -> str:
     return str(e) if e is not None else f"never (≤ {g.get('last_eval_episode')})"
 
@@ -97,6 +107,17 @@ def episodes_to_80(variant: str) -> Callable[[Mapping], dict]:
         g = _group(s, variant)
         return {"value": g.get("episodes_to_threshold"), "last": g.get("last_eval_episode") or 0, "note": _seeds(g)}
     return ours
+
+
+def bbrl_learns(s: Mapping) -> dict:
+    """Experiment 2: BBRL's locked seeds and mean final success (does the baseline learn at all?)."""
+    g = _group(s, BASELINE)
+    locked, n = locked_seeds(g)
+    final = _get(g, "final_success", "mean")
+    if locked is None or not n or final is None:
+        raise Undecided("bbrl's seed outcomes or final success were not recorded")
+    return {"value": f"{locked}/{n} locked, final {100 * final:.0f} %", "locked": locked, "n": n, "final": final,
+            "note": _seeds(g)}
 
 
 def best_paper_variant(s: Mapping) -> dict:
@@ -196,18 +217,29 @@ def final_gain(variant: str, noise: float, exp: int = 3) -> Callable[[Mapping], 
 # --------------------------------------------------------------------------- agreement rules
 
 
-def within(lo: float, hi: float, never_ok: bool = False) -> Rule:
+def within(lo: float, hi: float, undecided_below: float | None = None) -> Rule:
+    """``undecided_below``: a curve that never reached 80 % is "cannot tell" unless evaluated for at least this
+    many episodes (default ``lo``), and "disagree" after."""
+    short = lo if undecided_below is None else undecided_below
+
     def check(m: dict) -> tuple[bool | None, str]:
         if m["value"] is None:
-            if m["last"] < lo:
+            if m["last"] < short:
                 return None, f"never reached, but only {m['last']} episodes were evaluated"
-            return (True, f"never reached within {m['last']} episodes") if never_ok else \
-                (False, f"never reached within {m['last']} episodes")
+            return False, f"never reached within {m['last']} episodes"
         return (lo <= m["value"] <= hi,
                 "faster than the paper" if m["value"] < lo else "slower than the paper" if m["value"] > hi else "")
-    return Rule(f"agree if our mean curve first reaches 80 % at {lo:g}-{hi:g} episodes"
-                + (f" or never within ≥ {lo:g} evaluated episodes" if never_ok else "")
-                + "; cannot tell if not run" + ("" if never_ok else f" or evaluated for < {lo:g} episodes"), check)
+    return Rule(f"agree if our mean curve first reaches 80 % at {lo:g}-{hi:g} episodes; cannot tell if not run "
+                f"or never reached within < {short:g} evaluated episodes; disagree otherwise", check)
+
+
+def learns(max_locked: int = BBRL_MAX_LOCKED, of: int = BBRL_LOCKED_OF, min_final: float = BBRL_MIN_FINAL) -> Rule:
+    def check(m: dict) -> tuple[bool | None, str]:
+        allowed = max_locked * m["n"] / of
+        return m["locked"] <= allowed + _EPS and m["final"] >= min_final - _EPS, \
+            f"at most {allowed:g} locked seeds allowed for {m['n']}"
+    return Rule(f"agree if at most {max_locked} of {of} seeds are locked (scaled to the seeds run) and the mean "
+                f"final success is ≥ {100 * min_final:g} %", check)
 
 
 def equals(expected: Any) -> Rule:
@@ -284,8 +316,10 @@ def _exp3_rows(noise: float) -> list[Claim]:
 
 CLAIMS: tuple[Claim, ...] = (
     # key, the paper's claim, paper value, unit, our value, agreement rule, [experiment, noise, depends on]
+    Claim("bbrl_learns", "BBRL learns the task (Fig. orig: its success climbs over 2000 episodes)", "learns",
+          "locked seeds, final success", bbrl_learns, learns(), variants=("bbrl",)),
     Claim("bbrl_episodes_to_80", "BBRL reaches 80 % success only after ~2000 episodes", 2000, "episodes",
-          episodes_to_80("bbrl"), within(1500, 2500, never_ok=True), variants=("bbrl",)),
+          episodes_to_80("bbrl"), within(1500, 2500, undecided_below=2500), variants=("bbrl",)),
     Claim("means_fe_episodes_to_80", "2A (means + FE) reaches ~80 % at ~700 episodes", 700, "episodes",
           episodes_to_80("means_fe"), within(400, 1000), variants=("means_fe",)),
     Claim("means_episodes_to_80", "2B (means only) reaches ~80 % at ~700 episodes", 700, "episodes",
@@ -332,6 +366,11 @@ def evaluate_claims(summary: Mapping) -> list[dict[str, Any]]:
             ours, text, agree, note = None, None, None, f"not computable from this summary ({type(exc).__name__})"
         if "episodes" in c.unit and thr != 0.8:
             note = f"{note}; threshold here is {thr:g}, not 0.8"
+        if agree is not None and BASELINE in c.variants and len(c.variants) > 1:
+            locked = _baseline_locked(summary, c.experiment, c.noise)
+            if locked is not None:  # most of BBRL's seeds never learn: "faster than BBRL" would prove nothing
+                agree, note = None, "; ".join(x for x in (f"cannot tell: bbrl is locked in {locked[0]} of "
+                                                          f"{locked[1]} seeds", note) if x)
         collapsed = any(v != BASELINE and vae_collapsed(summary, c.noise) for v in c.variants)
         rows.append(to_jsonable({"key": c.key, "claim": c.text, "paper": c.paper, "ours": ours, "ours_text": text,
                                  "agree": None if agree is None else bool(agree), "note": note,
@@ -341,6 +380,15 @@ def evaluate_claims(summary: Mapping) -> list[dict[str, Any]]:
 
 
 compare_with_paper = evaluate_claims  # the name report.py and older callers use
+
+
+def _baseline_locked(summary: Mapping, exp: int, noise: float) -> tuple[int, int] | None:
+    """(locked, seeds) of bbrl where most of its seeds are locked, else None."""
+    try:
+        locked, n = locked_seeds(_group(summary, BASELINE, exp, noise))
+    except Undecided:
+        return None
+    return (locked, n) if locked is not None and n and locked > n / 2 else None
 
 
 def control_gains(summary: Mapping) -> list[dict[str, Any]]:
