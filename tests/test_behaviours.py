@@ -107,3 +107,64 @@ def test_train_behaviours_tiny_and_resume_is_complete(tmp_path):
     net = load_behaviours(tmp_path / "b")
     out = evaluate_behaviours(net, BehaviourEvaluationConfig(episodes=2, seed=1))
     assert out["episodes"] == 2
+
+
+def test_fe_init_is_xavier_normal_by_default_and_pytorch_on_request():
+    torch.manual_seed(0)
+    net = ReactiveNet()
+    for layer in (net.fc1, net.fc2):
+        fan_out, fan_in = layer.weight.shape
+        xavier = (2.0 / (fan_in + fan_out)) ** 0.5
+        assert abs(layer.weight.std().item() / xavier - 1.0) < 0.10
+    old = ReactiveNet("pytorch")  # kaiming-uniform(a=sqrt 5): std = 1 / sqrt(3 fan_in), far from Xavier for fc2
+    assert abs(old.fc2.weight.std().item() - (1.0 / (3 * 128)) ** 0.5) < 0.01
+    with pytest.raises(ValueError, match="unknown FE init"):
+        ReactiveNet("zeros")
+
+
+def test_approach_input_offset_travels_with_the_weights(tmp_path):
+    net = ReactiveNet(approach_input="hover")
+    assert FrozenPolicy(net).approach_input_offset == pytest.approx(0.03)
+    save_behaviours(net, tmp_path)
+    assert load_behaviours(tmp_path).approach_input_offset.item() == pytest.approx(0.03)
+    legacy = {k: v for k, v in ReactiveNet().state_dict().items() if k != "approach_input_offset"}
+    torch.save(legacy, tmp_path / "old.pt")  # cloned before the convention was stored: the true input
+    assert load_behaviours(tmp_path / "old.pt").approach_input_offset.item() == 0.0
+
+
+def _adam_steps(opt):
+    return max(int(s["step"]) for s in opt.state.values())
+
+
+@pytest.mark.parametrize("per_dimension, steps_per_env_step", [(True, 3), (False, 1)])
+def test_retract_stage_takes_one_adam_step_per_action_dimension(runner, per_dimension, steps_per_env_step):
+    torch.manual_seed(0)
+    net = ReactiveNet()
+    opt = _stage_optimizer(net, 2, 1e-3)
+    driver = CloningDriver(net, 2, opt, per_dimension=per_dimension)
+    runner.run(driver, EpisodeSeed.derive(0, 0))
+    assert driver.losses
+    assert _adam_steps(opt) == steps_per_env_step * len(driver.losses)
+
+
+def test_unclipped_targets_are_six_times_the_target_vector():
+    """Far from the block the expert's command is clipped to 1; the unclipped target is 6 t itself."""
+    from introspect.env.runner import phase_target
+
+    torch.manual_seed(0)
+    obs = np.zeros(26, dtype=np.float32)
+    obs[6:9] = [0.3, -0.2, 0.0]  # block 30 cm away in x: 6 t = 1.8
+    goal = np.zeros(3, dtype=np.float32)
+    x = np.zeros(29, dtype=np.float32)
+    losses = {}
+    for unclipped in (False, True):
+        net = ReactiveNet()
+        for p in net.parameters():
+            p.data.zero_()  # action = tanh(0 + 1 * eps) with eps drawn from the seeded generator
+        driver = CloningDriver(net, 0, _stage_optimizer(net, 0, 0.0), unclipped=unclipped)
+        driver.start_episode(EpisodeSeed(0, 0, 7))
+        action = driver.command(0, x, obs, goal)[:3].copy()
+        losses[unclipped] = driver.losses[-1]
+        target = 6 * phase_target(0, obs, goal) if unclipped else np.clip(6 * phase_target(0, obs, goal), -1, 1)
+        assert losses[unclipped] == pytest.approx(float(((action - target) ** 2).sum()), rel=1e-5)
+    assert losses[True] > losses[False]

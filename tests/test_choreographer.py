@@ -231,3 +231,41 @@ def test_tensorboard_curves_beside_the_csvs(tmp_path):
     rows = (tmp_path / "run" / "train.csv").read_text().splitlines()[1:]
     assert [e.value for e in acc.Scalars("train/reward")] == [float(r.split(",")[1]) for r in rows]
     assert [e.step for e in acc.Scalars("eval/success")] == [2, 4]
+
+
+@pytest.mark.parametrize("phase_commands", ["reference", "ours"])
+def test_phase_commands_yaw_only_from_the_grasp_head_in_the_grasp_phase(phase_commands):
+    torch.manual_seed(0)
+    readout = make_readout("bbrl")
+    d = ChoreographerDriver(FrozenPolicy(ReactiveNet()), readout, ActorCritic(readout.d_in), "greedy", learn=False,
+                            phase_commands=phase_commands)
+    d.start_episode(EpisodeSeed.derive(0, 0))
+    x, obs, goal = np.full(29, 0.1, dtype=np.float32), np.zeros(26), np.zeros(3)
+    yaw = {}
+    for phase in range(3):
+        d.behaviour = 1  # the grasp head, chosen in every phase
+        yaw[phase] = float(d.command(phase, x, obs, goal)[3])
+    assert yaw[1] != 0.0
+    if phase_commands == "reference":
+        assert yaw[0] == 0.0 and yaw[2] == 0.0
+        assert d.gripper[1] == pytest.approx(-0.01)
+    else:
+        assert yaw[0] != 0.0 and yaw[2] != 0.0
+        assert not hasattr(d, "gripper")  # the runner's default, the cloning expert's -0.02
+
+
+def test_diagnostic_fc2_readouts():
+    from introspect.introspection.vae import VAE
+
+    fc1, fc2 = torch.rand(128), torch.rand(128)
+    torch.testing.assert_close(make_readout("bbrl", fc2_gain=3.0)(fc1, fc2), 3.0 * fc2)
+    vae = VAE()
+    with torch.no_grad():
+        vae.input_mean.copy_(torch.arange(256, dtype=torch.float32) / 256)
+    torch.testing.assert_close(make_readout("bbrl", vae, fc2_centre=True)(fc1, fc2), fc2 - vae.input_mean[128:])
+    assert type(make_readout("bbrl")).__name__ == "FeatureReadout"  # no diagnostic: the plain readout
+    with pytest.raises(ValueError, match="fc2_centre"):
+        make_readout("bbrl", fc2_centre=True)
+    with pytest.raises(ValueError, match="diagnostic of the bbrl readout"):
+        ChoreographerConfig(variant="means", fc2_gain=2.0).validate()
+    assert ChoreographerConfig(fc2_centre=True).uses_vae() and not ChoreographerConfig().uses_vae()

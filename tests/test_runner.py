@@ -6,6 +6,7 @@ from introspect.env.expert import ExpertDriver, expert_command
 from introspect.env.runner import (
     EPISODE_STEPS,
     GRASP,
+    REL_Z,
     DriverBase,
     EpisodeRunner,
     EpisodeSeed,
@@ -86,3 +87,52 @@ def test_expert_grasp_turns_towards_block():
     cmd = expert_command(GRASP, obs, np.zeros(3))
     assert cmd[3] > 0
     assert expert_command(0, obs, np.zeros(3))[3] == 0.0
+
+
+class InputsAtDecisions(Recorder):
+    def start_phase(self, phase, net_input):
+        super().start_phase(phase, net_input)
+        self.decision_inputs = getattr(self, "decision_inputs", []) + [net_input.copy()]
+
+    def command(self, phase, net_input, obs, goal):
+        self.phases = getattr(self, "phases", []) + [phase]
+        return super().command(phase, net_input, obs, goal)
+
+
+def test_approach_input_offset_edits_relative_z_after_approach_steps_only(runner):
+    """The reference's hover edit: after each approach step the FE reads rel z + 0.03; the reset
+    observation (the first decision) and the grasp phase's own steps are unedited."""
+    plain, hover = InputsAtDecisions(), InputsAtDecisions()
+    runner.run(plain, EpisodeSeed.derive(0, 0))
+    edited = EpisodeRunner(runner.env, 0.0, approach_input_offset=0.03)
+    edited.run(hover, EpisodeSeed.derive(0, 0))
+    assert hover.phases == plain.phases  # the expert reads the true state: the same episode
+    diff = np.array(hover.inputs) - np.array(plain.inputs)
+    assert np.allclose(np.delete(diff, REL_Z, axis=1), 0.0)
+    phases = np.array(plain.phases)
+    first_grasp = int(np.flatnonzero(phases == GRASP)[0])
+    np.testing.assert_allclose(diff[1:first_grasp + 1, REL_Z], 0.03, atol=1e-6)  # approach steps 2.. and grasp 1
+    assert diff[0, REL_Z] == 0.0  # the reset observation
+    assert np.allclose(diff[first_grasp + 1:, REL_Z], 0.0)
+    np.testing.assert_allclose(hover.decision_inputs[1][REL_Z] - plain.decision_inputs[1][REL_Z], 0.03, atol=1e-6)
+    assert np.array_equal(hover.decision_inputs[0], plain.decision_inputs[0])
+    assert np.array_equal(hover.decision_inputs[2], plain.decision_inputs[2])
+
+
+class Gripper(ExpertDriver):
+    gripper = (0.05, -0.01, -0.01, -0.01)
+
+
+def test_a_driver_sets_the_gripper_command_of_each_phase(runner):
+    sent = []
+    inner = runner.env.fast_step
+    runner.env.fast_step = lambda a: (sent.append(a.copy()), inner(a))[1]
+    try:
+        runner.run(ExpertDriver(), EpisodeSeed.derive(0, 1))
+        default = [a[3] for a in sent]
+        sent.clear()
+        runner.run(Gripper(), EpisodeSeed.derive(0, 1))
+    finally:
+        runner.env.fast_step = inner
+    assert np.float32(-0.02) in np.float32(default)
+    assert set(np.float32([a[3] for a in sent]).tolist()) == set(np.float32([0.05, -0.01]).tolist())
