@@ -132,6 +132,18 @@ def test_tsne_out_naming_its_dataset_is_refused(art, scratch):
     assert snapshot(scratch) == before
 
 
+def test_tsne_replaces_only_a_png(art, scratch):
+    """A dataset copied to fake.png is not an image: tsne --out fake.png refuses it (issue 26, defect 3)."""
+    shutil.copy(art / "data.npz", scratch / "fake.png")
+    before = snapshot(scratch)
+    refused(main("tsne", "--data", art / "data.npz", "--vae", art / "vae.pt", "--out", scratch / "fake.png"),
+            2, "not a PNG")
+    assert snapshot(scratch) == before
+    out = scratch / "t.png"  # a previous t-SNE figure is replaced
+    assert main("tsne", "--data", art / "data.npz", "--vae", art / "vae.pt", "--out", out, "--max-points", "50")[0] == 0
+    assert main("tsne", "--data", art / "data.npz", "--vae", art / "vae.pt", "--out", out, "--max-points", "60")[0] == 0
+
+
 def test_writer_refuses_what_is_not_a_regular_file(scratch):
     os.mkfifo(scratch / "fifo.png")
     (scratch / "dir.png").mkdir()

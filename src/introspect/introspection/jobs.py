@@ -365,6 +365,18 @@ class TsneConfig(Config):
 
 
 
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _is_png(path: Path) -> bool:
+    """Does ``path`` start with the PNG signature (so replacing it loses only an image)?"""
+    try:
+        with open(path, "rb") as f:
+            return f.read(len(PNG_SIGNATURE)) == PNG_SIGNATURE
+    except IsADirectoryError:
+        return False
+
+
 def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, config: TsneConfig) -> dict:
     """Experiment 1: t-SNE of the validation latent means, and separation scores (latent vs raw).
 
@@ -387,6 +399,9 @@ def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, c
         if not (isinstance(old, dict) and all(k in old for k in TSNE_RESULT_KEYS)):
             raise UsageError(f"{scores} exists and is not a t-SNE result (the scores of --out {out_png} would "
                              "replace it); remove it or choose another --out")
+    if out_png.exists() and not _is_png(out_png):
+        raise UsageError(f"--out {out_png} exists and is not a PNG: it would be replaced; remove it or choose "
+                         "another --out")
     data = load_dataset(data_path)
     vae = load_vae_file(vae_path)
     info = vae_info(vae_path)
