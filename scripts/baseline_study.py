@@ -42,6 +42,8 @@ class Row:
 
 B_OLD = "docs/baseline/behaviours-default-init"  # the behaviours shipped before issue 21 (PyTorch-default FE init)
 B_REF = "runs/baseline/behaviours-ref"  # re-cloned: Xavier FE init, per-dimension retract steps, unclipped approach
+B_HOVER = "runs/baseline/behaviours-hover"  # as B_REF, and the FE reads rel z + 0.03 in the approach phase
+V_REF = "runs/baseline/vae-ref/vae.pt"  # recorded and trained on B_REF as quick does (300 episodes, 50 epochs)
 OURS = ("--phase-commands", "ours")
 
 ROWS = {r.name: r for r in [
@@ -58,9 +60,11 @@ ROWS = {r.name: r for r in [
     Row("d10", "(c), actor-critic reads 10 * fc2 (diagnostic)", ("--behaviours", B_REF, "--fc2-gain", "10"),
         "input scale"),
     Row("dc", "(c), actor-critic reads fc2 - mean (centred only; diagnostic)",
-        ("--behaviours", B_REF, "--fc2-centre", "--vae", f"{B_REF}/vae.pt"), "input offset"),
+        ("--behaviours", B_REF, "--fc2-centre", "--vae", V_REF), "input offset"),
+    Row("e", "(c) on behaviours cloned with the reference's approach input (rel z + 0.03 in the approach phase, "
+        "in cloning and in the choreographer's episodes)", ("--behaviours", B_HOVER), "the hover offset"),
     Row("f", "bbrl_scaled (fc2 standardised) on the behaviours of (c)",
-        ("--behaviours", B_REF, "--vae", f"{B_REF}/vae.pt"), "the learner itself", variant="bbrl_scaled"),
+        ("--behaviours", B_REF, "--vae", V_REF), "the learner itself", variant="bbrl_scaled"),
 ]}
 
 
@@ -114,8 +118,8 @@ def table() -> None:
         ms, fs = g["mean_success"], g["final_success"]
         vals = " / ".join(f"{g['state_values'][k]['mean']:+.2f}" for k in ("approach", "grasp", "retract"))
         lines.append(f"| {row.name} | {row.what} | {reach_txt} | {lock_txt} | {ms['mean']:.2f} "
-                     f"[{ms['ci_low']:.2f}, {ms['ci_high']:.2f}] | {fs['mean']:.2f} [{fs['ci_low']:.2f}, "
-                     f"{fs['ci_high']:.2f}] | {vals} |")
+                     f"[{ms['ci'][0]:.2f}, {ms['ci'][1]:.2f}] | {fs['mean']:.2f} [{fs['ci'][0]:.2f}, "
+                     f"{fs['ci'][1]:.2f}] | {vals} |")
         commands.append(f"- **{row.name}** ({row.tests}): `{' '.join(row.command(0, f'runs/baseline/{row.name}/seed_0'))}` "
                         "(seeds 0-9)")
     lines += ["", "Brackets: 95 % bootstrap confidence intervals over the seeds.", "", "## Commands", "", *commands]

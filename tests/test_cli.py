@@ -57,3 +57,19 @@ def test_bench_reports_every_measurement_and_replays_the_same_work():
     table = format_bench(out)  # what `introspect bench` prints without --json
     assert all(f"choreographer_{v} " in table for v in variants) and "whole train-choreographer process" in table
     assert run_cli("bench", "--process-episodes", "-1").returncode == 2
+
+
+@pytest.mark.parametrize("args, says", [
+    (("--lr", "0"), "--lr must be more than 0"),
+    (("--max-grad-norm", "0"), "--max-grad-norm must be more than 0"),
+    (("--value-coef", "1e30"), "--value-coef 1e+30 is more than the limit"),
+    (("--entropy-coef", "1e30"), "--entropy-coef 1e+30 is more than the limit"),
+    (("--episodes", "\u0663"), "invalid int value"),  # an Arabic-Indic three
+    (("--lr", "1_0"), "invalid float value"),
+    (("--fc2-gain", "2", "--variant", "means"), "diagnostic of the bbrl readout"),
+])
+def test_values_that_cannot_train_are_refused(tmp_path, args, says):
+    """Issue 26: bounds refuse what cannot train; only ASCII decimals parse as numbers; nothing is written."""
+    r = run_cli("train-choreographer", "--variant", "bbrl", "--out", str(tmp_path / "run"), *args)
+    assert r.returncode == 2 and says in r.stderr.strip().splitlines()[-1]
+    assert not (tmp_path / "run").exists()

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from typing import Any, Sequence
 
 from introspect.errors import UsageError
@@ -39,13 +40,14 @@ class ConfigError(UsageError, ValueError):
 
 def option(default: Any, help: str, *, low: float | None = None, high: float | None = None, why: str = "",
            choices: Sequence[Any] | None = None, flag: str | None = None, cli: bool = True,
-           metavar: Any = None, label: str = "", default_factory: Any = None) -> Any:
+           metavar: Any = None, label: str = "", default_factory: Any = None, above: float | None = None) -> Any:
     """A config field: ``default``, a one-line ``help``, and what it may hold (``low``/``high``,
-    inclusive; ``why`` says why ``high`` is there; ``choices``). ``flag``: the CLI name when it is not
+    inclusive; ``above``: strictly more than this, for values that cannot train at 0, like a learning
+    rate; ``why`` says why ``high`` is there; ``choices``). ``flag``: the CLI name when it is not
     ``--field-name`` (e.g. ``--no-standardize``); ``cli=False``: not on the command line; ``label``:
     what an unknown choice is called in the error (default: the field's name)."""
     meta = {"help": help, "low": low, "high": high, "why": why, "choices": tuple(choices) if choices else None,
-            "flag": flag, "cli": cli, "metavar": metavar, "label": label}
+            "flag": flag, "cli": cli, "metavar": metavar, "label": label, "above": above}
     if default_factory is not None:
         return dataclasses.field(default_factory=default_factory, metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
@@ -72,14 +74,16 @@ def check_fields(config: Any) -> None:
         if meta.get("choices") is not None and value not in meta["choices"]:
             raise ConfigError(f.name, f"unknown {meta.get('label') or f.name.replace('_', ' ')} {value!r}; choose from "
                                       f"{', '.join(map(str, meta['choices']))}")
-        low, high = meta.get("low"), meta.get("high")
+        low, high, above = meta.get("low"), meta.get("high"), meta.get("above")
         for v in value if isinstance(value, (tuple, list)) else (value,):
             if isinstance(v, float) and not math.isfinite(v):
                 raise ConfigError(f.name, f"{f.name} must be a finite number, got {v!r}")
-            if v is None or (low is None and high is None):
+            if v is None or (low is None and high is None and above is None):
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ConfigError(f.name, f"{f.name} must be a number, got {v!r}")
+            if above is not None and v <= above:
+                raise ConfigError(f.name, f"{f.name} must be more than {_num(above)}, got {v!r}")
             if low is not None and v < low:
                 bound = "positive" if low == 1 else f"at least {_num(low)}"
                 raise ConfigError(f.name, f"{f.name} must be {bound}, got {v!r}")
@@ -113,8 +117,23 @@ def flag_of(config_cls: type, field: str) -> str:
 
 # argparse ``type`` per field annotation (the annotations are strings: ``from __future__ import
 # annotations``); bounds are checked later, by check_fields. Any other annotation is a programming error.
-_PARSERS = {"int": int, "int | None": int, "float": float, "float | None": float, "str": str, "str | None": str,
-            "tuple[int, int, int]": int, "tuple[int, int]": int}
+def _ascii_number(kind: type) -> Any:
+    """int / float of an ASCII decimal only: Python's own parsers also take '1_0' and other scripts' digits."""
+    pattern = re.compile(r"[+-]?[0-9]+" if kind is int else
+                         r"[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?|[+-]?(inf|nan)", re.IGNORECASE)
+
+    def parse(text: str) -> Any:
+        if not pattern.fullmatch(text.strip()):
+            raise ValueError(f"not an ASCII decimal number: {text!r}")
+        return kind(text)
+
+    parse.__name__ = kind.__name__  # argparse names the type in its error: "invalid int value: '1_0'"
+    return parse
+
+
+_INT, _FLOAT = _ascii_number(int), _ascii_number(float)
+_PARSERS = {"int": _INT, "int | None": _INT, "float": _FLOAT, "float | None": _FLOAT, "str": str, "str | None": str,
+            "tuple[int, int, int]": _INT, "tuple[int, int]": _INT}
 
 
 def _parse(field: dataclasses.Field) -> Any:

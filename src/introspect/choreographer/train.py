@@ -64,10 +64,13 @@ class ChoreographerConfig(Config):
     noise: float = noise_option("observation noise level on the network input, in [0, 1]")
     gamma: float = option(0.9, "discount", low=0.0, high=1.0)
     tau: float = option(1.0, "GAE lambda", low=0.0, high=1.0)
-    value_coef: float = option(0.5, "weight of the value loss", low=0.0)
-    entropy_coef: float = option(0.0, "entropy bonus weight (reference: 0, none)", low=0.0)
-    max_grad_norm: float = option(250.0, "gradient-norm clip", low=0.0)
-    lr: float = option(1e-4, "Adam learning rate (actor-critic and, if any, the fine-tuned encoder)", low=0.0)
+    value_coef: float = option(0.5, "weight of the value loss", low=0.0, high=1e3, why="beyond, the policy loss "
+                               "vanishes beside it")
+    entropy_coef: float = option(0.0, "entropy bonus weight (reference: 0, none)", low=0.0, high=1e3,
+                                 why="beyond, the policy loss vanishes beside it")
+    max_grad_norm: float = option(250.0, "gradient-norm clip", above=0.0)
+    lr: float = option(1e-4, "Adam learning rate (actor-critic and, if any, the fine-tuned encoder)", above=0.0,
+                       high=10.0, why="Adam's steps would be as large as the weights")
     action_selection: str = option("greedy", "greedy arg-max (reference) or sampling from the policy",
                                    choices=("greedy", "sample"))
     init: str = option("reference", "actor-critic init: Xavier on the actor/critic weights only (reference) "

@@ -22,7 +22,8 @@ MAX_EPOCHS = 1_000_000
 
 @dataclass
 class VAEConfig(Config):
-    lr: float = option(1e-3, "Adam learning rate (paper)", low=0.0)
+    lr: float = option(1e-3, "Adam learning rate (paper)", above=0.0, high=10.0, why="Adam's steps would be as "
+                       "large as the weights")
     batch_size: int = option(128, "minibatch size (paper)", low=1, high=10**7)
     epochs: int = option(100, "passes over the training split (paper)", low=1, high=MAX_EPOCHS,
                          why="far beyond any useful VAE training")
@@ -35,7 +36,8 @@ class VAEConfig(Config):
     standardize: bool = option(True, "train on raw activations (an ablation: the posterior collapses, 0 active "
                                "units)", flag="--no-standardize")
     std_floor: float = option(0.1, "a dim's std is at least this fraction of the median std (dead units stay "
-                              "tame)", low=0.0)
+                              "tame)", low=1e-3, high=10.0, why="a floor above the median std would flatten every "
+                              "dimension's scale")
 
 
 INPUT_DIM = ACTIVATION_DIM  # the activation vector: FE fc1 (128) ⊕ fc2 (128), post-ELU
