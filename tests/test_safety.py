@@ -525,6 +525,10 @@ def test_report_on_bad_folders_and_presets(scratch):
     refused(main("report", root), 2, "episodes")
     (root / "preset.json").write_text(json.dumps({**asdict(PRESETS["smoke"]), "eval_every": -3}))
     refused(main("report", root), 2, "eval_every")
+    for field, huge in (("exp2_seeds", 10**12), ("episodes", 10**12), ("tsne_points", 10**12),
+                        ("behaviour_episodes", [4, 4, 10**12])):  # issue 26: report grew without bound
+        (root / "preset.json").write_text(json.dumps({**asdict(PRESETS["smoke"]), field: huge}))
+        refused(main("report", root), 2, f"preset field {field}")
     (root / "preset.json").write_text(json.dumps(asdict(PRESETS["smoke"])))
     if not ROOT:
         return

@@ -39,7 +39,7 @@ from introspect.behaviours.io import BEHAVIOURS_FILE
 from introspect.env.runner import EPISODE_STEPS
 from introspect.choreographer import VAE_VARIANTS
 from introspect.errors import InUseError, Interrupted, MachineFault, UsageError
-from introspect.experiments.presets import PRESET_FILE, PRESETS, Preset, preset_from_dict
+from introspect.experiments.presets import MAX_SEEDS, PRESET_FILE, PRESETS, Preset, preset_from_dict
 from introspect.fileio import (
     DirectoryLock,
     atomic_write_bytes,
@@ -718,7 +718,6 @@ def _sigterm_as_interrupt():
 
 
 BACKENDS = ("local", "ray")
-MAX_SEEDS = 1000
 
 
 @dataclass

@@ -6,6 +6,9 @@ from dataclasses import dataclass, fields, replace
 
 from introspect.choreographer import VARIANTS
 from introspect.errors import UsageError
+from introspect.options import MAX_EPISODES
+
+MAX_SEEDS = 1000  # seeds per variant: one run each
 
 
 @dataclass(frozen=True)
@@ -45,6 +48,11 @@ class Preset:
                      "tsne_points"):
             if getattr(self, name) <= 0:
                 raise UsageError(f"preset field {name} must be positive, got {getattr(self, name)}")
+        for name, limit in self._limits().items():  # the stages' own limits: a preset.json cannot exhaust memory
+            values = getattr(self, name)
+            for v in values if isinstance(values, tuple) else (values,):
+                if v is not None and v > limit:
+                    raise UsageError(f"preset field {name} {v} is more than the limit {limit}")
         if self.exp3_seeds < 0:
             raise UsageError(f"preset field exp3_seeds must be 0 or positive, got {self.exp3_seeds}")
         if self.tsne_points < 10:
@@ -59,6 +67,17 @@ class Preset:
                 raise UsageError(f"unknown variant {v!r} in preset {self.name}")
         if "bbrl" not in self.exp2_variants:
             raise UsageError("experiment 2 needs the bbrl baseline")
+
+
+    @staticmethod
+    def _limits() -> dict[str, int]:
+        from introspect.introspection.jobs import MAX_POINTS, MAX_RECORDED_EPISODES
+        from introspect.introspection.vae import MAX_EPOCHS
+
+        return {"behaviour_episodes": MAX_EPISODES, "activation_episodes": MAX_RECORDED_EPISODES,
+                "vae_epochs": MAX_EPOCHS, "exp2_seeds": MAX_SEEDS, "exp3_seeds": MAX_SEEDS, "episodes": MAX_EPISODES,
+                "exp3_episodes": MAX_EPISODES, "eval_every": MAX_EPISODES, "eval_episodes": MAX_EPISODES,
+                "tsne_points": MAX_POINTS}
 
 
 def _field_ok(name: str, value, default) -> bool:
