@@ -178,7 +178,7 @@ def test_config_validation_and_mismatch(tmp_path):
         train_choreographer(_cfg(variant="means"), tmp_path / "x", net, progress=False)
     assert not (tmp_path / "x").exists()
     train_choreographer(_cfg(episodes=2), tmp_path / "y", net, progress=False)
-    with pytest.raises(UsageError, match="different run"):
+    with pytest.raises(UsageError, match=r"different run \(differs in --episodes\)"):
         train_choreographer(_cfg(episodes=4), tmp_path / "y", net, progress=False)
 
 

@@ -216,7 +216,7 @@ def test_train_vae_resume_is_bit_identical():
     assert hist_res == hist_full
     assert best_res.keys() == best_full.keys()
     assert all(torch.equal(best_res[k], best_full[k]) for k in best_full)
-    with pytest.raises(ValueError, match="seed"):
+    with pytest.raises(ValueError, match=r"differs from this run in --seed \(saved 3, now 4\)"):  # the flag
         train_vae(x, episodes, VAEConfig(epochs=4, batch_size=32, seed=4), resume=ckpt)
 
 

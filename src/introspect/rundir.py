@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, TypeVar
 
 from introspect.errors import UsageError
+from introspect.options import flag_of
 from introspect.fileio import (
     LOCK_NAME,
     DirectoryLock,
@@ -50,15 +51,20 @@ T = TypeVar("T")
 
 class RunDir:
     """One run folder. ``kind`` names it in messages ("choreographer run"); ``done_file`` is the
-    artifact written last, which marks it complete."""
+    artifact written last, which marks it complete; ``config_cls``: the run's config dataclass, whose
+    flags name the fields a different run differs in (an identity key that is not one of its fields,
+    like ``behaviours``, is named ``--behaviours``)."""
 
-    def __init__(self, path: str | Path, kind: str, done_file: str = RESULT_FILE):
+    def __init__(self, path: str | Path, kind: str, done_file: str = RESULT_FILE, config_cls: type | None = None):
         self.path = Path(path)
-        self.kind, self.done_file = kind, done_file
+        self.kind, self.done_file, self.config_cls = kind, done_file, config_cls
         self.config = self.path / CONFIG_FILE
         self.checkpoint = self.path / CHECKPOINT_FILE
         self.failed = self.path / FAILED_FILE
         self.done = self.path / done_file
+
+    def _flag(self, key: str) -> str:
+        return flag_of(self.config_cls, key) if self.config_cls is not None else key
 
     # ------------------------------------------------------------------ state
     def is_complete(self, identity: dict) -> bool:
@@ -71,7 +77,7 @@ class RunDir:
                                  "choose another --out")
             old = {k: v for k, v in old.items() if k != MACHINE_KEY}  # a record, not identity
             if old != identity:
-                diff = sorted(k for k in set(old) | set(identity) if old.get(k) != identity.get(k))
+                diff = sorted(self._flag(k) for k in set(old) | set(identity) if old.get(k) != identity.get(k))
                 raise UsageError(f"{self.path} holds a different run (differs in {', '.join(diff)}); "
                                  "choose another --out")
             return self.done.exists()

@@ -175,7 +175,7 @@ def train_behaviours(config: CloningConfig, out_dir: str | Path, progress: bool 
     (model, optimizer, stage, episode, log).
     """
     config.validate()
-    run = RunDir(out_dir, "behaviour-cloning run", done_file=BEHAVIOURS_FILE)
+    run = RunDir(out_dir, "behaviour-cloning run", done_file=BEHAVIOURS_FILE, config_cls=CloningConfig)
     if run.is_complete(config.identity()):  # refused or complete, before the lock creates anything
         return {"status": "complete", "out": str(run.path)}
     if config.init:  # the behaviours it starts from are read before the long work, and never written over

@@ -237,7 +237,7 @@ def train_choreographer(
     config.validate()
     if config.uses_vae() and encoder is None:
         raise UsageError(f"variant {config.variant} needs a trained VAE: pass its encoder")
-    run = RunDir(out_dir, "choreographer run")
+    run = RunDir(out_dir, "choreographer run", config_cls=ChoreographerConfig)
     identity = {**asdict(config), **(provenance or {})}
     result = run.run(identity, lambda: _train(config, run, identity, behaviours, encoder, progress, env,
                                               tensorboard))

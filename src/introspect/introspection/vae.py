@@ -14,7 +14,7 @@ from torch import nn
 
 from introspect.behaviours.networks import ACTIVATION_DIM
 from introspect.fileio import state_dict_problem
-from introspect.options import Config, option, seed_option
+from introspect.options import Config, flag_of, option, seed_option
 
 KL_REDUCTIONS = ("sum", "mean", "batchmean")
 MAX_EPOCHS = 1_000_000
@@ -284,7 +284,8 @@ def train_vae(
         mismatched = {k: (saved.get(k), getattr(config, k)) for k in _RESUME_KEYS
                       if k in saved and saved[k] != getattr(config, k)}
         if mismatched:
-            raise ValueError(f"checkpoint config differs from this run (saved, now): {mismatched}")
+            what = ", ".join(f"{flag_of(VAEConfig, k)} (saved {a!r}, now {b!r})" for k, (a, b) in mismatched.items())
+            raise ValueError(f"checkpoint config differs from this run in {what}")
         vae.load_state_dict(resume["model"])
         optimizer.load_state_dict(resume["optimizer"])
         gen.set_state(resume["rng_state"])
