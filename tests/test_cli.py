@@ -1,6 +1,7 @@
 """The command-line contract: --help, --json, exit 2 on bad input."""
 
 import json
+from pathlib import Path
 import subprocess
 import sys
 
@@ -73,3 +74,19 @@ def test_values_that_cannot_train_are_refused(tmp_path, args, says):
     r = run_cli("train-choreographer", "--variant", "bbrl", "--out", str(tmp_path / "run"), *args)
     assert r.returncode == 2 and says in r.stderr.strip().splitlines()[-1]
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("command", [
+    ("train-choreographer", "--variant", "bbrl", "--out", "{pkg}/behaviours/weights/noise_0.05"),
+    ("train-behaviours", "--out", "{pkg}/behaviours/weights/noise_0.10"),
+    ("collect-activations", "--episodes", "2", "--out", "{pkg}/acts.npz"),
+])
+def test_outputs_inside_the_installed_package_are_refused(command):
+    """Issue 26: a new noise_* folder among the shipped weights could be taken for shipped behaviours."""
+    import introspect
+
+    pkg = Path(introspect.__file__).resolve().parent
+    before = sorted(p.name for p in pkg.rglob("*") if "__pycache__" not in p.parts)
+    r = run_cli(*[a.format(pkg=pkg) for a in command])
+    assert r.returncode == 2 and "inside the installed introspect package" in r.stderr.strip().splitlines()[-1]
+    assert sorted(p.name for p in pkg.rglob("*") if "__pycache__" not in p.parts) == before

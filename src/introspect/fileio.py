@@ -191,11 +191,27 @@ def _nearest_existing(path: Path) -> Path:
             return p
 
 
+PACKAGE_DIR = Path(__file__).resolve().parent  # the installed package: never an output
+
+
+def _inside_package(folder: Path) -> Path | None:
+    """The package folder if ``folder`` (resolved, symlinks followed) lies in it, else None."""
+    try:
+        resolved = folder.resolve()
+    except (OSError, RuntimeError):
+        return None
+    return PACKAGE_DIR if resolved == PACKAGE_DIR or PACKAGE_DIR in resolved.parents else None
+
+
 def check_writable_dir(folder: str | os.PathLike, what: str = "output folder") -> None:
     """Can files be created in ``folder`` (made if missing)? Checked by creating and removing a temp
     file in it, or in its nearest existing ancestor: UsageError if a part of it is not a folder,
     MachineFault if the filesystem is read-only or the permission is missing. Writes nothing."""
     folder = Path(folder)
+    inside = _inside_package(folder)
+    if inside is not None:
+        raise UsageError(f"{what} {folder} is inside the installed introspect package ({inside}); its files "
+                         "(the shipped behaviours among them) are not outputs: choose another --out")
     base = _nearest_existing(folder)
     try:
         st = os.stat(base)
