@@ -90,3 +90,26 @@ def test_outputs_inside_the_installed_package_are_refused(command):
     r = run_cli(*[a.format(pkg=pkg) for a in command])
     assert r.returncode == 2 and "inside the installed introspect package" in r.stderr.strip().splitlines()[-1]
     assert sorted(p.name for p in pkg.rglob("*") if "__pycache__" not in p.parts) == before
+
+
+def test_the_error_is_the_last_line_even_with_a_progress_bar_open(monkeypatch, capsys, tmp_path):
+    """Issue 26: a failure mid-run (here a full disk) with a bar drawn: the bar is closed first."""
+    import errno
+
+    from tqdm import tqdm
+
+    import introspect.choreographer.jobs as jobs
+    from introspect import cli
+
+    def fails(*args, **kwargs):
+        bar = tqdm(total=10, desc="bbrl s0")
+        bar.update(3)
+        raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "run" / "train.csv"))
+
+    monkeypatch.setattr(jobs, "run_choreographer", fails)
+    status = cli.main(["train-choreographer", "--variant", "bbrl", "--out", str(tmp_path / "run")])
+    err = capsys.readouterr().err
+    assert status == 1
+    assert err.endswith("\n") and "No space left" in err.strip().splitlines()[-1]
+    assert "bbrl s0" not in err.strip().splitlines()[-1]
+    assert not list(getattr(tqdm, "_instances", []))  # nothing left to redraw at exit

@@ -310,8 +310,24 @@ def _install_handlers() -> dict:
     return old
 
 
+def _close_progress_bars() -> None:
+    """Close every open tqdm bar first, so the error is the last line on stderr (a bar left open is
+    redrawn after it, e.g. at exit)."""
+    tqdm_module = sys.modules.get("tqdm.std")
+    if tqdm_module is None:
+        return
+    for bar in list(getattr(tqdm_module.tqdm, "_instances", ())):
+        try:
+            bar.leave = False  # no last frame; the bar's line is cleared
+            bar.close()
+        except Exception:  # noqa: BLE001 -- a bar that cannot close must not hide the error
+            pass
+    sys.stderr.write("\r\x1b[K" if sys.stderr.isatty() else "")
+
+
 def _fail(command: str, kind: str, message: str, status: int) -> int:
     text = " ".join(str(message).split()) or kind
+    _close_progress_bars()
     sys.stderr.write(f"introspect{' ' + command if command else ''}: {kind}: {text}\n")
     return status
 
