@@ -85,6 +85,18 @@ def test_other_preset_in_same_dir_is_refused(smoke_dir):
         reproduce(SweepConfig("quick", workers=1), out, progress=False)
 
 
+def test_report_refuses_a_sweep_that_is_still_running(smoke_dir):
+    """Issue 26: report on a sweep a reproduce holds would list its running runs as failed."""
+    from introspect.experiments.jobs import report
+
+    out, _ = smoke_dir
+    summary = (out / "summary.json").read_bytes()
+    with DirectoryLock(out):
+        with pytest.raises(UsageError, match="a sweep is running in"):
+            report(out)
+    assert (out / "summary.json").read_bytes() == summary
+
+
 def test_lock_refuses_a_second_holder(tmp_path):
     with DirectoryLock(tmp_path):
         with pytest.raises(UsageError, match="in use by pid"):

@@ -3,10 +3,28 @@
 (The sweep's own jobs call the earlier stages' ``jobs`` modules.)
 """
 
+from pathlib import Path
+
+from introspect.errors import InUseError, UsageError
 from introspect.experiments.bench import BenchConfig, format_bench, run_bench
-from introspect.experiments.pipeline import SweepConfig, reproduce
-from introspect.experiments.pipeline import build as report
+from introspect.experiments.pipeline import SweepConfig, build, reproduce
+from introspect.experiments.presets import PRESET_FILE
 from introspect.experiments.render import RenderConfig, render_episode
+from introspect.fileio import DirectoryLock
+
+
+def report(root: str | Path, **kw) -> dict:
+    """``introspect report DIR``: statistics and report from the finished runs, under the sweep's lock, so a
+    sweep that is still running (its runs unfinished, not failed) is refused rather than misreported."""
+    root = Path(root)
+    if not (root / PRESET_FILE).is_file():
+        return build(root, **kw)  # not a sweep folder (build says what is wrong with it): nothing to lock
+    try:
+        with DirectoryLock(root):
+            return build(root, **kw)
+    except InUseError:
+        raise UsageError(f"a sweep is running in {root}: report it when it has ended (its unfinished runs "
+                         "are not failures)") from None
 
 __all__ = ["BenchConfig", "RenderConfig", "SweepConfig", "format_bench", "render_episode", "report", "reproduce",
            "run_bench"]
