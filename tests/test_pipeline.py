@@ -85,6 +85,45 @@ def test_other_preset_in_same_dir_is_refused(smoke_dir):
         reproduce(SweepConfig("quick", workers=1), out, progress=False)
 
 
+@pytest.mark.parametrize("where, field, value, flag", [
+    ("runs/exp2/noise_0.00/means/seed_0", "variant", "bbrl", "--variant"),  # another variant's run in its place
+    ("runs/exp3/noise_0.05/bbrl/seed_0", "lr", 0.01, "--lr"),
+    ("runs/exp3/noise_0.05/bbrl/seed_0", "seed", 5, "--seed"),
+    ("runs/exp2/noise_0.00/bbrl/seed_0", "vae", "elsewhere/vae.pt", "--vae"),
+])
+def test_a_finished_run_is_used_only_if_it_is_the_planned_one(smoke_dir, tmp_path, where, field, value, flag):
+    """Issue 26, defect 1: reproduce refuses a folder holding another run (naming it and the flag); report
+    lists it as not usable, with the reason, and leaves it out of every statistic."""
+    from introspect.experiments.jobs import report
+
+    src, _ = smoke_dir
+    out = tmp_path / "sweep"
+    shutil.copytree(src, out)
+    cfg_path = out / where / "config.json"
+    cfg = json.loads(cfg_path.read_text())
+    cfg[field] = value
+    cfg_path.write_text(json.dumps(cfg))
+    with pytest.raises(UsageError, match=rf"{where}.*differs in {flag}"):
+        reproduce(SweepConfig("smoke", workers=1), out, progress=False)
+    report(out)
+    failed = {f["run_dir"]: f["reason"] for f in json.loads((out / "summary.json").read_text())["failed"]}
+    assert list(failed) == [where] and flag in failed[where]
+
+
+def test_report_lists_run_folders_the_preset_does_not_plan(smoke_dir, tmp_path):
+    from introspect.experiments.jobs import report
+
+    src, _ = smoke_dir
+    out = tmp_path / "sweep"
+    shutil.copytree(src, out)
+    shutil.copytree(out / "runs/exp2/noise_0.00/means/seed_0", out / "runs/exp2/noise_0.00/means/seed_7")
+    report(out)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["unplanned_runs"] == ["runs/exp2/noise_0.00/means/seed_7"]
+    assert summary["failed"] == [] and summary["experiment2"]["variants"]["means"]["n_seeds"] == 1
+    assert "seed_7" in (out / "report.md").read_text()
+
+
 def test_report_refuses_a_sweep_that_is_still_running(smoke_dir):
     """Issue 26: report on a sweep a reproduce holds would list its running runs as failed."""
     from introspect.experiments.jobs import report

@@ -133,18 +133,63 @@ def _job_tsne(root: Path, a: dict) -> None:
     tsne_job(root / a["data"], root / a["vae"], root / a["out"], TsneConfig(a["seed"], a["max_points"]))
 
 
+def _choreographer_identity(a: dict) -> tuple[Any, dict, dict]:
+    """(config, provenance, identity) of a choreographer job: what its run folder's ``config.json`` must hold."""
+    from introspect.choreographer.jobs import SHIPPED, ChoreographerConfig
+
+    config = ChoreographerConfig(**a["config"])
+    # the inputs as paths relative to the run folder: a run's identity does not depend on where it ran
+    provenance = {"behaviours": a.get("behaviours") or SHIPPED, "vae": a.get("vae")}
+    return config, provenance, {**asdict(config), **provenance}
+
+
 def _job_choreographer(root: Path, a: dict) -> None:
     from introspect.behaviours.io import load_behaviours
-    from introspect.choreographer.jobs import SHIPPED, ChoreographerConfig, run_choreographer
+    from introspect.choreographer.jobs import run_choreographer
 
     net = load_behaviours(_behaviours_path(root, a))
     if os.environ.get("INTROSPECT_INJECT_NAN") == a["key"]:  # fault injection, for the reliability tests
         with __import__("torch").no_grad():
             net.fc1.weight[0, 0] = float("nan")
-    # the inputs as paths relative to the run folder: a run's identity does not depend on where it ran
-    provenance = {"behaviours": a.get("behaviours") or SHIPPED, "vae": a.get("vae")}
-    run_choreographer(ChoreographerConfig(**a["config"]), root / a["out"], net,
-                      root / a["vae"] if a.get("vae") else None, progress=False, provenance=provenance)
+    config, provenance, _ = _choreographer_identity(a)
+    run_choreographer(config, root / a["out"], net, root / a["vae"] if a.get("vae") else None, progress=False,
+                      provenance=provenance)
+
+
+def run_mismatch(root: Path, job: Job) -> str | None:
+    """Why the choreographer run folder of ``job`` is not the run the preset asks for there (its
+    ``config.json`` differs: the flags named), or None if it is (or holds no config yet)."""
+    from introspect.choreographer.train import ChoreographerConfig
+    from introspect.options import flag_of
+    from introspect.rundir import MACHINE_KEY
+
+    path = root / job.output_dir / CONFIG_FILE
+    if job.kind != "choreographer" or not path.is_file():
+        return None
+    try:
+        old = read_json(path, "run config")
+    except UsageError as exc:
+        return str(exc)
+    if not isinstance(old, dict):
+        return f"its {CONFIG_FILE} holds a JSON {type(old).__name__}, not a run config"
+    want = _choreographer_identity(job.args)[2]
+    old = {k: v for k, v in old.items() if k != MACHINE_KEY}
+    diff = sorted(k for k in set(old) | set(want) if old.get(k) != want.get(k))
+    if not diff:
+        return None
+    return ("not the run the preset asks for there: its config.json differs in "
+            + ", ".join(f"{flag_of(ChoreographerConfig, k)} ({old.get(k)!r}, the preset: {want.get(k)!r})"
+                        for k in diff))
+
+
+def unplanned_runs(root: Path, preset: Preset) -> list[str]:
+    """Run folders under ``runs/`` that the preset does not plan (listed by the report, never used)."""
+    planned = {job.output_dir for job in plan(preset) if job.kind == "choreographer"}
+    runs = root / "runs"
+    if not runs.is_dir():
+        return []
+    found = {str(p.parent.relative_to(root)) for p in runs.glob("*/*/*/*/" + CONFIG_FILE)}
+    return sorted(found - planned)
 
 
 def _job_video(root: Path, a: dict) -> None:
@@ -691,6 +736,10 @@ def _check_sweep_folder(root: Path, preset: Preset) -> None:
                         else f"a different preset ({old.get('name')})")
                 raise UsageError(f"{root} holds a run of {what}: {_preset_difference(old, new)}; use the same "
                                  "preset and overrides, or choose another --out")
+            for job in plan(preset):  # a run is skipped as done only if it is the run planned there
+                reason = run_mismatch(root, job)
+                if reason is not None:
+                    raise UsageError(f"{root / job.output_dir} is {reason}; remove that folder to run it again")
         elif root.exists() and any(p.name != ".lock" for p in root.iterdir()):
             raise UsageError(f"{root} is not empty and holds no reproduce run; choose another --out")
     except OSError as exc:
@@ -857,7 +906,9 @@ def build(root: Path, preset: Preset | None = None, wall_time: float | None = No
         preset = preset_from_dict(read_json(p, "preset"), str(p))
     check_writable_dir(root, "run folder")
     check_writable_dir(root / "figures", "figures folder")
-    summary = summarize_sweep(runs_by_key(root, preset), base=root)
+    unusable = {job.output_dir: reason for job in plan(preset) if (reason := run_mismatch(root, job))}
+    summary = summarize_sweep(runs_by_key(root, preset), base=root, unusable=unusable)
+    summary["unplanned_runs"] = unplanned_runs(root, preset)
     tsne = root / "figures" / "fig4_tsne.json"
     if tsne.exists():
         summary["experiment1"] = {**read_json_dict(tsne, "t-SNE result"), "png": "figures/fig4_tsne.png"}

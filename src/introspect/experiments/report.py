@@ -672,6 +672,11 @@ def _sections(summary: Mapping, figures: Sequence[Path], meta: Mapping) -> list[
             [[FAILED_LABEL + str(f.get("experiment")), _fmt_value(f.get("noise")), str(f.get("variant")),
               str(f.get("run_dir")), str(f.get("reason"))] for f in failed])]))
 
+    extra = summary.get("unplanned_runs") or []
+    if extra:
+        secs.append((f"Run folders this preset does not plan ({len(extra)}, not used)",
+                     [("p", ", ".join(map(str, extra)))]))
+
     placed = {it[1] for _, its in secs for it in its if it[0] == "figure"}
     rest = [f for f in figures if f not in placed]
     secs.append(("Figures", [("figures", rest)] if rest else [("p", "No figures.")]))

@@ -684,8 +684,12 @@ def summarize_sweep(
     n_resamples: int = 10000,
     seed: int = 0,
     base: str | Path | None = None,
+    unusable: Mapping[str, str] | None = None,
 ) -> dict[str, Any]:
     """Summary of a whole sweep, JSON-serialisable (NaN → None), deterministic.
+
+    ``unusable``: run directory → why it is not the run asked for there; such runs are listed
+    under ``"failed"`` with that reason and never used.
 
     With ``base``, run directories are relative to it and recorded as given, so the
     summary does not depend on where the sweep folder lives.
@@ -725,7 +729,7 @@ def summarize_sweep(
         for run_dir in runs_by_key[key]:
             path = Path(base) / run_dir if base is not None else Path(run_dir)
             try:
-                reason = run_failure(path)
+                reason = (unusable or {}).get(str(run_dir)) or run_failure(path)
             except OSError as exc:  # an unreadable run folder
                 reason = f"unreadable: {exc.strerror or exc}"
             run = None
