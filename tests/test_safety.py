@@ -637,8 +637,71 @@ def test_ctrl_c_at_any_moment_of_startup_is_one_line(scratch):
         _, err = proc.communicate(timeout=120)
         assert proc.returncode in (130, -signal.SIGINT), (delay, proc.returncode, err)
         if _interrupted_while_python_loads_the_cli(err):
-            continue  # the documented gap: Python is still loading the CLI module
+            continue  # python -m introspect.cli: Python is still loading the CLI module (the console script has no gap)
         assert "Traceback" not in err and len(err.strip().splitlines()) <= 1, (delay, err)
+
+
+CONSOLE_SCRIPT = Path(sys.executable).parent / "introspect"  # _introspect_entry.main, what users run
+
+
+def _burn(seconds: float) -> None:
+    end = time.time() + seconds
+    while time.time() < end:
+        pass
+
+
+def _ctrl_c_at(moments: list[float], scratch: Path, loaded: bool) -> list[tuple[float, int]]:
+    """SIGINT ``moment`` s after the console script starts a short run; every outcome must be one line and
+    exit 130, or (the signal came after the work was done) the finished run and exit 0. Never 0 with the
+    run unfinished (a lost signal), never a traceback. The one window left is CPython's own start-up (its
+    site import, the first few tens of ms), before the console script's first line: recorded as None."""
+    import multiprocessing
+
+    burners = [multiprocessing.get_context("fork").Process(target=_burn, args=(600,)) for _ in range(2 if loaded else 0)]
+    for b in burners:
+        b.start()
+    outcomes = []
+    try:
+        for i, moment in enumerate(moments):
+            out = scratch / f"{'l' if loaded else 'u'}{i}"
+            proc = subprocess.Popen([str(CONSOLE_SCRIPT), "train-choreographer", "--out", str(out), "--variant",
+                                     "bbrl", "--episodes", "20", "--eval-every", "10", "--eval-episodes", "1",
+                                     "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                    preexec_fn=_sigint_default)
+            time.sleep(moment)
+            proc.send_signal(signal.SIGINT)
+            stdout, err = proc.communicate(timeout=300)
+            lines = err.strip().splitlines()
+            if err.startswith("Fatal Python error: init_import_site") or (proc.returncode == -signal.SIGINT
+                                                                          and not err):
+                outcomes.append((moment, None))  # the interpreter's own start-up, before any line of ours ran
+                continue
+            assert "Traceback" not in err, (moment, loaded, err)
+            if proc.returncode == 0:  # it had finished: the whole run is there
+                assert (out / "result.json").exists() and json.loads(stdout.strip().splitlines()[-1])["episodes"] == 20
+                assert lines == [], (moment, err)
+            else:
+                assert proc.returncode == 130 and len(lines) == 1 and "interrupted" in lines[0], (moment, loaded, err)
+                assert not (out / "result.json").exists() or "finished work is kept" in lines[0]
+            outcomes.append((moment, proc.returncode))
+    finally:
+        for b in burners:
+            b.terminate()
+            b.join()
+    return outcomes
+
+
+def test_ctrl_c_during_the_console_scripts_startup(scratch):
+    """Issue 26, defect 4: a handful of moments on an unloaded machine (the slow test: 20 x 2 loads)."""
+    outcomes = _ctrl_c_at([0.02, 0.1, 0.3, 0.8, 1.5], scratch, loaded=False)
+    assert any(rc == 130 for _, rc in outcomes)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("loaded", [False, True])
+def test_ctrl_c_at_twenty_moments_of_startup(scratch, loaded):
+    outcomes = _ctrl_c_at([0.01 + 0.15 * k for k in range(20)], scratch, loaded=loaded)
+    assert any(rc == 130 for _, rc in outcomes)
 
 
 # ----------------------------------------------------------------------------- 9. minor

@@ -287,25 +287,67 @@ def _command_in(argv: list[str]) -> str | None:
 
 
 _SIGNALLED: list[int] = []  # the signals received while a command ran (an interrupt can surface as another error)
+# Signals the console script (``_introspect_entry``) received while it imported this module, before main's handlers.
+PENDING_SIGNALS: list[int] = []
+
+
+_DEFERRED: list[int] = []  # a signal that came during an import, to be raised once the import is over
+_RETRY_SECONDS = 0.02
+
+
+def _in_import(frame) -> bool:
+    """Is ``frame`` (or a caller) running an import? An exception raised there can cross C++ frames that
+    cannot take it: torch's import then aborts the process (pybind11's error_already_set, SIGABRT)."""
+    while frame is not None:
+        if frame.f_code.co_filename.startswith("<frozen importlib"):
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _raise_for(signum: int) -> None:
+    if signum == signal.SIGINT:
+        raise KeyboardInterrupt
+    raise Interrupted(signum)
 
 
 def _on_signal(signum: int, frame) -> None:
     _SIGNALLED.append(signum)
-    if signum == signal.SIGINT:
-        raise KeyboardInterrupt
-    raise Interrupted(signum)
+    if _in_import(frame):  # deferred: raised by _retry once the import has finished
+        _DEFERRED.append(signum)
+        signal.setitimer(signal.ITIMER_REAL, _RETRY_SECONDS)
+        return
+    _raise_for(signum)
+
+
+def _retry(signum: int, frame) -> None:
+    """SIGALRM: raise a deferred signal now, unless an import is still running (then look again soon)."""
+    if not _DEFERRED:
+        return
+    if _in_import(frame):
+        signal.setitimer(signal.ITIMER_REAL, _RETRY_SECONDS)
+        return
+    pending = _DEFERRED[0]
+    _DEFERRED.clear()
+    _raise_for(pending)
 
 
 def _install_handlers() -> dict:
     """SIGINT and SIGTERM both stop the command the same way (an exception: temp files are removed,
     ``reproduce`` stops its workers and releases its lock last); returns the previous handlers."""
     old = {}
+    _DEFERRED.clear()
     for sig in (signal.SIGINT, signal.SIGTERM):
         try:
             if signal.getsignal(sig) is signal.SIG_IGN:  # e.g. started in the background with SIGINT ignored
                 continue
             old[sig] = signal.signal(sig, _on_signal)
         except (ValueError, OSError):  # not the main thread
+            pass
+    if old:
+        try:
+            old[signal.SIGALRM] = signal.signal(signal.SIGALRM, _retry)
+        except (ValueError, OSError):
             pass
     return old
 
@@ -338,6 +380,10 @@ def main(argv: list[str] | None = None) -> int:
     _SIGNALLED.clear()
     old = _install_handlers()
     command = ""
+    if PENDING_SIGNALS:  # Ctrl-C while the console script loaded the CLI: nothing has started
+        signum = PENDING_SIGNALS[0]
+        return _fail("", "terminated" if signum == signal.SIGTERM else "interrupted", "nothing was done",
+                     128 + signum)
     try:
         argv = sys.argv[1:] if argv is None else [str(x) for x in argv]
         parser = build_parser(_command_in(argv))
@@ -350,6 +396,10 @@ def main(argv: list[str] | None = None) -> int:
         command = args.command
         cmd = COMMANDS[command]
         cmd.run(args, cmd.config_from(args))
+        if _SIGNALLED:  # a signal whose exception some library swallowed: never exit 0 as if none came
+            signum = _SIGNALLED[-1]
+            return _fail(command, "terminated" if signum == signal.SIGTERM else "interrupted",
+                         "run the same command again to resume (finished work is kept)", 128 + signum)
     except ConfigError as exc:  # a config field: named by its flag
         from introspect.options import flag_of
 
@@ -382,6 +432,8 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(command, "internal error", f"{type(exc).__name__}: {exc} (INTROSPECT_TRACEBACK=1 shows where; "
                      "please report it)", 1)
     finally:
+        if signal.SIGALRM in old:
+            signal.setitimer(signal.ITIMER_REAL, 0)  # no deferred signal fires after the command
         for sig, handler in old.items():
             try:
                 signal.signal(sig, handler)
