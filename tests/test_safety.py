@@ -650,11 +650,21 @@ def _burn(seconds: float) -> None:
         pass
 
 
+def _before_the_console_scripts_first_line(returncode: int, err: str) -> bool:
+    """CPython's own start-up (site import), or the pip-made wrapper still finding ``_introspect_entry``: the
+    few ms before any line of ours runs, which no Python code can cover."""
+    lines = [ln.strip() for ln in err.strip().splitlines()]
+    if err.startswith("Fatal Python error: init_import_site") or (returncode == -signal.SIGINT and not err):
+        return True
+    return returncode == -signal.SIGINT and lines[-3:] == [lines[-3], "from _introspect_entry import main",
+                                                          "KeyboardInterrupt"] and len(lines) == 4
+
+
 def _ctrl_c_at(moments: list[float], scratch: Path, loaded: bool) -> list[tuple[float, int]]:
     """SIGINT ``moment`` s after the console script starts a short run; every outcome must be one line and
     exit 130, or (the signal came after the work was done) the finished run and exit 0. Never 0 with the
-    run unfinished (a lost signal), never a traceback. The one window left is CPython's own start-up (its
-    site import, the first few tens of ms), before the console script's first line: recorded as None."""
+    run unfinished (a lost signal), never a traceback. The one window left is before the console script's
+    first line (CPython's start-up, the wrapper finding the module): recorded as None."""
     import multiprocessing
 
     burners = [multiprocessing.get_context("fork").Process(target=_burn, args=(600,)) for _ in range(2 if loaded else 0)]
@@ -672,9 +682,8 @@ def _ctrl_c_at(moments: list[float], scratch: Path, loaded: bool) -> list[tuple[
             proc.send_signal(signal.SIGINT)
             stdout, err = proc.communicate(timeout=300)
             lines = err.strip().splitlines()
-            if err.startswith("Fatal Python error: init_import_site") or (proc.returncode == -signal.SIGINT
-                                                                          and not err):
-                outcomes.append((moment, None))  # the interpreter's own start-up, before any line of ours ran
+            if _before_the_console_scripts_first_line(proc.returncode, err):
+                outcomes.append((moment, None))
                 continue
             assert "Traceback" not in err, (moment, loaded, err)
             if proc.returncode == 0:  # it had finished: the whole run is there
