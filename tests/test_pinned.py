@@ -45,7 +45,7 @@ def _changed(pin_problems: list[str]) -> set[str]:
 
 
 def test_expert_and_heads_episodes_match_their_pins(env):
-    for name, phase_steps in (("expert", [11, 11, 19]), ("heads", [13, 12, 18])):
+    for name, phase_steps in (("expert", [11, 11, 19]), ("heads", [12, 14, 24])):
         stored, fresh = pins.load(name), pins.PINS[name](env)
         assert bool(fresh["success"]) and fresh["phase_steps"].tolist() == phase_steps, name
         assert pins.compare(stored, fresh) == [], name

@@ -143,9 +143,8 @@ PRESETS: dict[str, Preset] = {
         name="quick", train_behaviours=False, activation_episodes=300, vae_epochs=50, exp2_seeds=10,
         exp3_seeds=3, exp3_episodes=600, episodes=1500, eval_every=100, eval_episodes=10, tsne_points=2000,
     ),
-    # SPEC §7 in full: behaviours trained from scratch (once, noise-free), 10 seeds (exp. 2),
-    # 5 seeds x 2 noise levels (exp. 3).
-    # Retract cloning runs 9 000 episodes, not the reference's 3 000: here 3 000 reach only 23 %
-    # success in the fixed order, 3 000 + 6 000 reach 98 % (README, "Measured here").
-    "paper": Preset(name="paper", train_behaviours=True, behaviour_episodes=(2500, 2000, 9000)),
+    # SPEC §7 in full: behaviours trained from scratch (once, noise-free; the reference's schedule, 2 500 /
+    # 2 000 / 3 000, which with its per-dimension retract steps reaches 0.985 in the fixed order: README),
+    # 10 seeds (exp. 2), 5 seeds x 2 noise levels (exp. 3).
+    "paper": Preset(name="paper", train_behaviours=True),
 }
