@@ -102,8 +102,9 @@ def table() -> None:
              "`python scripts/baseline_study.py run ROW` and `... table` on a 2-core Intel Xeon VM.", "",
              f"Locked: {LOCK_RULE}.", "",
              "| row | what | seeds reaching 80 % (first evaluation ≥ 80 %) | locked seeds (sequence) | "
-             "mean success over training | final success | mean state values (approach / grasp / retract) |",
-             "|---|---|---|---|---|---|---|"]
+             "mean curve reaches 80 % at | mean success over training | final success | "
+             "mean state values (approach / grasp / retract) |",
+             "|---|---|---|---|---|---|---|---|"]
     commands = []
     for row in ROWS.values():
         dirs = [RUNS / row.name / f"seed_{s}" for s in SEEDS]
@@ -117,15 +118,61 @@ def table() -> None:
         lock_txt = f"{len(locked)}/10" + (": " + ", ".join(f"s{s} {q}" for s, q in locked) if locked else "")
         ms, fs = g["mean_success"], g["final_success"]
         vals = " / ".join(f"{g['state_values'][k]['mean']:+.2f}" for k in ("approach", "grasp", "retract"))
-        lines.append(f"| {row.name} | {row.what} | {reach_txt} | {lock_txt} | {ms['mean']:.2f} "
+        e80 = g["episodes_to_threshold"]
+        lines.append(f"| {row.name} | {row.what} | {reach_txt} | {lock_txt} | {e80 or 'never'} | {ms['mean']:.2f} "
                      f"[{ms['ci'][0]:.2f}, {ms['ci'][1]:.2f}] | {fs['mean']:.2f} [{fs['ci'][0]:.2f}, "
                      f"{fs['ci'][1]:.2f}] | {vals} |")
         commands.append(f"- **{row.name}** ({row.tests}): `{' '.join(row.command(0, f'runs/baseline/{row.name}/seed_0'))}` "
                         "(seeds 0-9)")
-    lines += ["", "Brackets: 95 % bootstrap confidence intervals over the seeds.", "", "## Commands", "", *commands]
+    lines += ["", "Brackets: 95 % bootstrap confidence intervals over the seeds.", "", *contrast_table(), "",
+              "## Commands", "", "The inputs:", "", *SETUP, "", "The rows:", "", *commands]
+    generated = "\n".join([START, *lines, END])
+    old = DOC.read_text() if DOC.exists() else ""
+    if START in old and END in old:  # keep the hand-written text around the generated part
+        head, rest = old.split(START, 1)
+        generated = head + generated + rest.split(END, 1)[1]
     DOC.parent.mkdir(parents=True, exist_ok=True)
-    DOC.write_text("\n".join(lines) + "\n")
+    DOC.write_text(generated if generated.endswith("\n") else generated + "\n")
     print(DOC)
+
+
+SETUP = [
+    f"- `{B_REF}` (the behaviours shipped since issue 21, the same file as "
+    "`src/introspect/behaviours/weights/noise_0.00/behaviours.pt`): "
+    f"`introspect train-behaviours --out {B_REF}` (defaults: seed 0, 2 500 / 2 000 / 3 000 episodes, Xavier-normal FE, "
+    "unclipped targets, per-dimension retract steps, the true approach input)",
+    f"- `{B_HOVER}`: `introspect train-behaviours --out {B_HOVER} --approach-input hover`",
+    f"- `{B_OLD}`: the behaviours shipped before issue 21 (PyTorch-default FE init, clipped targets, one retract "
+    "step per env step, retract continued for 6 000 more episodes), kept for row a",
+    f"- `{V_REF}`: `introspect collect-activations --behaviours {B_REF} --out runs/baseline/vae-ref/acts.npz "
+    "--episodes 300` then `introspect train-vae --data runs/baseline/vae-ref/acts.npz --out "
+    f"{V_REF} --epochs 50` (quick's sizes; 12 of 50 active units, R² 0.99)",
+]
+START, END = "<!-- baseline_study.py table: start -->", "<!-- baseline_study.py table: end -->"
+CONTRASTS = {"a": "contrast-old.json", "b, c, d, f": "contrast-ref.json", "e": "contrast-hover.json"}
+
+
+def contrast_table() -> list[str]:
+    """The FE's decision contrasts and the fixed sequences that solve the task (scripts/fe_contrast.py)."""
+    rows = []
+    for used_by, name in CONTRASTS.items():
+        path = RUNS / name
+        if not path.exists():
+            continue
+        d = json.loads(path.read_text())
+        solve = ", ".join(f"{k} ({v:.2f})" for k, v in sorted(d["sequence_success"].items(), key=lambda kv: -kv[1])
+                          if v >= 0.5)
+        c, z = d["contrast"], d["contrast_standardised"]
+        rows.append(f"| {used_by} | `{d['behaviours']}` | {d['fc2_std_per_dim']:.3f} | {c['approach-grasp']:.3f} "
+                    f"({z['approach-grasp']:.2f}) | {c['grasp-retract']:.3f} ({z['grasp-retract']:.2f}) | {solve} |")
+    if not rows:
+        return []
+    return ["What BBRL reads and what it must find (`python scripts/fe_contrast.py B --sequence-episodes 20`; "
+            "fc2 on 20 expert episodes, seed 123; mean |difference| per dimension of the mean fc2 at two decision "
+            "points, raw and in units of each dimension's std; the fixed behaviour sequences, under the rows' "
+            "phase commands, that succeed in at least half of 20 episodes):", "",
+            "| rows | behaviours | fc2 std per dim | approach - grasp | grasp - retract | sequences that solve the task |",
+            "|---|---|---|---|---|---|", *rows]
 
 
 def main() -> None:

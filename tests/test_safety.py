@@ -354,6 +354,7 @@ def test_truncated_csvs_make_a_run_incomplete_not_used(art, scratch):
 
 
 def test_report_lists_a_truncated_run_as_incomplete(art, scratch):
+    from introspect.experiments import pipeline
     from introspect.experiments.pipeline import run_dir
     from introspect.experiments.presets import PRESETS
 
@@ -361,8 +362,12 @@ def test_report_lists_a_truncated_run_as_incomplete(art, scratch):
     root.mkdir()
     smoke = PRESETS["smoke"]
     (root / "preset.json").write_text(json.dumps(asdict(smoke)))
+    jobs = {j.output_dir: j for j in pipeline.plan(smoke)}
     for variant in ("bbrl", "bbrl_scaled"):  # two finished runs of the preset's size (12 episodes, eval every 6)
-        copy_run(art, root / run_dir(2, 0.0, variant, 0))
+        out = copy_run(art, root / run_dir(2, 0.0, variant, 0))
+        # the identity the plan gives that place: the runs are the preset's, only one is cut short
+        (out / "config.json").write_text(json.dumps(pipeline._choreographer_identity(
+            jobs[run_dir(2, 0.0, variant, 0)].args)[2]))
     _cut_rows(root / run_dir(2, 0.0, "bbrl_scaled", 0) / "eval.csv", 1)
     code, err = main("report", root, "--json")
     assert code == 0, err
