@@ -164,10 +164,12 @@ def run_mismatch(root: Path, job: Job) -> str | None:
     from introspect.rundir import MACHINE_KEY
 
     path = root / job.output_dir / CONFIG_FILE
-    if job.kind != "choreographer" or not path.is_file():
-        return None
     try:
+        if job.kind != "choreographer" or not path.is_file():
+            return None
         old = read_json(path, "run config")
+    except (OSError, MachineFault):  # unreadable: the run's loading says so, as for any unreadable run
+        return None
     except UsageError as exc:
         return str(exc)
     if not isinstance(old, dict):
