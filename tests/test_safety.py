@@ -16,7 +16,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import asdict
+from dataclasses import asdict, fields
 from pathlib import Path
 
 import numpy as np
@@ -853,3 +853,58 @@ def test_fuzz_bad_paths_names_values(art, outside, data):
         shutil.rmtree(scratch, ignore_errors=True)
     assert snapshot(art) == before_art and snapshot(outside) == before_outside
     assert stat.S_ISCHR(os.stat("/dev/null").st_mode)
+
+
+_JSON_VALUES = st.recursive(
+    st.none() | st.booleans() | st.integers(min_value=-10**15, max_value=10**15)
+    | st.floats(allow_nan=False, allow_infinity=False) | st.text(max_size=12),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4),
+    max_leaves=8)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                                 HealthCheck.too_slow])
+@given(field=st.sampled_from(sorted(f.name for f in fields(__import__("introspect.experiments.presets",
+                                                                      fromlist=["Preset"]).Preset))),
+       value=_JSON_VALUES)
+def test_fuzz_preset_json(field, value):
+    """Issue 26: any value of any preset.json field is refused with one line, or is a valid preset."""
+    from introspect.experiments.presets import PRESETS
+
+    root = Path(tempfile.mkdtemp(prefix="introspect-fuzz-preset-"))
+    try:
+        (root / "preset.json").write_text(json.dumps({**asdict(PRESETS["smoke"]), field: value}))
+        t = time.time()
+        code, err = main("report", root)
+        assert code in (0, 2), (field, value, code, err)
+        if code == 2:
+            one_line(err)
+        assert time.time() - t < 60, (field, value)
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                                 HealthCheck.too_slow])
+@given(config=_JSON_VALUES | st.dictionaries(st.sampled_from(["variant", "seed", "episodes", "eval_every", "noise",
+                                                              "lr", "behaviours", "vae", "machine"]),
+                                             _JSON_VALUES, max_size=6))
+def test_fuzz_run_config_json(art, config):
+    """Issue 26: whatever a finished run's config.json holds, report never uses it unless it is the planned run,
+    and never fails with anything but one line."""
+    from introspect.experiments.pipeline import run_dir
+    from introspect.experiments.presets import PRESETS
+
+    root = Path(tempfile.mkdtemp(prefix="introspect-fuzz-run-"))
+    try:
+        (root / "preset.json").write_text(json.dumps(asdict(PRESETS["smoke"])))
+        out = copy_run(art, root / run_dir(2, 0.0, "bbrl", 0))
+        (out / "config.json").write_text(json.dumps(config))
+        code, err = main("report", root, "--json")
+        assert code in (0, 2), (config, code, err)
+        if code == 2:
+            one_line(err)
+        else:
+            assert json.loads((root / "summary.json").read_text())["n_runs"]["used"] == 0
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
