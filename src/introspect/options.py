@@ -62,6 +62,11 @@ def noise_option(help: str = "observation noise level in [0, 1]") -> Any:
     return option(0.0, help, low=0.0, high=1.0)
 
 
+def lr_option(default: float, help: str = "Adam learning rate") -> Any:
+    """A learning rate: more than 0 (nothing trains at 0) and at most 10."""
+    return option(default, help, above=0.0, high=10.0, why="Adam's steps would be as large as the weights")
+
+
 def episodes_option(default: int, help: str, high: int = MAX_EPISODES, why: str = EPISODES_WHY) -> Any:
     return option(default, help, low=1, high=high, why=why)
 

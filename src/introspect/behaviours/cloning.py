@@ -35,6 +35,7 @@ from introspect.options import (
     MAX_EPISODES,
     Config,
     ConfigError,
+    lr_option,
     noise_option,
     option,
     seed_option,
@@ -50,8 +51,7 @@ class CloningConfig(Config):
     episodes: tuple[int, int, int] = option(
         (2500, 2000, 3000), "episodes of the approach, grasp and retract stages (reference schedule); with "
         "--init a 0 skips that stage", low=0, high=MAX_EPISODES, why=EPISODES_WHY, metavar=("A", "G", "R"))
-    lr: float = option(1e-4, "Adam learning rate", above=0.0, high=10.0, why="Adam's steps would be as large as "
-                       "the weights")
+    lr: float = lr_option(1e-4)
     noise: float = noise_option("observation noise on the learner's input, in [0, 1] (not part of the paper's "
                                 "protocol: the reference clones noise-free and experiment 3 uses those behaviours)")
     seed: int = seed_option(0, "run seed: init, episodes, sampling")

@@ -45,7 +45,7 @@ from introspect.env.runner import (
 from introspect.errors import NumericalFault, UsageError
 from introspect.fileio import atomic_torch_save, atomic_write_csv
 from introspect.machine import machine_info
-from introspect.options import Config, ConfigError, episodes_option, noise_option, option, seed_option
+from introspect.options import Config, ConfigError, episodes_option, lr_option, noise_option, option, seed_option
 from introspect.rundir import CHECKPOINT_ERRORS, EVAL_CSV, MODEL_FILE, TRAIN_CSV, RunDir, checkpoint_mismatch
 from introspect.tblog import TensorBoardLog
 
@@ -69,8 +69,7 @@ class ChoreographerConfig(Config):
     entropy_coef: float = option(0.0, "entropy bonus weight (reference: 0, none)", low=0.0, high=1e3,
                                  why="beyond, the policy loss vanishes beside it")
     max_grad_norm: float = option(250.0, "gradient-norm clip", above=0.0)
-    lr: float = option(1e-4, "Adam learning rate (actor-critic and, if any, the fine-tuned encoder)", above=0.0,
-                       high=10.0, why="Adam's steps would be as large as the weights")
+    lr: float = lr_option(1e-4, "Adam learning rate (actor-critic and, if any, the fine-tuned encoder)")
     action_selection: str = option("greedy", "greedy arg-max (reference) or sampling from the policy",
                                    choices=("greedy", "sample"))
     init: str = option("reference", "actor-critic init: Xavier on the actor/critic weights only (reference) "

@@ -14,7 +14,7 @@ from torch import nn
 
 from introspect.behaviours.networks import ACTIVATION_DIM
 from introspect.fileio import state_dict_problem
-from introspect.options import Config, flag_of, option, seed_option
+from introspect.options import Config, flag_of, lr_option, option, seed_option
 
 KL_REDUCTIONS = ("sum", "mean", "batchmean")
 MAX_EPOCHS = 1_000_000
@@ -22,8 +22,7 @@ MAX_EPOCHS = 1_000_000
 
 @dataclass
 class VAEConfig(Config):
-    lr: float = option(1e-3, "Adam learning rate (paper)", above=0.0, high=10.0, why="Adam's steps would be as "
-                       "large as the weights")
+    lr: float = lr_option(1e-3, "Adam learning rate (paper)")
     batch_size: int = option(128, "minibatch size (paper)", low=1, high=10**7)
     epochs: int = option(100, "passes over the training split (paper)", low=1, high=MAX_EPOCHS,
                          why="far beyond any useful VAE training")
