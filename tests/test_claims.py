@@ -106,21 +106,29 @@ def test_a_mostly_locked_bbrl_gets_no_agree_on_any_bbrl_row():
     for noise in claims.EXP3_LEVELS:
         vs = {"bbrl": _outcomes(_group(None, curve=[0.2] * 11, final=0.2), 6)}
         vs.update({v: _outcomes(_group(600, curve=curve, final=0.95), 0) for v in claims.EXP3_VARIANTS})
-        exp3[f"{noise:.2f}"] = _block(noise, vs, final_gain={v: 0.7 for v in claims.EXP3_VARIANTS})
+        exp3[claims.noise_key(noise)] = _block(noise, vs, final_gain={v: 0.7 for v in claims.EXP3_VARIANTS})
     rows = _rows(_summary(exp2=exp2, exp3=exp3))
     about_bbrl = [c.key for c in claims.CLAIMS if "bbrl" in c.variants]
+    assert {c.key for c in claims.CLAIMS if c.vs_bbrl} <= set(about_bbrl)
     assert len(about_bbrl) >= 10
     agreed = [k for k in about_bbrl if rows[k]["agree"] is True]
     assert agreed == []
     assert rows["bbrl_learns"]["agree"] is False
     assert "locked in 6 of 10" in rows["welch_means_fe"]["note"]
-    # the same summary with a learning BBRL (1 of 10 locked) does agree on the comparisons
+    # the same summary with a learning BBRL (1 of 10 locked, 4 reached 80 %) does agree on the comparisons
     exp2["variants"]["bbrl"]["seed_outcomes"]["locked"] = 1
+    exp2["variants"]["bbrl"]["episodes_to_threshold_seeds"]["n_reached"] = 4
     assert _rows(_summary(exp2=exp2, exp3=exp3))["welch_means_fe"]["agree"] is True
+    # experiment 3's BBRL not locked but never at 80 % in any seed: still no baseline
+    for blk in exp3.values():
+        blk["variants"]["bbrl"]["seed_outcomes"]["locked"] = 0
+    rows = _rows(_summary(exp2=exp2, exp3=exp3))
+    assert {k: (rows[k]["agree"], rows[k]["note"]) for k in rows if k.startswith("exp3_")
+            and not (rows[k]["agree"] is None and "never learned" in rows[k]["note"])} == {}
 
 
 def test_best_variant_and_gain_ignore_the_control():
-    variants = {"bbrl": _group(mean=0.40), "bbrl_scaled": _group(mean=0.90), "means_logvar": _group(mean=0.44)}
+    variants = {"bbrl": _group(mean=0.40, reached=4), "bbrl_scaled": _group(mean=0.90), "means_logvar": _group(mean=0.44)}
     exp2 = _block(0.0, variants)
     exp2["differences_vs_bbrl"] = {"bbrl_scaled": {"mean_success_gain": {"diff": 0.5, "ci": [0.4, 0.6]}},
                                    "means_logvar": {"mean_success_gain": {"diff": 0.04, "ci": [0.01, 0.07]},
@@ -137,12 +145,15 @@ def _exp3(noise_key, groups, final_gain=None):
 
 def test_exp3_converges_faster():
     def verdict(e_v, e_b):
-        s = _summary(exp3=_exp3("0.05", {"bbrl": _group(e_b), "means": _group(e_v)}))
+        # some bbrl seeds reach 80 % on their own curves (it learns), whether or not its mean curve does
+        s = _summary(exp3=_exp3("0.05", {"bbrl": _group(e_b, reached=2), "means": _group(e_v)}))
         return _rows(s)["exp3_0.05_means_faster"]
 
     assert verdict(400, 1200)["agree"] is True
     assert verdict(400, 1200)["ours"] == "400 vs 1200"
-    assert verdict(400, None)["agree"] is True  # bbrl never reaches 80 %
+    assert verdict(400, None)["agree"] is True  # bbrl's mean curve never reaches 80 %
+    no_seed = _summary(exp3=_exp3("0.05", {"bbrl": _group(None, reached=0), "means": _group(400)}))
+    assert _rows(no_seed)["exp3_0.05_means_faster"]["agree"] is None  # no bbrl seed ever did: no baseline
     assert verdict(1200, 400)["agree"] is False
     assert verdict(400, 400)["agree"] is False  # not faster
     assert verdict(None, 400)["agree"] is False  # only bbrl reaches it: disagreement
@@ -157,7 +168,7 @@ def test_exp3_higher_throughout_rule():
     base = [0.3] * 11
 
     def verdict(curve):
-        s = _summary(exp3=_exp3("0.1", {"bbrl": _group(curve=base), "means_fe": _group(curve=curve)}))
+        s = _summary(exp3=_exp3("0.1", {"bbrl": _group(curve=base, reached=1), "means_fe": _group(curve=curve)}))
         return _rows(s)["exp3_0.1_means_fe_higher_throughout"]
 
     above_10 = [0.2] + [0.6] * 10  # >= bbrl at 10/11 = 90.9 % of the points
@@ -169,7 +180,7 @@ def test_exp3_higher_throughout_rule():
 
 
 def test_exp3_final_and_the_2c_exception():
-    groups = {"bbrl": _group(), "means_fe": _group(), "means_logvar": _group()}
+    groups = {"bbrl": _group(reached=3), "means_fe": _group(), "means_logvar": _group()}
     rows = _rows(_summary(exp3=_exp3("0.05", groups, {"means_fe": 0.10, "means_logvar": 0.10})))
     assert rows["exp3_0.05_means_fe_final"]["agree"] is True and rows["exp3_0.05_means_fe_final"]["ours"] == 10
     assert rows["exp3_0.05_means_logvar_final"]["paper"] == "not higher"

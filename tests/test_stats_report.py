@@ -205,7 +205,9 @@ def test_compare_with_paper(sweep):
     assert all(r["agree"] in (True, False, None) for r in rows)
     assert by["bbrl_episodes_to_80"]["agree"] is None  # never reached, only 200 episodes
     assert by["means_fe_episodes_to_80"]["ours"] == 100 and by["means_fe_episodes_to_80"]["agree"] is False
-    assert by["welch_means_logvar"]["agree"] is True  # clearly better than bbrl here
+    # clearly better than bbrl here, but no bbrl seed ever reached 80 %: no baseline to judge against
+    assert by["welch_means_logvar"]["ours"] < 0.05 and by["welch_means_logvar"]["agree"] is None
+    assert "never learned" in by["welch_means_logvar"]["note"]
     assert by["means_logvar_best"]["ours"] == "means_logvar" and by["means_logvar_best"]["agree"] is True
     # no experiment at all: every claim "cannot tell"
     assert all(r["agree"] is None for r in claims.compare_with_paper(stats.summarize_sweep({})))

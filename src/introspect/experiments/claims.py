@@ -52,6 +52,7 @@ class Claim:
     experiment: int = 2
     noise: float = 0.0
     variants: tuple[str, ...] = ()  # what the verdict depends on (marks claims read off a collapsed VAE)
+    vs_bbrl: bool = False  # a comparison with BBRL: not judged when BBRL did not learn at that level
 
 
 # --------------------------------------------------------------------------- reading the summary
@@ -301,15 +302,15 @@ def _exp3_rows(noise: float) -> list[Claim]:
         rows += [
             Claim(f"exp3_{k}_{v}_faster", f"{at}, {n} converges faster than BBRL", "faster",
                   "episodes to 80 %: variant vs bbrl", episodes_vs_bbrl(v, noise), converges_faster(),
-                  3, noise, (v, BASELINE)),
+                  3, noise, (v, BASELINE), True),
             Claim(f"exp3_{k}_{v}_higher_throughout", f"{at}, {n} has higher success than BBRL throughout training",
                   "higher throughout", "% of eval points ≥ bbrl", share_of_points_above_bbrl(v, noise),
-                  higher_at_share(), 3, noise, (v, BASELINE)),
+                  higher_at_share(), 3, noise, (v, BASELINE), True),
             Claim(f"exp3_{k}_{v}_final", f"{at}, {n} " + ("does not end higher than BBRL (the paper's exception)"
                                                           if v == "means_logvar" else "ends higher than BBRL"),
                   "not higher" if v == "means_logvar" else "higher", "pp final success vs bbrl",
                   final_gain(v, noise), at_most(0) if v == "means_logvar" else greater_than(0), 3, noise,
-                  (v, BASELINE)),
+                  (v, BASELINE), True),
         ]
     return rows
 
@@ -330,17 +331,21 @@ CLAIMS: tuple[Claim, ...] = (
           "variant", best_paper_variant, equals("means_logvar"), variants=PAPER_VARIANTS),
     Claim("introspection_success_gain", "introspection adds ~3.6 % success (best variant's mean success - BBRL's)",
           3.6, "percentage points", best_introspection_gain, positive_within(3.6, 3.0),
-          variants=PAPER_VARIANTS),
+          variants=PAPER_VARIANTS, vs_bbrl=True),
     Claim("means_logvar_value_gain_approach", "2C raises the mean approach state value by 1.02", 1.02, "value",
-          value_gain("approach"), positive_within_share(1.02, 0.5), variants=("means_logvar", "bbrl")),
+          value_gain("approach"), positive_within_share(1.02, 0.5), variants=("means_logvar", "bbrl"),
+          vs_bbrl=True),
     Claim("means_logvar_value_gain_grasp", "2C raises the mean grasp state value by 0.55", 0.55, "value",
-          value_gain("grasp"), positive_within_share(0.55, 0.5), variants=("means_logvar", "bbrl")),
+          value_gain("grasp"), positive_within_share(0.55, 0.5), variants=("means_logvar", "bbrl"),
+          vs_bbrl=True),
     Claim("means_logvar_value_gain_retract", "2C raises the mean retract state value by 0.25", 0.25, "value",
-          value_gain("retract"), positive_within_share(0.25, 0.5), variants=("means_logvar", "bbrl")),
+          value_gain("retract"), positive_within_share(0.25, 0.5), variants=("means_logvar", "bbrl"),
+          vs_bbrl=True),
     Claim("welch_means_fe", "Welch's test 2A vs BBRL: p = 0.0259", 0.0259, "p-value",
-          welch_p("means_fe"), significant_and_higher(0.05), variants=("means_fe", "bbrl")),
+          welch_p("means_fe"), significant_and_higher(0.05), variants=("means_fe", "bbrl"), vs_bbrl=True),
     Claim("welch_means_logvar", "Welch's test 2C vs BBRL: p = 0.0119", 0.0119, "p-value",
-          welch_p("means_logvar"), significant_and_higher(0.05), variants=("means_logvar", "bbrl")),
+          welch_p("means_logvar"), significant_and_higher(0.05), variants=("means_logvar", "bbrl"),
+          vs_bbrl=True),
     # experiment 3 (section "Experiment 3"), per noise level and variant: faster, higher throughout, final
     *(c for noise in EXP3_LEVELS for c in _exp3_rows(noise)),
 )
@@ -366,11 +371,10 @@ def evaluate_claims(summary: Mapping) -> list[dict[str, Any]]:
             ours, text, agree, note = None, None, None, f"not computable from this summary ({type(exc).__name__})"
         if "episodes" in c.unit and thr != 0.8:
             note = f"{note}; threshold here is {thr:g}, not 0.8"
-        if agree is not None and BASELINE in c.variants and len(c.variants) > 1:
-            locked = _baseline_locked(summary, c.experiment, c.noise)
-            if locked is not None:  # most of BBRL's seeds never learn: "faster than BBRL" would prove nothing
-                agree, note = None, "; ".join(x for x in (f"cannot tell: bbrl is locked in {locked[0]} of "
-                                                          f"{locked[1]} seeds", note) if x)
+        if agree is not None and c.vs_bbrl:
+            why = _baseline_did_not_learn(summary, c.experiment, c.noise)
+            if why is not None:  # a comparison with a baseline that does not learn proves nothing
+                agree, note = None, "; ".join(x for x in (f"cannot tell: {why}", note) if x)
         collapsed = any(v != BASELINE and vae_collapsed(summary, c.noise) for v in c.variants)
         rows.append(to_jsonable({"key": c.key, "claim": c.text, "paper": c.paper, "ours": ours, "ours_text": text,
                                  "agree": None if agree is None else bool(agree), "note": note,
@@ -382,13 +386,20 @@ def evaluate_claims(summary: Mapping) -> list[dict[str, Any]]:
 compare_with_paper = evaluate_claims  # the name report.py and older callers use
 
 
-def _baseline_locked(summary: Mapping, exp: int, noise: float) -> tuple[int, int] | None:
-    """(locked, seeds) of bbrl where most of its seeds are locked, else None."""
+def _baseline_did_not_learn(summary: Mapping, exp: int, noise: float) -> str | None:
+    """Why bbrl at this level is no baseline to compare with (most of its seeds locked, or none of them ever
+    reached 80 %), or None if it learned."""
     try:
-        locked, n = locked_seeds(_group(summary, BASELINE, exp, noise))
+        g = _group(summary, BASELINE, exp, noise)
     except Undecided:
         return None
-    return (locked, n) if locked is not None and n and locked > n / 2 else None
+    locked, n = locked_seeds(g)
+    if locked is not None and n and locked > n / 2:
+        return f"bbrl is locked in {locked} of {n} seeds"
+    reached = _get(g, "episodes_to_threshold_seeds", "n_reached")
+    if isinstance(reached, int) and reached == 0 and n:
+        return f"bbrl never learned here (0 of {n} seeds reached 80 %)"
+    return None
 
 
 def control_gains(summary: Mapping) -> list[dict[str, Any]]:
