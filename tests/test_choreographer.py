@@ -237,13 +237,18 @@ def test_tensorboard_curves_beside_the_csvs(tmp_path):
 def test_phase_commands_yaw_only_from_the_grasp_head_in_the_grasp_phase(phase_commands):
     torch.manual_seed(0)
     readout = make_readout("bbrl")
-    d = ChoreographerDriver(FrozenPolicy(ReactiveNet()), readout, ActorCritic(readout.d_in), "greedy", learn=False,
+    model = ActorCritic(readout.d_in)
+    with torch.no_grad():  # the grasp head, chosen at every decision point
+        model.actor.weight.zero_()
+        model.actor.bias.copy_(torch.tensor([0.0, 1.0, 0.0]))
+    d = ChoreographerDriver(FrozenPolicy(ReactiveNet()), readout, model, "greedy", learn=False,
                             phase_commands=phase_commands)
     d.start_episode(EpisodeSeed.derive(0, 0))
     x, obs, goal = np.full(29, 0.1, dtype=np.float32), np.zeros(26), np.zeros(3)
     yaw = {}
     for phase in range(3):
-        d.behaviour = 1  # the grasp head, chosen in every phase
+        d.start_phase(phase, x)
+        assert d.behaviour == 1
         yaw[phase] = float(d.command(phase, x, obs, goal)[3])
     assert yaw[1] != 0.0
     if phase_commands == "reference":

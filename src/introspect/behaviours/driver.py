@@ -20,6 +20,7 @@ class HeadsDriver(DriverBase):
         self.policy = policy
         self.gen = torch.Generator()
         self.behaviour = 0
+        self.turns = True  # False: the grasp head drives xyz only in this phase (its yaw command is dropped)
         self._out = np.zeros(4, dtype=np.float32)
 
     def start_episode(self, seed: EpisodeSeed) -> None:
@@ -30,8 +31,8 @@ class HeadsDriver(DriverBase):
 
     def command(self, phase, net_input, obs, goal):
         action = self.policy.action(self.behaviour, net_input, self.gen)
-        if action.shape[0] == 4:  # the grasp head: xyz and the wrist's yaw
+        if action.shape[0] == 4 and self.turns:  # the grasp head: xyz and the wrist's yaw
             return action
-        out = self._out  # approach and retract heads: xyz, and out[3] (dyaw) stays 0
-        out[:3] = action
+        out = self._out  # approach and retract heads (or a grasp head that may not turn): xyz, out[3] stays 0
+        out[:3] = action[:3]
         return out

@@ -110,7 +110,6 @@ class ChoreographerDriver(HeadsDriver):
         self.reference_commands = phase_commands == "reference"
         if self.reference_commands:  # the runner reads it: the gripper command of each phase
             self.gripper = REFERENCE_CHOREOGRAPHER_GRIPPER
-        self._turnless = np.zeros(4, dtype=np.float32)
         self.readout, self.model = readout, model
         self.selection, self.learn = selection, learn
         self.keep_entropy = entropy  # only an entropy bonus needs each decision's entropy (and its graph)
@@ -137,19 +136,13 @@ class ChoreographerDriver(HeadsDriver):
         else:
             choice = int(logits.argmax())
         self.behaviour = choice
+        # the reference turns the wrist only with the grasp head in the grasp phase (decided once per phase)
+        self.turns = not self.reference_commands or phase == GRASP
         self.choices.append(choice)
         self.values.append(value)
         self.log_probs.append(log_p[choice])
         if self.keep_entropy:
             self.entropies.append(-(log_p.exp() * log_p).sum())
-
-    def command(self, phase, net_input, obs, goal):
-        cmd = super().command(phase, net_input, obs, goal)
-        if self.reference_commands and phase != GRASP and self.behaviour == GRASP:
-            out = self._turnless  # the reference turns the wrist only with the grasp head in the grasp phase
-            out[:3] = cmd[:3]
-            return out
-        return cmd
 
     def end_phase(self, phase: int, completed: bool) -> None:
         if phase < RETRACT:  # approach and grasp: did the phase finish before the step limit?
