@@ -33,7 +33,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 
-PINS_DIR = Path(__file__).resolve().parents[1] / "tests" / "pins"
+# INTROSPECT_PINS_DIR: record/check a same-machine baseline elsewhere (the committed pins come from one CPU)
+PINS_DIR = Path(os.environ.get("INTROSPECT_PINS_DIR") or Path(__file__).resolve().parents[1] / "tests" / "pins")
 
 # Absolute tolerance of the portable comparison of float arrays (all are O(1): positions in m,
 # commands in [-1, 1], state values). Measured on the heads episode: a one-ulp change of every
@@ -115,7 +116,7 @@ def choreographer_pin(env=None, out_dir: str | Path | None = None) -> dict[str, 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(out_dir) if out_dir is not None else Path(tmp) / "run"
         train_choreographer(ChoreographerConfig(**CHOREOGRAPHER_RUN), out, load_behaviours(), progress=False,
-                            provenance={"behaviours": None, "vae": None}, env=env)
+                            provenance={"behaviours": None, "vae": None})  # its own envs (the lockstep evaluation needs several)
         train_text, eval_text = (out / "train.csv").read_text(), (out / "eval.csv").read_text()
         weights = torch.load(out / "model.pt", weights_only=True)
     train, ev = _csv_columns(train_text), _csv_columns(eval_text)
@@ -242,7 +243,7 @@ def main(argv: list[str] | None = None) -> int:
     for name in names:
         fresh = PINS[name](env)
         if args.action == "record":
-            print(f"{name}: recorded {save(name, fresh).relative_to(PINS_DIR.parents[1])}")
+            print(f"{name}: recorded {save(name, fresh).resolve()}")
             continue
         stored = load(name)
         where = json.loads(str(stored["recorded_on"])) if "recorded_on" in stored else {}

@@ -6,7 +6,8 @@ import numpy as np
 import torch
 
 from introspect.behaviours.networks import FrozenPolicy
-from introspect.env.runner import DriverBase, EpisodeSeed
+from introspect.env.fetch_rot import NET_INPUT_DIM
+from introspect.env.runner import DriverBase, EpisodeSeed, Request
 
 
 class HeadsDriver(DriverBase):
@@ -35,4 +36,42 @@ class HeadsDriver(DriverBase):
             return action
         out = self._out  # approach and retract heads (or a grasp head that may not turn): xyz, out[3] stays 0
         out[:3] = action[:3]
+        return out
+
+
+class HeadsLanes:
+    """:class:`HeadsDriver` for many episodes in lockstep (``run_lockstep``): each lane keeps its own
+    generator, behaviour and yaw rule; one batched forward of the frozen FE and all heads answers
+    every lane's command. ``lane_driver`` builds a lane's driver (default :class:`HeadsDriver`)."""
+
+    def __init__(self, policy: FrozenPolicy, lanes: int, lane_driver=HeadsDriver):
+        self.policy = policy
+        self.lanes = [lane_driver(policy) for _ in range(lanes)]
+        self._eps = torch.zeros(lanes, 4)  # row i: lane i's draws (its own generator, as HeadsDriver draws)
+        self._eps_rows = [self._eps[i] for i in range(lanes)]
+        self._inputs = np.zeros((lanes, NET_INPUT_DIM), dtype=np.float32)
+        self._out = np.zeros((lanes, 4), dtype=np.float32)
+
+    def lane(self, index: int) -> HeadsDriver:
+        return self.lanes[index]
+
+    def decide(self, lanes: list[int], requests: list[Request]) -> None:
+        for lane, (_, phase, net_input) in zip(lanes, requests):
+            self.lanes[lane].start_phase(phase, net_input)
+
+    def commands(self, lanes: list[int], requests: list[Request]) -> np.ndarray:
+        n = len(lanes)
+        inputs, out = self._inputs[:n], self._out[:n]
+        behaviours = np.empty(n, dtype=np.int64)
+        dims = self.policy.dims
+        for k, lane in enumerate(lanes):
+            driver = self.lanes[lane]
+            b = behaviours[k] = driver.behaviour
+            inputs[k] = requests[k][2]
+            self._eps_rows[lane][: dims[b]].normal_(generator=driver.gen)  # what torch.randn(d, generator) draws
+        eps = self._eps.numpy() if n == len(self.lanes) and lanes[-1] == n - 1 else self._eps.numpy()[lanes]
+        self.policy.batch_actions(behaviours, inputs, eps, out)
+        for k, lane in enumerate(lanes):
+            if not self.lanes[lane].turns:  # a grasp head that may not turn here: its yaw is dropped
+                out[k, 3] = 0.0
         return out

@@ -12,12 +12,22 @@ from pathlib import Path
 import torch
 
 from introspect.behaviours.cloning import CloningConfig, train_behaviours
-from introspect.behaviours.driver import HeadsDriver
+from introspect.behaviours.driver import HeadsDriver, HeadsLanes
 from introspect.behaviours.io import load_behaviours
 from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
-from introspect.env.runner import BEHAVIOUR_EVAL_STREAM, EpisodeRunner, make_env, run_episodes, summarize
+from introspect.env.runner import (
+    BEHAVIOUR_EVAL_STREAM,
+    LOCKSTEP_LANES,
+    EpisodeResult,
+    EpisodeRunner,
+    EpisodeSeed,
+    make_env,
+    run_episodes,
+    run_lockstep,
+    summarize,
+)
 from introspect.env.jobs import EvaluationConfig
-from introspect.options import seed_option
+from introspect.options import option, seed_option
 
 __all__ = ["BehaviourEvaluationConfig", "CloningConfig", "evaluate_behaviours", "train_behaviours"]
 
@@ -25,6 +35,17 @@ __all__ = ["BehaviourEvaluationConfig", "CloningConfig", "evaluate_behaviours", 
 @dataclass
 class BehaviourEvaluationConfig(EvaluationConfig):
     seed: int = seed_option(123, "evaluation seed")
+    sequential: bool = option(False, f"play the episodes one at a time (default: {LOCKSTEP_LANES} at a time in "
+                              "lockstep, one batched forward per step; the two may differ in the last bits, "
+                              "see docs/reproducibility.md)")
+
+
+def play_lockstep(policy: FrozenPolicy, config: BehaviourEvaluationConfig) -> list[EpisodeResult]:
+    """The evaluation's episodes, in lockstep on ``LOCKSTEP_LANES`` environments."""
+    lanes = min(LOCKSTEP_LANES, config.episodes)
+    runners = [EpisodeRunner(make_env(), config.noise, policy.approach_input_offset) for _ in range(lanes)]
+    seeds = [EpisodeSeed.derive(config.seed, i, BEHAVIOUR_EVAL_STREAM) for i in range(config.episodes)]
+    return run_lockstep(runners, HeadsLanes(policy, lanes), seeds)
 
 
 def evaluate_behaviours(behaviours: ReactiveNet | str | Path | None, config: BehaviourEvaluationConfig,
@@ -36,7 +57,10 @@ def evaluate_behaviours(behaviours: ReactiveNet | str | Path | None, config: Beh
     net = behaviours if isinstance(behaviours, ReactiveNet) else load_behaviours(behaviours)
     torch.set_num_threads(1)
     policy = FrozenPolicy(net)
-    runner = EpisodeRunner(make_env(), config.noise, policy.approach_input_offset)
-    results = run_episodes(runner, HeadsDriver(policy), config.episodes, config.seed,
-                           BEHAVIOUR_EVAL_STREAM, progress=progress, desc="behaviours")
+    if config.sequential:
+        runner = EpisodeRunner(make_env(), config.noise, policy.approach_input_offset)
+        results = run_episodes(runner, HeadsDriver(policy), config.episodes, config.seed,
+                               BEHAVIOUR_EVAL_STREAM, progress=progress, desc="behaviours")
+    else:
+        results = play_lockstep(policy, config)
     return {**summarize(results), "seed": config.seed, "noise": config.noise}

@@ -127,6 +127,10 @@ class FrozenPolicy:
         self._mean = [out[:d] for out, d in zip(self._head_out, self.dims)]  # becomes the action in place
         self._log_std = [out[d:] for out, d in zip(self._head_out, self.dims)]
         self._action = [m.numpy() for m in self._mean]
+        # every head in one matrix for the batched path: rows [start, start + 2d) are head b's
+        self._starts = np.cumsum([0] + [2 * d for d in self.dims])[:-1].tolist()
+        self._all_w = torch.cat([w for w, _ in self.heads])
+        self._all_b = torch.cat([b for _, b in self.heads])
 
     # No torch.no_grad() here: the weights are detached copies, so no graph is built anyway,
     # and the decorator's context switch cost as much as the matmuls.
@@ -159,6 +163,33 @@ class FrozenPolicy:
         log_std.clamp_(LOG_STD_MIN, LOG_STD_MAX).exp_().mul_(eps)
         self._mean[behaviour].add_(log_std).tanh_()
         return self._action[behaviour]
+
+
+    def batch_feature_layers(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`feature_layers` of a batch ``[B, 29]`` (one matmul per layer; the rows may differ from
+        one-row calls in the last bits)."""
+        h1 = _elu(torch.addmm(self.b1, x, self.w1.t()))
+        return h1, _elu(torch.addmm(self.b2, h1, self.w2.t()))
+
+    def batch_actions(self, behaviours: np.ndarray, net_inputs: np.ndarray, eps: np.ndarray,
+                      out: np.ndarray) -> np.ndarray:
+        """Row ``k`` of ``out`` ``[B, 4]``: ``act(behaviours[k], fc2(net_inputs[k]), eps[k, :d])`` in its first
+        ``d`` entries (the head's dimensions), 0 after them: one FE forward and one matmul of all heads."""
+        _, h2 = self.batch_feature_layers(torch.from_numpy(net_inputs))
+        heads = torch.addmm(self._all_b, h2, self._all_w.t()).numpy()
+        out[:, 3] = 0.0
+        for b, (d, start) in enumerate(zip(self.dims, self._starts)):
+            rows = np.flatnonzero(behaviours == b)
+            if rows.size == 0:
+                continue
+            mean, log_std = heads[rows, start : start + d], heads[rows, start + d : start + 2 * d]
+            # the kernels of ``act`` on numpy arrays: tanh(mean + exp(clamp(log_std)) * eps)
+            np.clip(log_std, LOG_STD_MIN, LOG_STD_MAX, out=log_std)
+            np.exp(log_std, out=log_std)
+            log_std *= eps[rows, :d]
+            mean += log_std
+            out[rows, :d] = np.tanh(mean)
+        return out
 
 
 # FEATURE_ACTIVATION (F.elu) without its Python wrapper (the same kernel); F.elu if a torch release

@@ -48,6 +48,14 @@ class ActorCritic(nn.Module):
         h, c = self.lstm(x.reshape(1, -1), state)
         return self.critic(h).reshape(()), self.actor(h).reshape(-1), (h, c)
 
+    def forward_batch(
+        self, x: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]
+    ) -> tuple[torch.Tensor, torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
+        """:meth:`forward` of ``B`` independent episodes: ``x`` ``[B, d_in]``, state ``([B, 32], [B, 32])``;
+        values ``[B]``, logits ``[B, 3]``."""
+        h, c = self.lstm(x, state)
+        return self.critic(h).reshape(-1), self.actor(h), (h, c)
+
 
 def a2c_losses(
     rewards: list[float],

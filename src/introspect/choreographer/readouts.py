@@ -23,7 +23,10 @@ class Readout(nn.Module):
 
     d_in: int
 
-    def forward(self, fc1: torch.Tensor, fc2: torch.Tensor, gen: torch.Generator | None = None) -> torch.Tensor:
+    def forward(self, fc1: torch.Tensor, fc2: torch.Tensor,
+                gen: torch.Generator | list[torch.Generator] | None = None) -> torch.Tensor:
+        """``fc1``, ``fc2``: one row or a batch ``[B, 128]``; ``gen``: what a sampling readout draws from
+        (a list: one generator per row of a batch)."""
         raise NotImplementedError
 
 
@@ -88,7 +91,10 @@ class InternalStateReadout(Readout):
             return mu
         if self.variant == "means_logvar":
             return torch.cat([mu, logvar], dim=-1)
-        eps = torch.randn(mu.shape, generator=gen)
+        if isinstance(gen, list):  # a batch of episodes, one generator per row (each draws as one row alone)
+            eps = torch.stack([torch.randn(mu.shape[-1], generator=g) for g in gen])
+        else:
+            eps = torch.randn(mu.shape, generator=gen)
         return mu + torch.exp(0.5 * logvar) * eps
 
 

@@ -16,13 +16,13 @@ from __future__ import annotations
 import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
-from introspect.behaviours.driver import HeadsDriver
+from introspect.behaviours.driver import HeadsDriver, HeadsLanes
 from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
 from introspect.choreographer import VAE_VARIANTS, VARIANTS
 from introspect.choreographer.actor_critic import INITS, ActorCritic, a2c_losses
@@ -38,9 +38,11 @@ from introspect.env.runner import (
     RETRACT,
     EpisodeResult,
     EpisodeRunner,
+    LOCKSTEP_LANES,
     EpisodeSeed,
+    Request,
     make_env,
-    run_episodes,
+    run_lockstep,
 )
 from introspect.errors import NumericalFault, UsageError
 from introspect.fileio import atomic_torch_save, atomic_write_csv
@@ -199,15 +201,41 @@ def a2c_update(
     return UpdateLosses(loss, policy_loss, value_loss)
 
 
-def evaluate(driver: ChoreographerDriver, runner: EpisodeRunner, episodes: int) -> float:
-    """Greedy evaluation on the fixed evaluation seeds; no learning."""
-    sel, learn = driver.selection, driver.learn
-    driver.selection, driver.learn = "greedy", False
-    try:
-        results = run_episodes(runner, driver, episodes, EVAL_SEED, EVAL_STREAM)
-    finally:
-        driver.selection, driver.learn = sel, learn
-    return sum(r.success for r in results) / episodes
+class ChoreographerLanes(HeadsLanes):
+    """Greedy evaluation of one choreographer on many episodes in lockstep (``run_lockstep``): each lane
+    is a :class:`ChoreographerDriver` (its generators, LSTM state, yaw rule and rewards), and one batched
+    FE + readout + LSTM forward answers every lane at a decision point. No learning."""
+
+    def __init__(self, template: ChoreographerDriver, lanes: int):
+        def lane_driver(policy: FrozenPolicy) -> ChoreographerDriver:
+            return ChoreographerDriver(policy, template.readout, template.model, "greedy", learn=False,
+                                       decides_after_timeout=template.decides_after_timeout,
+                                       phase_commands="reference" if template.reference_commands else "ours")
+
+        super().__init__(template.policy, lanes, lane_driver)
+        self.readout, self.model = template.readout, template.model
+
+    def decide(self, lanes: list[int], requests: list[Request]) -> None:
+        drivers = [self.lanes[lane] for lane in lanes]
+        x = torch.from_numpy(np.stack([r[2] for r in requests]))
+        with torch.no_grad():
+            fc1, fc2 = self.policy.batch_feature_layers(x)
+            readout = self.readout(fc1, fc2, [d.choice_gen for d in drivers])
+            state = (torch.cat([d.state[0] for d in drivers]), torch.cat([d.state[1] for d in drivers]))
+            _, logits, (h, c) = self.model.forward_batch(readout, state)
+            choices = logits.argmax(dim=1).tolist()
+        for k, (driver, request) in enumerate(zip(drivers, requests)):
+            driver.state = (h[k : k + 1], c[k : k + 1])
+            driver.behaviour = choices[k]
+            driver.turns = not driver.reference_commands or request[1] == GRASP
+            driver.choices.append(choices[k])
+
+
+def evaluate(driver: ChoreographerDriver, runners: list[EpisodeRunner], episodes: int) -> float:
+    """Greedy evaluation on the fixed evaluation seeds, in lockstep on ``runners``; no learning."""
+    lanes = ChoreographerLanes(driver, len(runners))
+    seeds = [EpisodeSeed.derive(EVAL_SEED, i, EVAL_STREAM) for i in range(episodes)]
+    return sum(r.success for r in run_lockstep(runners, lanes, seeds)) / episodes
 
 
 def train_choreographer(
@@ -217,13 +245,14 @@ def train_choreographer(
     encoder: torch.nn.Module | None = None,
     progress: bool = True,
     provenance: dict | None = None,
-    env: FetchPickAndPlaceRotEnv | None = None,
+    env_factory: Callable[[], FetchPickAndPlaceRotEnv] = make_env,
     tensorboard: bool = True,
 ) -> dict:
     """Train (or resume, or return the finished result of) one run into ``out_dir`` (a
     :class:`~introspect.rundir.RunDir`: refused if it holds another run, locked while it runs).
 
-    ``env``: the environment to run (default: a new one; the bench passes one whose physics it times).
+    ``env_factory``: makes the environments (training's and the evaluation lanes'; the bench passes one
+    whose physics it times).
     ``tensorboard``: also write event files to ``out_dir/tb`` if TensorBoard is installed.
     """
     config.validate()
@@ -231,7 +260,7 @@ def train_choreographer(
         raise UsageError(f"variant {config.variant} needs a trained VAE: pass its encoder")
     run = RunDir(out_dir, "choreographer run", config_cls=ChoreographerConfig)
     identity = {**asdict(config), **(provenance or {})}
-    result = run.run(identity, lambda: _train(config, run, identity, behaviours, encoder, progress, env,
+    result = run.run(identity, lambda: _train(config, run, identity, behaviours, encoder, progress, env_factory,
                                               tensorboard))
     return run.read_result() if result is None else result
 
@@ -256,7 +285,8 @@ def _restore(ck: dict, run: RunDir, model: ActorCritic, readout: Readout, opt: t
 
 
 def _train(config: ChoreographerConfig, run: RunDir, identity: dict, behaviours: ReactiveNet,
-           encoder: torch.nn.Module | None, progress: bool, env: FetchPickAndPlaceRotEnv | None,
+           encoder: torch.nn.Module | None, progress: bool,
+           env_factory: Callable[[], FetchPickAndPlaceRotEnv],
            tensorboard: bool) -> dict:
     """The training loop, in a locked run folder that is new or holds this run unfinished."""
     out = run.path
@@ -272,7 +302,10 @@ def _train(config: ChoreographerConfig, run: RunDir, identity: dict, behaviours:
         run.start(identity, machine_info())
 
     policy = FrozenPolicy(behaviours)
-    runner = EpisodeRunner(env if env is not None else make_env(), config.noise, policy.approach_input_offset)
+    runner = EpisodeRunner(env_factory(), config.noise, policy.approach_input_offset)
+    # the evaluation's lockstep lanes, each on its own environment
+    eval_runners = [EpisodeRunner(env_factory(), config.noise, policy.approach_input_offset)
+                    for _ in range(min(LOCKSTEP_LANES, config.eval_episodes))]
     driver = ChoreographerDriver(policy, readout, model, config.action_selection, learn=True,
                                  entropy=config.entropy_coef > 0,
                                  decides_after_timeout=config.timeout_decisions == "reference",
@@ -312,7 +345,7 @@ def _train(config: ChoreographerConfig, run: RunDir, identity: dict, behaviours:
                         "value/approach": values[0], "value/grasp": values[1], "value/retract": values[2],
                         "loss/policy": losses.policy.item(), "loss/value": losses.value.item()}, done)
         if done % config.eval_every == 0 or done == config.episodes:
-            success = evaluate(driver, runner, config.eval_episodes)
+            success = evaluate(driver, eval_runners, config.eval_episodes)
             eval_rows.append([done, _fmt(success)])
             bar.evaluated(success)
             tb.scalar("eval/success", success, done)

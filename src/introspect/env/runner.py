@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Protocol
+from typing import Callable, Generator, Protocol, Sequence
 
 import numpy as np
 
@@ -43,6 +43,12 @@ def phase_target(phase: int, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
     if phase == RETRACT:
         return goal - obs[3:6]
     raise ValueError(f"phase {phase} has no target")
+
+
+# What a playing episode asks of whoever drives it (EpisodeRunner.play): a decision at the start of a
+# driven phase, ``(DECIDE, phase, net_input)``, or this step's command, ``(COMMAND, phase, net_input, obs, goal)``.
+DECIDE, COMMAND = 0, 1
+Request = tuple
 
 
 class Driver(Protocol):
@@ -97,6 +103,9 @@ EXPERT_STREAM = 0  # ``introspect expert``
 BEHAVIOUR_EVAL_STREAM = 7  # ``introspect evaluate-behaviours``
 BENCH_STREAM = 9  # ``introspect bench``: the physics and env-step episodes
 BENCH_TRAINING_STREAM = 0  # ``introspect bench``: the cloning and choreographer-training episodes
+# Lanes of a lockstep evaluation (run_lockstep): the episodes batched in one forward. Part of what a run
+# computes (the batch size can move a matmul's last bits); beyond ~25 the batch saves no more overhead.
+LOCKSTEP_LANES = 25
 EVAL_SEED = 2021  # the evaluation episodes are the same for every run, seed and variant
 
 
@@ -183,6 +192,30 @@ class EpisodeRunner:
         seed: EpisodeSeed,
         on_step: Callable[[StepRecord], None] | None = None,
     ) -> EpisodeResult:
+        """Play one episode, ``driver`` answering its decisions and commands."""
+        play = self.play(driver, seed, on_step)
+        request = next(play)
+        try:
+            while True:
+                if request[0] == COMMAND:
+                    request = play.send(driver.command(request[1], request[2], request[3], request[4]))
+                else:
+                    driver.start_phase(request[1], request[2])
+                    request = next(play)
+        except StopIteration as end:
+            return end.value
+
+    def play(
+        self,
+        driver: Driver,
+        seed: EpisodeSeed,
+        on_step: Callable[[StepRecord], None] | None = None,
+    ) -> Generator[Request, np.ndarray | None, EpisodeResult]:
+        """The episode as a generator: it yields ``(DECIDE, phase, net_input)`` at each decision point and
+        ``(COMMAND, phase, net_input, obs, goal)`` for each step's command, which the caller sends back;
+        it returns the :class:`EpisodeResult`. :meth:`run` answers with ``driver``; :func:`run_lockstep`
+        answers many episodes' requests at once. ``driver``'s other methods (``start_episode``,
+        ``end_phase``, ``end_episode``) are called here. The yielded arrays are overwritten by the next step."""
         env = self.env
         obs_dict, _ = env.reset(seed=seed.env)
         self._noise = np.random.default_rng(seed.noise)
@@ -200,7 +233,7 @@ class EpisodeRunner:
                 skipped = phase  # the previous phase used the last step: no step is left for this one
                 break
             if phase < HOLD:
-                driver.start_phase(phase, net_input)
+                yield (DECIDE, phase, net_input)
             start, done = step, phase == HOLD
             act[3] = gripper[phase]
             if phase == HOLD:
@@ -213,7 +246,7 @@ class EpisodeRunner:
                     if math.sqrt(t.dot(t)) < TOLERANCE[phase]:  # np.linalg.norm's own formula, minus its overhead
                         done = True
                         break
-                    cmd = driver.command(phase, net_input, obs, goal)
+                    cmd = yield (COMMAND, phase, net_input, obs, goal)
                     act[:3] = cmd[:3]
                     act[4] = cmd[3]
                 obs = env.fast_step(act)
@@ -232,7 +265,7 @@ class EpisodeRunner:
             # The reference's choreographer: after a time-out it still takes the remaining decisions
             # (on the last network input; no step is run), each of those phases counting as not completed.
             for phase in range(skipped, HOLD):
-                driver.start_phase(phase, net_input)
+                yield (DECIDE, phase, net_input)
                 driver.end_phase(phase, False)
         result.steps = step
         result.success = env.is_success()  # success is the env's test at the last step
@@ -267,6 +300,70 @@ def run_episodes(
         if progress and (i % 10 == 9 or i == episodes - 1):
             bar.set_postfix(success=f"{sum(r.success for r in results) / len(results):.2f}")
     return results
+
+
+class LockstepDriver(Protocol):
+    """Drives many episodes at once (:func:`run_lockstep`): one call answers every episode that waits
+    for a decision, one call every episode that waits for a command, so a policy runs one batched
+    forward where a :class:`Driver` would run one per episode."""
+
+    def lane(self, index: int) -> Driver:
+        """The driver of lane ``index``: the episode on that lane calls its ``start_episode``,
+        ``end_phase`` and ``end_episode`` (and reads its ``gripper``, ``decides_after_timeout``)."""
+        ...
+
+    def decide(self, lanes: list[int], requests: list[Request]) -> None:
+        """Each ``lanes[k]`` is at a decision point: ``requests[k] = (DECIDE, phase, net_input)``."""
+        ...
+
+    def commands(self, lanes: list[int], requests: list[Request]) -> np.ndarray:
+        """Row ``k``: the command of ``lanes[k]`` for ``requests[k] = (COMMAND, phase, net_input, obs, goal)``."""
+        ...
+
+
+def run_lockstep(runners: Sequence[EpisodeRunner], driver: LockstepDriver,
+                 seeds: Sequence[EpisodeSeed]) -> list[EpisodeResult]:
+    """Play the episodes of ``seeds`` on the runners' environments in lockstep (lane ``i`` is
+    ``runners[i]``; a lane that finishes takes the next episode). Every episode keeps its own seeds,
+    phases and time-out; results come in the order of ``seeds``. Deterministic: the same inputs give
+    the same batches in the same order."""
+    results: list[EpisodeResult | None] = [None] * len(seeds)
+    waiting = iter(range(len(seeds)))
+    plays: dict[int, tuple[int, Generator]] = {}  # lane -> (episode, its play)
+    pending: dict[int, Request] = {}  # lane -> what its episode waits for
+
+    def start(lane: int) -> None:
+        episode = next(waiting, None)
+        if episode is None:
+            return
+        play = runners[lane].play(driver.lane(lane), seeds[episode])
+        plays[lane] = (episode, play)
+        advance(lane, None)
+
+    def advance(lane: int, answer: np.ndarray | None) -> None:
+        episode, play = plays[lane]
+        try:
+            pending[lane] = play.send(answer)
+        except StopIteration as end:
+            results[episode] = end.value
+            del plays[lane]
+            pending.pop(lane, None)
+            start(lane)
+
+    for lane in range(min(len(runners), len(seeds))):
+        start(lane)
+    while pending:
+        lanes = [lane for lane in sorted(pending) if pending[lane][0] == DECIDE]
+        if lanes:  # decisions first: a lane's next request after one may be another decision
+            driver.decide(lanes, [pending[lane] for lane in lanes])
+            for lane in lanes:
+                advance(lane, None)
+            continue
+        lanes = sorted(pending)
+        commands = driver.commands(lanes, [pending[lane] for lane in lanes])
+        for k, lane in enumerate(lanes):
+            advance(lane, commands[k])
+    return results  # type: ignore[return-value]
 
 
 def summarize(results: list[EpisodeResult]) -> dict[str, float | int]:

@@ -39,10 +39,11 @@ from introspect.options import (
 from introspect.rundir import EVAL_CSV, TRAIN_CSV
 
 
-def _timed_env():
-    """An env whose ``mj_step`` calls are timed: returns (env, [seconds in physics])."""
+def _timed_env(phys: list[float] | None = None):
+    """An env whose ``mj_step`` calls are timed: returns (env, [seconds in physics]); ``phys``: add to
+    this accumulator (several envs, one total)."""
     env = make_env()
-    phys = [0.0]
+    phys = [0.0] if phys is None else phys
     model, data, n = env.model, env.data, env.n_substeps
 
     def timed_physics(action):
@@ -136,8 +137,9 @@ def _whole_process(episodes: int) -> dict:
         wall = time.perf_counter() - t
         if proc.returncode != 0:
             raise RuntimeError(f"the timed train-choreographer process failed: {proc.stderr.strip()[-500:]}")
-        env, phys = _timed_env()
-        train_choreographer(config, f"{tmp}/replay", load_behaviours(), progress=False, env=env,
+        phys = [0.0]
+        train_choreographer(config, f"{tmp}/replay", load_behaviours(), progress=False,
+                            env_factory=lambda: _timed_env(phys)[0],
                             provenance={"behaviours": None, "vae": None})
         same = all((Path(tmp, "process", f).read_bytes() == Path(tmp, "replay", f).read_bytes())
                    for f in (TRAIN_CSV, EVAL_CSV))
