@@ -48,8 +48,9 @@ class HeadsLanes:
         self.policy = policy
         self.lanes = [lane_driver(policy) for _ in range(lanes)]
         self._eps = torch.zeros(lanes, 4)  # row i: lane i's draws (its own generator, as HeadsDriver draws)
-        self._eps_rows = [self._eps[i] for i in range(lanes)]
+        self._eps_views = [[self._eps[i, :d] for d in range(5)] for i in range(lanes)]  # views made once
         self._inputs = np.zeros((lanes, NET_INPUT_DIM), dtype=np.float32)
+        self._behaviours = np.zeros(lanes, dtype=np.int64)
         self._out = np.zeros((lanes, 4), dtype=np.float32)
 
     def lane(self, index: int) -> HeadsDriver:
@@ -61,17 +62,20 @@ class HeadsLanes:
 
     def commands(self, lanes: list[int], requests: list[Request]) -> np.ndarray:
         n = len(lanes)
-        inputs, out = self._inputs[:n], self._out[:n]
-        behaviours = np.empty(n, dtype=np.int64)
-        dims = self.policy.dims
+        inputs, out, behaviours = self._inputs[:n], self._out[:n], self._behaviours[:n]
+        dims, eps_views = self.policy.dims, self._eps_views
+        still = []  # rows of grasp heads that may not turn here: their yaw is dropped
         for k, lane in enumerate(lanes):
             driver = self.lanes[lane]
             b = behaviours[k] = driver.behaviour
             inputs[k] = requests[k][2]
-            self._eps_rows[lane][: dims[b]].normal_(generator=driver.gen)  # what torch.randn(d, generator) draws
-        eps = self._eps.numpy() if n == len(self.lanes) and lanes[-1] == n - 1 else self._eps.numpy()[lanes]
+            eps_views[lane][dims[b]].normal_(generator=driver.gen)  # what torch.randn(d, generator) draws
+            if not driver.turns:
+                still.append(k)
+        eps = self._eps.numpy()
+        if n < len(self.lanes) or lanes[-1] != n - 1:  # not every lane, in order: gather the rows
+            eps = eps[lanes]
         self.policy.batch_actions(behaviours, inputs, eps, out)
-        for k, lane in enumerate(lanes):
-            if not self.lanes[lane].turns:  # a grasp head that may not turn here: its yaw is dropped
-                out[k, 3] = 0.0
+        if still:
+            out[still, 3] = 0.0
         return out

@@ -127,10 +127,16 @@ class FrozenPolicy:
         self._mean = [out[:d] for out, d in zip(self._head_out, self.dims)]  # becomes the action in place
         self._log_std = [out[d:] for out, d in zip(self._head_out, self.dims)]
         self._action = [m.numpy() for m in self._mean]
-        # every head in one matrix for the batched path: rows [start, start + 2d) are head b's
-        self._starts = np.cumsum([0] + [2 * d for d in self.dims])[:-1].tolist()
+        # The batched path: every head in one matrix (rows [start, start + 2d) are head b's), and per head
+        # the columns of its means and log-stds padded to 4 (the padding repeats a column; masked out).
+        starts = np.cumsum([0] + [2 * d for d in self.dims])[:-1]
         self._all_w = torch.cat([w for w, _ in self.heads])
         self._all_b = torch.cat([b for _, b in self.heads])
+        pad = lambda cols: cols + [cols[-1]] * (4 - len(cols))  # noqa: E731
+        self._mean_cols = np.array([pad([s + j for j in range(d)]) for s, d in zip(starts, self.dims)])
+        self._log_std_cols = np.array([pad([s + d + j for j in range(d)]) for s, d in zip(starts, self.dims)])
+        self._rows = np.arange(1024)[:, None]  # row indices for a batch's gather (grown on demand)
+        self._dim_mask = np.array([[1.0] * d + [0.0] * (4 - d) for d in self.dims], dtype=np.float32)
 
     # No torch.no_grad() here: the weights are detached copies, so no graph is built anyway,
     # and the decorator's context switch cost as much as the matmuls.
@@ -175,20 +181,19 @@ class FrozenPolicy:
                       out: np.ndarray) -> np.ndarray:
         """Row ``k`` of ``out`` ``[B, 4]``: ``act(behaviours[k], fc2(net_inputs[k]), eps[k, :d])`` in its first
         ``d`` entries (the head's dimensions), 0 after them: one FE forward and one matmul of all heads."""
+        if len(behaviours) > len(self._rows):
+            self._rows = np.arange(len(behaviours))[:, None]
         _, h2 = self.batch_feature_layers(torch.from_numpy(net_inputs))
         heads = torch.addmm(self._all_b, h2, self._all_w.t()).numpy()
-        out[:, 3] = 0.0
-        for b, (d, start) in enumerate(zip(self.dims, self._starts)):
-            rows = np.flatnonzero(behaviours == b)
-            if rows.size == 0:
-                continue
-            mean, log_std = heads[rows, start : start + d], heads[rows, start + d : start + 2 * d]
-            # the kernels of ``act`` on numpy arrays: tanh(mean + exp(clamp(log_std)) * eps)
-            np.clip(log_std, LOG_STD_MIN, LOG_STD_MAX, out=log_std)
-            np.exp(log_std, out=log_std)
-            log_std *= eps[rows, :d]
-            mean += log_std
-            out[rows, :d] = np.tanh(mean)
+        rows = self._rows[: len(behaviours)]
+        mean, std = heads[rows, self._mean_cols[behaviours]], heads[rows, self._log_std_cols[behaviours]]
+        # the kernels of ``act`` on numpy arrays: tanh(mean + exp(clamp(log_std)) * eps)
+        np.minimum(np.maximum(std, LOG_STD_MIN, out=std), LOG_STD_MAX, out=std)
+        np.exp(std, out=std)
+        std *= eps
+        mean += std
+        np.tanh(mean, out=out)
+        out *= self._dim_mask[behaviours]
         return out
 
 

@@ -353,14 +353,16 @@ def run_lockstep(runners: Sequence[EpisodeRunner], driver: LockstepDriver,
     for lane in range(min(len(runners), len(seeds))):
         start(lane)
     while pending:
-        lanes = [lane for lane in sorted(pending) if pending[lane][0] == DECIDE]
-        if lanes:  # decisions first: a lane's next request after one may be another decision
-            driver.decide(lanes, [pending[lane] for lane in lanes])
+        lanes = sorted(pending)
+        requests = [pending[lane] for lane in lanes]
+        deciding = [k for k, r in enumerate(requests) if r[0] == DECIDE]
+        if deciding:  # decisions first: a lane's next request after one may be another decision
+            lanes = [lanes[k] for k in deciding]
+            driver.decide(lanes, [requests[k] for k in deciding])
             for lane in lanes:
                 advance(lane, None)
             continue
-        lanes = sorted(pending)
-        commands = driver.commands(lanes, [pending[lane] for lane in lanes])
+        commands = driver.commands(lanes, requests)
         for k, lane in enumerate(lanes):
             advance(lane, commands[k])
     return results  # type: ignore[return-value]

@@ -2,7 +2,7 @@
 
 In this process: (a) physics, only ``mj_step`` (20 sub-steps) timed, under an
 expert workload; (b) the bare env step; (c) behaviour cloning; (d) choreographer
-training per variant. Then (e) two training runs in two worker processes
+training and its greedy evaluation (lockstep) per variant. Then (e) two training runs in two worker processes
 against one run in the same workers, (f) a whole ``train-choreographer``
 process, start-up included, against the physics time of the same work, and (g)
 a whole ``reproduce`` sweep of a small preset (smoke by default) on 2 workers:
@@ -25,7 +25,15 @@ import mujoco
 import torch
 
 from introspect.env.expert import ExpertDriver
-from introspect.env.runner import BENCH_STREAM, BENCH_TRAINING_STREAM, EPISODE_STEPS, EpisodeRunner, EpisodeSeed, make_env
+from introspect.env.runner import (
+    BENCH_STREAM,
+    BENCH_TRAINING_STREAM,
+    EPISODE_STEPS,
+    LOCKSTEP_LANES,
+    EpisodeRunner,
+    EpisodeSeed,
+    make_env,
+)
 from introspect.experiments.presets import PRESETS
 from introspect.options import (
     EPISODES_WHY,
@@ -92,11 +100,11 @@ def _cloning(episodes: int) -> tuple[float, float]:
     return steps / (time.perf_counter() - t), steps / phys[0]
 
 
-def _choreographer(variant: str, episodes: int) -> tuple[float, float]:
-    """Env steps/s of choreographer training (no evaluation), shipped behaviours, a fresh VAE."""
+def _choreographer_learner(variant: str):
+    """A fresh learner of ``variant`` (a fresh VAE for the VAE variants) on the shipped behaviours."""
     from introspect.behaviours.io import load_behaviours
     from introspect.behaviours.networks import FrozenPolicy
-    from introspect.choreographer.train import ChoreographerConfig, ChoreographerDriver, a2c_update, make_learner
+    from introspect.choreographer.train import ChoreographerConfig, ChoreographerDriver, make_learner
     from introspect.introspection.vae import VAE
 
     torch.set_num_threads(1)
@@ -104,13 +112,35 @@ def _choreographer(variant: str, episodes: int) -> tuple[float, float]:
     config = ChoreographerConfig(variant=variant)
     readout, model, params, opt = make_learner(config, VAE() if variant != "bbrl" else None)
     policy = FrozenPolicy(load_behaviours())
-    driver = ChoreographerDriver(policy, readout, model, "greedy", learn=True)
+    return config, params, opt, ChoreographerDriver(policy, readout, model, "greedy", learn=True)
+
+
+def _choreographer(variant: str, episodes: int) -> tuple[float, float]:
+    """Env steps/s of choreographer training (no evaluation), shipped behaviours, a fresh VAE."""
+    from introspect.choreographer.train import a2c_update
+
+    config, params, opt, driver = _choreographer_learner(variant)
+    policy = driver.policy
     env, phys = _timed_env()
     runner = EpisodeRunner(env, 0.0, policy.approach_input_offset)
     t = time.perf_counter()
     for i in range(episodes):
         runner.run(driver, EpisodeSeed.derive(0, i, BENCH_TRAINING_STREAM))
         a2c_update(config, driver, params, opt)
+    steps = episodes * EPISODE_STEPS
+    return steps / (time.perf_counter() - t), steps / phys[0]
+
+
+def _evaluation(variant: str, episodes: int) -> tuple[float, float]:
+    """Env steps/s of a greedy evaluation (lockstep, as training runs it) of a fresh learner."""
+    from introspect.choreographer.train import evaluate
+
+    _, _, _, driver = _choreographer_learner(variant)
+    phys = [0.0]
+    runners = [EpisodeRunner(_timed_env(phys)[0], 0.0, driver.policy.approach_input_offset)
+               for _ in range(min(LOCKSTEP_LANES, episodes))]
+    t = time.perf_counter()
+    evaluate(driver, runners, episodes)
     steps = episodes * EPISODE_STEPS
     return steps / (time.perf_counter() - t), steps / phys[0]
 
@@ -209,6 +239,7 @@ def run_bench(config: BenchConfig) -> dict:
     add("behaviour_cloning", *_cloning(episodes))
     for variant in ("bbrl", "means_fe", "means", "means_logvar", "sample"):
         add(f"choreographer_{variant}", *_choreographer(variant, episodes))
+        add(f"evaluation_{variant}", *_evaluation(variant, episodes))
     # Both measured in the same two warm worker processes, one right after the other: one run
     # alone, then two at once (a main-process baseline would differ in more than the core count).
     with ProcessPoolExecutor(2, mp_context=get_context("spawn")) as pool:
