@@ -191,6 +191,15 @@ def _args_reproduce(p: argparse.ArgumentParser) -> None:
 def cmd_reproduce(a: argparse.Namespace, config) -> None:
     from introspect.experiments.jobs import reproduce
 
+    if config.plan:
+        from introspect.experiments.projection import format_projection, plan_preset
+
+        config.validate()
+        projection = plan_preset(config.settings(), config.workers or os.cpu_count() or 1, config.rates)
+        print(json.dumps(projection.to_json(), sort_keys=True) if a.json else format_projection(projection))
+        return
+    if config.rates:
+        raise UsageError("--rates is read only with --plan")
     out = a.out or Path("runs") / config.preset
     _emit(reproduce(config, out, progress=not a.json, command="introspect " + " ".join(sys.argv[1:])), a.json)
 

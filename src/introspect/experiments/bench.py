@@ -1,7 +1,7 @@
 """``introspect bench``: training throughput as a ratio to raw MuJoCo stepping.
 
 In this process: (a) physics, only ``mj_step`` (20 sub-steps) timed, under an
-expert workload; (b) the bare env step; (c) behaviour cloning; (d) choreographer
+expert workload; (b) the bare env step; (c) behaviour cloning and recording activations; (d) choreographer
 training and its greedy evaluation (lockstep) per variant. Then (e) two training runs in two worker processes
 against one run in the same workers, (f) a whole ``train-choreographer``
 process, start-up included, against the physics time of the same work, and (g)
@@ -98,6 +98,21 @@ def _cloning(episodes: int) -> tuple[float, float]:
         runner.run(driver, EpisodeSeed.derive(0, i, BENCH_TRAINING_STREAM))
     steps = episodes * EPISODE_STEPS
     return steps / (time.perf_counter() - t), steps / phys[0]
+
+
+def _recording(episodes: int) -> tuple[float, float]:
+    """Env steps/s of recording activations (``collect_activations``, the shipped behaviours driving)."""
+    import tempfile
+
+    from introspect.experiments.pipeline import PhysicsMeter
+    from introspect.introspection.jobs import RecordingConfig, collect_activations
+
+    with tempfile.TemporaryDirectory() as tmp, PhysicsMeter() as meter:
+        t = time.perf_counter()
+        collect_activations(None, f"{tmp}/activations.npz", RecordingConfig(episodes=episodes))
+        wall = time.perf_counter() - t
+    steps = episodes * EPISODE_STEPS
+    return steps / wall, steps / meter.seconds
 
 
 def _choreographer_learner(variant: str):
@@ -237,6 +252,7 @@ def run_bench(config: BenchConfig) -> dict:
 
     add("env_step", env_step)
     add("behaviour_cloning", *_cloning(episodes))
+    add("recording", *_recording(episodes))
     for variant in ("bbrl", "means_fe", "means", "means_logvar", "sample"):
         add(f"choreographer_{variant}", *_choreographer(variant, episodes))
         add(f"evaluation_{variant}", *_evaluation(variant, episodes))

@@ -783,6 +783,10 @@ class SweepConfig(Config):
     episodes: int | None = episodes_option(None, "override: choreographer training episodes")
     eval_episodes: int | None = episodes_option(None, "override: episodes per evaluation")
     overrides: dict = option(None, "any other preset field: {name: value}", cli=False, default_factory=dict)
+    plan: bool = option(False, "print the job graph, the expected env steps per kind of job and a projected wall "
+                        "time on --workers (a few seconds of calibration); runs nothing, writes nothing")
+    rates: str | None = option(None, "with --plan: this machine's rates from an `introspect bench --json` output "
+                               "instead of calibrating")
 
 
     def settings(self) -> Preset:

@@ -1,0 +1,191 @@
+"""``introspect reproduce --plan``: how long a preset will take here, before it starts.
+
+The preset's job graph (:func:`~introspect.experiments.pipeline.plan`), each job's expected env
+steps split by the kind of work that makes them, this machine's rate for each kind (a few
+seconds of calibration, or an ``introspect bench --json`` output), and a simulation of the
+sweep's own scheduler (the longest chain first, ``workers`` slots) on those durations. It runs
+no job and writes nothing.
+
+Assumed, and said in the output: every worker runs at the one-core rates (a machine whose
+cores slow each other down, or that is busy with other work, takes longer), and the jobs that
+do not step the env (VAE, t-SNE, video) take their cost model's seconds.
+"""
+
+from __future__ import annotations
+
+import heapq
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from introspect.choreographer import VAE_VARIANTS
+from introspect.errors import UsageError
+from introspect.experiments.pipeline import (
+    STEP_RATE,
+    STEPPING_KINDS,
+    STEPS_PER_EPISODE,
+    Job,
+    choreographer_steps,
+    critical_path,
+    plan,
+)
+from introspect.experiments.presets import Preset
+
+CALIBRATION_EPISODES = 8  # per measured kind: a few seconds in all
+# What a choreographer job does before its first episode (imports are warm in a worker): loading the
+# behaviours and the VAE, and making its environments (one, plus the evaluation's lockstep lanes).
+JOB_START_SECONDS = 1.0
+
+
+@dataclass(frozen=True)
+class Rates:
+    """Env steps per second of one core here, per kind of work."""
+
+    physics: float  # raw mj_step, for the ratio
+    cloning: float
+    recording: float
+    training_bbrl: float  # choreographer training, FE readouts (bbrl; and the scaled control: no encoder)
+    training_vae: float  # choreographer training through the VAE encoder (the internal-state variants)
+    evaluation: float  # greedy evaluation in lockstep
+    source: str  # "calibration" or the bench file it came from
+
+    def training(self, variant: str) -> float:
+        return self.training_vae if variant in VAE_VARIANTS and variant != "bbrl_scaled" else self.training_bbrl
+
+
+def calibrate(episodes: int = CALIBRATION_EPISODES) -> Rates:
+    """Measure the rates in this process (the bench's own measurements, on ``episodes`` episodes each)."""
+    from introspect.experiments import bench
+
+    physics, _ = bench._physics_and_env(episodes)
+    bench._choreographer("bbrl", 2)  # warm: first calls pay for lazy initialisation
+    return Rates(physics=physics, cloning=bench._cloning(episodes)[0], recording=bench._recording(episodes)[0],
+                 training_bbrl=bench._choreographer("bbrl", episodes)[0],
+                 training_vae=bench._choreographer("means_logvar", episodes)[0],
+                 evaluation=bench._evaluation("means_logvar", max(episodes, 25))[0], source="calibration")
+
+
+def rates_from_bench(path: str | Path) -> Rates:
+    """The rates of an ``introspect bench --json`` output; UsageError naming what is missing."""
+    try:
+        out = json.loads(Path(path).read_text())
+        rate = lambda key: float(out[key]["steps_per_s"])  # noqa: E731
+        return Rates(physics=float(out["physics_steps_per_s"]), cloning=rate("behaviour_cloning"),
+                     recording=rate("recording"), training_bbrl=rate("choreographer_bbrl"),
+                     training_vae=rate("choreographer_means_logvar"), evaluation=rate("evaluation_means_logvar"),
+                     source=str(path))
+    except OSError as exc:
+        raise UsageError(f"--rates: cannot read {path}: {exc.strerror or exc}") from None
+    except (ValueError, KeyError, TypeError) as exc:
+        raise UsageError(f"--rates: {path} is not the output of a recent `introspect bench --json` "
+                         f"({type(exc).__name__}: {exc})") from None
+
+
+@dataclass
+class KindTotal:
+    jobs: int = 0
+    env_steps: int = 0  # expected env steps (0 for the kinds that do not step the env)
+    core_seconds: float = 0.0
+
+
+@dataclass
+class Projection:
+    preset: str
+    workers: int
+    jobs: int
+    rates: Rates
+    by_kind: dict[str, KindTotal] = field(default_factory=dict)
+    wall_seconds: float = 0.0
+    critical_path_seconds: float = 0.0  # the longest chain: no number of workers is faster
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+def job_seconds(job: Job, rates: Rates) -> float:
+    """Projected seconds of one job on one core."""
+    if job.kind == "choreographer":
+        cfg = job.args["config"]
+        train = cfg["episodes"] * STEPS_PER_EPISODE
+        evaluation = choreographer_steps(cfg["episodes"], cfg["eval_every"], cfg["eval_episodes"]) - train
+        return JOB_START_SECONDS + train / rates.training(cfg["variant"]) + evaluation / rates.evaluation
+    if job.kind == "behaviours":
+        return job.expected_steps / rates.cloning
+    if job.kind == "activations":
+        return job.expected_steps / rates.recording
+    return job.expected_steps / STEP_RATE  # step-equivalents of the cost model's seconds
+
+
+def simulate(jobs: list[Job], seconds: dict[str, float], workers: int) -> float:
+    """The wall time of the sweep's scheduler (``run_jobs``: ready jobs by critical path, then plan order)
+    on these durations and ``workers`` slots."""
+    rank = critical_path(jobs)
+    order = {j.key: i for i, j in enumerate(jobs)}
+    waiting = {j.key: {n for n in j.needs if n in order} for j in jobs}
+    children: dict[str, list[str]] = {j.key: [] for j in jobs}
+    for j in jobs:
+        for n in waiting[j.key]:
+            children[n].append(j.key)
+    ready = [(-rank[k], order[k], k) for k, needs in waiting.items() if not needs]
+    heapq.heapify(ready)
+    running: list[tuple[float, int, str]] = []
+    now = 0.0
+    while ready or running:
+        while ready and len(running) < workers:
+            _, i, key = heapq.heappop(ready)
+            heapq.heappush(running, (now + seconds[key], i, key))
+        now, _, key = heapq.heappop(running)
+        for child in children[key]:
+            waiting[child].discard(key)
+            if not waiting[child]:
+                heapq.heappush(ready, (-rank[child], order[child], child))
+    return now
+
+
+def project(preset: Preset, workers: int, rates: Rates) -> Projection:
+    """The projection of ``preset`` on ``workers`` workers at ``rates``."""
+    jobs = plan(preset)
+    seconds = {j.key: job_seconds(j, rates) for j in jobs}
+    p = Projection(preset.name, workers, len(jobs), rates)
+    for j in jobs:
+        kind = p.by_kind.setdefault(j.kind, KindTotal())
+        kind.jobs += 1
+        kind.env_steps += j.expected_steps if j.kind in STEPPING_KINDS and j.kind != "video" else 0
+        kind.core_seconds += seconds[j.key]
+    p.wall_seconds = simulate(jobs, seconds, workers)
+    p.critical_path_seconds = simulate(jobs, seconds, len(jobs))
+    return p
+
+
+def _hms(seconds: float) -> str:
+    m = round(seconds / 60)
+    return f"{m // 60} h {m % 60:02d} min" if m >= 60 else f"{seconds / 60:.1f} min"
+
+
+def format_projection(p: Projection) -> str:
+    r = p.rates
+    lines = [f"preset {p.preset}: {p.jobs} jobs",
+             f"{'kind':14s} {'jobs':>5s} {'env steps':>12s} {'core time':>12s}"]
+    for kind, t in p.by_kind.items():
+        steps = f"{t.env_steps:,}" if t.env_steps else "-"
+        lines.append(f"{kind:14s} {t.jobs:5d} {steps:>12s} {_hms(t.core_seconds):>12s}")
+    total = sum(t.core_seconds for t in p.by_kind.values())
+    lines.append(f"{'all':14s} {p.jobs:5d} {sum(t.env_steps for t in p.by_kind.values()):>12,} {_hms(total):>12s}")
+    lines.append(f"rates here, env steps/s on one core ({r.source}): physics {r.physics:.0f}, cloning {r.cloning:.0f}, "
+                 f"recording {r.recording:.0f}, training {r.training_bbrl:.0f} (bbrl) / {r.training_vae:.0f} (VAE "
+                 f"variants), evaluation {r.evaluation:.0f}")
+    lines.append(f"projected wall time on {p.workers} worker{'s' * (p.workers != 1)}: {_hms(p.wall_seconds)} "
+                 f"(its longest chain alone: {_hms(p.critical_path_seconds)}); assumes each worker has a core of "
+                 "its own at these rates")
+    return "\n".join(lines)
+
+
+def plan_preset(preset: Preset, workers: int, rates_file: str | Path | None = None) -> Projection:
+    """``reproduce --plan``: calibrate (or read ``rates_file``) and project; runs no job, writes nothing."""
+    t = time.perf_counter()
+    rates = rates_from_bench(rates_file) if rates_file else calibrate()
+    p = project(preset, workers, rates)
+    if not rates_file:
+        p.rates = Rates(**{**asdict(rates), "source": f"calibration, {time.perf_counter() - t:.0f} s"})
+    return p
