@@ -189,13 +189,10 @@ def _args_reproduce(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_reproduce(a: argparse.Namespace, config) -> None:
-    from introspect.experiments.jobs import reproduce
+    from introspect.experiments.jobs import format_projection, plan_sweep, reproduce
 
     if config.plan:
-        from introspect.experiments.projection import format_projection, plan_preset
-
-        config.validate()
-        projection = plan_preset(config.settings(), config.workers or os.cpu_count() or 1, config.rates)
+        projection = plan_sweep(config)
         print(json.dumps(projection.to_json(), sort_keys=True) if a.json else format_projection(projection))
         return
     if config.rates:

@@ -9,8 +9,19 @@ from introspect.errors import InUseError, UsageError
 from introspect.experiments.bench import BenchConfig, format_bench, run_bench
 from introspect.experiments.pipeline import SweepConfig, build, reproduce
 from introspect.experiments.presets import PRESET_FILE
+from introspect.experiments.projection import format_projection
 from introspect.experiments.render import RenderConfig, render_episode
 from introspect.fileio import DirectoryLock
+
+
+def plan_sweep(config: SweepConfig):
+    """``introspect reproduce --plan``: the preset's projection on ``--workers`` (runs nothing, writes nothing)."""
+    import os
+
+    from introspect.experiments.projection import plan_preset
+
+    config.validate()
+    return plan_preset(config.settings(), config.workers or os.cpu_count() or 1, config.rates)
 
 
 def report(root: str | Path, **kw) -> dict:
@@ -26,5 +37,5 @@ def report(root: str | Path, **kw) -> dict:
         raise UsageError(f"a sweep is running in {root}: report it when it has ended (its unfinished runs "
                          "are not failures)") from None
 
-__all__ = ["BenchConfig", "RenderConfig", "SweepConfig", "format_bench", "render_episode", "report", "reproduce",
-           "run_bench"]
+__all__ = ["BenchConfig", "RenderConfig", "SweepConfig", "format_bench", "format_projection", "plan_sweep",
+           "render_episode", "report", "reproduce", "run_bench"]
