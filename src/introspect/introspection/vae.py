@@ -253,15 +253,16 @@ def train_vae(
     config = config or VAEConfig()
     config.validate()  # a ConfigError (a ValueError) naming the field out of its bounds
     x_all = np.asarray(activations, dtype=np.float32)
-    if x_all.ndim != 2 or x_all.shape[1] != INPUT_DIM:
-        raise ValueError(f"activations must be N x {INPUT_DIM}, got shape {x_all.shape}")
+    if x_all.ndim != 2 or x_all.shape[1] < 1:
+        raise ValueError(f"activations must be N x D (the FE's D = {INPUT_DIM}, any D for another network), "
+                         f"got shape {x_all.shape}")
     if len(episodes) != len(x_all):
         raise ValueError(f"{len(episodes)} episode ids for {len(x_all)} activation rows")
     if not np.isfinite(x_all).all():
         raise ValueError("activations contain NaN or inf")
     train_mask, val_mask = split_by_episode(episodes, config.val_fraction, config.seed)
     torch.manual_seed(config.seed)  # parameter init
-    vae = VAE(latent=config.latent)
+    vae = VAE(input_dim=x_all.shape[1], latent=config.latent)  # sized to the recorded layers
     if config.standardize:  # the training split's statistics only: validation stays unseen
         mean, std = input_statistics(x_all[train_mask], config.std_floor)
         vae.input_mean.copy_(torch.from_numpy(mean))
@@ -342,13 +343,22 @@ def train_vae(
     return best_state, history
 
 
+def _state_dict_sizes(state_dict: Mapping[str, Any]) -> tuple[int, int]:
+    """(input_dim, latent) of the VAE a state dict holds; the defaults where it does not say."""
+    enc1, mean = state_dict.get("enc1.weight"), state_dict.get("mean.weight")
+    input_dim = enc1.shape[1] if isinstance(enc1, torch.Tensor) and enc1.ndim == 2 and enc1.shape[1] > 0 else INPUT_DIM
+    latent = mean.shape[0] if isinstance(mean, torch.Tensor) and mean.ndim == 2 and mean.shape[0] > 0 else 50
+    return int(input_dim), int(latent)
+
+
 def load_vae(state_dict: Mapping[str, torch.Tensor]) -> VAE:
     """Build the paper's VAE from a state dict, checking every key and shape first.
 
-    A state dict without the scaler buffers (a VAE saved before they existed) loads as
-    unscaled (identity standardisation), which is how it was trained.
+    Its input and latent sizes are read from the state dict (the FE's 256 and 50, or those of a VAE
+    trained on another network's activations). A state dict without the scaler buffers (a VAE saved
+    before they existed) loads as unscaled (identity standardisation), which is how it was trained.
     """
-    vae = VAE()
+    vae = VAE(*_state_dict_sizes(state_dict))
     expected = vae.state_dict()
     if not any(k in state_dict for k in SCALER_KEYS):
         state_dict = {**state_dict, **{k: expected[k] for k in SCALER_KEYS}}
