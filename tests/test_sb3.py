@@ -185,3 +185,15 @@ def test_a_learner_trains_1000_steps_on_the_wrapped_env(teacher, vae):
     assert all(torch.equal(a, b) for a, b in zip(before, teacher.policy.parameters()))
     action, _ = learner.predict(env.reset(seed=0)[0], deterministic=True)
     assert env.action_space.contains(int(action))
+
+
+def test_sac_records_its_actor_layers():
+    from stable_baselines3 import SAC
+
+    model = SAC("MlpPolicy", "Pendulum-v1", learning_starts=50, buffer_size=1000, seed=0, device="cpu",
+                policy_kwargs={"net_arch": [32, 32]})
+    model.learn(60)
+    assert policy_layers(model) == ["actor.latent_pi.0", "actor.latent_pi.2"]
+    data = record_sb3_activations(model, episodes=2, seed=0)
+    assert data["activations"].shape == (400, 64)  # Pendulum: 200 steps an episode; 32 ⊕ 32 post-ReLU
+    assert (data["activations"] >= 0).all()

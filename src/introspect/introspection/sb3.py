@@ -115,6 +115,7 @@ def record_sb3_activations(
     ep_return = np.zeros(n_envs)
     with ActivationRecorder(policy, names, point=point) as rec:  # ValueError on an unknown layer name
         while len(finished) < episodes:
+            rec.clear()  # so a layer that did not run in this step's predict is noticed, not read stale
             action, _ = policy.predict(obs, deterministic=deterministic)
             acts = _recorded(rec, names, n_envs)
             for i in range(n_envs):
