@@ -94,7 +94,9 @@ def run_rows(names: list[str], workers: int) -> None:
 
 def table() -> None:
     sys.path.insert(0, str(ROOT / "src"))
-    from introspect.experiments.stats import LOCK_RULE, load_run, summarize_group
+    from introspect.experiments.results import load_run
+    from introspect.experiments.stats import LOCK_RULE
+    from introspect.experiments.summarize import summarize_group
 
     lines = ["# The BBRL baseline study (issue 21)", "",
              f"Each row: 10 seeds (0-9) x {EPISODES} training episodes, a greedy evaluation of "
@@ -110,7 +112,7 @@ def table() -> None:
         dirs = [RUNS / row.name / f"seed_{s}" for s in SEEDS]
         if not all((d / "result.json").exists() for d in dirs):
             continue
-        g = summarize_group([load_run(d) for d in dirs], n_resamples=2000)
+        g = summarize_group([load_run(d) for d in dirs], n_resamples=2000)[0].to_json()
         per = g["seed_outcomes"]["per_seed"]
         reached = [(s, o["episodes_to_threshold"]) for s, o in zip(SEEDS, per) if o["reached"]]
         locked = [(s, o["tail_sequence"]) for s, o in zip(SEEDS, per) if o["locked"]]

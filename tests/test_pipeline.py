@@ -11,9 +11,14 @@ from pathlib import Path
 import pytest
 
 from introspect.errors import UsageError
-from introspect.experiments import pipeline
-from introspect.experiments.pipeline import DirectoryLock, SweepConfig, plan, reproduce
+from introspect.experiments import build, schedule, sweep
+from introspect.experiments.cost import JobCost
+from introspect.experiments.execute import Fault, JobReturn, JobStatus, run_job
+from introspect.experiments.layout import SweepLayout
+from introspect.experiments.plan import STEPS_PER_EPISODE, plan
 from introspect.experiments.presets import PRESETS
+from introspect.experiments.sweep import SweepConfig, reproduce
+from introspect.fileio import DirectoryLock
 
 N_SMOKE_RUNS = sum(j.kind == "choreographer" for j in plan(PRESETS["smoke"]))
 COST_FIELDS = {"kind", "status", "wall_seconds", "cpu_seconds", "env_steps", "physics_seconds", "expected_steps"}
@@ -52,7 +57,7 @@ def test_second_run_skips_everything(smoke_dir):
 def test_smoke_costs_and_sweep_cost(smoke_dir):
     out, _ = smoke_dir
     for job in plan(PRESETS["smoke"]):
-        cost = json.loads(pipeline.cost_path(out, job.key).read_text())
+        cost = json.loads(SweepLayout(out).cost(job.key).read_text())
         assert COST_FIELDS <= set(cost) and cost["status"] == "done" and cost["wall_seconds"] > 0
         if job.kind in ("behaviours", "activations", "choreographer"):  # counted where MuJoCo steps
             assert cost["env_steps"] == job.expected_steps and cost["physics_seconds"] > 0
@@ -146,7 +151,7 @@ def test_lock_refuses_a_second_holder(tmp_path):
 def test_ray_backend_smoke(tmp_path):
     pytest.importorskip("ray")
     code = (
-        "import json,sys; from introspect.experiments.pipeline import SweepConfig, reproduce;"
+        "import json,sys; from introspect.experiments.sweep import SweepConfig, reproduce;"
         "r = reproduce(SweepConfig('smoke', workers=2, backend='ray',"
         " overrides={'exp3_seeds': 0, 'video': False}), sys.argv[1], progress=False);"
         "print(json.dumps(r))"
@@ -161,36 +166,31 @@ def test_ray_backend_smoke(tmp_path):
 
 
 # ----------------------------------------------------------------------------- the graph, with a fake backend
-class FakeBackend:
+class FakeBackend(schedule.SimulatedLauncher):
     """Simulated time: a job takes ``expected_steps`` time units; its done-file appears when it ends."""
 
     def __init__(self, slots, kill_after=None):
-        self.slots, self.now, self.events, self.heap, self.kill_after = slots, 0.0, [], [], kill_after
-        self.submitted, self.root = [], None
+        super().__init__(slots, lambda job: job.expected_steps)
+        self.kill_after, self.submitted, self.root = kill_after, [], None
 
     def submit(self, job, root):
         assert len(self.heap) < self.slots
         assert all(job.needs)  # keys only
         self.submitted.append(job.key)
-        self.events.append((self.now, "start", job.key))
-        heapq.heappush(self.heap, (self.now + job.expected_steps, len(self.submitted), job))
-        return len(self.submitted)
+        super().submit(job, root)
 
-    def wait_any(self, futures):
+    def wait_any(self):
         if self.kill_after is not None and sum(e[1] == "end" for e in self.events) >= self.kill_after:
             raise KeyboardInterrupt  # the sweep is killed
-        end, fut, job = heapq.heappop(self.heap)
-        self.now = end
-        self.events.append((end, "end", job.key))
-        root = self.root
-        (root / job.done_file).parent.mkdir(parents=True, exist_ok=True)
-        (root / job.done_file).write_text("{}")
-        cost = {"key": job.key, "kind": job.kind, "status": "done", "wall_seconds": 1.0, "cpu_seconds": 1.0,
-                "env_steps": job.expected_steps, "physics_seconds": 0.5, "expected_steps": job.expected_steps}
-        return [(fut, {"key": job.key, "status": "done", "cost": cost})]
+        return super().wait_any()
 
-    def close(self):
-        pass
+    def end(self, job, root):
+        (self.root / job.done_file).parent.mkdir(parents=True, exist_ok=True)
+        (self.root / job.done_file).write_text("{}")
+        cost = JobCost(
+            key=job.key, kind=job.kind.value, status="done", wall_seconds=1.0, cpu_seconds=1.0,
+            env_steps=job.expected_steps, physics_seconds=0.5, expected_steps=job.expected_steps)
+        return JobReturn(job.key, JobStatus.DONE, cost=cost)
 
 
 class FakeBar:
@@ -211,14 +211,14 @@ class FakeBar:
 @pytest.fixture()
 def fake(monkeypatch):
     """reproduce() with the fake backend: everything but the jobs and the report. Returns the backend."""
-    monkeypatch.setattr(pipeline, "_progress", FakeBar)
-    monkeypatch.setattr(pipeline, "build", lambda root, preset, **kw: {"failed": []})
-    monkeypatch.setattr(pipeline, "_prepare_video", lambda root, preset, job: job)
+    monkeypatch.setattr(sweep, "_progress", FakeBar)
+    monkeypatch.setattr(build, "build", lambda root, preset, **kw: {"failed": []})
+    monkeypatch.setattr(sweep, "prepare_video", lambda root, preset, job: job)
 
     def run(out, workers=2, kill_after=None, **overrides):
         be = FakeBackend(workers, kill_after)
         be.root = Path(out)
-        monkeypatch.setattr(pipeline, "LocalBackend", lambda w: be)
+        monkeypatch.setattr(sweep, "make_launcher", lambda backend, w, address=None: be)
         reproduce(SweepConfig("smoke", workers=workers, overrides=overrides), out, progress=True)
         return be
 
@@ -232,7 +232,7 @@ def _time(be, what, key):
 def test_episode_steps_constant_matches_the_runner():
     from introspect.env.runner import EPISODE_STEPS
 
-    assert pipeline.STEPS_PER_EPISODE == EPISODE_STEPS
+    assert STEPS_PER_EPISODE == EPISODE_STEPS
 
 
 def test_plan_graph_needs_and_expected_steps():
@@ -240,15 +240,15 @@ def test_plan_graph_needs_and_expected_steps():
     jobs = {j.key: j for j in plan(preset)}
     assert [k for k in jobs if k.startswith("behaviours/")] == ["behaviours/noise_0.00"]  # once, noise-free
     run = jobs["runs/exp2/noise_0.00/bbrl/seed_0"]
-    assert run.needs == ("behaviours/noise_0.00",) and run.args["vae"] is None
+    assert run.needs == ("behaviours/noise_0.00",) and run.spec.vae is None
     assert run.expected_steps == (12 + 2 * 2) * 50  # 12 episodes, an evaluation of 2 every 6
     scaled = jobs["runs/exp2/noise_0.00/bbrl_scaled/seed_0"]  # reads the VAE file's statistics
-    assert "vae/noise_0.00" in scaled.needs and scaled.args["vae"]
+    assert "vae/noise_0.00" in scaled.needs and scaled.spec.vae
     exp3 = jobs["runs/exp3/noise_0.05/means/seed_0"]
     assert exp3.needs == ("behaviours/noise_0.00", "vae/noise_0.05")
-    assert exp3.args["behaviours"] == "behaviours/noise_0.00/behaviours.pt"
+    assert exp3.spec.behaviours == "behaviours/noise_0.00/behaviours.pt"
     assert jobs["activations/noise_0.05"].needs == ("behaviours/noise_0.00",)
-    assert jobs["activations/noise_0.05"].args["driver"] in ("behaviours", "expert")
+    assert jobs["activations/noise_0.05"].spec.config.driver in ("behaviours", "expert")
     assert jobs["behaviours/noise_0.00"].expected_steps == 12 * 50
     assert set(jobs["video"].needs) == {k for k in jobs if k.startswith("runs/exp2/")}
     assert all(n in jobs for j in jobs.values() for n in j.needs)
@@ -267,7 +267,7 @@ def test_bbrl_run_starts_before_any_vae_finishes(fake, tmp_path):
 def test_longest_ready_job_first(fake, tmp_path):
     be = fake(tmp_path / "s", workers=1)
     jobs = {j.key: j for j in plan(PRESETS["smoke"])}
-    rank = pipeline.critical_path(list(jobs.values()))
+    rank = schedule.critical_path(list(jobs.values()))
     needed = {n for j in jobs.values() for n in j.needs}
     done: set[str] = set()
     for t, what, key in be.events:  # with one worker: each start heads the longest chain among the ready jobs
@@ -292,7 +292,7 @@ def test_quick_preset_schedule_keeps_both_cores_busy(tmp_path):
     be = FakeBackend(2)
     be.root = tmp_path
     jobs = plan(PRESETS["quick"])
-    pipeline.run_jobs(jobs, tmp_path, be, prepare=lambda j: j)
+    schedule.run_graph(jobs, tmp_path, be, prepare=lambda j: j)
     assert sum(j.expected_steps for j in jobs) / (2 * be.now) > 0.99
 
 
@@ -318,28 +318,30 @@ def test_bar_total_is_env_steps(fake, tmp_path):
 
 def test_failed_upstream_job_skips_its_dependants_and_ends_with_usage_error(tmp_path):
     class Failing(FakeBackend):
-        def wait_any(self, futures):
-            (fut, status), = super().wait_any(futures)
-            if status["key"] == "vae/noise_0.05":
+        def wait_any(self):
+            (job, returned), = super().wait_any()
+            if job.key == "vae/noise_0.05":
                 (self.root / "introspection/noise_0.05/vae.pt").unlink()
-                status = {**status, "status": "failed", "error": "ValueError: broken"}
-            return [(fut, status)]
+                returned = JobReturn(job.key, JobStatus.FAILED, Fault("ValueError: broken"))
+            return [(job, returned)]
 
     be = Failing(2)
     be.root = tmp_path
-    results = pipeline.run_jobs(plan(PRESETS["smoke"]), tmp_path, be)
-    assert [r["key"] for r in results if r["status"] == "failed"] == ["vae/noise_0.05"]
+    jobs = plan(PRESETS["smoke"])
+    results = schedule.run_graph(jobs, tmp_path, be)
+    assert [r.key for r in results if r.failed] == ["vae/noise_0.05"]
     assert not [k for k in be.submitted if k.startswith("runs/exp3/") and "bbrl" not in k]  # they need that VAE
     assert "runs/exp3/noise_0.05/bbrl/seed_0" in be.submitted and "video" in be.submitted  # the others ran
-    assert pipeline._fatal(results[[r["key"] for r in results].index("vae/noise_0.05")])
+    with pytest.raises(UsageError, match="job vae/noise_0.05 failed: ValueError: broken"):
+        sweep._raise_fatal(jobs, results)
 
 
 def test_execute_records_cost_of_a_real_run(tmp_path):
     job = next(j for j in plan(PRESETS["smoke"].with_overrides(train_behaviours=False, episodes=2, eval_every=2,
                                                               eval_episodes=1))
                if j.key == "runs/exp2/noise_0.00/bbrl/seed_0")
-    status = pipeline.execute(__import__("dataclasses").asdict(job), str(tmp_path))
-    assert status["status"] == "done", status
-    cost = status["cost"]
+    returned = run_job(job, tmp_path)
+    assert returned.status is JobStatus.DONE, returned
+    cost = returned.cost.to_json()
     assert COST_FIELDS <= set(cost) and cost["env_steps"] == job.expected_steps == 150
     assert 0 < cost["physics_seconds"] < cost["wall_seconds"] and cost["cpu_seconds"] > 0

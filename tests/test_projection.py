@@ -6,7 +6,8 @@ from dataclasses import replace
 import pytest
 
 from introspect.errors import UsageError
-from introspect.experiments.pipeline import STEPS_PER_EPISODE, Job, plan
+from introspect.experiments.plan import STEPS_PER_EPISODE, Job, VAESpec, plan
+from introspect.introspection.vae import VAEConfig
 from introspect.experiments.presets import PRESETS
 from introspect.experiments.projection import Rates, job_seconds, project, rates_from_bench, simulate
 from tests.test_safety import refused, run_cli
@@ -16,7 +17,7 @@ RATES = Rates(physics=1000.0, cloning=500.0, recording=800.0, training_bbrl=900.
 
 
 def _job(key, needs=(), steps=1):
-    return Job("vae", key, needs=tuple(needs), expected_steps=steps)
+    return Job(key, VAESpec(VAEConfig(), "data.npz", "vae.pt"), needs=tuple(needs), expected_steps=steps)
 
 
 def test_simulation_follows_the_sweeps_scheduler():
@@ -31,11 +32,11 @@ def test_simulation_follows_the_sweeps_scheduler():
 def test_a_choreographer_job_is_its_training_plus_its_evaluations_at_their_rates():
     preset = PRESETS["smoke"]
     runs = [j for j in plan(preset) if j.kind == "choreographer"]
-    cfg = runs[0].args["config"]
-    evaluations = -(-cfg["episodes"] // cfg["eval_every"])
-    train, evaluation = cfg["episodes"] * STEPS_PER_EPISODE, evaluations * cfg["eval_episodes"] * STEPS_PER_EPISODE
-    bbrl = next(j for j in runs if j.args["config"]["variant"] == "bbrl")
-    means = next(j for j in runs if j.args["config"]["variant"] == "means")
+    cfg = runs[0].spec.config
+    evaluations = -(-cfg.episodes // cfg.eval_every)  # every eval_every episodes and after the last
+    train, evaluation = cfg.episodes * STEPS_PER_EPISODE, evaluations * cfg.eval_episodes * STEPS_PER_EPISODE
+    bbrl = next(j for j in runs if j.spec.config.variant == "bbrl")
+    means = next(j for j in runs if j.spec.config.variant == "means")
     start = job_seconds(bbrl, RATES) - train / 900.0 - evaluation / 950.0
     assert start == pytest.approx(job_seconds(means, RATES) - train / 600.0 - evaluation / 950.0) and start > 0
 

@@ -334,7 +334,7 @@ def _cut_rows(path: Path, keep: int) -> None:
 
 
 def test_truncated_csvs_make_a_run_incomplete_not_used(art, scratch):
-    from introspect.experiments.stats import summarize_sweep
+    from introspect.experiments.summarize import summarize_sweep
 
     good = copy_run(art, scratch / "good")
     short_eval = copy_run(art, scratch / "short_eval")
@@ -345,7 +345,7 @@ def test_truncated_csvs_make_a_run_incomplete_not_used(art, scratch):
     short_train = copy_run(art, scratch / "short_train")
     _cut_rows(short_train / "train.csv", 8)
     runs = {(2, 0.0, "bbrl"): [good, short_eval, cut_train, short_train]}
-    s = summarize_sweep(runs, n_resamples=100)
+    s = summarize_sweep(runs, n_resamples=100).to_json()
     assert s["n_runs"] == {"used": 1, "failed": 3}
     reasons = {Path(f["run_dir"]).name: f["reason"] for f in s["failed"]}
     assert "1 of the 2 evaluations" in reasons["short_eval"] and "incomplete" in reasons["short_eval"]
@@ -354,20 +354,22 @@ def test_truncated_csvs_make_a_run_incomplete_not_used(art, scratch):
 
 
 def test_report_lists_a_truncated_run_as_incomplete(art, scratch):
-    from introspect.experiments import pipeline
-    from introspect.experiments.pipeline import run_dir
+    from introspect.experiments.layout import RunKey
+    from introspect.experiments.plan import plan
     from introspect.experiments.presets import PRESETS
+
+    def run_dir(*key):
+        return RunKey(*key).folder
 
     root = scratch / "sweep"
     root.mkdir()
     smoke = PRESETS["smoke"]
     (root / "preset.json").write_text(json.dumps(asdict(smoke)))
-    jobs = {j.output_dir: j for j in pipeline.plan(smoke)}
+    jobs = {j.output_dir: j for j in plan(smoke)}
     for variant in ("bbrl", "bbrl_scaled"):  # two finished runs of the preset's size (12 episodes, eval every 6)
         out = copy_run(art, root / run_dir(2, 0.0, variant, 0))
         # the identity the plan gives that place: the runs are the preset's, only one is cut short
-        (out / "config.json").write_text(json.dumps(pipeline._choreographer_identity(
-            jobs[run_dir(2, 0.0, variant, 0)].args)[2]))
+        (out / "config.json").write_text(json.dumps(jobs[run_dir(2, 0.0, variant, 0)].spec.identity()))
     _cut_rows(root / run_dir(2, 0.0, "bbrl_scaled", 0) / "eval.csv", 1)
     code, err = main("report", root, "--json")
     assert code == 0, err
@@ -661,8 +663,11 @@ def _before_the_console_scripts_first_line(returncode: int, err: str) -> bool:
     lines = [ln.strip() for ln in err.strip().splitlines()]
     if err.startswith("Fatal Python error: init_import_site") or (returncode == -signal.SIGINT and not err):
         return True
-    return returncode == -signal.SIGINT and lines[-3:] == [lines[-3], "from _introspect_entry import main",
-                                                          "KeyboardInterrupt"] and len(lines) == 4
+    # the traceback's frames: the wrapper's import line, then only importlib's own (finding the module)
+    frames = [ln for ln in lines if ln.startswith('File "')]
+    return (returncode == -signal.SIGINT and lines[-1:] == ["KeyboardInterrupt"]
+            and "from _introspect_entry import main" in lines and bool(frames) and frames[0].endswith("in <module>")
+            and all(f.startswith('File "<frozen importlib') for f in frames[1:]))
 
 
 def _ctrl_c_at(moments: list[float], scratch: Path, loaded: bool) -> list[tuple[float, int]]:
@@ -892,8 +897,11 @@ def test_fuzz_preset_json(field, value):
 def test_fuzz_run_config_json(art, config):
     """Issue 26: whatever a finished run's config.json holds, report never uses it unless it is the planned run,
     and never fails with anything but one line."""
-    from introspect.experiments.pipeline import run_dir
+    from introspect.experiments.layout import RunKey
     from introspect.experiments.presets import PRESETS
+
+    def run_dir(*key):
+        return RunKey(*key).folder
 
     root = Path(tempfile.mkdtemp(prefix="introspect-fuzz-run-"))
     try:

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from introspect.experiments import claims, report, stats
+from introspect.experiments import claims, report, results, stats, summarize
 
 VARIANTS = ("bbrl", "bbrl_scaled", "means_fe", "means", "means_logvar", "sample")
 EXP3 = ("bbrl", "means_fe", "means", "means_logvar")
@@ -78,11 +78,11 @@ def sweep(tmp_path_factory):
                 d = root / f"exp3_{noise}" / v / f"seed{seed}"
                 _write_run(d, v, seed, off, vidx)
                 dirs.append(d)
-            keys[("exp3", noise, v)] = dirs
+            keys[(3, noise, v)] = dirs
     empty = root / "exp3_0.1" / "means" / "seed7"
     empty.mkdir(parents=True)  # no eval.csv -> failed
-    keys[("exp3", 0.1, "means")] = keys[("exp3", 0.1, "means")] + [empty]
-    summary = stats.summarize_sweep(keys, n_resamples=2000)
+    keys[(3, 0.1, "means")] = keys[(3, 0.1, "means")] + [empty]
+    summary = summarize.summarize_sweep(keys, n_resamples=2000).to_json()
     return root, keys, summary
 
 
@@ -139,14 +139,14 @@ def test_moving_average_ignores_nan():
 
 def test_load_run(sweep):
     root, keys, _ = sweep
-    run = stats.load_run(keys[(2, 0.0, "means")][0])
+    run = results.load_run(keys[(2, 0.0, "means")][0])
     assert run.eval_episodes.tolist() == EVAL_EPISODES
     assert run.eval_success.shape == (11,)
     assert run.train_values.shape == (200, 3)
     assert np.isnan(run.train_values[:, 2]).any() and not np.isnan(run.train_values[:, 0]).any()
     assert run.train_reward.shape == (200,) and len(run.train_behaviours) == 200
-    with pytest.raises(stats.RunLoadError):
-        stats.load_run(root / "nowhere")
+    with pytest.raises(results.RunLoadError):
+        results.load_run(root / "nowhere")
 
 
 # --------------------------------------------------------------------------- sweep summary
@@ -210,7 +210,7 @@ def test_compare_with_paper(sweep):
     assert "never learned" in by["welch_means_logvar"]["note"]
     assert by["means_logvar_best"]["ours"] == "means_logvar" and by["means_logvar_best"]["agree"] is True
     # no experiment at all: every claim "cannot tell"
-    assert all(r["agree"] is None for r in claims.compare_with_paper(stats.summarize_sweep({})))
+    assert all(r["agree"] is None for r in claims.compare_with_paper(summarize.summarize_sweep({}).to_json()))
 
 
 # --------------------------------------------------------------------------- report
@@ -261,7 +261,7 @@ def test_report_without_experiment3_or_data(sweep, tmp_path):
     figs = report.make_figures(s, tmp_path / "a" / "figures")
     assert "fig7_noise.png" not in [p.name for p in figs] and len(figs) >= 4
     report.write_report(tmp_path / "a", s, figs, {})
-    empty = stats.summarize_sweep({})
+    empty = summarize.summarize_sweep({}).to_json()
     assert report.make_figures(empty, tmp_path / "b" / "figures") == []
     h, m = report.build_report(tmp_path / "b", empty, {"preset": "smoke"})
     assert "Not run in this sweep" in m.read_text()
@@ -273,7 +273,7 @@ def test_report_without_experiment3_or_data(sweep, tmp_path):
 
 def _run(success, behaviours):
     n = len(behaviours)
-    return stats.RunCurves("r", np.array([0, 100, 200]), np.array(success, dtype=float),
+    return results.RunCurves("r", np.array([0, 100, 200]), np.array(success, dtype=float),
                            train_episodes=np.arange(1, n + 1), train_reward=np.zeros(n), train_success=np.zeros(n),
                            train_values=np.zeros((n, 3)), train_behaviours=list(behaviours))
 
@@ -290,8 +290,8 @@ def test_locked_seeds():
         _run([0.0, 0.1, 0.1], [""] * 1000),  # no behaviours logged (old run): not locked
     ]
     assert [stats.is_locked(r.train_behaviours, False) for r in runs[1:]] == [True, True, False, False, False]
-    g = stats.summarize_group(runs, n_resamples=200)
-    o = g["seed_outcomes"]
+    g, _ = summarize.summarize_group(runs, n_resamples=200)
+    o = g.to_json()["seed_outcomes"]
     assert (o["n"], o["reached"], o["locked"], o["undecided"]) == (6, 1, 2, 0)
     assert [s["locked"] for s in o["per_seed"]] == [False, True, True, False, False, False]
     assert o["per_seed"][1]["tail_sequence"] == "0-2-1" and o["per_seed"][1]["tail_episodes"] == 100
@@ -299,7 +299,7 @@ def test_locked_seeds():
     # the tail is max(50, 10 %): 200 episodes -> the last 50
     assert stats.dominant_sequence(["0-1-2"] * 150 + ["2-1-0"] * 50) == ("2-1-0", 1.0, 50)
     assert stats.is_locked(["2-1-0"] * 49, False) is None  # under 50 episodes: cannot tell
-    assert g["success_per_seed"][1] == [0.0, 0.1, 0.1] and len(g["success_per_seed"]) == 6
+    assert g.success_per_seed[1] == [0.0, 0.1, 0.1] and len(g.success_per_seed) == 6
 
 
 def test_summary_has_seed_curves_and_control(sweep):

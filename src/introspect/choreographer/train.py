@@ -97,6 +97,10 @@ class ChoreographerConfig(Config):
             raise ConfigError(field, f"{field} is a diagnostic of the bbrl readout only (variant {self.variant})",
                               also=("variant",))
 
+    def evaluation_points(self) -> list[int]:
+        """The training episodes after which the run evaluates: every ``eval_every`` and after the last."""
+        return sorted(set(range(self.eval_every, self.episodes + 1, self.eval_every)) | {self.episodes})
+
     def uses_vae(self) -> bool:
         """Does this run read a VAE file (the encoder, or only its input statistics)?"""
         return self.variant in VAE_VARIANTS or self.fc2_centre
@@ -302,6 +306,7 @@ def _train(config: ChoreographerConfig, run: RunDir, identity: dict, behaviours:
         run.start(identity, machine_info())
 
     policy = FrozenPolicy(behaviours)
+    evaluation_points = set(config.evaluation_points())
     runner = EpisodeRunner(env_factory(), config.noise, policy.approach_input_offset)
     # the evaluation's lockstep lanes, each on its own environment
     eval_runners = [EpisodeRunner(env_factory(), config.noise, policy.approach_input_offset)
@@ -344,7 +349,7 @@ def _train(config: ChoreographerConfig, run: RunDir, identity: dict, behaviours:
             tb.scalars({"train/success": float(result.success), "train/reward": sum(driver.rewards),
                         "value/approach": values[0], "value/grasp": values[1], "value/retract": values[2],
                         "loss/policy": losses.policy.item(), "loss/value": losses.value.item()}, done)
-        if done % config.eval_every == 0 or done == config.episodes:
+        if done in evaluation_points:
             success = evaluate(driver, eval_runners, config.eval_episodes)
             eval_rows.append([done, _fmt(success)])
             bar.evaluated(success)

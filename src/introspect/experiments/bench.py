@@ -104,7 +104,7 @@ def _recording(episodes: int) -> tuple[float, float]:
     """Env steps/s of recording activations (``collect_activations``, the shipped behaviours driving)."""
     import tempfile
 
-    from introspect.experiments.pipeline import PhysicsMeter
+    from introspect.experiments.cost import PhysicsMeter
     from introspect.introspection.jobs import RecordingConfig, collect_activations
 
     with tempfile.TemporaryDirectory() as tmp, PhysicsMeter() as meter:
@@ -188,8 +188,7 @@ def _whole_process(episodes: int) -> dict:
                             provenance={"behaviours": None, "vae": None})
         same = all((Path(tmp, "process", f).read_bytes() == Path(tmp, "replay", f).read_bytes())
                    for f in (TRAIN_CSV, EVAL_CSV))
-    evaluations = -(-episodes // config.eval_every)  # every eval_every episodes and after the last
-    work = episodes + evaluations * config.eval_episodes  # training + evaluation episodes
+    work = episodes + len(config.evaluation_points()) * config.eval_episodes  # training + evaluation episodes
     return {"episodes": episodes, "episodes_run": work, "wall_s": round(wall, 2), "physics_s": round(phys[0], 2),
             "ratio_to_own_physics": round(phys[0] / wall, 3), "same_work": same}
 
@@ -206,7 +205,7 @@ def _sweep(preset: str, workers: int) -> dict:
     import tempfile
 
     from introspect.errors import UsageError
-    from introspect.experiments.pipeline import SweepConfig, reproduce
+    from introspect.experiments.sweep import SweepConfig, reproduce
 
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()

@@ -17,7 +17,9 @@ from dataclasses import dataclass
 from typing import Any, Callable, Mapping
 
 from introspect.choreographer import INTERNAL_STATE_VARIANTS, PAPER_NAMES
-from introspect.experiments.stats import BASELINE, CONTROL, noise_key, to_jsonable, vae_collapsed
+from introspect.experiments.layout import noise_key
+from introspect.experiments.stats import to_jsonable
+from introspect.experiments.summary import BASELINE, CONTROL, vae_collapsed
 
 __all__ = ["CLAIMS", "Claim", "Rule", "Undecided", "compare_with_paper", "control_gains", "evaluate_claims"]
 

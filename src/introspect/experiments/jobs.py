@@ -7,7 +7,8 @@ from pathlib import Path
 
 from introspect.errors import InUseError, UsageError
 from introspect.experiments.bench import BenchConfig, format_bench, run_bench
-from introspect.experiments.pipeline import SweepConfig, build, reproduce
+from introspect.experiments.build import build
+from introspect.experiments.sweep import SweepConfig, reproduce
 from introspect.experiments.presets import PRESET_FILE
 from introspect.experiments.projection import format_projection
 from introspect.experiments.render import RenderConfig, render_episode

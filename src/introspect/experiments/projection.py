@@ -1,6 +1,6 @@
 """``introspect reproduce --plan``: how long a preset will take here, before it starts.
 
-The preset's job graph (:func:`~introspect.experiments.pipeline.plan`), each job's expected env
+The preset's job graph (:func:`~introspect.experiments.plan.plan`), each job's expected env
 steps split by the kind of work that makes them, this machine's rate for each kind (a few
 seconds of calibration, or an ``introspect bench --json`` output), and a simulation of the
 sweep's own scheduler (the longest chain first, ``workers`` slots) on those durations. It runs
@@ -13,7 +13,6 @@ do not step the env (VAE, t-SNE, video) take their cost model's seconds.
 
 from __future__ import annotations
 
-import heapq
 import json
 import time
 from dataclasses import asdict, dataclass, field
@@ -21,16 +20,9 @@ from pathlib import Path
 
 from introspect.choreographer import VAE_VARIANTS
 from introspect.errors import UsageError
-from introspect.experiments.pipeline import (
-    STEP_RATE,
-    STEPPING_KINDS,
-    STEPS_PER_EPISODE,
-    Job,
-    choreographer_steps,
-    critical_path,
-    plan,
-)
+from introspect.experiments.plan import STEP_RATE, STEPS_PER_EPISODE, ChoreographerSpec, Job, JobKind, plan
 from introspect.experiments.presets import Preset
+from introspect.experiments.schedule import SimulatedLauncher, run_graph
 
 CALIBRATION_EPISODES = 8  # per measured kind: a few seconds in all
 # What a choreographer job does before its first episode (imports are warm in a worker): loading the
@@ -105,42 +97,24 @@ class Projection:
 
 def job_seconds(job: Job, rates: Rates) -> float:
     """Projected seconds of one job on one core."""
-    if job.kind == "choreographer":
-        cfg = job.args["config"]
-        train = cfg["episodes"] * STEPS_PER_EPISODE
-        evaluation = choreographer_steps(cfg["episodes"], cfg["eval_every"], cfg["eval_episodes"]) - train
-        return JOB_START_SECONDS + train / rates.training(cfg["variant"]) + evaluation / rates.evaluation
-    if job.kind == "behaviours":
+    if isinstance(job.spec, ChoreographerSpec):
+        config = job.spec.config
+        train = config.episodes * STEPS_PER_EPISODE
+        evaluation = job.expected_steps - train
+        return JOB_START_SECONDS + train / rates.training(config.variant) + evaluation / rates.evaluation
+    if job.kind is JobKind.BEHAVIOURS:
         return job.expected_steps / rates.cloning
-    if job.kind == "activations":
+    if job.kind is JobKind.ACTIVATIONS:
         return job.expected_steps / rates.recording
     return job.expected_steps / STEP_RATE  # step-equivalents of the cost model's seconds
 
 
 def simulate(jobs: list[Job], seconds: dict[str, float], workers: int) -> float:
-    """The wall time of the sweep's scheduler (``run_jobs``: ready jobs by critical path, then plan order)
-    on these durations and ``workers`` slots."""
-    rank = critical_path(jobs)
-    order = {j.key: i for i, j in enumerate(jobs)}
-    waiting = {j.key: {n for n in j.needs if n in order} for j in jobs}
-    children: dict[str, list[str]] = {j.key: [] for j in jobs}
-    for j in jobs:
-        for n in waiting[j.key]:
-            children[n].append(j.key)
-    ready = [(-rank[k], order[k], k) for k, needs in waiting.items() if not needs]
-    heapq.heapify(ready)
-    running: list[tuple[float, int, str]] = []
-    now = 0.0
-    while ready or running:
-        while ready and len(running) < workers:
-            _, i, key = heapq.heappop(ready)
-            heapq.heappush(running, (now + seconds[key], i, key))
-        now, _, key = heapq.heappop(running)
-        for child in children[key]:
-            waiting[child].discard(key)
-            if not waiting[child]:
-                heapq.heappush(ready, (-rank[child], order[child], child))
-    return now
+    """The wall time of the sweep's own scheduler (:func:`~.schedule.run_graph`) on these durations
+    and ``workers`` slots, in simulated time: nothing runs."""
+    clock = SimulatedLauncher(workers, lambda job: seconds[job.key])
+    run_graph(jobs, Path(), clock, is_done=lambda job: False)
+    return clock.now
 
 
 def project(preset: Preset, workers: int, rates: Rates) -> Projection:
@@ -149,9 +123,9 @@ def project(preset: Preset, workers: int, rates: Rates) -> Projection:
     seconds = {j.key: job_seconds(j, rates) for j in jobs}
     p = Projection(preset.name, workers, len(jobs), rates)
     for j in jobs:
-        kind = p.by_kind.setdefault(j.kind, KindTotal())
+        kind = p.by_kind.setdefault(j.kind.value, KindTotal())
         kind.jobs += 1
-        kind.env_steps += j.expected_steps if j.kind in STEPPING_KINDS and j.kind != "video" else 0
+        kind.env_steps += j.expected_steps if j.kind.steps_env and j.kind is not JobKind.VIDEO else 0
         kind.core_seconds += seconds[j.key]
     p.wall_seconds = simulate(jobs, seconds, workers)
     p.critical_path_seconds = simulate(jobs, seconds, len(jobs))

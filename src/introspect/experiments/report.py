@@ -23,15 +23,14 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from introspect.experiments.claims import control_gains, evaluate_claims
-from introspect.experiments.stats import (
+from introspect.experiments.results import DECISION_POINTS
+from introspect.experiments.stats import LOCK_RULE, to_jsonable
+from introspect.experiments.summary import (
     BASELINE,
     CONTROL,
-    DECISION_POINTS,
-    LOCK_RULE,
     VARIANT_LABELS,
     VARIANT_ORDER,
     collapse_threshold,
-    to_jsonable,
     vae_collapsed,
 )
 from introspect.fileio import atomic_write_bytes, atomic_write_text

@@ -1,0 +1,96 @@
+"""``introspect report DIR``: the statistics and the report of a sweep folder, from its finished runs."""
+
+from __future__ import annotations
+
+import os
+import platform
+from datetime import datetime, timezone
+from pathlib import Path
+
+from introspect.errors import UsageError
+from introspect.experiments import layout
+from introspect.experiments.cost import sweep_cost
+from introspect.experiments.layout import SweepLayout, noise_key
+from introspect.experiments.plan import plan, runs_by_group
+from introspect.experiments.presets import PRESET_FILE, Preset, preset_from_dict
+from introspect.experiments.sweep import run_mismatch, unplanned_runs
+from introspect.fileio import atomic_write_json, check_writable_dir, os_fault, read_json, read_json_dict
+from introspect.introspection.io import vae_info_path
+
+
+def _vae_health(root: Path, preset: Preset) -> dict:
+    """Each noise level's VAE health, as its training recorded it."""
+    out = {}
+    for noise in preset.noise_levels():
+        p = vae_info_path(root / layout.vae_file(noise))
+        if p.exists():
+            try:
+                health = read_json_dict(p, "VAE result").get("health")
+            except UsageError:
+                continue
+            if health is not None:
+                out[noise_key(noise)] = health
+    return out
+
+
+def _read_preset(root: Path) -> Preset:
+    p = SweepLayout(root).preset
+    try:
+        if not root.is_dir():
+            raise UsageError(f"{root} is not a folder")
+        os.listdir(root)  # readable?
+        if not p.exists():
+            raise UsageError(f"{root} holds no reproduce run (no {PRESET_FILE})")
+    except OSError as exc:
+        raise os_fault(exc, "read the run folder", root) from None
+    return preset_from_dict(read_json(p, "preset"), str(p))
+
+
+def build(root: Path, preset: Preset | None = None, wall_time: float | None = None, command: str = "") -> dict:
+    """Statistics and report from the finished runs in ``root``; where they are and which runs failed."""
+    from introspect.experiments.report import build_report, write_summary
+    from introspect.experiments.summarize import summarize_sweep
+    from introspect.machine import machine_info
+
+    root = Path(root)
+    where = SweepLayout(root)
+    preset = preset if preset is not None else _read_preset(root)
+    check_writable_dir(root, "run folder")
+    check_writable_dir(root / layout.FIGURES_DIR, "figures folder")
+    jobs = plan(preset)
+    unusable = {job.output_dir: reason for job in jobs if (reason := run_mismatch(root, job))}
+    summary = summarize_sweep(runs_by_group(preset), base=root, unusable=unusable).to_json()
+    summary["unplanned_runs"] = unplanned_runs(root, preset)
+    tsne = where / layout.TSNE_JSON
+    if tsne.exists():
+        summary["experiment1"] = {**read_json_dict(tsne, "t-SNE result"), "png": layout.TSNE_PNG}
+    try:
+        cost = sweep_cost(root, [j.key for j in jobs])
+    except (UsageError, KeyError, TypeError, AttributeError, ValueError):  # a record of time spent, not a result
+        cost = None
+    if cost is not None:
+        summary["sweep_cost"] = cost.to_json()
+    vae = _vae_health(root, preset)
+    if vae:
+        summary["vae"] = vae
+    summary["machine"] = machine_info()
+    write_summary(root, summary)
+    meta = read_json_dict(where.meta, "meta") if where.meta.exists() else {}
+    if wall_time is not None:
+        meta["wall_time"] = round(meta.get("wall_time", 0.0) + wall_time, 1)
+        meta["command"] = command or meta.get("command", "")
+    meta.update({"preset": preset.name, "machine": f"{platform.machine()}, {os.cpu_count()} cores, "
+                 f"{platform.system()} {platform.release()}, Python {platform.python_version()}",
+                 "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")})
+    atomic_write_json(where.meta, meta)
+    extra = {"fig4_tsne": where / layout.TSNE_PNG, "video": where / layout.VIDEO_GIF}
+    build_report(root, summary, meta, {k: v for k, v in extra.items() if v.exists()})
+    return {**report_paths(root), "failed": [f["run_dir"] for f in summary.get("failed", [])]}
+
+
+def report_paths(root: Path) -> dict[str, str]:
+    """Where a sweep's report and summary are."""
+    from introspect.experiments.report import REPORT_HTML, REPORT_MD, SUMMARY_JSON
+
+    return {"report": str(Path(root) / REPORT_HTML), "markdown": str(Path(root) / REPORT_MD),
+            "summary": str(Path(root) / SUMMARY_JSON)}

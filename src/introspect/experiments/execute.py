@@ -1,0 +1,154 @@
+"""Run one job in this process (a pool worker, a Ray task, or the caller) and say how it went.
+
+:func:`run_job` never raises for a job's own failure: it returns a :class:`JobReturn` whose
+:class:`Fault` keeps what the sweep's failure policy needs of the exception (is it the machine's?)
+as a field, so nothing has to be read back from a message after the trip between processes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import enum
+import os
+import platform
+import time
+import traceback
+from dataclasses import dataclass
+from functools import singledispatch
+from pathlib import Path
+
+from introspect.errors import InUseError, MachineFault
+from introspect.experiments.cost import JobCost, PhysicsMeter
+from introspect.experiments.plan import (
+    ActivationsSpec,
+    BehavioursSpec,
+    ChoreographerSpec,
+    Job,
+    TsneSpec,
+    VAESpec,
+    VideoSpec,
+)
+from introspect.rundir import RunDir
+
+INJECT_NAN = "INTROSPECT_INJECT_NAN"  # fault injection, for the reliability tests: a run key whose weights go NaN
+
+
+class JobStatus(str, enum.Enum):
+    DONE = "done"
+    FAILED = "failed"
+
+
+@dataclass(frozen=True)
+class Fault:
+    """Why a job failed: the exception's class name, its message's first line, and whether the
+    machine (the disk, the memory, a dead worker) rather than the job's input is to blame."""
+
+    error: str  # "ValueError: ..."
+    machine: bool = False
+
+    @classmethod
+    def of(cls, exc: BaseException) -> "Fault":
+        msg = f"{type(exc).__name__}: {exc}".strip().splitlines()[0]
+        return cls(msg, isinstance(exc, (MachineFault, MemoryError)))
+
+
+@dataclass(frozen=True)
+class JobReturn:
+    key: str
+    status: JobStatus
+    fault: Fault | None = None
+    cost: JobCost | None = None
+
+    @property
+    def failed(self) -> bool:
+        return self.status is JobStatus.FAILED
+
+
+def worker_died(job: Job, exc: BaseException) -> JobReturn:
+    """The return of a job whose worker process died under it (killed for memory, a crash in native code)."""
+    return JobReturn(job.key, JobStatus.FAILED, Fault(f"worker died: {exc!r}"))
+
+
+# ----------------------------------------------------------------------------- what each kind runs
+def _behaviours_path(root: Path, rel: str | None) -> Path | None:
+    return root / rel if rel else None  # None: the shipped behaviours
+
+
+@singledispatch
+def run_spec(spec, root: Path, key: str) -> None:
+    raise TypeError(f"no job body for {type(spec).__name__}")
+
+
+@run_spec.register
+def _(spec: BehavioursSpec, root: Path, key: str) -> None:
+    from introspect.behaviours.jobs import train_behaviours
+
+    train_behaviours(spec.config, root / spec.out, progress=False)
+
+
+@run_spec.register
+def _(spec: ActivationsSpec, root: Path, key: str) -> None:
+    from introspect.introspection.jobs import collect_activations
+
+    collect_activations(_behaviours_path(root, spec.behaviours), root / spec.out, spec.config)
+
+
+@run_spec.register
+def _(spec: VAESpec, root: Path, key: str) -> None:
+    from introspect.introspection.jobs import train_vae_job
+
+    train_vae_job(root / spec.data, root / spec.out, spec.config)
+
+
+@run_spec.register
+def _(spec: TsneSpec, root: Path, key: str) -> None:
+    from introspect.introspection.jobs import tsne_job
+
+    tsne_job(root / spec.data, root / spec.vae, root / spec.out, spec.config)
+
+
+@run_spec.register
+def _(spec: ChoreographerSpec, root: Path, key: str) -> None:
+    from introspect.behaviours.io import load_behaviours
+    from introspect.choreographer.jobs import run_choreographer
+
+    net = load_behaviours(_behaviours_path(root, spec.behaviours))
+    if os.environ.get(INJECT_NAN) == key:
+        with __import__("torch").no_grad():
+            net.fc1.weight[0, 0] = float("nan")
+    run_choreographer(spec.config, root / spec.out, net, root / spec.vae if spec.vae else None, progress=False,
+                      provenance=spec.provenance())
+
+
+@run_spec.register
+def _(spec: VideoSpec, root: Path, key: str) -> None:
+    from introspect.experiments.render import render_episode
+
+    render_episode(root / spec.out, run_dir=root / spec.run, behaviours=_behaviours_path(root, spec.behaviours))
+
+
+def run_job(job: Job, root: str | Path) -> JobReturn:
+    """Run ``job`` with its files under ``root``; its cost (wall, CPU, env steps, physics) comes back with it."""
+    wall0, cpu0, started = time.perf_counter(), time.process_time(), time.time()
+    import torch
+
+    torch.set_num_threads(1)  # one process per core: more threads only oversubscribe
+    root = Path(root)
+    meter = PhysicsMeter() if job.kind.steps_env else None
+    fault = None
+    try:
+        with meter if meter is not None else contextlib.nullcontext():
+            run_spec(job.spec, root, job.key)
+    except Exception as exc:  # noqa: BLE001 -- a failed run must not stop the sweep (Ctrl-C still does)
+        fault = Fault.of(exc)
+        run = RunDir(root / job.output_dir, "choreographer run")
+        if isinstance(job.spec, ChoreographerSpec) and run.path.is_dir() and not run.failed.exists() \
+                and not isinstance(exc, InUseError):  # a run another process holds is not this one's failure
+            run.fail(fault.error + "\n\n" + traceback.format_exc())
+    status = JobStatus.DONE if fault is None else JobStatus.FAILED
+    cost = JobCost(key=job.key, kind=job.kind.value, status=status.value,
+                   wall_seconds=round(time.perf_counter() - wall0, 3),
+                   cpu_seconds=round(time.process_time() - cpu0, 3), env_steps=meter.steps if meter else 0,
+                   physics_seconds=round(meter.seconds, 3) if meter else None, expected_steps=job.expected_steps,
+                   started=round(started, 3), pid=os.getpid(), host=platform.node())
+    return JobReturn(job.key, status, fault, cost)

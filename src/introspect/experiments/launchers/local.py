@@ -1,0 +1,146 @@
+"""The default launcher: a process pool on this machine, one worker per core (spawned: no forked torch state).
+
+Workers ignore Ctrl-C (started with SIGINT blocked, so not even their start-up sees it): the driver
+stops them with :meth:`LocalLauncher.abort`, which waits for them before the sweep folder's lock goes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import time
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from multiprocessing import get_context
+from pathlib import Path
+
+from introspect.experiments.execute import JobReturn, run_job, worker_died
+from introspect.experiments.launchers import signals_ignored
+from introspect.experiments.plan import Job
+
+
+def _warm_up() -> None:
+    """Import what jobs import, in a fresh worker: while the first job (often one that everything
+    needs, the behaviours) runs, the other workers get ready instead of waiting cold."""
+    try:
+        import torch  # noqa: F401
+
+        import introspect.choreographer.train  # noqa: F401
+        import introspect.introspection.jobs  # noqa: F401
+    except Exception:  # noqa: BLE001 -- the job that needs it will report the error
+        pass
+
+
+_IN_JOB = False  # a worker: is a job running (SIGTERM then unwinds it) or is it idle (it exits at once)?
+
+
+class _StopWorker(BaseException):
+    """Raised in a worker by SIGTERM: unwinds the job (temp files removed), then the worker exits.
+    Not an Exception: ``run_job`` must not report it as the job's failure."""
+
+
+def _worker_sigterm(signum, frame) -> None:
+    if not _IN_JOB:
+        os._exit(0)
+    raise _StopWorker
+
+
+def _worker_init(parent: int) -> None:
+    """In each pool worker: Ctrl-C is the driver's to handle (it stops the workers); SIGTERM stops
+    the worker quietly; the worker also stops if the driver dies (Linux), so no orphan writes on."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # blocked since the driver spawned us
+    signal.signal(signal.SIGTERM, _worker_sigterm)
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG
+    except Exception:  # noqa: BLE001 -- not Linux: the driver's signal handling still stops us
+        pass
+    if os.getppid() != parent:  # the driver died before prctl
+        os._exit(0)
+    try:  # tqdm's default lock is a multiprocessing semaphore, which a stopped worker would leak
+        import threading
+
+        from tqdm import tqdm
+
+        tqdm.set_lock(threading.RLock())
+    except Exception:  # noqa: BLE001
+        pass
+
+
+def _run_in_worker(job: Job, root: str) -> JobReturn:
+    """:func:`run_job` in a pool worker; a SIGTERM meanwhile ends the worker after unwinding the job."""
+    global _IN_JOB
+    _IN_JOB = True
+    try:
+        return run_job(job, root)
+    except _StopWorker:
+        os._exit(0)
+    finally:
+        _IN_JOB = False
+
+
+@contextlib.contextmanager
+def _sigint_blocked():
+    """SIGINT blocked in this thread meanwhile: a process started now inherits the block (through
+    exec), so a Ctrl-C during its start-up stays pending until it ignores SIGINT; here it is
+    delivered when the block ends (not lost)."""
+    try:
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    except (AttributeError, OSError, ValueError):
+        old = None
+    try:
+        yield
+    finally:
+        if old is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+class LocalLauncher:
+    """A process pool of ``workers`` processes on this machine."""
+
+    def __init__(self, workers: int):
+        self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
+                                        initializer=_worker_init, initargs=(os.getpid(),))
+        self.slots = workers
+        self.running: dict[Future, Job] = {}
+        with _sigint_blocked():
+            for _ in range(workers):  # start every worker now (the pool would start them one job at a time)
+                self.pool.submit(_warm_up)
+
+    def submit(self, job: Job, root: Path) -> None:
+        with _sigint_blocked():  # a worker that died is replaced here
+            self.running[self.pool.submit(_run_in_worker, job, str(root))] = job
+
+    def wait_any(self) -> list[tuple[Job, JobReturn]]:
+        done, _ = wait(list(self.running), return_when=FIRST_COMPLETED)
+        out = []
+        for f in done:
+            job = self.running.pop(f)
+            try:
+                out.append((job, f.result()))
+            except Exception as exc:  # a worker died (OOM, a crash in native code): that job failed
+                out.append((job, worker_died(job, exc)))
+        return out
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+    def abort(self, timeout: float = 30.0) -> None:
+        """Stop now: SIGTERM to every worker (a running job unwinds, its checkpoint stays), wait for
+        them (SIGKILL after ``timeout`` seconds). Ctrl-C and SIGTERM are ignored meanwhile."""
+        with signals_ignored(signal.SIGINT, signal.SIGTERM):
+            procs = list((getattr(self.pool, "_processes", None) or {}).values())
+            self.pool.shutdown(wait=False, cancel_futures=True)
+            for p in procs:
+                with contextlib.suppress(Exception):
+                    p.terminate()
+            deadline = time.time() + timeout
+            for p in procs:
+                with contextlib.suppress(Exception):
+                    p.join(max(0.0, deadline - time.time()))
+                    if p.is_alive():
+                        p.kill()
+                        p.join(5)
+            self.running.clear()

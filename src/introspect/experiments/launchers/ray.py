@@ -1,0 +1,86 @@
+"""The same jobs as Ray tasks: a job's input files travel with it and its output files come back
+to the driver, so the cluster needs no shared disk.
+
+Tasks are submitted when their job is ready, at most one per CPU of the cluster, so the
+scheduler's longest-chain-first order holds here too.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from introspect.errors import UsageError
+from introspect.experiments.execute import JobReturn, run_job, worker_died
+from introspect.experiments.launchers import signals_ignored
+from introspect.experiments.plan import Job
+from introspect.fileio import atomic_write_bytes
+
+
+def _run_remote(job: Job, files: dict[str, bytes]) -> tuple[JobReturn, dict[str, bytes]]:
+    """Ray task: materialise the inputs in a private folder, run, send the outputs back."""
+    with tempfile.TemporaryDirectory(prefix="introspect-job-") as tmp:
+        root = Path(tmp)
+        for rel, data in files.items():
+            (root / rel).parent.mkdir(parents=True, exist_ok=True)
+            (root / rel).write_bytes(data)
+        returned = run_job(job, root)
+        outputs: dict[str, bytes] = {}
+        out_dir = root / job.output_dir
+        if out_dir.exists():
+            paths = [out_dir] if out_dir.is_file() else [p for p in out_dir.rglob("*") if p.is_file()]
+            for p in paths:
+                rel = str(p.relative_to(root))
+                if rel not in files:
+                    outputs[rel] = p.read_bytes()
+        return returned, outputs
+
+
+class RayLauncher:
+    """Jobs as Ray tasks on the cluster at ``address`` (default: a local one of ``workers`` CPUs)."""
+
+    def __init__(self, address: str | None, workers: int):
+        try:
+            import ray
+        except ImportError:
+            raise UsageError("--backend ray needs Ray: pip install 'introspect[ray]'") from None
+        self.ray = ray
+        if not ray.is_initialized():
+            kw = {"address": address} if address else {"num_cpus": workers}
+            ray.init(include_dashboard=False, log_to_driver=False, **kw)
+        self.slots = max(1, int(ray.cluster_resources().get("CPU", workers)))
+        self.remote = ray.remote(num_cpus=1)(_run_remote)
+        self.running: dict[Any, tuple[Job, Path]] = {}
+
+    def submit(self, job: Job, root: Path) -> None:
+        files = {rel: (root / rel).read_bytes() for rel in job.inputs}
+        self.running[self.remote.remote(job, files)] = (job, Path(root))
+
+    def wait_any(self) -> list[tuple[Job, JobReturn]]:
+        done, _ = self.ray.wait(list(self.running), num_returns=1)
+        out = []
+        for ref in done:
+            job, root = self.running.pop(ref)
+            try:
+                returned, files = self.ray.get(ref)
+            except Exception as exc:  # the task's worker died
+                returned, files = worker_died(job, exc), {}
+            # the done-file last: a kill in between leaves a run that is redone, never a half one
+            for rel in sorted(files, key=lambda r: r == job.done_file):
+                atomic_write_bytes(root / rel, files[rel])
+            out.append((job, returned))
+        return out
+
+    def close(self) -> None:
+        pass
+
+    def abort(self) -> None:
+        """Cancel the running tasks (their outputs never come back, so nothing is written)."""
+        with signals_ignored(signal.SIGINT, signal.SIGTERM):
+            for ref in list(self.running):
+                with contextlib.suppress(Exception):
+                    self.ray.cancel(ref, force=True)
+            self.running.clear()

@@ -1,0 +1,104 @@
+"""Where everything lives in a sweep folder (what :mod:`introspect.rundir` is for one run).
+
+Paths are relative to the sweep folder: jobs carry them, so a job's files can travel to a
+remote worker and back. :class:`SweepLayout` turns them into paths under one folder.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from introspect.behaviours.io import BEHAVIOURS_FILE
+from introspect.experiments.presets import PRESET_FILE
+
+COSTS_DIR = "costs"  # costs/<job key>.json per job; costs/sweep.json: the sessions (workers, wall) of the sweep
+SWEEP_LOG = f"{COSTS_DIR}/sweep.json"
+FIGURES_DIR = "figures"
+TSNE_PNG, TSNE_JSON = f"{FIGURES_DIR}/fig4_tsne.png", f"{FIGURES_DIR}/fig4_tsne.json"
+VIDEO_GIF = f"{FIGURES_DIR}/video.gif"
+META_FILE = "meta.json"  # the report's header: wall time, command, machine, date
+
+
+def noise_folder(noise: float) -> str:
+    """A noise level in folder names and job keys: ``0.05 -> "noise_0.05"``."""
+    return f"noise_{noise:.2f}"
+
+
+def noise_key(noise: float) -> str:
+    """A noise level as the summary's key: ``0.05 -> "0.05"``, ``0.1 -> "0.1"``, ``0 -> "0"``."""
+    return f"{float(noise):g}"
+
+
+@dataclass(frozen=True, order=True)
+class RunKey:
+    """Which choreographer run: experiment, noise level, variant, seed."""
+
+    exp: int
+    noise: float
+    variant: str
+    seed: int
+
+    @property
+    def folder(self) -> str:
+        return f"runs/exp{self.exp}/{noise_folder(self.noise)}/{self.variant}/seed_{self.seed}"
+
+    @property
+    def group(self) -> tuple[int, float, str]:
+        """The seeds of one (experiment, noise, variant) are one group of the statistics."""
+        return self.exp, self.noise, self.variant
+
+
+RUNS_GLOB = "runs/*/*/*/*"  # every run folder (RunKey.folder's depth)
+
+
+def behaviours_dir() -> str:
+    """The behaviours the sweep clones (once, noise-free)."""
+    return f"behaviours/{noise_folder(0.0)}"
+
+
+def behaviours_file() -> str:
+    return f"{behaviours_dir()}/{BEHAVIOURS_FILE}"
+
+
+def introspection_dir(noise: float) -> str:
+    return f"introspection/{noise_folder(noise)}"
+
+
+def activations_file(noise: float) -> str:
+    """The activation dataset of a noise level."""
+    return f"{introspection_dir(noise)}/activations.npz"
+
+
+def vae_file(noise: float) -> str:
+    """The VAE of a noise level."""
+    return f"{introspection_dir(noise)}/vae.pt"
+
+
+def cost_file(job_key: str) -> str:
+    return f"{COSTS_DIR}/{job_key}.json"
+
+
+@dataclass(frozen=True)
+class SweepLayout:
+    """The paths of one sweep folder."""
+
+    root: Path
+
+    def __truediv__(self, rel: str) -> Path:
+        return Path(self.root) / rel
+
+    @property
+    def preset(self) -> Path:
+        return self / PRESET_FILE
+
+    @property
+    def sweep_log(self) -> Path:
+        return self / SWEEP_LOG
+
+    @property
+    def meta(self) -> Path:
+        return self / META_FILE
+
+    def cost(self, job_key: str) -> Path:
+        return self / cost_file(job_key)

@@ -1,0 +1,204 @@
+"""A finished choreographer run's curves, read from its run folder, and whether it is whole.
+
+A run directory holds ``eval.csv`` (``episode,success``) and ``train.csv``
+(``episode,reward,success,value_approach,value_grasp,value_retract,behaviours``).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from introspect.choreographer.train import ChoreographerConfig
+from introspect.env import BEHAVIOURS
+from introspect.rundir import CONFIG_FILE, EVAL_CSV, FAILED_FILE, RESULT_FILE, TRAIN_CSV
+
+DECISION_POINTS: tuple[str, ...] = BEHAVIOURS  # the choreographer decides at the start of each
+
+
+class RunLoadError(ValueError):
+    """A run directory's CSV files are missing or malformed."""
+
+
+@dataclass
+class RunCurves:
+    """One run's curves. ``train_values`` is N×3 (approach, grasp, retract), NaN where
+    the decision point was not reached."""
+
+    run_dir: str
+    eval_episodes: np.ndarray
+    eval_success: np.ndarray
+    train_episodes: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    train_reward: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    train_success: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    train_values: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    train_behaviours: list[str] = field(default_factory=list)
+
+
+def _float(text: str | None, what: str, allow_empty: bool = False) -> float:
+    text = (text or "").strip()
+    if text == "":
+        if allow_empty:
+            return math.nan
+        raise RunLoadError(f"empty {what}")
+    try:
+        return float(text)
+    except ValueError:
+        raise RunLoadError(f"{what} is not a number: {text!r}") from None
+
+
+def _read_rows(path: Path, required: Sequence[str]) -> list[dict[str, str]]:
+    """The rows of a CSV file; a row with more or fewer fields than the header (a file cut
+    mid-line, a stray comma) is an error, never read as empty cells."""
+    try:
+        with open(path, newline="") as f:
+            reader = csv.DictReader(f)
+            header = reader.fieldnames or []
+            missing = [c for c in required if c not in header]
+            if missing:
+                raise RunLoadError(f"{path}: missing column(s) {', '.join(missing)}")
+            rows = []
+            for r in reader:
+                if None in r or None in r.values():
+                    n = sum(v is not None for k, v in r.items() if k is not None) + len(r.get(None) or [])
+                    raise RunLoadError(f"{path}: line {reader.line_num} has {n} fields, the header {len(header)} "
+                                       "(cut short?)")
+                rows.append(r)
+            return rows
+    except UnicodeDecodeError:
+        raise RunLoadError(f"{path}: not a text CSV file") from None
+    except csv.Error as exc:
+        raise RunLoadError(f"{path}: not a CSV file ({exc})") from None
+
+
+def _dedupe_sorted(episodes: np.ndarray) -> np.ndarray:
+    """Indices that sort by episode, keeping the *last* row of a repeated episode
+    (a resumed run may re-write a row)."""
+    last: dict[int, int] = {}
+    for i, e in enumerate(episodes.tolist()):
+        last[int(e)] = i
+    return np.array([last[e] for e in sorted(last)], dtype=np.int64)
+
+
+def load_run(run_dir: str | Path) -> RunCurves:
+    """Read ``eval.csv`` (required) and ``train.csv`` (optional) of one run.
+
+    Rows are sorted by episode; a repeated episode keeps its last row. Raises
+    :class:`RunLoadError` when ``eval.csv`` is missing, empty or malformed."""
+    run_dir = Path(run_dir)
+    eval_path = run_dir / EVAL_CSV
+    if not eval_path.is_file():
+        raise RunLoadError(f"{run_dir}: missing eval.csv")
+    ours = (run_dir / CONFIG_FILE).exists()  # a train-choreographer run: it must be whole
+    if ours:
+        for name in (EVAL_CSV, TRAIN_CSV):
+            if (run_dir / name).is_file() and not _ends_with_newline(run_dir / name):
+                raise RunLoadError(f"{run_dir}: incomplete: {name} does not end with a full line (cut short?)")
+    rows = _read_rows(eval_path, ("episode", "success"))
+    if not rows:
+        raise RunLoadError(f"{eval_path}: no evaluation rows")
+    ep = np.array([int(_float(r["episode"], f"{eval_path} episode")) for r in rows], dtype=np.int64)
+    su = np.array([_float(r["success"], f"{eval_path} success") for r in rows], dtype=float)
+    if np.any(~np.isfinite(su)) or np.any((su < 0) | (su > 1)):
+        raise RunLoadError(f"{eval_path}: success must be a fraction in [0, 1]")
+    order = _dedupe_sorted(ep)
+    run = RunCurves(str(run_dir), ep[order], su[order])
+
+    train_path = run_dir / TRAIN_CSV
+    if train_path.is_file():
+        cols = ("episode", "reward", "success", "value_approach", "value_grasp", "value_retract")
+        trows = _read_rows(train_path, cols)
+        if trows:
+            tep = np.array([int(_float(r["episode"], f"{train_path} episode")) for r in trows], dtype=np.int64)
+            rew = np.array([_float(r["reward"], f"{train_path} reward", True) for r in trows])
+            tsu = np.array([_float(r["success"], f"{train_path} success", True) for r in trows])
+            val = np.array(
+                [[_float(r[f"value_{d}"], f"{train_path} value_{d}", True) for d in DECISION_POINTS] for r in trows],
+                dtype=float,
+            ).reshape(-1, 3)
+            beh = [(r.get("behaviours") or "").strip() for r in trows]
+            o = _dedupe_sorted(tep)
+            run.train_episodes, run.train_reward, run.train_success = tep[o], rew[o], tsu[o]
+            run.train_values = val[o]
+            run.train_behaviours = [beh[i] for i in o]
+    if ours:
+        problem = incomplete_reason(run_dir, run)
+        if problem is not None:
+            raise RunLoadError(f"{run_dir}: incomplete: {problem}")
+    return run
+
+
+def _ends_with_newline(path: Path) -> bool:
+    with open(path, "rb") as f:
+        f.seek(0, 2)
+        if f.tell() == 0:
+            return False
+        f.seek(-1, 2)
+        return f.read(1) == b"\n"
+
+
+def incomplete_reason(run_dir: str | Path, run: RunCurves) -> str | None:
+    """Why a train-choreographer run (a folder with ``config.json``) is not whole, or None: its
+    ``eval.csv`` must hold exactly the evaluations and its ``train.csv`` exactly the training episodes
+    its config promises, both ending with a full line, and its last evaluation must be the final
+    success its ``result.json`` states."""
+    run_dir = Path(run_dir)
+    try:
+        cfg = json.loads((run_dir / CONFIG_FILE).read_text())
+    except (OSError, ValueError) as exc:
+        return f"config.json is unreadable ({str(exc)[:100]})"
+    if not isinstance(cfg, dict):
+        return f"config.json holds a JSON {type(cfg).__name__}, not a run config"
+    n, every = cfg.get("episodes"), cfg.get("eval_every")
+    if type(n) is not int or type(every) is not int or n <= 0 or every <= 0:
+        return f"config.json promises no episode count (episodes {n!r}, eval_every {every!r})"
+    for name in (EVAL_CSV, TRAIN_CSV):
+        path = run_dir / name
+        if not path.is_file():
+            return f"no {name}"
+        if not _ends_with_newline(path):
+            return f"{name} does not end with a full line (cut short?)"
+    promised = ChoreographerConfig(episodes=n, eval_every=every).evaluation_points()
+    got = [int(e) for e in run.eval_episodes]
+    if got != promised:
+        return (f"eval.csv holds {len(got)} of the {len(promised)} evaluations config.json promises "
+                f"({n} episodes, one every {every}){'' if set(got) <= set(promised) else '; and others'}")
+    tep = [int(e) for e in run.train_episodes]
+    if tep != list(range(1, n + 1)):
+        return f"train.csv holds {len(tep)} of the {n} training episodes config.json promises"
+    result = run_dir / RESULT_FILE
+    if result.exists():
+        try:
+            res = json.loads(result.read_text())
+        except (OSError, ValueError):
+            return "result.json is unreadable"
+        final = res.get("final_success") if isinstance(res, dict) else None
+        if not isinstance(final, (int, float)) or abs(float(final) - float(run.eval_success[-1])) > 1e-5:
+            return f"eval.csv ends at {run.eval_success[-1]:g}, result.json's final success is {final!r}"
+    return None
+
+
+def run_failure(run_dir: str | Path) -> str | None:
+    """Why a run counts as failed (a ``FAILED`` file's message, or no ``eval.csv``), else None."""
+    run_dir = Path(run_dir)
+    failed = run_dir / FAILED_FILE
+    if (run_dir / RESULT_FILE).exists():
+        failed = run_dir / ".no-such-file"  # finished after an earlier failure: the finish counts
+    elif (run_dir / CONFIG_FILE).exists():  # a real run folder that has not finished
+        if not failed.exists():
+            return "incomplete (no result.json): still running or killed"
+    if failed.exists():
+        try:
+            msg = failed.read_text(errors="replace").strip()
+        except OSError:
+            msg = ""
+        return msg.splitlines()[0][:500] if msg else "FAILED (no message)"
+    if not (run_dir / EVAL_CSV).is_file():
+        return "missing eval.csv" if run_dir.is_dir() else "run directory missing"
+    return None

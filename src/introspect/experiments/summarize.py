@@ -1,0 +1,272 @@
+"""From run folders to a :class:`~.summary.SweepSummary` (SPEC §7): each group of seeds, each
+comparison with the baseline and the scaling control, what failed and why.
+
+The numbers come from :mod:`.stats` on arrays; each group's per-seed samples stay arrays
+(:class:`GroupSamples`) for its comparisons, so nothing is recomputed from the JSON-ready record.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+from functools import reduce
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from introspect.experiments.layout import noise_key
+from introspect.experiments.results import DECISION_POINTS, RunCurves, RunLoadError, load_run, run_failure
+from introspect.experiments.stats import (
+    LOCK_RULE,
+    VALUE_WINDOW,
+    _curve_ci,
+    _finite,
+    bootstrap_ci,
+    bootstrap_diff_ci,
+    dominant_sequence,
+    episodes_to_reach,
+    is_locked,
+    moving_average,
+    to_jsonable,
+    welch,
+)
+from introspect.experiments.summary import (
+    BASELINE,
+    CONTROL,
+    SCHEMA_VERSION,
+    VARIANT_LABELS,
+    VARIANT_ORDER,
+    BaselineComparison,
+    Comparison,
+    Difference,
+    FailedRun,
+    GroupSummary,
+    NoiseBlock,
+    NoiseExperiment,
+    RunCounts,
+    SeedOutcome,
+    SeedOutcomes,
+    SeedsToThreshold,
+    StatBlock,
+    SweepSummary,
+    Welch,
+)
+
+CURVE_DECIMALS = 6
+MAX_CURVE_POINTS = 500  # value / train curves are subsampled to at most this many points
+
+
+def _rounded(x: np.ndarray) -> np.ndarray:
+    return np.round(np.asarray(x, dtype=float), CURVE_DECIMALS)
+
+
+def _json_list(x: Any) -> list:
+    return to_jsonable(np.asarray(x))
+
+
+def _stat_block(samples: np.ndarray, n_resamples: int, seed: int) -> StatBlock:
+    """mean, sample std, bootstrap CI and the per-seed values (NaN seeds excluded from stats)."""
+    raw = np.asarray(samples, dtype=float)
+    x = raw[np.isfinite(raw)]
+    lo, hi = bootstrap_ci(x, n_resamples=n_resamples, seed=seed)
+    std = float(x.std(ddof=1)) if x.size > 1 else (0.0 if x.size else math.nan)
+    return StatBlock(to_jsonable(float(x.mean()) if x.size else math.nan), to_jsonable(std), tuple(to_jsonable([lo, hi])),
+                     int(x.size), to_jsonable(raw.tolist()))
+
+
+def seed_outcome(run: RunCurves, episodes: Sequence[float], success: Sequence[float],
+                 threshold: float = 0.8) -> SeedOutcome:
+    """One seed's outcome: did its own evaluation curve (``success`` at ``episodes``) reach
+    ``threshold``, and is it locked (:func:`~.stats.is_locked`)?"""
+    e = episodes_to_reach(episodes, success, threshold)
+    seq, share, k = dominant_sequence(run.train_behaviours)
+    return SeedOutcome(e is not None, e, is_locked(run.train_behaviours, e is not None), seq, to_jsonable(share), k)
+
+
+@dataclass(frozen=True)
+class GroupSamples:
+    """A group's per-seed samples as arrays (NaN: missing), what its comparisons are computed from."""
+
+    mean_success: np.ndarray
+    final_success: np.ndarray
+    state_values: np.ndarray  # seeds x decision points
+
+
+def _training_curves(runs: list[RunCurves], window: int) -> tuple[dict, dict, int]:
+    n_train = min(r.train_episodes.size for r in runs)
+    value_curves: dict[str, Any] = {"window": window, "episodes": [], **{d: [] for d in DECISION_POINTS}}
+    train_curves: dict[str, Any] = {"window": window, "episodes": [], "reward": [], "success": []}
+    if n_train > 0:
+        # every `stride`-th episode of the (already smoothed) curves, always keeping the last one
+        stride = max(1, math.ceil(n_train / MAX_CURVE_POINTS))
+        keep = np.unique(np.append(np.arange(0, n_train, stride), n_train - 1))
+
+        def avg(rows: list[np.ndarray]) -> list:
+            m = np.stack([moving_average(x[:n_train], window) for x in rows])
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                return _json_list(_rounded(np.nanmean(m, axis=0))[keep])
+
+        eps = _json_list(runs[0].train_episodes[:n_train][keep])
+        value_curves["episodes"] = eps
+        train_curves["episodes"] = eps
+        for k, d in enumerate(DECISION_POINTS):
+            value_curves[d] = avg([r.train_values[:, k] for r in runs])
+        train_curves["reward"] = avg([r.train_reward for r in runs])
+        train_curves["success"] = avg([r.train_success for r in runs])
+    return value_curves, train_curves, int(n_train)
+
+
+def summarize_group(runs: list[RunCurves], threshold: float = 0.8, n_resamples: int = 10000, seed: int = 0,
+                    window: int = VALUE_WINDOW) -> tuple[GroupSummary, GroupSamples]:
+    """One variant's seeds: its summary, and the per-seed samples its comparisons use."""
+    if not runs:
+        raise ValueError("summarize_group needs at least one run")
+    common = reduce(np.intersect1d, [r.eval_episodes for r in runs])
+    if common.size == 0:
+        raise ValueError("the runs share no evaluation episode")
+    mat = np.stack([r.eval_success[np.searchsorted(r.eval_episodes, common)] for r in runs])
+    n = mat.shape[0]
+    mean = mat.mean(axis=0)
+    std = mat.std(axis=0, ddof=1) if n > 1 else np.zeros_like(mean)
+    lo, hi = _curve_ci(mat, n_resamples, 0.95, seed)
+    per_seed_ep = [episodes_to_reach(common, row, threshold) for row in mat]
+    outcomes = [seed_outcome(r, common, row, threshold) for r, row in zip(runs, mat)]
+    reached = np.array([e for e in per_seed_ep if e is not None], dtype=float)
+    ep_ci = bootstrap_ci(reached, n_resamples=n_resamples, seed=seed)
+    values = np.full((n, len(DECISION_POINTS)), np.nan)
+    for i, r in enumerate(runs):
+        for k in range(len(DECISION_POINTS)):
+            col = r.train_values[:, k] if r.train_values.size else np.zeros(0)
+            col = col[np.isfinite(col)]
+            if col.size:
+                values[i, k] = col.mean()
+    value_curves, train_curves, n_train = _training_curves(runs, window)
+    samples = GroupSamples(mat.mean(axis=1), mat[:, -1], values)
+    group = GroupSummary(
+        n_seeds=n, run_dirs=[r.run_dir for r in runs], eval_episodes=_json_list(common),
+        success_mean=_json_list(_rounded(mean)), success_std=_json_list(_rounded(std)),
+        success_ci_low=_json_list(_rounded(lo)), success_ci_high=_json_list(_rounded(hi)),
+        success_per_seed=_json_list(_rounded(mat)), threshold=threshold,
+        episodes_to_threshold=episodes_to_reach(common, mean, threshold),
+        episodes_to_threshold_seeds=SeedsToThreshold(
+            per_seed_ep, int(reached.size), to_jsonable(float(reached.mean()) if reached.size else math.nan),
+            tuple(to_jsonable(list(ep_ci))), "seeds that never reach the threshold count as missing"),
+        seed_outcomes=SeedOutcomes(n, sum(o.reached for o in outcomes), sum(o.locked is True for o in outcomes),
+                                   sum(o.locked is None for o in outcomes), LOCK_RULE, outcomes),
+        final_success=_stat_block(samples.final_success, n_resamples, seed),
+        mean_success=_stat_block(samples.mean_success, n_resamples, seed),
+        state_values={d: _stat_block(values[:, k], n_resamples, seed) for k, d in enumerate(DECISION_POINTS)},
+        value_curves=value_curves, train_curves=train_curves, n_train_episodes=n_train,
+        last_eval_episode=int(common[-1]))
+    return group, samples
+
+
+# ----------------------------------------------------------------------------- comparisons, blocks, the sweep
+def _variant_sort_key(v: str) -> tuple[int, str]:
+    return (VARIANT_ORDER.index(v) if v in VARIANT_ORDER else len(VARIANT_ORDER), v)
+
+
+def _difference(a: np.ndarray, b: np.ndarray, n_resamples: int, seed: int) -> Difference:
+    x, y = _finite(a), _finite(b)
+    d = float(x.mean() - y.mean()) if x.size and y.size else math.nan
+    return Difference(to_jsonable(d), tuple(to_jsonable(list(bootstrap_diff_ci(x, y, n_resamples=n_resamples,
+                                                                                seed=seed)))))
+
+
+def _welch(a: np.ndarray, b: np.ndarray) -> Welch:
+    return Welch(**to_jsonable(welch(a, b)))
+
+
+def _comparison(g: GroupSamples, ref: GroupSamples, n_resamples: int, seed: int) -> Comparison:
+    return Comparison(_difference(g.mean_success, ref.mean_success, n_resamples, seed),
+                      _difference(g.final_success, ref.final_success, n_resamples, seed))
+
+
+def _block(noise: float, groups: dict[str, list[RunCurves]], threshold: float, n_resamples: int,
+           seed: int) -> NoiseBlock:
+    summarized = {v: summarize_group(groups[v], threshold, n_resamples, seed)
+                  for v in sorted(groups, key=_variant_sort_key)}
+    variants = {v: g for v, (g, _) in summarized.items()}
+    samples = {v: s for v, (_, s) in summarized.items()}
+    welch_base: dict[str, Welch] = {}
+    diffs_base: dict[str, BaselineComparison] = {}
+    if BASELINE in variants:
+        base, base_s = variants[BASELINE], samples[BASELINE]
+        for v in variants:
+            if v == BASELINE:
+                continue
+            welch_base[v] = _welch(samples[v].mean_success, base_s.mean_success)
+            e_v, e_b = variants[v].episodes_to_threshold, base.episodes_to_threshold
+            c = _comparison(samples[v], base_s, n_resamples, seed)
+            diffs_base[v] = BaselineComparison(
+                c.mean_success_gain, c.final_success_gain,
+                {d: _difference(samples[v].state_values[:, k], base_s.state_values[:, k], n_resamples, seed)
+                 for k, d in enumerate(DECISION_POINTS)},
+                (e_v - e_b) if (e_v is not None and e_b is not None) else None)
+    welch_ctl: dict[str, Welch] = {}
+    diffs_ctl: dict[str, Comparison] = {}
+    if CONTROL in variants:  # our scaling control: does a variant's gain survive well-scaled inputs?
+        for v in variants:
+            if v in (BASELINE, CONTROL):
+                continue
+            welch_ctl[v] = _welch(samples[v].mean_success, samples[CONTROL].mean_success)
+            diffs_ctl[v] = _comparison(samples[v], samples[CONTROL], n_resamples, seed)
+    ranked = [v for v in variants if variants[v].mean_success.mean is not None]
+    best = max(ranked, key=lambda v: (variants[v].mean_success.mean, -_variant_sort_key(v)[0])) if ranked else None
+    return NoiseBlock(float(noise), variants, welch_base, diffs_base, welch_ctl, diffs_ctl, best)
+
+
+def summarize_sweep(
+    runs_by_group: Mapping[tuple[int, float, str], Sequence[str | Path]],
+    threshold: float = 0.8,
+    n_resamples: int = 10000,
+    seed: int = 0,
+    base: str | Path | None = None,
+    unusable: Mapping[str, str] | None = None,
+) -> SweepSummary:
+    """The summary of a sweep's runs, deterministic: ``runs_by_group`` maps ``(experiment, noise,
+    variant)`` (experiment 2 or 3) to run directories.
+
+    With ``base``, run directories are relative to it and recorded as given, so the summary does
+    not depend on where the sweep folder lives. Failed runs (a ``FAILED`` file, no ``eval.csv``, an
+    unreadable or incomplete run, or one ``unusable`` names with why it is not the run asked for
+    there) are listed under ``failed`` and never used."""
+    failed: list[FailedRun] = []
+    grouped: dict[int, dict[float, dict[str, list[RunCurves]]]] = {}
+    for exp, noise, variant in sorted(runs_by_group, key=lambda k: (int(k[0]), float(k[1]), _variant_sort_key(k[2]))):
+        exp, noise = int(exp), float(noise)
+        if exp not in (2, 3):
+            raise ValueError(f"experiment {exp}: the summary holds experiments 2 and 3")
+        for run_dir in runs_by_group[(exp, noise, variant)]:
+            path = Path(base) / run_dir if base is not None else Path(run_dir)
+            try:
+                reason = (unusable or {}).get(str(run_dir)) or run_failure(path)
+            except OSError as exc:  # an unreadable run folder
+                reason = f"unreadable: {exc.strerror or exc}"
+            run = None
+            if reason is None:
+                try:
+                    run = load_run(path)
+                    run.run_dir = str(run_dir)
+                except (RunLoadError, OSError) as exc:
+                    reason = str(exc).replace(str(path), str(run_dir))
+            if run is None:
+                failed.append(FailedRun(exp, noise, variant, str(run_dir), reason))
+                continue
+            grouped.setdefault(exp, {}).setdefault(noise, {}).setdefault(variant, []).append(run)
+    blocks = {exp: {noise_key(nz): _block(nz, grouped[exp][nz], threshold, n_resamples, seed)
+                    for nz in sorted(grouped[exp])} for exp in grouped}
+    exp2, exp3, extra = None, None, None
+    if 2 in blocks:
+        first, *rest = blocks[2]
+        exp2 = blocks[2][first]
+        extra = {k: blocks[2][k] for k in rest} or None
+    if 3 in blocks:
+        exp3 = NoiseExperiment(sorted(grouped[3]), blocks[3])
+    used = sum(len(runs) for levels in grouped.values() for vs in levels.values() for runs in vs.values())
+    return SweepSummary(SCHEMA_VERSION, threshold, BASELINE, list(VARIANT_ORDER), dict(VARIANT_LABELS),
+                        list(DECISION_POINTS), VALUE_WINDOW, exp2, exp3, failed, RunCounts(used, len(failed)),
+                        experiment2_extra_noise=extra)

@@ -1,0 +1,248 @@
+"""``introspect reproduce``: the whole pipeline (:mod:`.plan`) into one sweep folder, resumable.
+
+Every job writes one artifact under the sweep folder and is skipped when that artifact is
+complete, so a killed ``reproduce`` goes on where it stopped and never redoes a finished run.
+The folder is checked, locked, and checked again (it holds nothing, or a sweep of exactly this
+preset); SIGTERM stops the sweep as Ctrl-C does. Jobs run on a launcher (:mod:`.launchers`);
+each job's cost goes to ``costs/``; at the end the statistics and the report are built.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import sys
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+from introspect.errors import Interrupted, MachineFault, UsageError
+from introspect.experiments.cost import SweepLog
+from introspect.experiments.execute import JobReturn
+from introspect.experiments.launchers import BACKENDS, make_launcher, signals_ignored
+from introspect.experiments.layout import RUNS_GLOB, RunKey, SweepLayout
+from introspect.experiments.plan import ChoreographerSpec, Job, VideoSpec, plan, runs_by_group
+from introspect.experiments.presets import MAX_SEEDS, PRESETS, Preset
+from introspect.experiments.schedule import run_graph
+from introspect.fileio import DirectoryLock, atomic_write_json, check_writable_dir, os_fault, read_json
+from introspect.options import MAX_WORKERS, WORKERS_WHY, Config, episodes_option, option
+from introspect.rundir import CONFIG_FILE, MACHINE_KEY, MODEL_FILE, RESULT_FILE
+
+
+@dataclass
+class SweepConfig(Config):
+    preset: str = option("quick", "sizes of every stage", choices=tuple(PRESETS))
+    workers: int | None = option(None, "parallel runs (default: number of cores)", low=1, high=MAX_WORKERS,
+                                 why=WORKERS_WHY)
+    backend: str = option("local", "local process pool or a Ray cluster", choices=BACKENDS)
+    ray_address: str | None = option(None, "address of a running Ray cluster (default: start one here)")
+    seeds: int | None = option(None, "override: experiment-2 seeds", low=1, high=MAX_SEEDS,
+                               why="one run per seed and variant")
+    episodes: int | None = episodes_option(None, "override: choreographer training episodes")
+    eval_episodes: int | None = episodes_option(None, "override: episodes per evaluation")
+    overrides: dict = option(None, "any other preset field: {name: value}", cli=False, default_factory=dict)
+    plan: bool = option(False, "print the job graph, the expected env steps per kind of job and a projected wall "
+                        "time on --workers (a few seconds of calibration); runs nothing, writes nothing")
+    rates: str | None = option(None, "with --plan: this machine's rates from an `introspect bench --json` output "
+                               "instead of calibrating")
+
+    def settings(self) -> Preset:
+        """The preset with this sweep's overrides (validated)."""
+        return PRESETS[self.preset].with_overrides(
+            **{"exp2_seeds": self.seeds, "episodes": self.episodes, "eval_episodes": self.eval_episodes,
+               **self.overrides})
+
+
+# ----------------------------------------------------------------------------- is this folder the preset's?
+def run_mismatch(root: Path, job: Job) -> str | None:
+    """Why the choreographer run folder of ``job`` is not the run the preset asks for there (its
+    ``config.json`` differs: the flags named), or None if it is (or holds no config yet)."""
+    from introspect.choreographer.train import ChoreographerConfig
+    from introspect.options import flag_of
+
+    if not isinstance(job.spec, ChoreographerSpec):
+        return None
+    path = root / job.output_dir / CONFIG_FILE
+    try:
+        if not path.is_file():
+            return None
+        old = read_json(path, "run config")
+    except (OSError, MachineFault):  # unreadable: the run's loading says so, as for any unreadable run
+        return None
+    except UsageError as exc:
+        return str(exc)
+    if not isinstance(old, dict):
+        return f"its {CONFIG_FILE} holds a JSON {type(old).__name__}, not a run config"
+    want = job.spec.identity()
+    old = {k: v for k, v in old.items() if k != MACHINE_KEY}
+    diff = sorted(k for k in set(old) | set(want) if old.get(k) != want.get(k))
+    if not diff:
+        return None
+    return ("not the run the preset asks for there: its config.json differs in "
+            + ", ".join(f"{flag_of(ChoreographerConfig, k)} ({old.get(k)!r}, the preset: {want.get(k)!r})"
+                        for k in diff))
+
+
+def unplanned_runs(root: Path, preset: Preset) -> list[str]:
+    """Run folders under ``runs/`` that the preset does not plan (listed by the report, never used)."""
+    planned = {job.output_dir for job in plan(preset) if isinstance(job.spec, ChoreographerSpec)}
+    if not (root / "runs").is_dir():
+        return []
+    found = {str(p.parent.relative_to(root)) for p in root.glob(f"{RUNS_GLOB}/{CONFIG_FILE}")}
+    return sorted(found - planned)
+
+
+def _preset_difference(old: dict, new: dict) -> str:
+    diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+    return ", ".join(f"{k} {old.get(k)!r} (this command: {new.get(k)!r})" for k in diff[:6]) + \
+        (f" and {len(diff) - 6} more" if len(diff) > 6 else "")
+
+
+def _check_sweep_folder(root: Path, preset: Preset) -> None:
+    """``root`` is absent, empty, or holds a sweep of exactly this preset (and its overrides)."""
+    try:
+        if root.exists() and not root.is_dir():
+            raise UsageError(f"--out {root} is not a folder; choose another --out")
+        preset_path = SweepLayout(root).preset
+        if preset_path.exists():
+            old = read_json(preset_path, "preset")
+            new = json.loads(json.dumps(asdict(preset)))
+            if not isinstance(old, dict):
+                raise UsageError(f"{preset_path} holds a JSON {type(old).__name__}, not a preset; choose another --out")
+            if old != new:
+                what = (f"preset {new['name']} with other settings" if old.get("name") == new["name"]
+                        else f"a different preset ({old.get('name')})")
+                raise UsageError(f"{root} holds a run of {what}: {_preset_difference(old, new)}; use the same "
+                                 "preset and overrides, or choose another --out")
+            for job in plan(preset):  # a run is skipped as done only if it is the run planned there
+                reason = run_mismatch(root, job)
+                if reason is not None:
+                    raise UsageError(f"{root / job.output_dir} is {reason}; remove that folder to run it again")
+        elif root.exists() and any(p.name != ".lock" for p in root.iterdir()):
+            raise UsageError(f"{root} is not empty and holds no reproduce run; choose another --out")
+    except OSError as exc:
+        raise os_fault(exc, "read the run folder", root) from None
+
+
+# ----------------------------------------------------------------------------- the video shows the best variant
+def _best_variant(root: Path, preset: Preset) -> str:
+    """Experiment 2's best variant by mean success among the finished runs (``bbrl`` if none)."""
+    from introspect.experiments.summarize import summarize_sweep
+
+    try:
+        runs = {k: v for k, v in runs_by_group(preset).items() if k[0] == 2}
+        block = summarize_sweep(runs, base=root, n_resamples=100).experiment2
+        return (block.best_variant_by_mean_success if block else None) or "bbrl"
+    except (KeyError, TypeError, ValueError, UsageError):
+        return "bbrl"
+
+
+def prepare_video(root: Path, preset: Preset, job: Job) -> Job | None:
+    """The video job, once the experiment-2 runs are done: a GIF of one evaluation episode of the
+    best variant (by mean success), or None when that variant's seed-0 run did not finish."""
+    run = RunKey(2, 0.0, _best_variant(root, preset), 0).folder
+    if not (root / run / RESULT_FILE).exists():
+        return None
+    inputs = tuple(x for x in (job.spec.behaviours, f"{run}/{MODEL_FILE}", f"{run}/{CONFIG_FILE}") if x)
+    return replace(job, spec=replace(job.spec, run=run), inputs=inputs)
+
+
+# ----------------------------------------------------------------------------- running it
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """SIGTERM raises :class:`Interrupted` (a KeyboardInterrupt) in the main thread, as Ctrl-C does,
+    unless a handler is installed already (the CLI's) or this is not the main thread."""
+    old = None
+    try:
+        if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+            def handler(signum, frame):
+                raise Interrupted(signum)
+
+            old = signal.signal(signal.SIGTERM, handler)
+    except (ValueError, OSError):
+        old = None
+    try:
+        yield
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGTERM, old)
+
+
+def _progress(total: int, initial: int):
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, desc="sweep", unit="step", unit_scale=True, dynamic_ncols=True,
+                file=sys.stderr)
+
+
+def _raise_fatal(jobs: list[Job], returns: list[JobReturn]) -> None:
+    """A failed job later stages cannot do without (a broken upstream artifact): the sweep ends with it,
+    a MachineFault when the machine is to blame, else a UsageError."""
+    kinds = {j.key: j.kind for j in jobs}
+    fatal = [r for r in returns if r.failed and not kinds[r.key].optional]
+    if fatal:
+        first = fatal[0]
+        raise (MachineFault if first.fault.machine else UsageError)(f"job {first.key} failed: {first.fault.error}")
+
+
+def reproduce(config: SweepConfig, out: str | Path, progress: bool = True, command: str = "") -> dict:
+    """Run (or resume) the whole pipeline into ``out``; returns where the report is and what failed."""
+    from introspect.experiments.build import build, report_paths
+
+    config.validate()
+    preset = config.settings()
+    workers = config.workers or os.cpu_count() or 1
+    root = Path(out)
+    _check_sweep_folder(root, preset)
+    check_writable_dir(root, "run folder")
+
+    start = time.time()
+    with _sigterm_as_interrupt(), DirectoryLock(root):
+        _check_sweep_folder(root, preset)  # again, under the lock
+        atomic_write_json(SweepLayout(root).preset, asdict(preset))
+        jobs = plan(preset)
+        done_before = sum(j.expected_steps for j in jobs if j.done(root))
+        launcher = make_launcher(config.backend, workers, config.ray_address)
+        log = SweepLog(root, launcher.slots, start)
+        bar = _progress(sum(j.expected_steps for j in jobs), done_before) if progress else None
+        failed = [0]
+
+        def prepare(job: Job) -> Job | None:
+            if bar is not None:
+                bar.set_postfix(failed=failed[0])
+            return prepare_video(root, preset, job) if isinstance(job.spec, VideoSpec) else job
+
+        def on_end(job: Job, returned: JobReturn | None) -> None:
+            if returned is not None:
+                failed[0] += returned.failed
+                log.job_finished(returned.cost)
+            if bar is not None:
+                bar.update(job.expected_steps)
+
+        finished = False
+        try:
+            returns = run_graph(jobs, root, launcher, prepare=prepare, on_end=on_end)
+            finished = True
+        finally:
+            # Interrupted (Ctrl-C, SIGTERM) or failed: the workers are stopped and waited for while the
+            # lock is still held, so nothing writes into the folder once it is released. A second
+            # Ctrl-C meanwhile is ignored.
+            with signals_ignored(signal.SIGINT, signal.SIGTERM):
+                if finished:
+                    launcher.close()
+                else:
+                    launcher.abort()
+                with contextlib.suppress(Exception):
+                    log.save()  # the session's wall: from the start to the last job's result (not the pool's exit)
+                if bar is not None:
+                    bar.close()
+        _raise_fatal(jobs, returns)
+        wall = time.time() - start
+        report = build(root, preset, wall_time=wall, command=command)
+    return {**report_paths(root), "failed": [r.key for r in returns if r.failed] + report["failed"],
+            "wall_seconds": round(wall, 1)}
+
+
+__all__ = ["SweepConfig", "prepare_video", "reproduce", "run_mismatch", "unplanned_runs"]
