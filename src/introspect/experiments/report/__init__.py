@@ -1,0 +1,27 @@
+"""Figures and the HTML / Markdown report, pure functions of a sweep summary.
+
+``summary`` is what :func:`introspect.experiments.stats.summarize_sweep` returns
+(equivalently, ``summary.json`` loaded back), so ``introspect report DIR`` can
+rebuild the same report from finished runs. Figures are drawn with matplotlib's
+Agg canvas (no pyplot global state); ``report.html`` is self-contained (images
+as base64 data URIs, inline CSS, no external resources). Every file is written
+atomically (temp file in the same folder + ``os.replace``).
+
+The parts: ``figures`` (the matplotlib figures, their order and captions),
+``document`` (what the report says, as sections of typed blocks; ``numbers``
+writes the summary's numbers as text, ``reading`` reads the summary) and
+``render`` (the document as Markdown and HTML, and the files).
+"""
+
+from introspect.experiments.report.figures import CAPTIONS, FIGURE_ORDER, make_figures
+from introspect.experiments.report.render import (
+    REPORT_HTML,
+    REPORT_MD,
+    SUMMARY_JSON,
+    build_report,
+    write_report,
+    write_summary,
+)
+
+__all__ = ["CAPTIONS", "FIGURE_ORDER", "REPORT_HTML", "REPORT_MD", "SUMMARY_JSON", "build_report", "make_figures",
+           "write_report", "write_summary"]

@@ -1,0 +1,386 @@
+"""The report as a document of typed blocks, built from a sweep summary: what it says, not how it looks
+(``render`` writes it as Markdown and as HTML)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping, Sequence, Union
+
+from introspect.experiments.claims import control_gains, evaluate_claims
+from introspect.experiments.report.figures import caption
+from introspect.experiments.report.numbers import (
+    diff_pp,
+    episodes_to_threshold,
+    episodes_to_threshold_seeds,
+    number_ci,
+    p_value,
+    percent,
+    percent_ci,
+    value_text,
+    wall_time,
+)
+from introspect.experiments.report.reading import (
+    in_report_order,
+    noise_of,
+    noise_text,
+    vae_health_items,
+    variant_label,
+)
+from introspect.experiments.stats import (
+    BASELINE,
+    CONTROL,
+    DECISION_POINTS,
+    LOCK_RULE,
+    collapse_threshold,
+    vae_collapsed,
+)
+
+FAILED_LABEL = "FAILED: "  # the first cell of a failed run's row (the HTML marks such rows)
+DAGGER = "†"
+VERDICTS = {True: "agree", False: "disagree", None: "cannot tell"}  # a claim's verdict cell (the HTML colours it)
+
+
+@dataclass(frozen=True)
+class Paragraph:
+    """A paragraph of text; a ``warning`` stands out (the HTML boxes it)."""
+
+    text: str
+    warning: bool = False
+
+
+@dataclass(frozen=True)
+class Table:
+    """Rows of text cells under a header; a header of empty cells is no header (the HTML shows none)."""
+
+    header: Sequence[str]
+    rows: Sequence[Sequence[str]]
+
+
+@dataclass(frozen=True)
+class Figure:
+    """An image file of the report, with its caption."""
+
+    path: Path
+    caption: str
+
+
+Block = Union[Paragraph, Table, Figure]
+
+
+@dataclass(frozen=True)
+class Section:
+    title: str
+    blocks: Sequence[Block]
+
+
+@dataclass(frozen=True)
+class Document:
+    title: str
+    sections: Sequence[Section]
+
+
+# --------------------------------------------------------------------------- table helpers
+
+
+def _mark(v: str, collapsed: bool) -> str:
+    """The variant's label, with † when it reads a collapsed VAE (every variant but bbrl)."""
+    return f"{variant_label(v)} {DAGGER}" if collapsed and v != BASELINE else variant_label(v)
+
+
+def _seed_counts(g: Mapping) -> tuple[str, str]:
+    o = g.get("seed_outcomes") or {}
+    if not o:
+        return "—", "—"
+    n = o.get("n", g.get("n_seeds"))
+    locked = f"{o.get('locked', 0)}/{n}" + (f" ({o['undecided']} too short to tell)" if o.get("undecided") else "")
+    return f"{o.get('reached', 0)}/{n}", locked
+
+
+def _variant_table(block: Mapping, full: bool, collapsed: bool = False) -> Table:
+    variants = block.get("variants") or {}
+    welch = block.get("welch_vs_bbrl") or {}
+    diffs = block.get("differences_vs_bbrl") or {}
+    ctl = CONTROL in variants
+    welch_c = block.get("welch_vs_bbrl_scaled") or {}
+    diffs_c = block.get("differences_vs_bbrl_scaled") or {}
+    header = ["variant", "seeds", "episodes to 80 % (mean curve)", "per-seed episodes to 80 % [CI]",
+              "seeds reaching 80 %", "locked seeds", "final success [CI]", "mean success [CI]"]
+    if full:
+        header += [f"mean V({d}) [CI]" for d in DECISION_POINTS]
+    header += ["gain vs bbrl (mean success)", "Welch p vs bbrl"]
+    if ctl:
+        header += ["gain vs control (mean success)", "Welch p vs control"]
+    rows = []
+    for v in in_report_order(variants):
+        g = variants[v]
+        row = [_mark(v, collapsed), str(g.get("n_seeds")), episodes_to_threshold(g), episodes_to_threshold_seeds(g),
+               *_seed_counts(g), percent_ci(g.get("final_success")), percent_ci(g.get("mean_success"))]
+        if full:
+            row += [number_ci((g.get("state_values") or {}).get(d)) for d in DECISION_POINTS]
+        if v == BASELINE:
+            row += ["(baseline)", "(baseline)"]
+        else:
+            row += [diff_pp((diffs.get(v) or {}).get("mean_success_gain")), p_value(welch.get(v))]
+        if ctl:
+            row += (["(control)", "(control)"] if v == CONTROL else ["—", "—"] if v == BASELINE else
+                    [diff_pp((diffs_c.get(v) or {}).get("mean_success_gain")), p_value(welch_c.get(v))])
+        rows.append(row)
+    return Table(header, rows)
+
+
+def _value_diff_table(block: Mapping, collapsed: bool = False) -> Table | None:
+    diffs = block.get("differences_vs_bbrl") or {}
+    if not diffs:
+        return None
+    header = ["variant", "final success gain [CI]"] + [f"Δ mean V({d}) [CI]" for d in DECISION_POINTS]
+    rows = []
+    for v in in_report_order(diffs):
+        d = diffs[v]
+        sv = d.get("state_value_diff") or {}
+        row = [_mark(v, collapsed), diff_pp(d.get("final_success_gain"))]
+        for p in DECISION_POINTS:
+            x = sv.get(p) or {}
+            if x.get("diff") is None:
+                row.append("—")
+            else:
+                lo, hi = x.get("ci") or [None, None]
+                ci = "" if lo is None or hi is None else f" [{lo:+.2f}, {hi:+.2f}]"
+                row.append(f"{x['diff']:+.2f}{ci}")
+        rows.append(row)
+    return Table(header, rows)
+
+
+def _footnote(noises: Sequence[str], below: int) -> Paragraph:
+    return Paragraph(f"{DAGGER} Reads a collapsed VAE (noise {', '.join(noises)}: fewer than {below} "
+                     "active latent units, see Experiment 1): this number measures a degenerate, (almost) "
+                     "information-free input, not the paper's internal state.")
+
+
+def _collapsed_levels(summary: Mapping) -> list[str]:
+    return [noise_text(k) for k, h in vae_health_items(summary) if vae_collapsed(summary, noise_of(k))]
+
+
+# --------------------------------------------------------------------------- the sections
+
+
+def _claims_items(summary: Mapping) -> list[Block]:
+    cmp_rows = evaluate_claims(summary)
+    counts = {v: sum(1 for r in cmp_rows if r["agree"] is v) for v in (True, False, None)}
+    items: list[Block] = [Paragraph(f"{counts[True]} claim(s) agree, {counts[False]} disagree, "
+                                    f"{counts[None]} cannot be told from this run. Each row's rule is the whole "
+                                    "test; the claims and rules are one table, introspect.experiments.claims.CLAIMS.")]
+    header = ["paper's claim", "paper", "ours", "verdict", "note", "rule"]
+
+    def row(r: Mapping) -> list[str]:
+        ours = (r.get("ours_text") or value_text(r["ours"])) + (f" {DAGGER}" if r.get("vae_collapsed") else "")
+        return [r["claim"], value_text(r["paper"]), ours, VERDICTS[r["agree"]], r.get("note") or "",
+                r.get("rule") or ""]
+
+    for exp, title in ((2, "Experiment 2 (no noise):"), (3, "Experiment 3 (noisy inputs; paper section "
+                                                           "\"Experiment 3\", in words):")):
+        group = [r for r in cmp_rows if r.get("experiment", 2) == exp]
+        if not group:
+            continue
+        rules = {str(r["paper"]): r.get("rule") or "" for r in group}
+        if len(rules) * 3 <= len(group):  # few rules over many rows: state each once, below the table
+            items += [Paragraph(title), Table(header[:-1], [row(r)[:-1] for r in group]),
+                      Paragraph("The rules of these rows:"),
+                      Table(["paper", "rule"], [[k, v] for k, v in rules.items()])]
+        else:
+            items += [Paragraph(title), Table(header, [row(r) for r in group])]
+    if any(r.get("vae_collapsed") for r in cmp_rows):
+        items.append(_footnote(_collapsed_levels(summary), collapse_threshold(summary)))
+
+    ctl = control_gains(summary)
+    if ctl:
+        def pp(x: Any) -> str:
+            return "—" if x is None else f"{x:+.1f} pp"
+        lines = []
+        for c in ctl:
+            lo, hi = c.get("gain_vs_control_ci_pp") or [None, None]
+            ci = "" if lo is None or hi is None else f" [{lo:+.1f}, {hi:+.1f}]"
+            rem = "—" if c.get("remaining") is None else f"{100 * c['remaining']:.0f} %"
+            lines.append([_mark(c["variant"], c.get("vae_collapsed")), pp(c.get("gain_vs_bbrl_pp")),
+                          pp(c.get("gain_vs_control_pp")) + ci, rem, p_value({"p": c.get("welch_p_vs_control")})])
+        items += [Paragraph("Control (ours, not in the paper): bbrl_scaled feeds the actor-critic the FE's fc2 "
+                            "standardised with the VAE file's input statistics. Of each internal-state variant's "
+                            "gain over bbrl (mean success over training, percentage points), this much remains over "
+                            "the control; what does not remain is explained by input scaling alone."),
+                  Table(["variant", "gain vs bbrl", "gain vs control [CI]", "share of the gain that remains",
+                         "Welch p vs control"], lines)]
+    return items
+
+
+def _exp1_items(summary: Mapping, figures: Sequence[Path]) -> list[Block]:
+    items: list[Block] = []
+    exp1 = summary.get("experiment1")
+    if exp1:
+        items.append(Paragraph("The t-SNE of the VAE latent space (paper Fig. 4) is in the figures below. How "
+                               f"well behaviours separate, on the {value_text(exp1.get('rows'))} validation rows "
+                               "(episodes the VAE never trained on): 5-fold cross-validated k-NN accuracy of the "
+                               "behaviour label (chance: the largest class's share) and the silhouette score (−1 to "
+                               "1; ≈ 0: no clean clusters), for the 50-d latent means and for the raw 256 "
+                               "activations."))
+        rows = []
+        for key, name in (("latent", "VAE latent means (50)"), ("raw_activations", "raw activations (256)")):
+            sc = exp1.get(key) or {}
+            acc, sd = sc.get("knn_accuracy"), sc.get("knn_accuracy_std")
+            rows.append([name, "—" if acc is None else f"{acc:.3f}" + ("" if sd is None else f" ± {sd:.3f}"),
+                         "—" if sc.get("chance") is None else f"{sc['chance']:.3f}",
+                         "—" if sc.get("silhouette") is None else f"{sc['silhouette']:.3f}"])
+        items.append(Table(["representation", "k-NN accuracy", "chance", "silhouette"], rows))
+    health = vae_health_items(summary)
+    if health:
+        rows = []
+        for k, h in health:
+            collapsed = vae_collapsed(summary, noise_of(k))
+            r2 = h.get("recon_r2")
+            std = h.get("standardize", h.get("standardized"))
+            rows.append([noise_text(k), f"{h.get('active_units', '—')} of {h.get('latent', '—')}",
+                         "—" if r2 is None else f"{r2:.3f}",
+                         "—" if not h.get("kl_per_dim") else f"{sum(x or 0 for x in h['kl_per_dim']):.2f}",
+                         "YES" if collapsed else "no", "—" if std is None else ("yes" if std else "no"),
+                         value_text(h.get("rows"))])
+        items += [Paragraph("VAE health, one VAE per noise level. Active units: latent dimensions whose variance "
+                            f"over the data of E[z|x] exceeds {health[0][1].get('threshold', 0.01):g} (Burda et al. "
+                            "2016); reconstruction R²: 1 − SSE/SST of the reconstruction from the mean, against "
+                            "predicting each dimension's mean (0: no better); collapsed: fewer than "
+                            f"{collapse_threshold(summary)} active units."),
+                  Table(["noise", "active units", "recon R²", "total KL (nats)", "collapsed",
+                         "standardised input", "rows"], rows)]
+        kl = [f for f in figures if f.stem == "vae_kl_per_dim"]
+        if kl:
+            items.append(Figure(kl[0], caption(kl[0])))
+    return items or [Paragraph("No VAE health or t-SNE result in this summary.")]
+
+
+def _cost_items(summary: Mapping) -> list[Block]:
+    items: list[Block] = []
+    cost = summary.get("sweep_cost") or {}
+    if cost:
+        kinds = cost.get("by_kind") or {}
+        rows = [[k, value_text(b.get("count")), value_text(b.get("core_seconds")), percent(b.get("share")),
+                 value_text(b.get("env_steps"))]
+                for k, b in sorted(kinds.items(), key=lambda kv: -(kv[1].get("core_seconds") or 0))]
+        items.append(Paragraph(f"Sweep wall time {wall_time(cost.get('wall_seconds'))} on "
+                               f"{value_text(cost.get('workers'))} worker(s); "
+                               f"{value_text(cost.get('busy_core_seconds'))} busy core-seconds (efficiency "
+                               f"{percent(cost.get('efficiency'))}: busy core-seconds / (workers × wall)); "
+                               f"physics (MuJoCo stepping) {value_text(cost.get('physics_seconds'))} s, "
+                               f"{percent(cost.get('physics_ratio'))} of workers × wall. Per kind of job: its "
+                               "core-seconds (the jobs' wall time) and share of the busy core-seconds."))
+        if rows:
+            items.append(Table(["job kind", "jobs", "core-seconds", "share", "env steps"], rows))
+    machine = summary.get("machine") or {}
+    if machine:
+        text = "; ".join(f"{k}: {v}" for k, v in machine.items()) if isinstance(machine, Mapping) else str(machine)
+        items.append(Paragraph(f"Machine: {text}."))
+    return items
+
+
+def _sections(summary: Mapping, figures: Sequence[Path], meta: Mapping) -> list[Section]:
+    """The report's sections, in order; the figures no section shows come in the "Figures" section."""
+    secs: list[Section] = []
+    collapsed = _collapsed_levels(summary)
+    if collapsed:
+        secs.append(Section("⚠ Warning: collapsed VAE", [Paragraph(
+            f"WARNING: the VAE at noise {', '.join(collapsed)} is collapsed (fewer than "
+            f"{collapse_threshold(summary)} active latent units): its posterior is (almost) N(0, I) for every "
+            "input, so the internal state carries no information. Every number of a variant that reads it (all "
+            f"but bbrl) is marked {DAGGER}.", warning=True)]))
+
+    meta_keys = ["preset", "wall_time", "command", "machine", "date"]
+    names = {"preset": "preset", "wall_time": "wall time", "command": "command", "machine": "machine", "date": "date"}
+    rows = []
+    for k in meta_keys + sorted(k for k in meta if k not in meta_keys):
+        val = meta.get(k)
+        rows.append([names.get(k, k), wall_time(val) if k == "wall_time" else ("—" if val is None else str(val))])
+    n_runs = summary.get("n_runs") or {}
+    incomplete = sum(str(f.get("reason", "")).startswith("incomplete") or ": incomplete:" in str(f.get("reason", ""))
+                     for f in (summary.get("failed") or []) if isinstance(f, Mapping))
+    rows.append(["runs used / failed", f"{n_runs.get('used', 0)} / {n_runs.get('failed', 0)}"
+                 + (f" ({incomplete} of them incomplete)" if incomplete else "")])
+    secs.append(Section("Run", [Table(["", ""], rows)]))
+
+    secs.append(Section("How close are we to the paper", _claims_items(summary)))
+    secs.append(Section("Experiment 1: learning internal states", _exp1_items(summary, figures)))
+
+    def noise_collapsed(blk: Mapping) -> bool:
+        return vae_collapsed(summary, float(blk.get("noise") or 0.0))
+
+    exp2 = summary.get("experiment2")
+    if exp2:
+        c = noise_collapsed(exp2)
+        items = [Paragraph(f"Noise {100 * float(exp2.get('noise', 0)):g} %. Success in %, 95 % bootstrap CIs over "
+                           "seeds in brackets; gains in percentage points (pp). Welch's t-test compares per-seed "
+                           "mean success over training against bbrl (and against the control, bbrl_scaled). Seeds "
+                           "reaching 80 %: on their own evaluation curve; locked: see Methods."),
+                 _variant_table(exp2, full=True, collapsed=c)]
+        vd = _value_diff_table(exp2, collapsed=c)
+        if vd:
+            items += [Paragraph("Differences from bbrl (final success, mean state values over training):"), vd]
+        if c:
+            items.append(_footnote(collapsed, collapse_threshold(summary)))
+        secs.append(Section("Experiment 2: internal-state variants", items))
+    else:
+        secs.append(Section("Experiment 2: internal-state variants", [Paragraph("Not run in this sweep.")]))
+
+    exp3 = summary.get("experiment3")
+    if exp3 and exp3.get("by_noise"):
+        header = ["noise"]
+        rows = []
+        any_c = False
+        for k in sorted(exp3["by_noise"], key=float):
+            blk = exp3["by_noise"][k]
+            c = noise_collapsed(blk)
+            any_c = any_c or c
+            table = _variant_table(blk, full=False, collapsed=c)
+            header = ["noise"] + list(table.header)
+            rows += [[f"{100 * float(k):g} %"] + list(row) for row in table.rows]
+        items = [Table(header, rows)] + ([_footnote(collapsed, collapse_threshold(summary))] if any_c else [])
+        secs.append(Section("Experiment 3: robustness to noise", items))
+    else:
+        secs.append(Section("Experiment 3: robustness to noise", [Paragraph("Not run in this sweep.")]))
+
+    cost = _cost_items(summary)
+    if cost:
+        secs.append(Section("Where the time went", cost))
+
+    failed = summary.get("failed") or []
+    if failed:
+        secs.append(Section(f"Failed runs ({len(failed)}, excluded from all statistics)", [Table(
+            ["experiment", "noise", "variant", "run directory", "reason"],
+            [[FAILED_LABEL + str(f.get("experiment")), value_text(f.get("noise")), str(f.get("variant")),
+              str(f.get("run_dir")), str(f.get("reason"))] for f in failed])]))
+
+    extra = summary.get("unplanned_runs") or []
+    if extra:
+        secs.append(Section(f"Run folders this preset does not plan ({len(extra)}, not used)",
+                            [Paragraph(", ".join(map(str, extra)))]))
+
+    placed = {b.path for sec in secs for b in sec.blocks if isinstance(b, Figure)}
+    rest = [Figure(f, caption(f)) for f in figures if f not in placed]
+    secs.append(Section("Figures", rest or [Paragraph("No figures.")]))
+    secs.append(Section("Methods", [Paragraph(
+        "Each seed is one sample. Curves show mean ± sample std over seeds, each seed's own curve as a thin "
+        "line. Confidence intervals are 95 % "
+        "percentile bootstrap intervals (scipy.stats.bootstrap, 10 000 resamples, fixed seed); a single "
+        "seed or constant values give a zero-width interval. Episodes to 80 % is the first evaluation "
+        "episode where the mean success curve reaches 80 %; its CI is over the per-seed values of the "
+        "seeds that reached 80 % (seeds that never reached it count as missing). Final success is the "
+        "last evaluation point; mean success is each seed's mean over its evaluation curve. State values "
+        "are each seed's mean critic value at a decision point over the training episodes that reached it."),
+        Paragraph(f"Locked seeds: {LOCK_RULE.replace('the threshold', '80 %')} (behaviour indices: 0 approach, "
+                  "1 grasp, 2 retract; the train.csv \"behaviours\" column). Such a seed settled on a wrong order "
+                  "of behaviours and stopped exploring.")]))
+    return secs
+
+
+def build_document(summary: Mapping, figures: Sequence[Path], meta: Mapping) -> Document:
+    """The report of a sweep summary; ``figures`` are image files that exist, ``meta`` as for
+    :func:`~introspect.experiments.report.write_report`."""
+    title = "Intrinsic Robotic Introspection — reproduction report"
+    if meta.get("preset"):
+        title += f" (preset: {meta['preset']})"
+    return Document(title, _sections(summary, figures, meta))
