@@ -23,7 +23,20 @@ DECISION_POINTS: tuple[str, ...] = BEHAVIOURS  # the choreographer decides at th
 
 
 class RunLoadError(ValueError):
-    """A run directory's CSV files are missing or malformed."""
+    """A run directory's CSV files are missing or malformed; ``incomplete``: cut short or unfinished."""
+
+    def __init__(self, message: str, incomplete: bool = False):
+        super().__init__(message)
+        self.incomplete = incomplete
+
+
+@dataclass(frozen=True)
+class RunProblem:
+    """Why a run is not used: its reason, and whether the run is incomplete (cut short, still running,
+    killed) rather than failed."""
+
+    reason: str
+    incomplete: bool = False
 
 
 @dataclass
@@ -99,7 +112,8 @@ def load_run(run_dir: str | Path) -> RunCurves:
     if ours:
         for name in (EVAL_CSV, TRAIN_CSV):
             if (run_dir / name).is_file() and not _ends_with_newline(run_dir / name):
-                raise RunLoadError(f"{run_dir}: incomplete: {name} does not end with a full line (cut short?)")
+                raise RunLoadError(f"{run_dir}: incomplete: {name} does not end with a full line (cut short?)",
+                                   incomplete=True)
     rows = _read_rows(eval_path, ("episode", "success"))
     if not rows:
         raise RunLoadError(f"{eval_path}: no evaluation rows")
@@ -130,7 +144,7 @@ def load_run(run_dir: str | Path) -> RunCurves:
     if ours:
         problem = incomplete_reason(run_dir, run)
         if problem is not None:
-            raise RunLoadError(f"{run_dir}: incomplete: {problem}")
+            raise RunLoadError(f"{run_dir}: incomplete: {problem}", incomplete=True)
     return run
 
 
@@ -184,21 +198,21 @@ def incomplete_reason(run_dir: str | Path, run: RunCurves) -> str | None:
     return None
 
 
-def run_failure(run_dir: str | Path) -> str | None:
-    """Why a run counts as failed (a ``FAILED`` file's message, or no ``eval.csv``), else None."""
+def run_failure(run_dir: str | Path) -> RunProblem | None:
+    """Why a run counts as failed (a ``FAILED`` file's message, unfinished, or no ``eval.csv``), else None."""
     run_dir = Path(run_dir)
     failed = run_dir / FAILED_FILE
     if (run_dir / RESULT_FILE).exists():
         failed = run_dir / ".no-such-file"  # finished after an earlier failure: the finish counts
     elif (run_dir / CONFIG_FILE).exists():  # a real run folder that has not finished
         if not failed.exists():
-            return "incomplete (no result.json): still running or killed"
+            return RunProblem("incomplete (no result.json): still running or killed", incomplete=True)
     if failed.exists():
         try:
             msg = failed.read_text(errors="replace").strip()
         except OSError:
             msg = ""
-        return msg.splitlines()[0][:500] if msg else "FAILED (no message)"
+        return RunProblem(msg.splitlines()[0][:500] if msg else "FAILED (no message)")
     if not (run_dir / EVAL_CSV).is_file():
-        return "missing eval.csv" if run_dir.is_dir() else "run directory missing"
+        return RunProblem("missing eval.csv" if run_dir.is_dir() else "run directory missing")
     return None

@@ -17,7 +17,14 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from introspect.experiments.layout import noise_key
-from introspect.experiments.results import DECISION_POINTS, RunCurves, RunLoadError, load_run, run_failure
+from introspect.experiments.results import (
+    DECISION_POINTS,
+    RunCurves,
+    RunLoadError,
+    RunProblem,
+    load_run,
+    run_failure,
+)
 from introspect.experiments.stats import (
     LOCK_RULE,
     VALUE_WINDOW,
@@ -243,18 +250,19 @@ def summarize_sweep(
         for run_dir in runs_by_group[(exp, noise, variant)]:
             path = Path(base) / run_dir if base is not None else Path(run_dir)
             try:
-                reason = (unusable or {}).get(str(run_dir)) or run_failure(path)
+                why = (unusable or {}).get(str(run_dir))
+                problem = RunProblem(why) if why else run_failure(path)
             except OSError as exc:  # an unreadable run folder
-                reason = f"unreadable: {exc.strerror or exc}"
+                problem = RunProblem(f"unreadable: {exc.strerror or exc}")
             run = None
-            if reason is None:
+            if problem is None:
                 try:
                     run = load_run(path)
                     run.run_dir = str(run_dir)
                 except (RunLoadError, OSError) as exc:
-                    reason = str(exc).replace(str(path), str(run_dir))
+                    problem = RunProblem(str(exc).replace(str(path), str(run_dir)), getattr(exc, "incomplete", False))
             if run is None:
-                failed.append(FailedRun(exp, noise, variant, str(run_dir), reason))
+                failed.append(FailedRun(exp, noise, variant, str(run_dir), problem.reason, problem.incomplete))
                 continue
             grouped.setdefault(exp, {}).setdefault(noise, {}).setdefault(variant, []).append(run)
     blocks = {exp: {noise_key(nz): _block(nz, grouped[exp][nz], threshold, n_resamples, seed)

@@ -207,6 +207,7 @@ class FailedRun(_JSON):
     variant: str
     run_dir: str
     reason: str
+    incomplete: bool = False  # cut short or unfinished (it may yet finish), not failed
 
 
 @dataclass(frozen=True)

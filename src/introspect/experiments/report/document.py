@@ -292,8 +292,7 @@ def _sections(summary: Mapping, figures: Sequence[Path], meta: Mapping) -> list[
         val = meta.get(k)
         rows.append([names.get(k, k), wall_time(val) if k == "wall_time" else ("—" if val is None else str(val))])
     n_runs = summary.get("n_runs") or {}
-    incomplete = sum(str(f.get("reason", "")).startswith("incomplete") or ": incomplete:" in str(f.get("reason", ""))
-                     for f in (summary.get("failed") or []) if isinstance(f, Mapping))
+    incomplete = sum(bool(f.get("incomplete")) for f in (summary.get("failed") or []) if isinstance(f, Mapping))
     rows.append(["runs used / failed", f"{n_runs.get('used', 0)} / {n_runs.get('failed', 0)}"
                  + (f" ({incomplete} of them incomplete)" if incomplete else "")])
     secs.append(Section("Run", [Table(["", ""], rows)]))

@@ -1,0 +1,92 @@
+"""The agreement rules of the claims table (:mod:`.claims`): each rule's text is built from the same
+parameters its check uses, so what the report says and what it checks cannot drift apart."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+_EPS = 1e-9
+HIGHER_SHARE = 0.90  # "higher throughout training": at >= 90 % of the evaluation points
+# "BBRL learns" (Fig. orig): at most this many locked seeds (of 10; scaled to the seeds run) and this mean final
+# success. A comparison with a baseline most of whose seeds are locked is not judged ("cannot tell").
+BBRL_MAX_LOCKED, BBRL_LOCKED_OF, BBRL_MIN_FINAL = 2, 10, 0.60
+
+
+@dataclass(frozen=True)
+class Rule:
+    text: str  # the rule in words, shown in the report
+    check: Callable[[dict], "bool | None | tuple[bool | None, str]"]  # measurement -> verdict [, note]
+
+
+def within(lo: float, hi: float, undecided_below: float | None = None) -> Rule:
+    """``undecided_below``: a curve that never reached 80 % is "cannot tell" unless evaluated for at least this
+    many episodes (default ``lo``), and "disagree" after."""
+    short = lo if undecided_below is None else undecided_below
+
+    def check(m: dict) -> tuple[bool | None, str]:
+        if m["value"] is None:
+            if m["last"] < short:
+                return None, f"never reached, but only {m['last']} episodes were evaluated"
+            return False, f"never reached within {m['last']} episodes"
+        return (lo <= m["value"] <= hi,
+                "faster than the paper" if m["value"] < lo else "slower than the paper" if m["value"] > hi else "")
+    return Rule(f"agree if our mean curve first reaches 80 % at {lo:g}-{hi:g} episodes; cannot tell if not run "
+                f"or never reached within < {short:g} evaluated episodes; disagree otherwise", check)
+
+
+def learns(max_locked: int = BBRL_MAX_LOCKED, of: int = BBRL_LOCKED_OF, min_final: float = BBRL_MIN_FINAL) -> Rule:
+    def check(m: dict) -> tuple[bool | None, str]:
+        allowed = max_locked * m["n"] / of
+        return m["locked"] <= allowed + _EPS and m["final"] >= min_final - _EPS, \
+            f"at most {allowed:g} locked seeds allowed for {m['n']}"
+    return Rule(f"agree if at most {max_locked} of {of} seeds are locked (scaled to the seeds run) and the mean "
+                f"final success is ≥ {100 * min_final:g} %", check)
+
+
+def equals(expected: Any) -> Rule:
+    return Rule(f"agree if ours is {expected}", lambda m: m["value"] == expected)
+
+
+def positive_within(paper: float, tol: float) -> Rule:
+    return Rule(f"agree if ours is > 0 and within ±{tol:g} of {paper:g}",
+                lambda m: m["value"] > 0 and abs(m["value"] - paper) <= tol)
+
+
+def positive_within_share(paper: float, share: float) -> Rule:
+    return Rule(f"agree if ours is > 0 and within ±{100 * share:g} % of {paper:g}",
+                lambda m: m["value"] > 0 and abs(m["value"] - paper) <= share * paper)
+
+
+def significant_and_higher(alpha: float = 0.05) -> Rule:
+    return Rule(f"agree if our p < {alpha:g} and the variant's mean success is higher than bbrl's",
+                lambda m: m["higher"] and m["value"] < alpha)
+
+
+def converges_faster() -> Rule:
+    def check(m: dict) -> tuple[bool | None, str]:
+        v, b = m["variant"], m["bbrl"]
+        if v is None and b is None:
+            return None, "neither reached 80 %"
+        if v is None:
+            return False, "the variant never reached 80 %, bbrl did"
+        return (b is None or v < b), ("bbrl never reached 80 %" if b is None else "")
+    return Rule("agree if the variant's mean curve reaches 80 % at an earlier evaluation episode than bbrl's, or "
+                "it does and bbrl never does; disagree if it is later, equal, or only bbrl reaches it; "
+                "cannot tell if neither reaches 80 %", check)
+
+
+def higher_at_share(share: float = HIGHER_SHARE) -> Rule:
+    return Rule(f"agree if the variant's mean success curve is ≥ bbrl's at ≥ {100 * share:g} % of the common "
+                "evaluation points and higher on average over them",
+                lambda m: m["share"] >= share - _EPS and m["mean_diff"] > 0)
+
+
+def greater_than(x: float = 0.0) -> Rule:
+    return Rule(f"agree if ours is > {x:g}: the variant's mean final success over seeds is higher than bbrl's",
+                lambda m: m["value"] > x)
+
+
+def at_most(x: float = 0.0) -> Rule:
+    return Rule(f"agree if ours is ≤ {x:g}: the variant's mean final success over seeds is not higher than bbrl's",
+                lambda m: m["value"] <= x)

@@ -1,0 +1,141 @@
+"""One conformance suite for every launcher (Hydra's ``launcher_common_tests`` pattern): an in-process
+fake, the local process pool, and Ray on a real local Ray instance started here. Each runs real (tiny)
+jobs: a run, a failure, a dependency whose file must reach the next job, an abort."""
+
+import time
+from pathlib import Path
+
+import pytest
+
+from introspect.choreographer.train import ChoreographerConfig
+from introspect.experiments.execute import JobStatus, run_job
+from introspect.experiments.layout import RunKey
+from introspect.experiments.plan import ActivationsSpec, ChoreographerSpec, Job, VAESpec, choreographer_steps
+from introspect.experiments.schedule import run_graph
+from introspect.introspection.jobs import RecordingConfig
+from introspect.introspection.vae import VAEConfig
+from introspect.rundir import RESULT_FILE
+
+
+class InlineLauncher:
+    """The fake: runs each job in this process when it is waited for."""
+
+    def __init__(self, slots: int = 2):
+        self.slots, self.pending = slots, []
+
+    def submit(self, job, root):
+        self.pending.append((job, Path(root)))
+
+    def wait_any(self):
+        job, root = self.pending.pop(0)
+        return [(job, run_job(job, root))]
+
+    def close(self):
+        pass
+
+    def abort(self):
+        self.pending.clear()
+
+
+@pytest.fixture(scope="module")
+def ray_instance():
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield ray
+    ray.shutdown()
+
+
+@pytest.fixture(params=["inline", "local", "ray"])
+def launcher(request):
+    if request.param == "inline":
+        made = InlineLauncher()
+    elif request.param == "local":
+        from introspect.experiments.launchers.local import LocalLauncher
+
+        made = LocalLauncher(2)
+    else:
+        request.getfixturevalue("ray_instance")
+        from introspect.experiments.launchers.ray import RayLauncher
+
+        made = RayLauncher(None, 2)
+    yield made
+    made.close()
+
+
+def _run(seed: int, episodes: int = 2) -> Job:
+    key = RunKey(2, 0.0, "bbrl", seed)
+    config = ChoreographerConfig(variant="bbrl", episodes=episodes, eval_every=episodes, eval_episodes=1, seed=seed)
+    return Job(key.folder, ChoreographerSpec(key, config, None, None, key.folder), (), key.folder,
+               f"{key.folder}/{RESULT_FILE}", (), choreographer_steps(config))
+
+
+def _vae(data: str, needs=()) -> Job:
+    return Job("vae", VAESpec(VAEConfig(epochs=2, seed=0), data, "introspection/vae.pt"), (data,), "introspection",
+               "introspection/vae.pt", tuple(needs), 1)
+
+
+def _wait_all(launcher, n: int) -> dict:
+    returned = {}
+    while len(returned) < n:
+        for job, r in launcher.wait_any():
+            assert r.key == job.key and job.key not in returned
+            returned[job.key] = (job, r)
+    return returned
+
+
+def test_a_job_runs_writes_its_artifact_and_returns_its_cost(launcher, tmp_path):
+    job = _run(0)
+    launcher.submit(job, tmp_path)
+    (done, r), = _wait_all(launcher, 1).values()
+    assert r.status is JobStatus.DONE and r.fault is None and job.done(tmp_path)
+    assert r.cost.env_steps == job.expected_steps == 150 and r.cost.physics_seconds > 0
+    assert r.cost.kind == "choreographer" and r.cost.status == "done"
+
+
+def test_a_failed_job_returns_its_fault_and_the_launcher_goes_on(launcher, tmp_path):
+    bad = _vae("introspection/missing.npz")
+    (tmp_path / "introspection").mkdir()
+    (tmp_path / "introspection/missing.npz").write_bytes(b"not an npz file")  # shipped, unreadable
+    launcher.submit(bad, tmp_path)
+    (_, r), = _wait_all(launcher, 1).values()
+    assert r.failed and r.fault is not None and not r.fault.machine
+    assert r.fault.error.split(":")[0] == "UsageError" and len(r.fault.error.splitlines()) == 1
+    assert not bad.done(tmp_path)
+    ok = _run(1)
+    launcher.submit(ok, tmp_path)
+    (_, r), = _wait_all(launcher, 1).values()
+    assert r.status is JobStatus.DONE and ok.done(tmp_path)
+
+
+def test_slots_jobs_at_once_each_returned_once(launcher, tmp_path):
+    jobs = [_run(seed) for seed in range(launcher.slots)]
+    for job in jobs:
+        launcher.submit(job, tmp_path)
+    returned = _wait_all(launcher, len(jobs))
+    assert set(returned) == {j.key for j in jobs} and all(j.done(tmp_path) for j in jobs)
+
+
+def test_a_dependency_s_output_reaches_the_job_that_needs_it(launcher, tmp_path):
+    """Through the scheduler: the recording's file is written back here, then shipped to the VAE job."""
+    data = "introspection/activations.npz"
+    recording = Job("activations", ActivationsSpec(RecordingConfig(episodes=4, seed=0), None, data), (), data, data,
+                    (), 4 * 50)
+    returns = run_graph([recording, _vae(data, needs=("activations",))], tmp_path, launcher)
+    assert [r.key for r in returns] == ["activations", "vae"] and not any(r.failed for r in returns)
+    assert (tmp_path / "introspection/vae.pt").is_file() and (tmp_path / "introspection/vae.json").is_file()
+
+
+def test_abort_stops_a_running_job_and_nothing_is_written_after(launcher, tmp_path):
+    if isinstance(launcher, InlineLauncher):
+        pytest.skip("the fake runs nothing until it is waited for")
+    long = _run(0, episodes=2000)
+    launcher.submit(long, tmp_path)
+    time.sleep(3.0)  # it is running now
+    t = time.perf_counter()
+    launcher.abort()
+    assert time.perf_counter() - t < 60
+    time.sleep(2.0)
+    assert not long.done(tmp_path)
+    stamp = sorted((p, p.stat().st_mtime_ns) for p in tmp_path.rglob("*") if p.is_file())
+    time.sleep(2.0)
+    assert sorted((p, p.stat().st_mtime_ns) for p in tmp_path.rglob("*") if p.is_file()) == stamp  # no writer left
