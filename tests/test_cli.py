@@ -53,10 +53,15 @@ def test_bench_reports_every_measurement_and_replays_the_same_work():
     assert whole["episodes_run"] == 3 + 100  # 3 training episodes, one evaluation of 100
     assert 0 < whole["physics_s"] < whole["wall_s"]
     assert out["two_processes"]["per_process"][0] > 0
+    for v in variants:  # the lockstep evaluation, beside the training
+        assert out[f"evaluation_{v}"]["ratio_to_own_physics"] > 0
+    p = out["projection"]  # reproduce --plan at the rates just measured: the smoke preset is the smallest
+    assert p["workers"] >= 1 and 0 < p["smoke"] < p["quick"] < p["paper"]
     from introspect.experiments.bench import format_bench
 
     table = format_bench(out)  # what `introspect bench` prints without --json
     assert all(f"choreographer_{v} " in table for v in variants) and "whole train-choreographer process" in table
+    assert "projected reproduce wall time" in table
     assert run_cli("bench", "--process-episodes", "-1").returncode == 2
 
 

@@ -268,11 +268,21 @@ def run_bench(config: BenchConfig) -> dict:
     out["two_processes"] = {"steps_per_s": round(two, 1), "one_process_steps_per_s": round(one, 1),
                             "speedup_vs_one": round(two / one, 3), "per_process": [round(r, 1) for r in rates],
                             "cores": os.cpu_count()}
+    out["projection"] = _projections(out)
     if process_episodes:
         out["whole_process_bbrl"] = _whole_process(process_episodes)
     if sweep_preset:
         out["sweep"] = _sweep(sweep_preset, sweep_workers)
     return out
+
+
+def _projections(out: dict) -> dict:
+    """``reproduce --plan`` of every preset at the rates just measured, on this machine's cores."""
+    from introspect.experiments.projection import project, rates_from_measures
+
+    rates, workers = rates_from_measures(out, "this bench"), os.cpu_count() or 1
+    return {"workers": workers, **{name: round(project(preset, workers, rates).wall_seconds, 1)
+                                   for name, preset in PRESETS.items()}}
 
 
 def format_bench(out: dict) -> str:
@@ -286,6 +296,10 @@ def format_bench(out: dict) -> str:
     two = out["two_processes"]
     lines.append(f"2 processes on {two['cores']} cores: {two['steps_per_s']:.0f} steps/s, "
                  f"{two['speedup_vs_one']:.2f}x one process ({two['one_process_steps_per_s']:.0f})")
+    if "projection" in out:
+        p = out["projection"]
+        lines.append(f"projected reproduce wall time on {p['workers']} workers (reproduce --plan at these rates): "
+                     + ", ".join(f"{k} {v / 60:.1f} min" for k, v in p.items() if k != "workers"))
     if "whole_process_bbrl" in out:
         w = out["whole_process_bbrl"]
         lines.append(f"whole train-choreographer process, {w['episodes']} episodes ({w['episodes_run']} with "

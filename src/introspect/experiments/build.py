@@ -18,7 +18,7 @@ from introspect.fileio import atomic_write_json, check_writable_dir, os_fault, r
 from introspect.introspection.io import vae_info_path
 
 
-def _vae_health(root: Path, preset: Preset) -> dict:
+def _vae_health_records(root: Path, preset: Preset) -> dict:
     """Each noise level's VAE health, as its training recorded it."""
     out = {}
     for noise in preset.noise_levels():
@@ -70,7 +70,7 @@ def build(root: Path, preset: Preset | None = None, wall_time: float | None = No
         cost = None
     if cost is not None:
         summary["sweep_cost"] = cost.to_json()
-    vae = _vae_health(root, preset)
+    vae = _vae_health_records(root, preset)
     if vae:
         summary["vae"] = vae
     summary["machine"] = machine_info()

@@ -58,15 +58,19 @@ def calibrate(episodes: int = CALIBRATION_EPISODES) -> Rates:
                  evaluation=bench._evaluation("means_logvar", max(episodes, 25))[0], source="calibration")
 
 
+def rates_from_measures(out: dict, source: str) -> Rates:
+    """The rates of an ``introspect bench`` result (its dict); KeyError / ValueError if one is missing."""
+    rate = lambda key: float(out[key]["steps_per_s"])  # noqa: E731
+    return Rates(physics=float(out["physics_steps_per_s"]), cloning=rate("behaviour_cloning"),
+                 recording=rate("recording"), training_bbrl=rate("choreographer_bbrl"),
+                 training_vae=rate("choreographer_means_logvar"), evaluation=rate("evaluation_means_logvar"),
+                 source=source)
+
+
 def rates_from_bench(path: str | Path) -> Rates:
     """The rates of an ``introspect bench --json`` output; UsageError naming what is missing."""
     try:
-        out = json.loads(Path(path).read_text())
-        rate = lambda key: float(out[key]["steps_per_s"])  # noqa: E731
-        return Rates(physics=float(out["physics_steps_per_s"]), cloning=rate("behaviour_cloning"),
-                     recording=rate("recording"), training_bbrl=rate("choreographer_bbrl"),
-                     training_vae=rate("choreographer_means_logvar"), evaluation=rate("evaluation_means_logvar"),
-                     source=str(path))
+        return rates_from_measures(json.loads(Path(path).read_text()), str(path))
     except OSError as exc:
         raise UsageError(f"--rates: cannot read {path}: {exc.strerror or exc}") from None
     except (ValueError, KeyError, TypeError) as exc:
