@@ -63,6 +63,31 @@ def test_unscaled_vae_collapses_and_warns(artifacts, tmp_path, capsys):
     assert "posterior has collapsed" in capsys.readouterr().err
 
 
+def test_a_vae_that_goes_nan_fails_and_its_rerun_starts_over(artifacts, tmp_path, monkeypatch):
+    """A diverged VAE is refused (no vae.pt, a FAILED note) and leaves no NaN checkpoint to resume from."""
+    import introspect.introspection.vae as vae_module
+    from introspect.errors import NumericalFault
+
+    d, _, _ = artifacts
+    out = tmp_path / "v.pt"
+    honest = vae_module.vae_loss
+    calls = [0]
+
+    def diverging(*a, **k):  # NaN from the second epoch's batches on
+        calls[0] += 1
+        loss = honest(*a, **k)
+        return loss * float("nan") if calls[0] > 12 else loss
+
+    monkeypatch.setattr(vae_module, "vae_loss", diverging)
+    with pytest.raises(NumericalFault, match="non-finite VAE loss"):
+        train_vae_job(d / "acts.npz", out, VAEConfig(epochs=3, seed=0))
+    assert not out.exists() and not out.with_suffix(".ckpt").exists() and out.with_suffix(".FAILED").exists()
+    monkeypatch.setattr(vae_module, "vae_loss", honest)
+    info = train_vae_job(d / "acts.npz", out, VAEConfig(epochs=3, seed=0))
+    assert out.exists() and info["epochs"] == 3  # all three epochs run again, from the first
+    assert not out.with_suffix(".FAILED").exists()
+
+
 def test_expert_or_behaviours_drive_the_recording(tmp_path):
     net = load_behaviours()
     a = collect_activations(net, tmp_path / "e.npz", RecordingConfig(episodes=3, seed=0, driver="expert"))

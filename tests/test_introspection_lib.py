@@ -198,6 +198,44 @@ def test_train_vae_loss_decreases_and_is_deterministic():
     assert history2 == history[:2]
 
 
+def test_vae_logvar_is_bounded_above_so_sampling_cannot_overflow():
+    from introspect.introspection.vae import LOGVAR_MAX, VAE
+
+    vae = VAE()
+    with torch.no_grad():
+        vae.logvar.bias.fill_(100.0)  # what an outlier row did to a diverging VAE, and beyond: exp(50) would be inf
+        mu, logvar = vae.encode(torch.randn(8, 256))
+        z = vae.reparameterize(mu, logvar, torch.Generator().manual_seed(0))
+    assert float(logvar.max()) == LOGVAR_MAX and torch.isfinite(z).all()
+    with torch.no_grad():
+        vae.logvar.bias.fill_(-3.0)  # below the bound nothing changes
+        assert float(vae.encode(torch.zeros(1, 256))[1].max()) < LOGVAR_MAX
+
+
+def test_train_vae_clips_each_step_to_its_max_grad_norm(monkeypatch):
+    """The clip is applied to every step with the config's value; a healthy step is far below the default,
+    so the default changes nothing there; a tiny clip does change the run (Adam sees the clipped steps)."""
+    x, _, episodes = _clusters()
+    seen, norms = [], []
+    clip = torch.nn.utils.clip_grad_norm_
+
+    def spy(params, max_norm, *a, **k):
+        seen.append(max_norm)
+        norms.append(float(clip(params, max_norm, *a, **k)))
+        return torch.tensor(norms[-1])
+
+    monkeypatch.setattr(torch.nn.utils, "clip_grad_norm_", spy)
+    _, history = train_vae(x, episodes, VAEConfig(epochs=2, batch_size=64))
+    assert seen and set(seen) == {VAEConfig().max_grad_norm} and max(norms) < VAEConfig().max_grad_norm
+    monkeypatch.setattr(torch.nn.utils, "clip_grad_norm_", clip)
+    _, unclipped = train_vae(x, episodes, VAEConfig(epochs=2, batch_size=64, max_grad_norm=1e12))
+    assert np.allclose([h["train_loss"] for h in unclipped], [h["train_loss"] for h in history], rtol=1e-6)
+    _, tiny = train_vae(x, episodes, VAEConfig(epochs=2, batch_size=64, max_grad_norm=1e-6))
+    assert not np.allclose([h["train_loss"] for h in tiny], [h["train_loss"] for h in history], rtol=1e-3)
+    with pytest.raises(ValueError, match="max_grad_norm"):
+        VAEConfig(max_grad_norm=0.0).validate()
+
+
 def test_train_vae_resume_is_bit_identical():
     x, _, episodes = _clusters(n_ep=10)
     cfg = VAEConfig(epochs=4, batch_size=32, seed=3)

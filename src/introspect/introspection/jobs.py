@@ -252,8 +252,9 @@ def _check_fresh(names: dict[str, Path]) -> None:
         return
     if names["VAE"].exists():
         raise UsageError(f"{names['VAE']} exists; remove it or choose another --out")
+    diverged = names["failure note"].exists()  # a run that went NaN left its loss log: a rerun replaces it
     for role in ("loss log", "info file"):
-        if names[role].exists():
+        if names[role].exists() and not (diverged and role == "loss log"):
             raise UsageError(f"{names[role]} exists and belongs to no VAE run in progress (the {role} of "
                              f"--out {names['VAE']} would replace it); remove it or choose another --out")
 
@@ -282,7 +283,9 @@ def _train_vae_locked(data: dict, data_path: Path, digest: str, out: Path, names
     if bad or not all(torch.isfinite(v).all() for v in best.values()):
         msg = f"non-finite VAE loss or weights (epochs {bad[:5]})"
         atomic_write_text(names["failure note"], msg + "\n")
-        raise NumericalFault(f"{msg}; diagnostic in {names['failure note']}")
+        ckpt_path.unlink(missing_ok=True)  # its weights are NaN: a rerun (another seed, --max-grad-norm) starts over
+        raise NumericalFault(f"{msg}; diagnostic in {names['failure note']}; the checkpoint is removed, so a "
+                             "rerun starts over")
     # Is the latent informative? Measured on the validation split (rows the VAE never trained on).
     _, val = split_by_episode(data["episodes"], config.val_fraction, config.seed)
     health = vae_health(load_vae(best), data["activations"][val])
@@ -293,6 +296,7 @@ def _train_vae_locked(data: dict, data_path: Path, digest: str, out: Path, names
                                   "split_seed": config.seed, "val_fraction": config.val_fraction,
                                   "recording": dataset_meta(data), "config": asdict(config), "health": health})
     ckpt_path.unlink(missing_ok=True)
+    names["failure note"].unlink(missing_ok=True)  # an earlier diverged run's note: this rerun went through
     warning = collapse_warning(health, f"VAE {out}")
     if warning:
         sys.stderr.write(warning + "\n")

@@ -37,12 +37,18 @@ class VAEConfig(Config):
     std_floor: float = option(0.1, "a dim's std is at least this fraction of the median std (dead units stay "
                               "tame)", low=1e-3, high=10.0, why="a floor above the median std would flatten every "
                               "dimension's scale")
+    max_grad_norm: float = option(500.0, "gradient-norm clip of each step (not the paper's): ten times a healthy "
+                                  "step's norm, it only stops a rare exploding step", above=0.0)
 
 
 INPUT_DIM = ACTIVATION_DIM  # the activation vector: FE fc1 (128) ⊕ fc2 (128), post-ELU
 N_PARAMETERS = 327_812  # total parameters of the paper's architecture
 ACTIVE_UNIT_THRESHOLD = 0.01  # Burda et al. 2016: a latent dim is active if Var_x E[z|x] exceeds this
 COLLAPSED_BELOW = 5  # fewer active units than this: the latent carries (almost) nothing
+# log sigma^2 of q(z|x) is at most this (not the paper's): sigma^2 <= 148, far wider than the N(0, 1) prior, so a
+# healthy VAE never gets there (ours end in [-7.2, 0.7]); without it one outlier row's logvar of 17.8 sampled
+# z ~ 7 000 sigma and sent the paper preset's 10 %-noise VAE to NaN (exp overflows past 88).
+LOGVAR_MAX = 5.0
 SCALER_KEYS = ("input_mean", "input_std")  # buffers: the standardisation, stored inside the VAE file
 
 
@@ -81,7 +87,7 @@ class VAE(nn.Module):
     def encode_scaled(self, xs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``encode`` for an input already standardised with :meth:`scale`."""
         h = F.elu(self.enc2(F.elu(self.enc1(xs))))
-        return self.mean(h), self.logvar(h)
+        return self.mean(h), self.logvar(h).clamp(max=LOGVAR_MAX)
 
     @staticmethod
     def reparameterize(
@@ -231,7 +237,8 @@ def _clone_state(state: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
 
 
 # Config fields that must agree between a checkpoint and the run resuming it (epochs may grow).
-_RESUME_KEYS = ("lr", "batch_size", "val_fraction", "seed", "latent", "kl_reduction", "standardize", "std_floor")
+_RESUME_KEYS = ("lr", "batch_size", "val_fraction", "seed", "latent", "kl_reduction", "standardize", "std_floor",
+                "max_grad_norm")
 
 
 def train_vae(
@@ -310,6 +317,9 @@ def train_vae(
             loss = vae_loss(xb, recon, mu, logvar, config.kl_reduction)
             optimizer.zero_grad()
             loss.backward()
+            # A healthy step's gradient norm is ~50 here; without the clip, one step of ~9 000 sent the
+            # noise-0.10 VAE of the paper preset to NaN by epoch 28. Below the clip, grads are scaled by 1.0.
+            torch.nn.utils.clip_grad_norm_(vae.parameters(), config.max_grad_norm)
             optimizer.step()
             total += loss.item() * len(xb)
         vae.eval()
