@@ -5,9 +5,9 @@
 Copies what ``reproduce`` needs to go on where it stopped (the same command on DEST resumes it):
 the preset, the cost records, the cloned behaviours, each VAE and its record, the figures, and every
 *finished* choreographer run. It leaves out what the resumed sweep makes again or never reads:
-activation datasets (re-recorded: the VAEs already trained on them are kept), unfinished runs (they
-restart from their first episode, so no run mixes two machines), TensorBoard folders, a finished
-VAE's training checkpoint, the lock. Prints what it kept and left out.
+activation datasets (re-recorded: the VAEs already trained on them are kept), unfinished runs and
+unfinished VAEs (they start over, so no artifact mixes two machines), TensorBoard folders, a finished
+VAE's training checkpoint, the locks. Prints what it kept and left out.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import shutil
 import sys
 from pathlib import Path
 
-LEFT_OUT_NAMES = {".lock", "activations.npz", "vae.ckpt"}
+LEFT_OUT_NAMES = {"activations.npz", "vae.ckpt"}
 RUNS = "runs"
 
 
@@ -38,8 +38,11 @@ def carry(sweep: Path, dest: Path) -> tuple[int, list[str]]:
                 continue
             if len(parts) > 5 and parts[5] == "tb":
                 continue
-        if src.name in LEFT_OUT_NAMES:
+        if src.name in LEFT_OUT_NAMES or src.name.startswith("."):
             left.append(str(rel))
+            continue
+        if parts[0] == "introspection" and src.name.startswith("vae.") and not (src.parent / "vae.pt").exists():
+            left.append(f"{rel} (unfinished VAE)")
             continue
         out = dest / rel
         out.parent.mkdir(parents=True, exist_ok=True)
