@@ -202,7 +202,8 @@ class FakeBar:
         self.n += n
 
     def set_postfix(self, **kw):
-        pass
+        self.postfix = kw
+        self.most_running = max(getattr(self, "most_running", 0), kw["running"])
 
     def close(self):
         pass
@@ -306,6 +307,7 @@ def test_killed_sweep_resumes_without_redoing_finished_jobs(fake, tmp_path):
     redone = [k for k in be.submitted if next(j for j in jobs if j.key == k).done_file in finished]
     assert redone == [] and len(be.submitted) == len(jobs) - 5
     assert FakeBar.last.n == FakeBar.last.total  # it ends full, having started at the finished jobs' steps
+    assert FakeBar.last.postfix == {"jobs": f"{len(jobs)}/{len(jobs)}", "running": 0, "failed": 0}
     sessions = json.loads((out / "costs" / "sweep.json").read_text())["sessions"]
     assert len(sessions) == 2 and all(s["workers"] == 2 for s in sessions)
 
@@ -314,6 +316,7 @@ def test_bar_total_is_env_steps(fake, tmp_path):
     fake(tmp_path / "s", workers=2)
     jobs = plan(PRESETS["smoke"])
     assert FakeBar.last.total == sum(j.expected_steps for j in jobs) and FakeBar.last.n == FakeBar.last.total
+    assert FakeBar.last.most_running == 2  # the postfix counts the jobs under way, up to the workers
 
 
 def test_failed_upstream_job_skips_its_dependants_and_ends_with_usage_error(tmp_path):

@@ -207,19 +207,27 @@ def reproduce(config: SweepConfig, out: str | Path, progress: bool = True, comma
         launcher = make_launcher(config.backend, workers, config.ray_address)
         log = SweepLog(root, launcher.slots, start)
         bar = _progress(sum(j.expected_steps for j in jobs), done_before) if progress else None
-        failed = [0]
+        # the bar moves as jobs end; its postfix says what is under way meanwhile
+        tally = {"done": sum(j.done(root) for j in jobs), "running": 0, "failed": 0}
+
+        def show() -> None:
+            if bar is not None:
+                bar.set_postfix(jobs=f"{tally['done']}/{len(jobs)}", running=tally["running"], failed=tally["failed"])
 
         def prepare(job: Job) -> Job | None:
-            if bar is not None:
-                bar.set_postfix(failed=failed[0])
+            tally["running"] += 1
+            show()
             return prepare_video(root, preset, job) if isinstance(job.spec, VideoSpec) else job
 
         def on_end(job: Job, returned: JobReturn | None) -> None:
+            tally["running"] -= 1
+            tally["done"] += 1
             if returned is not None:
-                failed[0] += returned.failed
+                tally["failed"] += returned.failed
                 log.job_finished(returned.cost)
             if bar is not None:
                 bar.update(job.expected_steps)
+            show()
 
         finished = False
         try:
