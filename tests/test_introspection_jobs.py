@@ -107,7 +107,9 @@ def test_tsne_png_and_scores(artifacts, tmp_path):
     assert (tmp_path / "t.png").stat().st_size > 1000
     assert 0 <= r["latent"]["knn_accuracy"] <= 1 and 0 <= r["raw_activations"]["knn_accuracy"] <= 1
     assert r["health"]["rows"] == r["rows"] and r["health"]["active_units"] >= 10
-    assert json.loads((tmp_path / "t.json").read_text())["rows"] == r["rows"]
+    record = json.loads((tmp_path / "t.json").read_text())
+    assert record["rows"] == r["rows"] and r["png"] == str(tmp_path / "t.png")
+    assert record["png"] == "t.png"  # beside the record, whatever --out's folder was
 
 
 def test_encoder_is_fine_tuned_and_feature_net_is_not(artifacts, tmp_path):

@@ -422,7 +422,7 @@ def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, c
         try:
             mu = latent_means(vae, acts)
             result = {  # scores first: nothing is written if they fail
-                "png": str(out_png),
+                "png": out_png.name,  # beside this file: the record does not depend on the cwd or --out's spelling
                 "rows": int(len(acts)),
                 "split_seed": seed,
                 "latent": separation_scores(mu, labels, seed=seed),
@@ -434,4 +434,4 @@ def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, c
             raise UsageError(f"t-SNE of {data_path}: {str(exc).splitlines()[0][:200]}") from None
         plot_tsne(emb, labels[idx], out_png, title="VAE latent means (validation set), t-SNE")
         atomic_write_json(scores, result)
-    return result
+    return {**result, "png": str(out_png)}
