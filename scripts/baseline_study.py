@@ -112,18 +112,18 @@ def table() -> None:
         dirs = [RUNS / row.name / f"seed_{s}" for s in SEEDS]
         if not all((d / "result.json").exists() for d in dirs):
             continue
-        g = summarize_group([load_run(d) for d in dirs], n_resamples=2000)[0].to_json()
-        per = g["seed_outcomes"]["per_seed"]
-        reached = [(s, o["episodes_to_threshold"]) for s, o in zip(SEEDS, per) if o["reached"]]
-        locked = [(s, o["tail_sequence"]) for s, o in zip(SEEDS, per) if o["locked"]]
+        g, _ = summarize_group([load_run(d) for d in dirs], n_resamples=2000)
+        per = g.seed_outcomes.per_seed
+        reached = [(s, o.episodes_to_threshold) for s, o in zip(SEEDS, per) if o.reached]
+        locked = [(s, o.tail_sequence) for s, o in zip(SEEDS, per) if o.locked]
         reach_txt = f"{len(reached)}/10" + (": " + ", ".join(f"s{s} {e}" for s, e in reached) if reached else "")
         lock_txt = f"{len(locked)}/10" + (": " + ", ".join(f"s{s} {q}" for s, q in locked) if locked else "")
-        ms, fs = g["mean_success"], g["final_success"]
-        vals = " / ".join(f"{g['state_values'][k]['mean']:+.2f}" for k in ("approach", "grasp", "retract"))
-        e80 = g["episodes_to_threshold"]
-        lines.append(f"| {row.name} | {row.what} | {reach_txt} | {lock_txt} | {e80 or 'never'} | {ms['mean']:.2f} "
-                     f"[{ms['ci'][0]:.2f}, {ms['ci'][1]:.2f}] | {fs['mean']:.2f} [{fs['ci'][0]:.2f}, "
-                     f"{fs['ci'][1]:.2f}] | {vals} |")
+        ms, fs = g.mean_success, g.final_success
+        vals = " / ".join(f"{g.state_values[k].mean:+.2f}" for k in ("approach", "grasp", "retract"))
+        e80 = g.episodes_to_threshold
+        lines.append(f"| {row.name} | {row.what} | {reach_txt} | {lock_txt} | {e80 or 'never'} | {ms.mean:.2f} "
+                     f"[{ms.ci[0]:.2f}, {ms.ci[1]:.2f}] | {fs.mean:.2f} [{fs.ci[0]:.2f}, "
+                     f"{fs.ci[1]:.2f}] | {vals} |")
         commands.append(f"- **{row.name}** ({row.tests}): `{' '.join(row.command(0, f'runs/baseline/{row.name}/seed_0'))}` "
                         "(seeds 0-9)")
     lines += ["", "Brackets: 95 % bootstrap confidence intervals over the seeds.", "", *contrast_table(), "",

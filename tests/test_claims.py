@@ -1,43 +1,68 @@
-"""The paper's claims as data (introspect.experiments.claims): rules evaluated on synthetic summaries."""
+"""The paper's claims as data (introspect.experiments.claims): rules evaluated on synthetic summaries
+(written as summary.json documents, read with SweepSummary.from_json) and on the committed one."""
 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
 from introspect.experiments import claims
+from introspect.experiments.summary import SweepSummary
 
 EPISODES = list(range(0, 2001, 200))  # 11 evaluation points
+COMMITTED_SUMMARY = Path(__file__).parent.parent / "docs" / "results-quick" / "summary.json"
+
+
+def _stat(mean):
+    return {"mean": mean, "std": 0.0, "ci": [mean, mean], "n": 1, "per_seed": [mean]}
+
+
+def _diff(d=None):
+    return {"diff": d, "ci": [None, None] if d is None else [d - 0.05, d + 0.05]}
 
 
 def _group(e80=None, curve=None, final=0.5, mean=0.4, n=5, reached=None, last=2000):
     curve = curve if curve is not None else [0.5] * len(EPISODES)
-    return {"n_seeds": n, "episodes_to_threshold": e80, "last_eval_episode": last,
-            "episodes_to_threshold_seeds": {"n_reached": (n if e80 is not None else 0) if reached is None else reached},
-            "eval_episodes": EPISODES, "success_mean": curve,
-            "final_success": {"mean": final}, "mean_success": {"mean": mean}}
+    reached = (n if e80 is not None else 0) if reached is None else reached
+    return {"n_seeds": n, "run_dirs": [], "eval_episodes": EPISODES, "success_mean": curve,
+            "success_std": [0.0] * len(curve), "success_ci_low": curve, "success_ci_high": curve,
+            "success_per_seed": [], "threshold": 0.8, "episodes_to_threshold": e80,
+            "episodes_to_threshold_seeds": {"per_seed": [], "n_reached": reached, "mean": None, "ci": [None, None],
+                                            "note": ""},
+            "seed_outcomes": {"n": n, "reached": reached, "locked": 0, "undecided": 0, "rule": "", "per_seed": []},
+            "final_success": _stat(final), "mean_success": _stat(mean), "state_values": {},
+            "value_curves": {"window": 50, "episodes": [], "approach": [], "grasp": [], "retract": []},
+            "train_curves": {"window": 50, "episodes": [], "reward": [], "success": []},
+            "n_train_episodes": 0, "last_eval_episode": last}
+
+
+def _comparison(mean_gain=None, final_gain=None):
+    return {"mean_success_gain": _diff(mean_gain), "final_success_gain": _diff(final_gain)}
 
 
 def _block(noise, variants, final_gain=None):
-    return {"noise": noise, "variants": variants,
-            "differences_vs_bbrl": {v: {"final_success_gain": {"diff": d, "ci": [d - 0.05, d + 0.05]}}
-                                    for v, d in (final_gain or {}).items()}}
+    return {"noise": noise, "variants": variants, "welch_vs_bbrl": {}, "welch_vs_bbrl_scaled": {},
+            "differences_vs_bbrl": {v: _comparison(final_gain=d) for v, d in (final_gain or {}).items()},
+            "differences_vs_bbrl_scaled": {}, "best_variant_by_mean_success": None}
 
 
-def _summary(exp2=None, exp3=None, vae=None):
-    s = {"threshold": 0.8, "experiment2": exp2, "experiment3": None}
+def _summary(exp2=None, exp3=None, vae=None) -> SweepSummary:
+    s = {"schema_version": 1, "threshold": 0.8, "baseline": "bbrl", "variant_order": [], "variant_labels": {},
+         "decision_points": ["approach", "grasp", "retract"], "value_window": 50, "experiment2": exp2,
+         "experiment3": None, "failed": [], "n_runs": {"used": 0, "failed": 0}}
     if exp3 is not None:
         s["experiment3"] = {"noise_levels": sorted(float(k) for k in exp3), "by_noise": exp3}
     if vae is not None:
         s["vae"] = vae
-    return s
+    return SweepSummary.from_json(s)
 
 
 def _rows(summary):
     rows = claims.evaluate_claims(summary)
-    json.dumps(rows, allow_nan=False)
-    return {r["key"]: r for r in rows}
+    json.dumps([r.to_json() for r in rows], allow_nan=False)
+    return {r.key: r for r in rows}
 
 
 def test_table_is_complete_and_readable():
@@ -46,22 +71,21 @@ def test_table_is_complete_and_readable():
     for c in claims.CLAIMS:
         assert c.text and c.rule.text.startswith("agree if") and c.unit
     assert "90 %" in claims.higher_at_share().text
-    assert claims.compare_with_paper is claims.evaluate_claims
 
 
 def test_exp2_episodes_claim_agree_disagree_undecided():
     def row(e80, last=2000):
         return _rows(_summary(exp2=_block(0.0, {"means_fe": _group(e80, last=last)})))["means_fe_episodes_to_80"]
 
-    assert row(700)["agree"] is True and row(700)["ours"] == 700
-    assert row(100)["agree"] is False and "faster than the paper" in row(100)["note"]
-    assert row(None)["agree"] is False  # never within 2000 episodes
-    assert row(None, last=200)["agree"] is None  # too short to tell
+    assert row(700).agree is True and row(700).ours == 700
+    assert row(100).agree is False and "faster than the paper" in row(100).note
+    assert row(None).agree is False  # never within 2000 episodes
+    assert row(None, last=200).agree is None  # too short to tell
     r = _rows(_summary())["means_fe_episodes_to_80"]
-    assert r["agree"] is None and "not run" in r["note"]
+    assert r.agree is None and "not run" in r.note
     # BBRL never reaching 80 %: cannot tell before 2 500 evaluated episodes, disagree after; never "agree"
     def bbrl(e80, last):
-        return _rows(_summary(exp2=_block(0.0, {"bbrl": _group(e80, last=last)})))["bbrl_episodes_to_80"]["agree"]
+        return _rows(_summary(exp2=_block(0.0, {"bbrl": _group(e80, last=last)})))["bbrl_episodes_to_80"].agree
 
     assert bbrl(None, 1500) is None and bbrl(None, 2000) is None
     assert bbrl(None, 2500) is False and bbrl(None, 5000) is False
@@ -70,7 +94,7 @@ def test_exp2_episodes_claim_agree_disagree_undecided():
 
 def _outcomes(group, locked, n=10):
     group["n_seeds"] = n
-    group["seed_outcomes"] = {"reached": n - locked, "locked": locked, "undecided": 0}
+    group["seed_outcomes"].update({"n": n, "reached": n - locked, "locked": locked})
     return group
 
 
@@ -79,11 +103,11 @@ def test_bbrl_learns_needs_few_locked_seeds_and_final_success():
         exp2 = _block(0.0, {"bbrl": _outcomes(_group(final=final), locked, n)})
         return _rows(_summary(exp2=exp2))["bbrl_learns"]
 
-    assert row(2, 0.6)["agree"] is True and row(0, 0.95)["agree"] is True
-    assert row(3, 0.9)["agree"] is False  # too many locked
-    assert row(1, 0.55)["agree"] is False  # too little final success
-    assert row(1, 0.8, n=5)["agree"] is True and row(2, 0.8, n=5)["agree"] is False  # 2 of 10 -> 1 of 5
-    assert _rows(_summary())["bbrl_learns"]["agree"] is None
+    assert row(2, 0.6).agree is True and row(0, 0.95).agree is True
+    assert row(3, 0.9).agree is False  # too many locked
+    assert row(1, 0.55).agree is False  # too little final success
+    assert row(1, 0.8, n=5).agree is True and row(2, 0.8, n=5).agree is False  # 2 of 10 -> 1 of 5
+    assert _rows(_summary())["bbrl_learns"].agree is None
 
 
 def test_a_mostly_locked_bbrl_gets_no_agree_on_any_bbrl_row():
@@ -111,32 +135,32 @@ def test_a_mostly_locked_bbrl_gets_no_agree_on_any_bbrl_row():
     about_bbrl = [c.key for c in claims.CLAIMS if "bbrl" in c.variants]
     assert {c.key for c in claims.CLAIMS if c.vs_bbrl} <= set(about_bbrl)
     assert len(about_bbrl) >= 10
-    agreed = [k for k in about_bbrl if rows[k]["agree"] is True]
+    agreed = [k for k in about_bbrl if rows[k].agree is True]
     assert agreed == []
-    assert rows["bbrl_learns"]["agree"] is False
-    assert "locked in 6 of 10" in rows["welch_means_fe"]["note"]
+    assert rows["bbrl_learns"].agree is False
+    assert "locked in 6 of 10" in rows["welch_means_fe"].note
     # the same summary with a learning BBRL (1 of 10 locked, 4 reached 80 %) does agree on the comparisons
     exp2["variants"]["bbrl"]["seed_outcomes"]["locked"] = 1
     exp2["variants"]["bbrl"]["episodes_to_threshold_seeds"]["n_reached"] = 4
-    assert _rows(_summary(exp2=exp2, exp3=exp3))["welch_means_fe"]["agree"] is True
+    assert _rows(_summary(exp2=exp2, exp3=exp3))["welch_means_fe"].agree is True
     # experiment 3's BBRL not locked but never at 80 % in any seed: still no baseline
     for blk in exp3.values():
         blk["variants"]["bbrl"]["seed_outcomes"]["locked"] = 0
     rows = _rows(_summary(exp2=exp2, exp3=exp3))
-    assert {k: (rows[k]["agree"], rows[k]["note"]) for k in rows if k.startswith("exp3_")
-            and not (rows[k]["agree"] is None and "never learned" in rows[k]["note"])} == {}
+    assert {k: (rows[k].agree, rows[k].note) for k in rows if k.startswith("exp3_")
+            and not (rows[k].agree is None and "never learned" in rows[k].note)} == {}
 
 
 def test_best_variant_and_gain_ignore_the_control():
     variants = {"bbrl": _group(mean=0.40, reached=4), "bbrl_scaled": _group(mean=0.90), "means_logvar": _group(mean=0.44)}
     exp2 = _block(0.0, variants)
-    exp2["differences_vs_bbrl"] = {"bbrl_scaled": {"mean_success_gain": {"diff": 0.5, "ci": [0.4, 0.6]}},
+    exp2["differences_vs_bbrl"] = {"bbrl_scaled": _comparison(mean_gain=0.5),
                                    "means_logvar": {"mean_success_gain": {"diff": 0.04, "ci": [0.01, 0.07]},
-                                                    "final_success_gain": {"diff": 0.02}}}
+                                                    "final_success_gain": {"diff": 0.02, "ci": [None, None]}}}
     rows = _rows(_summary(exp2=exp2))
-    assert rows["means_logvar_best"]["ours"] == "means_logvar" and rows["means_logvar_best"]["agree"] is True
-    assert rows["introspection_success_gain"]["ours"] == pytest.approx(4.0)
-    assert rows["introspection_success_gain"]["agree"] is True  # |4.0 - 3.6| <= 3
+    assert rows["means_logvar_best"].ours == "means_logvar" and rows["means_logvar_best"].agree is True
+    assert rows["introspection_success_gain"].ours == pytest.approx(4.0)
+    assert rows["introspection_success_gain"].agree is True  # |4.0 - 3.6| <= 3
 
 
 def _exp3(noise_key, groups, final_gain=None):
@@ -149,19 +173,19 @@ def test_exp3_converges_faster():
         s = _summary(exp3=_exp3("0.05", {"bbrl": _group(e_b, reached=2), "means": _group(e_v)}))
         return _rows(s)["exp3_0.05_means_faster"]
 
-    assert verdict(400, 1200)["agree"] is True
-    assert verdict(400, 1200)["ours"] == "400 vs 1200"
-    assert verdict(400, None)["agree"] is True  # bbrl's mean curve never reaches 80 %
+    assert verdict(400, 1200).agree is True
+    assert verdict(400, 1200).ours == "400 vs 1200"
+    assert verdict(400, None).agree is True  # bbrl's mean curve never reaches 80 %
     no_seed = _summary(exp3=_exp3("0.05", {"bbrl": _group(None, reached=0), "means": _group(400)}))
-    assert _rows(no_seed)["exp3_0.05_means_faster"]["agree"] is None  # no bbrl seed ever did: no baseline
-    assert verdict(1200, 400)["agree"] is False
-    assert verdict(400, 400)["agree"] is False  # not faster
-    assert verdict(None, 400)["agree"] is False  # only bbrl reaches it: disagreement
-    assert verdict(None, None)["agree"] is None  # neither: cannot tell
-    assert _rows(_summary())["exp3_0.05_means_faster"]["agree"] is None  # not run
+    assert _rows(no_seed)["exp3_0.05_means_faster"].agree is None  # no bbrl seed ever did: no baseline
+    assert verdict(1200, 400).agree is False
+    assert verdict(400, 400).agree is False  # not faster
+    assert verdict(None, 400).agree is False  # only bbrl reaches it: disagreement
+    assert verdict(None, None).agree is None  # neither: cannot tell
+    assert _rows(_summary())["exp3_0.05_means_faster"].agree is None  # not run
     # the 10 % row reads its own level
     s = _summary(exp3=_exp3("0.1", {"bbrl": _group(1000), "means": _group(200)}))
-    assert _rows(s)["exp3_0.1_means_faster"]["agree"] is True and _rows(s)["exp3_0.05_means_faster"]["agree"] is None
+    assert _rows(s)["exp3_0.1_means_faster"].agree is True and _rows(s)["exp3_0.05_means_faster"].agree is None
 
 
 def test_exp3_higher_throughout_rule():
@@ -173,42 +197,66 @@ def test_exp3_higher_throughout_rule():
 
     above_10 = [0.2] + [0.6] * 10  # >= bbrl at 10/11 = 90.9 % of the points
     above_9 = [0.2, 0.2] + [0.6] * 9  # 9/11 = 81.8 %
-    assert verdict(above_10)["agree"] is True and verdict(above_10)["ours"] == pytest.approx(90.9)
-    assert verdict(above_9)["agree"] is False
-    assert verdict(base)["agree"] is False  # equal everywhere is not "higher"
-    assert "90 %" in verdict(base)["rule"]
+    assert verdict(above_10).agree is True and verdict(above_10).ours == pytest.approx(90.9)
+    assert verdict(above_9).agree is False
+    assert verdict(base).agree is False  # equal everywhere is not "higher"
+    assert "90 %" in verdict(base).rule
 
 
 def test_exp3_final_and_the_2c_exception():
     groups = {"bbrl": _group(reached=3), "means_fe": _group(), "means_logvar": _group()}
     rows = _rows(_summary(exp3=_exp3("0.05", groups, {"means_fe": 0.10, "means_logvar": 0.10})))
-    assert rows["exp3_0.05_means_fe_final"]["agree"] is True and rows["exp3_0.05_means_fe_final"]["ours"] == 10
-    assert rows["exp3_0.05_means_logvar_final"]["paper"] == "not higher"
-    assert rows["exp3_0.05_means_logvar_final"]["agree"] is False  # 2C ended higher: disagrees with the paper
+    assert rows["exp3_0.05_means_fe_final"].agree is True and rows["exp3_0.05_means_fe_final"].ours == 10
+    assert rows["exp3_0.05_means_logvar_final"].paper == "not higher"
+    assert rows["exp3_0.05_means_logvar_final"].agree is False  # 2C ended higher: disagrees with the paper
     rows = _rows(_summary(exp3=_exp3("0.05", groups, {"means_fe": -0.02, "means_logvar": -0.02})))
-    assert rows["exp3_0.05_means_fe_final"]["agree"] is False
-    assert rows["exp3_0.05_means_logvar_final"]["agree"] is True
+    assert rows["exp3_0.05_means_fe_final"].agree is False
+    assert rows["exp3_0.05_means_logvar_final"].agree is True
 
 
 def test_collapsed_vae_marks_dependent_claims():
     exp2 = _block(0.0, {"bbrl": _group(None), "means_fe": _group(700)})
     vae = {"0": {"active_units": 2, "latent": 50, "collapsed": False}}  # < 5 active units counts as collapsed
     rows = _rows(_summary(exp2=exp2, vae=vae))
-    assert rows["means_fe_episodes_to_80"]["vae_collapsed"] is True
-    assert rows["bbrl_episodes_to_80"]["vae_collapsed"] is False  # bbrl reads no VAE
-    assert rows["exp3_0.05_means_fe_faster"]["vae_collapsed"] is False  # another level's VAE
+    assert rows["means_fe_episodes_to_80"].vae_collapsed is True
+    assert rows["bbrl_episodes_to_80"].vae_collapsed is False  # bbrl reads no VAE
+    assert rows["exp3_0.05_means_fe_faster"].vae_collapsed is False  # another level's VAE
     healthy = _rows(_summary(exp2=exp2, vae={"0": {"active_units": 18, "latent": 50, "collapsed": False}}))
-    assert not any(r["vae_collapsed"] for r in healthy.values())
+    assert not any(r.vae_collapsed for r in healthy.values())
 
 
 def test_control_gains():
     exp2 = _block(0.0, {"bbrl": _group(), "bbrl_scaled": _group(), "means": _group()})
-    exp2["differences_vs_bbrl"] = {"means": {"mean_success_gain": {"diff": 0.20, "ci": [0.1, 0.3]}}}
-    exp2["differences_vs_bbrl_scaled"] = {"means": {"mean_success_gain": {"diff": 0.05, "ci": [-0.02, 0.12]}}}
-    exp2["welch_vs_bbrl_scaled"] = {"means": {"p": 0.3}}
+    exp2["differences_vs_bbrl"] = {"means": _comparison(mean_gain=0.20)}
+    exp2["differences_vs_bbrl_scaled"] = {"means": {"mean_success_gain": {"diff": 0.05, "ci": [-0.02, 0.12]},
+                                                    "final_success_gain": _diff()}}
+    exp2["welch_vs_bbrl_scaled"] = {"means": {"p": 0.3, "t": 1.1, "n_a": 5, "n_b": 5, "mean_a": 0.5, "mean_b": 0.45}}
     (row,) = claims.control_gains(_summary(exp2=exp2))
-    assert row["variant"] == "means"
-    assert row["gain_vs_bbrl_pp"] == pytest.approx(20) and row["gain_vs_control_pp"] == pytest.approx(5)
-    assert row["remaining"] == pytest.approx(0.25) and row["welch_p_vs_control"] == 0.3
+    assert row.variant == "means"
+    assert row.gain_vs_bbrl_pp == pytest.approx(20) and row.gain_vs_control_pp == pytest.approx(5)
+    assert row.remaining == pytest.approx(0.25) and row.welch_p_vs_control == 0.3
+    assert row.gain_vs_control_ci_pp == pytest.approx((-2, 12))
     del exp2["variants"]["bbrl_scaled"]
     assert claims.control_gains(_summary(exp2=exp2)) == []
+
+
+# the verdicts on docs/results-quick/summary.json when the claims still read it as a dict (before the typed
+# summary): reading it typed changes none of them
+COMMITTED_VERDICTS = {
+    "bbrl_learns": False, "bbrl_episodes_to_80": None, "means_fe_episodes_to_80": True,
+    "means_episodes_to_80": False, "means_logvar_episodes_to_80": True, "means_logvar_best": False,
+    "introspection_success_gain": False, "means_logvar_value_gain_approach": False,
+    "means_logvar_value_gain_grasp": False, "means_logvar_value_gain_retract": False, "welch_means_fe": True,
+    "welch_means_logvar": True,
+    **{f"exp3_{k}_{v}_{c}": None for k in ("0.05", "0.1") for v in ("means_fe", "means", "means_logvar")
+       for c in ("faster", "higher_throughout", "final")},
+}
+
+
+def test_the_committed_summary_keeps_its_verdicts():
+    summary = SweepSummary.from_json(json.loads(COMMITTED_SUMMARY.read_text()))
+    rows = claims.evaluate_claims(summary)
+    assert [r.key for r in rows] == list(COMMITTED_VERDICTS)
+    assert {r.key: r.agree for r in rows} == COMMITTED_VERDICTS
+    assert all(isinstance(r, claims.ClaimRow) for r in rows)
+    assert [g.variant for g in claims.control_gains(summary)] == ["means_fe", "means", "means_logvar", "sample"]

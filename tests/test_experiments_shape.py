@@ -9,7 +9,8 @@ import pytest
 
 from introspect import experiments
 from introspect.choreographer.train import ChoreographerConfig
-from introspect.experiments.summary import SweepSummary
+from introspect.experiments.results import DECISION_POINTS
+from introspect.experiments.summary import SweepSummary, ValueCurves, VaeHealth
 
 SRC = Path(experiments.__file__).parent.parent
 EXPERIMENTS = Path(experiments.__file__).parent
@@ -87,6 +88,25 @@ def test_the_committed_summary_reads_back_as_itself():
     assert SweepSummary.from_json(summary.to_json()) == summary
     assert summary.experiment2.variants["bbrl"].n_seeds == 10  # typed all the way down
     assert summary.experiment3.by_noise["0.05"].variants["means"].mean_success.n == 3
+    assert summary.vae["0.1"].active_units == 13 and summary.experiment1.latent.knn_k == 5
+    assert summary.sweep_cost.by_kind["vae"].count == 3
+    assert summary.experiment2.variants["bbrl"].value_curves.window == 50
+    # every record of the committed summary is typed: nothing left over in an open record
+    assert summary.experiment1.other == {} and all(h.other == {} for h in summary.vae.values())
+
+
+def test_an_open_record_keeps_what_it_does_not_know():
+    """A VAE health (written by another module, which may grow) keeps unknown keys and nulls as read."""
+    doc = {"active_units": 2, "latent": 50, "recon_r2": None, "surprise": [1, 2]}
+    h = VaeHealth.from_json(doc)
+    assert h.active_units == 2 and h.recon_r2 is None and h.collapsed is None
+    assert h.to_json() == doc
+    assert VaeHealth().to_json() == {}  # what was not recorded is not written
+
+
+def test_value_curves_hold_every_decision_point():
+    curves = ValueCurves(50, [1], **{d: [float(i)] for i, d in enumerate(DECISION_POINTS)})
+    assert [curves.at(d) for d in DECISION_POINTS] == [[0.0], [1.0], [2.0]]
 
 
 def test_a_summary_with_an_unknown_field_is_refused():

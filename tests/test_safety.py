@@ -345,9 +345,9 @@ def test_truncated_csvs_make_a_run_incomplete_not_used(art, scratch):
     short_train = copy_run(art, scratch / "short_train")
     _cut_rows(short_train / "train.csv", 8)
     runs = {(2, 0.0, "bbrl"): [good, short_eval, cut_train, short_train]}
-    s = summarize_sweep(runs, n_resamples=100).to_json()
-    assert s["n_runs"] == {"used": 1, "failed": 3}
-    reasons = {Path(f["run_dir"]).name: f["reason"] for f in s["failed"]}
+    s = summarize_sweep(runs, n_resamples=100)
+    assert (s.n_runs.used, s.n_runs.failed) == (1, 3)
+    reasons = {Path(f.run_dir).name: f.reason for f in s.failed}
     assert "1 of the 2 evaluations" in reasons["short_eval"] and "incomplete" in reasons["short_eval"]
     assert "cut short" in reasons["cut_train"]
     assert "8 of the 12 training episodes" in reasons["short_train"]

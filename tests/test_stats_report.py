@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import copy
 import csv
+import dataclasses
 import json
 import re
 
@@ -12,6 +12,7 @@ import pytest
 from scipy import stats as sps
 
 from introspect.experiments import claims, report, results, stats, summarize
+from introspect.experiments.summary import SweepSummary
 
 VARIANTS = ("bbrl", "bbrl_scaled", "means_fe", "means", "means_logvar", "sample")
 EXP3 = ("bbrl", "means_fe", "means", "means_logvar")
@@ -82,7 +83,7 @@ def sweep(tmp_path_factory):
     empty = root / "exp3_0.1" / "means" / "seed7"
     empty.mkdir(parents=True)  # no eval.csv -> failed
     keys[(3, 0.1, "means")] = keys[(3, 0.1, "means")] + [empty]
-    summary = summarize.summarize_sweep(keys, n_resamples=2000).to_json()
+    summary = summarize.summarize_sweep(keys, n_resamples=2000)
     return root, keys, summary
 
 
@@ -153,7 +154,9 @@ def test_load_run(sweep):
 
 
 def test_summarize_sweep(sweep):
-    _, keys, summary = sweep
+    _, keys, typed = sweep
+    summary = typed.to_json()  # the summary.json document
+    assert SweepSummary.from_json(summary) == typed
     text = json.dumps(summary, allow_nan=False)  # JSON-serialisable, no NaN
     assert json.loads(text) == summary
     exp2 = summary["experiment2"]
@@ -195,22 +198,24 @@ def test_summarize_sweep(sweep):
     assert any(f["reason"] == "missing eval.csv" for f in summary["failed"])
 
 
-def test_compare_with_paper(sweep):
+def test_evaluate_claims(sweep):
     _, _, summary = sweep
-    rows = claims.compare_with_paper(summary)
-    assert [r["key"] for r in rows] == [c.key for c in claims.CLAIMS]
+    rows = claims.evaluate_claims(summary)
+    assert [r.key for r in rows] == [c.key for c in claims.CLAIMS]
     assert len(rows) >= 11 + 18
-    json.dumps(rows, allow_nan=False)
-    by = {r["key"]: r for r in rows}
-    assert all(r["agree"] in (True, False, None) for r in rows)
-    assert by["bbrl_episodes_to_80"]["agree"] is None  # never reached, only 200 episodes
-    assert by["means_fe_episodes_to_80"]["ours"] == 100 and by["means_fe_episodes_to_80"]["agree"] is False
+    json.dumps([r.to_json() for r in rows], allow_nan=False)
+    by = {r.key: r for r in rows}
+    assert all(r.agree in (True, False, None) for r in rows)
+    assert by["bbrl_episodes_to_80"].agree is None  # never reached, only 200 episodes
+    assert by["means_fe_episodes_to_80"].ours == 100 and by["means_fe_episodes_to_80"].agree is False
     # clearly better than bbrl here, but no bbrl seed ever reached 80 %: no baseline to judge against
-    assert by["welch_means_logvar"]["ours"] < 0.05 and by["welch_means_logvar"]["agree"] is None
-    assert "never learned" in by["welch_means_logvar"]["note"]
-    assert by["means_logvar_best"]["ours"] == "means_logvar" and by["means_logvar_best"]["agree"] is True
+    assert by["welch_means_logvar"].ours < 0.05 and by["welch_means_logvar"].agree is None
+    assert "never learned" in by["welch_means_logvar"].note
+    assert by["means_logvar_best"].ours == "means_logvar" and by["means_logvar_best"].agree is True
+    # the same verdicts from the summary.json document read back
+    assert claims.evaluate_claims(SweepSummary.from_json(summary.to_json())) == rows
     # no experiment at all: every claim "cannot tell"
-    assert all(r["agree"] is None for r in claims.compare_with_paper(summarize.summarize_sweep({}).to_json()))
+    assert all(r.agree is None for r in claims.evaluate_claims(summarize.summarize_sweep({})))
 
 
 # --------------------------------------------------------------------------- report
@@ -248,20 +253,20 @@ def test_report(sweep, tmp_path):
     assert "Paper Fig. 6" in md and "1h 02m 03s" in md
     assert "FAILED" in md and "RuntimeError: boom" in html_text
     assert "Experiment 3" in md and "10 %" in md
-    # deterministic: the same summary gives the same report
-    html_path2, md_path2 = report.write_report(out, json.loads(json.dumps(summary)), figures, meta)
+    # deterministic: the same summary, or its summary.json read back, gives the same report
+    html_path2, md_path2 = report.write_report(out, SweepSummary.from_json(json.loads(json.dumps(summary.to_json()))),
+                                               figures, meta)
     assert md_path2.read_text() == md and html_path2.read_text() == html_text
     assert not list(out.glob(".*tmp"))
 
 
 def test_report_without_experiment3_or_data(sweep, tmp_path):
     _, _, summary = sweep
-    s = copy.deepcopy(summary)
-    s["experiment3"] = None
+    s = dataclasses.replace(summary, experiment3=None)
     figs = report.make_figures(s, tmp_path / "a" / "figures")
     assert "fig7_noise.png" not in [p.name for p in figs] and len(figs) >= 4
     report.write_report(tmp_path / "a", s, figs, {})
-    empty = summarize.summarize_sweep({}).to_json()
+    empty = summarize.summarize_sweep({})
     assert report.make_figures(empty, tmp_path / "b" / "figures") == []
     h, m = report.build_report(tmp_path / "b", empty, {"preset": "smoke"})
     assert "Not run in this sweep" in m.read_text()
@@ -291,11 +296,11 @@ def test_locked_seeds():
     ]
     assert [stats.is_locked(r.train_behaviours, False) for r in runs[1:]] == [True, True, False, False, False]
     g, _ = summarize.summarize_group(runs, n_resamples=200)
-    o = g.to_json()["seed_outcomes"]
-    assert (o["n"], o["reached"], o["locked"], o["undecided"]) == (6, 1, 2, 0)
-    assert [s["locked"] for s in o["per_seed"]] == [False, True, True, False, False, False]
-    assert o["per_seed"][1]["tail_sequence"] == "0-2-1" and o["per_seed"][1]["tail_episodes"] == 100
-    assert "0-1-2" in o["rule"] and "90 %" in o["rule"]
+    o = g.seed_outcomes
+    assert (o.n, o.reached, o.locked, o.undecided) == (6, 1, 2, 0)
+    assert [s.locked for s in o.per_seed] == [False, True, True, False, False, False]
+    assert o.per_seed[1].tail_sequence == "0-2-1" and o.per_seed[1].tail_episodes == 100
+    assert "0-1-2" in o.rule and "90 %" in o.rule
     # the tail is max(50, 10 %): 200 episodes -> the last 50
     assert stats.dominant_sequence(["0-1-2"] * 150 + ["2-1-0"] * 50) == ("2-1-0", 1.0, 50)
     assert stats.is_locked(["2-1-0"] * 49, False) is None  # under 50 episodes: cannot tell
@@ -304,13 +309,14 @@ def test_locked_seeds():
 
 def test_summary_has_seed_curves_and_control(sweep):
     _, _, summary = sweep
-    exp2 = summary["experiment2"]
-    g = exp2["variants"]["means"]
-    assert len(g["success_per_seed"]) == 3 and all(len(row) == 11 for row in g["success_per_seed"])
-    assert g["seed_outcomes"]["reached"] == 3 and g["seed_outcomes"]["locked"] == 0
-    assert set(exp2["welch_vs_bbrl_scaled"]) == set(VARIANTS) - {"bbrl", "bbrl_scaled"}
-    assert exp2["differences_vs_bbrl_scaled"]["means"]["mean_success_gain"]["diff"] is not None
-    assert summary["experiment3"]["by_noise"]["0.05"]["welch_vs_bbrl_scaled"] == {}  # no control there
+    exp2 = summary.experiment2
+    g = exp2.variants["means"]
+    assert len(g.success_per_seed) == 3 and all(len(row) == 11 for row in g.success_per_seed)
+    assert g.seed_outcomes.reached == 3 and g.seed_outcomes.locked == 0
+    assert set(exp2.welch_vs_bbrl_scaled) == set(VARIANTS) - {"bbrl", "bbrl_scaled"}
+    assert exp2.differences_vs_bbrl_scaled["means"].mean_success_gain.diff is not None
+    assert summary.experiment3.by_noise["0.05"].welch_vs_bbrl_scaled == {}  # no control there
+    assert len(g.value_curves.at("grasp")) == len(g.value_curves.episodes) == len(g.train_curves.reward) == 200
 
 
 def _health(active, collapsed=None):
@@ -322,14 +328,15 @@ def _health(active, collapsed=None):
 
 def test_report_vae_health_cost_and_collapse_warning(sweep, tmp_path):
     _, _, summary = sweep
-    s = copy.deepcopy(summary)
-    s["vae"] = {"0": _health(18), "0.05": _health(16), "0.1": _health(20)}
-    s["sweep_cost"] = {"workers": 2, "wall_seconds": 1234.0, "busy_core_seconds": 2300.0, "efficiency": 0.93,
-                       "physics_seconds": 900.0, "physics_ratio": 0.39,
-                       "by_kind": {"choreographer": {"count": 80, "core_seconds": 2000.0, "share": 0.87,
-                                                     "env_steps": 150000},
-                                   "train-vae": {"count": 3, "core_seconds": 300.0, "share": 0.13, "env_steps": 0}}}
-    s["machine"] = {"cpu": "Test CPU 9000", "torch_cpu_capability": "AVX2", "torch": "2.x"}
+    doc = summary.to_json()
+    doc["vae"] = {"0": _health(18), "0.05": _health(16), "0.1": _health(20)}
+    doc["sweep_cost"] = {"workers": 2, "wall_seconds": 1234.0, "busy_core_seconds": 2300.0, "efficiency": 0.93,
+                         "physics_seconds": 900.0, "physics_ratio": 0.39,
+                         "by_kind": {"choreographer": {"count": 80, "core_seconds": 2000.0, "share": 0.87,
+                                                       "env_steps": 150000},
+                                     "train-vae": {"count": 3, "core_seconds": 300.0, "share": 0.13, "env_steps": 0}}}
+    doc["machine"] = {"cpu": "Test CPU 9000", "torch_cpu_capability": "AVX2", "torch": "2.x"}
+    s = SweepSummary.from_json(doc)
     figs = report.make_figures(s, tmp_path / "ok" / "figures")
     assert "vae_kl_per_dim.png" in [p.name for p in figs]
     _, md_path = report.write_report(tmp_path / "ok", s, figs, {})
@@ -341,8 +348,8 @@ def test_report_vae_health_cost_and_collapse_warning(sweep, tmp_path):
     assert "Locked seeds:" in md and " locked seeds |" in md and " seeds reaching 80 % |" in md
 
     # the noise-0 VAE collapsed: a warning at the top, every variant but bbrl marked with a footnote
-    s["vae"]["0"] = _health(2)
-    html_path, md_path = report.write_report(tmp_path / "bad", s, figs, {})
+    doc["vae"]["0"] = _health(2)
+    html_path, md_path = report.write_report(tmp_path / "bad", SweepSummary.from_json(doc), figs, {})
     md = md_path.read_text()
     assert "WARNING" in md and md.index("WARNING") < md.index("## Run")
     assert "noise 0 %" in md[:md.index("## Run")]

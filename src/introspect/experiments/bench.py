@@ -205,6 +205,7 @@ def _sweep(preset: str, workers: int) -> dict:
     import tempfile
 
     from introspect.errors import UsageError
+    from introspect.experiments.summary import SweepSummary
     from introspect.experiments.sweep import SweepConfig, reproduce
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -214,12 +215,12 @@ def _sweep(preset: str, workers: int) -> dict:
         except UsageError as exc:  # a broken upstream job: the other measurements still stand
             return {"preset": preset, "workers": workers, "error": str(exc)}
         with open(r["summary"]) as f:
-            cost = json.load(f).get("sweep_cost") or {}
+            cost = SweepSummary.from_json(json.load(f)).sweep_cost
         wall = time.perf_counter() - t  # the report included; the sweep's own wall ends with its last job
     return {"preset": preset, "workers": workers, "wall_s": round(wall, 1),
-            "jobs_wall_s": cost.get("wall_seconds"), "busy_core_s": cost.get("busy_core_seconds"),
-            "efficiency": cost.get("efficiency"), "physics_ratio": cost.get("physics_ratio"),
-            "share_by_kind": {k: v["share"] for k, v in (cost.get("by_kind") or {}).items()},
+            "jobs_wall_s": cost.wall_seconds if cost else None, "busy_core_s": cost.busy_core_seconds if cost else None,
+            "efficiency": cost.efficiency if cost else None, "physics_ratio": cost.physics_ratio if cost else None,
+            "share_by_kind": {k: b.share for k, b in cost.by_kind.items()} if cost else {},
             "failed": r["failed"]}
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import platform
+from dataclasses import replace
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -13,24 +14,36 @@ from introspect.experiments.cost import sweep_cost
 from introspect.experiments.layout import SweepLayout, noise_key
 from introspect.experiments.plan import plan, runs_by_group
 from introspect.experiments.presets import PRESET_FILE, Preset, preset_from_dict
+from introspect.experiments.summary import TsneResult, VaeHealth
 from introspect.experiments.sweep import run_mismatch, unplanned_runs
 from introspect.fileio import atomic_write_json, check_writable_dir, os_fault, read_json, read_json_dict
 from introspect.introspection.io import vae_info_path
 
 
-def _vae_health_records(root: Path, preset: Preset) -> dict:
-    """Each noise level's VAE health, as its training recorded it."""
+def _vae_health_records(root: Path, preset: Preset) -> dict[str, VaeHealth]:
+    """Each noise level's VAE health, as its training recorded it (an unreadable record is left out)."""
     out = {}
     for noise in preset.noise_levels():
         p = vae_info_path(root / layout.vae_file(noise))
         if p.exists():
             try:
                 health = read_json_dict(p, "VAE result").get("health")
-            except UsageError:
+                if health is not None:
+                    out[noise_key(noise)] = VaeHealth.from_json(health)
+            except (UsageError, ValueError):
                 continue
-            if health is not None:
-                out[noise_key(noise)] = health
     return out
+
+
+def _tsne_result(where: SweepLayout) -> TsneResult | None:
+    """Experiment 1's record, with its figure's path in the sweep folder; None before the t-SNE ran."""
+    path = where / layout.TSNE_JSON
+    if not path.exists():
+        return None
+    try:
+        return TsneResult.from_json({**read_json_dict(path, "t-SNE result"), "png": layout.TSNE_PNG})
+    except ValueError as exc:
+        raise UsageError(f"{path} is not a t-SNE result: {exc}") from None
 
 
 def _read_preset(root: Path) -> Preset:
@@ -59,21 +72,13 @@ def build(root: Path, preset: Preset | None = None, wall_time: float | None = No
     check_writable_dir(root / layout.FIGURES_DIR, "figures folder")
     jobs = plan(preset)
     unusable = {job.output_dir: reason for job in jobs if (reason := run_mismatch(root, job))}
-    summary = summarize_sweep(runs_by_group(preset), base=root, unusable=unusable).to_json()
-    summary["unplanned_runs"] = unplanned_runs(root, preset)
-    tsne = where / layout.TSNE_JSON
-    if tsne.exists():
-        summary["experiment1"] = {**read_json_dict(tsne, "t-SNE result"), "png": layout.TSNE_PNG}
+    summary = summarize_sweep(runs_by_group(preset), base=root, unusable=unusable)
     try:
         cost = sweep_cost(root, [j.key for j in jobs])
     except (UsageError, KeyError, TypeError, AttributeError, ValueError):  # a record of time spent, not a result
         cost = None
-    if cost is not None:
-        summary["sweep_cost"] = cost.to_json()
-    vae = _vae_health_records(root, preset)
-    if vae:
-        summary["vae"] = vae
-    summary["machine"] = machine_info()
+    summary = replace(summary, unplanned_runs=unplanned_runs(root, preset), experiment1=_tsne_result(where),
+                      sweep_cost=cost, vae=_vae_health_records(root, preset) or None, machine=machine_info())
     write_summary(root, summary)
     meta = read_json_dict(where.meta, "meta") if where.meta.exists() else {}
     if wall_time is not None:
@@ -85,7 +90,7 @@ def build(root: Path, preset: Preset | None = None, wall_time: float | None = No
     atomic_write_json(where.meta, meta)
     extra = {"fig4_tsne": where / layout.TSNE_PNG, "video": where / layout.VIDEO_GIF}
     build_report(root, summary, meta, {k: v for k, v in extra.items() if v.exists()})
-    return {**report_paths(root), "failed": [f["run_dir"] for f in summary.get("failed", [])]}
+    return {**report_paths(root), "failed": [f.run_dir for f in summary.failed]}
 
 
 def report_paths(root: Path) -> dict[str, str]:

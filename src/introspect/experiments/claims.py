@@ -2,11 +2,11 @@
 
 :data:`CLAIMS` (at the bottom) is the whole comparison, one row per claim: the claim
 in words, the paper's value, the unit, how our value is read from the sweep summary
-(``ours``, a small function of the ``summary.json`` document,
-:class:`~introspect.experiments.summary.SweepSummary`) and the agreement rule (``rule``: its text is built from the same parameters
-its check uses, so the two cannot drift apart). :func:`evaluate_claims` evaluates
-every row to ``agree`` True / False / None (cannot tell: variant not run, too few
-seeds, trained too briefly). :func:`control_gains` is our scaling control (not a
+(``ours``, a small function of the :class:`~introspect.experiments.summary.SweepSummary` giving a
+:class:`~.rules.Measurement` of the kind its rule checks) and the agreement rule (``rule``: its text is
+built from the same parameters its check uses, so the two cannot drift apart). :func:`evaluate_claims`
+evaluates every row to a :class:`ClaimRow` whose ``agree`` is True / False / None (cannot tell: variant
+not run, too few seeds, trained too briefly). :func:`control_gains` is our scaling control (not a
 claim of the paper): how much of each internal-state variant's gain over ``bbrl``
 remains over ``bbrl_scaled``.
 """
@@ -14,13 +14,20 @@ remains over ``bbrl_scaled``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Optional
 
 from introspect.choreographer import INTERNAL_STATE_VARIANTS, PAPER_NAMES
 from introspect.experiments.layout import noise_key
+from introspect.experiments.records import JSONRecord
 from introspect.experiments.rules import (
     _EPS,
+    BaselineLearning,
+    CurveShare,
+    EpisodesPair,
+    EpisodesTo,
+    Measurement,
     Rule,
+    WelchReading,
     at_most,
     converges_faster,
     equals,
@@ -33,9 +40,17 @@ from introspect.experiments.rules import (
     within,
 )
 from introspect.experiments.stats import to_jsonable
-from introspect.experiments.summary import BASELINE, CONTROL, vae_collapsed
+from introspect.experiments.summary import (
+    BASELINE,
+    CONTROL,
+    GroupSummary,
+    NoiseBlock,
+    SweepSummary,
+    vae_collapsed,
+)
 
-__all__ = ["CLAIMS", "Claim", "Rule", "Undecided", "compare_with_paper", "control_gains", "evaluate_claims"]
+__all__ = ["CLAIMS", "Claim", "ClaimRow", "ControlGain", "Measurement", "Rule", "Undecided", "control_gains",
+           "evaluate_claims"]
 
 PAPER_VARIANTS = (BASELINE, *INTERNAL_STATE_VARIANTS)  # the paper's own (the control is ours)
 EXP3_VARIANTS = ("means_fe", "means", "means_logvar")  # the paper omits 2D under noise
@@ -52,7 +67,7 @@ class Claim:
     text: str  # the paper's claim, in words
     paper: Any  # the paper's value
     unit: str
-    ours: Callable[[Mapping], dict]  # summary -> {"value", ["text"], ["note"], fields}; raises Undecided
+    ours: Callable[[SweepSummary], Measurement]  # raises Undecided; the measurement is of the kind ``rule`` checks
     rule: Rule
     experiment: int = 2
     noise: float = 0.0
@@ -60,163 +75,188 @@ class Claim:
     vs_bbrl: bool = False  # a comparison with BBRL: not judged when BBRL did not learn at that level
 
 
+@dataclass(frozen=True)
+class ClaimRow(JSONRecord):
+    """A claim evaluated on a summary: ``agree`` None when we cannot tell, ``ours_text`` (or None) how the
+    report prints ``ours``; ``vae_collapsed``: the verdict reads a variant whose VAE (at that noise) has
+    collapsed."""
+
+    key: str
+    claim: str
+    paper: Any
+    ours: Any
+    ours_text: Optional[str]
+    agree: Optional[bool]
+    note: str
+    rule: str
+    unit: str
+    experiment: int
+    noise: float
+    vae_collapsed: bool
+
+
+@dataclass(frozen=True)
+class ControlGain(JSONRecord):
+    """An internal-state variant's gain in mean success over training vs bbrl and vs the control (pp), and
+    the share of the first that remains (None unless the gain over bbrl is positive)."""
+
+    variant: str
+    gain_vs_bbrl_pp: Optional[float]
+    gain_vs_control_pp: float
+    gain_vs_control_ci_pp: tuple[Optional[float], ...]
+    remaining: Optional[float]
+    welch_p_vs_control: Optional[float]
+    vae_collapsed: bool
+
+
 # --------------------------------------------------------------------------- reading the summary
 
 
-def _get(d: Any, *path: Any) -> Any:
-    for p in path:
-        if not isinstance(d, Mapping) or p not in d:
-            return None
-        d = d[p]
-    return d
-
-
-def _block(summary: Mapping, exp: int, noise: float) -> Mapping:
-    blk = summary.get("experiment2") if exp == 2 else _get(summary, f"experiment{exp}", "by_noise", noise_key(noise))
-    if not blk:
+def _block(summary: SweepSummary, exp: int, noise: float) -> NoiseBlock:
+    if exp == 2:
+        blk = summary.experiment2
+    else:
+        blk = summary.experiment3.by_noise.get(noise_key(noise)) if summary.experiment3 else None
+    if blk is None:
         raise Undecided(f"experiment {exp}" + (f" at noise {noise:g}" if exp != 2 else "") + " not run")
     return blk
 
 
-def _group(summary: Mapping, variant: str, exp: int = 2, noise: float = 0.0) -> Mapping:
-    g = _get(_block(summary, exp, noise), "variants", variant)
-    if not g:
+def _group(summary: SweepSummary, variant: str, exp: int = 2, noise: float = 0.0) -> GroupSummary:
+    g = _block(summary, exp, noise).variants.get(variant)
+    if g is None:
         raise Undecided(f"{variant} not run in experiment {exp}" + (f" at noise {noise:g}" if exp != 2 else ""))
     return g
 
 
-def _seeds(g: Mapping) -> str:
-    return f"{g.get('n_seeds')} seed(s), {_get(g, 'episodes_to_threshold_seeds', 'n_reached')} reached 80 % alone"
+def _seeds(g: GroupSummary) -> str:
+    return f"{g.n_seeds} seed(s), {g.episodes_to_threshold_seeds.n_reached} reached 80 % alone"
 
 
 def _ci_pp(ci: Any) -> str:
     return "n/a" if not ci or None in ci else f"[{100 * ci[0]:+.1f}, {100 * ci[1]:+.1f}]"
 
 
-def locked_seeds(g: Mapping) -> tuple[int | None, int | None]:
-    """(locked seeds, seeds) of a group, from its seed outcomes (None, n if they were not recorded)."""
-    o = g.get("seed_outcomes") or {}
-    n = g.get("n_seeds")
-    return (o["locked"] if isinstance(o.get("locked"), int) else None), (n if isinstance(n, int) else None)
-
-
-def _ep(e: Any, g: Mapping) -> str:
-    return str(e) if e is not None else f"never (≤ {g.get('last_eval_episode')})"
+def _ep(e: Optional[int], g: GroupSummary) -> str:
+    return str(e) if e is not None else f"never (≤ {g.last_eval_episode})"
 
 
 # --------------------------------------------------------------------------- our values
 
 
-def episodes_to_80(variant: str) -> Callable[[Mapping], dict]:
+def episodes_to_80(variant: str) -> Callable[[SweepSummary], EpisodesTo]:
     """Experiment 2: first episode at which the variant's mean success curve reaches 80 %."""
-    def ours(s: Mapping) -> dict:
+    def ours(s: SweepSummary) -> EpisodesTo:
         g = _group(s, variant)
-        return {"value": g.get("episodes_to_threshold"), "last": g.get("last_eval_episode") or 0, "note": _seeds(g)}
+        return EpisodesTo(g.episodes_to_threshold, note=_seeds(g), last=g.last_eval_episode or 0)
     return ours
 
 
-def bbrl_learns(s: Mapping) -> dict:
+def bbrl_learns(s: SweepSummary) -> BaselineLearning:
     """Experiment 2: BBRL's locked seeds and mean final success (does the baseline learn at all?)."""
     g = _group(s, BASELINE)
-    locked, n = locked_seeds(g)
-    final = _get(g, "final_success", "mean")
-    if locked is None or not n or final is None:
+    locked, n, final = g.seed_outcomes.locked, g.n_seeds, g.final_success.mean
+    if not n or final is None:
         raise Undecided("bbrl's seed outcomes or final success were not recorded")
-    return {"value": f"{locked}/{n} locked, final {100 * final:.0f} %", "locked": locked, "n": n, "final": final,
-            "note": _seeds(g)}
+    return BaselineLearning(f"{locked}/{n} locked, final {100 * final:.0f} %", note=_seeds(g), locked=locked, n=n,
+                            final=final)
 
 
-def best_paper_variant(s: Mapping) -> dict:
+def best_paper_variant(s: SweepSummary) -> Measurement:
     """Experiment 2: the paper's variant (BBRL, 2A-2D; not our control) with the highest mean success."""
-    variants = {v: g for v, g in (_get(s, "experiment2", "variants") or {}).items() if v in PAPER_VARIANTS}
+    exp2 = s.experiment2
+    variants = {v: g for v, g in (exp2.variants if exp2 else {}).items() if v in PAPER_VARIANTS}
     if "means_logvar" not in variants or len(variants) < 2:
         raise Undecided("needs means_logvar and at least one other variant")
-    ms = {v: _get(g, "mean_success", "mean") for v, g in variants.items()}
-    ms = {v: m for v, m in ms.items() if m is not None}
+    ms = {v: g.mean_success.mean for v, g in variants.items() if g.mean_success.mean is not None}
     if not ms:
         raise Undecided("no mean success")
-    return {"value": max(ms, key=ms.get),
-            "note": "mean success over training: " + ", ".join(f"{v} {100 * m:.1f}%" for v, m in ms.items())}
+    return Measurement(max(ms, key=ms.get),
+                       note="mean success over training: " + ", ".join(f"{v} {100 * m:.1f}%" for v, m in ms.items()))
 
 
-def best_introspection_gain(s: Mapping) -> dict:
+def best_introspection_gain(s: SweepSummary) -> Measurement:
     """Experiment 2: the largest gain in mean success over training of an internal-state variant vs bbrl (pp)."""
-    diffs = _get(s, "experiment2", "differences_vs_bbrl") or {}
-    cands = {v: _get(d, "mean_success_gain", "diff") for v, d in diffs.items() if v in INTERNAL_STATE_VARIANTS}
-    cands = {v: d for v, d in cands.items() if d is not None}
+    exp2 = s.experiment2
+    diffs = exp2.differences_vs_bbrl if exp2 else {}
+    cands = {v: d.mean_success_gain.diff for v, d in diffs.items()
+             if v in INTERNAL_STATE_VARIANTS and d.mean_success_gain.diff is not None}
     if not cands:
         raise Undecided("needs bbrl and at least one internal-state variant")
     v = max(cands, key=cands.get)
-    fin = _get(diffs, v, "final_success_gain", "diff")
-    return {"value": round(100 * cands[v], 3),
-            "note": f"best variant {v}: 95% CI {_ci_pp(_get(diffs, v, 'mean_success_gain', 'ci'))}; final-success "
-                    f"gain {'n/a' if fin is None else f'{100 * fin:+.1f} pp'}"}
+    fin = diffs[v].final_success_gain.diff
+    return Measurement(round(100 * cands[v], 3),
+                       note=f"best variant {v}: 95% CI {_ci_pp(diffs[v].mean_success_gain.ci)}; final-success "
+                            f"gain {'n/a' if fin is None else f'{100 * fin:+.1f} pp'}")
 
 
-def value_gain(point: str, variant: str = "means_logvar") -> Callable[[Mapping], dict]:
+def value_gain(point: str, variant: str = "means_logvar") -> Callable[[SweepSummary], Measurement]:
     """Experiment 2: the variant's mean critic value at ``point`` minus bbrl's (means over training)."""
-    def ours(s: Mapping) -> dict:
-        d = _get(s, "experiment2", "differences_vs_bbrl", variant, "state_value_diff", point)
-        if not d or d.get("diff") is None:
+    def ours(s: SweepSummary) -> Measurement:
+        exp2 = s.experiment2
+        comp = exp2.differences_vs_bbrl.get(variant) if exp2 else None
+        d = comp.state_value_diff.get(point) if comp else None
+        if d is None or d.diff is None:
             raise Undecided(f"needs bbrl and {variant} runs that reached this decision point")
-        ci = d.get("ci")
-        return {"value": d["diff"], "note": f"95% CI {'n/a' if not ci or None in ci else f'[{ci[0]:.2f}, {ci[1]:.2f}]'}"
-                                            "; the value scale depends on the reward scale"}
+        ci = d.ci
+        return Measurement(d.diff, note=f"95% CI {'n/a' if not ci or None in ci else f'[{ci[0]:.2f}, {ci[1]:.2f}]'}"
+                                        "; the value scale depends on the reward scale")
     return ours
 
 
-def welch_p(variant: str) -> Callable[[Mapping], dict]:
+def welch_p(variant: str) -> Callable[[SweepSummary], WelchReading]:
     """Experiment 2: Welch's t-test p of the variant's per-seed mean success vs bbrl's."""
-    def ours(s: Mapping) -> dict:
-        w = _get(s, "experiment2", "welch_vs_bbrl", variant)
+    def ours(s: SweepSummary) -> WelchReading:
+        exp2 = s.experiment2
+        w = exp2.welch_vs_bbrl.get(variant) if exp2 else None
         if w is None:
             raise Undecided(f"needs bbrl and {variant} runs")
-        if w.get("p") is None:
-            raise Undecided(f"needs ≥ 2 seeds each (have {w.get('n_a')} and {w.get('n_b')})")
-        higher = (w.get("mean_a") or 0) > (w.get("mean_b") or 0)
-        return {"value": w["p"], "higher": higher,
-                "note": f"{variant} mean success {'higher' if higher else 'not higher'} than bbrl; "
-                        f"t = {w['t']:.2f}, n = {w['n_a']} vs {w['n_b']}"}
+        if w.p is None:
+            raise Undecided(f"needs ≥ 2 seeds each (have {w.n_a} and {w.n_b})")
+        higher = (w.mean_a or 0) > (w.mean_b or 0)
+        return WelchReading(w.p, higher=higher,
+                            note=f"{variant} mean success {'higher' if higher else 'not higher'} than bbrl; "
+                                 f"t = {w.t:.2f}, n = {w.n_a} vs {w.n_b}")
     return ours
 
 
-def episodes_vs_bbrl(variant: str, noise: float, exp: int = 3) -> Callable[[Mapping], dict]:
+def episodes_vs_bbrl(variant: str, noise: float, exp: int = 3) -> Callable[[SweepSummary], EpisodesPair]:
     """Episodes to 80 % (mean curves) of the variant and of bbrl at the same noise level."""
-    def ours(s: Mapping) -> dict:
+    def ours(s: SweepSummary) -> EpisodesPair:
         g, b = _group(s, variant, exp, noise), _group(s, BASELINE, exp, noise)
-        ev, eb = g.get("episodes_to_threshold"), b.get("episodes_to_threshold")
-        return {"value": f"{_ep(ev, g)} vs {_ep(eb, b)}", "variant": ev, "bbrl": eb,
-                "note": f"{variant}: {_seeds(g)}; bbrl: {_seeds(b)}"}
+        ev, eb = g.episodes_to_threshold, b.episodes_to_threshold
+        return EpisodesPair(f"{_ep(ev, g)} vs {_ep(eb, b)}", note=f"{variant}: {_seeds(g)}; bbrl: {_seeds(b)}",
+                            variant=ev, bbrl=eb)
     return ours
 
 
-def share_of_points_above_bbrl(variant: str, noise: float, exp: int = 3) -> Callable[[Mapping], dict]:
+def share_of_points_above_bbrl(variant: str, noise: float, exp: int = 3) -> Callable[[SweepSummary], CurveShare]:
     """% of the common evaluation points at which the variant's mean success curve is ≥ bbrl's."""
-    def ours(s: Mapping) -> dict:
+    def ours(s: SweepSummary) -> CurveShare:
         g, b = _group(s, variant, exp, noise), _group(s, BASELINE, exp, noise)
-        gv = dict(zip(g.get("eval_episodes") or [], g.get("success_mean") or []))
-        bv = dict(zip(b.get("eval_episodes") or [], b.get("success_mean") or []))
+        gv = dict(zip(g.eval_episodes, g.success_mean))
+        bv = dict(zip(b.eval_episodes, b.success_mean))
         common = [e for e in sorted(gv) if e in bv and gv[e] is not None and bv[e] is not None]
         if not common:
             raise Undecided("no common evaluation episode")
         share = sum(gv[e] >= bv[e] - _EPS for e in common) / len(common)
         diff = sum(gv[e] - bv[e] for e in common) / len(common)
-        return {"value": round(100 * share, 1), "text": f"{100 * share:.0f} % of points", "share": share,
-                "mean_diff": diff,
-                "note": f"{len(common)} evaluation points; mean curve {100 * diff:+.1f} pp vs bbrl on average"}
+        return CurveShare(round(100 * share, 1), f"{100 * share:.0f} % of points",
+                          f"{len(common)} evaluation points; mean curve {100 * diff:+.1f} pp vs bbrl on average",
+                          share=share, mean_diff=diff)
     return ours
 
 
-def final_gain(variant: str, noise: float, exp: int = 3) -> Callable[[Mapping], dict]:
+def final_gain(variant: str, noise: float, exp: int = 3) -> Callable[[SweepSummary], Measurement]:
     """Final success of the variant minus bbrl's (means over seeds, pp)."""
-    def ours(s: Mapping) -> dict:
+    def ours(s: SweepSummary) -> Measurement:
         _group(s, variant, exp, noise)  # raise Undecided if either was not run
         _group(s, BASELINE, exp, noise)
-        d = _get(_block(s, exp, noise), "differences_vs_bbrl", variant, "final_success_gain")
-        if not d or d.get("diff") is None:
+        comp = _block(s, exp, noise).differences_vs_bbrl.get(variant)
+        d = comp.final_success_gain if comp else None
+        if d is None or d.diff is None:
             raise Undecided("no final success")
-        return {"value": round(100 * d["diff"], 3), "text": f"{100 * d['diff']:+.1f} pp",
-                "note": f"95% CI {_ci_pp(d.get('ci'))} pp"}
+        return Measurement(round(100 * d.diff, 3), f"{100 * d.diff:+.1f} pp", f"95% CI {_ci_pp(d.ci)} pp")
     return ours
 
 
@@ -280,20 +320,16 @@ CLAIMS: tuple[Claim, ...] = (
 )
 
 
-def evaluate_claims(summary: Mapping) -> list[dict[str, Any]]:
-    """Every row of :data:`CLAIMS` evaluated on ``summary``: ``[{key, claim, paper, ours, ours_text, agree,
-    note, rule, unit, experiment, noise, vae_collapsed}]``; ``agree`` is None when we cannot tell;
-    ``ours_text`` (or None) is how the report prints ``ours``.
-    ``vae_collapsed``: the verdict reads a variant whose VAE (at that noise) has collapsed."""
-    summary = summary if isinstance(summary, Mapping) else {}
-    thr = summary.get("threshold", 0.8)
+def evaluate_claims(summary: SweepSummary) -> list[ClaimRow]:
+    """Every row of :data:`CLAIMS` evaluated on ``summary``, in order."""
+    thr = summary.threshold
     rows = []
     for c in CLAIMS:
         try:
             m = c.ours(summary)
             verdict = c.rule.check(m)
             agree, extra = verdict if isinstance(verdict, tuple) else (verdict, "")
-            ours, text, note = m["value"], m.get("text"), "; ".join(x for x in (extra, m.get("note", "")) if x)
+            ours, text, note = m.value, m.text, "; ".join(x for x in (extra, m.note) if x)
         except Undecided as exc:
             ours, text, agree, note = None, None, None, str(exc)
         except (KeyError, TypeError, ValueError, IndexError) as exc:
@@ -305,51 +341,44 @@ def evaluate_claims(summary: Mapping) -> list[dict[str, Any]]:
             if why is not None:  # a comparison with a baseline that does not learn proves nothing
                 agree, note = None, "; ".join(x for x in (f"cannot tell: {why}", note) if x)
         collapsed = any(v != BASELINE and vae_collapsed(summary, c.noise) for v in c.variants)
-        rows.append(to_jsonable({"key": c.key, "claim": c.text, "paper": c.paper, "ours": ours, "ours_text": text,
-                                 "agree": None if agree is None else bool(agree), "note": note,
-                                 "rule": c.rule.text, "unit": c.unit, "experiment": c.experiment,
-                                 "noise": c.noise, "vae_collapsed": collapsed}))
+        rows.append(ClaimRow(c.key, c.text, to_jsonable(c.paper), to_jsonable(ours), text,
+                             None if agree is None else bool(agree), note, c.rule.text, c.unit, c.experiment,
+                             c.noise, collapsed))
     return rows
 
 
-compare_with_paper = evaluate_claims  # the older name (the tests and older callers use it)
-
-
-def _baseline_did_not_learn(summary: Mapping, exp: int, noise: float) -> str | None:
+def _baseline_did_not_learn(summary: SweepSummary, exp: int, noise: float) -> str | None:
     """Why bbrl at this level is no baseline to compare with (most of its seeds locked, or none of them ever
     reached 80 %), or None if it learned."""
     try:
         g = _group(summary, BASELINE, exp, noise)
     except Undecided:
         return None
-    locked, n = locked_seeds(g)
-    if locked is not None and n and locked > n / 2:
+    locked, n = g.seed_outcomes.locked, g.n_seeds
+    if n and locked > n / 2:
         return f"bbrl is locked in {locked} of {n} seeds"
-    reached = _get(g, "episodes_to_threshold_seeds", "n_reached")
-    if isinstance(reached, int) and reached == 0 and n:
+    if g.episodes_to_threshold_seeds.n_reached == 0 and n:
         return f"bbrl never learned here (0 of {n} seeds reached 80 %)"
     return None
 
 
-def control_gains(summary: Mapping) -> list[dict[str, Any]]:
-    """Our scaling control (experiment 2): for each internal-state variant, its gain in mean success
-    over training vs ``bbrl`` and vs ``bbrl_scaled`` (pp), and the share of the first that remains
-    (None unless the gain over bbrl is positive). Empty when the control was not run."""
-    blk = (summary.get("experiment2") if isinstance(summary, Mapping) else None) or {}
-    if CONTROL not in (blk.get("variants") or {}):
+def control_gains(summary: SweepSummary) -> list[ControlGain]:
+    """Our scaling control (experiment 2): for each internal-state variant, its gain over ``bbrl`` and over
+    ``bbrl_scaled``. Empty when the control was not run."""
+    blk = summary.experiment2
+    if blk is None or CONTROL not in blk.variants:
         return []
     rows = []
     for v in INTERNAL_STATE_VARIANTS:
-        vs_b = _get(blk, "differences_vs_bbrl", v, "mean_success_gain") or {}
-        vs_c = _get(blk, "differences_vs_bbrl_scaled", v, "mean_success_gain") or {}
-        if vs_c.get("diff") is None:
+        vs_b = blk.differences_vs_bbrl[v].mean_success_gain if v in blk.differences_vs_bbrl else None
+        vs_c = blk.differences_vs_bbrl_scaled[v].mean_success_gain if v in blk.differences_vs_bbrl_scaled else None
+        if vs_c is None or vs_c.diff is None:
             continue
-        gb, gc = vs_b.get("diff"), vs_c["diff"]
-        rows.append(to_jsonable({
-            "variant": v, "gain_vs_bbrl_pp": None if gb is None else 100 * gb, "gain_vs_control_pp": 100 * gc,
-            "gain_vs_control_ci_pp": [None if x is None else 100 * x for x in (vs_c.get("ci") or [None, None])],
-            "remaining": gc / gb if gb is not None and gb > _EPS else None,
-            "welch_p_vs_control": _get(blk, "welch_vs_bbrl_scaled", v, "p"),
-            "vae_collapsed": vae_collapsed(summary, float(blk.get("noise") or 0.0)),
-        }))
+        gb, gc = (vs_b.diff if vs_b else None), vs_c.diff
+        welch_c = blk.welch_vs_bbrl_scaled.get(v)
+        rows.append(ControlGain(
+            v, None if gb is None else 100 * gb, 100 * gc,
+            tuple(None if x is None else 100 * x for x in (vs_c.ci or (None, None))),
+            gc / gb if gb is not None and gb > _EPS else None, welch_c.p if welch_c else None,
+            vae_collapsed(summary, float(blk.noise or 0.0))))
     return rows

@@ -1,10 +1,11 @@
 """The agreement rules of the claims table (:mod:`.claims`): each rule's text is built from the same
-parameters its check uses, so what the report says and what it checks cannot drift apart."""
+parameters its check uses, so what the report says and what it checks cannot drift apart. A rule checks a
+:class:`Measurement` (our value read from the summary), of the kind the rule needs."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any, Callable, Generic, Optional, TypeVar, Union
 
 _EPS = 1e-9
 HIGHER_SHARE = 0.90  # "higher throughout training": at >= 90 % of the evaluation points
@@ -13,59 +14,120 @@ HIGHER_SHARE = 0.90  # "higher throughout training": at >= 90 % of the evaluatio
 BBRL_MAX_LOCKED, BBRL_LOCKED_OF, BBRL_MIN_FINAL = 2, 10, 0.60
 
 
+# --------------------------------------------------------------------------- what the rules check
+
+
 @dataclass(frozen=True)
-class Rule:
+class Measurement:
+    """Our value of a claim: ``value`` (the table's "ours"), ``text`` how the report prints it (None: the
+    value as is), ``note`` what it was read from."""
+
+    value: Any
+    text: Optional[str] = None
+    note: str = ""
+
+
+@dataclass(frozen=True, kw_only=True)
+class EpisodesTo(Measurement):
+    """Episodes to 80 % on a mean curve (``value`` None: never), and the last episode evaluated."""
+
+    last: int
+
+
+@dataclass(frozen=True, kw_only=True)
+class BaselineLearning(Measurement):
+    """BBRL's locked seeds of ``n`` and its mean final success."""
+
+    locked: int
+    n: int
+    final: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class WelchReading(Measurement):
+    """Welch's p (``value``), and whether the variant's mean is the higher."""
+
+    higher: bool
+
+
+@dataclass(frozen=True, kw_only=True)
+class EpisodesPair(Measurement):
+    """Episodes to 80 % of the variant's and of bbrl's mean curves (None: never)."""
+
+    variant: Optional[int]
+    bbrl: Optional[int]
+
+
+@dataclass(frozen=True, kw_only=True)
+class CurveShare(Measurement):
+    """The share of the common evaluation points at which the variant's mean curve is ≥ bbrl's, and the
+    mean difference of the curves over them."""
+
+    share: float
+    mean_diff: float
+
+
+M = TypeVar("M", bound=Measurement)
+Verdict = Union[Optional[bool], tuple[Optional[bool], str]]  # agree (None: cannot tell) [, why]
+
+
+@dataclass(frozen=True)
+class Rule(Generic[M]):
     text: str  # the rule in words, shown in the report
-    check: Callable[[dict], "bool | None | tuple[bool | None, str]"]  # measurement -> verdict [, note]
+    check: Callable[[M], Verdict]
 
 
-def within(lo: float, hi: float, undecided_below: float | None = None) -> Rule:
+# --------------------------------------------------------------------------- the rules
+
+
+def within(lo: float, hi: float, undecided_below: float | None = None) -> Rule[EpisodesTo]:
     """``undecided_below``: a curve that never reached 80 % is "cannot tell" unless evaluated for at least this
     many episodes (default ``lo``), and "disagree" after."""
     short = lo if undecided_below is None else undecided_below
 
-    def check(m: dict) -> tuple[bool | None, str]:
-        if m["value"] is None:
-            if m["last"] < short:
-                return None, f"never reached, but only {m['last']} episodes were evaluated"
-            return False, f"never reached within {m['last']} episodes"
-        return (lo <= m["value"] <= hi,
-                "faster than the paper" if m["value"] < lo else "slower than the paper" if m["value"] > hi else "")
+    def check(m: EpisodesTo) -> tuple[bool | None, str]:
+        if m.value is None:
+            if m.last < short:
+                return None, f"never reached, but only {m.last} episodes were evaluated"
+            return False, f"never reached within {m.last} episodes"
+        return (lo <= m.value <= hi,
+                "faster than the paper" if m.value < lo else "slower than the paper" if m.value > hi else "")
     return Rule(f"agree if our mean curve first reaches 80 % at {lo:g}-{hi:g} episodes; cannot tell if not run "
                 f"or never reached within < {short:g} evaluated episodes; disagree otherwise", check)
 
 
-def learns(max_locked: int = BBRL_MAX_LOCKED, of: int = BBRL_LOCKED_OF, min_final: float = BBRL_MIN_FINAL) -> Rule:
-    def check(m: dict) -> tuple[bool | None, str]:
-        allowed = max_locked * m["n"] / of
-        return m["locked"] <= allowed + _EPS and m["final"] >= min_final - _EPS, \
-            f"at most {allowed:g} locked seeds allowed for {m['n']}"
+def learns(max_locked: int = BBRL_MAX_LOCKED, of: int = BBRL_LOCKED_OF,
+           min_final: float = BBRL_MIN_FINAL) -> Rule[BaselineLearning]:
+    def check(m: BaselineLearning) -> tuple[bool | None, str]:
+        allowed = max_locked * m.n / of
+        return m.locked <= allowed + _EPS and m.final >= min_final - _EPS, \
+            f"at most {allowed:g} locked seeds allowed for {m.n}"
     return Rule(f"agree if at most {max_locked} of {of} seeds are locked (scaled to the seeds run) and the mean "
                 f"final success is ≥ {100 * min_final:g} %", check)
 
 
-def equals(expected: Any) -> Rule:
-    return Rule(f"agree if ours is {expected}", lambda m: m["value"] == expected)
+def equals(expected: Any) -> Rule[Measurement]:
+    return Rule(f"agree if ours is {expected}", lambda m: m.value == expected)
 
 
-def positive_within(paper: float, tol: float) -> Rule:
+def positive_within(paper: float, tol: float) -> Rule[Measurement]:
     return Rule(f"agree if ours is > 0 and within ±{tol:g} of {paper:g}",
-                lambda m: m["value"] > 0 and abs(m["value"] - paper) <= tol)
+                lambda m: m.value > 0 and abs(m.value - paper) <= tol)
 
 
-def positive_within_share(paper: float, share: float) -> Rule:
+def positive_within_share(paper: float, share: float) -> Rule[Measurement]:
     return Rule(f"agree if ours is > 0 and within ±{100 * share:g} % of {paper:g}",
-                lambda m: m["value"] > 0 and abs(m["value"] - paper) <= share * paper)
+                lambda m: m.value > 0 and abs(m.value - paper) <= share * paper)
 
 
-def significant_and_higher(alpha: float = 0.05) -> Rule:
+def significant_and_higher(alpha: float = 0.05) -> Rule[WelchReading]:
     return Rule(f"agree if our p < {alpha:g} and the variant's mean success is higher than bbrl's",
-                lambda m: m["higher"] and m["value"] < alpha)
+                lambda m: m.higher and m.value < alpha)
 
 
-def converges_faster() -> Rule:
-    def check(m: dict) -> tuple[bool | None, str]:
-        v, b = m["variant"], m["bbrl"]
+def converges_faster() -> Rule[EpisodesPair]:
+    def check(m: EpisodesPair) -> tuple[bool | None, str]:
+        v, b = m.variant, m.bbrl
         if v is None and b is None:
             return None, "neither reached 80 %"
         if v is None:
@@ -76,17 +138,17 @@ def converges_faster() -> Rule:
                 "cannot tell if neither reaches 80 %", check)
 
 
-def higher_at_share(share: float = HIGHER_SHARE) -> Rule:
+def higher_at_share(share: float = HIGHER_SHARE) -> Rule[CurveShare]:
     return Rule(f"agree if the variant's mean success curve is ≥ bbrl's at ≥ {100 * share:g} % of the common "
                 "evaluation points and higher on average over them",
-                lambda m: m["share"] >= share - _EPS and m["mean_diff"] > 0)
+                lambda m: m.share >= share - _EPS and m.mean_diff > 0)
 
 
-def greater_than(x: float = 0.0) -> Rule:
+def greater_than(x: float = 0.0) -> Rule[Measurement]:
     return Rule(f"agree if ours is > {x:g}: the variant's mean final success over seeds is higher than bbrl's",
-                lambda m: m["value"] > x)
+                lambda m: m.value > x)
 
 
-def at_most(x: float = 0.0) -> Rule:
+def at_most(x: float = 0.0) -> Rule[Measurement]:
     return Rule(f"agree if ours is ≤ {x:g}: the variant's mean final success over seeds is not higher than bbrl's",
-                lambda m: m["value"] <= x)
+                lambda m: m.value <= x)

@@ -58,6 +58,8 @@ from introspect.experiments.summary import (
     SeedsToThreshold,
     StatBlock,
     SweepSummary,
+    TrainCurves,
+    ValueCurves,
     Welch,
 )
 
@@ -101,10 +103,12 @@ class GroupSamples:
     state_values: np.ndarray  # seeds x decision points
 
 
-def _training_curves(runs: list[RunCurves], window: int) -> tuple[dict, dict, int]:
+def _training_curves(runs: list[RunCurves], window: int) -> tuple[ValueCurves, TrainCurves, int]:
     n_train = min(r.train_episodes.size for r in runs)
-    value_curves: dict[str, Any] = {"window": window, "episodes": [], **{d: [] for d in DECISION_POINTS}}
-    train_curves: dict[str, Any] = {"window": window, "episodes": [], "reward": [], "success": []}
+    eps: list = []
+    values: dict[str, list] = {d: [] for d in DECISION_POINTS}
+    reward: list = []
+    success: list = []
     if n_train > 0:
         # every `stride`-th episode of the (already smoothed) curves, always keeping the last one
         stride = max(1, math.ceil(n_train / MAX_CURVE_POINTS))
@@ -117,13 +121,11 @@ def _training_curves(runs: list[RunCurves], window: int) -> tuple[dict, dict, in
                 return _json_list(_rounded(np.nanmean(m, axis=0))[keep])
 
         eps = _json_list(runs[0].train_episodes[:n_train][keep])
-        value_curves["episodes"] = eps
-        train_curves["episodes"] = eps
         for k, d in enumerate(DECISION_POINTS):
-            value_curves[d] = avg([r.train_values[:, k] for r in runs])
-        train_curves["reward"] = avg([r.train_reward for r in runs])
-        train_curves["success"] = avg([r.train_success for r in runs])
-    return value_curves, train_curves, int(n_train)
+            values[d] = avg([r.train_values[:, k] for r in runs])
+        reward = avg([r.train_reward for r in runs])
+        success = avg([r.train_success for r in runs])
+    return (ValueCurves(window, eps, **values), TrainCurves(window, list(eps), reward, success), int(n_train))
 
 
 def summarize_group(runs: list[RunCurves], threshold: float = 0.8, n_resamples: int = 10000, seed: int = 0,

@@ -8,14 +8,12 @@ number (None where missing); the numbers come from :mod:`.stats` on arrays.
 
 from __future__ import annotations
 
-import dataclasses
-import types
-import typing
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Optional, Union
+from typing import Any, Optional
 
 from introspect.choreographer import VARIANTS
-from introspect.experiments.stats import to_jsonable
+from introspect.experiments.cost import SweepCost
+from introspect.experiments.records import OMIT_NONE, REST, JSONRecord, optional_field
 from introspect.introspection.vae import COLLAPSED_BELOW
 
 SCHEMA_VERSION = 1
@@ -30,59 +28,11 @@ VARIANT_LABELS: dict[str, str] = {
     "means_logvar": "2C: means + log-var",
     "sample": "2D: sample",
 }
-OMIT_NONE = {"omit_none": True}  # field metadata: the key is left out of the JSON when the value is None
-
-
-# ----------------------------------------------------------------------------- JSON <-> dataclasses
-def _to_json(value: Any) -> Any:
-    if dataclasses.is_dataclass(value):
-        return {f.name: _to_json(getattr(value, f.name)) for f in dataclasses.fields(value)
-                if not (f.metadata.get("omit_none") and getattr(value, f.name) is None)}
-    if isinstance(value, Mapping):
-        return {str(k): _to_json(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_to_json(v) for v in value]
-    return to_jsonable(value)
-
-
-def _from_json(tp: Any, value: Any) -> Any:
-    """``value`` (parsed JSON) as type ``tp``: dataclasses, list/tuple/dict of them, optional ones."""
-    origin, args = typing.get_origin(tp), typing.get_args(tp)
-    if origin in (Union, types.UnionType):
-        if value is None:
-            return None
-        inner = [a for a in args if a is not type(None)]
-        return _from_json(inner[0], value) if len(inner) == 1 else value
-    if dataclasses.is_dataclass(tp):
-        if not isinstance(value, Mapping):
-            raise ValueError(f"{tp.__name__}: expected an object, got {type(value).__name__}")
-        hints = typing.get_type_hints(tp)
-        names = {f.name for f in dataclasses.fields(tp)}
-        unknown = sorted(set(value) - names)
-        if unknown:
-            raise ValueError(f"{tp.__name__}: unknown field(s) {', '.join(unknown)}")
-        return tp(**{k: _from_json(hints[k], v) for k, v in value.items()})
-    if origin is list:
-        return [_from_json(args[0], v) for v in value]
-    if origin is tuple:
-        return tuple(_from_json(args[0], v) for v in value)
-    if origin is dict:
-        return {k: _from_json(args[1], v) for k, v in value.items()}
-    return value
-
-
-class _JSON:
-    def to_json(self) -> dict:
-        return _to_json(self)
-
-    @classmethod
-    def from_json(cls, d: Mapping):
-        return _from_json(cls, d)
 
 
 # ----------------------------------------------------------------------------- the records
 @dataclass(frozen=True)
-class StatBlock(_JSON):
+class StatBlock(JSONRecord):
     """A statistic over seeds: mean, sample std, bootstrap CI, and each seed's value (None: missing)."""
 
     mean: Optional[float]
@@ -93,7 +43,7 @@ class StatBlock(_JSON):
 
 
 @dataclass(frozen=True)
-class SeedOutcome(_JSON):
+class SeedOutcome(JSONRecord):
     reached: bool
     episodes_to_threshold: Optional[int]
     locked: Optional[bool]  # None: too few training episodes to tell
@@ -103,7 +53,7 @@ class SeedOutcome(_JSON):
 
 
 @dataclass(frozen=True)
-class SeedOutcomes(_JSON):
+class SeedOutcomes(JSONRecord):
     n: int
     reached: int
     locked: int
@@ -113,7 +63,7 @@ class SeedOutcomes(_JSON):
 
 
 @dataclass(frozen=True)
-class SeedsToThreshold(_JSON):
+class SeedsToThreshold(JSONRecord):
     per_seed: list[Optional[int]]
     n_reached: int
     mean: Optional[float]
@@ -122,7 +72,32 @@ class SeedsToThreshold(_JSON):
 
 
 @dataclass(frozen=True)
-class GroupSummary(_JSON):
+class TrainCurves(JSONRecord):
+    """The mean over seeds of each seed's training episode reward and success (moving averages)."""
+
+    window: int
+    episodes: list[int]
+    reward: list[Optional[float]]
+    success: list[Optional[float]]
+
+
+@dataclass(frozen=True)
+class ValueCurves(JSONRecord):
+    """The mean over seeds of each seed's critic value at each decision point (moving averages)."""
+
+    window: int
+    episodes: list[int]
+    approach: list[Optional[float]]
+    grasp: list[Optional[float]]
+    retract: list[Optional[float]]
+
+    def at(self, point: str) -> list[Optional[float]]:
+        """The curve of decision point ``point`` (one of ``results.DECISION_POINTS``)."""
+        return {"approach": self.approach, "grasp": self.grasp, "retract": self.retract}[point]
+
+
+@dataclass(frozen=True)
+class GroupSummary(JSONRecord):
     """One variant's seeds at one noise level. Eval curves are aligned on the evaluation episodes
     common to all seeds; train curves are truncated to the shortest seed. ``value_curves`` and
     ``train_curves``: the mean over seeds of each seed's trailing moving average (``window``
@@ -143,14 +118,14 @@ class GroupSummary(_JSON):
     final_success: StatBlock
     mean_success: StatBlock
     state_values: dict[str, StatBlock]  # per decision point: each seed's mean value over training
-    value_curves: dict[str, Any]
-    train_curves: dict[str, Any]
+    value_curves: ValueCurves
+    train_curves: TrainCurves
     n_train_episodes: int
     last_eval_episode: int
 
 
 @dataclass(frozen=True)
-class Welch(_JSON):
+class Welch(JSONRecord):
     t: Optional[float]
     p: Optional[float]
     n_a: int
@@ -160,13 +135,13 @@ class Welch(_JSON):
 
 
 @dataclass(frozen=True)
-class Difference(_JSON):
+class Difference(JSONRecord):
     diff: Optional[float]
     ci: tuple[Optional[float], ...]
 
 
 @dataclass(frozen=True)
-class Comparison(_JSON):
+class Comparison(JSONRecord):
     """A variant against the scaling control."""
 
     mean_success_gain: Difference
@@ -182,7 +157,7 @@ class BaselineComparison(Comparison):
 
 
 @dataclass(frozen=True)
-class NoiseBlock(_JSON):
+class NoiseBlock(JSONRecord):
     """Every variant at one noise level, and each against the baseline and the control."""
 
     noise: float
@@ -195,13 +170,13 @@ class NoiseBlock(_JSON):
 
 
 @dataclass(frozen=True)
-class NoiseExperiment(_JSON):
+class NoiseExperiment(JSONRecord):
     noise_levels: list[float]
     by_noise: dict[str, NoiseBlock]
 
 
 @dataclass(frozen=True)
-class FailedRun(_JSON):
+class FailedRun(JSONRecord):
     experiment: int
     noise: float
     variant: str
@@ -211,15 +186,68 @@ class FailedRun(_JSON):
 
 
 @dataclass(frozen=True)
-class RunCounts(_JSON):
+class RunCounts(JSONRecord):
     used: int
     failed: int
 
 
 @dataclass(frozen=True)
-class SweepSummary(_JSON):
+class VaeHealth(JSONRecord):
+    """A VAE's health on its validation rows, as :func:`introspect.introspection.vae.vae_health` recorded it
+    when it was trained (an open record: keys it does not know stay in ``other``)."""
+
+    rows: Optional[int] = optional_field()
+    latent: Optional[int] = optional_field()
+    active_units: Optional[int] = optional_field()  # latent dims whose Var E[z|x] exceeds ``threshold``
+    threshold: Optional[float] = optional_field()
+    collapsed: Optional[bool] = optional_field()
+    collapsed_below: Optional[int] = optional_field()  # the collapse rule when it was trained
+    kl_per_dim: Optional[list[Optional[float]]] = optional_field()
+    kl_total: Optional[float] = optional_field()
+    var_mu_per_dim: Optional[list[Optional[float]]] = optional_field()
+    mean_abs_mu: Optional[float] = optional_field()
+    recon_r2: Optional[float] = optional_field()
+    standardized: Optional[bool] = optional_field()
+    standardize: Optional[bool] = optional_field()  # an older record's name of ``standardized``
+    other: dict[str, Any] = field(default_factory=dict, metadata=REST)
+
+
+@dataclass(frozen=True)
+class SeparationScores(JSONRecord):
+    """How well behaviours separate in one representation
+    (:func:`introspect.introspection.separation.separation_scores`; an open record)."""
+
+    knn_accuracy: Optional[float] = optional_field()
+    knn_accuracy_std: Optional[float] = optional_field()
+    knn_k: Optional[int] = optional_field()
+    cv_folds: Optional[int] = optional_field()
+    silhouette: Optional[float] = optional_field()
+    silhouette_rows: Optional[int] = optional_field()
+    chance: Optional[float] = optional_field()  # the largest behaviour's share
+    n_rows: Optional[int] = optional_field()
+    other: dict[str, Any] = field(default_factory=dict, metadata=REST)
+
+
+@dataclass(frozen=True)
+class TsneResult(JSONRecord):
+    """Experiment 1: what the t-SNE job recorded (``layout.TSNE_JSON``; an open record), ``png`` the figure's path
+    in the sweep folder."""
+
+    png: Optional[str] = optional_field()
+    rows: Optional[int] = optional_field()  # validation rows
+    split_seed: Optional[int] = optional_field()
+    latent: Optional[SeparationScores] = optional_field()
+    raw_activations: Optional[SeparationScores] = optional_field()
+    health: Optional[VaeHealth] = optional_field()
+    other: dict[str, Any] = field(default_factory=dict, metadata=REST)
+
+
+@dataclass(frozen=True)
+class SweepSummary(JSONRecord):
     """``summary.json``. The blocks come from the runs; ``experiment1`` (the t-SNE), ``vae`` (each
-    noise level's VAE health), ``sweep_cost``, ``machine`` and ``unplanned_runs`` are the sweep's records."""
+    noise level's VAE health, by noise key), ``sweep_cost``, ``machine`` and ``unplanned_runs`` are the
+    sweep's records. ``machine`` stays a dict: what :func:`introspect.machine.machine_info` finds, whose
+    keys depend on the platform and the libraries installed."""
 
     schema_version: int
     threshold: float
@@ -234,40 +262,45 @@ class SweepSummary(_JSON):
     n_runs: RunCounts
     experiment2_extra_noise: Optional[dict[str, NoiseBlock]] = field(default=None, metadata=OMIT_NONE)
     unplanned_runs: Optional[list[str]] = field(default=None, metadata=OMIT_NONE)
-    experiment1: Optional[dict[str, Any]] = field(default=None, metadata=OMIT_NONE)
-    vae: Optional[dict[str, Any]] = field(default=None, metadata=OMIT_NONE)
-    sweep_cost: Optional[dict[str, Any]] = field(default=None, metadata=OMIT_NONE)
+    experiment1: Optional[TsneResult] = field(default=None, metadata=OMIT_NONE)
+    vae: Optional[dict[str, VaeHealth]] = field(default=None, metadata=OMIT_NONE)
+    sweep_cost: Optional[SweepCost] = field(default=None, metadata=OMIT_NONE)
     machine: Optional[dict[str, Any]] = field(default=None, metadata=OMIT_NONE)
 
 
-# ----------------------------------------------------------------------------- reading a summary document
-def _recorded_vae_health(summary: Mapping, noise: float) -> Mapping | None:
-    """The health block of the VAE used at ``noise`` (``summary["vae"]``, keys ``noise_key`` or
-    ``noise_0.05``-style), or None."""
-    for k, h in ((summary.get("vae") if isinstance(summary, Mapping) else None) or {}).items():
+# ----------------------------------------------------------------------------- reading a summary
+def vae_noise_level(key: str) -> float:
+    """The noise level of a ``SweepSummary.vae`` key (``"0.05"``, or the older ``"noise_0.05"``); ValueError
+    if it names none."""
+    return float(str(key).replace("noise_", ""))
+
+
+def _recorded_vae_health(summary: SweepSummary, noise: float) -> VaeHealth | None:
+    """The health of the VAE used at ``noise``, or None."""
+    for k, h in (summary.vae or {}).items():
         try:
-            level = float(str(k).replace("noise_", ""))
+            level = vae_noise_level(k)
         except ValueError:
             continue
-        if abs(level - float(noise)) < 1e-9 and isinstance(h, Mapping):
+        if abs(level - float(noise)) < 1e-9:
             return h
     return None
 
 
-def collapse_threshold(summary: Mapping) -> int:
+def collapse_threshold(summary: SweepSummary) -> int:
     """Fewer active units than this and a VAE counts as collapsed: the rule its health records
     (``introspection.vae.COLLAPSED_BELOW`` when it was trained; today's for older summaries)."""
-    for h in (summary.get("vae") or {}).values():
-        if isinstance(h, Mapping) and isinstance(h.get("collapsed_below"), int):
-            return h["collapsed_below"]
+    for h in (summary.vae or {}).values():
+        if isinstance(h.collapsed_below, int):
+            return h.collapsed_below
     return COLLAPSED_BELOW
 
 
-def vae_collapsed(summary: Mapping, noise: float) -> bool:
+def vae_collapsed(summary: SweepSummary, noise: float) -> bool:
     """Is the VAE at ``noise`` collapsed (``collapsed`` set, or fewer active units than the rule's)?
     False when the summary holds no health for it."""
     h = _recorded_vae_health(summary, noise)
     if h is None:
         return False
-    au = h.get("active_units")
-    return bool(h.get("collapsed")) or (isinstance(au, (int, float)) and au < collapse_threshold(summary))
+    au = h.active_units
+    return bool(h.collapsed) or (isinstance(au, (int, float)) and au < collapse_threshold(summary))

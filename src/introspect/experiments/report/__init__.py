@@ -1,7 +1,8 @@
 """Figures and the HTML / Markdown report, pure functions of a sweep summary.
 
-``summary`` is what :func:`introspect.experiments.stats.summarize_sweep` returns
-(equivalently, ``summary.json`` loaded back), so ``introspect report DIR`` can
+``summary`` is the :class:`~introspect.experiments.summary.SweepSummary` that
+:func:`introspect.experiments.summarize.summarize_sweep` returns (equivalently,
+``SweepSummary.from_json`` of ``summary.json``), so ``introspect report DIR`` can
 rebuild the same report from finished runs. Figures are drawn with matplotlib's
 Agg canvas (no pyplot global state); ``report.html`` is self-contained (images
 as base64 data URIs, inline CSS, no external resources). Every file is written

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Sequence, Union
+from typing import Any, Mapping, Optional, Sequence, Union
 
-from introspect.experiments.claims import control_gains, evaluate_claims
+from introspect.experiments.claims import ClaimRow, control_gains, evaluate_claims
 from introspect.experiments.report.figures import caption
 from introspect.experiments.report.numbers import (
     diff_pp,
@@ -29,7 +29,16 @@ from introspect.experiments.report.reading import (
 )
 from introspect.experiments.results import DECISION_POINTS
 from introspect.experiments.stats import LOCK_RULE
-from introspect.experiments.summary import BASELINE, CONTROL, collapse_threshold, vae_collapsed
+from introspect.experiments.summary import (
+    BASELINE,
+    CONTROL,
+    GroupSummary,
+    NoiseBlock,
+    SeparationScores,
+    SweepSummary,
+    collapse_threshold,
+    vae_collapsed,
+)
 
 FAILED_LABEL = "FAILED: "  # the first cell of a failed run's row (the HTML marks such rows)
 DAGGER = "†"
@@ -83,22 +92,16 @@ def _mark(v: str, collapsed: bool) -> str:
     return f"{variant_label(v)} {DAGGER}" if collapsed and v != BASELINE else variant_label(v)
 
 
-def _seed_counts(g: Mapping) -> tuple[str, str]:
-    o = g.get("seed_outcomes") or {}
-    if not o:
-        return "—", "—"
-    n = o.get("n", g.get("n_seeds"))
-    locked = f"{o.get('locked', 0)}/{n}" + (f" ({o['undecided']} too short to tell)" if o.get("undecided") else "")
-    return f"{o.get('reached', 0)}/{n}", locked
+def _seed_counts(g: GroupSummary) -> tuple[str, str]:
+    o = g.seed_outcomes
+    locked = f"{o.locked}/{o.n}" + (f" ({o.undecided} too short to tell)" if o.undecided else "")
+    return f"{o.reached}/{o.n}", locked
 
 
-def _variant_table(block: Mapping, full: bool, collapsed: bool = False) -> Table:
-    variants = block.get("variants") or {}
-    welch = block.get("welch_vs_bbrl") or {}
-    diffs = block.get("differences_vs_bbrl") or {}
+def _variant_table(block: NoiseBlock, full: bool, collapsed: bool = False) -> Table:
+    variants, welch, diffs = block.variants, block.welch_vs_bbrl, block.differences_vs_bbrl
     ctl = CONTROL in variants
-    welch_c = block.get("welch_vs_bbrl_scaled") or {}
-    diffs_c = block.get("differences_vs_bbrl_scaled") or {}
+    welch_c, diffs_c = block.welch_vs_bbrl_scaled, block.differences_vs_bbrl_scaled
     header = ["variant", "seeds", "episodes to 80 % (mean curve)", "per-seed episodes to 80 % [CI]",
               "seeds reaching 80 %", "locked seeds", "final success [CI]", "mean success [CI]"]
     if full:
@@ -109,41 +112,47 @@ def _variant_table(block: Mapping, full: bool, collapsed: bool = False) -> Table
     rows = []
     for v in in_report_order(variants):
         g = variants[v]
-        row = [_mark(v, collapsed), str(g.get("n_seeds")), episodes_to_threshold(g), episodes_to_threshold_seeds(g),
-               *_seed_counts(g), percent_ci(g.get("final_success")), percent_ci(g.get("mean_success"))]
+        row = [_mark(v, collapsed), str(g.n_seeds), episodes_to_threshold(g), episodes_to_threshold_seeds(g),
+               *_seed_counts(g), percent_ci(g.final_success), percent_ci(g.mean_success)]
         if full:
-            row += [number_ci((g.get("state_values") or {}).get(d)) for d in DECISION_POINTS]
+            row += [number_ci(g.state_values.get(d)) for d in DECISION_POINTS]
         if v == BASELINE:
             row += ["(baseline)", "(baseline)"]
         else:
-            row += [diff_pp((diffs.get(v) or {}).get("mean_success_gain")), p_value(welch.get(v))]
+            row += [diff_pp(diffs[v].mean_success_gain if v in diffs else None),
+                    p_value(welch[v].p if v in welch else None)]
         if ctl:
             row += (["(control)", "(control)"] if v == CONTROL else ["—", "—"] if v == BASELINE else
-                    [diff_pp((diffs_c.get(v) or {}).get("mean_success_gain")), p_value(welch_c.get(v))])
+                    [diff_pp(diffs_c[v].mean_success_gain if v in diffs_c else None),
+                     p_value(welch_c[v].p if v in welch_c else None)])
         rows.append(row)
     return Table(header, rows)
 
 
-def _value_diff_table(block: Mapping, collapsed: bool = False) -> Table | None:
-    diffs = block.get("differences_vs_bbrl") or {}
+def _value_diff_table(block: NoiseBlock, collapsed: bool = False) -> Table | None:
+    diffs = block.differences_vs_bbrl
     if not diffs:
         return None
     header = ["variant", "final success gain [CI]"] + [f"Δ mean V({d}) [CI]" for d in DECISION_POINTS]
     rows = []
     for v in in_report_order(diffs):
         d = diffs[v]
-        sv = d.get("state_value_diff") or {}
-        row = [_mark(v, collapsed), diff_pp(d.get("final_success_gain"))]
+        row = [_mark(v, collapsed), diff_pp(d.final_success_gain)]
         for p in DECISION_POINTS:
-            x = sv.get(p) or {}
-            if x.get("diff") is None:
+            x = d.state_value_diff.get(p)
+            if x is None or x.diff is None:
                 row.append("—")
             else:
-                lo, hi = x.get("ci") or [None, None]
+                lo, hi = x.ci or (None, None)
                 ci = "" if lo is None or hi is None else f" [{lo:+.2f}, {hi:+.2f}]"
-                row.append(f"{x['diff']:+.2f}{ci}")
+                row.append(f"{x.diff:+.2f}{ci}")
         rows.append(row)
     return Table(header, rows)
+
+
+def _or_dash(x: Any, fmt: str = "") -> str:
+    """A recorded number (formatted with ``fmt``), "—" where the record has none."""
+    return "—" if x is None else f"{x:{fmt}}"
 
 
 def _footnote(noises: Sequence[str], below: int) -> Paragraph:
@@ -152,52 +161,51 @@ def _footnote(noises: Sequence[str], below: int) -> Paragraph:
                      "information-free input, not the paper's internal state.")
 
 
-def _collapsed_levels(summary: Mapping) -> list[str]:
-    return [noise_text(k) for k, h in vae_health_items(summary) if vae_collapsed(summary, noise_of(k))]
+def _collapsed_levels(summary: SweepSummary) -> list[str]:
+    return [noise_text(k) for k, _ in vae_health_items(summary) if vae_collapsed(summary, noise_of(k))]
 
 
 # --------------------------------------------------------------------------- the sections
 
 
-def _claims_items(summary: Mapping) -> list[Block]:
+def _claims_items(summary: SweepSummary) -> list[Block]:
     cmp_rows = evaluate_claims(summary)
-    counts = {v: sum(1 for r in cmp_rows if r["agree"] is v) for v in (True, False, None)}
+    counts = {v: sum(1 for r in cmp_rows if r.agree is v) for v in (True, False, None)}
     items: list[Block] = [Paragraph(f"{counts[True]} claim(s) agree, {counts[False]} disagree, "
                                     f"{counts[None]} cannot be told from this run. Each row's rule is the whole "
                                     "test; the claims and rules are one table, introspect.experiments.claims.CLAIMS.")]
     header = ["paper's claim", "paper", "ours", "verdict", "note", "rule"]
 
-    def row(r: Mapping) -> list[str]:
-        ours = (r.get("ours_text") or value_text(r["ours"])) + (f" {DAGGER}" if r.get("vae_collapsed") else "")
-        return [r["claim"], value_text(r["paper"]), ours, VERDICTS[r["agree"]], r.get("note") or "",
-                r.get("rule") or ""]
+    def row(r: ClaimRow) -> list[str]:
+        ours = (r.ours_text or value_text(r.ours)) + (f" {DAGGER}" if r.vae_collapsed else "")
+        return [r.claim, value_text(r.paper), ours, VERDICTS[r.agree], r.note or "", r.rule or ""]
 
     for exp, title in ((2, "Experiment 2 (no noise):"), (3, "Experiment 3 (noisy inputs; paper section "
                                                            "\"Experiment 3\", in words):")):
-        group = [r for r in cmp_rows if r.get("experiment", 2) == exp]
+        group = [r for r in cmp_rows if r.experiment == exp]
         if not group:
             continue
-        rules = {str(r["paper"]): r.get("rule") or "" for r in group}
+        rules = {str(r.paper): r.rule or "" for r in group}
         if len(rules) * 3 <= len(group):  # few rules over many rows: state each once, below the table
             items += [Paragraph(title), Table(header[:-1], [row(r)[:-1] for r in group]),
                       Paragraph("The rules of these rows:"),
                       Table(["paper", "rule"], [[k, v] for k, v in rules.items()])]
         else:
             items += [Paragraph(title), Table(header, [row(r) for r in group])]
-    if any(r.get("vae_collapsed") for r in cmp_rows):
+    if any(r.vae_collapsed for r in cmp_rows):
         items.append(_footnote(_collapsed_levels(summary), collapse_threshold(summary)))
 
     ctl = control_gains(summary)
     if ctl:
-        def pp(x: Any) -> str:
+        def pp(x: Optional[float]) -> str:
             return "—" if x is None else f"{x:+.1f} pp"
         lines = []
         for c in ctl:
-            lo, hi = c.get("gain_vs_control_ci_pp") or [None, None]
+            lo, hi = c.gain_vs_control_ci_pp or (None, None)
             ci = "" if lo is None or hi is None else f" [{lo:+.1f}, {hi:+.1f}]"
-            rem = "—" if c.get("remaining") is None else f"{100 * c['remaining']:.0f} %"
-            lines.append([_mark(c["variant"], c.get("vae_collapsed")), pp(c.get("gain_vs_bbrl_pp")),
-                          pp(c.get("gain_vs_control_pp")) + ci, rem, p_value({"p": c.get("welch_p_vs_control")})])
+            rem = "—" if c.remaining is None else f"{100 * c.remaining:.0f} %"
+            lines.append([_mark(c.variant, c.vae_collapsed), pp(c.gain_vs_bbrl_pp),
+                          pp(c.gain_vs_control_pp) + ci, rem, p_value(c.welch_p_vs_control)])
         items += [Paragraph("Control (ours, not in the paper): bbrl_scaled feeds the actor-critic the FE's fc2 "
                             "standardised with the VAE file's input statistics. Of each internal-state variant's "
                             "gain over bbrl (mean success over training, percentage points), this much remains over "
@@ -207,38 +215,43 @@ def _claims_items(summary: Mapping) -> list[Block]:
     return items
 
 
-def _exp1_items(summary: Mapping, figures: Sequence[Path]) -> list[Block]:
+def _scores_row(name: str, sc: Optional[SeparationScores]) -> list[str]:
+    if sc is None:
+        return [name, "—", "—", "—"]
+    acc, sd = sc.knn_accuracy, sc.knn_accuracy_std
+    return [name, "—" if acc is None else f"{acc:.3f}" + ("" if sd is None else f" ± {sd:.3f}"),
+            _or_dash(sc.chance, ".3f"), _or_dash(sc.silhouette, ".3f")]
+
+
+def _exp1_items(summary: SweepSummary, figures: Sequence[Path]) -> list[Block]:
     items: list[Block] = []
-    exp1 = summary.get("experiment1")
-    if exp1:
+    exp1 = summary.experiment1
+    if exp1 is not None:
         items.append(Paragraph("The t-SNE of the VAE latent space (paper Fig. 4) is in the figures below. How "
-                               f"well behaviours separate, on the {value_text(exp1.get('rows'))} validation rows "
+                               f"well behaviours separate, on the {value_text(exp1.rows)} validation rows "
                                "(episodes the VAE never trained on): 5-fold cross-validated k-NN accuracy of the "
                                "behaviour label (chance: the largest class's share) and the silhouette score (−1 to "
                                "1; ≈ 0: no clean clusters), for the 50-d latent means and for the raw 256 "
                                "activations."))
-        rows = []
-        for key, name in (("latent", "VAE latent means (50)"), ("raw_activations", "raw activations (256)")):
-            sc = exp1.get(key) or {}
-            acc, sd = sc.get("knn_accuracy"), sc.get("knn_accuracy_std")
-            rows.append([name, "—" if acc is None else f"{acc:.3f}" + ("" if sd is None else f" ± {sd:.3f}"),
-                         "—" if sc.get("chance") is None else f"{sc['chance']:.3f}",
-                         "—" if sc.get("silhouette") is None else f"{sc['silhouette']:.3f}"])
+        rows = [_scores_row("VAE latent means (50)", exp1.latent),
+                _scores_row("raw activations (256)", exp1.raw_activations)]
         items.append(Table(["representation", "k-NN accuracy", "chance", "silhouette"], rows))
     health = vae_health_items(summary)
     if health:
         rows = []
         for k, h in health:
             collapsed = vae_collapsed(summary, noise_of(k))
-            r2 = h.get("recon_r2")
-            std = h.get("standardize", h.get("standardized"))
-            rows.append([noise_text(k), f"{h.get('active_units', '—')} of {h.get('latent', '—')}",
+            r2 = h.recon_r2
+            std = h.standardize if h.standardize is not None else h.standardized
+            rows.append([noise_text(k), f"{_or_dash(h.active_units)} of {_or_dash(h.latent)}",
                          "—" if r2 is None else f"{r2:.3f}",
-                         "—" if not h.get("kl_per_dim") else f"{sum(x or 0 for x in h['kl_per_dim']):.2f}",
+                         "—" if not h.kl_per_dim else f"{sum(x or 0 for x in h.kl_per_dim):.2f}",
                          "YES" if collapsed else "no", "—" if std is None else ("yes" if std else "no"),
-                         value_text(h.get("rows"))])
+                         value_text(h.rows)])
+        active_above = health[0][1].threshold
         items += [Paragraph("VAE health, one VAE per noise level. Active units: latent dimensions whose variance "
-                            f"over the data of E[z|x] exceeds {health[0][1].get('threshold', 0.01):g} (Burda et al. "
+                            f"over the data of E[z|x] exceeds {0.01 if active_above is None else active_above:g} "
+                            "(Burda et al. "
                             "2016); reconstruction R²: 1 − SSE/SST of the reconstruction from the mean, against "
                             "predicting each dimension's mean (0: no better); collapsed: fewer than "
                             f"{collapse_threshold(summary)} active units."),
@@ -250,31 +263,29 @@ def _exp1_items(summary: Mapping, figures: Sequence[Path]) -> list[Block]:
     return items or [Paragraph("No VAE health or t-SNE result in this summary.")]
 
 
-def _cost_items(summary: Mapping) -> list[Block]:
+def _cost_items(summary: SweepSummary) -> list[Block]:
     items: list[Block] = []
-    cost = summary.get("sweep_cost") or {}
-    if cost:
-        kinds = cost.get("by_kind") or {}
-        rows = [[k, value_text(b.get("count")), value_text(b.get("core_seconds")), percent(b.get("share")),
-                 value_text(b.get("env_steps"))]
-                for k, b in sorted(kinds.items(), key=lambda kv: -(kv[1].get("core_seconds") or 0))]
-        items.append(Paragraph(f"Sweep wall time {wall_time(cost.get('wall_seconds'))} on "
-                               f"{value_text(cost.get('workers'))} worker(s); "
-                               f"{value_text(cost.get('busy_core_seconds'))} busy core-seconds (efficiency "
-                               f"{percent(cost.get('efficiency'))}: busy core-seconds / (workers × wall)); "
-                               f"physics (MuJoCo stepping) {value_text(cost.get('physics_seconds'))} s, "
-                               f"{percent(cost.get('physics_ratio'))} of workers × wall. Per kind of job: its "
+    cost = summary.sweep_cost
+    if cost is not None:
+        rows = [[k, value_text(b.count), value_text(b.core_seconds), percent(b.share), value_text(b.env_steps)]
+                for k, b in sorted(cost.by_kind.items(), key=lambda kv: -(kv[1].core_seconds or 0))]
+        items.append(Paragraph(f"Sweep wall time {wall_time(cost.wall_seconds)} on "
+                               f"{value_text(cost.workers)} worker(s); "
+                               f"{value_text(cost.busy_core_seconds)} busy core-seconds (efficiency "
+                               f"{percent(cost.efficiency)}: busy core-seconds / (workers × wall)); "
+                               f"physics (MuJoCo stepping) {value_text(cost.physics_seconds)} s, "
+                               f"{percent(cost.physics_ratio)} of workers × wall. Per kind of job: its "
                                "core-seconds (the jobs' wall time) and share of the busy core-seconds."))
         if rows:
             items.append(Table(["job kind", "jobs", "core-seconds", "share", "env steps"], rows))
-    machine = summary.get("machine") or {}
+    machine = summary.machine or {}
     if machine:
         text = "; ".join(f"{k}: {v}" for k, v in machine.items()) if isinstance(machine, Mapping) else str(machine)
         items.append(Paragraph(f"Machine: {text}."))
     return items
 
 
-def _sections(summary: Mapping, figures: Sequence[Path], meta: Mapping) -> list[Section]:
+def _sections(summary: SweepSummary, figures: Sequence[Path], meta: Mapping) -> list[Section]:
     """The report's sections, in order; the figures no section shows come in the "Figures" section."""
     secs: list[Section] = []
     collapsed = _collapsed_levels(summary)
@@ -291,22 +302,21 @@ def _sections(summary: Mapping, figures: Sequence[Path], meta: Mapping) -> list[
     for k in meta_keys + sorted(k for k in meta if k not in meta_keys):
         val = meta.get(k)
         rows.append([names.get(k, k), wall_time(val) if k == "wall_time" else ("—" if val is None else str(val))])
-    n_runs = summary.get("n_runs") or {}
-    incomplete = sum(bool(f.get("incomplete")) for f in (summary.get("failed") or []) if isinstance(f, Mapping))
-    rows.append(["runs used / failed", f"{n_runs.get('used', 0)} / {n_runs.get('failed', 0)}"
+    incomplete = sum(bool(f.incomplete) for f in summary.failed)
+    rows.append(["runs used / failed", f"{summary.n_runs.used} / {summary.n_runs.failed}"
                  + (f" ({incomplete} of them incomplete)" if incomplete else "")])
     secs.append(Section("Run", [Table(["", ""], rows)]))
 
     secs.append(Section("How close are we to the paper", _claims_items(summary)))
     secs.append(Section("Experiment 1: learning internal states", _exp1_items(summary, figures)))
 
-    def noise_collapsed(blk: Mapping) -> bool:
-        return vae_collapsed(summary, float(blk.get("noise") or 0.0))
+    def noise_collapsed(blk: NoiseBlock) -> bool:
+        return vae_collapsed(summary, float(blk.noise or 0.0))
 
-    exp2 = summary.get("experiment2")
-    if exp2:
+    exp2 = summary.experiment2
+    if exp2 is not None:
         c = noise_collapsed(exp2)
-        items = [Paragraph(f"Noise {100 * float(exp2.get('noise', 0)):g} %. Success in %, 95 % bootstrap CIs over "
+        items = [Paragraph(f"Noise {100 * float(exp2.noise):g} %. Success in %, 95 % bootstrap CIs over "
                            "seeds in brackets; gains in percentage points (pp). Welch's t-test compares per-seed "
                            "mean success over training against bbrl (and against the control, bbrl_scaled). Seeds "
                            "reaching 80 %: on their own evaluation curve; locked: see Methods."),
@@ -320,13 +330,13 @@ def _sections(summary: Mapping, figures: Sequence[Path], meta: Mapping) -> list[
     else:
         secs.append(Section("Experiment 2: internal-state variants", [Paragraph("Not run in this sweep.")]))
 
-    exp3 = summary.get("experiment3")
-    if exp3 and exp3.get("by_noise"):
+    exp3 = summary.experiment3
+    if exp3 is not None and exp3.by_noise:
         header = ["noise"]
         rows = []
         any_c = False
-        for k in sorted(exp3["by_noise"], key=float):
-            blk = exp3["by_noise"][k]
+        for k in sorted(exp3.by_noise, key=float):
+            blk = exp3.by_noise[k]
             c = noise_collapsed(blk)
             any_c = any_c or c
             table = _variant_table(blk, full=False, collapsed=c)
@@ -341,14 +351,14 @@ def _sections(summary: Mapping, figures: Sequence[Path], meta: Mapping) -> list[
     if cost:
         secs.append(Section("Where the time went", cost))
 
-    failed = summary.get("failed") or []
+    failed = summary.failed
     if failed:
         secs.append(Section(f"Failed runs ({len(failed)}, excluded from all statistics)", [Table(
             ["experiment", "noise", "variant", "run directory", "reason"],
-            [[FAILED_LABEL + str(f.get("experiment")), value_text(f.get("noise")), str(f.get("variant")),
-              str(f.get("run_dir")), str(f.get("reason"))] for f in failed])]))
+            [[FAILED_LABEL + str(f.experiment), value_text(f.noise), str(f.variant), str(f.run_dir), str(f.reason)]
+             for f in failed])]))
 
-    extra = summary.get("unplanned_runs") or []
+    extra = summary.unplanned_runs or []
     if extra:
         secs.append(Section(f"Run folders this preset does not plan ({len(extra)}, not used)",
                             [Paragraph(", ".join(map(str, extra)))]))
@@ -371,7 +381,7 @@ def _sections(summary: Mapping, figures: Sequence[Path], meta: Mapping) -> list[
     return secs
 
 
-def build_document(summary: Mapping, figures: Sequence[Path], meta: Mapping) -> Document:
+def build_document(summary: SweepSummary, figures: Sequence[Path], meta: Mapping) -> Document:
     """The report of a sweep summary; ``figures`` are image files that exist, ``meta`` as for
     :func:`~introspect.experiments.report.write_report`."""
     title = "Intrinsic Robotic Introspection — reproduction report"

@@ -14,7 +14,7 @@ from matplotlib.figure import Figure
 
 from introspect.experiments.report.reading import in_report_order, noise_text, variant_label, vae_health_items
 from introspect.experiments.results import DECISION_POINTS
-from introspect.experiments.summary import BASELINE, CONTROL
+from introspect.experiments.summary import BASELINE, CONTROL, GroupSummary, StatBlock, SweepSummary
 from introspect.fileio import atomic_write_bytes
 
 COLORS = {"bbrl": "#444444", "bbrl_scaled": "#8c564b", "means_fe": "#1f77b4", "means": "#ff7f0e",
@@ -58,8 +58,8 @@ def _nan(values: Sequence[Any]) -> np.ndarray:
     return np.asarray([math.nan if v is None else v for v in values], dtype=float)
 
 
-def _exp2_variants(summary: Mapping) -> dict[str, Any]:
-    return dict((summary.get("experiment2") or {}).get("variants") or {})
+def _exp2_variants(summary: SweepSummary) -> dict[str, GroupSummary]:
+    return dict(summary.experiment2.variants) if summary.experiment2 is not None else {}
 
 
 def _save(fig: Figure, path: Path) -> Path:
@@ -70,15 +70,15 @@ def _save(fig: Figure, path: Path) -> Path:
     return path
 
 
-def _success_band(ax, g: Mapping, color: str, label: str, seeds: bool = True, band: bool = True) -> None:
+def _success_band(ax, g: GroupSummary, color: str, label: str, seeds: bool = True, band: bool = True) -> None:
     """Mean ± std over seeds, and (``seeds``) each seed's own curve as a thin line under it."""
-    x = np.asarray(g["eval_episodes"], dtype=float)
-    m, s = 100 * _nan(g["success_mean"]), 100 * _nan(g["success_std"])
+    x = np.asarray(g.eval_episodes, dtype=float)
+    m, s = 100 * _nan(g.success_mean), 100 * _nan(g.success_std)
     if seeds:
-        for row in g.get("success_per_seed") or []:
+        for row in g.success_per_seed:
             if len(row) == len(x):
                 ax.plot(x, 100 * _nan(row), color=color, lw=0.6, alpha=0.35, zorder=1)
-    ax.plot(x, m, color=color, label=f"{label} (n={g['n_seeds']})", lw=1.8 if band else 1.2,
+    ax.plot(x, m, color=color, label=f"{label} (n={g.n_seeds})", lw=1.8 if band else 1.2,
             ls="-" if band else "--", zorder=3)
     if band:
         ax.fill_between(x, np.clip(m - s, 0, 100), np.clip(m + s, 0, 100), color=color, alpha=0.15, lw=0, zorder=2)
@@ -95,16 +95,16 @@ def _style_success(ax, threshold: float = 0.8) -> None:
 # --------------------------------------------------------------------------- figures (each None without its data)
 
 
-def _fig3(summary: Mapping) -> Figure | None:
+def _fig3(summary: SweepSummary) -> Figure | None:
     g = _exp2_variants(summary).get(BASELINE)
-    if not g or not g.get("eval_episodes"):
+    if g is None or not g.eval_episodes:
         return None
     fig = Figure(figsize=(6.4, 4.0))
     ax = fig.add_subplot(1, 1, 1)
     _success_band(ax, g, _color(BASELINE), variant_label(BASELINE))
-    thr = summary.get("threshold", 0.8)
-    if g.get("episodes_to_threshold") is not None:
-        ax.axvline(g["episodes_to_threshold"], color="k", ls=":", lw=0.8)
+    thr = summary.threshold
+    if g.episodes_to_threshold is not None:
+        ax.axvline(g.episodes_to_threshold, color="k", ls=":", lw=0.8)
     _style_success(ax, thr)
     ax.set_title("BBRL success (experiment 2, no noise)")
     ax.legend(loc="lower right", fontsize=8)
@@ -112,21 +112,21 @@ def _fig3(summary: Mapping) -> Figure | None:
     return fig
 
 
-def _fig5(summary: Mapping) -> Figure | None:
+def _fig5(summary: SweepSummary) -> Figure | None:
     variants = _exp2_variants(summary)
-    others = [v for v in in_report_order(variants) if v != BASELINE and variants[v].get("eval_episodes")]
+    others = [v for v in in_report_order(variants) if v != BASELINE and variants[v].eval_episodes]
     if not others:
         return None
     ncols = 2 if len(others) > 1 else 1
     nrows = max(1, math.ceil(len(others) / ncols))
     fig = Figure(figsize=(5.2 * ncols, 3.6 * nrows))
-    thr = summary.get("threshold", 0.8)
+    thr = summary.threshold
     base, ctl = variants.get(BASELINE), variants.get(CONTROL)
     for i, v in enumerate(others):
         ax = fig.add_subplot(nrows, ncols, i + 1)
-        if base and base.get("eval_episodes"):
+        if base is not None and base.eval_episodes:
             _success_band(ax, base, _color(BASELINE), variant_label(BASELINE), seeds=False)
-        if v != CONTROL and ctl and ctl.get("eval_episodes"):
+        if v != CONTROL and ctl is not None and ctl.eval_episodes:
             _success_band(ax, ctl, _color(CONTROL), variant_label(CONTROL), seeds=False, band=False)
         _success_band(ax, variants[v], _color(v, i), variant_label(v))
         _style_success(ax, thr)
@@ -136,17 +136,17 @@ def _fig5(summary: Mapping) -> Figure | None:
     return fig
 
 
-def _fig6(summary: Mapping) -> Figure | None:
+def _fig6(summary: SweepSummary) -> Figure | None:
     variants = _exp2_variants(summary)
-    have = [v for v in in_report_order(variants) if (variants[v].get("value_curves") or {}).get("episodes")]
+    have = [v for v in in_report_order(variants) if variants[v].value_curves.episodes]
     if not have:
         return None
     fig = Figure(figsize=(14, 3.8))
     for k, d in enumerate(DECISION_POINTS):
         ax = fig.add_subplot(1, 3, k + 1)
         for i, v in enumerate(have):
-            vc = variants[v]["value_curves"]
-            ax.plot(np.asarray(vc["episodes"], float), _nan(vc[d]), color=_color(v, i), lw=1.3,
+            vc = variants[v].value_curves
+            ax.plot(np.asarray(vc.episodes, float), _nan(vc.at(d)), color=_color(v, i), lw=1.3,
                     label=variant_label(v))
         ax.set_title(f"V({d})")
         ax.set_xlabel("training episodes")
@@ -158,20 +158,19 @@ def _fig6(summary: Mapping) -> Figure | None:
     return fig
 
 
-def _fig7(summary: Mapping) -> Figure | None:
-    exp3 = summary.get("experiment3") or {}
-    by_noise = exp3.get("by_noise") or {}
+def _fig7(summary: SweepSummary) -> Figure | None:
+    by_noise = summary.experiment3.by_noise if summary.experiment3 is not None else {}
     keys = sorted(by_noise, key=float)
-    keys = [k for k in keys if (by_noise[k].get("variants") or {})]
+    keys = [k for k in keys if by_noise[k].variants]
     if not keys:
         return None
     fig = Figure(figsize=(6.0 * len(keys), 4.0))
-    thr = summary.get("threshold", 0.8)
+    thr = summary.threshold
     for j, k in enumerate(keys):
         ax = fig.add_subplot(1, len(keys), j + 1)
-        variants = by_noise[k]["variants"]
+        variants = by_noise[k].variants
         for i, v in enumerate(in_report_order(variants)):
-            if variants[v].get("eval_episodes"):
+            if variants[v].eval_episodes:
                 _success_band(ax, variants[v], _color(v, i), variant_label(v))
         _style_success(ax, thr)
         ax.set_title(f"noise {100 * float(k):g} %")
@@ -180,16 +179,18 @@ def _fig7(summary: Mapping) -> Figure | None:
     return fig
 
 
-def _vae_kl(summary: Mapping) -> Figure | None:
-    items = [(k, h) for k, h in vae_health_items(summary) if h.get("kl_per_dim")]
+def _vae_kl(summary: SweepSummary) -> Figure | None:
+    items = [(k, h) for k, h in vae_health_items(summary) if h.kl_per_dim]
     if not items:
         return None
     fig = Figure(figsize=(5.6, 3.4))
     ax = fig.add_subplot(1, 1, 1)
     for i, (k, h) in enumerate(items):
-        kl = np.sort(_nan(h["kl_per_dim"]))[::-1]
+        kl = np.sort(_nan(h.kl_per_dim))[::-1]
+        active = "?" if h.active_units is None else h.active_units
+        latent = kl.size if h.latent is None else h.latent
         ax.plot(np.arange(1, kl.size + 1), kl, marker=".", ms=3, lw=1.2, color=f"C{i}",
-                label=f"noise {noise_text(k)}: {h.get('active_units', '?')}/{h.get('latent', kl.size)} active")
+                label=f"noise {noise_text(k)}: {active}/{latent} active")
     ax.set_xlabel("latent dimension (sorted by KL)")
     ax.set_ylabel("mean KL per dimension (nats)")
     ax.grid(alpha=0.3)
@@ -199,23 +200,22 @@ def _vae_kl(summary: Mapping) -> Figure | None:
     return fig
 
 
-def _bars(summary: Mapping) -> Figure | None:
+def _bars(summary: SweepSummary) -> Figure | None:
     variants = _exp2_variants(summary)
-    names = [v for v in in_report_order(variants)
-             if (variants[v].get("final_success") or {}).get("mean") is not None]
+    names = [v for v in in_report_order(variants) if variants[v].final_success.mean is not None]
     if not names:
         return None
     fig = Figure(figsize=(1.6 * len(names) + 3, 4.0))
     ax = fig.add_subplot(1, 1, 1)
     x = np.arange(len(names))
     w = 0.38
-    for off, key, title, alpha in ((-w / 2, "final_success", "final success", 0.95),
-                                   (w / 2, "mean_success", "mean success over training", 0.5)):
-        means = np.array([100 * variants[v][key]["mean"] for v in names])
-        lo = np.array([100 * (variants[v][key]["ci"][0] if variants[v][key]["ci"][0] is not None
-                              else variants[v][key]["mean"]) for v in names])
-        hi = np.array([100 * (variants[v][key]["ci"][1] if variants[v][key]["ci"][1] is not None
-                              else variants[v][key]["mean"]) for v in names])
+    final: list[StatBlock] = [variants[v].final_success for v in names]
+    mean: list[StatBlock] = [variants[v].mean_success for v in names]
+    for off, blocks, title, alpha in ((-w / 2, final, "final success", 0.95),
+                                      (w / 2, mean, "mean success over training", 0.5)):
+        means = np.array([100 * b.mean for b in blocks])
+        lo = np.array([100 * (b.ci[0] if b.ci[0] is not None else b.mean) for b in blocks])
+        hi = np.array([100 * (b.ci[1] if b.ci[1] is not None else b.mean) for b in blocks])
         err = np.vstack([np.maximum(means - lo, 0), np.maximum(hi - means, 0)])
         ax.bar(x + off, means, w, yerr=err, capsize=4, alpha=alpha, label=title,
                color=[_color(v, i) for i, v in enumerate(names)], edgecolor="k", lw=0.5)
@@ -230,16 +230,16 @@ def _bars(summary: Mapping) -> Figure | None:
     return fig
 
 
-def _reward(summary: Mapping) -> Figure | None:
+def _reward(summary: SweepSummary) -> Figure | None:
     variants = _exp2_variants(summary)
-    have = [v for v in in_report_order(variants) if (variants[v].get("train_curves") or {}).get("episodes")]
+    have = [v for v in in_report_order(variants) if variants[v].train_curves.episodes]
     if not have:
         return None
     fig = Figure(figsize=(6.4, 4.0))
     ax = fig.add_subplot(1, 1, 1)
     for i, v in enumerate(have):
-        tc = variants[v]["train_curves"]
-        ax.plot(np.asarray(tc["episodes"], float), _nan(tc["reward"]), color=_color(v, i), lw=1.3,
+        tc = variants[v].train_curves
+        ax.plot(np.asarray(tc.episodes, float), _nan(tc.reward), color=_color(v, i), lw=1.3,
                 label=variant_label(v))
     ax.set_xlabel("training episodes")
     ax.set_ylabel("episode reward (moving average)")
@@ -250,7 +250,7 @@ def _reward(summary: Mapping) -> Figure | None:
     return fig
 
 
-def make_figures(summary: Mapping, figures_dir: str | Path,
+def make_figures(summary: SweepSummary, figures_dir: str | Path,
                  extra_images: Mapping[str, str | Path | None] | None = None) -> list[Path]:
     """Draw every figure whose data the summary holds into ``figures_dir`` and copy
     the extra images (``{"fig4_tsne": png, "video": gif}``; missing paths are

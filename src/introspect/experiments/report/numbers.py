@@ -2,64 +2,65 @@
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import Any, Optional
+
+from introspect.experiments.summary import Difference, GroupSummary, StatBlock
 
 
 def percent(x: Any, digits: int = 1) -> str:
     return "—" if x is None else f"{100 * x:.{digits}f} %"
 
 
-def percent_ci(block: Mapping | None) -> str:
-    """A ``{"mean", "ci"}`` block of fractions as a percentage with its CI."""
-    if not block or block.get("mean") is None:
+def percent_ci(block: Optional[StatBlock]) -> str:
+    """A statistic of fractions as a percentage with its CI."""
+    if block is None or block.mean is None:
         return "—"
-    lo, hi = block.get("ci") or [None, None]
+    lo, hi = block.ci or (None, None)
     ci = "" if lo is None or hi is None else f" [{100 * lo:.1f}, {100 * hi:.1f}]"
-    return f"{100 * block['mean']:.1f} %{ci}"
+    return f"{100 * block.mean:.1f} %{ci}"
 
 
-def number_ci(block: Mapping | None, digits: int = 2) -> str:
-    """A ``{"mean", "ci"}`` block as a number with its CI."""
-    if not block or block.get("mean") is None:
+def number_ci(block: Optional[StatBlock], digits: int = 2) -> str:
+    """A statistic as a number with its CI."""
+    if block is None or block.mean is None:
         return "—"
-    lo, hi = block.get("ci") or [None, None]
+    lo, hi = block.ci or (None, None)
     ci = "" if lo is None or hi is None else f" [{lo:.{digits}f}, {hi:.{digits}f}]"
-    return f"{block['mean']:.{digits}f}{ci}"
+    return f"{block.mean:.{digits}f}{ci}"
 
 
-def diff_pp(d: Mapping | None) -> str:
-    """A ``{"diff", "ci"}`` block of fractions in signed percentage points with its CI."""
-    if not d or d.get("diff") is None:
+def diff_pp(d: Optional[Difference]) -> str:
+    """A difference of fractions in signed percentage points with its CI."""
+    if d is None or d.diff is None:
         return "—"
-    lo, hi = d.get("ci") or [None, None]
+    lo, hi = d.ci or (None, None)
     ci = "" if lo is None or hi is None else f" [{100 * lo:+.1f}, {100 * hi:+.1f}]"
-    return f"{100 * d['diff']:+.1f} pp{ci}"
+    return f"{100 * d.diff:+.1f} pp{ci}"
 
 
-def p_value(w: Mapping | None) -> str:
-    """The ``"p"`` of a test's block."""
-    if not w or w.get("p") is None:
+def p_value(p: Optional[float]) -> str:
+    """A test's p."""
+    if p is None:
         return "—"
-    p = w["p"]
     return f"{p:.4f}" if p >= 1e-4 else f"{p:.1e}"
 
 
-def episodes_to_threshold(g: Mapping) -> str:
+def episodes_to_threshold(g: GroupSummary) -> str:
     """A group's episodes to the threshold on its mean curve."""
-    e = g.get("episodes_to_threshold")
-    return f"{e}" if e is not None else f"never (≤ {g.get('last_eval_episode')})"
+    e = g.episodes_to_threshold
+    return f"{e}" if e is not None else f"never (≤ {g.last_eval_episode})"
 
 
-def episodes_to_threshold_seeds(g: Mapping) -> str:
+def episodes_to_threshold_seeds(g: GroupSummary) -> str:
     """A group's per-seed episodes to the threshold, over the seeds that reached it."""
-    s = g.get("episodes_to_threshold_seeds") or {}
-    n = g.get("n_seeds")
-    k = s.get("n_reached", 0)
+    s = g.episodes_to_threshold_seeds
+    n = g.n_seeds
+    k = s.n_reached
     if not k:
         return f"— (0/{n} reached)"
-    lo, hi = s.get("ci") or [None, None]
+    lo, hi = s.ci or (None, None)
     ci = "" if lo is None else f" [{lo:.0f}, {hi:.0f}]"
-    return f"{s['mean']:.0f}{ci} ({k}/{n} reached)"
+    return f"{s.mean:.0f}{ci} ({k}/{n} reached)"
 
 
 def value_text(x: Any) -> str:

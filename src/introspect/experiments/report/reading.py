@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from typing import Any, Mapping
 
-from introspect.experiments.summary import VARIANT_LABELS, VARIANT_ORDER
+from introspect.experiments.summary import VARIANT_LABELS, VARIANT_ORDER, SweepSummary, VaeHealth, vae_noise_level
 
 
 def variant_label(v: str) -> str:
@@ -18,21 +18,21 @@ def in_report_order(variants: Mapping[str, Any]) -> list[str]:
 
 
 def noise_of(key: str) -> float:
-    """The noise level of a ``summary["vae"]`` key (``"0.05"``, or the older ``"noise_0.05"``); ValueError if
+    """The noise level of a ``SweepSummary.vae`` key (``"0.05"``, or the older ``"noise_0.05"``); ValueError if
     it names none."""
-    return float(str(key).replace("noise_", ""))
+    return vae_noise_level(key)
 
 
-def vae_health_items(summary: Mapping) -> list[tuple[str, Mapping]]:
-    """[(noise key, health)] of ``summary["vae"]``, by noise level."""
-    vae = summary.get("vae") or {}
+def vae_health_items(summary: SweepSummary) -> list[tuple[str, VaeHealth]]:
+    """[(noise key, health)] of ``summary.vae``, by noise level."""
+    vae = summary.vae or {}
 
     def level(k: str) -> float:
         try:
             return noise_of(k)
         except ValueError:
             return math.inf
-    return [(k, vae[k]) for k in sorted(vae, key=lambda k: (level(k), k)) if isinstance(vae[k], Mapping)]
+    return [(k, vae[k]) for k in sorted(vae, key=lambda k: (level(k), k))]
 
 
 def noise_text(k: str) -> str:

@@ -21,7 +21,7 @@ from introspect.experiments.report.document import (
     build_document,
 )
 from introspect.experiments.report.figures import make_figures
-from introspect.experiments.stats import to_jsonable
+from introspect.experiments.summary import SweepSummary
 from introspect.fileio import atomic_write_text
 
 REPORT_HTML, REPORT_MD, SUMMARY_JSON = "report.html", "report.md", "summary.json"  # in the sweep's folder
@@ -131,7 +131,7 @@ def render_html(document: Document) -> str:
 # --------------------------------------------------------------------------- the files
 
 
-def write_report(run_dir: str | Path, summary: Mapping, figures: Sequence[str | Path],
+def write_report(run_dir: str | Path, summary: SweepSummary, figures: Sequence[str | Path],
                  meta: Mapping[str, Any] | None = None) -> tuple[Path, Path]:
     """Write ``run_dir/report.html`` (self-contained) and ``run_dir/report.md``
     (figures referenced as ``figures/NAME.png``). ``meta`` may hold ``preset``,
@@ -148,14 +148,14 @@ def write_report(run_dir: str | Path, summary: Mapping, figures: Sequence[str | 
     return html_path, md_path
 
 
-def write_summary(run_dir: str | Path, summary: Mapping) -> Path:
+def write_summary(run_dir: str | Path, summary: SweepSummary) -> Path:
     """Write ``run_dir/summary.json`` atomically (sorted keys, NaN → null)."""
     path = Path(run_dir) / SUMMARY_JSON
-    atomic_write_text(path, json.dumps(to_jsonable(summary), indent=1, sort_keys=True, allow_nan=False) + "\n")
+    atomic_write_text(path, json.dumps(summary.to_json(), indent=1, sort_keys=True, allow_nan=False) + "\n")
     return path
 
 
-def build_report(run_dir: str | Path, summary: Mapping, meta: Mapping[str, Any] | None = None,
+def build_report(run_dir: str | Path, summary: SweepSummary, meta: Mapping[str, Any] | None = None,
                  extra_images: Mapping[str, str | Path | None] | None = None) -> tuple[Path, Path]:
     """``make_figures`` into ``run_dir/figures`` then ``write_report``."""
     figures = make_figures(summary, Path(run_dir) / "figures", extra_images)
