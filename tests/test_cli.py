@@ -45,7 +45,9 @@ def test_bench_reports_every_measurement_and_replays_the_same_work():
     r = run_cli("bench", "--episodes", "2", "--process-episodes", "3", "--json")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout.strip().splitlines()[-1])
-    variants = ["bbrl", "means_fe", "means", "means_logvar", "sample"]
+    from introspect.choreographer import PAPER_VARIANTS as variants  # the bench's (the control trains as bbrl)
+    from introspect.experiments.bench_result import BenchResult, format_bench
+
     for name in ["env_step", "behaviour_cloning"] + [f"choreographer_{v}" for v in variants]:
         assert out[name]["steps_per_s"] > 0 and out[name]["ratio_to_physics"] > 0
     whole = out["whole_process_bbrl"]
@@ -57,9 +59,9 @@ def test_bench_reports_every_measurement_and_replays_the_same_work():
         assert out[f"evaluation_{v}"]["ratio_to_own_physics"] > 0
     p = out["projection"]  # reproduce --plan at the rates just measured: the smoke preset is the smallest
     assert p["workers"] >= 1 and 0 < p["smoke"] < p["quick"] < p["paper"]
-    from introspect.experiments.bench import format_bench
-
-    table = format_bench(out)  # what `introspect bench` prints without --json
+    result = BenchResult.from_json(out)  # the document reads back as the typed result it was written from
+    assert result.to_json() == out and result.training["means"].steps_per_s == out["choreographer_means"]["steps_per_s"]
+    table = format_bench(result)  # what `introspect bench` prints without --json
     assert all(f"choreographer_{v} " in table for v in variants) and "whole train-choreographer process" in table
     assert "projected reproduce wall time" in table
     assert run_cli("bench", "--process-episodes", "-1").returncode == 2

@@ -6,6 +6,7 @@ from dataclasses import replace
 import pytest
 
 from introspect.errors import UsageError
+from introspect.experiments.bench_result import BenchResult, SweepFailure, SweepMeasure
 from introspect.experiments.plan import STEPS_PER_EPISODE, Job, VAESpec, plan
 from introspect.introspection.vae import VAEConfig
 from introspect.experiments.presets import PRESETS
@@ -14,6 +15,40 @@ from tests.test_safety import refused, run_cli
 
 RATES = Rates(physics=1000.0, cloning=500.0, recording=800.0, training_bbrl=900.0, training_vae=600.0,
               evaluation=950.0, source="test")
+# An `introspect bench --episodes 2 --process-episodes 3 --no-sweep --json` output written by the bench before
+# its result was typed (BenchResult): the document its to_json keeps, and what `--rates FILE` users hold.
+OLD_BENCH = json.loads("""{"behaviour_cloning": {"ratio_to_own_physics": 0.552, "ratio_to_physics": 0.34,
+"steps_per_s": 356.7}, "choreographer_bbrl": {"ratio_to_own_physics": 0.707, "ratio_to_physics": 0.95,
+"steps_per_s": 997.1}, "choreographer_means": {"ratio_to_own_physics": 0.758, "ratio_to_physics": 0.885,
+"steps_per_s": 928.6}, "choreographer_means_fe": {"ratio_to_own_physics": 0.803, "ratio_to_physics": 0.722,
+"steps_per_s": 757.4}, "choreographer_means_logvar": {"ratio_to_own_physics": 0.744, "ratio_to_physics": 1.025,
+"steps_per_s": 1075.9}, "choreographer_sample": {"ratio_to_own_physics": 0.731, "ratio_to_physics": 1.072,
+"steps_per_s": 1124.9}, "env_step": {"ratio_to_physics": 0.953, "steps_per_s": 999.9}, "episodes_per_measure": 2,
+"evaluation_bbrl": {"ratio_to_own_physics": 0.816, "ratio_to_physics": 1.17, "steps_per_s": 1228.0},
+"evaluation_means": {"ratio_to_own_physics": 0.841, "ratio_to_physics": 0.97, "steps_per_s": 1018.0},
+"evaluation_means_fe": {"ratio_to_own_physics": 0.811, "ratio_to_physics": 0.598, "steps_per_s": 627.2},
+"evaluation_means_logvar": {"ratio_to_own_physics": 0.807, "ratio_to_physics": 1.227, "steps_per_s": 1287.9},
+"evaluation_sample": {"ratio_to_own_physics": 0.828, "ratio_to_physics": 1.113, "steps_per_s": 1168.2},
+"physics_steps_per_s": 1049.2, "projection": {"paper": 11327.5, "quick": 2880.1, "smoke": 15.7, "workers": 2},
+"recording": {"ratio_to_own_physics": 0.512, "ratio_to_physics": 0.564, "steps_per_s": 592.2}, "two_processes":
+{"cores": 2, "one_process_steps_per_s": 456.6, "per_process": [673.4, 503.6], "speedup_vs_one": 1.423,
+"steps_per_s": 649.5}, "whole_process_bbrl": {"episodes": 3, "episodes_run": 103, "physics_s": 3.99,
+"ratio_to_own_physics": 0.376, "same_work": true, "wall_s": 10.59}}""")
+OLD_SWEEP = {"preset": "smoke", "workers": 2, "wall_s": 80.1, "jobs_wall_s": 75.0, "busy_core_s": 140.2,
+             "efficiency": 0.93, "physics_ratio": 0.41, "share_by_kind": {"choreographer": 0.8, "vae": 0.2},
+             "failed": []}
+OLD_SWEEP_FAILURE = {"preset": "smoke", "workers": 2, "error": "job behaviours failed: boom"}
+
+
+def _bench_doc(rates: Rates) -> dict:
+    """A whole bench document whose rows for the projection's kinds of work run at ``rates``."""
+    doc = json.loads(json.dumps(OLD_BENCH))
+    doc["physics_steps_per_s"] = rates.physics
+    for key, rate in [("behaviour_cloning", rates.cloning), ("recording", rates.recording),
+                      ("choreographer_bbrl", rates.training_bbrl), ("choreographer_means_logvar", rates.training_vae),
+                      ("evaluation_means_logvar", rates.evaluation)]:
+        doc[key]["steps_per_s"] = rate
+    return doc
 
 
 def _job(key, needs=(), steps=1):
@@ -55,25 +90,54 @@ def test_projection_of_a_preset_counts_every_job_and_scales_with_the_rates():
 
 
 def test_rates_from_a_bench_output_and_clear_errors(tmp_path):
-    good = {"physics_steps_per_s": 1000.0, **{k: {"steps_per_s": v} for k, v in [
-        ("behaviour_cloning", 500.0), ("recording", 800.0), ("choreographer_bbrl", 900.0),
-        ("choreographer_means_logvar", 600.0), ("evaluation_means_logvar", 950.0)]}}
+    good = _bench_doc(RATES)
     path = tmp_path / "bench.json"
     path.write_text(json.dumps(good))
     assert rates_from_bench(path) == replace(RATES, source=str(path))
-    del good["recording"]
-    path.write_text(json.dumps(good))
+    for missing in ("recording", "choreographer_means_logvar"):
+        path.write_text(json.dumps({k: v for k, v in good.items() if k != missing}))
+        with pytest.raises(UsageError, match="not the output of"):
+            rates_from_bench(path)
+    path.write_text(json.dumps({**good, "surprise": 1}))
+    with pytest.raises(UsageError, match="unknown field.*surprise"):
+        rates_from_bench(path)
+    path.write_text("[1, 2]")
     with pytest.raises(UsageError, match="not the output of"):
         rates_from_bench(path)
     with pytest.raises(UsageError, match="cannot read"):
         rates_from_bench(tmp_path / "missing.json")
 
 
+@pytest.mark.parametrize("sweep, kind", [(None, type(None)), (OLD_SWEEP, SweepMeasure),
+                                         (OLD_SWEEP_FAILURE, SweepFailure)])
+def test_a_bench_document_reads_back_as_itself(sweep, kind):
+    """The typed result writes the document the untyped bench wrote, key for key and value for value."""
+    doc = {**OLD_BENCH, **({"sweep": sweep} if sweep else {})}
+    result = BenchResult.from_json(doc)
+    assert result.to_json() == doc and BenchResult.from_json(result.to_json()) == result
+    assert result.training["means_logvar"].steps_per_s == 1075.9  # typed all the way down
+    assert result.env_step.ratio_to_own_physics is None and result.projection.wall_seconds["smoke"] == 15.7
+    assert result.whole_process_bbrl.same_work is True and result.two_processes.per_process == (673.4, 503.6)
+    assert isinstance(result.sweep, kind)
+    assert Rates.from_bench(result, "x") == Rates(1049.2, 356.7, 592.2, 997.1, 1075.9, 1287.9, "x")
+    older = {k: v for k, v in doc.items() if k not in ("projection", "whole_process_bbrl")}  # before bench projected
+    assert BenchResult.from_json(older).to_json() == older
+
+
+def test_cli_plan_reads_an_old_bench_file(tmp_path):
+    """``--rates FILE`` accepts a bench file written before the result was typed, with or without a projection."""
+    for name, doc in [("bench.json", {**OLD_BENCH, "sweep": OLD_SWEEP}),
+                      ("older.json", {k: v for k, v in OLD_BENCH.items() if k != "projection"})]:
+        (tmp_path / name).write_text(json.dumps(doc))
+        r = run_cli("reproduce", "--preset", "smoke", "--plan", "--workers", "2", "--rates", tmp_path / name, "--json")
+        assert r.returncode == 0, r.stderr
+        rates = json.loads(r.stdout)["rates"]
+        assert rates["training_vae"] == 1075.9 and rates["evaluation"] == 1287.9 and rates["source"].endswith(name)
+
+
 def test_cli_plan_runs_nothing_and_writes_nothing(tmp_path):
     bench = tmp_path / "bench.json"
-    bench.write_text(json.dumps({"physics_steps_per_s": 1000.0, **{k: {"steps_per_s": 700.0} for k in [
-        "behaviour_cloning", "recording", "choreographer_bbrl", "choreographer_means_logvar",
-        "evaluation_means_logvar"]}}))
+    bench.write_text(json.dumps(_bench_doc(Rates(1000.0, *[700.0] * 5, "test"))))
     r = run_cli("reproduce", "--preset", "paper", "--plan", "--workers", "2", "--rates", bench, "--out",
                 tmp_path / "sweep", "--json", cwd=tmp_path)
     assert r.returncode == 0, r.stderr

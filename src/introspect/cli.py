@@ -230,7 +230,7 @@ def cmd_bench(a: argparse.Namespace, config) -> None:
     from introspect.experiments.jobs import format_bench, run_bench
 
     result = run_bench(config)
-    print(json.dumps(result, sort_keys=True) if a.json else format_bench(result))
+    print(json.dumps(result.to_json(), sort_keys=True) if a.json else format_bench(result))
 
 
 # name -> Command, in the order `--help` lists them.

@@ -255,8 +255,7 @@ def train_choreographer(
     """Train (or resume, or return the finished result of) one run into ``out_dir`` (a
     :class:`~introspect.rundir.RunDir`: refused if it holds another run, locked while it runs).
 
-    ``env_factory``: makes the environments (training's and the evaluation lanes'; the bench passes one
-    whose physics it times).
+    ``env_factory``: makes the environments (training's and the evaluation lanes').
     ``tensorboard``: also write event files to ``out_dir/tb`` if TensorBoard is installed.
     """
     config.validate()

@@ -2,15 +2,19 @@
 
 In this process: (a) physics, only ``mj_step`` (20 sub-steps) timed, under an
 expert workload; (b) the bare env step; (c) behaviour cloning and recording activations; (d) choreographer
-training and its greedy evaluation (lockstep) per variant. Then (e) two training runs in two worker processes
-against one run in the same workers, (f) a whole ``train-choreographer``
+training and its greedy evaluation (lockstep) per variant of the paper. Then (e) two training runs in two
+worker processes against one run in the same workers, (f) a whole ``train-choreographer``
 process, start-up included, against the physics time of the same work, and (g)
 a whole ``reproduce`` sweep of a small preset (smoke by default) on 2 workers:
 its efficiency (busy core-seconds / (workers x wall)) and physics ratio (MuJoCo
 seconds / (workers x wall)). (a)-(f) are env steps per second, their ratio to (a),
 and for (c), (d) and (f) the ratio to the physics time of the same episodes
 (``ratio_to_own_physics``: a learner's episodes make other contacts than the
-expert's, so their physics costs differ).
+expert's, so their physics costs differ). Every physics time is :class:`~.cost.PhysicsMeter`'s.
+
+The result is a :class:`~.bench_result.BenchResult` (its JSON is the ``--json`` document).
+:func:`measure_rates` is ``reproduce --plan``'s calibration: the same measurements, of the kinds of work a
+sweep does.
 """
 
 from __future__ import annotations
@@ -18,12 +22,13 @@ from __future__ import annotations
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from multiprocessing import get_context
+from typing import Any, Callable
 
-import mujoco
 import torch
 
+from introspect.choreographer import PAPER_VARIANTS, VAE_VARIANTS
 from introspect.env.expert import ExpertDriver
 from introspect.env.runner import (
     BENCH_STREAM,
@@ -34,7 +39,18 @@ from introspect.env.runner import (
     EpisodeSeed,
     make_env,
 )
+from introspect.experiments.bench_result import (
+    BenchResult,
+    Measure,
+    Projections,
+    SweepFailure,
+    SweepMeasure,
+    TwoProcesses,
+    WholeProcess,
+)
+from introspect.experiments.cost import PhysicsMeter
 from introspect.experiments.presets import PRESETS
+from introspect.experiments.projection import ENCODER_VARIANT, FE_VARIANT, Rates, project
 from introspect.options import (
     EPISODES_WHY,
     MAX_EPISODES,
@@ -47,41 +63,45 @@ from introspect.options import (
 from introspect.rundir import EVAL_CSV, TRAIN_CSV
 
 
-def _timed_env(phys: list[float] | None = None):
-    """An env whose ``mj_step`` calls are timed: returns (env, [seconds in physics]); ``phys``: add to
-    this accumulator (several envs, one total)."""
-    env = make_env()
-    phys = [0.0] if phys is None else phys
-    model, data, n = env.model, env.data, env.n_substeps
-
-    def timed_physics(action):
+# ----------------------------------------------------------------------------- the measurements
+def _measure(episodes: int, play: Callable[[], object]) -> tuple[float, float]:
+    """Times ``play()``, which plays ``episodes`` episodes on environments made beforehand (making them is
+    not timed): env steps per second of its wall time, and per second of its own physics (``mj_step``)."""
+    steps = episodes * EPISODE_STEPS
+    with PhysicsMeter() as meter:
         t = time.perf_counter()
-        mujoco.mj_step(model, data, nstep=n)
-        phys[0] += time.perf_counter() - t
+        play()
+        wall = time.perf_counter() - t
+    return steps / wall, steps / meter.seconds
 
-    env._mujoco_step = timed_physics
-    return env, phys
+
+def _episodes(runner: EpisodeRunner, driver: Any, episodes: int, stream: int,
+              after_each: Callable[[], object] | None = None) -> Callable[[], None]:
+    """Plays ``episodes`` episodes of ``driver`` on the bench's seeds of ``stream`` (``after_each``: an update)."""
+    def play() -> None:
+        for i in range(episodes):
+            runner.run(driver, EpisodeSeed.derive(0, i, stream))
+            if after_each is not None:
+                after_each()
+    return play
 
 
 def _physics_and_env(episodes: int) -> tuple[float, float]:
     """Steps/s of mj_step alone and of the env step the runner uses, on the same expert episodes."""
-    env, phys = _timed_env()
+    env = make_env()
     runner = EpisodeRunner(env, 0.0)
     step_time = [0.0]
     inner_step = env.fast_step
 
-    def timed_step(action):
+    def timed_step(action):  # the bare env step: what the runner calls, physics included
         t = time.perf_counter()
         out = inner_step(action)
         step_time[0] += time.perf_counter() - t
         return out
 
     env.fast_step = timed_step
-    driver = ExpertDriver()
-    for i in range(episodes):
-        runner.run(driver, EpisodeSeed.derive(0, i, BENCH_STREAM))
-    steps = episodes * EPISODE_STEPS
-    return steps / phys[0], steps / step_time[0]
+    _, physics = _measure(episodes, _episodes(runner, ExpertDriver(), episodes, BENCH_STREAM))
+    return physics, episodes * EPISODE_STEPS / step_time[0]
 
 
 def _cloning(episodes: int) -> tuple[float, float]:
@@ -90,33 +110,24 @@ def _cloning(episodes: int) -> tuple[float, float]:
 
     torch.manual_seed(0)
     net = ReactiveNet()
-    env, phys = _timed_env()
-    runner = EpisodeRunner(env, 0.0)
+    runner = EpisodeRunner(make_env(), 0.0)
     driver = CloningDriver(net, 2, _stage_optimizer(net, 2, 1e-4))
-    t = time.perf_counter()
-    for i in range(episodes):
-        runner.run(driver, EpisodeSeed.derive(0, i, BENCH_TRAINING_STREAM))
-    steps = episodes * EPISODE_STEPS
-    return steps / (time.perf_counter() - t), steps / phys[0]
+    return _measure(episodes, _episodes(runner, driver, episodes, BENCH_TRAINING_STREAM))
 
 
 def _recording(episodes: int) -> tuple[float, float]:
     """Env steps/s of recording activations (``collect_activations``, the shipped behaviours driving)."""
     import tempfile
 
-    from introspect.experiments.cost import PhysicsMeter
     from introspect.introspection.jobs import RecordingConfig, collect_activations
 
-    with tempfile.TemporaryDirectory() as tmp, PhysicsMeter() as meter:
-        t = time.perf_counter()
-        collect_activations(None, f"{tmp}/activations.npz", RecordingConfig(episodes=episodes))
-        wall = time.perf_counter() - t
-    steps = episodes * EPISODE_STEPS
-    return steps / wall, steps / meter.seconds
+    with tempfile.TemporaryDirectory() as tmp:
+        return _measure(episodes, lambda: collect_activations(None, f"{tmp}/activations.npz",
+                                                              RecordingConfig(episodes=episodes)))
 
 
 def _choreographer_learner(variant: str):
-    """A fresh learner of ``variant`` (a fresh VAE for the VAE variants) on the shipped behaviours."""
+    """A fresh learner of ``variant`` (a fresh VAE for the variants that read one) on the shipped behaviours."""
     from introspect.behaviours.io import load_behaviours
     from introspect.behaviours.networks import FrozenPolicy
     from introspect.choreographer.train import ChoreographerConfig, ChoreographerDriver, make_learner
@@ -125,7 +136,7 @@ def _choreographer_learner(variant: str):
     torch.set_num_threads(1)
     torch.manual_seed(0)
     config = ChoreographerConfig(variant=variant)
-    readout, model, params, opt = make_learner(config, VAE() if variant != "bbrl" else None)
+    readout, model, params, opt = make_learner(config, VAE() if variant in VAE_VARIANTS else None)
     policy = FrozenPolicy(load_behaviours())
     return config, params, opt, ChoreographerDriver(policy, readout, model, "greedy", learn=True)
 
@@ -135,15 +146,9 @@ def _choreographer(variant: str, episodes: int) -> tuple[float, float]:
     from introspect.choreographer.train import a2c_update
 
     config, params, opt, driver = _choreographer_learner(variant)
-    policy = driver.policy
-    env, phys = _timed_env()
-    runner = EpisodeRunner(env, 0.0, policy.approach_input_offset)
-    t = time.perf_counter()
-    for i in range(episodes):
-        runner.run(driver, EpisodeSeed.derive(0, i, BENCH_TRAINING_STREAM))
-        a2c_update(config, driver, params, opt)
-    steps = episodes * EPISODE_STEPS
-    return steps / (time.perf_counter() - t), steps / phys[0]
+    runner = EpisodeRunner(make_env(), 0.0, driver.policy.approach_input_offset)
+    return _measure(episodes, _episodes(runner, driver, episodes, BENCH_TRAINING_STREAM,
+                                        lambda: a2c_update(config, driver, params, opt)))
 
 
 def _evaluation(variant: str, episodes: int) -> tuple[float, float]:
@@ -151,16 +156,23 @@ def _evaluation(variant: str, episodes: int) -> tuple[float, float]:
     from introspect.choreographer.train import evaluate
 
     _, _, _, driver = _choreographer_learner(variant)
-    phys = [0.0]
-    runners = [EpisodeRunner(_timed_env(phys)[0], 0.0, driver.policy.approach_input_offset)
+    runners = [EpisodeRunner(make_env(), 0.0, driver.policy.approach_input_offset)
                for _ in range(min(LOCKSTEP_LANES, episodes))]
-    t = time.perf_counter()
-    evaluate(driver, runners, episodes)
-    steps = episodes * EPISODE_STEPS
-    return steps / (time.perf_counter() - t), steps / phys[0]
+    return _measure(episodes, lambda: evaluate(driver, runners, episodes))
 
 
-def _whole_process(episodes: int) -> dict:
+def measure_rates(episodes: int) -> Rates:
+    """``reproduce --plan``'s calibration: the rates of :class:`~.projection.Rates`, by the bench's own
+    measurements on ``episodes`` episodes each (the evaluation on at least one full lockstep batch)."""
+    physics, _ = _physics_and_env(episodes)
+    _choreographer(FE_VARIANT, 2)  # warm: first calls pay for lazy initialisation
+    return Rates(physics=physics, cloning=_cloning(episodes)[0], recording=_recording(episodes)[0],
+                 training_bbrl=_choreographer(FE_VARIANT, episodes)[0],
+                 training_vae=_choreographer(ENCODER_VARIANT, episodes)[0],
+                 evaluation=_evaluation(ENCODER_VARIANT, max(episodes, LOCKSTEP_LANES))[0], source="calibration")
+
+
+def _whole_process(episodes: int) -> WholeProcess:
     """A whole ``introspect train-choreographer --episodes N`` process (start-up, evaluations, checkpoints,
     CSVs), wall clock, against the mj_step time of the same work: runs are deterministic, so the same
     run replayed here with timed physics makes exactly the same steps (checked: identical CSVs)."""
@@ -173,7 +185,8 @@ def _whole_process(episodes: int) -> dict:
     from introspect.choreographer.train import ChoreographerConfig, train_choreographer
 
     with tempfile.TemporaryDirectory() as tmp:
-        config = ChoreographerConfig(episodes=episodes, eval_every=min(100, episodes), seed=0)
+        config = ChoreographerConfig(episodes=episodes, seed=0)  # the training's own evaluation schedule
+        config = replace(config, eval_every=min(config.eval_every, episodes))
         cmd = [sys.executable, "-m", "introspect.cli", "train-choreographer", "--out", f"{tmp}/process",
                "--variant", "bbrl", "--episodes", str(episodes), "--eval-every", str(config.eval_every),
                "--seed", "0", "--json"]
@@ -182,15 +195,15 @@ def _whole_process(episodes: int) -> dict:
         wall = time.perf_counter() - t
         if proc.returncode != 0:
             raise RuntimeError(f"the timed train-choreographer process failed: {proc.stderr.strip()[-500:]}")
-        phys = [0.0]
-        train_choreographer(config, f"{tmp}/replay", load_behaviours(), progress=False,
-                            env_factory=lambda: _timed_env(phys)[0],
-                            provenance={"behaviours": None, "vae": None})
+        behaviours = load_behaviours()
+        with PhysicsMeter() as meter:
+            train_choreographer(config, f"{tmp}/replay", behaviours, progress=False,
+                                provenance={"behaviours": None, "vae": None})
         same = all((Path(tmp, "process", f).read_bytes() == Path(tmp, "replay", f).read_bytes())
                    for f in (TRAIN_CSV, EVAL_CSV))
     work = episodes + len(config.evaluation_points()) * config.eval_episodes  # training + evaluation episodes
-    return {"episodes": episodes, "episodes_run": work, "wall_s": round(wall, 2), "physics_s": round(phys[0], 2),
-            "ratio_to_own_physics": round(phys[0] / wall, 3), "same_work": same}
+    return WholeProcess(episodes, work, round(wall, 2), round(meter.seconds, 2), round(meter.seconds / wall, 3),
+                        same)
 
 
 def _warm_worker(hold_s: float) -> None:
@@ -199,7 +212,22 @@ def _warm_worker(hold_s: float) -> None:
     time.sleep(hold_s)
 
 
-def _sweep(preset: str, workers: int) -> dict:
+def _two_processes(episodes: int) -> TwoProcesses:
+    """Both measured in the same two warm worker processes, one right after the other: one run alone, then
+    two at once (a main-process baseline would differ in more than the core count)."""
+    with ProcessPoolExecutor(2, mp_context=get_context("spawn")) as pool:
+        list(pool.map(_warm_worker, [1.0, 1.0]))  # each worker imports and runs a little, outside the timing
+        t = time.perf_counter()
+        pool.submit(_choreographer, "bbrl", episodes).result()
+        one = episodes * EPISODE_STEPS / (time.perf_counter() - t)
+        t = time.perf_counter()
+        rates = [r[0] for r in pool.map(_choreographer, ["bbrl", "bbrl"], [episodes, episodes])]
+        two = 2 * episodes * EPISODE_STEPS / (time.perf_counter() - t)
+    return TwoProcesses(round(two, 1), round(one, 1), round(two / one, 3), tuple(round(r, 1) for r in rates),
+                        os.cpu_count())
+
+
+def _sweep(preset: str, workers: int) -> SweepMeasure | SweepFailure:
     """A whole ``reproduce`` of ``preset`` into a temporary folder; its ``summary.json``'s sweep cost."""
     import json
     import tempfile
@@ -213,15 +241,14 @@ def _sweep(preset: str, workers: int) -> dict:
         try:
             r = reproduce(SweepConfig(preset, workers=workers), f"{tmp}/sweep", progress=False)
         except UsageError as exc:  # a broken upstream job: the other measurements still stand
-            return {"preset": preset, "workers": workers, "error": str(exc)}
+            return SweepFailure(preset, workers, str(exc))
         with open(r["summary"]) as f:
             cost = SweepSummary.from_json(json.load(f)).sweep_cost
         wall = time.perf_counter() - t  # the report included; the sweep's own wall ends with its last job
-    return {"preset": preset, "workers": workers, "wall_s": round(wall, 1),
-            "jobs_wall_s": cost.wall_seconds if cost else None, "busy_core_s": cost.busy_core_seconds if cost else None,
-            "efficiency": cost.efficiency if cost else None, "physics_ratio": cost.physics_ratio if cost else None,
-            "share_by_kind": {k: b.share for k, b in cost.by_kind.items()} if cost else {},
-            "failed": r["failed"]}
+    return SweepMeasure(preset, workers, round(wall, 1), cost.wall_seconds if cost else None,
+                        cost.busy_core_seconds if cost else None, cost.efficiency if cost else None,
+                        cost.physics_ratio if cost else None,
+                        {k: b.share for k, b in cost.by_kind.items()} if cost else {}, tuple(r["failed"]))
 
 
 @dataclass
@@ -235,84 +262,31 @@ class BenchConfig(Config):
     sweep_workers: int = option(2, "workers of the sweep measurement", low=1, high=MAX_WORKERS, why=WORKERS_WHY)
 
 
-
-def run_bench(config: BenchConfig) -> dict:
-    """Every measurement of ``introspect bench`` (see the module docstring), as one dict."""
+def run_bench(config: BenchConfig) -> BenchResult:
+    """Every measurement of ``introspect bench`` (see the module docstring). Training and evaluation per
+    variant of the paper (the ``bbrl_scaled`` control trains as ``bbrl`` does, plus a standardisation)."""
     config.validate()
-    episodes, process_episodes, sweep_workers = config.episodes, config.process_episodes, config.sweep_workers
-    sweep_preset = config.sweep_preset if config.sweep else None
+    episodes = config.episodes
     torch.set_num_threads(1)
     physics, env_step = _physics_and_env(episodes)
-    out: dict = {"episodes_per_measure": episodes, "physics_steps_per_s": round(physics, 1)}
-
-    def add(name: str, sps: float, own_physics: float | None = None) -> None:
-        out[name] = {"steps_per_s": round(sps, 1), "ratio_to_physics": round(sps / physics, 3)}
-        if own_physics is not None:  # the same episodes' own mj_step time: workloads differ in contacts
-            out[name]["ratio_to_own_physics"] = round(sps / own_physics, 3)
-
-    add("env_step", env_step)
-    add("behaviour_cloning", *_cloning(episodes))
-    add("recording", *_recording(episodes))
-    for variant in ("bbrl", "means_fe", "means", "means_logvar", "sample"):
-        add(f"choreographer_{variant}", *_choreographer(variant, episodes))
-        add(f"evaluation_{variant}", *_evaluation(variant, episodes))
-    # Both measured in the same two warm worker processes, one right after the other: one run
-    # alone, then two at once (a main-process baseline would differ in more than the core count).
-    with ProcessPoolExecutor(2, mp_context=get_context("spawn")) as pool:
-        list(pool.map(_warm_worker, [1.0, 1.0]))  # each worker imports and runs a little, outside the timing
-        t = time.perf_counter()
-        pool.submit(_choreographer, "bbrl", episodes).result()
-        one = episodes * EPISODE_STEPS / (time.perf_counter() - t)
-        t = time.perf_counter()
-        rates = [r[0] for r in pool.map(_choreographer, ["bbrl", "bbrl"], [episodes, episodes])]
-        two = 2 * episodes * EPISODE_STEPS / (time.perf_counter() - t)
-    out["two_processes"] = {"steps_per_s": round(two, 1), "one_process_steps_per_s": round(one, 1),
-                            "speedup_vs_one": round(two / one, 3), "per_process": [round(r, 1) for r in rates],
-                            "cores": os.cpu_count()}
-    out["projection"] = _projections(out)
-    if process_episodes:
-        out["whole_process_bbrl"] = _whole_process(process_episodes)
-    if sweep_preset:
-        out["sweep"] = _sweep(sweep_preset, sweep_workers)
-    return out
+    cloning = Measure.of(physics, *_cloning(episodes))
+    recording = Measure.of(physics, *_recording(episodes))
+    training, evaluation = {}, {}
+    for variant in PAPER_VARIANTS:
+        training[variant] = Measure.of(physics, *_choreographer(variant, episodes))
+        evaluation[variant] = Measure.of(physics, *_evaluation(variant, episodes))
+    result = BenchResult(episodes, round(physics, 1), Measure.of(physics, env_step), cloning, recording, training,
+                         evaluation, _two_processes(episodes))
+    result = replace(result, projection=_projections(result))
+    if config.process_episodes:
+        result = replace(result, whole_process_bbrl=_whole_process(config.process_episodes))
+    if config.sweep:
+        result = replace(result, sweep=_sweep(config.sweep_preset, config.sweep_workers))
+    return result
 
 
-def _projections(out: dict) -> dict:
+def _projections(result: BenchResult) -> Projections:
     """``reproduce --plan`` of every preset at the rates just measured, on this machine's cores."""
-    from introspect.experiments.projection import project, rates_from_measures
-
-    rates, workers = rates_from_measures(out, "this bench"), os.cpu_count() or 1
-    return {"workers": workers, **{name: round(project(preset, workers, rates).wall_seconds, 1)
-                                   for name, preset in PRESETS.items()}}
-
-
-def format_bench(out: dict) -> str:
-    """The bench result as a table for people (``--json`` prints the dict itself)."""
-    lines = [f"raw physics (mj_step, expert episodes): {out['physics_steps_per_s']:.0f} env steps/s",
-             f"{'measure':28s} {'steps/s':>9s} {'/ physics':>10s} {'/ own physics':>14s}"]
-    for name, row in out.items():
-        if isinstance(row, dict) and "ratio_to_physics" in row:
-            own = f"{row['ratio_to_own_physics']:.3f}" if "ratio_to_own_physics" in row else "-"
-            lines.append(f"{name:28s} {row['steps_per_s']:9.0f} {row['ratio_to_physics']:10.3f} {own:>14s}")
-    two = out["two_processes"]
-    lines.append(f"2 processes on {two['cores']} cores: {two['steps_per_s']:.0f} steps/s, "
-                 f"{two['speedup_vs_one']:.2f}x one process ({two['one_process_steps_per_s']:.0f})")
-    if "projection" in out:
-        p = out["projection"]
-        lines.append(f"projected reproduce wall time on {p['workers']} workers (reproduce --plan at these rates): "
-                     + ", ".join(f"{k} {v / 60:.1f} min" for k, v in p.items() if k != "workers"))
-    if "whole_process_bbrl" in out:
-        w = out["whole_process_bbrl"]
-        lines.append(f"whole train-choreographer process, {w['episodes']} episodes ({w['episodes_run']} with "
-                     f"evaluations), start-up included: {w['wall_s']:.1f} s wall, {w['physics_s']:.1f} s physics "
-                     f"-> {w['ratio_to_own_physics']:.3f}" + ("" if w["same_work"] else " (replay differed!)"))
-    if "sweep" in out and "error" in out["sweep"]:
-        lines.append(f"reproduce --preset {out['sweep']['preset']}: failed: {out['sweep']['error']}")
-    elif "sweep" in out:
-        s = out["sweep"]
-        kinds = ", ".join(f"{k} {v:.0%}" for k, v in sorted(s["share_by_kind"].items(), key=lambda kv: -kv[1]))
-        lines.append(f"reproduce --preset {s['preset']} --workers {s['workers']}: {s['wall_s']:.1f} s wall "
-                     f"with the report (jobs {s['jobs_wall_s']:.1f} s), efficiency {s['efficiency']:.3f}, "
-                     f"physics ratio {s['physics_ratio']:.3f}; core time: {kinds}"
-                     + (f"; FAILED: {s['failed']}" if s["failed"] else ""))
-    return "\n".join(lines)
+    rates, workers = Rates.from_bench(result, "this bench"), os.cpu_count() or 1
+    return Projections(workers, {name: round(project(preset, workers, rates).wall_seconds, 1)
+                                 for name, preset in PRESETS.items()})

@@ -16,7 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Callable, Optional
 
-from introspect.choreographer import INTERNAL_STATE_VARIANTS, PAPER_NAMES
+from introspect.choreographer import INTERNAL_STATE_VARIANTS, PAPER_NAMES, PAPER_VARIANTS
 from introspect.experiments.layout import noise_key
 from introspect.experiments.records import JSONRecord
 from introspect.experiments.rules import (
@@ -52,7 +52,6 @@ from introspect.experiments.summary import (
 __all__ = ["CLAIMS", "Claim", "ClaimRow", "ControlGain", "Measurement", "Rule", "Undecided", "control_gains",
            "evaluate_claims"]
 
-PAPER_VARIANTS = (BASELINE, *INTERNAL_STATE_VARIANTS)  # the paper's own (the control is ours)
 EXP3_VARIANTS = ("means_fe", "means", "means_logvar")  # the paper omits 2D under noise
 EXP3_LEVELS = (0.05, 0.10)
 

@@ -6,7 +6,8 @@
 from pathlib import Path
 
 from introspect.errors import InUseError, UsageError
-from introspect.experiments.bench import BenchConfig, format_bench, run_bench
+from introspect.experiments.bench import BenchConfig, run_bench
+from introspect.experiments.bench_result import format_bench
 from introspect.experiments.build import build
 from introspect.experiments.sweep import SweepConfig, reproduce
 from introspect.experiments.presets import PRESET_FILE

@@ -18,8 +18,9 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from introspect.choreographer import VAE_VARIANTS
+from introspect.choreographer import INTERNAL_STATE_VARIANTS
 from introspect.errors import UsageError
+from introspect.experiments.bench_result import BenchResult
 from introspect.experiments.plan import STEP_RATE, STEPS_PER_EPISODE, ChoreographerSpec, Job, JobKind, plan
 from introspect.experiments.presets import Preset
 from introspect.experiments.schedule import SimulatedLauncher, run_graph
@@ -28,6 +29,12 @@ CALIBRATION_EPISODES = 8  # per measured kind: a few seconds in all
 # What a choreographer job does before its first episode (imports are warm in a worker): loading the
 # behaviours and the VAE, and making its environments (one, plus the evaluation's lockstep lanes).
 JOB_START_SECONDS = 1.0
+
+
+# The variants whose bench rows stand for each kind of training (and for the evaluation): the encoder's
+# cost is the same for every internal-state variant, that of the FE readouts for bbrl and the control.
+FE_VARIANT = "bbrl"
+ENCODER_VARIANT = "means_logvar"
 
 
 @dataclass(frozen=True)
@@ -43,37 +50,32 @@ class Rates:
     source: str  # "calibration" or the bench file it came from
 
     def training(self, variant: str) -> float:
-        return self.training_vae if variant in VAE_VARIANTS and variant != "bbrl_scaled" else self.training_bbrl
+        return self.training_vae if variant in INTERNAL_STATE_VARIANTS else self.training_bbrl
+
+    @classmethod
+    def from_bench(cls, result: BenchResult, source: str) -> "Rates":
+        """The rates of an ``introspect bench`` result; KeyError if it lacks a variant's row."""
+        return cls(physics=float(result.physics_steps_per_s), cloning=float(result.behaviour_cloning.steps_per_s),
+                   recording=float(result.recording.steps_per_s),
+                   training_bbrl=float(result.training[FE_VARIANT].steps_per_s),
+                   training_vae=float(result.training[ENCODER_VARIANT].steps_per_s),
+                   evaluation=float(result.evaluation[ENCODER_VARIANT].steps_per_s), source=source)
 
 
 def calibrate(episodes: int = CALIBRATION_EPISODES) -> Rates:
     """Measure the rates in this process (the bench's own measurements, on ``episodes`` episodes each)."""
-    from introspect.experiments import bench
+    from introspect.experiments.bench import measure_rates  # the bench imports this module
 
-    physics, _ = bench._physics_and_env(episodes)
-    bench._choreographer("bbrl", 2)  # warm: first calls pay for lazy initialisation
-    return Rates(physics=physics, cloning=bench._cloning(episodes)[0], recording=bench._recording(episodes)[0],
-                 training_bbrl=bench._choreographer("bbrl", episodes)[0],
-                 training_vae=bench._choreographer("means_logvar", episodes)[0],
-                 evaluation=bench._evaluation("means_logvar", max(episodes, 25))[0], source="calibration")
-
-
-def rates_from_measures(out: dict, source: str) -> Rates:
-    """The rates of an ``introspect bench`` result (its dict); KeyError / ValueError if one is missing."""
-    rate = lambda key: float(out[key]["steps_per_s"])  # noqa: E731
-    return Rates(physics=float(out["physics_steps_per_s"]), cloning=rate("behaviour_cloning"),
-                 recording=rate("recording"), training_bbrl=rate("choreographer_bbrl"),
-                 training_vae=rate("choreographer_means_logvar"), evaluation=rate("evaluation_means_logvar"),
-                 source=source)
+    return measure_rates(episodes)
 
 
 def rates_from_bench(path: str | Path) -> Rates:
     """The rates of an ``introspect bench --json`` output; UsageError naming what is missing."""
     try:
-        return rates_from_measures(json.loads(Path(path).read_text()), str(path))
+        return Rates.from_bench(BenchResult.from_json(json.loads(Path(path).read_text())), str(path))
     except OSError as exc:
         raise UsageError(f"--rates: cannot read {path}: {exc.strerror or exc}") from None
-    except (ValueError, KeyError, TypeError) as exc:
+    except (ValueError, KeyError, TypeError, AttributeError) as exc:
         raise UsageError(f"--rates: {path} is not the output of a recent `introspect bench --json` "
                          f"({type(exc).__name__}: {exc})") from None
 
