@@ -199,9 +199,9 @@ def main(args: Args) -> None:
     vae = load_vae(state)
     _, val = split_by_episode(data["episodes"], vae_config.val_fraction, vae_config.seed)
     health = vae_health(vae, data["activations"][val])  # on the validation episodes, unseen in training
-    print(f"VAE health (validation split): {health['active_units']} of {health['latent']} active units, "
-          f"reconstruction R² {health['recon_r2']:.3f}, KL {health['kl_total']:.1f} nats"
-          + (" — COLLAPSED" if health["collapsed"] else ""))
+    print(f"VAE health (validation split): {health.active_units} of {health.latent} active units, "
+          f"reconstruction R² {health.recon_r2:.3f}, KL {health.kl_total:.1f} nats"
+          + (" — COLLAPSED" if health.collapsed else ""))
 
     variants = args.variants.split(",")
     curves: dict[str, np.ndarray] = {}
@@ -217,7 +217,8 @@ def main(args: Args) -> None:
     wall = time.perf_counter() - start
     header = {"args": dataclasses.asdict(args), "teacher_eval_return": teacher_return,
               "recorded_rows": int(len(data["activations"])), "recording_mean_return": float(data["returns"].mean()),
-              "vae_health": {k: health[k] for k in ("active_units", "latent", "recon_r2", "kl_total", "collapsed")},
+              "vae_health": {"active_units": health.active_units, "latent": health.latent, "recon_r2": health.recon_r2,
+                             "kl_total": health.kl_total, "collapsed": health.collapsed},
               "vae_best_epoch": min(history, key=lambda h: h["val_loss"])["epoch"], "wall_seconds": round(wall, 1)}
     table, summary = report(args, steps, curves, header)
     from pathlib import Path

@@ -10,7 +10,8 @@ import pytest
 from introspect import experiments
 from introspect.choreographer.train import ChoreographerConfig
 from introspect.experiments.results import DECISION_POINTS
-from introspect.experiments.summary import SweepSummary, ValueCurves, VaeHealth
+from introspect.experiments.summary import SweepSummary, ValueCurves
+from introspect.introspection.records import VaeHealth
 
 SRC = Path(experiments.__file__).parent.parent
 EXPERIMENTS = Path(experiments.__file__).parent

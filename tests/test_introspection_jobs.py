@@ -10,8 +10,10 @@ import torch
 from introspect.behaviours.io import load_behaviours
 from introspect.choreographer.train import ChoreographerConfig, train_choreographer
 from introspect.errors import UsageError
-from introspect.fileio import safe_np_load, safe_torch_load
+from introspect.fileio import atomic_write_json, safe_np_load, safe_torch_load
+from introspect.introspection.io import vae_info
 from introspect.introspection.jobs import RecordingConfig, TsneConfig, collect_activations, train_vae_job, tsne_job
+from introspect.introspection.records import TsneResult, VaeHealth, VaeInfo
 from introspect.introspection.vae import N_PARAMETERS, VAEConfig, load_vae
 
 
@@ -54,6 +56,31 @@ def test_vae_is_informative_and_says_so(artifacts):
     assert len(side["health"]["kl_per_dim"]) == 50 and side["recording"]["driver"] == "behaviours"
     vae = load_vae(safe_torch_load(d / "vae.pt"))
     assert (vae.input_std != 1).all()  # the statistics travel inside the VAE file
+
+
+TRAIN_VAE_KEYS = {"out", "epochs", "best_epoch", "best_val_loss", "first_val_loss", "config", "active_units", "recon_r2",
+                  "collapsed", "health"}  # train-vae --json
+
+
+def test_the_vae_info_file_reads_into_its_record_and_writes_back_identical(artifacts, tmp_path):
+    """vae.json is VaeInfo's JSON: every key typed (nothing left over), and written back byte for byte."""
+    d, _, result = artifacts
+    text = (d / "vae.json").read_text()
+    info = vae_info(d / "vae.pt")
+    assert isinstance(info, VaeInfo) and isinstance(info.health, VaeHealth)
+    assert info.other == {} and info.health.other == {}
+    assert info.recorded_point() == "post" and info.recorded_split() == (0, VAEConfig().val_fraction)
+    atomic_write_json(tmp_path / "again.json", info.to_json(keep_nan=True))
+    assert (tmp_path / "again.json").read_text() == text
+    assert set(result) == TRAIN_VAE_KEYS and result["health"] == info.health.to_json(keep_nan=True)
+    # an older info file: no point and no split of its own (its config's), a key this code does not know
+    old = {k: v for k, v in json.loads(text).items() if k not in ("point", "split_seed", "val_fraction")}
+    older = VaeInfo.from_json({**old, "surprise": [1]})
+    assert older.recorded_point() == "post" and older.recorded_split() == (0, 0.2)
+    assert older.to_json() == {**old, "surprise": [1]}
+    # NaN (a constant validation split's R²) stays NaN in the files, as the dicts wrote it; null in a summary
+    assert json.dumps(VaeHealth(recon_r2=float("nan")).to_json(keep_nan=True)) == '{"recon_r2": NaN}'
+    assert VaeHealth(recon_r2=float("nan")).to_json() == {"recon_r2": None}
 
 
 def test_unscaled_vae_collapses_and_warns(artifacts, tmp_path, capsys):
@@ -110,6 +137,9 @@ def test_tsne_png_and_scores(artifacts, tmp_path):
     record = json.loads((tmp_path / "t.json").read_text())
     assert record["rows"] == r["rows"] and r["png"] == str(tmp_path / "t.png")
     assert record["png"] == "t.png"  # beside the record, whatever --out's folder was
+    typed = TsneResult.from_json(record)  # the record is TsneResult's JSON, every key typed
+    assert typed.to_json(keep_nan=True) == record and typed.other == {} and typed.latent.other == {}
+    assert set(r) == {"png", "rows", "split_seed", "latent", "raw_activations", "health"}  # tsne --json
 
 
 def test_encoder_is_fine_tuned_and_feature_net_is_not(artifacts, tmp_path):

@@ -258,6 +258,72 @@ def test_train_vae_resume_is_bit_identical():
         train_vae(x, episodes, VAEConfig(epochs=4, batch_size=32, seed=4), resume=ckpt)
 
 
+def test_more_epochs_continue_a_checkpoint_as_a_fresh_run_of_them():
+    """The resume rule (``VAEConfig.resume_mismatch``): every field must agree but ``epochs``, since a
+    checkpoint at epoch k continues to any --epochs >= k exactly as a fresh run of that many epochs goes."""
+    from dataclasses import asdict
+
+    from introspect.introspection.checkpoint import CheckpointError
+
+    x, _, episodes = _clusters(n_ep=10)
+    ckpts: list[bytes] = []
+
+    def save(ckpt: dict) -> None:
+        buf = io.BytesIO()
+        torch.save(ckpt, buf)
+        ckpts.append(buf.getvalue())
+
+    train_vae(x, episodes, VAEConfig(epochs=2, batch_size=32, seed=3), checkpoint_fn=save)
+    ckpt = torch.load(io.BytesIO(ckpts[-1]), weights_only=True)  # the last epoch of a 2-epoch run
+    longer = VAEConfig(epochs=4, batch_size=32, seed=3)
+    best_full, hist_full = train_vae(x, episodes, longer)
+    best_res, hist_res = train_vae(x, episodes, longer, resume=ckpt)
+    assert hist_res == hist_full and all(torch.equal(best_res[k], best_full[k]) for k in best_full)
+    with pytest.raises(CheckpointError, match=r"at epoch 2, past --epochs 1"):  # a 1-epoch run ended before it
+        train_vae(x, episodes, VAEConfig(epochs=1, batch_size=32, seed=3), resume=ckpt)
+    assert VAEConfig(epochs=9, lr=0.01).resume_mismatch(asdict(VAEConfig())) == ["--lr (saved 0.001, now 0.01)"]
+    assert VAEConfig(lr=0.01).resume_mismatch({"seed": 0}) == []  # a field the checkpoint predates is not compared
+
+
+def _wrong_adam_state(ck: dict) -> dict:
+    """The checkpoint's optimizer state with parameter 0's Adam moments in the wrong shape."""
+    state = {0: {"step": torch.tensor(1.0), "exp_avg": torch.zeros(2), "exp_avg_sq": torch.zeros(2)}}
+    return {**ck["optimizer"], "state": state}
+
+
+@pytest.mark.parametrize("key,bad,named", [
+    ("rng_state", lambda ck: torch.zeros(3, dtype=torch.uint8), "rng_state"),
+    ("history", lambda ck: [], "history is not 2 rows"),
+    ("epoch", lambda ck: "2", "epoch '2' is not a count"),
+    ("best_val_loss", lambda ck: None, "best_val_loss"),
+    ("model", lambda ck: {"enc1.weight": torch.zeros(1)}, "model"),
+    ("best_state", lambda ck: None, "best_state"),
+    ("config", lambda ck: [1], "config is a list"),
+    ("optimizer", lambda ck: {"state": {}, "param_groups": []}, "optimizer state holds other parameters"),
+    ("optimizer", _wrong_adam_state, "exp_avg of parameter 0 does not fit"),
+])
+def test_a_checkpoint_that_does_not_fit_is_refused_before_anything_loads(key, bad, named):
+    """Every value train_vae reads from a checkpoint is checked first: one CheckpointError naming it, never a
+    KeyError / TypeError / RuntimeError from deep inside torch."""
+    from introspect.introspection.checkpoint import CheckpointError
+
+    x, _, episodes = _clusters(n_ep=10)
+    ckpts: list[dict] = []
+    cfg = VAEConfig(epochs=3, batch_size=32, seed=3)
+    with pytest.raises(KeyboardInterrupt):  # killed after its second epoch
+        train_vae(x, episodes, cfg, checkpoint_fn=lambda ck: (ckpts.append(ck), ck["epoch"] < 2 or _stop()))
+    good = ckpts[-1]
+    with pytest.raises(CheckpointError, match=named):
+        train_vae(x, episodes, cfg, resume={**good, key: bad(good)})
+    with pytest.raises(CheckpointError, match="has no 'history'"):
+        train_vae(x, episodes, cfg, resume={k: v for k, v in good.items() if k != "history"})
+    train_vae(x, episodes, cfg, resume=good)  # the checkpoint as written resumes
+
+
+def _stop():
+    raise KeyboardInterrupt
+
+
 # -- separation ----------------------------------------------------------------------------
 
 
@@ -267,8 +333,8 @@ def test_separation_scores_separated_beats_shuffled():
     feats = rng.normal(size=(300, 10)) + 4.0 * np.eye(3, 10)[labels]
     good = separation_scores(feats, labels, seed=0)
     bad = separation_scores(feats, rng.permutation(labels), seed=0)
-    assert good["knn_accuracy"] > 0.9 > 0.6 > bad["knn_accuracy"]
-    assert good["silhouette"] > 0.2 > bad["silhouette"]
+    assert good.knn_accuracy > 0.9 > 0.6 > bad.knn_accuracy
+    assert good.silhouette > 0.2 > bad.silhouette
     assert separation_scores(feats, labels, seed=0) == good
 
 
@@ -315,6 +381,7 @@ def test_vae_without_scaler_buffers_loads_as_unscaled():
 
 
 def test_vae_health_counts_active_units():
+    from introspect.introspection.records import VaeHealth
     from introspect.introspection.vae import vae_health
 
     torch.manual_seed(0)
@@ -326,9 +393,10 @@ def test_vae_health_counts_active_units():
         vae.logvar.weight.zero_()
         vae.logvar.bias.zero_()
     h = vae_health(vae, x)
-    assert h["active_units"] == 0 and h["collapsed"] and h["kl_total"] == pytest.approx(0.0, abs=1e-6)
+    assert h.active_units == 0 and h.collapsed and h.kl_total == pytest.approx(0.0, abs=1e-6)
     with torch.no_grad():  # 3 mean dims read the input: exactly those are active
         vae.mean.weight[:3] = torch.randn(3, 128)
     h = vae_health(vae, x)
-    assert h["active_units"] == 3 and h["collapsed"] and len(h["kl_per_dim"]) == 50
-    assert h["kl_per_dim"][0] > 0 and h["kl_per_dim"][10] == pytest.approx(0.0, abs=1e-6)
+    assert h.active_units == 3 and h.collapsed and len(h.kl_per_dim) == 50
+    assert h.kl_per_dim[0] > 0 and h.kl_per_dim[10] == pytest.approx(0.0, abs=1e-6)
+    assert h.other == {} and VaeHealth.from_json(h.to_json()) == h  # every key it writes is a field

@@ -404,8 +404,8 @@ def vae_ckpt(art, scratch, monkeypatch):
     return scratch / "v.pt"
 
 
-@pytest.mark.parametrize("change,field", [(["--data", "twin.npz"], "--data"), (["--epochs", "5"], "epochs"),
-                                          (["--seed", "1"], "seed"), (["--no-standardize"], "standardize")])
+@pytest.mark.parametrize("change,field", [(["--data", "twin.npz"], "--data"), (["--lr", "0.002"], "--lr"),
+                                          (["--seed", "1"], "--seed"), (["--no-standardize"], "--no-standardize")])
 def test_train_vae_resume_refuses_another_identity(art, vae_ckpt, change, field):
     args = {"--data": str(art / "data.npz"), "--epochs": "3", "--seed": "0"}
     flags = []
@@ -423,6 +423,42 @@ def test_train_vae_resume_refuses_another_identity(art, vae_ckpt, change, field)
     info = json.loads(vae_ckpt.with_suffix(".json").read_text())
     assert info["data_sha256"] == hashlib.sha256((art / "data.npz").read_bytes()).hexdigest()
     assert info["split_seed"] == 0 and len(vae_ckpt.with_suffix(".csv").read_text().splitlines()) == 4
+
+
+def test_train_vae_resume_continues_to_more_epochs_and_refuses_another_lr(art, vae_ckpt):
+    """The command line resumes by the library's rule (one copy of it): more --epochs continue the run, as a
+    fresh run of that many epochs goes; another --lr is refused, exit 2, one line, nothing touched."""
+    from introspect.fileio import safe_torch_load
+
+    data = art / "data.npz"
+    before = snapshot(vae_ckpt.parent)
+    line = refused(main("train-vae", "--data", data, "--out", vae_ckpt, "--epochs", "5", "--lr", "0.002"), 2,
+                   "cannot resume")
+    assert "--lr (saved 0.001, now 0.002)" in line and snapshot(vae_ckpt.parent) == before
+    code, err = main("train-vae", "--data", data, "--out", vae_ckpt, "--epochs", "5")  # 3 when it was killed
+    assert code == 0, err
+    assert not vae_ckpt.with_suffix(".ckpt").exists()
+    fresh = vae_ckpt.parent / "fresh.pt"
+    code, err = main("train-vae", "--data", data, "--out", fresh, "--epochs", "5")
+    assert code == 0, err
+    assert fresh.with_suffix(".csv").read_text() == vae_ckpt.with_suffix(".csv").read_text()  # 5 epochs, the same
+    a, b = safe_torch_load(fresh), safe_torch_load(vae_ckpt)
+    assert a.keys() == b.keys() and all((a[k] == b[k]).all() for k in a)
+
+
+def test_train_vae_resume_refuses_a_checkpoint_whose_contents_do_not_fit(vae_ckpt, art):
+    """A checkpoint of this run whose contents do not load: exit 2 and one line naming what, nothing touched
+    (what the validation finds, not whatever torch raises)."""
+    import torch
+
+    ckpt = vae_ckpt.with_suffix(".ckpt")
+    ck = torch.load(ckpt, weights_only=True)
+    torch.save({**ck, "rng_state": torch.zeros(3, dtype=torch.uint8)}, ckpt)
+    before = snapshot(vae_ckpt.parent)
+    line = refused(main("train-vae", "--data", art / "data.npz", "--out", vae_ckpt, "--epochs", "3"), 2,
+                   "cannot resume")
+    assert "rng_state" in line and "remove it to start over" in line
+    assert snapshot(vae_ckpt.parent) == before
 
 
 # ----------------------------------------------------------------------------- 7. tsne: data and VAE together

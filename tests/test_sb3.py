@@ -121,9 +121,9 @@ def test_saved_dataset_has_the_activation_dataset_keys(tmp_path, recording):
 def test_vae_on_the_recording_reports_its_health(vae, recording):
     assert vae.input_dim == 128
     health = vae_health(vae, recording["activations"])
-    assert health["rows"] == len(recording["activations"]) and health["latent"] == 50
-    assert 0 <= health["active_units"] <= 50 and np.isfinite(health["recon_r2"])
-    assert health["standardized"]
+    assert health.rows == len(recording["activations"]) and health.latent == 50
+    assert 0 <= health.active_units <= 50 and np.isfinite(health.recon_r2)
+    assert health.standardized
 
 
 @pytest.mark.parametrize("variant", SB3_VARIANTS)

@@ -14,24 +14,22 @@ from introspect.experiments.cost import sweep_cost
 from introspect.experiments.layout import SweepLayout, noise_key
 from introspect.experiments.plan import plan, runs_by_group
 from introspect.experiments.presets import PRESET_FILE, Preset, preset_from_dict
-from introspect.experiments.summary import TsneResult, VaeHealth
 from introspect.experiments.sweep import run_mismatch, unplanned_runs
 from introspect.fileio import atomic_write_json, check_writable_dir, os_fault, read_json, read_json_dict
-from introspect.introspection.io import vae_info_path
+from introspect.introspection.io import vae_info
+from introspect.introspection.records import TsneResult, VaeHealth
 
 
 def _vae_health_records(root: Path, preset: Preset) -> dict[str, VaeHealth]:
     """Each noise level's VAE health, as its training recorded it (an unreadable record is left out)."""
     out = {}
     for noise in preset.noise_levels():
-        p = vae_info_path(root / layout.vae_file(noise))
-        if p.exists():
-            try:
-                health = read_json_dict(p, "VAE result").get("health")
-                if health is not None:
-                    out[noise_key(noise)] = VaeHealth.from_json(health)
-            except (UsageError, ValueError):
-                continue
+        try:
+            info = vae_info(root / layout.vae_file(noise))
+        except UsageError:
+            continue
+        if info is not None and info.health is not None:
+            out[noise_key(noise)] = info.health
     return out
 
 

@@ -18,7 +18,6 @@ from typing import Any, Callable, Optional
 
 from introspect.choreographer import INTERNAL_STATE_VARIANTS, PAPER_NAMES, PAPER_VARIANTS
 from introspect.experiments.layout import noise_key
-from introspect.experiments.records import JSONRecord
 from introspect.experiments.rules import (
     _EPS,
     BaselineLearning,
@@ -39,7 +38,6 @@ from introspect.experiments.rules import (
     significant_and_higher,
     within,
 )
-from introspect.experiments.stats import to_jsonable
 from introspect.experiments.summary import (
     BASELINE,
     CONTROL,
@@ -48,6 +46,7 @@ from introspect.experiments.summary import (
     SweepSummary,
     vae_collapsed,
 )
+from introspect.records import JSONRecord, to_jsonable
 
 __all__ = ["CLAIMS", "Claim", "ClaimRow", "ControlGain", "Measurement", "Rule", "Undecided", "control_gains",
            "evaluate_claims"]

@@ -22,8 +22,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections import Counter
-from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 from scipy import stats as sps
@@ -187,23 +186,3 @@ def moving_average(x: Any, window: int = VALUE_WINDOW) -> np.ndarray:
     s, k = cs[idx] - cs[start], ck[idx] - ck[start]
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(k > 0, s / np.maximum(k, 1), np.nan)
-
-
-def to_jsonable(obj: Any) -> Any:
-    """Recursively convert numpy scalars/arrays, tuples and paths; NaN/inf → None."""
-    if isinstance(obj, Mapping):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [to_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return [to_jsonable(v) for v in obj.tolist()]
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        f = float(obj)
-        return f if math.isfinite(f) else None
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj

@@ -36,7 +36,6 @@ from introspect.experiments.stats import (
     episodes_to_reach,
     is_locked,
     moving_average,
-    to_jsonable,
     welch,
 )
 from introspect.experiments.summary import (
@@ -62,6 +61,7 @@ from introspect.experiments.summary import (
     ValueCurves,
     Welch,
 )
+from introspect.records import to_jsonable
 
 CURVE_DECIMALS = 6
 MAX_CURVE_POINTS = 500  # value / train curves are subsampled to at most this many points

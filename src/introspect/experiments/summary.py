@@ -13,8 +13,9 @@ from typing import Any, Optional
 
 from introspect.choreographer import VARIANTS
 from introspect.experiments.cost import SweepCost
-from introspect.experiments.records import OMIT_NONE, REST, JSONRecord, optional_field
+from introspect.introspection.records import TsneResult, VaeHealth
 from introspect.introspection.vae import COLLAPSED_BELOW
+from introspect.records import OMIT_NONE, JSONRecord
 
 SCHEMA_VERSION = 1
 BASELINE = "bbrl"
@@ -192,62 +193,13 @@ class RunCounts(JSONRecord):
 
 
 @dataclass(frozen=True)
-class VaeHealth(JSONRecord):
-    """A VAE's health on its validation rows, as :func:`introspect.introspection.vae.vae_health` recorded it
-    when it was trained (an open record: keys it does not know stay in ``other``)."""
-
-    rows: Optional[int] = optional_field()
-    latent: Optional[int] = optional_field()
-    active_units: Optional[int] = optional_field()  # latent dims whose Var E[z|x] exceeds ``threshold``
-    threshold: Optional[float] = optional_field()
-    collapsed: Optional[bool] = optional_field()
-    collapsed_below: Optional[int] = optional_field()  # the collapse rule when it was trained
-    kl_per_dim: Optional[list[Optional[float]]] = optional_field()
-    kl_total: Optional[float] = optional_field()
-    var_mu_per_dim: Optional[list[Optional[float]]] = optional_field()
-    mean_abs_mu: Optional[float] = optional_field()
-    recon_r2: Optional[float] = optional_field()
-    standardized: Optional[bool] = optional_field()
-    standardize: Optional[bool] = optional_field()  # an older record's name of ``standardized``
-    other: dict[str, Any] = field(default_factory=dict, metadata=REST)
-
-
-@dataclass(frozen=True)
-class SeparationScores(JSONRecord):
-    """How well behaviours separate in one representation
-    (:func:`introspect.introspection.separation.separation_scores`; an open record)."""
-
-    knn_accuracy: Optional[float] = optional_field()
-    knn_accuracy_std: Optional[float] = optional_field()
-    knn_k: Optional[int] = optional_field()
-    cv_folds: Optional[int] = optional_field()
-    silhouette: Optional[float] = optional_field()
-    silhouette_rows: Optional[int] = optional_field()
-    chance: Optional[float] = optional_field()  # the largest behaviour's share
-    n_rows: Optional[int] = optional_field()
-    other: dict[str, Any] = field(default_factory=dict, metadata=REST)
-
-
-@dataclass(frozen=True)
-class TsneResult(JSONRecord):
-    """Experiment 1: what the t-SNE job recorded (``layout.TSNE_JSON``; an open record), ``png`` the figure's path
-    in the sweep folder."""
-
-    png: Optional[str] = optional_field()
-    rows: Optional[int] = optional_field()  # validation rows
-    split_seed: Optional[int] = optional_field()
-    latent: Optional[SeparationScores] = optional_field()
-    raw_activations: Optional[SeparationScores] = optional_field()
-    health: Optional[VaeHealth] = optional_field()
-    other: dict[str, Any] = field(default_factory=dict, metadata=REST)
-
-
-@dataclass(frozen=True)
 class SweepSummary(JSONRecord):
     """``summary.json``. The blocks come from the runs; ``experiment1`` (the t-SNE), ``vae`` (each
     noise level's VAE health, by noise key), ``sweep_cost``, ``machine`` and ``unplanned_runs`` are the
     sweep's records. ``machine`` stays a dict: what :func:`introspect.machine.machine_info` finds, whose
-    keys depend on the platform and the libraries installed."""
+    keys depend on the platform and the libraries installed. ``experiment1`` and ``vae`` are the
+    introspection stage's own records (:mod:`introspect.introspection.records`), open records: an older
+    summary's keys they do not know are kept."""
 
     schema_version: int
     threshold: float

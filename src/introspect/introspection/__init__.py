@@ -2,6 +2,7 @@
 how well its latent space separates the robot's behaviours (SPEC §6)."""
 
 from introspect.introspection.recorder import ACTIVATION_TYPES, ActivationRecorder
+from introspect.introspection.records import SeparationScores, TsneResult, VaeHealth, VaeInfo
 from introspect.introspection.separation import (
     BEHAVIOUR_COLOURS,
     BEHAVIOURS,
@@ -29,8 +30,12 @@ __all__ = [
     "BEHAVIOURS",
     "INPUT_DIM",
     "N_PARAMETERS",
+    "SeparationScores",
+    "TsneResult",
     "VAE",
     "VAEConfig",
+    "VaeHealth",
+    "VaeInfo",
     "latent_means",
     "load_vae",
     "plot_tsne",

@@ -5,7 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from introspect.errors import UsageError
-from introspect.fileio import check_state_dict, read_json, safe_torch_load
+from introspect.fileio import check_state_dict, read_json_dict, safe_torch_load
+from introspect.introspection.recorder import ENCODER_POINT
+from introspect.introspection.records import VaeInfo
 from introspect.introspection.vae import SCALER_KEYS, VAE, load_vae
 from introspect.rundir import FAILED_FILE
 
@@ -24,15 +26,15 @@ def vae_info_path(vae_path: str | Path) -> Path:
     return Path(vae_path).with_suffix(".json")
 
 
-def vae_info(vae_path: str | Path) -> dict | None:
-    """The VAE's info file as a dict, or None if it has none."""
+def vae_info(vae_path: str | Path) -> VaeInfo | None:
+    """The VAE's info file, or None if it has none (UsageError if it is not the record train-vae writes)."""
     side = vae_info_path(vae_path)
     if not side.exists():
         return None
-    info = read_json(side, "VAE info")
-    if not isinstance(info, dict):
-        raise UsageError(f"VAE info {side} holds a JSON {type(info).__name__}, not the object train-vae writes")
-    return info
+    try:
+        return VaeInfo.from_json(read_json_dict(side, "VAE info"))
+    except ValueError as exc:  # a value of the wrong kind: its health not an object...
+        raise UsageError(f"VAE info {side} is not the record train-vae writes ({exc})") from None
 
 
 def load_vae_file(vae_path: str | Path) -> VAE:
@@ -45,10 +47,10 @@ def load_vae_file(vae_path: str | Path) -> VAE:
         state = {**state, **{k: v for k, v in VAE().state_dict().items() if k in SCALER_KEYS}}
     check_state_dict(VAE(), state, f"VAE {vae_path}")
     info = vae_info(vae_path)
-    point = info.get("point", "post") if info is not None else "post"
-    if point != "post":
+    point = info.recorded_point() if info is not None else ENCODER_POINT
+    if point != ENCODER_POINT:
         raise UsageError(f"VAE {vae_path} was trained on {point}-activation recordings; the readouts feed "
-                         "post-ELU activations, so it would read a different signal than it learned")
+                         f"{ENCODER_POINT}-ELU activations, so it would read a different signal than it learned")
     try:
         return load_vae(state)
     except (ValueError, KeyError, TypeError, RuntimeError) as exc:

@@ -34,12 +34,13 @@ from introspect.fileio import (
     safe_np_load,
 )
 from introspect.options import MAX_SEED, Config, episodes_option, noise_option, option, seed_option
+from introspect.introspection.checkpoint import CKPT_KEYS, CheckpointError
 from introspect.introspection.io import load_vae_file, vae_info, vae_info_path, vae_outputs
-from introspect.introspection.recorder import POINTS, ActivationRecorder
+from introspect.introspection.recorder import ENCODER_POINT, POINTS, ActivationRecorder
+from introspect.introspection.records import TsneResult, VaeHealth, VaeInfo
 from introspect.introspection.vae import VAEConfig, load_vae, split_by_episode, train_vae, vae_health
 
-
-
+VAE_DEFAULTS = VAEConfig()  # the split of a VAE whose info file does not say: the config's defaults
 RECORDING_DRIVERS = ("behaviours", "expert")  # who drives the recorded episodes
 MAX_RECORDED_EPISODES = 1_000_000  # activations are kept in memory: ~40 kB per episode (40 GB here)
 
@@ -85,11 +86,10 @@ class RecordingConfig(Config):
                                     why="activations are kept in memory, ~40 kB an episode")
     noise: float = noise_option("observation noise level in [0, 1]")
     seed: int = seed_option(0, "run seed")
-    point: str = option("post", "record after the ELU (what the encoder reads) or before it", choices=POINTS)
+    point: str = option(ENCODER_POINT, "record after the ELU (what the encoder reads) or before it", choices=POINTS)
     driver: str = option("behaviours", "who drives the recorded episodes: the learned heads in the fixed order, "
                          "sampled (the reference's code) or the expert (the paper's text)", choices=RECORDING_DRIVERS,
                          label="recording driver")
-
 
 
 def collect_activations(behaviours: ReactiveNet | str | Path | None, out: str | Path,
@@ -183,21 +183,21 @@ def dataset_meta(data: dict[str, np.ndarray]) -> dict:
 
 
 def dataset_point(data: dict[str, np.ndarray]) -> str:
-    """Where the dataset's activations were recorded ("post" or "pre" the ELU)."""
-    return dataset_meta(data).get("point", "post")
+    """Where the dataset's activations were recorded (one of ``POINTS``; a dataset that does not say predates
+    the choice: ``ENCODER_POINT``)."""
+    return dataset_meta(data).get("point", ENCODER_POINT)
 
 
-def collapse_warning(health: dict, what: str) -> str | None:
+def collapse_warning(health: VaeHealth, what: str) -> str | None:
     """One line saying a VAE's latent is (nearly) empty, or None."""
-    if not health.get("collapsed"):
+    if not health.collapsed:
         return None
-    return (f"warning: {what} has {health['active_units']} of {health['latent']} active latent units "
-            f"(Var E[z|x] > {health['threshold']}): its posterior has collapsed and the internal state "
+    return (f"warning: {what} has {health.active_units} of {health.latent} active latent units "
+            f"(Var E[z|x] > {health.threshold}): its posterior has collapsed and the internal state "
             "carries (almost) no information")
 
 
 VAE_HEADER = ["epoch", "train_loss", "val_loss"]
-CKPT_KEYS = ("model", "optimizer", "epoch", "best_state", "best_val_loss", "history", "rng_state", "config")
 
 
 def _vae_log_rows(history: list[dict]) -> list[list]:
@@ -206,13 +206,11 @@ def _vae_log_rows(history: list[dict]) -> list[list]:
 
 def _check_resume(ckpt_path: Path, ck: dict, config: VAEConfig, data_path: Path, digest: str) -> dict:
     """The checkpoint (already checked for its keys), if it is this run's: same data file (sha256), same
-    config (epochs, seed, split...)."""
-    saved = ck["config"] if isinstance(ck["config"], dict) else {}
-    now = asdict(config)
-    diff = [k for k in now if k in saved and saved[k] != now[k]]
+    config (seed, split...: :meth:`VAEConfig.resume_mismatch`, so more epochs continue it). Its contents are
+    ``train_vae``'s to check."""
+    diff = config.resume_mismatch(ck["config"]) if isinstance(ck["config"], dict) else []
     if diff:
-        what = ", ".join(f"{k} (checkpoint {saved[k]!r}, now {now[k]!r})" for k in diff)
-        raise UsageError(f"cannot resume {ckpt_path}: it was started with a different {what}; "
+        raise UsageError(f"cannot resume {ckpt_path}: it was started with a different {', '.join(diff)}; "
                          "use the same arguments, or remove it (or choose another --out) to start over")
     if "data_sha256" in ck and ck["data_sha256"] != digest:
         raise UsageError(f"cannot resume {ckpt_path}: it was started on a different --data "
@@ -225,8 +223,9 @@ def train_vae_job(data_path: str | Path, out: str | Path, config: VAEConfig, pro
     """Train the VAE on a dataset into ``out`` (a state dict), ``out``.csv (loss per epoch) and
     ``out``.json (what it was trained on: the data's sha256, the split seed, its health).
 
-    Checkpoints after every epoch into ``out``.ckpt; a killed run resumes, and only on the same data
-    file and arguments. The names are claimed before any work; ``.out.lock`` keeps a second process off.
+    Checkpoints after every epoch into ``out``.ckpt; a killed run resumes, only on the same data
+    file and arguments (more ``--epochs`` continue it: :meth:`VAEConfig.resume_mismatch`). The names are
+    claimed before any work; ``.out.lock`` keeps a second process off.
     """
     data_path, out = Path(data_path), Path(out)
     config.validate()
@@ -271,13 +270,10 @@ def _train_vae_locked(data: dict, data_path: Path, digest: str, out: Path, names
     try:
         best, history = train_vae(data["activations"], data["episodes"], config, progress=progress, resume=resume,
                                   checkpoint_fn=checkpoint)
-    except (ValueError, KeyError, TypeError, RuntimeError) as exc:
-        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        if resume is None:
-            if not isinstance(exc, ValueError):
-                raise
-            raise UsageError(f"cannot train a VAE on {data_path}: {msg[:200]}") from None
-        raise UsageError(f"cannot resume {ckpt_path}: {msg[:200]}; remove it to start over") from None
+    except CheckpointError as exc:  # checked before anything was loaded: the checkpoint is not this run's
+        raise UsageError(f"cannot resume {ckpt_path}: {_line(exc)}; remove it to start over") from None
+    except ValueError as exc:  # what train_vae refuses in the data
+        raise UsageError(f"cannot train a VAE on {data_path}: {_line(exc)}") from None
     atomic_write_csv(log_path, VAE_HEADER, _vae_log_rows(history))
     bad = [h["epoch"] for h in history if not (np.isfinite(h["train_loss"]) and np.isfinite(h["val_loss"]))]
     if bad or not all(torch.isfinite(v).all() for v in best.values()):
@@ -290,11 +286,9 @@ def _train_vae_locked(data: dict, data_path: Path, digest: str, out: Path, names
     _, val = split_by_episode(data["episodes"], config.val_fraction, config.seed)
     health = vae_health(load_vae(best), data["activations"][val])
     atomic_torch_save(out, best)
-    # what the readouts and the t-SNE need to know about this VAE: where its inputs were recorded, which
-    # file exactly (sha256), its validation split, and its health
-    atomic_write_json(info_path, {"point": dataset_point(data), "data": str(data_path), "data_sha256": digest,
-                                  "split_seed": config.seed, "val_fraction": config.val_fraction,
-                                  "recording": dataset_meta(data), "config": asdict(config), "health": health})
+    info = VaeInfo(point=dataset_point(data), data=str(data_path), data_sha256=digest, split_seed=config.seed,
+                   val_fraction=config.val_fraction, recording=dataset_meta(data), config=asdict(config), health=health)
+    atomic_write_json(info_path, info.to_json(keep_nan=True))
     ckpt_path.unlink(missing_ok=True)
     names["failure note"].unlink(missing_ok=True)  # an earlier diverged run's note: this rerun went through
     warning = collapse_warning(health, f"VAE {out}")
@@ -303,8 +297,14 @@ def _train_vae_locked(data: dict, data_path: Path, digest: str, out: Path, names
     best_epoch = min(history, key=lambda h: h["val_loss"])
     return {"out": str(out), "epochs": len(history), "best_epoch": best_epoch["epoch"],
             "best_val_loss": best_epoch["val_loss"], "first_val_loss": history[0]["val_loss"],
-            "config": asdict(config), "active_units": health["active_units"], "recon_r2": health["recon_r2"],
-            "collapsed": health["collapsed"], "health": health}
+            "config": asdict(config), "active_units": health.active_units, "recon_r2": health.recon_r2,
+            "collapsed": health.collapsed, "health": health.to_json(keep_nan=True)}
+
+
+def _line(exc: Exception) -> str:
+    """An exception's message as one line of at most 200 characters."""
+    msg = str(exc).strip()
+    return msg.splitlines()[0][:200] if msg else type(exc).__name__
 
 
 TSNE_RESULT_KEYS = ("latent", "raw_activations")  # what marks a .json as an earlier t-SNE result
@@ -320,11 +320,11 @@ def tsne_outputs(out_png: str | Path) -> dict[str, Path]:
     return {"figure": out, "scores file": out.with_suffix(".json")}
 
 
-def _vae_split(info: dict | None, vae_path: Path, seed: int | None, val_fraction: float | None) -> tuple[int, float]:
-    """The VAE's validation split (seed, fraction): read from its info file; a different --seed is refused."""
-    cfg = info.get("config") if info is not None and isinstance(info.get("config"), dict) else {}
-    vae_seed = info.get("split_seed", cfg.get("seed")) if info is not None else None
-    vae_frac = info.get("val_fraction", cfg.get("val_fraction")) if info is not None else None
+def _vae_split(info: VaeInfo | None, vae_path: Path, seed: int | None,
+               val_fraction: float | None) -> tuple[int, float]:
+    """The VAE's validation split (seed, fraction): read from its info file, else the config's defaults; a
+    different --seed is refused."""
+    vae_seed, vae_frac = info.recorded_split() if info is not None else (None, None)
     if vae_seed is not None and (not isinstance(vae_seed, int) or isinstance(vae_seed, bool) or vae_seed < 0):
         raise UsageError(f"VAE info {vae_info_path(vae_path)}: split seed {vae_seed!r} is not a seed")
     if vae_frac is not None and not (isinstance(vae_frac, (int, float)) and 0 < vae_frac < 1):
@@ -334,28 +334,28 @@ def _vae_split(info: dict | None, vae_path: Path, seed: int | None, val_fraction
                          "would hold rows the VAE trained on; drop --seed (the VAE's is used)")
     if val_fraction is not None and vae_frac is not None and abs(val_fraction - vae_frac) > 1e-12:
         raise UsageError(f"validation fraction {val_fraction} is not VAE {vae_path}'s ({vae_frac})")
-    split_seed = seed if seed is not None else (vae_seed if vae_seed is not None else 0)
+    # the option given, else the VAE's, else (an info file that does not say) the config's default
+    split_seed = next(v for v in (seed, vae_seed, VAE_DEFAULTS.seed) if v is not None)
     if split_seed > MAX_SEED:
         raise UsageError(f"seed {split_seed} is larger than {MAX_SEED}, which scikit-learn's t-SNE cannot take")
-    return split_seed, float(val_fraction if val_fraction is not None else (vae_frac if vae_frac is not None else 0.2))
+    return split_seed, float(next(v for v in (val_fraction, vae_frac, VAE_DEFAULTS.val_fraction) if v is not None))
 
 
-def _check_pair(info: dict | None, data: dict, data_path: Path, vae_path: Path) -> None:
+def _check_pair(info: VaeInfo | None, data: dict, data_path: Path, vae_path: Path) -> None:
     """Refuse a dataset the VAE was not trained on (sha256, else the recording's settings)."""
     if info is None:
         return
-    rec, meta = info.get("recording"), dataset_meta(data)
+    rec, meta = info.recording, dataset_meta(data)
     diff = []
-    if isinstance(rec, dict) and meta:
+    if rec is not None and meta:
         diff = [k for k in sorted(set(rec) | set(meta)) if rec.get(k) != meta.get(k)]
     if diff:
         what = ", ".join(f"{k} (VAE: {rec.get(k)!r}, data: {meta.get(k)!r})" for k in diff)
         raise UsageError(f"activation dataset {data_path} is not the one VAE {vae_path} was trained on: "
                          f"its recording differs in {what}")
-    digest = info.get("data_sha256")
-    if isinstance(digest, str) and digest != file_sha256(data_path):
+    if isinstance(info.data_sha256, str) and info.data_sha256 != file_sha256(data_path):
         raise UsageError(f"activation dataset {data_path} is not the one VAE {vae_path} was trained on "
-                         f"({info.get('data', 'another file')}): its sha256 differs")
+                         f"({info.data or 'another file'}): its sha256 differs")
 
 
 @dataclass
@@ -364,8 +364,8 @@ class TsneConfig(Config):
                                    ".json, else 0)")
     max_points: int = option(3000, f"points embedded by t-SNE (at least {MIN_TSNE_POINTS})", low=MIN_TSNE_POINTS,
                              high=MAX_POINTS, why="t-SNE is quadratic in memory")
-    val_fraction: float | None = option(None, "the VAE's validation fraction (default: from its .json, else 0.2)",
-                                        cli=False)
+    val_fraction: float | None = option(None, "the VAE's validation fraction (default: from its .json, else "
+                                        f"{VAE_DEFAULTS.val_fraction})", cli=False)
 
 
 
@@ -421,14 +421,14 @@ def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, c
     with protect_inputs(inputs):
         try:
             mu = latent_means(vae, acts)
-            result = {  # scores first: nothing is written if they fail
-                "png": out_png.name,  # beside this file: the record does not depend on the cwd or --out's spelling
-                "rows": int(len(acts)),
-                "split_seed": seed,
-                "latent": separation_scores(mu, labels, seed=seed),
-                "raw_activations": separation_scores(acts, labels, seed=seed),
-                "health": vae_health(vae, acts),
-            }
+            result = TsneResult(  # scores first: nothing is written if they fail
+                png=out_png.name,  # beside this file: the record does not depend on the cwd or --out's spelling
+                rows=int(len(acts)),
+                split_seed=seed,
+                latent=separation_scores(mu, labels, seed=seed),
+                raw_activations=separation_scores(acts, labels, seed=seed),
+                health=vae_health(vae, acts),
+            ).to_json(keep_nan=True)
             emb, idx = tsne_2d(mu, seed=seed, max_points=max_points)
         except ValueError as exc:
             raise UsageError(f"t-SNE of {data_path}: {str(exc).splitlines()[0][:200]}") from None

@@ -11,6 +11,7 @@ import torch
 
 from introspect.env import BEHAVIOURS
 from introspect.fileio import atomic_write_bytes
+from introspect.introspection.records import SeparationScores
 from introspect.introspection.vae import VAE
 
 BEHAVIOUR_COLOURS: tuple[str, ...] = ("blue", "red", "green")  # as the paper's Fig. 4
@@ -50,7 +51,7 @@ def _subsample(n: int, max_rows: int, seed: int) -> np.ndarray:
     return np.sort(np.random.default_rng(seed).choice(n, size=max_rows, replace=False))
 
 
-def separation_scores(features: np.ndarray, labels: np.ndarray, seed: int = 0) -> dict:
+def separation_scores(features: np.ndarray, labels: np.ndarray, seed: int = 0) -> SeparationScores:
     """How well ``labels`` separate in ``features``.
 
     ``knn_accuracy``: mean accuracy of a 5-NN classifier over 5-fold stratified CV (chance is
@@ -80,16 +81,16 @@ def separation_scores(features: np.ndarray, labels: np.ndarray, seed: int = 0) -
     if len(np.unique(y[idx])) < 2:  # a subsample can in principle lose a class
         idx = np.arange(len(x))
     sil = silhouette_score(x[idx], y[idx])
-    return {
-        "knn_accuracy": float(acc.mean()),
-        "knn_accuracy_std": float(acc.std()),
-        "knn_k": int(k),
-        "cv_folds": int(folds),
-        "silhouette": float(sil),
-        "silhouette_rows": int(len(idx)),
-        "chance": float(counts.max() / counts.sum()),
-        "n_rows": int(len(x)),
-    }
+    return SeparationScores(
+        knn_accuracy=float(acc.mean()),
+        knn_accuracy_std=float(acc.std()),
+        knn_k=int(k),
+        cv_folds=int(folds),
+        silhouette=float(sil),
+        silhouette_rows=int(len(idx)),
+        chance=float(counts.max() / counts.sum()),
+        n_rows=int(len(x)),
+    )
 
 
 def tsne_2d(

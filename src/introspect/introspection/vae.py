@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import copy
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from typing import Any, Callable, Mapping
 
 import numpy as np
@@ -14,10 +14,16 @@ from torch import nn
 
 from introspect.behaviours.networks import ACTIVATION_DIM
 from introspect.fileio import state_dict_problem
+from introspect.introspection.checkpoint import CheckpointError, checkpoint_problem
+from introspect.introspection.records import VaeHealth
 from introspect.options import Config, flag_of, lr_option, option, seed_option
 
 KL_REDUCTIONS = ("sum", "mean", "batchmean")
 MAX_EPOCHS = 1_000_000
+# Config fields a resumed run may change. A checkpoint at epoch k continues to any --epochs >= k exactly as a
+# fresh run of that many epochs goes (nothing before the last epoch depends on the count: no schedule, the
+# best epoch is a running minimum), so more epochs continue the same run.
+RESUMABLE_FIELDS = ("epochs",)
 
 
 @dataclass
@@ -39,6 +45,14 @@ class VAEConfig(Config):
                               "dimension's scale")
     max_grad_norm: float = option(500.0, "gradient-norm clip of each step (not the paper's): ten times a healthy "
                                   "step's norm, it only stops a rare exploding step", above=0.0)
+
+    def resume_mismatch(self, saved: Mapping[str, Any]) -> list[str]:
+        """The fields this run differs in from the config a checkpoint was started with (``saved``, as
+        ``asdict``), each as ``--flag (saved A, now B)``: every field but :data:`RESUMABLE_FIELDS`; one the
+        checkpoint does not record (it predates the field) is not compared."""
+        return [f"{flag_of(VAEConfig, f.name)} (saved {saved[f.name]!r}, now {getattr(self, f.name)!r})"
+                for f in fields(self) if f.name not in RESUMABLE_FIELDS and f.name in saved
+                and saved[f.name] != getattr(self, f.name)]
 
 
 INPUT_DIM = ACTIVATION_DIM  # the activation vector: FE fc1 (128) ⊕ fc2 (128), post-ELU
@@ -122,7 +136,7 @@ def input_statistics(x: np.ndarray, floor: float) -> tuple[np.ndarray, np.ndarra
     return mean.astype(np.float32), std.astype(np.float32)
 
 
-def vae_health(vae: "VAE", activations: np.ndarray, batch_size: int = 4096) -> dict[str, Any]:
+def vae_health(vae: "VAE", activations: np.ndarray, batch_size: int = 4096) -> VaeHealth:
     """Is the latent informative? Measured on ``activations`` (raw, N×256), without sampling.
 
     - ``active_units``: latent dims whose variance over the data of E[z|x] (the mean) exceeds
@@ -146,22 +160,20 @@ def vae_health(vae: "VAE", activations: np.ndarray, batch_size: int = 4096) -> d
     var_mu = mu.var(dim=0, unbiased=False)
     kl = (torch.stack(kls).sum(dim=0).double() / len(x))
     active = int((var_mu > ACTIVE_UNIT_THRESHOLD).sum())
-    return {
-        "rows": int(len(x)),
-        "latent": int(mu.shape[1]),
-        "active_units": active,
-        "threshold": ACTIVE_UNIT_THRESHOLD,
-        "collapsed": active < COLLAPSED_BELOW,
-        "collapsed_below": COLLAPSED_BELOW,
-        "kl_per_dim": [round(float(v), 6) for v in kl],
-        "kl_total": round(float(kl.sum()), 6),
-        "var_mu_per_dim": [round(float(v), 6) for v in var_mu],
-        "mean_abs_mu": round(float(mu.abs().mean()), 6),
-        "recon_r2": round(1.0 - sse / sst, 6) if sst > 0 else float("nan"),
-        "standardized": bool((vae.input_std != 1).any() or (vae.input_mean != 0).any()),
-    }
-
-
+    return VaeHealth(
+        rows=int(len(x)),
+        latent=int(mu.shape[1]),
+        active_units=active,
+        threshold=ACTIVE_UNIT_THRESHOLD,
+        collapsed=active < COLLAPSED_BELOW,
+        collapsed_below=COLLAPSED_BELOW,
+        kl_per_dim=[round(float(v), 6) for v in kl],
+        kl_total=round(float(kl.sum()), 6),
+        var_mu_per_dim=[round(float(v), 6) for v in var_mu],
+        mean_abs_mu=round(float(mu.abs().mean()), 6),
+        recon_r2=round(1.0 - sse / sst, 6) if sst > 0 else float("nan"),
+        standardized=bool((vae.input_std != 1).any() or (vae.input_mean != 0).any()),
+    )
 
 
 def vae_loss(
@@ -236,11 +248,6 @@ def _clone_state(state: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     return {k: v.detach().clone() for k, v in state.items()}
 
 
-# Config fields that must agree between a checkpoint and the run resuming it (epochs may grow).
-_RESUME_KEYS = ("lr", "batch_size", "val_fraction", "seed", "latent", "kl_reduction", "standardize", "std_floor",
-                "max_grad_norm")
-
-
 def train_vae(
     activations: np.ndarray,
     episodes: np.ndarray,
@@ -255,7 +262,10 @@ def train_vae(
     History rows are ``{"epoch", "train_loss", "val_loss"}`` (epoch counts from 1).
     ``on_epoch(row)`` is called after every epoch; ``checkpoint_fn(ckpt)`` gets a dict of
     tensors and primitives only (``torch.load(weights_only=True)`` can read it back) and
-    ``train_vae(..., resume=ckpt)`` continues from it bit-identically to an uninterrupted run.
+    ``train_vae(..., resume=ckpt)`` continues from it bit-identically to an uninterrupted run: of the
+    checkpoint's config, or of more epochs (:data:`RESUMABLE_FIELDS`). A checkpoint that cannot resume
+    this run (another config, past ``epochs``, contents that do not fit) is a :class:`CheckpointError`
+    (a ValueError), raised before anything is loaded.
     """
     config = config or VAEConfig()
     config.validate()  # a ConfigError (a ValueError) naming the field out of its bounds
@@ -287,12 +297,9 @@ def train_vae(
     history: list[dict[str, float]] = []
 
     if resume is not None:
-        saved = dict(resume.get("config", {}))
-        mismatched = {k: (saved.get(k), getattr(config, k)) for k in _RESUME_KEYS
-                      if k in saved and saved[k] != getattr(config, k)}
-        if mismatched:
-            what = ", ".join(f"{flag_of(VAEConfig, k)} (saved {a!r}, now {b!r})" for k, (a, b) in mismatched.items())
-            raise ValueError(f"checkpoint config differs from this run in {what}")
+        problem = checkpoint_problem(resume, config, vae, optimizer, gen)
+        if problem is not None:
+            raise CheckpointError(problem)
         vae.load_state_dict(resume["model"])
         optimizer.load_state_dict(resume["optimizer"])
         gen.set_state(resume["rng_state"])

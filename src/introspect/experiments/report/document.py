@@ -34,11 +34,11 @@ from introspect.experiments.summary import (
     CONTROL,
     GroupSummary,
     NoiseBlock,
-    SeparationScores,
     SweepSummary,
     collapse_threshold,
     vae_collapsed,
 )
+from introspect.introspection.records import SeparationScores
 
 FAILED_LABEL = "FAILED: "  # the first cell of a failed run's row (the HTML marks such rows)
 DAGGER = "†"

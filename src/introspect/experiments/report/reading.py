@@ -6,7 +6,8 @@ from __future__ import annotations
 import math
 from typing import Any, Mapping
 
-from introspect.experiments.summary import VARIANT_LABELS, VARIANT_ORDER, SweepSummary, VaeHealth, vae_noise_level
+from introspect.experiments.summary import VARIANT_LABELS, VARIANT_ORDER, SweepSummary, vae_noise_level
+from introspect.introspection.records import VaeHealth
 
 
 def variant_label(v: str) -> str:

@@ -1,40 +1,64 @@
-"""Records that are JSON documents: frozen dataclasses with a generic ``to_json`` / ``from_json``
-(the summary's records, the claims' rows). ``from_json`` builds nested dataclasses from the type hints and
-refuses keys a record does not know, unless it is an open record (one another module writes, which may
-grow), whose ``REST`` field keeps them.
+"""Records that are JSON documents: frozen dataclasses with a generic ``to_json`` / ``from_json`` (the
+introspection stage's VAE info, health, separation scores and t-SNE result; the sweep's summary; the
+claims' rows). ``from_json`` builds nested dataclasses from the type hints and refuses keys a record does
+not know, unless it is an open record (one another module writes, which may grow), whose ``REST`` field
+keeps them. Shared, below every stage: it knows no stage's records.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from dataclasses import field
+from pathlib import Path
 from typing import Any, Mapping, Union
 
-from introspect.experiments.stats import to_jsonable
+import numpy as np
 
 OMIT_NONE = {"omit_none": True}  # field metadata: the key is left out of the JSON when the value is None
 # field metadata of an open record (one another module writes, which may grow): its other keys, as read
 REST = {"rest": True}
 
 
+def to_jsonable(obj: Any, keep_nan: bool = False) -> Any:
+    """Recursively convert numpy scalars/arrays, tuples and paths; NaN/inf → None (kept as floats with
+    ``keep_nan``, which ``json.dumps`` writes as ``NaN``/``Infinity``)."""
+    if isinstance(obj, Mapping):
+        return {str(k): to_jsonable(v, keep_nan) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v, keep_nan) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return [to_jsonable(v, keep_nan) for v in obj.tolist()]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        f = float(obj)
+        return f if keep_nan or math.isfinite(f) else None
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
 # ----------------------------------------------------------------------------- JSON <-> dataclasses
-def _to_json(value: Any) -> Any:
+def _to_json(value: Any, keep_nan: bool) -> Any:
     if dataclasses.is_dataclass(value):
         out = {}
         for f in dataclasses.fields(value):
             v = getattr(value, f.name)
             if f.metadata.get("rest"):
-                out.update({str(k): _to_json(x) for k, x in v.items() if str(k) not in out})
+                out.update({str(k): _to_json(x, keep_nan) for k, x in v.items() if str(k) not in out})
             elif not (f.metadata.get("omit_none") and v is None):
-                out[f.name] = _to_json(v)
+                out[f.name] = _to_json(v, keep_nan)
         return out
     if isinstance(value, Mapping):
-        return {str(k): _to_json(v) for k, v in value.items()}
+        return {str(k): _to_json(v, keep_nan) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_to_json(v) for v in value]
-    return to_jsonable(value)
+        return [_to_json(v, keep_nan) for v in value]
+    return to_jsonable(value, keep_nan)
 
 
 def _dataclass_from_json(tp: Any, value: Mapping) -> Any:
@@ -56,7 +80,8 @@ def _dataclass_from_json(tp: Any, value: Mapping) -> Any:
 
 
 def _from_json(tp: Any, value: Any) -> Any:
-    """``value`` (parsed JSON) as type ``tp``: dataclasses, list/tuple/dict of them, optional ones."""
+    """``value`` (parsed JSON) as type ``tp``: dataclasses, list/tuple/dict of them, optional ones. A value
+    of the wrong kind for a container or a record is a ValueError."""
     origin, args = typing.get_origin(tp), typing.get_args(tp)
     if origin in (Union, types.UnionType):
         if value is None:
@@ -67,6 +92,10 @@ def _from_json(tp: Any, value: Any) -> Any:
         if not isinstance(value, Mapping):
             raise ValueError(f"{tp.__name__}: expected an object, got {type(value).__name__}")
         return _dataclass_from_json(tp, value)
+    if origin in (list, tuple, dict):
+        kind = Mapping if origin is dict else (list, tuple)
+        if not isinstance(value, kind):
+            raise ValueError(f"expected {'an object' if origin is dict else 'a list'}, got {type(value).__name__}")
     if origin is list:
         return [_from_json(args[0], v) for v in value]
     if origin is tuple:
@@ -77,11 +106,12 @@ def _from_json(tp: Any, value: Any) -> Any:
 
 
 class JSONRecord:
-    """A dataclass that is a JSON document: ``to_json`` (NaN → null), ``from_json`` (refuses unknown keys
-    unless the record keeps them in a ``REST`` field)."""
+    """A dataclass that is a JSON document: ``to_json`` (NaN → null, unless ``keep_nan``: a file that has
+    always held ``NaN`` keeps it), ``from_json`` (refuses unknown keys unless the record keeps them in a
+    ``REST`` field)."""
 
-    def to_json(self) -> dict:
-        return _to_json(self)
+    def to_json(self, *, keep_nan: bool = False) -> dict:
+        return _to_json(self, keep_nan)
 
     @classmethod
     def from_json(cls, d: Mapping):
