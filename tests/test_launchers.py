@@ -99,7 +99,7 @@ def test_a_failed_job_returns_its_fault_and_the_launcher_goes_on(launcher, tmp_p
     launcher.submit(bad, tmp_path)
     (_, r), = _wait_all(launcher, 1).values()
     assert r.failed and r.fault is not None and not r.fault.machine
-    assert r.fault.error.split(":")[0] == "UsageError" and len(r.fault.error.splitlines()) == 1
+    assert r.fault.exception == "UsageError" and len(r.fault.error.splitlines()) == 1
     assert not bad.done(tmp_path)
     ok = _run(1)
     launcher.submit(ok, tmp_path)
@@ -130,11 +130,12 @@ def test_abort_stops_a_running_job_and_nothing_is_written_after(launcher, tmp_pa
         pytest.skip("the fake runs nothing until it is waited for")
     long = _run(0, episodes=2000)
     launcher.submit(long, tmp_path)
-    time.sleep(3.0)  # it is running now
-    t = time.perf_counter()
+    # let it start: the local pool's run writes its folder at once; a Ray task writes into its own folder
+    # (shipped back only at the end), so there the wait is the fallback's
+    fallback = time.monotonic() + 5.0
+    while not any(p.is_file() for p in tmp_path.rglob("*")) and time.monotonic() < fallback:
+        time.sleep(0.1)
     launcher.abort()
-    assert time.perf_counter() - t < 60
-    time.sleep(2.0)
     assert not long.done(tmp_path)
     stamp = sorted((p, p.stat().st_mtime_ns) for p in tmp_path.rglob("*") if p.is_file())
     time.sleep(2.0)

@@ -188,7 +188,7 @@ class FakeBackend(schedule.SimulatedLauncher):
         (self.root / job.done_file).parent.mkdir(parents=True, exist_ok=True)
         (self.root / job.done_file).write_text("{}")
         cost = JobCost(
-            key=job.key, kind=job.kind.value, status="done", wall_seconds=1.0, cpu_seconds=1.0,
+            key=job.key, kind=job.kind, status=JobStatus.DONE, wall_seconds=1.0, cpu_seconds=1.0,
             env_steps=job.expected_steps, physics_seconds=0.5, expected_steps=job.expected_steps)
         return JobReturn(job.key, JobStatus.DONE, cost=cost)
 
@@ -325,7 +325,7 @@ def test_failed_upstream_job_skips_its_dependants_and_ends_with_usage_error(tmp_
             (job, returned), = super().wait_any()
             if job.key == "vae/noise_0.05":
                 (self.root / "introspection/noise_0.05/vae.pt").unlink()
-                returned = JobReturn(job.key, JobStatus.FAILED, Fault("ValueError: broken"))
+                returned = JobReturn(job.key, JobStatus.FAILED, Fault("ValueError", "broken"))
             return [(job, returned)]
 
     be = Failing(2)

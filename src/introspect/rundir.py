@@ -43,6 +43,7 @@ FAILED_FILE = "FAILED"  # a diagnostic; also the suffix of a single-file artifac
 MODEL_FILE = "model.pt"  # a finished choreographer run's actor-critic and readout
 TRAIN_CSV = "train.csv"  # a choreographer run: one row per training episode
 EVAL_CSV = "eval.csv"  # a choreographer run: one row per evaluation
+TB_DIR = "tb"  # a choreographer run's TensorBoard log (--tensorboard)
 MACHINE_KEY = "machine"  # config.json's record of where the run was made (not compared on resume)
 FRESH_FILES = frozenset({FAILED_FILE, LOCK_NAME})  # what a folder may hold and still be a fresh start
 

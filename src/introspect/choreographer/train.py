@@ -48,7 +48,7 @@ from introspect.errors import NumericalFault, UsageError
 from introspect.fileio import atomic_torch_save, atomic_write_csv
 from introspect.machine import machine_info
 from introspect.options import Config, ConfigError, episodes_option, lr_option, noise_option, option, seed_option
-from introspect.rundir import CHECKPOINT_ERRORS, EVAL_CSV, MODEL_FILE, TRAIN_CSV, RunDir, checkpoint_mismatch
+from introspect.rundir import CHECKPOINT_ERRORS, EVAL_CSV, MODEL_FILE, TB_DIR, TRAIN_CSV, RunDir, checkpoint_mismatch
 from introspect.tblog import TensorBoardLog
 
 TIMEOUT_DECISIONS = ("reference", "stop")
@@ -325,7 +325,7 @@ def _train(config: ChoreographerConfig, run: RunDir, identity: dict, behaviours:
 
     # TensorBoard curves when the extra is installed (CSVs stay the source of truth); a resumed run
     # purges the replayed steps.
-    tb = TensorBoardLog(out / "tb", enabled=tensorboard, purge_step=start + 1 if start else None)
+    tb = TensorBoardLog(out / TB_DIR, enabled=tensorboard, purge_step=start + 1 if start else None)
     if progress and start == 0:
         sys.stderr.write(tb.hint() + "\n")
     bar = ProgressBar(config, start, progress)

@@ -8,7 +8,6 @@ as a field, so nothing has to be read back from a message after the trip between
 from __future__ import annotations
 
 import contextlib
-import enum
 import os
 import platform
 import time
@@ -24,6 +23,7 @@ from introspect.experiments.plan import (
     BehavioursSpec,
     ChoreographerSpec,
     Job,
+    JobStatus,
     TsneSpec,
     VAESpec,
     VideoSpec,
@@ -33,23 +33,24 @@ from introspect.rundir import RunDir
 INJECT_NAN = "INTROSPECT_INJECT_NAN"  # fault injection, for the reliability tests: a run key whose weights go NaN
 
 
-class JobStatus(str, enum.Enum):
-    DONE = "done"
-    FAILED = "failed"
-
-
 @dataclass(frozen=True)
 class Fault:
     """Why a job failed: the exception's class name, its message's first line, and whether the
     machine (the disk, the memory, a dead worker) rather than the job's input is to blame."""
 
-    error: str  # "ValueError: ..."
+    exception: str  # the exception's class name, e.g. "ValueError"
+    message: str  # its message's first line
     machine: bool = False
 
     @classmethod
     def of(cls, exc: BaseException) -> "Fault":
-        msg = f"{type(exc).__name__}: {exc}".strip().splitlines()[0]
-        return cls(msg, isinstance(exc, (MachineFault, MemoryError)))
+        lines = str(exc).strip().splitlines()
+        return cls(type(exc).__name__, lines[0] if lines else "", isinstance(exc, (MachineFault, MemoryError)))
+
+    @property
+    def error(self) -> str:
+        """One line for people: "ValueError: ..."."""
+        return f"{self.exception}: {self.message}" if self.message else self.exception
 
 
 @dataclass(frozen=True)
@@ -66,7 +67,7 @@ class JobReturn:
 
 def worker_died(job: Job, exc: BaseException) -> JobReturn:
     """The return of a job whose worker process died under it (killed for memory, a crash in native code)."""
-    return JobReturn(job.key, JobStatus.FAILED, Fault(f"worker died: {exc!r}"))
+    return JobReturn(job.key, JobStatus.FAILED, Fault("WorkerDied", f"worker died: {exc!r}", machine=True))
 
 
 # ----------------------------------------------------------------------------- what each kind runs
@@ -146,7 +147,7 @@ def run_job(job: Job, root: str | Path) -> JobReturn:
                 and not isinstance(exc, InUseError):  # a run another process holds is not this one's failure
             run.fail(fault.error + "\n\n" + traceback.format_exc())
     status = JobStatus.DONE if fault is None else JobStatus.FAILED
-    cost = JobCost(key=job.key, kind=job.kind.value, status=status.value,
+    cost = JobCost(key=job.key, kind=job.kind, status=status,
                    wall_seconds=round(time.perf_counter() - wall0, 3),
                    cpu_seconds=round(time.process_time() - cpu0, 3), env_steps=meter.steps if meter else 0,
                    physics_seconds=round(meter.seconds, 3) if meter else None, expected_steps=job.expected_steps,

@@ -69,6 +69,13 @@ class JobKind(str, enum.Enum):
         return self in (JobKind.CHOREOGRAPHER, JobKind.VIDEO)
 
 
+class JobStatus(str, enum.Enum):
+    """How a job that ran ended."""
+
+    DONE = "done"
+    FAILED = "failed"
+
+
 # ----------------------------------------------------------------------------- specs: what each kind runs
 @dataclass(frozen=True)
 class BehavioursSpec:
