@@ -31,7 +31,7 @@ from introspect.choreographer.readouts import FeatureReadout  # noqa: E402
 from introspect.choreographer.train import ChoreographerDriver  # noqa: E402
 from introspect.env import BEHAVIOURS  # noqa: E402
 from introspect.env.expert import ExpertDriver  # noqa: E402
-from introspect.env.runner import GRASP, EpisodeRunner, EpisodeSeed, make_env  # noqa: E402
+from introspect.env.runner import EpisodeRunner, EpisodeSeed, make_env  # noqa: E402
 
 SEED = 123
 
@@ -65,9 +65,7 @@ class FixedSequence(ChoreographerDriver):
         self.sequence = sequence
 
     def start_phase(self, phase, net_input):
-        self.behaviour = self.sequence[phase]
-        self.turns = not self.reference_commands or phase == GRASP  # as ChoreographerDriver.start_phase decides
-        self.choices.append(self.behaviour)
+        self.take(phase, self.sequence[phase])
 
 
 def contrasts(behaviours: str, episodes: int) -> dict:

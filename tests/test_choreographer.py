@@ -17,7 +17,7 @@ from introspect.choreographer.train import (
     make_learner,
     train_choreographer,
 )
-from introspect.env.runner import EpisodeSeed
+from introspect.env.runner import GRIPPER, EpisodeSeed
 from introspect.errors import UsageError
 
 
@@ -256,7 +256,7 @@ def test_phase_commands_yaw_only_from_the_grasp_head_in_the_grasp_phase(phase_co
         assert d.gripper[1] == pytest.approx(-0.01)
     else:
         assert yaw[0] != 0.0 and yaw[2] != 0.0
-        assert not hasattr(d, "gripper")  # the runner's default, the cloning expert's -0.02
+        assert d.gripper == GRIPPER  # the runner's default, the cloning expert's -0.02
 
 
 def test_diagnostic_fc2_readouts():

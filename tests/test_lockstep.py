@@ -11,7 +11,7 @@ from introspect.choreographer.readouts import make_readout
 from introspect.choreographer.train import ChoreographerConfig, ChoreographerDriver, ChoreographerLanes, evaluate
 from introspect.choreographer.actor_critic import ActorCritic
 from introspect.env.expert import ExpertDriver
-from introspect.env.runner import COMMAND, EpisodeRunner, EpisodeSeed, make_env, run_lockstep
+from introspect.env.runner import CommandRequest, EpisodeRunner, EpisodeSeed, make_env, run_lockstep
 
 
 class ExpertLanes:
@@ -26,12 +26,12 @@ class ExpertLanes:
 
     def decide(self, lanes, requests):
         self.decisions.append(len(lanes))
-        for lane, (_, phase, net_input) in zip(lanes, requests):
-            self.lanes[lane].start_phase(phase, net_input)
+        for lane, request in zip(lanes, requests):
+            self.lanes[lane].start_phase(request.phase, request.net_input)
 
     def commands(self, lanes, requests):
-        assert all(r[0] == COMMAND for r in requests)
-        return np.stack([self.lanes[lane].command(*r[1:]).copy() for lane, r in zip(lanes, requests)])
+        assert all(isinstance(r, CommandRequest) for r in requests)
+        return np.stack([self.lanes[lane].command(*r).copy() for lane, r in zip(lanes, requests)])
 
 
 def _outcome(r):
@@ -88,8 +88,8 @@ def test_heads_lanes_draw_each_lanes_own_noise_and_agree_with_sequential_play():
     plays = [r.play(lanes.lane(i), s, keep(("together", i))) for i, (r, s) in enumerate(zip(together_runners, seeds))]
     requests = [next(p) for p in plays]
     for _ in range(3):  # three steps by hand: decisions, then commands
-        while any(r[0] != COMMAND for r in requests):
-            idx = [i for i, r in enumerate(requests) if r[0] != COMMAND]
+        while any(not isinstance(r, CommandRequest) for r in requests):
+            idx = [i for i, r in enumerate(requests) if not isinstance(r, CommandRequest)]
             lanes.decide(idx, [requests[i] for i in idx])
             for i in idx:
                 requests[i] = next(plays[i])

@@ -89,7 +89,7 @@ def test_a_real_behaviour_change_fails(env, monkeypatch):
     # Recomputed: a different gripper command while grasping.
     gripper = list(runner_module.GRIPPER)
     gripper[runner_module.GRASP] /= 2
-    monkeypatch.setattr(runner_module, "GRIPPER", tuple(gripper))
+    monkeypatch.setattr(runner_module.DriverBase, "gripper", tuple(gripper))  # every driver's default
     assert "obs" in _changed(pins.compare(stored, pins.heads_pin(env)))
     # The choreographer pin: another chosen behaviour, a value off by 1e-3.
     run = pins.load("choreographer")

@@ -7,7 +7,7 @@ import torch
 
 from introspect.behaviours.networks import FrozenPolicy
 from introspect.env.fetch_rot import NET_INPUT_DIM
-from introspect.env.runner import DriverBase, EpisodeSeed, Request
+from introspect.env.runner import CommandRequest, Decision, DriverBase, EpisodeSeed
 
 
 class HeadsDriver(DriverBase):
@@ -56,11 +56,11 @@ class HeadsLanes:
     def lane(self, index: int) -> HeadsDriver:
         return self.lanes[index]
 
-    def decide(self, lanes: list[int], requests: list[Request]) -> None:
-        for lane, (_, phase, net_input) in zip(lanes, requests):
-            self.lanes[lane].start_phase(phase, net_input)
+    def decide(self, lanes: list[int], requests: list[Decision]) -> None:
+        for lane, request in zip(lanes, requests):
+            self.lanes[lane].start_phase(*request)
 
-    def commands(self, lanes: list[int], requests: list[Request]) -> np.ndarray:
+    def commands(self, lanes: list[int], requests: list[CommandRequest]) -> np.ndarray:
         n = len(lanes)
         inputs, out, behaviours = self._inputs[:n], self._out[:n], self._behaviours[:n]
         dims, eps_views = self.policy.dims, self._eps_views
@@ -68,7 +68,7 @@ class HeadsLanes:
         for k, lane in enumerate(lanes):
             driver = self.lanes[lane]
             b = behaviours[k] = driver.behaviour
-            inputs[k] = requests[k][2]
+            inputs[k] = requests[k].net_input
             eps_views[lane][dims[b]].normal_(generator=driver.gen)  # what torch.randn(d, generator) draws
             if not driver.turns:
                 still.append(k)

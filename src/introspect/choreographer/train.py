@@ -40,7 +40,7 @@ from introspect.env.runner import (
     EpisodeRunner,
     LOCKSTEP_LANES,
     EpisodeSeed,
-    Request,
+    Decision,
     make_env,
     run_lockstep,
 )
@@ -141,14 +141,18 @@ class ChoreographerDriver(HeadsDriver):
             choice = int(torch.multinomial(log_p.detach().exp(), 1, generator=self.choice_gen))
         else:
             choice = int(logits.argmax())
-        self.behaviour = choice
-        # the reference turns the wrist only with the grasp head in the grasp phase (decided once per phase)
-        self.turns = not self.reference_commands or phase == GRASP
-        self.choices.append(choice)
+        self.take(phase, choice)
         self.values.append(value)
         self.log_probs.append(log_p[choice])
         if self.keep_entropy:
             self.entropies.append(-(log_p.exp() * log_p).sum())
+
+    def take(self, phase: int, choice: int) -> None:
+        """The head ``choice`` drives ``phase``: the one place a decision becomes the phase's driver."""
+        self.behaviour = choice
+        # the reference turns the wrist only with the grasp head in the grasp phase (decided once per phase)
+        self.turns = not self.reference_commands or phase == GRASP
+        self.choices.append(choice)
 
     def end_phase(self, phase: int, completed: bool) -> None:
         if phase < RETRACT:  # approach and grasp: did the phase finish before the step limit?
@@ -219,9 +223,9 @@ class ChoreographerLanes(HeadsLanes):
         super().__init__(template.policy, lanes, lane_driver)
         self.readout, self.model = template.readout, template.model
 
-    def decide(self, lanes: list[int], requests: list[Request]) -> None:
+    def decide(self, lanes: list[int], requests: list[Decision]) -> None:
         drivers = [self.lanes[lane] for lane in lanes]
-        x = torch.from_numpy(np.stack([r[2] for r in requests]))
+        x = torch.from_numpy(np.stack([r.net_input for r in requests]))
         with torch.no_grad():
             fc1, fc2 = self.policy.batch_feature_layers(x)
             readout = self.readout(fc1, fc2, [d.choice_gen for d in drivers])
@@ -230,9 +234,7 @@ class ChoreographerLanes(HeadsLanes):
             choices = logits.argmax(dim=1).tolist()
         for k, (driver, request) in enumerate(zip(drivers, requests)):
             driver.state = (h[k : k + 1], c[k : k + 1])
-            driver.behaviour = choices[k]
-            driver.turns = not driver.reference_commands or request[1] == GRASP
-            driver.choices.append(choices[k])
+            driver.take(request.phase, choices[k])
 
 
 def evaluate(driver: ChoreographerDriver, runners: list[EpisodeRunner], episodes: int) -> float:

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Generator, Protocol, Sequence
+from typing import Callable, Generator, NamedTuple, Protocol, Sequence, Union
 
 import numpy as np
 
@@ -25,8 +25,8 @@ from introspect.env.fetch_rot import GOAL_DIM, NET_INPUT_DIM, OBS_DIM, FetchPick
 APPROACH, GRASP, RETRACT, HOLD = range(len(PHASES))
 EPISODE_STEPS = 50
 GRIPPER = (0.05, -0.02, -0.01, -0.01)  # open while approaching, then close and keep closed (the expert's)
-# The reference's choreographer closes at -0.01 in the grasp phase (its cloning expert at -0.02). A driver
-# with a ``gripper`` attribute (4 commands, one per phase) sets the phases' gripper commands.
+# The reference's choreographer closes at -0.01 in the grasp phase (its cloning expert at -0.02): a
+# driver's ``gripper`` (4 commands, one per phase) sets the phases' gripper commands.
 REFERENCE_CHOREOGRAPHER_GRIPPER = (0.05, -0.01, -0.01, -0.01)
 TOLERANCE = (0.015, 0.005, 0.01)  # a phase ends when its target's norm falls below this
 APPROACH_HOVER = np.array([0.0, 0.0, 0.03])  # approach aims 3 cm above the block
@@ -45,19 +45,33 @@ def phase_target(phase: int, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
     raise ValueError(f"phase {phase} has no target")
 
 
-# What a playing episode asks of whoever drives it (EpisodeRunner.play): a decision at the start of a
-# driven phase, ``(DECIDE, phase, net_input)``, or this step's command, ``(COMMAND, phase, net_input, obs, goal)``.
-DECIDE, COMMAND = 0, 1
-Request = tuple
+class Decision(NamedTuple):
+    """What a playing episode (EpisodeRunner.play) asks at the start of a driven phase."""
+
+    phase: int
+    net_input: np.ndarray
+
+
+class CommandRequest(NamedTuple):
+    """What a playing episode asks at each step of a driven phase: that step's command."""
+
+    phase: int
+    net_input: np.ndarray  # the (noisy) network input
+    obs: np.ndarray  # the true state
+    goal: np.ndarray
+
+
+Request = Union[Decision, CommandRequest]
 
 
 class Driver(Protocol):
-    """Who produces the command in each phase. Every method but ``command`` may be a no-op.
+    """Who produces the command in each phase. Every method but ``command`` may be a no-op
+    (:class:`DriverBase` has the no-ops and the attributes' defaults)."""
 
-    A driver with a ``gripper`` tuple sets the gripper command of each phase (default ``GRIPPER``).
-    A driver with ``decides_after_timeout = True`` also gets ``start_phase``/``end_phase(phase,
-    False)`` for the driven phases a time-out left unrun (no steps; the choreographer's rule).
-    """
+    gripper: tuple[float, ...]  # the gripper command of each phase (``GRIPPER``)
+    # True: also ``start_phase``/``end_phase(phase, False)`` for the driven phases a time-out left
+    # unrun (no steps; the reference choreographer's rule)
+    decides_after_timeout: bool
 
     def start_episode(self, seed: "EpisodeSeed") -> None:
         """Called after reset, before the first phase."""
@@ -77,7 +91,10 @@ class Driver(Protocol):
 
 
 class DriverBase:
-    """No-op implementations of the optional :class:`Driver` methods."""
+    """No-op implementations of the optional :class:`Driver` methods, and its attributes' defaults."""
+
+    gripper: tuple[float, ...] = GRIPPER
+    decides_after_timeout: bool = False
 
     def start_episode(self, seed: "EpisodeSeed") -> None:
         pass
@@ -197,10 +214,10 @@ class EpisodeRunner:
         request = next(play)
         try:
             while True:
-                if request[0] == COMMAND:
-                    request = play.send(driver.command(request[1], request[2], request[3], request[4]))
+                if type(request) is CommandRequest:
+                    request = play.send(driver.command(*request))
                 else:
-                    driver.start_phase(request[1], request[2])
+                    driver.start_phase(*request)
                     request = next(play)
         except StopIteration as end:
             return end.value
@@ -211,8 +228,8 @@ class EpisodeRunner:
         seed: EpisodeSeed,
         on_step: Callable[[StepRecord], None] | None = None,
     ) -> Generator[Request, np.ndarray | None, EpisodeResult]:
-        """The episode as a generator: it yields ``(DECIDE, phase, net_input)`` at each decision point and
-        ``(COMMAND, phase, net_input, obs, goal)`` for each step's command, which the caller sends back;
+        """The episode as a generator: it yields a :class:`Decision` at each decision point and a
+        :class:`CommandRequest` for each step's command, which the caller sends back;
         it returns the :class:`EpisodeResult`. :meth:`run` answers with ``driver``; :func:`run_lockstep`
         answers many episodes' requests at once. ``driver``'s other methods (``start_episode``,
         ``end_phase``, ``end_episode``) are called here. The yielded arrays are overwritten by the next step."""
@@ -227,13 +244,13 @@ class EpisodeRunner:
         step = 0
         act = self._action
         skipped = HOLD  # the first driven phase the step limit left unrun (HOLD: none)
-        gripper = getattr(driver, "gripper", GRIPPER)
+        gripper = driver.gripper
         for phase in range(HOLD + 1):
             if step >= EPISODE_STEPS and phase < HOLD:
                 skipped = phase  # the previous phase used the last step: no step is left for this one
                 break
             if phase < HOLD:
-                yield (DECIDE, phase, net_input)
+                yield Decision(phase, net_input)
             start, done = step, phase == HOLD
             act[3] = gripper[phase]
             if phase == HOLD:
@@ -246,7 +263,7 @@ class EpisodeRunner:
                     if math.sqrt(t.dot(t)) < TOLERANCE[phase]:  # np.linalg.norm's own formula, minus its overhead
                         done = True
                         break
-                    cmd = yield (COMMAND, phase, net_input, obs, goal)
+                    cmd = yield CommandRequest(phase, net_input, obs, goal)
                     act[:3] = cmd[:3]
                     act[4] = cmd[3]
                 obs = env.fast_step(act)
@@ -261,11 +278,11 @@ class EpisodeRunner:
                 if not done:
                     skipped = phase + 1
                     break
-        if getattr(driver, "decides_after_timeout", False):
+        if driver.decides_after_timeout:
             # The reference's choreographer: after a time-out it still takes the remaining decisions
             # (on the last network input; no step is run), each of those phases counting as not completed.
             for phase in range(skipped, HOLD):
-                yield (DECIDE, phase, net_input)
+                yield Decision(phase, net_input)
                 driver.end_phase(phase, False)
         result.steps = step
         result.success = env.is_success()  # success is the env's test at the last step
@@ -312,12 +329,12 @@ class LockstepDriver(Protocol):
         ``end_phase`` and ``end_episode`` (and reads its ``gripper``, ``decides_after_timeout``)."""
         ...
 
-    def decide(self, lanes: list[int], requests: list[Request]) -> None:
-        """Each ``lanes[k]`` is at a decision point: ``requests[k] = (DECIDE, phase, net_input)``."""
+    def decide(self, lanes: list[int], requests: list[Decision]) -> None:
+        """Each ``lanes[k]`` is at a decision point: ``requests[k]`` is a :class:`Decision`."""
         ...
 
-    def commands(self, lanes: list[int], requests: list[Request]) -> np.ndarray:
-        """Row ``k``: the command of ``lanes[k]`` for ``requests[k] = (COMMAND, phase, net_input, obs, goal)``."""
+    def commands(self, lanes: list[int], requests: list[CommandRequest]) -> np.ndarray:
+        """Row ``k``: the command of ``lanes[k]`` for ``requests[k]``, a :class:`CommandRequest`."""
         ...
 
 
@@ -355,7 +372,7 @@ def run_lockstep(runners: Sequence[EpisodeRunner], driver: LockstepDriver,
     while pending:
         lanes = sorted(pending)
         requests = [pending[lane] for lane in lanes]
-        deciding = [k for k, r in enumerate(requests) if r[0] == DECIDE]
+        deciding = [k for k, r in enumerate(requests) if type(r) is Decision]
         if deciding:  # decisions first: a lane's next request after one may be another decision
             lanes = [lanes[k] for k in deciding]
             driver.decide(lanes, [requests[k] for k in deciding])

@@ -17,7 +17,7 @@ import torch
 from introspect.behaviours.io import behaviours_file, load_behaviours
 from introspect.behaviours.networks import ACTIVATION_DIM, FEATURE_ACTIVATION, FEATURE_LAYERS, ReactiveNet
 from introspect.env.expert import ExpertDriver
-from introspect.env.runner import BEHAVIOURS, RECORDING_STREAM, EpisodeRunner, EpisodeSeed, make_env
+from introspect.env.runner import BEHAVIOURS, RECORDING_STREAM, Driver, EpisodeRunner, EpisodeSeed, make_env
 from introspect.errors import NumericalFault, UsageError
 from introspect.fileio import (
     artifact_lock,
@@ -49,8 +49,9 @@ class RecordingDriver:
     """Wraps the driver of the recorded episodes; runs the feature network on each step's (noisy)
     network input, so the recorder's hooks see every driven step."""
 
-    def __init__(self, inner, net: ReactiveNet):
+    def __init__(self, inner: Driver, net: ReactiveNet):
         self.inner, self.net = inner, net
+        self.gripper, self.decides_after_timeout = inner.gripper, inner.decides_after_timeout
         self.labels: list[int] = []
         self.episode_ids: list[int] = []
         self.steps: list[int] = []
