@@ -177,6 +177,15 @@ def _progress(total: int, initial: int):
                 file=sys.stderr)
 
 
+@dataclass
+class _Tally:
+    """The jobs of this sweep so far, for the progress bar's postfix."""
+
+    done: int  # ended (finished before this session included), failed or not
+    running: int = 0
+    failed: int = 0
+
+
 def _raise_fatal(jobs: list[Job], returns: list[JobReturn]) -> None:
     """A failed job later stages cannot do without (a broken upstream artifact): the sweep ends with it,
     a MachineFault when the machine is to blame, else a UsageError."""
@@ -203,27 +212,28 @@ def reproduce(config: SweepConfig, out: str | Path, progress: bool = True, comma
         _check_sweep_folder(root, preset)  # again, under the lock
         atomic_write_json(SweepLayout(root).preset, asdict(preset))
         jobs = plan(preset)
-        done_before = sum(j.expected_steps for j in jobs if j.done(root))
+        done_before = [j for j in jobs if j.done(root)]
         launcher = make_launcher(config.backend, workers, config.ray_address)
         log = SweepLog(root, launcher.slots, start)
-        bar = _progress(sum(j.expected_steps for j in jobs), done_before) if progress else None
+        bar = (_progress(sum(j.expected_steps for j in jobs), sum(j.expected_steps for j in done_before))
+               if progress else None)
         # the bar moves as jobs end; its postfix says what is under way meanwhile
-        tally = {"done": sum(j.done(root) for j in jobs), "running": 0, "failed": 0}
+        tally = _Tally(done=len(done_before))
 
         def show() -> None:
             if bar is not None:
-                bar.set_postfix(jobs=f"{tally['done']}/{len(jobs)}", running=tally["running"], failed=tally["failed"])
+                bar.set_postfix(jobs=f"{tally.done}/{len(jobs)}", running=tally.running, failed=tally.failed)
 
         def prepare(job: Job) -> Job | None:
-            tally["running"] += 1
+            tally.running += 1
             show()
             return prepare_video(root, preset, job) if isinstance(job.spec, VideoSpec) else job
 
         def on_end(job: Job, returned: JobReturn | None) -> None:
-            tally["running"] -= 1
-            tally["done"] += 1
+            tally.running -= 1
+            tally.done += 1
             if returned is not None:
-                tally["failed"] += returned.failed
+                tally.failed += returned.failed
                 log.job_finished(returned.cost)
             if bar is not None:
                 bar.update(job.expected_steps)
