@@ -40,6 +40,7 @@ from introspect.options import (
     option,
     seed_option,
 )
+from introspect.protocol import CLONING_EPISODES
 from introspect.rundir import CHECKPOINT_ERRORS, RunDir, checkpoint_mismatch
 
 TARGETS = ("unclipped", "clipped")
@@ -49,7 +50,7 @@ RETRACT_STEPS = ("per_dimension", "joint")
 @dataclass
 class CloningConfig(Config):
     episodes: tuple[int, int, int] = option(
-        (2500, 2000, 3000), "episodes of the approach, grasp and retract stages (reference schedule); with "
+        CLONING_EPISODES, "episodes of the approach, grasp and retract stages (reference schedule); with "
         "--init a 0 skips that stage", low=0, high=MAX_EPISODES, why=EPISODES_WHY, metavar=("A", "G", "R"))
     lr: float = lr_option(1e-4)
     noise: float = noise_option("observation noise on the learner's input, in [0, 1] (not part of the paper's "

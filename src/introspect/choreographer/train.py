@@ -48,6 +48,7 @@ from introspect.errors import NumericalFault, UsageError
 from introspect.fileio import atomic_torch_save, atomic_write_csv
 from introspect.machine import machine_info
 from introspect.options import Config, ConfigError, episodes_option, lr_option, noise_option, option, seed_option
+from introspect.protocol import EVAL_EPISODES, EVAL_EVERY, TRAINING_EPISODES
 from introspect.rundir import CHECKPOINT_ERRORS, EVAL_CSV, MODEL_FILE, TB_DIR, TRAIN_CSV, RunDir, checkpoint_mismatch
 from introspect.tblog import TensorBoardLog
 
@@ -59,9 +60,9 @@ CKPT_KEYS = ("model", "readout", "optimizer", "torch_rng", "episode", "train", "
 @dataclass
 class ChoreographerConfig(Config):
     variant: str = option("bbrl", "actor-critic input (SPEC §6)", choices=VARIANTS)
-    episodes: int = episodes_option(2000, "training episodes")
-    eval_every: int = episodes_option(100, "training episodes between evaluations")
-    eval_episodes: int = episodes_option(100, "greedy evaluation episodes on the fixed evaluation seeds")
+    episodes: int = episodes_option(TRAINING_EPISODES, "training episodes")
+    eval_every: int = episodes_option(EVAL_EVERY, "training episodes between evaluations")
+    eval_episodes: int = episodes_option(EVAL_EPISODES, "greedy evaluation episodes on the fixed evaluation seeds")
     seed: int = seed_option(0, "run seed: init, training episodes, sampling")
     noise: float = noise_option("observation noise level on the network input, in [0, 1]")
     gamma: float = option(0.9, "discount", low=0.0, high=1.0)

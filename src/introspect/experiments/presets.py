@@ -7,6 +7,14 @@ from dataclasses import dataclass, fields, replace
 from introspect.choreographer import VARIANTS
 from introspect.errors import UsageError
 from introspect.options import MAX_EPISODES
+from introspect.protocol import (
+    CLONING_EPISODES,
+    EVAL_EPISODES,
+    EVAL_EVERY,
+    RECORDED_EPISODES,
+    TRAINING_EPISODES,
+    VAE_EPOCHS,
+)
 
 MAX_SEEDS = 1000  # seeds per variant: one run each
 
@@ -15,19 +23,19 @@ MAX_SEEDS = 1000  # seeds per variant: one run each
 class Preset:
     name: str
     train_behaviours: bool = False  # False: use the behaviours shipped in the package (noise-free, as trained)
-    behaviour_episodes: tuple[int, int, int] = (2500, 2000, 3000)  # cloning stages, noise-free (when trained)
-    activation_episodes: int = 2000  # episodes recorded for each noise level's VAE dataset
+    behaviour_episodes: tuple[int, int, int] = CLONING_EPISODES  # cloning stages, noise-free (when trained)
+    activation_episodes: int = RECORDED_EPISODES  # episodes recorded for each noise level's VAE dataset
     activation_driver: str = "behaviours"  # who drives them: behaviours (reference code) | expert (paper text)
-    vae_epochs: int = 100  # VAE training epochs
+    vae_epochs: int = VAE_EPOCHS  # VAE training epochs
     exp2_seeds: int = 10  # experiment 2: seeds per variant
     exp2_variants: tuple[str, ...] = VARIANTS  # experiment 2: variants
     exp3_seeds: int = 5  # experiment 3: seeds per variant and noise level (0: skip)
     exp3_noise: tuple[float, ...] = (0.05, 0.10)  # experiment 3: noise levels
     exp3_variants: tuple[str, ...] = ("bbrl", "means_fe", "means", "means_logvar")  # the paper drops 2D
     exp3_episodes: int | None = None  # experiment 3 training episodes (None: same as ``episodes``)
-    episodes: int = 2000  # choreographer training episodes
-    eval_every: int = 100  # episodes between evaluations
-    eval_episodes: int = 100  # episodes per evaluation
+    episodes: int = TRAINING_EPISODES  # choreographer training episodes
+    eval_every: int = EVAL_EVERY  # episodes between evaluations
+    eval_episodes: int = EVAL_EPISODES  # episodes per evaluation
     tsne_points: int = 3000  # points embedded in the t-SNE figure
     video: bool = True  # render a GIF of the best variant into the report
 
@@ -59,8 +67,10 @@ class Preset:
             raise UsageError(f"preset field tsne_points must be at least 10, got {self.tsne_points}")
         if self.eval_every > min(self.episodes, self.exp3_episodes or self.episodes):
             raise UsageError(f"eval_every ({self.eval_every}) is larger than the training episodes")
-        if self.activation_driver not in ("behaviours", "expert"):
-            raise UsageError(f"preset field activation_driver must be behaviours or expert, "
+        from introspect.introspection.jobs import RECORDING_DRIVERS
+
+        if self.activation_driver not in RECORDING_DRIVERS:
+            raise UsageError(f"preset field activation_driver must be one of {', '.join(RECORDING_DRIVERS)}, "
                              f"got {self.activation_driver!r}")
         for v in (*self.exp2_variants, *self.exp3_variants):
             if v not in VARIANTS:

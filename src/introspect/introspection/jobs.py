@@ -34,6 +34,7 @@ from introspect.fileio import (
     safe_np_load,
 )
 from introspect.options import MAX_SEED, Config, episodes_option, noise_option, option, seed_option
+from introspect.protocol import RECORDED_EPISODES
 from introspect.introspection.checkpoint import CKPT_KEYS, CheckpointError
 from introspect.introspection.io import load_vae_file, vae_info, vae_info_path, vae_outputs
 from introspect.introspection.recorder import ENCODER_POINT, POINTS, ActivationRecorder
@@ -83,7 +84,7 @@ class RecordingDriver:
 
 @dataclass
 class RecordingConfig(Config):
-    episodes: int = episodes_option(2000, "recorded episodes (the paper's 2000)", high=MAX_RECORDED_EPISODES,
+    episodes: int = episodes_option(RECORDED_EPISODES, "recorded episodes (the paper's 2000)", high=MAX_RECORDED_EPISODES,
                                     why="activations are kept in memory, ~40 kB an episode")
     noise: float = noise_option("observation noise level in [0, 1]")
     seed: int = seed_option(0, "run seed")

@@ -17,6 +17,7 @@ from introspect.fileio import state_dict_problem
 from introspect.introspection.checkpoint import CheckpointError, checkpoint_problem
 from introspect.introspection.records import VaeHealth
 from introspect.options import Config, flag_of, lr_option, option, seed_option
+from introspect.protocol import VAE_EPOCHS
 
 KL_REDUCTIONS = ("sum", "mean", "batchmean")
 MAX_EPOCHS = 1_000_000
@@ -30,7 +31,7 @@ RESUMABLE_FIELDS = ("epochs",)
 class VAEConfig(Config):
     lr: float = lr_option(1e-3, "Adam learning rate (paper)")
     batch_size: int = option(128, "minibatch size (paper)", low=1, high=10**7)
-    epochs: int = option(100, "passes over the training split (paper)", low=1, high=MAX_EPOCHS,
+    epochs: int = option(VAE_EPOCHS, "passes over the training split (paper)", low=1, high=MAX_EPOCHS,
                          why="far beyond any useful VAE training")
     val_fraction: float = option(0.2, "share of *episodes* held out for validation (paper: 80/20)", low=0.01,
                                  high=0.99)
