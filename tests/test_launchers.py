@@ -140,3 +140,32 @@ def test_abort_stops_a_running_job_and_nothing_is_written_after(launcher, tmp_pa
     stamp = sorted((p, p.stat().st_mtime_ns) for p in tmp_path.rglob("*") if p.is_file())
     time.sleep(2.0)
     assert sorted((p, p.stat().st_mtime_ns) for p in tmp_path.rglob("*") if p.is_file()) == stamp  # no writer left
+
+
+def test_a_dead_worker_fails_its_job_as_the_machine_s_fault_and_the_pool_goes_on(tmp_path):
+    """A worker killed under a job (as the kernel's OOM killer would): that job returns failed, the
+    machine to blame, with one line; a new pool then runs the next job."""
+    import multiprocessing
+    import os
+    import signal
+
+    from introspect.experiments.launchers.local import LocalLauncher
+
+    launcher = LocalLauncher(1)
+    try:
+        long = _run(0, episodes=2000)
+        launcher.submit(long, tmp_path)
+        deadline = time.monotonic() + 60.0
+        while not (tmp_path / long.output_dir).is_dir() and time.monotonic() < deadline:
+            time.sleep(0.1)  # the job has started in the worker
+        for worker in multiprocessing.active_children():
+            os.kill(worker.pid, signal.SIGKILL)
+        (_, r), = _wait_all(launcher, 1).values()
+        assert r.failed and r.fault.machine and not long.done(tmp_path)
+        assert "worker process died" in r.fault.error and len(r.fault.error.splitlines()) == 1
+        ok = _run(1)
+        launcher.submit(ok, tmp_path)
+        (_, r), = _wait_all(launcher, 1).values()
+        assert r.status is JobStatus.DONE and ok.done(tmp_path)
+    finally:
+        launcher.close()

@@ -66,8 +66,11 @@ class JobReturn:
 
 
 def worker_died(job: Job, exc: BaseException) -> JobReturn:
-    """The return of a job whose worker process died under it (killed for memory, a crash in native code)."""
-    return JobReturn(job.key, JobStatus.FAILED, Fault("WorkerDied", f"worker died: {exc!r}", machine=True))
+    """The return of a job whose worker process died under it (killed for memory, a crash in native code):
+    ``exc`` is what the launcher got instead of the job's return; the machine is to blame."""
+    fault = Fault.of(exc)
+    return JobReturn(job.key, JobStatus.FAILED,
+                     Fault(fault.exception, f"its worker process died ({fault.message or 'no message'})", machine=True))
 
 
 # ----------------------------------------------------------------------------- what each kind runs

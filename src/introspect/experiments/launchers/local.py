@@ -11,6 +11,7 @@ import os
 import signal
 import time
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -101,17 +102,29 @@ class LocalLauncher:
     """A process pool of ``workers`` processes on this machine."""
 
     def __init__(self, workers: int):
-        self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
-                                        initializer=_worker_init, initargs=(os.getpid(),))
         self.slots = workers
         self.running: dict[Future, Job] = {}
+        self.pool = self._start_pool()
+
+    def _start_pool(self) -> ProcessPoolExecutor:
+        pool = ProcessPoolExecutor(max_workers=self.slots, mp_context=get_context("spawn"),
+                                   initializer=_worker_init, initargs=(os.getpid(),))
         with _sigint_blocked():
-            for _ in range(workers):  # start every worker now (the pool would start them one job at a time)
-                self.pool.submit(_warm_up)
+            for _ in range(self.slots):  # start every worker now (the pool would start them one job at a time)
+                pool.submit(_warm_up)
+        return pool
 
     def submit(self, job: Job, root: Path) -> None:
-        with _sigint_blocked():  # a worker that died is replaced here
-            self.running[self.pool.submit(_run_in_worker, job, str(root))] = job
+        with _sigint_blocked():  # a worker that exited normally is replaced by the pool here
+            try:
+                future = self.pool.submit(_run_in_worker, job, str(root))
+            except BrokenProcessPool:
+                # A worker died (killed for memory, a crash in native code): the pool ended every job it
+                # ran (each returns as failed from wait_any) and takes no more. A new pool takes the rest.
+                self.pool.shutdown(wait=True, cancel_futures=True)
+                self.pool = self._start_pool()
+                future = self.pool.submit(_run_in_worker, job, str(root))
+            self.running[future] = job
 
     def wait_any(self) -> list[tuple[Job, JobReturn]]:
         done, _ = wait(list(self.running), return_when=FIRST_COMPLETED)
