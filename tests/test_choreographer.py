@@ -1,6 +1,8 @@
 """The choreographer: A2C arithmetic, decisions, time-outs, determinism, resume (SPEC §5)."""
 
+import json
 import math
+import shutil
 
 import numpy as np
 import pytest
@@ -274,3 +276,97 @@ def test_diagnostic_fc2_readouts():
     with pytest.raises(ValueError, match="diagnostic of the bbrl readout"):
         ChoreographerConfig(variant="means", fc2_gain=2.0).validate()
     assert ChoreographerConfig(fc2_centre=True).uses_vae() and not ChoreographerConfig().uses_vae()
+
+
+# ----------------------------------------------------------------------------- the run's files, as read
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    """A finished two-episode run; tests copy it before changing its files."""
+    out = tmp_path_factory.mktemp("finished") / "run"
+    torch.manual_seed(0)
+    train_choreographer(_cfg(episodes=2, eval_every=1, eval_episodes=1), out, ReactiveNet(), progress=False,
+                        tensorboard=False)
+    return out
+
+
+def _rewrite(path, change):
+    path.write_text(json.dumps(change(json.loads(path.read_text()))))
+
+
+def test_result_json_keeps_the_bytes_of_the_dict_it_was(tmp_path, finished_run):
+    """Finished runs on disk hold the old dict's result.json: the record writes exactly those bytes."""
+    from introspect.choreographer.records import RunResult, read_run_result
+    from introspect.fileio import atomic_write_json
+
+    for noise in (0, 0.1):  # a library caller's int noise stays an int, as it did
+        old = {"variant": "bbrl", "seed": 1, "noise": noise, "episodes": 2, "final_success": 0.5, "out": "r"}
+        atomic_write_json(tmp_path / "old.json", old)
+        atomic_write_json(tmp_path / "new.json", RunResult(**old).to_json())
+        assert (tmp_path / "old.json").read_bytes() == (tmp_path / "new.json").read_bytes()
+    result = read_run_result(finished_run)
+    last = float((finished_run / "eval.csv").read_text().splitlines()[-1].split(",")[1])
+    assert result == RunResult("bbrl", 1, 0.0, 2, last, str(finished_run))
+    assert train_choreographer(_cfg(episodes=2, eval_every=1, eval_episodes=1), finished_run, ReactiveNet(),
+                               progress=False) == result  # a finished run returns its result.json, read back
+    assert list(result.to_json()) == ["variant", "seed", "noise", "episodes", "final_success", "out"]  # the CLI's
+    run = shutil.copytree(finished_run, tmp_path / "bad")
+    _rewrite(run / "result.json", lambda r: {**r, "final_success": "1.0"})
+    with pytest.raises(UsageError, match=r"result\.json: final_success must be a number, got '1\.0'"):
+        read_run_result(run)
+    _rewrite(run / "result.json", lambda r: {**r, "final_success": 1.0, "extra": 1})
+    with pytest.raises(UsageError, match=r"result\.json: .*unknown field\(s\) extra"):
+        read_run_result(run)
+
+
+def test_run_config_as_read(tmp_path, finished_run):
+    from introspect.choreographer.train import read_run_config
+
+    assert read_run_config(finished_run) == _cfg(episodes=2, eval_every=1, eval_episodes=1)
+    run = shutil.copytree(finished_run, tmp_path / "run")
+    config = run / "config.json"
+    _rewrite(config, lambda c: {k: v for k, v in c.items() if k != "phase_commands"})
+    assert read_run_config(run).phase_commands == "ours"  # runs from before the field used our commands
+    for change, needle in [(lambda c: {k: v for k, v in c.items() if k != "episodes"}, "episodes is missing"),
+                           (lambda c: {**c, "episodes": 2.5}, "episodes must be an integer, got 2.5"),
+                           (lambda c: {**c, "noise": True}, "noise must be a number, got True"),
+                           (lambda c: {**c, "noise": 2}, "noise 2 is more than the limit 1"),
+                           (lambda c: {**c, "fc2_centre": "yes"}, "fc2_centre must be true or false"),
+                           (lambda c: {**c, "variant": "nope"}, "unknown variant 'nope'")]:
+        odd = shutil.copytree(finished_run, tmp_path / "odd")
+        _rewrite(odd / "config.json", change)
+        with pytest.raises(UsageError) as err:
+            read_run_config(odd)
+        assert str(err.value).startswith(f"{odd / 'config.json'}: ") and needle in str(err.value)
+        assert type(err.value) is UsageError  # not a ConfigError, which the CLI would name as a flag
+        shutil.rmtree(odd)
+
+
+def test_an_old_runs_config_renders_with_our_phase_commands(tmp_path, finished_run, monkeypatch):
+    from introspect.experiments import render
+
+    run = shutil.copytree(finished_run, tmp_path / "run")
+    _rewrite(run / "config.json", lambda c: {k: v for k, v in c.items() if k != "phase_commands"})
+    seen = []
+    real = render.ChoreographerDriver
+
+    def driver(*args, **kwargs):
+        seen.append(kwargs["phase_commands"])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(render, "ChoreographerDriver", driver)
+    out = render.render_episode(tmp_path / "x.gif", run_dir=run, config=render.RenderConfig(size=(32, 24)))
+    assert seen == ["ours"] and out["frames"] > 0 and (tmp_path / "x.gif").stat().st_size > 0
+
+
+def test_a_nan_final_success_makes_the_run_incomplete(tmp_path, finished_run):
+    from introspect.experiments.results import RunLoadError, load_run
+
+    assert load_run(finished_run).eval_episodes.tolist() == [1, 2]
+    run = shutil.copytree(finished_run, tmp_path / "run")
+    _rewrite(run / "result.json", lambda r: {**r, "final_success": float("nan")})
+    with pytest.raises(RunLoadError, match="final success is nan") as err:
+        load_run(run)
+    assert err.value.incomplete
+    _rewrite(run / "config.json", lambda c: {k: v for k, v in c.items() if k != "eval_every"})
+    with pytest.raises(RunLoadError, match=r"config\.json: eval_every is missing"):
+        load_run(run)

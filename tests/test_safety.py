@@ -245,7 +245,7 @@ def test_run_finished_by_another_process_while_this_one_waited_is_not_redone(scr
     monkeypatch.setattr(lock_mod, "DirectoryLock", LateLock)
     result = train_choreographer(cfg, out, net, progress=False, tensorboard=False)
     assert stamps and stamp() == stamps[0]  # nothing redone, nothing rewritten
-    assert result["episodes"] == 6 and len((out / "train.csv").read_text().splitlines()) == 7
+    assert result.episodes == 6 and len((out / "train.csv").read_text().splitlines()) == 7
 
 
 # ----------------------------------------------------------------------------- 4. reproduce's workers

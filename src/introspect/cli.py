@@ -142,7 +142,7 @@ def _args_train_choreographer(p: argparse.ArgumentParser) -> None:
 def cmd_train_choreographer(a: argparse.Namespace, config) -> None:
     from introspect.choreographer.jobs import run_choreographer
 
-    _emit(run_choreographer(config, a.out, a.behaviours, a.vae, progress=not a.json), a.json)
+    _emit(run_choreographer(config, a.out, a.behaviours, a.vae, progress=not a.json).to_json(), a.json)
 
 
 def _args_collect(p: argparse.ArgumentParser) -> None:

@@ -2,13 +2,15 @@
 introspection stage's VAE info, health, separation scores and t-SNE result; the sweep's summary; the
 claims' rows). ``from_json`` builds nested dataclasses from the type hints and refuses keys a record does
 not know, unless it is an open record (one another module writes, which may grow), whose ``REST`` field
-keeps them. Shared, below every stage: it knows no stage's records.
+keeps them; ``scalar_problem`` checks the types of a file's scalars before they become a record.
+Shared, below every stage: it knows no stage's records.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import reprlib
 import types
 import typing
 from dataclasses import field
@@ -116,6 +118,33 @@ class JSONRecord:
     @classmethod
     def from_json(cls, d: Mapping):
         return _from_json(cls, d)
+
+
+_SCALARS = {str: "a string", int: "an integer", float: "a number", bool: "true or false"}
+
+
+def scalar_problem(tp: type, values: Mapping[str, Any], required: tuple[str, ...] = ()) -> str | None:
+    """Why ``values`` (parsed JSON) cannot be the dataclass ``tp``'s scalar fields (str, int, float, bool),
+    as one line, or None: a field without a default or in ``required`` is missing, or a field holds
+    another JSON type (an int is a float; a bool is neither). ``from_json`` checks no scalar's type; keys
+    that are not fields are the caller's to judge."""
+    hints = typing.get_type_hints(tp)
+    for f in dataclasses.fields(tp):
+        kind = hints[f.name]
+        if f.name not in values:
+            no_default = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+            if no_default or f.name in required:
+                return f"{f.name} is missing"
+            continue
+        if kind in _SCALARS and not _is_scalar(kind, values[f.name]):
+            return f"{f.name} must be {_SCALARS[kind]}, got {reprlib.repr(values[f.name])}"
+    return None
+
+
+def _is_scalar(kind: type, v: Any) -> bool:
+    if kind is bool or isinstance(v, bool):  # JSON's true/false: only a bool, never a number
+        return kind is bool and isinstance(v, bool)
+    return isinstance(v, (int, float) if kind is float else kind)
 
 
 def optional_field() -> Any:

@@ -6,6 +6,7 @@ from pathlib import Path
 
 from introspect.behaviours.io import load_behaviours
 from introspect.behaviours.networks import ReactiveNet
+from introspect.choreographer.records import RunResult
 from introspect.choreographer.train import ChoreographerConfig, train_choreographer
 from introspect.errors import UsageError
 from introspect.introspection.io import load_vae_file
@@ -22,7 +23,7 @@ def run_choreographer(
     vae: str | Path | None = None,
     progress: bool = False,
     provenance: dict | None = None,
-) -> dict:
+) -> RunResult:
     """Validate everything first (nothing is written on bad input), load the inputs, train one run.
 
     ``behaviours``: the network, or a trained-behaviours folder or file (None: the shipped ones); ``vae``: the VAE file

@@ -14,7 +14,7 @@ same numbers.
 from __future__ import annotations
 
 import sys
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Callable, NamedTuple
 
@@ -27,6 +27,7 @@ from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
 from introspect.choreographer import VAE_VARIANTS, VARIANTS
 from introspect.choreographer.actor_critic import INITS, ActorCritic, a2c_losses
 from introspect.choreographer.readouts import Readout, make_readout
+from introspect.choreographer.records import EVAL_HEADER, TRAIN_HEADER, RunResult, read_run_result
 from introspect.env.fetch_rot import FetchPickAndPlaceRotEnv
 from introspect.env import BEHAVIOURS
 from introspect.env.runner import (
@@ -49,7 +50,18 @@ from introspect.fileio import atomic_torch_save, atomic_write_csv
 from introspect.machine import machine_info
 from introspect.options import Config, ConfigError, episodes_option, lr_option, noise_option, option, seed_option
 from introspect.protocol import EVAL_EPISODES, EVAL_EVERY, TRAINING_EPISODES
-from introspect.rundir import CHECKPOINT_ERRORS, EVAL_CSV, MODEL_FILE, TB_DIR, TRAIN_CSV, RunDir, checkpoint_mismatch
+from introspect.records import scalar_problem
+from introspect.rundir import (
+    CHECKPOINT_ERRORS,
+    CONFIG_FILE,
+    EVAL_CSV,
+    MODEL_FILE,
+    TB_DIR,
+    TRAIN_CSV,
+    RunDir,
+    checkpoint_mismatch,
+    read_config,
+)
 from introspect.tblog import TensorBoardLog
 
 TIMEOUT_DECISIONS = ("reference", "stop")
@@ -107,6 +119,29 @@ class ChoreographerConfig(Config):
         return self.variant in VAE_VARIANTS or self.fc2_centre
 
 
+# A run's config.json: its config's fields, its inputs' provenance and MACHINE_KEY. Every run's states these
+# fields (their defaults say nothing of a run):
+RECORDED_FIELDS = ("variant", "seed", "noise", "episodes", "eval_every")
+# A field added since is absent from an older run's config.json: that run used the field's default, or this.
+BEFORE_FIELD = {"phase_commands": "ours"}  # runs from before the field existed used our phase commands
+
+
+def read_run_config(run_dir: str | Path) -> ChoreographerConfig:
+    """The config of the run in ``run_dir``, as its ``config.json`` states it (UsageError naming the file and
+    the field that is missing, of the wrong type or out of bounds)."""
+    values = read_config(run_dir)
+    problem = scalar_problem(ChoreographerConfig, values, required=RECORDED_FIELDS)
+    if problem is None:
+        names = {f.name for f in fields(ChoreographerConfig)}
+        config = ChoreographerConfig(**{**BEFORE_FIELD, **{k: v for k, v in values.items() if k in names}})
+        try:
+            config.validate()
+            return config
+        except ConfigError as exc:  # a field of the file, not a flag: a UsageError of its own
+            problem = str(exc)
+    raise UsageError(f"{Path(run_dir) / CONFIG_FILE}: {problem}")
+
+
 class ChoreographerDriver(HeadsDriver):
     """At each decision point the actor-critic picks the head that drives the phase."""
 
@@ -162,10 +197,6 @@ class ChoreographerDriver(HeadsDriver):
     def end_episode(self, result: EpisodeResult) -> None:
         if len(self.choices) == len(BEHAVIOURS):  # the retract decision was made (always, by the reference rule): the outcome
             self.rewards.append(1.0 if result.success else -1.0)
-
-
-TRAIN_HEADER = ["episode", "reward", "success", "value_approach", "value_grasp", "value_retract", "behaviours"]
-EVAL_HEADER = ["episode", "success"]
 
 
 def _fmt(x: float) -> str:
@@ -254,7 +285,7 @@ def train_choreographer(
     provenance: dict | None = None,
     env_factory: Callable[[], FetchPickAndPlaceRotEnv] = make_env,
     tensorboard: bool = True,
-) -> dict:
+) -> RunResult:
     """Train (or resume, or return the finished result of) one run into ``out_dir`` (a
     :class:`~introspect.rundir.RunDir`: refused if it holds another run, locked while it runs).
 
@@ -268,7 +299,7 @@ def train_choreographer(
     identity = {**asdict(config), **(provenance or {})}
     result = run.run(identity, lambda: _train(config, run, identity, behaviours, encoder, progress, env_factory,
                                               tensorboard))
-    return run.read_result() if result is None else result
+    return read_run_result(run.path) if result is None else result
 
 
 def _restore(ck: dict, run: RunDir, model: ActorCritic, readout: Readout, opt: torch.optim.Optimizer) -> tuple:
@@ -293,7 +324,7 @@ def _restore(ck: dict, run: RunDir, model: ActorCritic, readout: Readout, opt: t
 def _train(config: ChoreographerConfig, run: RunDir, identity: dict, behaviours: ReactiveNet,
            encoder: torch.nn.Module | None, progress: bool,
            env_factory: Callable[[], FetchPickAndPlaceRotEnv],
-           tensorboard: bool) -> dict:
+           tensorboard: bool) -> RunResult:
     """The training loop, in a locked run folder that is new or holds this run unfinished."""
     out = run.path
     torch.set_num_threads(1)
@@ -369,9 +400,9 @@ def _train(config: ChoreographerConfig, run: RunDir, identity: dict, behaviours:
     tb.close()
     write_csvs()
     atomic_torch_save(out / MODEL_FILE, {"model": model.state_dict(), "readout": readout.state_dict()})
-    result = {"variant": config.variant, "seed": config.seed, "noise": config.noise, "episodes": config.episodes,
-              "final_success": float(eval_rows[-1][1]), "out": str(out)}
-    run.finish(result)
+    result = RunResult(variant=config.variant, seed=config.seed, noise=config.noise, episodes=config.episodes,
+                       final_success=float(eval_rows[-1][1]), out=str(out))
+    run.finish(result.to_json())
     return result
 
 

@@ -17,47 +17,43 @@ from PIL import Image, ImageDraw
 from introspect.behaviours.driver import HeadsDriver
 from introspect.behaviours.io import load_behaviours
 from introspect.behaviours.networks import FrozenPolicy
+from introspect.choreographer.train import ChoreographerConfig, ChoreographerDriver, read_run_config
 from introspect.env.runner import BEHAVIOURS, EVAL_SEED, EVAL_STREAM, HOLD, PHASES, EpisodeRunner, EpisodeSeed, make_env
 from introspect.errors import UsageError
 from introspect.fileio import atomic_write_bytes, claim_outputs, protect_inputs, safe_torch_load
 from introspect.options import Config, option
-from introspect.rundir import CONFIG_FILE, MODEL_FILE, read_config
+from introspect.rundir import CONFIG_FILE, MODEL_FILE
 
 
-def _choreographer_driver(run_dir: Path, policy: FrozenPolicy):
-    from introspect.choreographer import INTERNAL_STATE_VARIANTS, VARIANTS
+def _choreographer_driver(run_dir: Path, run: ChoreographerConfig, policy: FrozenPolicy) -> ChoreographerDriver:
+    """The greedy actor-critic of the finished run in ``run_dir``, whose config is ``run``."""
+    from introspect.choreographer import INTERNAL_STATE_VARIANTS
     from introspect.choreographer.actor_critic import ActorCritic
     from introspect.choreographer.readouts import make_readout
-    from introspect.choreographer.train import ChoreographerDriver
     from introspect.introspection.vae import VAE, load_vae
 
-    cfg = read_config(run_dir)
     ck = safe_torch_load(run_dir / MODEL_FILE, "choreographer model")
-    if cfg.get("variant") not in VARIANTS or not isinstance(ck, dict) or not {"model", "readout"} <= set(ck):
-        raise UsageError(f"{run_dir} is not a finished train-choreographer run ({CONFIG_FILE} / {MODEL_FILE})")
+    if not isinstance(ck, dict) or not {"model", "readout"} <= set(ck):
+        raise UsageError(f"{run_dir} is not a finished train-choreographer run ({MODEL_FILE})")
     encoder = None
-    if cfg["variant"] == "bbrl_scaled":  # only the VAE's statistics, which model.pt's readout carries
+    if run.variant == "bbrl_scaled":  # only the VAE's statistics, which model.pt's readout carries
         encoder = VAE()
-    elif cfg["variant"] in INTERNAL_STATE_VARIANTS:
+    elif run.variant in INTERNAL_STATE_VARIANTS:
         enc_state = {k[len("encoder."):]: v for k, v in ck["readout"].items() if k.startswith("encoder.")}
         try:
             encoder = load_vae(enc_state)
         except ValueError as exc:
             raise UsageError(f"{run_dir / MODEL_FILE}: {exc}") from None
-    if cfg.get("fc2_centre"):
+    if run.fc2_centre:
         encoder = VAE()  # the mean is in model.pt's readout
-    readout = make_readout(cfg["variant"], encoder, fc2_gain=float(cfg.get("fc2_gain", 1.0)),
-                           fc2_centre=bool(cfg.get("fc2_centre", False)))
+    readout = make_readout(run.variant, encoder, fc2_gain=run.fc2_gain, fc2_centre=run.fc2_centre)
     model = ActorCritic(readout.d_in)
     try:
         model.load_state_dict(ck["model"])
         readout.load_state_dict(ck["readout"])
     except (RuntimeError, KeyError) as exc:
-        raise UsageError(f"{run_dir / MODEL_FILE} does not match variant {cfg['variant']}: {exc}") from None
-    # runs from before the field existed used our phase commands
-    driver = ChoreographerDriver(policy, readout, model, "greedy", learn=False,
-                                 phase_commands=cfg.get("phase_commands", "ours"))
-    return driver, cfg, EVAL_SEED
+        raise UsageError(f"{run_dir / MODEL_FILE} does not match variant {run.variant}: {exc}") from None
+    return ChoreographerDriver(policy, readout, model, "greedy", learn=False, phase_commands=run.phase_commands)
 
 
 @dataclass
@@ -81,22 +77,18 @@ def render_episode(out: str | Path, run_dir: str | Path | None = None, behaviour
         inputs.update({"run config": Path(run_dir) / CONFIG_FILE, "run model": Path(run_dir) / MODEL_FILE})
     claim_outputs({"GIF": out}, inputs)  # before any work: not a folder or a device, writable
     torch.set_num_threads(1)
-    noise = 0.0
+    run = None
     if run_dir is not None:
         if not Path(run_dir).is_dir():
             raise UsageError(f"--run {run_dir} is not a folder")
-        noise = read_config(run_dir).get("noise", 0.0)
-        if isinstance(noise, bool) or not isinstance(noise, (int, float)) or not 0.0 <= noise <= 1.0:
-            raise UsageError(f"{Path(run_dir) / CONFIG_FILE}: noise {noise!r} is not a level in [0, 1]")
-        noise = float(noise)
+        run = read_run_config(run_dir)  # before the behaviours load: a bad config is refused first
     policy = FrozenPolicy(load_behaviours(behaviours))
-    if run_dir is not None:
-        driver, cfg, seed = _choreographer_driver(Path(run_dir), policy)
-        title = f"choreographer: {cfg['variant']}"
+    if run is not None:
+        driver, title = _choreographer_driver(Path(run_dir), run, policy), f"choreographer: {run.variant}"
     else:
-        driver, seed, title = HeadsDriver(policy), EVAL_SEED, "fixed order"
+        driver, title = HeadsDriver(policy), "fixed order"
     env = make_env(render_mode="rgb_array", width=size[0], height=size[1])
-    runner = EpisodeRunner(env, noise, policy.approach_input_offset)
+    runner = EpisodeRunner(env, run.noise if run is not None else 0.0, policy.approach_input_offset)
     frames: list[Image.Image] = []
 
     def grab(rec) -> None:
@@ -108,7 +100,7 @@ def render_episode(out: str | Path, run_dir: str | Path | None = None, behaviour
         draw.text((4, 16), f"phase: {PHASES[rec.phase]}   behaviour: {behaviour}", fill=(255, 255, 0))
         frames.append(img.convert("P", palette=Image.ADAPTIVE))
 
-    result = runner.run(driver, EpisodeSeed.derive(seed, episode, EVAL_STREAM), on_step=grab)
+    result = runner.run(driver, EpisodeSeed.derive(EVAL_SEED, episode, EVAL_STREAM), on_step=grab)
     env.close()
     buf = io.BytesIO()
     frames[0].save(buf, format="GIF", save_all=True, append_images=frames[1:], duration=80, loop=0)

@@ -1,13 +1,12 @@
 """A finished choreographer run's curves, read from its run folder, and whether it is whole.
 
-A run directory holds ``eval.csv`` (``episode,success``) and ``train.csv``
-(``episode,reward,success,value_approach,value_grasp,value_retract,behaviours``).
+A run directory holds ``eval.csv`` and ``train.csv``, whose columns :mod:`introspect.choreographer.records`
+defines (``EVAL_HEADER``, ``TRAIN_HEADER``).
 """
 
 from __future__ import annotations
 
 import csv
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,8 +14,19 @@ from typing import Sequence
 
 import numpy as np
 
-from introspect.choreographer.train import ChoreographerConfig
+from introspect.choreographer.records import (
+    CHOICES,
+    EPISODE,
+    EVAL_HEADER,
+    REWARD,
+    SUCCESS,
+    TRAIN_HEADER,
+    VALUE_COLUMNS,
+    read_run_result,
+)
+from introspect.choreographer.train import read_run_config
 from introspect.env import BEHAVIOURS
+from introspect.errors import MachineFault, UsageError
 from introspect.rundir import CONFIG_FILE, EVAL_CSV, FAILED_FILE, RESULT_FILE, TRAIN_CSV
 
 DECISION_POINTS: tuple[str, ...] = BEHAVIOURS  # the choreographer decides at the start of each
@@ -114,11 +124,11 @@ def load_run(run_dir: str | Path) -> RunCurves:
             if (run_dir / name).is_file() and not _ends_with_newline(run_dir / name):
                 raise RunLoadError(f"{run_dir}: incomplete: {name} does not end with a full line (cut short?)",
                                    incomplete=True)
-    rows = _read_rows(eval_path, ("episode", "success"))
+    rows = _read_rows(eval_path, EVAL_HEADER)
     if not rows:
         raise RunLoadError(f"{eval_path}: no evaluation rows")
-    ep = np.array([int(_float(r["episode"], f"{eval_path} episode")) for r in rows], dtype=np.int64)
-    su = np.array([_float(r["success"], f"{eval_path} success") for r in rows], dtype=float)
+    ep = np.array([int(_float(r[EPISODE], f"{eval_path} {EPISODE}")) for r in rows], dtype=np.int64)
+    su = np.array([_float(r[SUCCESS], f"{eval_path} {SUCCESS}") for r in rows], dtype=float)
     if np.any(~np.isfinite(su)) or np.any((su < 0) | (su > 1)):
         raise RunLoadError(f"{eval_path}: success must be a fraction in [0, 1]")
     order = _dedupe_sorted(ep)
@@ -126,17 +136,15 @@ def load_run(run_dir: str | Path) -> RunCurves:
 
     train_path = run_dir / TRAIN_CSV
     if train_path.is_file():
-        cols = ("episode", "reward", "success", "value_approach", "value_grasp", "value_retract")
-        trows = _read_rows(train_path, cols)
+        # a train.csv without the choices column reads as choices unknown (empty)
+        trows = _read_rows(train_path, [c for c in TRAIN_HEADER if c != CHOICES])
         if trows:
-            tep = np.array([int(_float(r["episode"], f"{train_path} episode")) for r in trows], dtype=np.int64)
-            rew = np.array([_float(r["reward"], f"{train_path} reward", True) for r in trows])
-            tsu = np.array([_float(r["success"], f"{train_path} success", True) for r in trows])
-            val = np.array(
-                [[_float(r[f"value_{d}"], f"{train_path} value_{d}", True) for d in DECISION_POINTS] for r in trows],
-                dtype=float,
-            ).reshape(-1, 3)
-            beh = [(r.get("behaviours") or "").strip() for r in trows]
+            tep = np.array([int(_float(r[EPISODE], f"{train_path} {EPISODE}")) for r in trows], dtype=np.int64)
+            rew = np.array([_float(r[REWARD], f"{train_path} {REWARD}", True) for r in trows])
+            tsu = np.array([_float(r[SUCCESS], f"{train_path} {SUCCESS}", True) for r in trows])
+            val = np.array([[_float(r[c], f"{train_path} {c}", True) for c in VALUE_COLUMNS] for r in trows],
+                           dtype=float).reshape(-1, len(VALUE_COLUMNS))
+            beh = [(r.get(CHOICES) or "").strip() for r in trows]
             o = _dedupe_sorted(tep)
             run.train_episodes, run.train_reward, run.train_success = tep[o], rew[o], tsu[o]
             run.train_values = val[o]
@@ -164,21 +172,17 @@ def incomplete_reason(run_dir: str | Path, run: RunCurves) -> str | None:
     success its ``result.json`` states."""
     run_dir = Path(run_dir)
     try:
-        cfg = json.loads((run_dir / CONFIG_FILE).read_text())
-    except (OSError, ValueError) as exc:
-        return f"config.json is unreadable ({str(exc)[:100]})"
-    if not isinstance(cfg, dict):
-        return f"config.json holds a JSON {type(cfg).__name__}, not a run config"
-    n, every = cfg.get("episodes"), cfg.get("eval_every")
-    if type(n) is not int or type(every) is not int or n <= 0 or every <= 0:
-        return f"config.json promises no episode count (episodes {n!r}, eval_every {every!r})"
+        config = read_run_config(run_dir)
+    except (UsageError, MachineFault) as exc:  # an unreadable file, or an odd one: why this run is not used
+        return str(exc)
+    n, every = config.episodes, config.eval_every
     for name in (EVAL_CSV, TRAIN_CSV):
         path = run_dir / name
         if not path.is_file():
             return f"no {name}"
         if not _ends_with_newline(path):
             return f"{name} does not end with a full line (cut short?)"
-    promised = ChoreographerConfig(episodes=n, eval_every=every).evaluation_points()
+    promised = config.evaluation_points()
     got = [int(e) for e in run.eval_episodes]
     if got != promised:
         return (f"eval.csv holds {len(got)} of the {len(promised)} evaluations config.json promises "
@@ -186,14 +190,12 @@ def incomplete_reason(run_dir: str | Path, run: RunCurves) -> str | None:
     tep = [int(e) for e in run.train_episodes]
     if tep != list(range(1, n + 1)):
         return f"train.csv holds {len(tep)} of the {n} training episodes config.json promises"
-    result = run_dir / RESULT_FILE
-    if result.exists():
+    if (run_dir / RESULT_FILE).exists():
         try:
-            res = json.loads(result.read_text())
-        except (OSError, ValueError):
-            return "result.json is unreadable"
-        final = res.get("final_success") if isinstance(res, dict) else None
-        if not isinstance(final, (int, float)) or abs(float(final) - float(run.eval_success[-1])) > 1e-5:
+            final = read_run_result(run_dir).final_success
+        except (UsageError, MachineFault) as exc:
+            return str(exc)
+        if not abs(final - float(run.eval_success[-1])) <= 1e-5:  # a NaN final success is no match either
             return f"eval.csv ends at {run.eval_success[-1]:g}, result.json's final success is {final!r}"
     return None
 

@@ -1,0 +1,44 @@
+"""A choreographer run's files, defined once for :mod:`.train`, which writes them, and the statistics and
+``render``, which read them: the CSVs' columns and ``result.json`` (:class:`RunResult`). Its
+``config.json`` is read as a :class:`~.train.ChoreographerConfig` (:func:`~.train.read_run_config`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from introspect.env import BEHAVIOURS
+from introspect.errors import UsageError
+from introspect.records import JSONRecord, scalar_problem
+from introspect.rundir import RESULT_FILE, RunDir
+
+EPISODE, REWARD, SUCCESS, CHOICES = "episode", "reward", "success", "behaviours"
+VALUE_COLUMNS = tuple(f"value_{b}" for b in BEHAVIOURS)  # the critic's value at each decision point
+TRAIN_HEADER = [EPISODE, REWARD, SUCCESS, *VALUE_COLUMNS, CHOICES]  # train.csv: one row per training episode
+EVAL_HEADER = [EPISODE, SUCCESS]  # eval.csv: one row per evaluation
+
+
+@dataclass(frozen=True)
+class RunResult(JSONRecord):
+    """A finished run's ``result.json``, its done marker: ``final_success`` is its last evaluation's, ``out``
+    its folder as the training was given it. Written as ``to_json()``: the bytes of the dict it was before."""
+
+    variant: str
+    seed: int
+    noise: float
+    episodes: int
+    final_success: float
+    out: str
+
+
+def read_run_result(run_dir: str | Path) -> RunResult:
+    """A finished run's result (UsageError naming the file and what is wrong in it)."""
+    values = RunDir(run_dir, "choreographer run").read_result()
+    problem = scalar_problem(RunResult, values)
+    if problem is None:
+        try:
+            return RunResult.from_json(values)
+        except ValueError as exc:  # a key RunResult does not know
+            problem = str(exc)
+    raise UsageError(f"{Path(run_dir) / RESULT_FILE}: {problem}")
