@@ -110,13 +110,14 @@ def choreographer_pin(env=None, out_dir: str | Path | None = None) -> dict[str, 
     """The run's train.csv/eval.csv as typed columns (values NaN where not computed), plus the
     CSVs' text and the final weights for the bit-exact check."""
     from introspect.behaviours.io import load_behaviours
+    from introspect.choreographer.records import Provenance
     from introspect.choreographer.train import ChoreographerConfig, train_choreographer
 
     torch = _torch_one_thread()
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(out_dir) if out_dir is not None else Path(tmp) / "run"
         train_choreographer(ChoreographerConfig(**CHOREOGRAPHER_RUN), out, load_behaviours(), progress=False,
-                            provenance={"behaviours": None, "vae": None})  # its own envs (the lockstep evaluation needs several)
+                            provenance=Provenance())  # its own envs (the lockstep evaluation needs several)
         train_text, eval_text = (out / "train.csv").read_text(), (out / "eval.csv").read_text()
         weights = torch.load(out / "model.pt", weights_only=True)
     train, ev = _csv_columns(train_text), _csv_columns(eval_text)

@@ -6,15 +6,12 @@ from pathlib import Path
 
 from introspect.behaviours.io import load_behaviours
 from introspect.behaviours.networks import ReactiveNet
-from introspect.choreographer.records import RunResult
+from introspect.choreographer.records import SHIPPED, Provenance, RunResult
 from introspect.choreographer.train import ChoreographerConfig, train_choreographer
 from introspect.errors import UsageError
 from introspect.introspection.io import load_vae_file
 
 __all__ = ["ChoreographerConfig", "run_choreographer"]
-
-SHIPPED = "shipped"  # the provenance of the behaviours when none are given
-
 
 def run_choreographer(
     config: ChoreographerConfig,
@@ -22,7 +19,7 @@ def run_choreographer(
     behaviours: ReactiveNet | str | Path | None = None,
     vae: str | Path | None = None,
     progress: bool = False,
-    provenance: dict | None = None,
+    provenance: Provenance | None = None,
 ) -> RunResult:
     """Validate everything first (nothing is written on bad input), load the inputs, train one run.
 
@@ -36,10 +33,10 @@ def run_choreographer(
     if not config.uses_vae() and vae is not None:
         raise UsageError("variant bbrl reads the feature network only: drop --vae")
     if isinstance(behaviours, ReactiveNet) and provenance is None:
-        raise UsageError("an in-memory network needs provenance={'behaviours': ..., 'vae': ...}: where it came "
+        raise UsageError("an in-memory network needs a Provenance(behaviours=..., vae=...): where it came "
                          "from is part of the run's identity (a resumed run must use the same one)")
     net = behaviours if isinstance(behaviours, ReactiveNet) else load_behaviours(behaviours)
     encoder = load_vae_file(vae) if vae is not None else None
     if provenance is None:
-        provenance = {"behaviours": str(behaviours) if behaviours else SHIPPED, "vae": str(vae) if vae else None}
+        provenance = Provenance(str(behaviours) if behaviours else SHIPPED, str(vae) if vae else None)
     return train_choreographer(config, out, net, encoder, progress=progress, provenance=provenance)

@@ -5,18 +5,40 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from introspect.env import BEHAVIOURS
 from introspect.errors import UsageError
 from introspect.records import JSONRecord, scalar_problem
 from introspect.rundir import RESULT_FILE, RunDir
 
+if TYPE_CHECKING:
+    from introspect.choreographer.train import ChoreographerConfig
+
 EPISODE, REWARD, SUCCESS, CHOICES = "episode", "reward", "success", "behaviours"
 VALUE_COLUMNS = tuple(f"value_{b}" for b in BEHAVIOURS)  # the critic's value at each decision point
 TRAIN_HEADER = [EPISODE, REWARD, SUCCESS, *VALUE_COLUMNS, CHOICES]  # train.csv: one row per training episode
 EVAL_HEADER = [EPISODE, SUCCESS]  # eval.csv: one row per evaluation
+
+
+SHIPPED = "shipped"  # the behaviours' provenance when none are given: the package's own
+
+
+@dataclass(frozen=True)
+class Provenance:
+    """Where a run's inputs came from, as its ``config.json`` records them: part of the run's identity (a
+    resumed run must read the same). Paths as given; a sweep's are relative to its folder."""
+
+    behaviours: str = SHIPPED
+    vae: str | None = None
+
+
+def run_identity(config: "ChoreographerConfig", provenance: Provenance | None) -> dict:
+    """What a run folder's ``config.json`` holds, apart from the machine record: the config's fields and, if
+    given, the provenance of its inputs."""
+    return {**asdict(config), **(asdict(provenance) if provenance is not None else {})}
 
 
 @dataclass(frozen=True)

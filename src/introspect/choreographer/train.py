@@ -14,7 +14,7 @@ same numbers.
 from __future__ import annotations
 
 import sys
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Callable, NamedTuple
 
@@ -27,7 +27,14 @@ from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
 from introspect.choreographer import VAE_VARIANTS, VARIANTS
 from introspect.choreographer.actor_critic import INITS, ActorCritic, a2c_losses
 from introspect.choreographer.readouts import Readout, make_readout
-from introspect.choreographer.records import EVAL_HEADER, TRAIN_HEADER, RunResult, read_run_result
+from introspect.choreographer.records import (
+    EVAL_HEADER,
+    TRAIN_HEADER,
+    Provenance,
+    RunResult,
+    read_run_result,
+    run_identity,
+)
 from introspect.env.fetch_rot import FetchPickAndPlaceRotEnv
 from introspect.env import BEHAVIOURS
 from introspect.env.runner import (
@@ -282,7 +289,7 @@ def train_choreographer(
     behaviours: ReactiveNet,
     encoder: torch.nn.Module | None = None,
     progress: bool = True,
-    provenance: dict | None = None,
+    provenance: Provenance | None = None,
     env_factory: Callable[[], FetchPickAndPlaceRotEnv] = make_env,
     tensorboard: bool = True,
 ) -> RunResult:
@@ -296,7 +303,7 @@ def train_choreographer(
     if config.uses_vae() and encoder is None:
         raise UsageError(f"variant {config.variant} needs a trained VAE: pass its encoder")
     run = RunDir(out_dir, "choreographer run", config_cls=ChoreographerConfig)
-    identity = {**asdict(config), **(provenance or {})}
+    identity = run_identity(config, provenance)
     result = run.run(identity, lambda: _train(config, run, identity, behaviours, encoder, progress, env_factory,
                                               tensorboard))
     return read_run_result(run.path) if result is None else result

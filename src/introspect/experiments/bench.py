@@ -182,6 +182,7 @@ def _whole_process(episodes: int) -> WholeProcess:
     from pathlib import Path
 
     from introspect.behaviours.io import load_behaviours
+    from introspect.choreographer.records import Provenance
     from introspect.choreographer.train import ChoreographerConfig, train_choreographer
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -198,7 +199,7 @@ def _whole_process(episodes: int) -> WholeProcess:
         behaviours = load_behaviours()
         with PhysicsMeter() as meter:
             train_choreographer(config, f"{tmp}/replay", behaviours, progress=False,
-                                provenance={"behaviours": None, "vae": None})
+                                provenance=Provenance())
         same = all((Path(tmp, "process", f).read_bytes() == Path(tmp, "replay", f).read_bytes())
                    for f in (TRAIN_CSV, EVAL_CSV))
     work = episodes + len(config.evaluation_points()) * config.eval_episodes  # training + evaluation episodes

@@ -12,13 +12,13 @@ writes. A job writes one artifact; its ``done_file`` exists only when that is co
 from __future__ import annotations
 
 import enum
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Union
 
 from introspect.behaviours.cloning import CloningConfig
 from introspect.choreographer import VAE_VARIANTS
-from introspect.choreographer.jobs import SHIPPED
+from introspect.choreographer.records import SHIPPED, Provenance, run_identity
 from introspect.choreographer.train import ChoreographerConfig
 from introspect.env.runner import EPISODE_STEPS
 from introspect.experiments import layout
@@ -118,13 +118,13 @@ class ChoreographerSpec:
     out: str
     kind = JobKind.CHOREOGRAPHER
 
-    def provenance(self) -> dict:
+    def provenance(self) -> Provenance:
         """The inputs as paths relative to the sweep folder: a run's identity does not depend on where it ran."""
-        return {"behaviours": self.behaviours or SHIPPED, "vae": self.vae}
+        return Provenance(self.behaviours or SHIPPED, self.vae)
 
     def identity(self) -> dict:
         """What the run folder's ``config.json`` must hold (apart from the machine record)."""
-        return {**asdict(self.config), **self.provenance()}
+        return run_identity(self.config, self.provenance())
 
 
 @dataclass(frozen=True)
