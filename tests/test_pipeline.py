@@ -66,7 +66,7 @@ def test_smoke_costs_and_sweep_cost(smoke_dir):
     assert sessions[0]["workers"] == 2 and sc["workers"] == sessions[-1]["workers"]  # later tests resume it
     assert 0 < sc["efficiency"] <= 1 and 0 < sc["physics_ratio"] < sc["efficiency"]
     assert set(sc) == {"workers", "wall_seconds", "busy_core_seconds", "efficiency", "physics_seconds",
-                       "physics_ratio", "by_kind"}
+                       "physics_ratio", "by_kind", "sessions"}
     assert set(sc["by_kind"]) == {"behaviours", "activations", "vae", "tsne", "choreographer", "video"}
     assert sc["by_kind"]["choreographer"]["count"] == N_SMOKE_RUNS
     assert abs(sum(k["share"] for k in sc["by_kind"].values()) - 1) < 1e-3

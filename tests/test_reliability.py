@@ -125,6 +125,11 @@ def test_sigkill_reproduce_then_resume_equals_uninterrupted(tmp_path):
 
     assert numbers(ref / "summary.json") == numbers(killed / "summary.json")
     assert _csvs(ref) == _csvs(killed)
+    # the report's wall time is both sessions', the killed one's too (it never reached the report step)
+    sessions = json.loads((killed / "costs" / "sweep.json").read_text())["sessions"]
+    meta = json.loads((killed / "meta.json").read_text())
+    assert len(sessions) == meta["sessions"] == 2 and sessions[0]["wall_seconds"] > 0
+    assert meta["wall_time"] == pytest.approx(sum(s["wall_seconds"] for s in sessions), abs=0.1)
 
 
 def test_nan_in_one_run_fails_that_run_only(tmp_path):

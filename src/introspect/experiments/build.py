@@ -79,8 +79,12 @@ def build(root: Path, preset: Preset | None = None, wall_time: float | None = No
                       sweep_cost=cost, vae=_vae_health_records(root, preset) or None, machine=machine_info())
     write_summary(root, summary)
     meta = read_json_dict(where.meta, "meta") if where.meta.exists() else {}
-    if wall_time is not None:
+    if cost is not None:  # every session's wall, an interrupted one's too (it never reached this step)
+        meta["wall_time"] = cost.wall_seconds
+        meta["sessions"] = cost.sessions
+    elif wall_time is not None:  # no cost record: the finished sessions' own walls
         meta["wall_time"] = round(meta.get("wall_time", 0.0) + wall_time, 1)
+    if wall_time is not None:
         meta["command"] = command or meta.get("command", "")
     meta.update({"preset": preset.name, "machine": f"{platform.machine()}, {os.cpu_count()} cores, "
                  f"{platform.system()} {platform.release()}, Python {platform.python_version()}",

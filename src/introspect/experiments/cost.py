@@ -142,6 +142,7 @@ class SweepCost:
     physics_seconds: float
     physics_ratio: float | None
     by_kind: dict[str, KindCost] = field(default_factory=dict)
+    sessions: int = 1  # the sessions the sweep ran in (started, interrupted, resumed: each counts)
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -189,4 +190,5 @@ def sweep_cost(root: Path, job_keys: list[str]) -> SweepCost | None:
         k.core_seconds = round(k.core_seconds, 1)
     return SweepCost(workers=sessions[-1].workers, wall_seconds=round(wall, 1), busy_core_seconds=round(busy, 1),
                      efficiency=round(busy / capacity, 4) if capacity else None, physics_seconds=round(physics, 1),
-                     physics_ratio=round(physics / capacity, 4) if capacity else None, by_kind=by_kind)
+                     physics_ratio=round(physics / capacity, 4) if capacity else None, by_kind=by_kind,
+                     sessions=len(sessions))

@@ -297,7 +297,8 @@ def _sections(summary: SweepSummary, figures: Sequence[Path], meta: Mapping) -> 
             f"but bbrl) is marked {DAGGER}.", warning=True)]))
 
     meta_keys = ["preset", "wall_time", "command", "machine", "date"]
-    names = {"preset": "preset", "wall_time": "wall time", "command": "command", "machine": "machine", "date": "date"}
+    names = {"preset": "preset", "wall_time": "wall time", "command": "command", "machine": "machine", "date": "date",
+             "sessions": "sessions (the wall time is their sum)"}
     rows = []
     for k in meta_keys + sorted(k for k in meta if k not in meta_keys):
         val = meta.get(k)
