@@ -952,3 +952,20 @@ def test_fuzz_run_config_json(art, config):
             assert json.loads((root / "summary.json").read_text())["n_runs"]["used"] == 0
     finally:
         shutil.rmtree(root, ignore_errors=True)
+
+
+def test_a_ctrl_c_during_the_package_imports_is_held_until_they_end():
+    """numpy turns a KeyboardInterrupt raised inside its C import into an ImportError (a traceback): the
+    package's imports hold a Ctrl-C until they end, then exit 130 with one line; the handler comes back."""
+    import introspect
+
+    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        pytest.skip("Ctrl-C does not have Python's default handler here")
+    reached_the_end = []
+    with pytest.raises(SystemExit) as exit_:
+        with introspect._ctrl_c_deferred():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)  # the handler runs here: no KeyboardInterrupt inside the block
+            reached_the_end.append(True)
+    assert exit_.value.code == 130 and reached_the_end == [True]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

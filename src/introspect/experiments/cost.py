@@ -17,6 +17,7 @@ from introspect.errors import UsageError
 from introspect.experiments.layout import SweepLayout
 from introspect.experiments.plan import JobKind, JobStatus
 from introspect.fileio import atomic_write_json, read_json, read_json_dict
+from introspect.records import OMIT_NONE
 
 
 class PhysicsMeter:
@@ -142,10 +143,14 @@ class SweepCost:
     physics_seconds: float
     physics_ratio: float | None
     by_kind: dict[str, KindCost] = field(default_factory=dict)
-    sessions: int = 1  # the sessions the sweep ran in (started, interrupted, resumed: each counts)
+    # the sessions it ran in (each start counts); None, and not written: a summary from before the count
+    sessions: int | None = field(default=None, metadata=OMIT_NONE)
 
     def to_json(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        if d["sessions"] is None:  # a summary written before the count was recorded reads back as itself
+            del d["sessions"]
+        return d
 
 
 class SweepLog:
