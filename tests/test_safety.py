@@ -959,13 +959,15 @@ def test_a_ctrl_c_during_the_package_imports_is_held_until_they_end():
     package's imports hold a Ctrl-C until they end, then exit 130 with one line; the handler comes back."""
     import introspect
 
-    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
-        pytest.skip("Ctrl-C does not have Python's default handler here")
-    reached_the_end = []
-    with pytest.raises(SystemExit) as exit_:
-        with introspect._ctrl_c_deferred():
-            os.kill(os.getpid(), signal.SIGINT)
-            time.sleep(0.05)  # the handler runs here: no KeyboardInterrupt inside the block
-            reached_the_end.append(True)
-    assert exit_.value.code == 130 and reached_the_end == [True]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)  # a test before may have set another
+    try:
+        reached_the_end = []
+        with pytest.raises(SystemExit) as exit_:
+            with introspect._ctrl_c_deferred():
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(0.05)  # the handler runs here: no KeyboardInterrupt inside the block
+                reached_the_end.append(True)
+        assert exit_.value.code == 130 and reached_the_end == [True]
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, before)
