@@ -146,12 +146,6 @@ class SweepCost:
     # the sessions it ran in (each start counts); None, and not written: a summary from before the count
     sessions: int | None = field(default=None, metadata=OMIT_NONE)
 
-    def to_json(self) -> dict:
-        d = asdict(self)
-        if d["sessions"] is None:  # a summary written before the count was recorded reads back as itself
-            del d["sessions"]
-        return d
-
 
 class SweepLog:
     """Writes each finished job's cost, and this session's workers and wall time (kept current
