@@ -294,7 +294,8 @@ def test_quick_preset_schedule_keeps_both_cores_busy(tmp_path):
     be.root = tmp_path
     jobs = plan(PRESETS["quick"])
     schedule.run_graph(jobs, tmp_path, be, prepare=lambda j: j)
-    assert sum(j.expected_steps for j in jobs) / (2 * be.now) > 0.99
+    total, longest = sum(j.expected_steps for j in jobs), max(j.expected_steps for j in jobs)
+    assert be.now - total / 2 < longest / 2  # the cores end less than half a job apart
 
 
 def test_killed_sweep_resumes_without_redoing_finished_jobs(fake, tmp_path):

@@ -145,13 +145,14 @@ PRESETS: dict[str, Preset] = {
         exp2_seeds=1, exp3_seeds=1, exp3_noise=(0.05,), episodes=12, eval_every=6, eval_episodes=2,
         tsne_points=200, video=True,
     ),
-    # Shipped behaviours; experiment 2 with the paper's 10 seeds of every variant (the scaling control
-    # included) at 1 500 episodes, evaluation of 10 episodes every 100; experiment 3 with 3 seeds x 4
-    # variants x 2 noise levels at 600 episodes; VAEs of 50 epochs (the reference's file is its
-    # 46-epoch state). Sized to finish within 50 min on 2 cores (README: ~6 M env steps).
+    # The paper's protocol at fewer seeds: shipped behaviours; experiments 2 and 3 at the paper's 2 000
+    # episodes per run (3 seeds x 6 variants, the scaling control included; 2 seeds x 4 variants x 2 noise
+    # levels), evaluation of 10 episodes every 100; 300 recorded episodes and a 50-epoch VAE per noise
+    # level (the reference's file is its 46-epoch state). Fewer seeds than the paper widen every CI;
+    # sized so a quiet 2-core run of this AMD EPYC (raw physics ~700-800 env steps/s per core) ends in <= 55 min.
     "quick": Preset(
-        name="quick", train_behaviours=False, activation_episodes=300, vae_epochs=50, exp2_seeds=10,
-        exp3_seeds=3, exp3_episodes=600, episodes=1500, eval_every=100, eval_episodes=10, tsne_points=2000,
+        name="quick", train_behaviours=False, activation_episodes=300, vae_epochs=50, exp2_seeds=3,
+        exp3_seeds=2, episodes=2000, eval_every=100, eval_episodes=10, tsne_points=2000,
     ),
     # SPEC §7 in full: behaviours trained from scratch (once, noise-free; the reference's schedule, 2 500 /
     # 2 000 / 3 000, which with its per-dimension retract steps reaches 0.985 in the fixed order: README),
