@@ -260,3 +260,36 @@ def test_the_committed_summary_keeps_its_verdicts():
     assert {r.key: r.agree for r in rows} == COMMITTED_VERDICTS
     assert all(isinstance(r, claims.ClaimRow) for r in rows)
     assert [g.variant for g in claims.control_gains(summary)] == ["means_fe", "means", "means_logvar", "sample"]
+
+
+def test_a_row_that_cannot_be_told_says_what_it_needs_and_which_preset_tells_it():
+    Need = claims.Need
+
+    def bbrl_row(last, n=3):
+        return _rows(_summary(exp2=_block(0.0, {"bbrl": _group(None, n=n, last=last)})))["bbrl_episodes_to_80"]
+
+    short = bbrl_row(1500)
+    assert (short.agree, short.need) == (None, Need.EPISODES)
+    assert short.told_by is None and "reproduce --episodes 2500" in short.note  # no preset runs 2 500 episodes
+    two = _rows(_summary(exp2=_block(0.0, {"means_fe": _group(None, n=3, last=200)})))["means_fe_episodes_to_80"]
+    assert (two.need, two.told_by) == (Need.EPISODES, "quick")  # quick: 2 000 episodes, 3 seeds
+    # a larger sweep than quick is never told to run quick: only a preset at no smaller a scale
+    ten = _rows(_summary(exp2=_block(0.0, {"means_fe": _group(None, n=10, last=200)})))["means_fe_episodes_to_80"]
+    assert ten.told_by == "paper"
+    # Welch's test with one seed each: more seeds
+    exp2 = _block(0.0, {"bbrl": _group(mean=0.2, n=1, reached=1), "means_fe": _group(mean=0.8, n=1)})
+    exp2["welch_vs_bbrl"] = {"means_fe": {"p": None, "t": None, "n_a": 1, "n_b": 1, "mean_a": 0.8, "mean_b": 0.2}}
+    welch = _rows(_summary(exp2=exp2))["welch_means_fe"]
+    assert (welch.agree, welch.need, welch.told_by) == (None, Need.SEEDS, "quick")
+    # a baseline that never learned: a preset with more of it
+    no_seed = _summary(exp3=_exp3("0.05", {"bbrl": _group(None, n=3, reached=0, last=2000), "means": _group(400, n=3)}))
+    row = _rows(no_seed)["exp3_0.05_means_faster"]
+    assert (row.agree, row.need, row.told_by) == (None, Need.BASELINE, "paper")
+    assert row.note.startswith("cannot tell at this scale: needs a baseline that learns")
+    # nothing run: the runs; and the row reads back from its JSON as itself
+    empty = _rows(_summary())["exp3_0.1_means_faster"]
+    assert (empty.need, empty.told_by) == (Need.RUN, "quick")  # smoke runs experiment 3 at 5 % only
+    assert claims.ClaimRow.from_json(json.loads(json.dumps(row.to_json()))) == row
+    # a row that is told needs nothing
+    told = bbrl_row(2500)
+    assert (told.agree, told.need, told.told_by) == (False, None, None)

@@ -14,6 +14,7 @@ import reprlib
 import types
 import typing
 from dataclasses import field
+from enum import Enum
 from pathlib import Path
 from typing import Any, Mapping, Union
 
@@ -90,6 +91,8 @@ def _from_json(tp: Any, value: Any) -> Any:
             return None
         inner = [a for a in args if a is not type(None)]
         return _from_json(inner[0], value) if len(inner) == 1 else value
+    if isinstance(tp, type) and issubclass(tp, Enum):
+        return tp(value)
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, Mapping):
             raise ValueError(f"{tp.__name__}: expected an object, got {type(value).__name__}")

@@ -18,6 +18,7 @@ from typing import Any, Callable, Optional
 
 from introspect.choreographer import INTERNAL_STATE_VARIANTS, PAPER_NAMES, PAPER_VARIANTS
 from introspect.experiments.layout import noise_key
+from introspect.experiments.presets import PRESETS
 from introspect.experiments.rules import (
     _EPS,
     BaselineLearning,
@@ -25,7 +26,9 @@ from introspect.experiments.rules import (
     EpisodesPair,
     EpisodesTo,
     Measurement,
+    Need,
     Rule,
+    Verdict,
     WelchReading,
     at_most,
     converges_faster,
@@ -56,7 +59,11 @@ EXP3_LEVELS = (0.05, 0.10)
 
 
 class Undecided(Exception):
-    """Our value cannot be computed from this summary; the message says why."""
+    """Our value cannot be computed from this summary: the message says why, ``need`` what it lacks."""
+
+    def __init__(self, message: str, need: Need = Need.RUN, at_least: Optional[int] = None) -> None:
+        super().__init__(message)
+        self.verdict = Verdict(None, message, need, at_least)
 
 
 @dataclass(frozen=True)
@@ -75,9 +82,10 @@ class Claim:
 
 @dataclass(frozen=True)
 class ClaimRow(JSONRecord):
-    """A claim evaluated on a summary: ``agree`` None when we cannot tell, ``ours_text`` (or None) how the
-    report prints ``ours``; ``vae_collapsed``: the verdict reads a variant whose VAE (at that noise) has
-    collapsed."""
+    """A claim evaluated on a summary: ``agree`` None when we cannot tell, and then ``need`` what this
+    scale lacks and ``told_by`` the smallest preset that runs what it needs (None: none does);
+    ``ours_text`` (or None) how the report prints ``ours``; ``vae_collapsed``: the verdict reads a variant
+    whose VAE (at that noise) has collapsed."""
 
     key: str
     claim: str
@@ -91,6 +99,8 @@ class ClaimRow(JSONRecord):
     experiment: int
     noise: float
     vae_collapsed: bool
+    need: Optional[Need] = None
+    told_by: Optional[str] = None
 
 
 @dataclass(frozen=True)
@@ -155,7 +165,7 @@ def bbrl_learns(s: SweepSummary) -> BaselineLearning:
     g = _group(s, BASELINE)
     locked, n, final = g.seed_outcomes.locked, g.n_seeds, g.final_success.mean
     if not n or final is None:
-        raise Undecided("bbrl's seed outcomes or final success were not recorded")
+        raise Undecided("bbrl's seed outcomes or final success were not recorded", Need.SEEDS, 1)
     return BaselineLearning(f"{locked}/{n} locked, final {100 * final:.0f} %", note=_seeds(g), locked=locked, n=n,
                             final=final)
 
@@ -210,7 +220,7 @@ def welch_p(variant: str) -> Callable[[SweepSummary], WelchReading]:
         if w is None:
             raise Undecided(f"needs bbrl and {variant} runs")
         if w.p is None:
-            raise Undecided(f"needs ≥ 2 seeds each (have {w.n_a} and {w.n_b})")
+            raise Undecided(f"needs ≥ 2 seeds each (have {w.n_a} and {w.n_b})", Need.SEEDS, 2)
         higher = (w.mean_a or 0) > (w.mean_b or 0)
         return WelchReading(w.p, higher=higher,
                             note=f"{variant} mean success {'higher' if higher else 'not higher'} than bbrl; "
@@ -323,26 +333,82 @@ def evaluate_claims(summary: SweepSummary) -> list[ClaimRow]:
     thr = summary.threshold
     rows = []
     for c in CLAIMS:
+        m: Optional[Measurement] = None
         try:
             m = c.ours(summary)
             verdict = c.rule.check(m)
-            agree, extra = verdict if isinstance(verdict, tuple) else (verdict, "")
-            ours, text, note = m.value, m.text, "; ".join(x for x in (extra, m.note) if x)
         except Undecided as exc:
-            ours, text, agree, note = None, None, None, str(exc)
+            verdict = exc.verdict
         except (KeyError, TypeError, ValueError, IndexError) as exc:
-            ours, text, agree, note = None, None, None, f"not computable from this summary ({type(exc).__name__})"
-        if "episodes" in c.unit and thr != 0.8:
-            note = f"{note}; threshold here is {thr:g}, not 0.8"
-        if agree is not None and c.vs_bbrl:
+            verdict = Verdict(None, f"not computable from this summary ({type(exc).__name__})")
+        if verdict.agree is not None and c.vs_bbrl:
             why = _baseline_did_not_learn(summary, c.experiment, c.noise)
             if why is not None:  # a comparison with a baseline that does not learn proves nothing
-                agree, note = None, "; ".join(x for x in (f"cannot tell: {why}", note) if x)
+                verdict = Verdict(None, why, Need.BASELINE)
+        note = "; ".join(x for x in (verdict.why, m.note if m else "") if x)
+        told_by = None
+        if verdict.agree is None:
+            told_by = _preset_that_tells(c, verdict, *_scale(summary, c.experiment, c.noise))
+            note = f"cannot tell at this scale: needs {verdict.need.value if verdict.need else 'a summary it can read'}" \
+                   f" ({_told_by_text(told_by, verdict)}); {note}"
+        if "episodes" in c.unit and thr != 0.8:
+            note = f"{note}; threshold here is {thr:g}, not 0.8"
         collapsed = any(v != BASELINE and vae_collapsed(summary, c.noise) for v in c.variants)
-        rows.append(ClaimRow(c.key, c.text, to_jsonable(c.paper), to_jsonable(ours), text,
-                             None if agree is None else bool(agree), note, c.rule.text, c.unit, c.experiment,
-                             c.noise, collapsed))
+        rows.append(ClaimRow(c.key, c.text, to_jsonable(c.paper), to_jsonable(m.value if m else None),
+                             m.text if m else None, None if verdict.agree is None else bool(verdict.agree), note,
+                             c.rule.text, c.unit, c.experiment, c.noise, collapsed, verdict.need, told_by))
     return rows
+
+
+def _scale(summary: SweepSummary, exp: int, noise: float) -> tuple[int, int]:
+    """The seeds and the training episodes this sweep ran at a claim's experiment and noise level (the
+    largest over its variants; 0, 0 when it ran none)."""
+    try:
+        blk = _block(summary, exp, noise)
+    except Undecided:
+        return 0, 0
+    groups = list(blk.variants.values())
+    return (max((g.n_seeds for g in groups), default=0),
+            max((g.last_eval_episode or 0 for g in groups), default=0))
+
+
+def _preset_that_tells(claim: Claim, verdict: Verdict, seeds: int, episodes: int) -> Optional[str]:
+    """The first preset (in :data:`PRESETS` order) that runs what the verdict needs at the claim's
+    experiment and noise level: the claim's variants, at no smaller a scale than this sweep's, with more
+    episodes or seeds than it (at least ``at_least``), or for a baseline that did not learn, more of
+    either."""
+    for name, p in PRESETS.items():
+        if claim.experiment == 2:
+            p_seeds, p_episodes, p_variants = p.exp2_seeds, p.episodes, p.exp2_variants
+        else:
+            if claim.noise not in p.exp3_noise or p.exp3_seeds <= 0:
+                continue
+            p_seeds, p_episodes, p_variants = p.exp3_seeds, p.exp3_episodes or p.episodes, p.exp3_variants
+        if not set(claim.variants) <= set(p_variants) and claim.variants != PAPER_VARIANTS:
+            continue
+        if p_seeds < seeds or p_episodes < episodes:  # never a smaller scale than this sweep's
+            continue
+        need, at_least = verdict.need, verdict.at_least or 0
+        if need is Need.EPISODES and p_episodes > episodes and p_episodes >= at_least:
+            return name
+        if need is Need.SEEDS and p_seeds > seeds and p_seeds >= at_least:
+            return name
+        if need is Need.BASELINE and (p_seeds, p_episodes) != (seeds, episodes):
+            return name
+        if need is Need.RUN:
+            return name
+    return None
+
+
+def _told_by_text(preset: Optional[str], verdict: Verdict) -> str:
+    if preset is not None:
+        return {Need.EPISODES: f"the {preset} preset runs more episodes",
+                Need.SEEDS: f"the {preset} preset runs more seeds",
+                Need.BASELINE: f"the {preset} preset runs more seeds or episodes, which may let bbrl learn",
+                }.get(verdict.need, f"the {preset} preset runs it") if verdict.need else f"the {preset} preset"
+    if verdict.need is Need.EPISODES and verdict.at_least:
+        return f"no preset runs {verdict.at_least} episodes: reproduce --episodes {verdict.at_least}"
+    return "no preset runs more of it"
 
 
 def _baseline_did_not_learn(summary: SweepSummary, exp: int, noise: float) -> str | None:

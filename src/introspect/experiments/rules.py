@@ -5,7 +5,8 @@ parameters its check uses, so what the report says and what it checks cannot dri
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable, Generic, Optional, TypeVar, Union
+from enum import Enum
+from typing import Any, Callable, Generic, Optional, TypeVar
 
 _EPS = 1e-9
 HIGHER_SHARE = 0.90  # "higher throughout training": at >= 90 % of the evaluation points
@@ -67,8 +68,27 @@ class CurveShare(Measurement):
     mean_diff: float
 
 
+class Need(str, Enum):
+    """What a claim that cannot be told at this scale lacks."""
+
+    EPISODES = "more training episodes"
+    SEEDS = "more seeds"
+    BASELINE = "a baseline that learns"
+    RUN = "runs this sweep did not make"
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """A rule's verdict: ``agree`` (None: cannot tell), why, and, when it cannot tell, what it would need
+    (``at_least``: the episodes or seeds, when the rule knows how many)."""
+
+    agree: Optional[bool]
+    why: str = ""
+    need: Optional[Need] = None
+    at_least: Optional[int] = None
+
+
 M = TypeVar("M", bound=Measurement)
-Verdict = Union[Optional[bool], tuple[Optional[bool], str]]  # agree (None: cannot tell) [, why]
 
 
 @dataclass(frozen=True)
@@ -85,54 +105,55 @@ def within(lo: float, hi: float, undecided_below: float | None = None) -> Rule[E
     many episodes (default ``lo``), and "disagree" after."""
     short = lo if undecided_below is None else undecided_below
 
-    def check(m: EpisodesTo) -> tuple[bool | None, str]:
+    def check(m: EpisodesTo) -> Verdict:
         if m.value is None:
             if m.last < short:
-                return None, f"never reached, but only {m.last} episodes were evaluated"
-            return False, f"never reached within {m.last} episodes"
-        return (lo <= m.value <= hi,
-                "faster than the paper" if m.value < lo else "slower than the paper" if m.value > hi else "")
+                return Verdict(None, f"never reached, but only {m.last} episodes were evaluated", Need.EPISODES,
+                               int(short))
+            return Verdict(False, f"never reached within {m.last} episodes")
+        return Verdict(lo <= m.value <= hi,
+                       "faster than the paper" if m.value < lo else "slower than the paper" if m.value > hi else "")
     return Rule(f"agree if our mean curve first reaches 80 % at {lo:g}-{hi:g} episodes; cannot tell if not run "
                 f"or never reached within < {short:g} evaluated episodes; disagree otherwise", check)
 
 
 def learns(max_locked: int = BBRL_MAX_LOCKED, of: int = BBRL_LOCKED_OF,
            min_final: float = BBRL_MIN_FINAL) -> Rule[BaselineLearning]:
-    def check(m: BaselineLearning) -> tuple[bool | None, str]:
+    def check(m: BaselineLearning) -> Verdict:
         allowed = max_locked * m.n / of
-        return m.locked <= allowed + _EPS and m.final >= min_final - _EPS, \
-            f"at most {allowed:g} locked seeds allowed for {m.n}"
+        return Verdict(m.locked <= allowed + _EPS and m.final >= min_final - _EPS,
+                       f"at most {allowed:g} locked seeds allowed for {m.n}")
     return Rule(f"agree if at most {max_locked} of {of} seeds are locked (scaled to the seeds run) and the mean "
                 f"final success is ≥ {100 * min_final:g} %", check)
 
 
 def equals(expected: Any) -> Rule[Measurement]:
-    return Rule(f"agree if ours is {expected}", lambda m: m.value == expected)
+    return Rule(f"agree if ours is {expected}", lambda m: Verdict(m.value == expected))
 
 
 def positive_within(paper: float, tol: float) -> Rule[Measurement]:
     return Rule(f"agree if ours is > 0 and within ±{tol:g} of {paper:g}",
-                lambda m: m.value > 0 and abs(m.value - paper) <= tol)
+                lambda m: Verdict(m.value > 0 and abs(m.value - paper) <= tol))
 
 
 def positive_within_share(paper: float, share: float) -> Rule[Measurement]:
     return Rule(f"agree if ours is > 0 and within ±{100 * share:g} % of {paper:g}",
-                lambda m: m.value > 0 and abs(m.value - paper) <= share * paper)
+                lambda m: Verdict(m.value > 0 and abs(m.value - paper) <= share * paper))
 
 
 def significant_and_higher(alpha: float = 0.05) -> Rule[WelchReading]:
     return Rule(f"agree if our p < {alpha:g} and the variant's mean success is higher than bbrl's",
-                lambda m: m.higher and m.value < alpha)
+                lambda m: Verdict(m.higher and m.value < alpha))
 
 
 def converges_faster() -> Rule[EpisodesPair]:
-    def check(m: EpisodesPair) -> tuple[bool | None, str]:
+    def check(m: EpisodesPair) -> Verdict:
         v, b = m.variant, m.bbrl
         if v is None and b is None:
-            return None, "neither reached 80 %"
+            return Verdict(None, "neither reached 80 %", Need.EPISODES)
         if v is None:
-            return False, "the variant never reached 80 %, bbrl did"
-        return (b is None or v < b), ("bbrl never reached 80 %" if b is None else "")
+            return Verdict(False, "the variant never reached 80 %, bbrl did")
+        return Verdict(b is None or v < b, "bbrl never reached 80 %" if b is None else "")
     return Rule("agree if the variant's mean curve reaches 80 % at an earlier evaluation episode than bbrl's, or "
                 "it does and bbrl never does; disagree if it is later, equal, or only bbrl reaches it; "
                 "cannot tell if neither reaches 80 %", check)
@@ -141,14 +162,14 @@ def converges_faster() -> Rule[EpisodesPair]:
 def higher_at_share(share: float = HIGHER_SHARE) -> Rule[CurveShare]:
     return Rule(f"agree if the variant's mean success curve is ≥ bbrl's at ≥ {100 * share:g} % of the common "
                 "evaluation points and higher on average over them",
-                lambda m: m.share >= share - _EPS and m.mean_diff > 0)
+                lambda m: Verdict(m.share >= share - _EPS and m.mean_diff > 0))
 
 
 def greater_than(x: float = 0.0) -> Rule[Measurement]:
     return Rule(f"agree if ours is > {x:g}: the variant's mean final success over seeds is higher than bbrl's",
-                lambda m: m.value > x)
+                lambda m: Verdict(m.value > x))
 
 
 def at_most(x: float = 0.0) -> Rule[Measurement]:
     return Rule(f"agree if ours is ≤ {x:g}: the variant's mean final success over seeds is not higher than bbrl's",
-                lambda m: m.value <= x)
+                lambda m: Verdict(m.value <= x))

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Optional, Sequence, Union
@@ -171,9 +172,11 @@ def _collapsed_levels(summary: SweepSummary) -> list[str]:
 def _claims_items(summary: SweepSummary) -> list[Block]:
     cmp_rows = evaluate_claims(summary)
     counts = {v: sum(1 for r in cmp_rows if r.agree is v) for v in (True, False, None)}
-    items: list[Block] = [Paragraph(f"{counts[True]} claim(s) agree, {counts[False]} disagree, "
-                                    f"{counts[None]} cannot be told from this run. Each row's rule is the whole "
-                                    "test; the claims and rules are one table, introspect.experiments.claims.CLAIMS.")]
+    needs = Counter(r.need.value if r.need else "a summary it can read" for r in cmp_rows if r.agree is None)
+    why = f" ({', '.join(f'{n} need {need}' for need, n in needs.most_common())})" if needs else ""
+    items: list[Block] = [Paragraph(f"{counts[True]} claim(s) agree, {counts[False]} disagree; {counts[None]} "
+                                    f"cannot be told at this scale{why}. Each row's rule is the whole test; "
+                                    "the claims and rules are one table, introspect.experiments.claims.CLAIMS.")]
     header = ["paper's claim", "paper", "ours", "verdict", "note", "rule"]
 
     def row(r: ClaimRow) -> list[str]:
