@@ -145,6 +145,21 @@ def cmd_train_choreographer(a: argparse.Namespace, config) -> None:
     _emit(run_choreographer(config, a.out, a.behaviours, a.vae, progress=not a.json).to_json(), a.json)
 
 
+def _args_fe_diagnostics(p: argparse.ArgumentParser) -> None:
+    _behaviours_flag(p)
+    _json_flag(p)
+
+
+def cmd_fe_diagnostics(a: argparse.Namespace, config) -> None:
+    from introspect.choreographer.jobs import fe_diagnostics
+
+    def say(step: str) -> None:
+        if not a.json:
+            print(f"... {step}", file=sys.stderr, flush=True)
+
+    _emit(fe_diagnostics(a.behaviours, config, progress=say).to_json(), a.json)
+
+
 def _args_collect(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=out_path, required=True, help="output .npz file")
     _behaviours_flag(p)
@@ -257,6 +272,9 @@ COMMANDS: dict[str, Command] = {
         "train the LSTM actor-critic that orders the behaviours (one run)",
         "introspect.choreographer.jobs:ChoreographerConfig", _args_train_choreographer, cmd_train_choreographer,
         required=("variant",)),
+    "fe-diagnostics": Command(
+        "what BBRL reads from a trained feature network, and how freely a greedy actor-critic explores on it",
+        "introspect.choreographer.jobs:FEDiagnosticsConfig", _args_fe_diagnostics, cmd_fe_diagnostics),
     "reproduce": Command(
         "the whole pipeline, resumable: figures, numbers and report",
         "introspect.experiments.jobs:SweepConfig", _args_reproduce, cmd_reproduce),

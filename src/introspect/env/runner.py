@@ -1,4 +1,4 @@
-"""The one episode runner every stage uses (SPEC §3).
+"""The one episode runner every stage uses (protocol §3).
 
 An episode lasts ``EPISODE_STEPS`` steps and runs approach -> grasp -> retract
 -> hold. Each phase ends on its own test on the *true* state; if the step limit
@@ -31,11 +31,11 @@ REFERENCE_CHOREOGRAPHER_GRIPPER = (0.05, -0.01, -0.01, -0.01)
 TOLERANCE = (0.015, 0.005, 0.01)  # a phase ends when its target's norm falls below this
 APPROACH_HOVER = np.array([0.0, 0.0, 0.03])  # approach aims 3 cm above the block
 REL_Z = 8  # the observation's relative z (block - gripper), the entry the hover offset moves
-NOISE_STD = 0.1  # SPEC §2: the network input gets level * N(0, 0.1)
+NOISE_STD = 0.1  # protocol §2: the network input gets level * N(0, 0.1)
 
 
 def phase_target(phase: int, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
-    """The target vector ``t`` of a phase, from the true observation (SPEC §3 table)."""
+    """The target vector ``t`` of a phase, from the true observation (protocol §3 table)."""
     if phase == APPROACH:
         return obs[6:9] + APPROACH_HOVER
     if phase == GRASP:
@@ -120,6 +120,8 @@ EXPERT_STREAM = 0  # ``introspect expert``
 BEHAVIOUR_EVAL_STREAM = 7  # ``introspect evaluate-behaviours``
 BENCH_STREAM = 9  # ``introspect bench``: the physics and env-step episodes
 BENCH_TRAINING_STREAM = 0  # ``introspect bench``: the cloning and choreographer-training episodes
+FE_DIAGNOSTICS_STREAM = 11  # ``introspect fe-diagnostics``: the expert episodes whose fc2 it reads
+FE_SEQUENCE_STREAM = 12  # ``introspect fe-diagnostics``: the fixed behaviour sequences' episodes
 # Lanes of a lockstep evaluation (run_lockstep): the episodes batched in one forward. Part of what a run
 # computes (the batch size can move a matmul's last bits); beyond ~25 the batch saves no more overhead.
 LOCKSTEP_LANES = 25

@@ -1,0 +1,60 @@
+"""introspect fe-diagnostics: what BBRL reads from a feature network, and the greedy-variability metric."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from introspect.choreographer.diagnostics import FEDiagnostics, FEDiagnosticsConfig, fe_diagnostics, greedy_variability
+
+
+def test_independent_noise_varies_every_greedy_choice_and_a_constant_input_none():
+    rng = np.random.default_rng(0)
+    noise = rng.normal(size=(40, 3, 128))
+    assert greedy_variability(noise, inits=30, seed=0) == 1.0
+    constant = np.broadcast_to(rng.normal(size=(1, 3, 128)), (40, 3, 128))
+    assert greedy_variability(constant, inits=30, seed=0) == 0.0
+    # between the two: a small per-episode change of a constant input moves only some of the choices
+    small = constant + 0.1 * rng.normal(size=(40, 3, 128))
+    assert 0.0 < greedy_variability(small, inits=60, seed=0) < 1.0
+
+
+def test_greedy_variability_is_a_function_of_its_seed_and_refuses_bad_shapes():
+    x = np.random.default_rng(1).normal(scale=0.05, size=(10, 3, 16)) + 0.2
+    a = greedy_variability(x, inits=40, seed=5)
+    assert a == greedy_variability(x, inits=40, seed=5)
+    assert (a * 40 * 3) == pytest.approx(round(a * 40 * 3))  # a share of the 120 decisions
+    with pytest.raises(ValueError, match="episodes × decision points × features"):
+        greedy_variability(x[0], inits=4, seed=0)
+    with pytest.raises(ValueError, match="≥ 2 episodes"):
+        greedy_variability(x[:1], inits=4, seed=0)
+    with pytest.raises(ValueError, match="inits must be positive"):
+        greedy_variability(x, inits=0, seed=0)
+
+
+def test_diagnostics_of_the_shipped_behaviours():
+    config = FEDiagnosticsConfig(episodes=4, inits=10, fixed_order_episodes=5, sequence_episodes=1)
+    d = fe_diagnostics(None, config)
+    assert isinstance(d, FEDiagnostics) and d.behaviours == "shipped"
+    assert 0.0 <= d.fixed_order_success <= 1.0
+    assert d.states >= 4 * 3 and d.fc2_std_per_dim > 0 and d.fc2_mean_abs >= d.fc2_offset > 0
+    assert set(d.contrast) == set(d.contrast_standardised) == {"approach-grasp", "grasp-retract"}
+    assert set(d.greedy_variability) == {"raw", "centred", "standardised"}
+    assert all(0.0 <= v <= 1.0 for v in d.greedy_variability.values())
+    # standardising spreads the inputs, so the choices vary at least as much as on raw fc2
+    assert d.greedy_variability["standardised"] >= d.greedy_variability["raw"]
+    assert "0-1-2" in d.sequences_succeeding  # the fixed order solves the task
+    assert FEDiagnostics.from_json(json.loads(json.dumps(d.to_json()))) == d
+    assert fe_diagnostics(None, config) == d  # same seed, same numbers
+
+
+@pytest.mark.parametrize("args, flag", [(["--inits", "0"], "--inits"), (["--episodes", "-1"], "--episodes"),
+                                        (["--phase-commands", "x"], "--phase-commands")])
+def test_cli_refuses_bad_options_with_one_line(args, flag):
+    r = subprocess.run([sys.executable, "-m", "introspect.cli", "fe-diagnostics", *args], capture_output=True,
+                       text=True)
+    assert r.returncode == 2 and flag in r.stderr and len(r.stderr.strip().splitlines()) == 1
