@@ -1,4 +1,4 @@
-"""Reactive behaviours: networks, staged cloning, save/load (SPEC §4)."""
+"""Reactive behaviours: networks, staged cloning, save/load (protocol §4)."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""The choreographer: A2C arithmetic, decisions, time-outs, determinism, resume (SPEC §5)."""
+"""The choreographer: A2C arithmetic, decisions, time-outs, determinism, resume (protocol §5)."""
 
 import json
 import math

@@ -1,4 +1,4 @@
-"""The environment contract (SPEC §2)."""
+"""The environment contract (protocol §2)."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""Introspection jobs end to end (SPEC §6): dataset, VAE, t-SNE, and the fine-tuned encoder."""
+"""Introspection jobs end to end (protocol §6): dataset, VAE, t-SNE, and the fine-tuned encoder."""
 
 import json
 import pickle

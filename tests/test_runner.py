@@ -1,4 +1,4 @@
-"""The episode runner: phases, time-outs, noise, seeding (SPEC §3)."""
+"""The episode runner: phases, time-outs, noise, seeding (protocol §3)."""
 
 import numpy as np
 

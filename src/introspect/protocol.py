@@ -1,4 +1,4 @@
-"""The paper's protocol sizes (SPEC §7), in one place: the defaults of the stages' configs and of the
+"""The paper's protocol sizes (protocol §7), in one place: the defaults of the stages' configs and of the
 ``paper`` preset both read them here."""
 
 CLONING_EPISODES = (2500, 2000, 3000)  # behaviour cloning: approach, grasp, retract stages (the reference's)

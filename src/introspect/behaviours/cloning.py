@@ -1,4 +1,4 @@
-"""Staged online behaviour cloning (SPEC §4), top to bottom.
+"""Staged online behaviour cloning (protocol §4), top to bottom.
 
 Stage k trains the head of behaviour k: in its own phase the learner's action
 drives the robot and takes one Adam step per env step on MSE(action, expert
@@ -60,7 +60,8 @@ class CloningConfig(Config):
     init: str | None = option(None, "continue from these trained behaviours (a folder or .pt) instead of a fresh "
                               "network")
     fe_init: str = option("xavier_normal", "a fresh network's FE weights: Xavier-normal (reference) or PyTorch's "
-                          "default (the behaviours shipped before issue 21)", choices=FE_INITS)
+                          "default (with --targets clipped --retract-steps joint: how the baseline study's older "
+                          "behaviours were cloned)", choices=FE_INITS)
     targets: str = option("unclipped", "xyz targets: the unclipped 6*t (reference, every stage) or the expert's "
                           "command clipped to [-1, 1]", choices=TARGETS)
     approach_input: str = option("true", "what the FE reads in the approach phase: the true observation, or one "

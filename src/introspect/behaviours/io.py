@@ -12,7 +12,7 @@ from introspect.fileio import atomic_torch_save, atomic_write_json, check_state_
 
 BEHAVIOURS_FILE = "behaviours.pt"
 # The shipped behaviours, cloned noise-free. Every noise level uses them: the reference's cloning has no
-# noise; experiment 3 puts noise on the inputs of the choreographer's training (SPEC §7).
+# noise; experiment 3 puts noise on the inputs of the choreographer's training (protocol §7).
 SHIPPED_DIR = Path(__file__).parent / "weights" / "noise_0.00"
 
 

@@ -1,4 +1,4 @@
-"""The reactive network of BBRL (SPEC §4): a feature extractor and one head per behaviour.
+"""The reactive network of BBRL (protocol §4): a feature extractor and one head per behaviour.
 
 Module names are the paper's words (``fc1``, ``fc2``, ``approach``, ``grasp``,
 ``retract``) because introspection hooks them by name.
@@ -15,7 +15,7 @@ from introspect.env import BEHAVIOURS
 from introspect.env.fetch_rot import NET_INPUT_DIM
 
 FEATURES = 128
-# The activation vector introspection reads (SPEC §6): the feature extractor's layers after their ELU,
+# The activation vector introspection reads (protocol §6): the feature extractor's layers after their ELU,
 # fc1 ⊕ fc2. ReactiveNet.feature_layers, FrozenPolicy.feature_layers and the recorder all use these.
 FEATURE_LAYERS = ("fc1", "fc2")
 FEATURE_ACTIVATION = F.elu
@@ -51,10 +51,11 @@ class BehaviourHead(nn.Module):
         return w, b
 
 
-# How the FE's Linear weights start (SPEC §4): Xavier-normal (reference, ``bbrl/models/feature_net.py``)
-# or PyTorch's default (the behaviours shipped before issue 21). Biases and heads keep PyTorch's default.
+# How the FE's Linear weights start (protocol §4): Xavier-normal (reference, ``bbrl/models/feature_net.py``)
+# or PyTorch's default (the baseline study's older behaviours, docs/baseline/behaviours-default-init). Biases
+# and heads keep PyTorch's default.
 FE_INITS = ("xavier_normal", "pytorch")
-# What the FE reads in the approach phase (SPEC §4, reference): the true observation, or one whose relative z
+# What the FE reads in the approach phase (protocol §4, reference): the true observation, or one whose relative z
 # (``obs[8]``) carries the approach's +0.03 hover offset, as the reference edits it in place before the
 # network sees it. It is a property of the trained behaviours, so it travels in their state dict.
 APPROACH_INPUTS = {"true": 0.0, "hover": 0.03}

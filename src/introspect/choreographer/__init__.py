@@ -1,6 +1,6 @@
 """Stage 4: the choreographer, an LSTM actor-critic that orders the behaviours."""
 
-# The actor-critic's possible inputs (SPEC §6 table), in the report's order; torch-free so `--help` stays fast.
+# The actor-critic's possible inputs (protocol §6 table), in the report's order; torch-free so `--help` stays fast.
 # ``bbrl_scaled`` is our control (not in the paper): fc2 standardised with the VAE file's input statistics.
 VARIANTS = ("bbrl", "bbrl_scaled", "means_fe", "means", "means_logvar", "sample")
 # Two rules, not one: the internal-state variants run the VAE encoder at every step (their cost, and what the

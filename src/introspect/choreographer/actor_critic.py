@@ -1,4 +1,4 @@
-"""The choreographer: an LSTM actor-critic that picks a behaviour at each decision point (SPEC §5)."""
+"""The choreographer: an LSTM actor-critic that picks a behaviour at each decision point (protocol §5)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""What the actor-critic sees: a *readout* of the frozen feature network (SPEC §6 table).
+"""What the actor-critic sees: a *readout* of the frozen feature network (protocol §6 table).
 
 ``bbrl`` reads the FE's fc2 output; ``bbrl_scaled`` (our control) the same, standardised
 with the fc2 half of the VAE file's input statistics. The four internal-state variants pass the

@@ -1,4 +1,4 @@
-"""Training the choreographer (SPEC §5), top to bottom.
+"""Training the choreographer (protocol §5), top to bottom.
 
 Per episode: three decision points (start of approach, grasp, retract); at each
 the actor-critic reads the frozen FE through a readout and picks the head that
@@ -78,7 +78,7 @@ CKPT_KEYS = ("model", "readout", "optimizer", "torch_rng", "episode", "train", "
 
 @dataclass
 class ChoreographerConfig(Config):
-    variant: str = option("bbrl", "actor-critic input (SPEC §6)", choices=VARIANTS)
+    variant: str = option("bbrl", "actor-critic input (protocol §6)", choices=VARIANTS)
     episodes: int = episodes_option(TRAINING_EPISODES, "training episodes")
     eval_every: int = episodes_option(EVAL_EVERY, "training episodes between evaluations")
     eval_episodes: int = episodes_option(EVAL_EPISODES, "greedy evaluation episodes on the fixed evaluation seeds")

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 ENV_ID = "introspect/FetchPickAndPlaceRot-v0"
-PHASES = ("approach", "grasp", "retract", "hold")  # an episode's phases, in order (SPEC §3)
+PHASES = ("approach", "grasp", "retract", "hold")  # an episode's phases, in order (protocol §3)
 BEHAVIOURS = PHASES[:3]  # the phases a behaviour drives; the choreographer decides at each one's start
 
 

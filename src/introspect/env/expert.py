@@ -1,4 +1,4 @@
-"""The hand-coded expert: the SPEC §3 table, as a driver of the episode runner."""
+"""The hand-coded expert: the protocol §3 table, as a driver of the episode runner."""
 
 from __future__ import annotations
 

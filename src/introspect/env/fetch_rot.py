@@ -1,7 +1,7 @@
 """Fetch pick-and-place with a wrist that turns about the world z axis.
 
 Gymnasium-Robotics' ``FetchPickAndPlace`` (official ``mujoco`` bindings) with
-three changes (SPEC §2): a 5-D action ``[dx, dy, dz, gripper, dyaw]``, a block
+three changes (protocol §2): a 5-D action ``[dx, dy, dz, gripper, dyaw]``, a block
 whose initial yaw is drawn in ``[-yaw_range, yaw_range]``, and a 26th
 observation entry, the block's yaw relative to the gripper's, wrapped to
 (-pi/4, pi/4] because a cube looks the same every quarter turn.

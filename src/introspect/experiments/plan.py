@@ -1,4 +1,4 @@
-"""The sweep as a graph of jobs (SPEC §1, §7): it plans and never runs.
+"""The sweep as a graph of jobs (protocol §1, §7): it plans and never runs.
 
 behaviours (once, noise-free) -> activations (per noise) -> VAE (per noise) -> t-SNE and
 the choreographer runs that read a VAE; the ``bbrl`` runs need only the behaviours; the

@@ -1,4 +1,4 @@
-"""Presets are data: the sizes of every stage of ``introspect reproduce`` (SPEC §8)."""
+"""Presets are data: the sizes of every stage of ``introspect reproduce`` (protocol §8)."""
 
 from __future__ import annotations
 
@@ -154,7 +154,7 @@ PRESETS: dict[str, Preset] = {
         name="quick", train_behaviours=False, activation_episodes=300, vae_epochs=50, exp2_seeds=3,
         exp3_seeds=2, episodes=2000, eval_every=100, eval_episodes=10, tsne_points=2000,
     ),
-    # SPEC §7 in full: behaviours trained from scratch (once, noise-free; the reference's schedule, 2 500 /
+    # protocol §7 in full: behaviours trained from scratch (once, noise-free; the reference's schedule, 2 500 /
     # 2 000 / 3 000, which with its per-dimension retract steps reaches 0.985 in the fixed order: README),
     # 10 seeds (exp. 2), 5 seeds x 2 noise levels (exp. 3).
     "paper": Preset(name="paper", train_behaviours=True),

@@ -1,4 +1,4 @@
-"""From run folders to a :class:`~.summary.SweepSummary` (SPEC §7): each group of seeds, each
+"""From run folders to a :class:`~.summary.SweepSummary` (protocol §7): each group of seeds, each
 comparison with the baseline and the scaling control, what failed and why.
 
 The numbers come from :mod:`.stats` on arrays; each group's per-seed samples stay arrays

@@ -1,4 +1,4 @@
-"""A sweep's summary as dataclasses (SPEC §7): every group of seeds, every comparison, what failed.
+"""A sweep's summary as dataclasses (protocol §7): every group of seeds, every comparison, what failed.
 
 :func:`~.summarize.summarize_sweep` turns run folders into a :class:`SweepSummary`; ``to_json`` gives the
 ``summary.json`` document (NaN → null), and ``SweepSummary.from_json`` reads one back, so the

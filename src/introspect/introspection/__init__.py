@@ -1,5 +1,5 @@
 """Introspection: record the feature net's activations, learn a VAE over them, and measure
-how well its latent space separates the robot's behaviours (SPEC §6)."""
+how well its latent space separates the robot's behaviours (protocol §6)."""
 
 from introspect.introspection.recorder import ACTIVATION_TYPES, ActivationRecorder
 from introspect.introspection.records import SeparationScores, TsneResult, VaeHealth, VaeInfo
