@@ -58,3 +58,34 @@ def test_cli_refuses_bad_options_with_one_line(args, flag):
     r = subprocess.run([sys.executable, "-m", "introspect.cli", "fe-diagnostics", *args], capture_output=True,
                        text=True)
     assert r.returncode == 2 and flag in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def _fe_draws():
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("fe_draws", Path(__file__).resolve().parents[1] / "scripts" /
+                                                  "fe_draws.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["fe_draws"] = module  # its dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_converged_draw_stops_where_success_is_high_and_the_loss_has_plateaued(tmp_path):
+    fe_draws = _fe_draws()
+    log = tmp_path / "log.csv"
+
+    def write(loss, success):
+        rows = ["stage,episode,loss,success"] + [f"approach,{i},{l},{s}" for i, (l, s) in enumerate(zip(loss, success))]
+        log.write_text("\n".join(rows + ["grasp,0,1.0,1"]) + "\n")
+
+    n = 3000
+    falling = [1.0 / (1 + i / 50) for i in range(n)]  # keeps falling by more than 5 % per 250 episodes ...
+    flat = [falling[i] if i < 1200 else falling[1200] for i in range(n)]  # ... until episode 1 200
+    write(flat, [1] * n)
+    assert fe_draws.converged_at(log) == 1550  # the first multiple of 50 whose last 250 are within 5 % of the 250 before
+    write(flat, [0] * 2000 + [1] * 1000)  # success reaches 95 % over the last 100 only at episode 2 095
+    assert fe_draws.converged_at(log) == 2100
+    write(falling, [1] * n)
+    assert fe_draws.converged_at(log) is None
