@@ -32,7 +32,6 @@ import os
 import subprocess
 import sys
 import threading
-import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,6 +45,7 @@ DIAGNOSTICS = "diagnostics.json"
 VALID_SUCCESS = 0.95
 # converged_at's criterion
 WINDOW_SUCCESS, MIN_SUCCESS, WINDOW_LOSS, PLATEAU, EVERY = 100, 0.95, 250, 0.05, 50
+LONG_DONE = threading.Event()  # approach_10000 has ended (the converged draw reads its log)
 
 
 @dataclass(frozen=True)
@@ -124,12 +124,8 @@ def clone_and_diagnose(draw: Draw) -> str:
 def converged_draw() -> str:
     """Clone the converged draw, once ``approach_10000`` has finished (it is the first job, so by the time
     a worker reaches this one it has long been running)."""
+    LONG_DONE.wait()
     done = RUNS / "approach_10000" / "behaviours.pt"
-    while not done.exists():
-        if not any(t.name != "MainThread" and t.is_alive() for t in threading.enumerate()
-                   if t is not threading.current_thread()):
-            break  # no other worker left: approach_10000 failed
-        time.sleep(10)
     log = RUNS / "approach_10000" / "log.csv"
     e = converged_at(log) if done.exists() else None
     if e is None:
@@ -139,7 +135,14 @@ def converged_draw() -> str:
 
 def run(workers: int) -> None:
     print(f"shipped: {'done' if diagnose('shipped', SHIPPED) == 0 else 'fe-diagnostics failed'}", flush=True)
-    jobs = [lambda d=d: clone_and_diagnose(d) for d in draws()] + [converged_draw]
+    def job(d: Draw) -> str:
+        try:
+            return clone_and_diagnose(d)
+        finally:
+            if d.name == "approach_10000":
+                LONG_DONE.set()
+
+    jobs = [lambda d=d: job(d) for d in draws()] + [converged_draw]
     with ThreadPoolExecutor(workers) as pool:
         for line in pool.map(lambda job: job(), jobs):
             print(line, flush=True)
