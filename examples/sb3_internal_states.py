@@ -32,7 +32,7 @@ class Args:
     seed: int = 0  # the one seed: teacher, recording, VAE, learners and evaluation seeds all derive from it
     env_id: str = "CartPole-v1"  # a stock task that needs no extra install (LunarLander needs box2d)
     out: str = "runs/sb3-example"  # output folder: curves.png, results.md, results.json, activations.npz, vae.pt
-    threads: int = 1  # torch threads (the machine is shared: 1)
+    threads: int = 1  # torch threads (1, as in the measured run of docs/sb3-example.md)
     teacher_steps: int = 50_000  # PPO teacher's env steps
     record_episodes: int = 50  # teacher episodes recorded for the VAE
     layers: str = "mlp_extractor.policy_net.0,mlp_extractor.policy_net.2"  # recorded layers (post-Tanh), comma-separated

@@ -1,4 +1,4 @@
-"""The BBRL baseline study (issue 21): rows of 10 seeds x 2 000 episodes, and docs/baseline.md.
+"""The BBRL baseline study: rows of 10 seeds x 2 000 episodes, and docs/baseline.md.
 
 Each row is one `introspect train-choreographer` command line per seed (the real CLI, so the
 table's commands are exactly what ran). Runs go to ``runs/baseline/<row>/seed_<s>`` and resume
@@ -40,14 +40,14 @@ class Row:
                 *self.args, "--out", str(out)]
 
 
-B_OLD = "docs/baseline/behaviours-default-init"  # the behaviours shipped before issue 21 (PyTorch-default FE init)
+B_OLD = "docs/baseline/behaviours-default-init"  # the package's earlier behaviours (PyTorch-default FE init)
 B_REF = "runs/baseline/behaviours-ref"  # re-cloned: Xavier FE init, per-dimension retract steps, unclipped approach
 B_HOVER = "runs/baseline/behaviours-hover"  # as B_REF, and the FE reads rel z + 0.03 in the approach phase
 V_REF = "runs/baseline/vae-ref/vae.pt"  # recorded and trained on B_REF as quick does (300 episodes, 50 epochs)
 OURS = ("--phase-commands", "ours")
 
 ROWS = {r.name: r for r in [
-    Row("a", "shipped behaviours before this issue (PyTorch-default FE init), our phase commands",
+    Row("a", "the package's earlier behaviours (PyTorch-default FE init), our phase commands",
         ("--behaviours", B_OLD, *OURS), "the starting point"),
     Row("b", "re-cloned behaviours (reference: Xavier-normal FE, unclipped approach targets, per-dimension "
         "retract steps), our phase commands", ("--behaviours", B_REF, *OURS), "the FE's init and cloning"),
@@ -98,7 +98,7 @@ def table() -> None:
     from introspect.experiments.stats import LOCK_RULE
     from introspect.experiments.summarize import summarize_group
 
-    lines = ["# The BBRL baseline study (issue 21)", "",
+    lines = ["# The BBRL baseline study", "",
              f"Each row: 10 seeds (0-9) x {EPISODES} training episodes, a greedy evaluation of "
              f"{EVAL_EPISODES} episodes every {EVAL_EVERY} (the fixed evaluation seeds). Made by "
              "`python scripts/baseline_study.py run ROW` and `... table` on a 2-core Intel Xeon VM.", "",
@@ -139,12 +139,12 @@ def table() -> None:
 
 
 SETUP = [
-    f"- `{B_REF}` (the behaviours shipped since issue 21, the same file as "
+    f"- `{B_REF}` (the shipped behaviours, the same file as "
     "`src/introspect/behaviours/weights/noise_0.00/behaviours.pt`): "
     f"`introspect train-behaviours --out {B_REF}` (defaults: seed 0, 2 500 / 2 000 / 3 000 episodes, Xavier-normal FE, "
     "unclipped targets, per-dimension retract steps, the true approach input)",
     f"- `{B_HOVER}`: `introspect train-behaviours --out {B_HOVER} --approach-input hover`",
-    f"- `{B_OLD}`: the behaviours shipped before issue 21 (PyTorch-default FE init, clipped targets, one retract "
+    f"- `{B_OLD}`: the package's earlier behaviours (PyTorch-default FE init, clipped targets, one retract "
     "step per env step, retract continued for 6 000 more episodes), kept for row a",
     f"- `{V_REF}`: `introspect collect-activations --behaviours {B_REF} --out runs/baseline/vae-ref/acts.npz "
     "--episodes 300` then `introspect train-vae --data runs/baseline/vae-ref/acts.npz --out "

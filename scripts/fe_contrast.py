@@ -1,4 +1,4 @@
-"""How distinguishable are BBRL's decision points, and how hard is its choice? (issue 21)
+"""How distinguishable are BBRL's decision points, and how hard is its choice? (docs/baseline.md)
 
 For trained behaviours, on expert episodes (the expert drives, the FE only reads, as the runner feeds
 it, the approach-input convention included):

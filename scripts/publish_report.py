@@ -3,9 +3,11 @@
     python scripts/publish_report.py SWEEP NAME --header "how and where it ran" [--replace]
 
 Writes ``docs/NAME.md`` (the sweep's report.md, its figure paths pointing into ``docs/NAME/``, under an
-HTML comment holding ``--header``: the command, the wall time, the machine, any interruption) and copies the
-report's figures (PNG, GIF) and ``summary.json`` into ``docs/NAME/``. Refuses to replace an earlier
-publication unless ``--replace``; writes each file atomically, so a failed copy leaves no half-written file.
+HTML comment holding ``--header``: the command, the CPU model, the commit, the wall time, any interruption)
+and copies the report's figures (PNG, GIF) and ``summary.json`` into ``docs/NAME/``. Refuses to replace an
+earlier publication unless ``--replace``, and a header that tells how the work was done instead of what ran
+(a work session by its number, a helper, an issue number: scripts/making_of.py); writes each file atomically,
+so a failed copy leaves no half-written file.
 """
 
 from __future__ import annotations
@@ -14,6 +16,8 @@ import argparse
 import re
 import sys
 from pathlib import Path
+
+from making_of import find_making_of  # scripts/making_of.py, beside this script
 
 from introspect.experiments.layout import FIGURES_DIR
 from introspect.experiments.report import REPORT_MD, SUMMARY_JSON
@@ -43,7 +47,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("sweep", type=Path)
     ap.add_argument("name", help="docs/NAME.md and docs/NAME/, e.g. results-paper")
-    ap.add_argument("--header", required=True, help="the comment above the report: command, wall time, machine")
+    ap.add_argument("--header", required=True,
+                    help="the comment above the report: command, CPU model, commit, wall time")
     ap.add_argument("--replace", action="store_true", help="replace an earlier publication of NAME")
     a = ap.parse_args()
     if not (a.sweep / REPORT_MD).is_file() or not (a.sweep / SUMMARY_JSON).is_file():
@@ -54,6 +59,10 @@ def main() -> int:
         return 2
     if "-->" in a.header:
         print("error: --header must not contain '-->' (it closes the comment)", file=sys.stderr)
+        return 2
+    if making_of := find_making_of(a.header):
+        print(f"error: --header says how the work was done ({making_of[0][1]!r}); state the command, the CPU "
+              "model, the commit and the wall time", file=sys.stderr)
         return 2
     if not a.replace and ((DOCS / f"{a.name}.md").exists() or (DOCS / a.name).exists()):
         print(f"error: docs/{a.name}.md or docs/{a.name}/ exists (pass --replace to replace it)", file=sys.stderr)

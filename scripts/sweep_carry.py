@@ -1,4 +1,4 @@
-"""Carry an unfinished sweep's finished work to another machine or session, small enough to commit.
+"""Carry an unfinished sweep's finished work to another machine, small enough to copy or to commit.
 
     python scripts/sweep_carry.py SWEEP DEST
 
