@@ -49,6 +49,8 @@ RETRACT_STEPS = ("per_dimension", "joint")
 
 @dataclass
 class CloningConfig(Config):
+    """Staged behaviour cloning: the options of ``introspect train-behaviours``, one field each."""
+
     episodes: tuple[int, int, int] = option(
         CLONING_EPISODES, "episodes of the approach, grasp and retract stages (reference schedule); with "
         "--init a 0 skips that stage", low=0, high=MAX_EPISODES, why=EPISODES_WHY, metavar=("A", "G", "R"))

@@ -34,6 +34,8 @@ __all__ = ["BehaviourEvaluationConfig", "CloningConfig", "evaluate_behaviours", 
 
 @dataclass
 class BehaviourEvaluationConfig(EvaluationConfig):
+    """The learned heads in the fixed order: the options of ``introspect evaluate-behaviours``."""
+
     seed: int = seed_option(123, "evaluation seed")
     sequential: bool = option(False, f"play the episodes one at a time (default: {LOCKSTEP_LANES} at a time in "
                               "lockstep, one batched forward per step; the two may differ in the last bits, "

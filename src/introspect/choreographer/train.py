@@ -78,6 +78,8 @@ CKPT_KEYS = ("model", "readout", "optimizer", "torch_rng", "episode", "train", "
 
 @dataclass
 class ChoreographerConfig(Config):
+    """One actor-critic run: the options of ``introspect train-choreographer``, one field each."""
+
     variant: str = option("bbrl", "actor-critic input (protocol §6)", choices=VARIANTS)
     episodes: int = episodes_option(TRAINING_EPISODES, "training episodes")
     eval_every: int = episodes_option(EVAL_EVERY, "training episodes between evaluations")

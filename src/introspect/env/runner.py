@@ -161,6 +161,8 @@ class StepRecord:
 
 @dataclass
 class EpisodeResult:
+    """How an episode ended: success, which driven phases completed, each phase's steps, the steps in all."""
+
     success: bool
     completed: list[bool] = field(default_factory=list)  # approach, grasp, retract outcomes reached
     phase_steps: list[int] = field(default_factory=list)

@@ -254,6 +254,8 @@ def _sweep(preset: str, workers: int) -> SweepMeasure | SweepFailure:
 
 @dataclass
 class BenchConfig(Config):
+    """What the bench measures: the options of ``introspect bench``, one field each."""
+
     episodes: int = episodes_option(40, "episodes per measurement")
     process_episodes: int = option(400, "training episodes of the whole-process measurement (0 skips it)", low=0,
                                    high=MAX_EPISODES, why=EPISODES_WHY)

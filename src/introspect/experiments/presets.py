@@ -21,6 +21,8 @@ MAX_SEEDS = 1000  # seeds per variant: one run each
 
 @dataclass(frozen=True)
 class Preset:
+    """The sizes of every stage of a sweep; a field left out keeps the paper's protocol."""
+
     name: str
     train_behaviours: bool = False  # False: use the behaviours shipped in the package (noise-free, as trained)
     behaviour_episodes: tuple[int, int, int] = CLONING_EPISODES  # cloning stages, noise-free (when trained)
@@ -40,9 +42,22 @@ class Preset:
     video: bool = True  # render a GIF of the best variant into the report
 
     def noise_levels(self) -> tuple[float, ...]:
+        """The noise levels the sweep trains a VAE for.
+
+        Returns:
+            0, then experiment 3's levels when it runs.
+        """
         return (0.0,) + (self.exp3_noise if self.exp3_seeds > 0 else ())
 
     def with_overrides(self, **kw) -> "Preset":
+        """This preset with some fields replaced (a UsageError for an unknown field or a bad size).
+
+        Args:
+            **kw: preset fields and their values; a value of None keeps the field as it is.
+
+        Returns:
+            The new, validated preset.
+        """
         known = {f.name for f in fields(self)}
         bad = [k for k in kw if k not in known]
         if bad:
@@ -52,6 +67,8 @@ class Preset:
         return p
 
     def validate(self) -> None:
+        """Refuse (UsageError) sizes that are not positive or above a stage's limit, an evaluation interval
+        longer than the training, an unknown variant or driver, and an experiment 2 without ``bbrl``."""
         for name in ("activation_episodes", "vae_epochs", "exp2_seeds", "episodes", "eval_every", "eval_episodes",
                      "tsne_points"):
             if getattr(self, name) <= 0:
@@ -159,3 +176,4 @@ PRESETS: dict[str, Preset] = {
     # 10 seeds (exp. 2), 5 seeds x 2 noise levels (exp. 3).
     "paper": Preset(name="paper", train_behaviours=True),
 }
+"""The presets by name, smallest first: ``introspect reproduce --preset NAME``."""

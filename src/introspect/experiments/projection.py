@@ -144,6 +144,14 @@ def _hms(seconds: float) -> str:
 
 
 def format_projection(p: Projection) -> str:
+    """What ``introspect reproduce --plan`` prints.
+
+    Args:
+        p: a preset's projection (:func:`~introspect.experiments.jobs.plan_sweep`).
+
+    Returns:
+        Lines of text: jobs, env steps and core time per kind of job, the rates used, the projected wall time.
+    """
     r = p.rates
     lines = [f"preset {p.preset}: {p.jobs} jobs",
              f"{'kind':14s} {'jobs':>5s} {'env steps':>12s} {'core time':>12s}"]

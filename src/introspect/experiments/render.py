@@ -58,6 +58,8 @@ def _choreographer_driver(run_dir: Path, run: ChoreographerConfig, policy: Froze
 
 @dataclass
 class RenderConfig(Config):
+    """Which episode to render: the options of ``introspect render``, one field each."""
+
     episode: int = option(0, "which evaluation episode", low=0, high=2**31 - 1, why="an episode index")
     size: tuple[int, int] = option((320, 240), "frame width and height in pixels", low=16, high=4096, cli=False)
 

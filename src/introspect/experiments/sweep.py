@@ -33,6 +33,9 @@ from introspect.rundir import CONFIG_FILE, MACHINE_KEY, MODEL_FILE, RESULT_FILE
 
 @dataclass
 class SweepConfig(Config):
+    """A sweep: the options of ``introspect reproduce``, one field each (``overrides``: any other preset
+    field, from Python only)."""
+
     preset: str = option("quick", "sizes of every stage", choices=tuple(PRESETS))
     workers: int | None = option(None, "parallel runs (default: number of cores)", low=1, high=MAX_WORKERS,
                                  why=WORKERS_WHY)

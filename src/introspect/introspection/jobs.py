@@ -84,6 +84,8 @@ class RecordingDriver:
 
 @dataclass
 class RecordingConfig(Config):
+    """The recorded episodes: the options of ``introspect collect-activations``, one field each."""
+
     episodes: int = episodes_option(RECORDED_EPISODES, "recorded episodes (the paper's 2000)", high=MAX_RECORDED_EPISODES,
                                     why="activations are kept in memory, ~40 kB an episode")
     noise: float = noise_option("observation noise level in [0, 1]")
@@ -153,6 +155,15 @@ def claim_dataset_output(out: str | Path, behaviours: str | Path | None = None) 
 
 
 def load_dataset(path: str | Path) -> dict[str, np.ndarray]:
+    """Load an activation dataset and check it (a UsageError says what is wrong with it).
+
+    Args:
+        path: an ``.npz`` written by ``collect-activations``: the FE's N × 256 activations, a behaviour
+            label (0, 1, 2) and an episode id per row, at least 2 episodes, every value finite.
+
+    Returns:
+        The dataset's arrays by key (``activations``, ``labels``, ``episodes``, ...).
+    """
     data = safe_np_load(path, "activation dataset")
     for key in ("activations", "labels", "episodes"):
         if key not in data:
@@ -362,6 +373,8 @@ def _check_pair(info: VaeInfo | None, data: dict, data_path: Path, vae_path: Pat
 
 @dataclass
 class TsneConfig(Config):
+    """Experiment 1's t-SNE: the options of ``introspect tsne``, one field each."""
+
     seed: int | None = seed_option(None, "the VAE's --seed (its validation split; default: read from the VAE's "
                                    ".json, else 0)")
     max_points: int = option(3000, f"points embedded by t-SNE (at least {MIN_TSNE_POINTS})", low=MIN_TSNE_POINTS,

@@ -71,9 +71,10 @@ def _following_activation(model: nn.Module, name: str) -> nn.Module | None:
 class ActivationRecorder:
     """Forward hooks on named modules, active only inside a ``with`` block.
 
-    >>> with ActivationRecorder(model, ["fc1", "fc2"], point="post") as rec:
-    ...     model(x)
-    >>> acts = rec.activations()  # (..., d_fc1 + d_fc2), in the order of ``names``
+    Examples:
+        >>> with ActivationRecorder(model, ["fc1", "fc2"], point="post") as rec:
+        ...     model(x)
+        >>> acts = rec.activations()  # (..., d_fc1 + d_fc2), in the order of ``names``
 
     ``point="post"`` finds the activation module directly following each named module in
     its parent and records that module's output; for networks that apply the activation

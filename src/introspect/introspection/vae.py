@@ -29,6 +29,8 @@ RESUMABLE_FIELDS = ("epochs",)
 
 @dataclass
 class VAEConfig(Config):
+    """How the VAE trains: the options of ``introspect train-vae``, one field each."""
+
     lr: float = lr_option(1e-3, "Adam learning rate (paper)")
     batch_size: int = option(128, "minibatch size (paper)", low=1, high=10**7)
     epochs: int = option(VAE_EPOCHS, "passes over the training split (paper)", low=1, high=MAX_EPOCHS,
@@ -113,6 +115,14 @@ class VAE(nn.Module):
         return mu + torch.exp(0.5 * logvar) * eps
 
     def decode(self, z: torch.Tensor) -> torch.Tensor:
+        """Decode latent vectors.
+
+        Args:
+            z: latent vectors, ``[..., latent]``.
+
+        Returns:
+            The reconstruction in the standardised input space, ``[..., input_dim]``.
+        """
         return self.dec3(F.elu(self.dec2(F.elu(self.dec1(z)))))
 
     def forward(
