@@ -3,10 +3,11 @@ PYTHON ?= python3
 VENV   ?= .venv
 PY      = $(VENV)/bin/python
 STAMP   = $(VENV)/.installed
+DOCS_STAMP = $(VENV)/.installed-docs
 
 export MUJOCO_GL ?= egl
 
-.PHONY: test reproduce install clean bench pins pins-record
+.PHONY: test reproduce install clean bench pins pins-record docs
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -18,6 +19,16 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 install: $(STAMP)
+
+# The documentation tools: the package's `docs` extra, in the same venv (torch is pinned first by $(STAMP)).
+$(DOCS_STAMP): $(STAMP) pyproject.toml
+	$(PY) -m pip install -q -e '.[docs]'
+	touch $(DOCS_STAMP)
+
+# The documentation site, strictly: a broken link, a missing page or a bad docstring fails the build.
+docs: $(DOCS_STAMP)
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --site-dir site
+	@echo "site: site/index.html"
 
 test: $(STAMP)
 	$(PY) -m pytest
@@ -38,4 +49,4 @@ pins-record: $(STAMP)
 	$(PY) scripts/pins.py record
 
 clean:
-	rm -rf $(VENV) build *.egg-info src/*.egg-info
+	rm -rf $(VENV) build site *.egg-info src/*.egg-info
