@@ -4,10 +4,11 @@ VENV   ?= .venv
 PY      = $(VENV)/bin/python
 STAMP   = $(VENV)/.installed
 DOCS_STAMP = $(VENV)/.installed-docs
+DEV_STAMP  = $(VENV)/.installed-dev
 
 export MUJOCO_GL ?= egl
 
-.PHONY: test reproduce install clean bench pins pins-record docs
+.PHONY: test reproduce install clean bench pins pins-record docs lint
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -29,6 +30,14 @@ $(DOCS_STAMP): $(STAMP) pyproject.toml
 docs: $(DOCS_STAMP)
 	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --site-dir site
 	@echo "site: site/index.html"
+
+# The linter (ruff: pyflakes, pycodestyle, import order, pyupgrade, bugbear; pyproject.toml [tool.ruff]).
+$(DEV_STAMP): $(STAMP) pyproject.toml
+	$(PY) -m pip install -q -e '.[dev]'
+	touch $(DEV_STAMP)
+
+lint: $(DEV_STAMP)
+	$(VENV)/bin/ruff check src tests scripts examples docs/hooks
 
 test: $(STAMP)
 	$(PY) -m pytest

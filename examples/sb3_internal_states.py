@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import io
-import json
 import time
 from dataclasses import dataclass
 
@@ -35,10 +34,12 @@ class Args:
     threads: int = 1  # torch threads (1, as in the measured run of docs/sb3-example.md)
     teacher_steps: int = 50_000  # PPO teacher's env steps
     record_episodes: int = 50  # teacher episodes recorded for the VAE
-    layers: str = "mlp_extractor.policy_net.0,mlp_extractor.policy_net.2"  # recorded layers (post-Tanh), comma-separated
+    # recorded layers (post-Tanh), comma-separated
+    layers: str = "mlp_extractor.policy_net.0,mlp_extractor.policy_net.2"
     vae_epochs: int = 30  # VAE passes over its training split (80/20 split by episode, best validation kept)
     vae_batch_size: int = 128  # VAE minibatch
-    variants: str = "none,means,scaled"  # learners: none = plain obs; means = obs ⊕ VAE means; scaled = obs ⊕ standardised activations
+    # learners: none = plain obs; means = obs ⊕ VAE means; scaled = obs ⊕ standardised activations
+    variants: str = "none,means,scaled"
     learner_seeds: int = 5  # learners per variant
     learner_steps: int = 25_000  # env steps per learner
     n_steps: int = 512  # PPO rollout length (teacher and learners)
@@ -173,7 +174,13 @@ def plot(args: Args, steps: np.ndarray, curves: dict[str, np.ndarray]) -> bytes:
 def main(args: Args) -> None:
     from stable_baselines3 import PPO
 
-    from introspect.fileio import atomic_savez, atomic_torch_save, atomic_write_bytes, atomic_write_json, atomic_write_text
+    from introspect.fileio import (
+        atomic_savez,
+        atomic_torch_save,
+        atomic_write_bytes,
+        atomic_write_json,
+        atomic_write_text,
+    )
     from introspect.introspection import VAEConfig, load_vae, train_vae, vae_health
     from introspect.introspection.sb3 import record_sb3_activations
     from introspect.introspection.vae import split_by_episode

@@ -124,7 +124,8 @@ def table() -> None:
         lines.append(f"| {row.name} | {row.what} | {reach_txt} | {lock_txt} | {e80 or 'never'} | {ms.mean:.2f} "
                      f"[{ms.ci[0]:.2f}, {ms.ci[1]:.2f}] | {fs.mean:.2f} [{fs.ci[0]:.2f}, "
                      f"{fs.ci[1]:.2f}] | {vals} |")
-        commands.append(f"- **{row.name}** ({row.tests}): `{' '.join(row.command(0, f'runs/baseline/{row.name}/seed_0'))}` "
+        command = " ".join(row.command(0, f"runs/baseline/{row.name}/seed_0"))
+        commands.append(f"- **{row.name}** ({row.tests}): `{command}` "
                         "(seeds 0-9)")
     lines += ["", "Brackets: 95 % bootstrap confidence intervals over the seeds.", "", *contrast_table(), "",
               "## Commands", "", "The inputs:", "", *SETUP, "", "The rows:", "", *commands]
@@ -173,7 +174,8 @@ def contrast_table() -> list[str]:
             "fc2 on 20 expert episodes, seed 123; mean |difference| per dimension of the mean fc2 at two decision "
             "points, raw and in units of each dimension's std; the fixed behaviour sequences, under the rows' "
             "phase commands, that succeed in at least half of 20 episodes):", "",
-            "| rows | behaviours | fc2 std per dim | approach - grasp | grasp - retract | sequences that solve the task |",
+            "| rows | behaviours | fc2 std per dim | approach - grasp | grasp - retract | "
+            "sequences that solve the task |",
             "|---|---|---|---|---|---|", *rows]
 
 

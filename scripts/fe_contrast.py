@@ -75,7 +75,7 @@ def contrasts(behaviours: str, episodes: int) -> dict:
     for i in range(episodes):
         runner.run(obs, EpisodeSeed.derive(SEED, i))
     states = np.stack(obs.states)
-    mean, std = states.mean(0), states.std(0)
+    std = states.std(0)
     dec = [np.stack(d).mean(0) for d in obs.decisions]
     scale = np.where(std > 0, std, 1.0)
     pairs = {"approach-grasp": (0, 1), "grasp-retract": (1, 2)}

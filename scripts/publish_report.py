@@ -17,11 +17,10 @@ import re
 import sys
 from pathlib import Path
 
-from making_of import find_making_of  # scripts/making_of.py, beside this script
-
 from introspect.experiments.layout import FIGURES_DIR
 from introspect.experiments.report import REPORT_MD, SUMMARY_JSON
 from introspect.fileio import atomic_write_bytes, atomic_write_text
+from making_of import find_making_of  # scripts/making_of.py, beside this script
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 FIGURE_SUFFIXES = (".png", ".gif")

@@ -6,8 +6,8 @@ import torch
 
 from introspect.behaviours.cloning import CloningConfig, CloningDriver, _stage_optimizer, train_behaviours
 from introspect.behaviours.driver import HeadsDriver
-from introspect.behaviours.jobs import BehaviourEvaluationConfig, evaluate_behaviours
 from introspect.behaviours.io import load_behaviours, save_behaviours
+from introspect.behaviours.jobs import BehaviourEvaluationConfig, evaluate_behaviours
 from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
 from introspect.env.runner import EpisodeSeed
 from introspect.errors import UsageError

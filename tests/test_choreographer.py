@@ -26,7 +26,7 @@ from introspect.errors import UsageError
 def test_a2c_losses_hand_computed():
     gamma, tau = 0.9, 1.0
     rewards = [1.0, 1.0, -1.0]
-    v = [torch.tensor(0.5, requires_grad=True), torch.tensor(0.2, requires_grad=True), torch.tensor(-0.1, requires_grad=True)]
+    v = [torch.tensor(x, requires_grad=True) for x in (0.5, 0.2, -0.1)]
     lp = [torch.tensor(-0.1), torch.tensor(-0.2), torch.tensor(-0.3)]
     pl, vl = a2c_losses(rewards, v, lp, gamma, tau)
     # returns: R3 = -1, R2 = 1 + 0.9 * -1 = 0.1, R1 = 1 + 0.9 * 0.1 = 1.09

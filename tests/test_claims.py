@@ -152,7 +152,8 @@ def test_a_mostly_locked_bbrl_gets_no_agree_on_any_bbrl_row():
 
 
 def test_best_variant_and_gain_ignore_the_control():
-    variants = {"bbrl": _group(mean=0.40, reached=4), "bbrl_scaled": _group(mean=0.90), "means_logvar": _group(mean=0.44)}
+    variants = {"bbrl": _group(mean=0.40, reached=4), "bbrl_scaled": _group(mean=0.90),
+                "means_logvar": _group(mean=0.44)}
     exp2 = _block(0.0, variants)
     exp2["differences_vs_bbrl"] = {"bbrl_scaled": _comparison(mean_gain=0.5),
                                    "means_logvar": {"mean_success_gain": {"diff": 0.04, "ci": [0.01, 0.07]},

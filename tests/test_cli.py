@@ -1,9 +1,9 @@
 """The command-line contract: --help, --json, exit 2 on bad input."""
 
 import json
-from pathlib import Path
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -31,7 +31,8 @@ def test_expert_json_last_line():
 
 @pytest.mark.parametrize(
     "args",
-    [["expert", "--episodes", "-1"], ["expert", "--episodes", "0"], ["expert", "--noise", "1.5"], ["expert", "--seed", "x"], ["nope"]],
+    [["expert", "--episodes", "-1"], ["expert", "--episodes", "0"], ["expert", "--noise", "1.5"],
+     ["expert", "--seed", "x"], ["nope"]],
 )
 def test_bad_arguments_exit_2_one_line(args):
     r = run_cli(*args)

@@ -55,7 +55,8 @@ def test_dyaw_turns_relative_yaw_both_ways(env):
 
 @pytest.mark.parametrize(
     "angle,expected",
-    [(0.0, 0.0), (math.pi / 4, math.pi / 4), (-math.pi / 4, math.pi / 4), (0.9, 0.9 - math.pi / 2), (-0.9, -0.9 + math.pi / 2)],
+    [(0.0, 0.0), (math.pi / 4, math.pi / 4), (-math.pi / 4, math.pi / 4), (0.9, 0.9 - math.pi / 2),
+     (-0.9, -0.9 + math.pi / 2)],
 )
 def test_wrap_quarter(angle, expected):
     assert wrap_quarter(angle) == pytest.approx(expected)

@@ -77,14 +77,16 @@ def test_the_converged_draw_stops_where_success_is_high_and_the_loss_has_plateau
     log = tmp_path / "log.csv"
 
     def write(loss, success):
-        rows = ["stage,episode,loss,success"] + [f"approach,{i},{l},{s}" for i, (l, s) in enumerate(zip(loss, success))]
+        rows = ["stage,episode,loss,success"]
+        rows += [f"approach,{i},{x},{s}" for i, (x, s) in enumerate(zip(loss, success))]
         log.write_text("\n".join(rows + ["grasp,0,1.0,1"]) + "\n")
 
     n = 3000
     falling = [1.0 / (1 + i / 50) for i in range(n)]  # keeps falling by more than 5 % per 250 episodes ...
     flat = [falling[i] if i < 1200 else falling[1200] for i in range(n)]  # ... until episode 1 200
     write(flat, [1] * n)
-    assert fe_draws.converged_at(log) == 1550  # the first multiple of 50 whose last 250 are within 5 % of the 250 before
+    # the first multiple of 50 whose last 250 episodes are within 5 % of the 250 before
+    assert fe_draws.converged_at(log) == 1550
     write(flat, [0] * 2000 + [1] * 1000)  # success reaches 95 % over the last 100 only at episode 2 095
     assert fe_draws.converged_at(log) == 2100
     write(falling, [1] * n)

@@ -58,8 +58,8 @@ def test_vae_is_informative_and_says_so(artifacts):
     assert (vae.input_std != 1).all()  # the statistics travel inside the VAE file
 
 
-TRAIN_VAE_KEYS = {"out", "epochs", "best_epoch", "best_val_loss", "first_val_loss", "config", "active_units", "recon_r2",
-                  "collapsed", "health"}  # train-vae --json
+TRAIN_VAE_KEYS = {"out", "epochs", "best_epoch", "best_val_loss", "first_val_loss", "config", "active_units",
+                  "recon_r2", "collapsed", "health"}  # train-vae --json
 
 
 def test_the_vae_info_file_reads_into_its_record_and_writes_back_identical(artifacts, tmp_path):

@@ -6,10 +6,10 @@ import torch
 
 from introspect.behaviours.driver import HeadsDriver, HeadsLanes
 from introspect.behaviours.io import load_behaviours
-from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
-from introspect.choreographer.readouts import make_readout
-from introspect.choreographer.train import ChoreographerConfig, ChoreographerDriver, ChoreographerLanes, evaluate
+from introspect.behaviours.networks import FrozenPolicy
 from introspect.choreographer.actor_critic import ActorCritic
+from introspect.choreographer.readouts import make_readout
+from introspect.choreographer.train import ChoreographerDriver, ChoreographerLanes, evaluate
 from introspect.env.expert import ExpertDriver
 from introspect.env.runner import CommandRequest, EpisodeRunner, EpisodeSeed, make_env, run_lockstep
 
@@ -118,9 +118,18 @@ def test_choreographer_lanes_take_the_sequential_drivers_decisions():
         runners = [EpisodeRunner(make_env(), 0.0, template.policy.approach_input_offset) for _ in range(3)]
         lanes = ChoreographerLanes(template, 3)
         choices = {}
-        for driver in lanes.lanes:  # keep each episode's choices when it ends (lanes are reused)
-            driver.start_episode = (lambda d, f: lambda seed: (f(seed), setattr(d, "seed", seed)))(driver, driver.start_episode)
-            driver.end_episode = (lambda d: lambda result: choices.__setitem__(d.seed, list(d.choices)))(driver)
+        def keeping(d, start, kept):  # keep each episode's choices when it ends (lanes are reused)
+            def start_episode(seed):
+                start(seed)
+                d.seed = seed
+
+            def end_episode(result):
+                kept[d.seed] = list(d.choices)
+
+            return start_episode, end_episode
+
+        for driver in lanes.lanes:
+            driver.start_episode, driver.end_episode = keeping(driver, driver.start_episode, choices)
         together = run_lockstep(runners, lanes, seeds)
         for s, r in zip(seeds, together):
             alone = runners[0].run(template, s)

@@ -1,7 +1,6 @@
 """reproduce: the smoke preset end to end, stage skipping, the Ray backend, locking; the job graph's
 scheduling with a fake backend (simulated time, no training), job costs, the progress bar."""
 
-import heapq
 import json
 import shutil
 import subprocess
@@ -271,7 +270,7 @@ def test_longest_ready_job_first(fake, tmp_path):
     rank = schedule.critical_path(list(jobs.values()))
     needed = {n for j in jobs.values() for n in j.needs}
     done: set[str] = set()
-    for t, what, key in be.events:  # with one worker: each start heads the longest chain among the ready jobs
+    for _t, what, key in be.events:  # with one worker: each start heads the longest chain among the ready jobs
         if what == "end":
             done.add(key)
             continue

@@ -4,14 +4,14 @@ import json
 from dataclasses import replace
 
 import pytest
+from tests.test_safety import refused, run_cli
 
 from introspect.errors import UsageError
 from introspect.experiments.bench_result import BenchResult, SweepFailure, SweepMeasure
 from introspect.experiments.plan import STEPS_PER_EPISODE, Job, VAESpec, plan
-from introspect.introspection.vae import VAEConfig
 from introspect.experiments.presets import PRESETS
 from introspect.experiments.projection import Rates, job_seconds, project, rates_from_bench, simulate
-from tests.test_safety import refused, run_cli
+from introspect.introspection.vae import VAEConfig
 
 RATES = Rates(physics=1000.0, cloning=500.0, recording=800.0, training_bbrl=900.0, training_vae=600.0,
               evaluation=950.0, source="test")

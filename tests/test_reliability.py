@@ -144,7 +144,8 @@ def test_nan_in_one_run_fails_that_run_only(tmp_path):
     from introspect.experiments.presets import PRESETS
 
     smoke = PRESETS["smoke"]
-    runs = len(smoke.exp2_variants) * smoke.exp2_seeds + len(smoke.exp3_variants) * smoke.exp3_seeds * len(smoke.exp3_noise)
+    exp3_runs = len(smoke.exp3_variants) * smoke.exp3_seeds * len(smoke.exp3_noise)
+    runs = len(smoke.exp2_variants) * smoke.exp2_seeds + exp3_runs
     assert len(list((out / "runs").rglob("result.json"))) == runs - 1  # every run but the poisoned one
     summary = __import__("json").loads((out / "summary.json").read_text())
     assert [f["variant"] for f in summary["failed"]] == ["means"]

@@ -88,10 +88,10 @@ def _dataset(path: Path, seed: int, noise: float = 0.0, episodes: int = 60, rows
 @pytest.fixture(scope="module")
 def art():
     """Small real artifacts in a folder everyone may read (some tests run as an unprivileged user)."""
-    from introspect.introspection.jobs import train_vae_job
-    from introspect.introspection.vae import VAEConfig
     from introspect.choreographer.jobs import run_choreographer
     from introspect.choreographer.train import ChoreographerConfig
+    from introspect.introspection.jobs import train_vae_job
+    from introspect.introspection.vae import VAEConfig
 
     d = Path(tempfile.mkdtemp(prefix="introspect-safety-"))
     os.chmod(d, 0o755)
@@ -220,8 +220,8 @@ def test_two_train_choreographer_at_once_end_with_one_whole_run(scratch):
 
 def test_run_finished_by_another_process_while_this_one_waited_is_not_redone(scratch, monkeypatch):
     """The issue's SIGSTOP case: the state is read again under the lock."""
-    from introspect.behaviours.io import load_behaviours
     from introspect import rundir as lock_mod  # where run folders take their lock
+    from introspect.behaviours.io import load_behaviours
     from introspect.choreographer.train import ChoreographerConfig, train_choreographer
 
     net = load_behaviours()
@@ -713,7 +713,8 @@ def _ctrl_c_at(moments: list[float], scratch: Path, loaded: bool) -> list[tuple[
     first line (CPython's start-up, the wrapper finding the module): recorded as None."""
     import multiprocessing
 
-    burners = [multiprocessing.get_context("fork").Process(target=_burn, args=(600,)) for _ in range(2 if loaded else 0)]
+    fork = multiprocessing.get_context("fork")
+    burners = [fork.Process(target=_burn, args=(600,)) for _ in range(2 if loaded else 0)]
     for b in burners:
         b.start()
     outcomes = []

@@ -12,12 +12,14 @@ import os
 import re
 import signal
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from introspect.errors import Interrupted, MachineFault, NumericalFault, UsageError, os_error_line
 from introspect.options import ConfigError
+
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, exit 2 (argparse prints the whole usage)

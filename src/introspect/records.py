@@ -13,10 +13,11 @@ import math
 import reprlib
 import types
 import typing
+from collections.abc import Mapping
 from dataclasses import field
 from enum import Enum
 from pathlib import Path
-from typing import Any, Mapping, Union
+from typing import Any, Union
 
 import numpy as np
 

@@ -19,11 +19,11 @@ file names below.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import Any, Callable, Iterable, TypeVar
+from typing import Any, TypeVar
 
 from introspect.errors import UsageError
-from introspect.options import flag_of
 from introspect.fileio import (
     LOCK_NAME,
     DirectoryLock,
@@ -35,6 +35,7 @@ from introspect.fileio import (
     os_fault,
     read_json,
 )
+from introspect.options import flag_of
 
 CONFIG_FILE = "config.json"  # identity of the run (+ MACHINE_KEY)
 RESULT_FILE = "result.json"  # a choreographer run's done marker: its final numbers

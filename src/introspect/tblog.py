@@ -83,7 +83,7 @@ class TensorBoardLog:
         """How to open the curves, or how to get them."""
         return HINT.format(logdir=self.log_dir) if self._writer is not None else INSTALL_HINT
 
-    def __enter__(self) -> "TensorBoardLog":
+    def __enter__(self) -> TensorBoardLog:
         return self
 
     def __exit__(self, *exc) -> None:

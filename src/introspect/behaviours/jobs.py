@@ -15,6 +15,7 @@ from introspect.behaviours.cloning import CloningConfig, train_behaviours
 from introspect.behaviours.driver import HeadsDriver, HeadsLanes
 from introspect.behaviours.io import load_behaviours
 from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
+from introspect.env.jobs import EvaluationConfig
 from introspect.env.runner import (
     BEHAVIOUR_EVAL_STREAM,
     LOCKSTEP_LANES,
@@ -26,7 +27,6 @@ from introspect.env.runner import (
     run_lockstep,
     summarize,
 )
-from introspect.env.jobs import EvaluationConfig
 from introspect.options import option, seed_option
 
 __all__ = ["BehaviourEvaluationConfig", "CloningConfig", "evaluate_behaviours", "train_behaviours"]

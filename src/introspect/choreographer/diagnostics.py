@@ -20,9 +20,9 @@ The expert drives every diagnostic episode (the FE only reads its inputs, as the
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Optional
 
 import numpy as np
 import torch
@@ -73,7 +73,7 @@ class FEDiagnostics(JSONRecord):
     dimension of the mean fc2 at two decision points; ``greedy_variability`` is keyed by readout."""
 
     behaviours: str
-    fixed_order_success: Optional[float]
+    fixed_order_success: float | None
     states: int
     fc2_std_per_dim: float
     fc2_mean_abs: float
@@ -81,7 +81,7 @@ class FEDiagnostics(JSONRecord):
     contrast: dict[str, float]
     contrast_standardised: dict[str, float]
     greedy_variability: dict[str, float]
-    sequences_succeeding: Optional[dict[str, float]]
+    sequences_succeeding: dict[str, float] | None
     episodes: int
     inits: int
     seed: int
@@ -176,7 +176,8 @@ def fe_diagnostics(behaviours: ReactiveNet | str | Path | None, config: FEDiagno
     config.validate()
     say = progress or (lambda _: None)
     net = behaviours if isinstance(behaviours, ReactiveNet) else load_behaviours(behaviours)
-    name = "shipped" if behaviours is None else ("in memory" if isinstance(behaviours, ReactiveNet) else str(behaviours))
+    in_memory = isinstance(behaviours, ReactiveNet)
+    name = "shipped" if behaviours is None else ("in memory" if in_memory else str(behaviours))
     torch.set_num_threads(1)
     policy = FrozenPolicy(net)
     fixed = None

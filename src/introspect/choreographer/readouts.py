@@ -81,7 +81,8 @@ class InternalStateReadout(Readout):
         self.variant = variant
         self.encoder = encoder  # a module with encode(x) -> (mu, logvar)
         latent = encoder.latent
-        self.d_in = {"means_fe": FEATURES + latent, "means": latent, "means_logvar": 2 * latent, "sample": latent}[variant]
+        widths = {"means_fe": FEATURES + latent, "means": latent, "means_logvar": 2 * latent, "sample": latent}
+        self.d_in = widths[variant]
 
     def forward(self, fc1, fc2, gen=None):
         mu, logvar = self.encoder.encode(activation_vector(fc1, fc2))

@@ -35,7 +35,7 @@ class Provenance:
     vae: str | None = None
 
 
-def run_identity(config: "ChoreographerConfig", provenance: Provenance | None) -> dict:
+def run_identity(config: ChoreographerConfig, provenance: Provenance | None) -> dict:
     """What a run folder's ``config.json`` holds, apart from the machine record: the config's fields and, if
     given, the provenance of its inputs."""
     return {**asdict(config), **(asdict(provenance) if provenance is not None else {})}

@@ -14,9 +14,10 @@ same numbers.
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Callable, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -35,20 +36,20 @@ from introspect.choreographer.records import (
     read_run_result,
     run_identity,
 )
-from introspect.env.fetch_rot import FetchPickAndPlaceRotEnv
 from introspect.env import BEHAVIOURS
+from introspect.env.fetch_rot import FetchPickAndPlaceRotEnv
 from introspect.env.runner import (
     CHOREOGRAPHER_TRAIN_STREAM,
     EVAL_SEED,
     EVAL_STREAM,
     GRASP,
+    LOCKSTEP_LANES,
     REFERENCE_CHOREOGRAPHER_GRIPPER,
     RETRACT,
+    Decision,
     EpisodeResult,
     EpisodeRunner,
-    LOCKSTEP_LANES,
     EpisodeSeed,
-    Decision,
     make_env,
     run_lockstep,
 )
@@ -204,7 +205,8 @@ class ChoreographerDriver(HeadsDriver):
             self.rewards.append(1.0 if completed else -1.0)
 
     def end_episode(self, result: EpisodeResult) -> None:
-        if len(self.choices) == len(BEHAVIOURS):  # the retract decision was made (always, by the reference rule): the outcome
+        # the retract decision was made (always, by the reference rule): the outcome
+        if len(self.choices) == len(BEHAVIOURS):
             self.rewards.append(1.0 if result.success else -1.0)
 
 

@@ -14,8 +14,9 @@ in the driver they pass (and in the ``on_step`` observer).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Generator, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Generator, NamedTuple, Protocol, Sequence, Union
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -61,7 +62,7 @@ class CommandRequest(NamedTuple):
     goal: np.ndarray
 
 
-Request = Union[Decision, CommandRequest]
+Request = Decision | CommandRequest
 
 
 class Driver(Protocol):
@@ -73,7 +74,7 @@ class Driver(Protocol):
     # unrun (no steps; the reference choreographer's rule)
     decides_after_timeout: bool
 
-    def start_episode(self, seed: "EpisodeSeed") -> None:
+    def start_episode(self, seed: EpisodeSeed) -> None:
         """Called after reset, before the first phase."""
 
     def start_phase(self, phase: int, net_input: np.ndarray) -> None:
@@ -86,7 +87,7 @@ class Driver(Protocol):
     def end_phase(self, phase: int, completed: bool) -> None:
         """The phase ended on its test (``completed``) or on the step limit."""
 
-    def end_episode(self, result: "EpisodeResult") -> None:
+    def end_episode(self, result: EpisodeResult) -> None:
         """The episode's outcome, after the last step."""
 
 
@@ -96,7 +97,7 @@ class DriverBase:
     gripper: tuple[float, ...] = GRIPPER
     decides_after_timeout: bool = False
 
-    def start_episode(self, seed: "EpisodeSeed") -> None:
+    def start_episode(self, seed: EpisodeSeed) -> None:
         pass
 
     def start_phase(self, phase: int, net_input: np.ndarray) -> None:
@@ -105,7 +106,7 @@ class DriverBase:
     def end_phase(self, phase: int, completed: bool) -> None:
         pass
 
-    def end_episode(self, result: "EpisodeResult") -> None:
+    def end_episode(self, result: EpisodeResult) -> None:
         pass
 
 
@@ -141,7 +142,7 @@ class EpisodeSeed:
     policy: int  # sampling in the learned heads and the choreographer
 
     @staticmethod
-    def derive(seed: int, episode: int, stream: int = 0) -> "EpisodeSeed":
+    def derive(seed: int, episode: int, stream: int = 0) -> EpisodeSeed:
         """``stream`` separates episodes of different purposes (the ``*_STREAM`` constants above)."""
         ss = np.random.SeedSequence([int(seed), int(stream), int(episode)])
         env, noise, policy = ss.generate_state(3, dtype=np.uint32)

@@ -5,8 +5,9 @@ for people (:func:`format_bench`).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any
 
 from introspect.choreographer import VARIANTS
 from introspect.records import REST, JSONRecord, optional_field
@@ -22,7 +23,7 @@ class Measure(JSONRecord):
     ratio_to_own_physics: float | None = optional_field()
 
     @classmethod
-    def of(cls, physics: float, rate: float, own_physics: float | None = None) -> "Measure":
+    def of(cls, physics: float, rate: float, own_physics: float | None = None) -> Measure:
         """From unrounded rates (env steps/s): the workload's, raw physics', its own physics'."""
         return cls(round(rate, 1), round(rate / physics, 3),
                    None if own_physics is None else round(rate / own_physics, 3))
@@ -131,7 +132,7 @@ class BenchResult:
         return out
 
     @classmethod
-    def from_json(cls, doc: Mapping) -> "BenchResult":
+    def from_json(cls, doc: Mapping) -> BenchResult:
         """A ``--json`` document; KeyError, TypeError or ValueError if it is not one."""
         if not isinstance(doc, Mapping):
             raise ValueError(f"BenchResult: expected an object, got {type(doc).__name__}")

@@ -13,8 +13,9 @@ remains over ``bbrl_scaled``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable, Optional
+from typing import Any
 
 from introspect.choreographer import INTERNAL_STATE_VARIANTS, PAPER_NAMES, PAPER_VARIANTS
 from introspect.experiments.layout import noise_key
@@ -61,7 +62,7 @@ EXP3_LEVELS = (0.05, 0.10)
 class Undecided(Exception):
     """Our value cannot be computed from this summary: the message says why, ``need`` what it lacks."""
 
-    def __init__(self, message: str, need: Need = Need.RUN, at_least: Optional[int] = None) -> None:
+    def __init__(self, message: str, need: Need = Need.RUN, at_least: int | None = None) -> None:
         super().__init__(message)
         self.verdict = Verdict(None, message, need, at_least)
 
@@ -91,16 +92,16 @@ class ClaimRow(JSONRecord):
     claim: str
     paper: Any
     ours: Any
-    ours_text: Optional[str]
-    agree: Optional[bool]
+    ours_text: str | None
+    agree: bool | None
     note: str
     rule: str
     unit: str
     experiment: int
     noise: float
     vae_collapsed: bool
-    need: Optional[Need] = None
-    told_by: Optional[str] = None
+    need: Need | None = None
+    told_by: str | None = None
 
 
 @dataclass(frozen=True)
@@ -109,11 +110,11 @@ class ControlGain(JSONRecord):
     the share of the first that remains (None unless the gain over bbrl is positive)."""
 
     variant: str
-    gain_vs_bbrl_pp: Optional[float]
+    gain_vs_bbrl_pp: float | None
     gain_vs_control_pp: float
-    gain_vs_control_ci_pp: tuple[Optional[float], ...]
-    remaining: Optional[float]
-    welch_p_vs_control: Optional[float]
+    gain_vs_control_ci_pp: tuple[float | None, ...]
+    remaining: float | None
+    welch_p_vs_control: float | None
     vae_collapsed: bool
 
 
@@ -145,7 +146,7 @@ def _ci_pp(ci: Any) -> str:
     return "n/a" if not ci or None in ci else f"[{100 * ci[0]:+.1f}, {100 * ci[1]:+.1f}]"
 
 
-def _ep(e: Optional[int], g: GroupSummary) -> str:
+def _ep(e: int | None, g: GroupSummary) -> str:
     return str(e) if e is not None else f"never (≤ {g.last_eval_episode})"
 
 
@@ -333,7 +334,7 @@ def evaluate_claims(summary: SweepSummary) -> list[ClaimRow]:
     thr = summary.threshold
     rows = []
     for c in CLAIMS:
-        m: Optional[Measurement] = None
+        m: Measurement | None = None
         try:
             m = c.ours(summary)
             verdict = c.rule.check(m)
@@ -349,7 +350,8 @@ def evaluate_claims(summary: SweepSummary) -> list[ClaimRow]:
         told_by = None
         if verdict.agree is None:
             told_by = _preset_that_tells(c, verdict, *_scale(summary, c.experiment, c.noise))
-            note = f"cannot tell at this scale: needs {verdict.need.value if verdict.need else 'a summary it can read'}" \
+            needs = verdict.need.value if verdict.need else "a summary it can read"
+            note = f"cannot tell at this scale: needs {needs}" \
                    f" ({_told_by_text(told_by, verdict)}); {note}"
         if "episodes" in c.unit and thr != 0.8:
             note = f"{note}; threshold here is {thr:g}, not 0.8"
@@ -372,7 +374,7 @@ def _scale(summary: SweepSummary, exp: int, noise: float) -> tuple[int, int]:
             max((g.last_eval_episode or 0 for g in groups), default=0))
 
 
-def _preset_that_tells(claim: Claim, verdict: Verdict, seeds: int, episodes: int) -> Optional[str]:
+def _preset_that_tells(claim: Claim, verdict: Verdict, seeds: int, episodes: int) -> str | None:
     """The first preset (in :data:`PRESETS` order) that runs what the verdict needs at the claim's
     experiment and noise level: the claim's variants, at no smaller a scale than this sweep's, with more
     episodes or seeds than it (at least ``at_least``), or for a baseline that did not learn, more of
@@ -400,7 +402,7 @@ def _preset_that_tells(claim: Claim, verdict: Verdict, seeds: int, episodes: int
     return None
 
 
-def _told_by_text(preset: Optional[str], verdict: Verdict) -> str:
+def _told_by_text(preset: str | None, verdict: Verdict) -> str:
     if preset is not None:
         return {Need.EPISODES: f"the {preset} preset runs more episodes",
                 Need.SEEDS: f"the {preset} preset runs more seeds",

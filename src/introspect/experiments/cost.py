@@ -33,7 +33,7 @@ class PhysicsMeter:
         self.seconds = 0.0
         self._saved: Any = None
 
-    def __enter__(self) -> "PhysicsMeter":
+    def __enter__(self) -> PhysicsMeter:
         import mujoco
 
         from introspect.env.fetch_rot import FetchPickAndPlaceRotEnv as env_class
@@ -78,7 +78,7 @@ class JobCost:
         return {**asdict(self), "kind": self.kind.value, "status": self.status.value}
 
     @classmethod
-    def from_json(cls, d: Any, where: str = "job cost") -> "JobCost":
+    def from_json(cls, d: Any, where: str = "job cost") -> JobCost:
         """A cost record as written by :meth:`to_json` (keys it does not know are ignored); a
         UsageError naming ``where`` if it is not one."""
         names = {f.name for f in fields(cls)}
@@ -103,7 +103,7 @@ class SweepSession:
     started: str  # the same, for people
 
     @classmethod
-    def from_json(cls, d: Any, where: str = "sweep log") -> "SweepSession":
+    def from_json(cls, d: Any, where: str = "sweep log") -> SweepSession:
         try:
             s = cls(**{f.name: d[f.name] for f in fields(cls)})
         except (KeyError, TypeError):

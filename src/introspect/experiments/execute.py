@@ -43,7 +43,7 @@ class Fault:
     machine: bool = False
 
     @classmethod
-    def of(cls, exc: BaseException) -> "Fault":
+    def of(cls, exc: BaseException) -> Fault:
         lines = str(exc).strip().splitlines()
         return cls(type(exc).__name__, lines[0] if lines else "", isinstance(exc, (MachineFault, MemoryError)))
 

@@ -9,10 +9,10 @@ from introspect.errors import InUseError, UsageError
 from introspect.experiments.bench import BenchConfig, run_bench
 from introspect.experiments.bench_result import format_bench
 from introspect.experiments.build import build
-from introspect.experiments.sweep import SweepConfig, reproduce
 from introspect.experiments.presets import PRESET_FILE
 from introspect.experiments.projection import format_projection
 from introspect.experiments.render import RenderConfig, render_episode
+from introspect.experiments.sweep import SweepConfig, reproduce
 from introspect.fileio import DirectoryLock
 
 

@@ -14,7 +14,6 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Union
 
 from introspect.behaviours.cloning import CloningConfig
 from introspect.choreographer import VAE_VARIANTS
@@ -135,7 +134,7 @@ class VideoSpec:
     kind = JobKind.VIDEO
 
 
-JobSpec = Union[BehavioursSpec, ActivationsSpec, VAESpec, TsneSpec, ChoreographerSpec, VideoSpec]
+JobSpec = BehavioursSpec | ActivationsSpec | VAESpec | TsneSpec | ChoreographerSpec | VideoSpec
 
 
 @dataclass(frozen=True)

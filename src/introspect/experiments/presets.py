@@ -49,7 +49,7 @@ class Preset:
         """
         return (0.0,) + (self.exp3_noise if self.exp3_seeds > 0 else ())
 
-    def with_overrides(self, **kw) -> "Preset":
+    def with_overrides(self, **kw) -> Preset:
         """This preset with some fields replaced (a UsageError for an unknown field or a bad size).
 
         Args:

@@ -53,7 +53,7 @@ class Rates:
         return self.training_vae if variant in INTERNAL_STATE_VARIANTS else self.training_bbrl
 
     @classmethod
-    def from_bench(cls, result: BenchResult, source: str) -> "Rates":
+    def from_bench(cls, result: BenchResult, source: str) -> Rates:
         """The rates of an ``introspect bench`` result; KeyError if it lacks a variant's row."""
         return cls(physics=float(result.physics_steps_per_s), cloning=float(result.behaviour_cloning.steps_per_s),
                    recording=float(result.recording.steps_per_s),

@@ -4,9 +4,10 @@ parameters its check uses, so what the report says and what it checks cannot dri
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum
-from typing import Any, Callable, Generic, Optional, TypeVar
+from typing import Any, Generic, TypeVar
 
 _EPS = 1e-9
 HIGHER_SHARE = 0.90  # "higher throughout training": at >= 90 % of the evaluation points
@@ -24,7 +25,7 @@ class Measurement:
     value as is), ``note`` what it was read from."""
 
     value: Any
-    text: Optional[str] = None
+    text: str | None = None
     note: str = ""
 
 
@@ -55,8 +56,8 @@ class WelchReading(Measurement):
 class EpisodesPair(Measurement):
     """Episodes to 80 % of the variant's and of bbrl's mean curves (None: never)."""
 
-    variant: Optional[int]
-    bbrl: Optional[int]
+    variant: int | None
+    bbrl: int | None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -82,10 +83,10 @@ class Verdict:
     """A rule's verdict: ``agree`` (None: cannot tell), why, and, when it cannot tell, what it would need
     (``at_least``: the episodes or seeds, when the rule knows how many)."""
 
-    agree: Optional[bool]
+    agree: bool | None
     why: str = ""
-    need: Optional[Need] = None
-    at_least: Optional[int] = None
+    need: Need | None = None
+    at_least: int | None = None
 
 
 M = TypeVar("M", bound=Measurement)

@@ -11,9 +11,9 @@ it, with one core idle.
 from __future__ import annotations
 
 import heapq
+from collections.abc import Callable
 from graphlib import TopologicalSorter
 from pathlib import Path
-from typing import Callable
 
 from introspect.experiments.execute import JobReturn, JobStatus
 from introspect.experiments.plan import Job

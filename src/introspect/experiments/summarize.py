@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import reduce
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -81,7 +82,8 @@ def _stat_block(samples: np.ndarray, n_resamples: int, seed: int) -> StatBlock:
     x = raw[np.isfinite(raw)]
     lo, hi = bootstrap_ci(x, n_resamples=n_resamples, seed=seed)
     std = float(x.std(ddof=1)) if x.size > 1 else (0.0 if x.size else math.nan)
-    return StatBlock(to_jsonable(float(x.mean()) if x.size else math.nan), to_jsonable(std), tuple(to_jsonable([lo, hi])),
+    mean = to_jsonable(float(x.mean()) if x.size else math.nan)
+    return StatBlock(mean, to_jsonable(std), tuple(to_jsonable([lo, hi])),
                      int(x.size), to_jsonable(raw.tolist()))
 
 

@@ -9,7 +9,7 @@ number (None where missing); the numbers come from :mod:`.stats` on arrays.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Any
 
 from introspect.choreographer import VARIANTS
 from introspect.experiments.cost import SweepCost
@@ -36,20 +36,20 @@ VARIANT_LABELS: dict[str, str] = {
 class StatBlock(JSONRecord):
     """A statistic over seeds: mean, sample std, bootstrap CI, and each seed's value (None: missing)."""
 
-    mean: Optional[float]
-    std: Optional[float]
-    ci: tuple[Optional[float], ...]
+    mean: float | None
+    std: float | None
+    ci: tuple[float | None, ...]
     n: int
-    per_seed: list[Optional[float]]
+    per_seed: list[float | None]
 
 
 @dataclass(frozen=True)
 class SeedOutcome(JSONRecord):
     reached: bool
-    episodes_to_threshold: Optional[int]
-    locked: Optional[bool]  # None: too few training episodes to tell
-    tail_sequence: Optional[str]
-    tail_share: Optional[float]
+    episodes_to_threshold: int | None
+    locked: bool | None  # None: too few training episodes to tell
+    tail_sequence: str | None
+    tail_share: float | None
     tail_episodes: int
 
 
@@ -65,10 +65,10 @@ class SeedOutcomes(JSONRecord):
 
 @dataclass(frozen=True)
 class SeedsToThreshold(JSONRecord):
-    per_seed: list[Optional[int]]
+    per_seed: list[int | None]
     n_reached: int
-    mean: Optional[float]
-    ci: tuple[Optional[float], ...]
+    mean: float | None
+    ci: tuple[float | None, ...]
     note: str
 
 
@@ -78,8 +78,8 @@ class TrainCurves(JSONRecord):
 
     window: int
     episodes: list[int]
-    reward: list[Optional[float]]
-    success: list[Optional[float]]
+    reward: list[float | None]
+    success: list[float | None]
 
 
 @dataclass(frozen=True)
@@ -88,11 +88,11 @@ class ValueCurves(JSONRecord):
 
     window: int
     episodes: list[int]
-    approach: list[Optional[float]]
-    grasp: list[Optional[float]]
-    retract: list[Optional[float]]
+    approach: list[float | None]
+    grasp: list[float | None]
+    retract: list[float | None]
 
-    def at(self, point: str) -> list[Optional[float]]:
+    def at(self, point: str) -> list[float | None]:
         """The curve of decision point ``point`` (one of ``results.DECISION_POINTS``)."""
         return {"approach": self.approach, "grasp": self.grasp, "retract": self.retract}[point]
 
@@ -107,13 +107,13 @@ class GroupSummary(JSONRecord):
     n_seeds: int
     run_dirs: list[str]
     eval_episodes: list[int]
-    success_mean: list[Optional[float]]
-    success_std: list[Optional[float]]
-    success_ci_low: list[Optional[float]]
-    success_ci_high: list[Optional[float]]
-    success_per_seed: list[list[Optional[float]]]
+    success_mean: list[float | None]
+    success_std: list[float | None]
+    success_ci_low: list[float | None]
+    success_ci_high: list[float | None]
+    success_per_seed: list[list[float | None]]
     threshold: float
-    episodes_to_threshold: Optional[int]  # read off the mean curve
+    episodes_to_threshold: int | None  # read off the mean curve
     episodes_to_threshold_seeds: SeedsToThreshold
     seed_outcomes: SeedOutcomes
     final_success: StatBlock
@@ -127,18 +127,18 @@ class GroupSummary(JSONRecord):
 
 @dataclass(frozen=True)
 class Welch(JSONRecord):
-    t: Optional[float]
-    p: Optional[float]
+    t: float | None
+    p: float | None
     n_a: int
     n_b: int
-    mean_a: Optional[float]
-    mean_b: Optional[float]
+    mean_a: float | None
+    mean_b: float | None
 
 
 @dataclass(frozen=True)
 class Difference(JSONRecord):
-    diff: Optional[float]
-    ci: tuple[Optional[float], ...]
+    diff: float | None
+    ci: tuple[float | None, ...]
 
 
 @dataclass(frozen=True)
@@ -154,7 +154,7 @@ class BaselineComparison(Comparison):
     """A variant against BBRL."""
 
     state_value_diff: dict[str, Difference] = field(default_factory=dict)
-    episodes_to_threshold_diff: Optional[int] = None
+    episodes_to_threshold_diff: int | None = None
 
 
 @dataclass(frozen=True)
@@ -167,7 +167,7 @@ class NoiseBlock(JSONRecord):
     differences_vs_bbrl: dict[str, BaselineComparison]
     welch_vs_bbrl_scaled: dict[str, Welch]
     differences_vs_bbrl_scaled: dict[str, Comparison]
-    best_variant_by_mean_success: Optional[str]
+    best_variant_by_mean_success: str | None
 
 
 @dataclass(frozen=True)
@@ -208,16 +208,16 @@ class SweepSummary(JSONRecord):
     variant_labels: dict[str, str]
     decision_points: list[str]
     value_window: int
-    experiment2: Optional[NoiseBlock]  # noise 0
-    experiment3: Optional[NoiseExperiment]
+    experiment2: NoiseBlock | None  # noise 0
+    experiment3: NoiseExperiment | None
     failed: list[FailedRun]
     n_runs: RunCounts
-    experiment2_extra_noise: Optional[dict[str, NoiseBlock]] = field(default=None, metadata=OMIT_NONE)
-    unplanned_runs: Optional[list[str]] = field(default=None, metadata=OMIT_NONE)
-    experiment1: Optional[TsneResult] = field(default=None, metadata=OMIT_NONE)
-    vae: Optional[dict[str, VaeHealth]] = field(default=None, metadata=OMIT_NONE)
-    sweep_cost: Optional[SweepCost] = field(default=None, metadata=OMIT_NONE)
-    machine: Optional[dict[str, Any]] = field(default=None, metadata=OMIT_NONE)
+    experiment2_extra_noise: dict[str, NoiseBlock] | None = field(default=None, metadata=OMIT_NONE)
+    unplanned_runs: list[str] | None = field(default=None, metadata=OMIT_NONE)
+    experiment1: TsneResult | None = field(default=None, metadata=OMIT_NONE)
+    vae: dict[str, VaeHealth] | None = field(default=None, metadata=OMIT_NONE)
+    sweep_cost: SweepCost | None = field(default=None, metadata=OMIT_NONE)
+    machine: dict[str, Any] | None = field(default=None, metadata=OMIT_NONE)
 
 
 # ----------------------------------------------------------------------------- reading a summary

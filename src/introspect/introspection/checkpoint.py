@@ -5,7 +5,8 @@ one from resuming a run, checked before anything is loaded, so a resume that can
 from __future__ import annotations
 
 import numbers
-from typing import TYPE_CHECKING, Any, Mapping
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
 
 import torch
 

@@ -33,13 +33,13 @@ from introspect.fileio import (
     read_json,
     safe_np_load,
 )
-from introspect.options import MAX_SEED, Config, episodes_option, noise_option, option, seed_option
-from introspect.protocol import RECORDED_EPISODES
 from introspect.introspection.checkpoint import CKPT_KEYS, CheckpointError
 from introspect.introspection.io import load_vae_file, vae_info, vae_info_path, vae_outputs
 from introspect.introspection.recorder import ENCODER_POINT, POINTS, ActivationRecorder
 from introspect.introspection.records import TsneResult, VaeHealth, VaeInfo
 from introspect.introspection.vae import VAEConfig, load_vae, split_by_episode, train_vae, vae_health
+from introspect.options import MAX_SEED, Config, episodes_option, noise_option, option, seed_option
+from introspect.protocol import RECORDED_EPISODES
 
 VAE_DEFAULTS = VAEConfig()  # the split of a VAE whose info file does not say: the config's defaults
 RECORDING_DRIVERS = ("behaviours", "expert")  # who drives the recorded episodes
@@ -86,8 +86,8 @@ class RecordingDriver:
 class RecordingConfig(Config):
     """The recorded episodes: the options of ``introspect collect-activations``, one field each."""
 
-    episodes: int = episodes_option(RECORDED_EPISODES, "recorded episodes (the paper's 2000)", high=MAX_RECORDED_EPISODES,
-                                    why="activations are kept in memory, ~40 kB an episode")
+    episodes: int = episodes_option(RECORDED_EPISODES, "recorded episodes (the paper's 2000)",
+                                    high=MAX_RECORDED_EPISODES, why="activations are kept in memory, ~40 kB an episode")
     noise: float = noise_option("observation noise level in [0, 1]")
     seed: int = seed_option(0, "run seed")
     point: str = option(ENCODER_POINT, "record after the ELU (what the encoder reads) or before it", choices=POINTS)
@@ -170,8 +170,8 @@ def load_dataset(path: str | Path) -> dict[str, np.ndarray]:
             raise UsageError(f"activation dataset {path} has no '{key}' array")
     acts, labels, episodes = data["activations"], data["labels"], data["episodes"]
     if acts.ndim != 2 or acts.shape[1] != ACTIVATION_DIM or acts.dtype.kind not in "fiu":
-        raise UsageError(f"activation dataset {path}: expected numeric activations N×{ACTIVATION_DIM}, got {acts.shape} "
-                         f"{acts.dtype}")
+        raise UsageError(f"activation dataset {path}: expected numeric activations N×{ACTIVATION_DIM}, got "
+                         f"{acts.shape} {acts.dtype}")
     if labels.ndim != 1 or episodes.ndim != 1 or len(labels) != len(acts) or len(episodes) != len(acts):
         raise UsageError(f"activation dataset {path}: expected {len(acts)} labels and episode ids (1-D), got "
                          f"shapes {labels.shape} and {episodes.shape}")
@@ -252,8 +252,8 @@ def train_vae_job(data_path: str | Path, out: str | Path, config: VAEConfig, pro
         _check_fresh(names)  # again, under the lock
         resume = None
         if ckpt_path.exists():
-            resume = _check_resume(ckpt_path, load_checkpoint(ckpt_path, CKPT_KEYS, "VAE checkpoint"), config, data_path,
-                                   digest)
+            checkpoint = load_checkpoint(ckpt_path, CKPT_KEYS, "VAE checkpoint")
+            resume = _check_resume(ckpt_path, checkpoint, config, data_path, digest)
         return _train_vae_locked(data, data_path, digest, out, names, config, resume, progress)
 
 

@@ -8,7 +8,8 @@ same point it was recorded at.
 
 from __future__ import annotations
 
-from typing import Callable, Literal, Sequence
+from collections.abc import Callable, Sequence
+from typing import Literal
 
 import torch
 from torch import nn
@@ -174,7 +175,7 @@ class ActivationRecorder:
 
     # -- lifecycle -----------------------------------------------------------------------
 
-    def attach(self) -> "ActivationRecorder":
+    def attach(self) -> ActivationRecorder:
         """Register the hooks (``with`` does this); recorded values are kept."""
         if self._handles:
             return self
@@ -192,7 +193,7 @@ class ActivationRecorder:
         self._handles.clear()
         self._pending = {n: None for n in self.names}
 
-    def __enter__(self) -> "ActivationRecorder":
+    def __enter__(self) -> ActivationRecorder:
         return self.attach()
 
     def __exit__(self, *exc: object) -> None:

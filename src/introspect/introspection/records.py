@@ -12,7 +12,7 @@ keys a record does not know are kept in ``other`` and written back as read.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Any
 
 from introspect.introspection.recorder import ENCODER_POINT
 from introspect.records import REST, JSONRecord, optional_field
@@ -23,19 +23,19 @@ class VaeHealth(JSONRecord):
     """Is a VAE's latent informative? Measured on its validation rows, without sampling
     (:func:`~.vae.vae_health`)."""
 
-    rows: Optional[int] = optional_field()
-    latent: Optional[int] = optional_field()
-    active_units: Optional[int] = optional_field()  # latent dims whose Var E[z|x] exceeds ``threshold``
-    threshold: Optional[float] = optional_field()
-    collapsed: Optional[bool] = optional_field()
-    collapsed_below: Optional[int] = optional_field()  # the collapse rule when it was trained
-    kl_per_dim: Optional[list[Optional[float]]] = optional_field()
-    kl_total: Optional[float] = optional_field()
-    var_mu_per_dim: Optional[list[Optional[float]]] = optional_field()
-    mean_abs_mu: Optional[float] = optional_field()
-    recon_r2: Optional[float] = optional_field()
-    standardized: Optional[bool] = optional_field()
-    standardize: Optional[bool] = optional_field()  # an older record's name of ``standardized``
+    rows: int | None = optional_field()
+    latent: int | None = optional_field()
+    active_units: int | None = optional_field()  # latent dims whose Var E[z|x] exceeds ``threshold``
+    threshold: float | None = optional_field()
+    collapsed: bool | None = optional_field()
+    collapsed_below: int | None = optional_field()  # the collapse rule when it was trained
+    kl_per_dim: list[float | None] | None = optional_field()
+    kl_total: float | None = optional_field()
+    var_mu_per_dim: list[float | None] | None = optional_field()
+    mean_abs_mu: float | None = optional_field()
+    recon_r2: float | None = optional_field()
+    standardized: bool | None = optional_field()
+    standardize: bool | None = optional_field()  # an older record's name of ``standardized``
     other: dict[str, Any] = field(default_factory=dict, metadata=REST)
 
 
@@ -43,14 +43,14 @@ class VaeHealth(JSONRecord):
 class SeparationScores(JSONRecord):
     """How well behaviours separate in one representation (:func:`~.separation.separation_scores`)."""
 
-    knn_accuracy: Optional[float] = optional_field()
-    knn_accuracy_std: Optional[float] = optional_field()
-    knn_k: Optional[int] = optional_field()
-    cv_folds: Optional[int] = optional_field()
-    silhouette: Optional[float] = optional_field()
-    silhouette_rows: Optional[int] = optional_field()
-    chance: Optional[float] = optional_field()  # the largest behaviour's share
-    n_rows: Optional[int] = optional_field()
+    knn_accuracy: float | None = optional_field()
+    knn_accuracy_std: float | None = optional_field()
+    knn_k: int | None = optional_field()
+    cv_folds: int | None = optional_field()
+    silhouette: float | None = optional_field()
+    silhouette_rows: int | None = optional_field()
+    chance: float | None = optional_field()  # the largest behaviour's share
+    n_rows: int | None = optional_field()
     other: dict[str, Any] = field(default_factory=dict, metadata=REST)
 
 
@@ -59,12 +59,12 @@ class TsneResult(JSONRecord):
     """Experiment 1: what the t-SNE job records beside its figure. ``png``: the figure's file name, beside
     the record (the sweep's summary puts its path in the sweep folder there)."""
 
-    png: Optional[str] = optional_field()
-    rows: Optional[int] = optional_field()  # validation rows
-    split_seed: Optional[int] = optional_field()
-    latent: Optional[SeparationScores] = optional_field()
-    raw_activations: Optional[SeparationScores] = optional_field()
-    health: Optional[VaeHealth] = optional_field()
+    png: str | None = optional_field()
+    rows: int | None = optional_field()  # validation rows
+    split_seed: int | None = optional_field()
+    latent: SeparationScores | None = optional_field()
+    raw_activations: SeparationScores | None = optional_field()
+    health: VaeHealth | None = optional_field()
     other: dict[str, Any] = field(default_factory=dict, metadata=REST)
 
 
@@ -76,14 +76,14 @@ class VaeInfo(JSONRecord):
     states none), the training config (``asdict(VAEConfig)``: a dict, since a config written by another
     version may hold other fields) and the health on the validation rows."""
 
-    point: Optional[str] = optional_field()
-    data: Optional[str] = optional_field()
-    data_sha256: Optional[str] = optional_field()
-    split_seed: Optional[int] = optional_field()
-    val_fraction: Optional[float] = optional_field()
-    recording: Optional[dict[str, Any]] = optional_field()
-    config: Optional[dict[str, Any]] = optional_field()
-    health: Optional[VaeHealth] = optional_field()
+    point: str | None = optional_field()
+    data: str | None = optional_field()
+    data_sha256: str | None = optional_field()
+    split_seed: int | None = optional_field()
+    val_fraction: float | None = optional_field()
+    recording: dict[str, Any] | None = optional_field()
+    config: dict[str, Any] | None = optional_field()
+    health: VaeHealth | None = optional_field()
     other: dict[str, Any] = field(default_factory=dict, metadata=REST)
 
     def recorded_point(self) -> str:

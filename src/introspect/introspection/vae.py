@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, fields
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 import torch
@@ -147,7 +148,7 @@ def input_statistics(x: np.ndarray, floor: float) -> tuple[np.ndarray, np.ndarra
     return mean.astype(np.float32), std.astype(np.float32)
 
 
-def vae_health(vae: "VAE", activations: np.ndarray, batch_size: int = 4096) -> VaeHealth:
+def vae_health(vae: VAE, activations: np.ndarray, batch_size: int = 4096) -> VaeHealth:
     """Is the latent informative? Measured on ``activations`` (raw, N×256), without sampling.
 
     - ``active_units``: latent dims whose variance over the data of E[z|x] (the mean) exceeds

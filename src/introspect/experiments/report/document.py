@@ -4,9 +4,10 @@
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Optional, Sequence, Union
+from typing import Any
 
 from introspect.experiments.claims import ClaimRow, control_gains, evaluate_claims
 from introspect.experiments.report.figures import caption
@@ -70,7 +71,7 @@ class Figure:
     caption: str
 
 
-Block = Union[Paragraph, Table, Figure]
+Block = Paragraph | Table | Figure
 
 
 @dataclass(frozen=True)
@@ -200,7 +201,7 @@ def _claims_items(summary: SweepSummary) -> list[Block]:
 
     ctl = control_gains(summary)
     if ctl:
-        def pp(x: Optional[float]) -> str:
+        def pp(x: float | None) -> str:
             return "—" if x is None else f"{x:+.1f} pp"
         lines = []
         for c in ctl:
@@ -218,7 +219,7 @@ def _claims_items(summary: SweepSummary) -> list[Block]:
     return items
 
 
-def _scores_row(name: str, sc: Optional[SeparationScores]) -> list[str]:
+def _scores_row(name: str, sc: SeparationScores | None) -> list[str]:
     if sc is None:
         return [name, "—", "—", "—"]
     acc, sd = sc.knn_accuracy, sc.knn_accuracy_std

@@ -5,14 +5,15 @@ from __future__ import annotations
 
 import io
 import math
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from introspect.experiments.report.reading import in_report_order, noise_text, variant_label, vae_health_items
+from introspect.experiments.report.reading import in_report_order, noise_text, vae_health_items, variant_label
 from introspect.experiments.results import DECISION_POINTS
 from introspect.experiments.summary import BASELINE, CONTROL, GroupSummary, StatBlock, SweepSummary
 from introspect.fileio import atomic_write_bytes

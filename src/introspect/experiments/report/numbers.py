@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, Optional
+from typing import Any
 
 from introspect.experiments.summary import Difference, GroupSummary, StatBlock
 
@@ -11,7 +11,7 @@ def percent(x: Any, digits: int = 1) -> str:
     return "—" if x is None else f"{100 * x:.{digits}f} %"
 
 
-def percent_ci(block: Optional[StatBlock]) -> str:
+def percent_ci(block: StatBlock | None) -> str:
     """A statistic of fractions as a percentage with its CI."""
     if block is None or block.mean is None:
         return "—"
@@ -20,7 +20,7 @@ def percent_ci(block: Optional[StatBlock]) -> str:
     return f"{100 * block.mean:.1f} %{ci}"
 
 
-def number_ci(block: Optional[StatBlock], digits: int = 2) -> str:
+def number_ci(block: StatBlock | None, digits: int = 2) -> str:
     """A statistic as a number with its CI."""
     if block is None or block.mean is None:
         return "—"
@@ -29,7 +29,7 @@ def number_ci(block: Optional[StatBlock], digits: int = 2) -> str:
     return f"{block.mean:.{digits}f}{ci}"
 
 
-def diff_pp(d: Optional[Difference]) -> str:
+def diff_pp(d: Difference | None) -> str:
     """A difference of fractions in signed percentage points with its CI."""
     if d is None or d.diff is None:
         return "—"
@@ -38,7 +38,7 @@ def diff_pp(d: Optional[Difference]) -> str:
     return f"{100 * d.diff:+.1f} pp{ci}"
 
 
-def p_value(p: Optional[float]) -> str:
+def p_value(p: float | None) -> str:
     """A test's p."""
     if p is None:
         return "—"

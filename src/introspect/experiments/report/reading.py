@@ -4,7 +4,8 @@ VAE health per noise level."""
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 from introspect.experiments.summary import VARIANT_LABELS, VARIANT_ORDER, SweepSummary, vae_noise_level
 from introspect.introspection.records import VaeHealth

@@ -7,8 +7,9 @@ from __future__ import annotations
 import base64
 import html
 import json
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 from introspect.experiments.report.document import (
     FAILED_LABEL,
