@@ -79,13 +79,16 @@ class InternalStateReadout(Readout):
         if variant not in INTERNAL_STATE_VARIANTS:
             raise ValueError(f"not an internal-state variant: {variant}")
         self.variant = variant
-        self.encoder = encoder  # a module with encode(x) -> (mu, logvar)
+        self.encoder = encoder  # a VAE: scale(x), then encode_scaled(xs) -> (mu, logvar)
         latent = encoder.latent
         widths = {"means_fe": FEATURES + latent, "means": latent, "means_logvar": 2 * latent, "sample": latent}
         self.d_in = widths[variant]
 
     def forward(self, fc1, fc2, gen=None):
-        mu, logvar = self.encoder.encode(activation_vector(fc1, fc2))
+        # encode() without its argument checks: the FE's activations fit by construction, and a NaN in them
+        # is the training's to report (a non-finite loss), not a bad argument
+        encoder = self.encoder
+        mu, logvar = encoder.encode_scaled(encoder.scale(activation_vector(fc1, fc2)))
         if self.variant == "means_fe":
             return torch.cat([fc2, mu], dim=-1)
         if self.variant == "means":

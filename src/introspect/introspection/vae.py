@@ -99,7 +99,13 @@ class VAE(nn.Module):
         return (x - self.input_mean) / self.input_std
 
     def encode(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Return ``(mu, logvar)`` of q(z|x) for raw activations ``x``."""
+        """Return ``(mu, logvar)`` of q(z|x) for raw activations ``x`` (``[..., input_dim]``, finite).
+
+        Raises:
+            TypeError: ``x`` is not a floating-point tensor.
+            ValueError: its last dimension is not ``input_dim``, or it holds NaN or inf.
+        """
+        _check_input(self, x, "x")
         return self.encode_scaled(self.scale(x))
 
     def encode_scaled(self, xs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -135,6 +141,17 @@ class VAE(nn.Module):
         return self.decode(self.reparameterize(mu, logvar, generator)), mu, logvar
 
 
+def _check_input(vae: VAE, x: object, name: str) -> None:
+    """Refuse what the encoder cannot read: not a float tensor, not ``[..., input_dim]``, NaN or inf."""
+    if not isinstance(x, torch.Tensor) or not x.is_floating_point():
+        what = f"a {x.dtype} tensor" if isinstance(x, torch.Tensor) else f"a {type(x).__name__}"
+        raise TypeError(f"{name} must be a floating-point torch.Tensor of raw activations, got {what}")
+    if x.ndim < 1 or x.shape[-1] != vae.input_dim:
+        raise ValueError(f"{name} must have {vae.input_dim} columns (the VAE's input_dim), got shape {tuple(x.shape)}")
+    if not bool(torch.isfinite(x).all()):
+        raise ValueError(f"{name} holds NaN or inf")
+
+
 def input_statistics(x: np.ndarray, floor: float) -> tuple[np.ndarray, np.ndarray]:
     """Per-dimension mean and std of ``x`` (N×D); each std is at least ``floor`` × the median std.
 
@@ -149,7 +166,8 @@ def input_statistics(x: np.ndarray, floor: float) -> tuple[np.ndarray, np.ndarra
 
 
 def vae_health(vae: VAE, activations: np.ndarray, batch_size: int = 4096) -> VaeHealth:
-    """Is the latent informative? Measured on ``activations`` (raw, N×256), without sampling.
+    """Is the latent informative? Measured on ``activations`` (raw, N × ``vae.input_dim``, at least one row,
+    finite; a ValueError or TypeError naming the argument otherwise), without sampling.
 
     - ``active_units``: latent dims whose variance over the data of E[z|x] (the mean) exceeds
       :data:`ACTIVE_UNIT_THRESHOLD` (Burda et al. 2016);
@@ -157,7 +175,22 @@ def vae_health(vae: VAE, activations: np.ndarray, batch_size: int = 4096) -> Vae
     - ``recon_r2``: 1 − SSE / SST of the reconstruction decoded from the mean, in the
       standardised space the VAE models, against predicting each dim's data mean (0: no better).
     """
-    x = torch.as_tensor(np.asarray(activations, dtype=np.float32))
+    if not isinstance(vae, VAE):
+        raise TypeError(f"vae must be an introspect VAE (load_vae(state)), got {type(vae).__name__}")
+    if not isinstance(batch_size, int) or isinstance(batch_size, bool) or batch_size < 1:
+        raise ValueError(f"batch_size must be a positive int, got {batch_size!r}")
+    try:
+        x_np = np.asarray(activations, dtype=np.float32)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"activations must be a numeric N x {vae.input_dim} array, got "
+                        f"{type(activations).__name__} ({exc})") from None
+    if x_np.ndim != 2 or x_np.shape[1] != vae.input_dim:
+        raise ValueError(f"activations must be N x {vae.input_dim} (the VAE's input_dim), got shape {x_np.shape}")
+    if len(x_np) == 0:
+        raise ValueError("activations has no rows: the health of a VAE is measured on at least one")
+    if not np.isfinite(x_np).all():
+        raise ValueError("activations hold NaN or inf")
+    x = torch.as_tensor(x_np)
     mus, kls, sse = [], [], 0.0
     with torch.no_grad():
         xs_all = vae.scale(x)
@@ -381,19 +414,39 @@ def _state_dict_sizes(state_dict: Mapping[str, Any]) -> tuple[int, int]:
 
 
 def load_vae(state_dict: Mapping[str, torch.Tensor]) -> VAE:
-    """Build the paper's VAE from a state dict, checking every key and shape first.
+    """Build the paper's VAE from a state dict, checking every key, shape and value first.
 
     Its input and latent sizes are read from the state dict (the FE's 256 and 50, or those of a VAE
     trained on another network's activations). A state dict without the scaler buffers (a VAE saved
     before they existed) loads as unscaled (identity standardisation), which is how it was trained.
+
+    Raises:
+        TypeError: ``state_dict`` is not a mapping of names to tensors.
+        ValueError: it is not a VAE's (a missing or unexpected key, a shape that does not fit), a value is
+            NaN or inf, or an ``input_std`` is not positive (the encoder divides by it).
     """
+    if not isinstance(state_dict, Mapping):
+        raise TypeError(f"state_dict must be a VAE's state dict (a mapping of names to tensors), got "
+                        f"{type(state_dict).__name__}")
+    bad = [k for k, v in state_dict.items() if not isinstance(v, torch.Tensor)]
+    if bad:
+        raise TypeError(f"state_dict[{bad[0]!r}] is a {type(state_dict[bad[0]]).__name__}, expected a torch.Tensor "
+                        "(torch.from_numpy converts an array)")
+    state_dict = dict(state_dict)
     vae = VAE(*_state_dict_sizes(state_dict))
     expected = vae.state_dict()
     if not any(k in state_dict for k in SCALER_KEYS):
         state_dict = {**state_dict, **{k: expected[k] for k in SCALER_KEYS}}
-    problem = state_dict_problem(vae, state_dict, finite=False)  # NaN weights: the caller's to refuse
+    problem = state_dict_problem(vae, state_dict, finite=False)
     if problem is not None:
         raise ValueError(f"not a VAE state dict: {problem}")
+    nonfinite = [k for k, v in state_dict.items() if v.is_floating_point() and not bool(torch.isfinite(v).all())]
+    if nonfinite:
+        raise ValueError(f"VAE state dict: {nonfinite[0]} holds NaN or inf")
+    std = state_dict["input_std"]
+    if not bool((std > 0).all()):
+        raise ValueError(f"VAE state dict: input_std must be positive in every dimension (the encoder divides by "
+                         f"it), got {float(std.min()):g} at dimension {int(std.argmin())}")
     vae.load_state_dict(state_dict)
     vae.eval()
     return vae
