@@ -23,6 +23,7 @@ from introspect.env.runner import EPISODE_STEPS
 from introspect.experiments import layout
 from introspect.experiments.layout import RunKey, noise_folder
 from introspect.experiments.presets import Preset
+from introspect.introspection.io import vae_info_path
 from introspect.introspection.jobs import RecordingConfig, TsneConfig
 from introspect.introspection.vae import VAEConfig
 from introspect.rundir import RESULT_FILE
@@ -73,6 +74,11 @@ class JobStatus(str, enum.Enum):
 
     DONE = "done"
     FAILED = "failed"
+
+
+def _info(vae: str) -> str:
+    """The VAE's info file: an input of every job that reads the VAE (it says which network it belongs to)."""
+    return str(vae_info_path(vae))
 
 
 # ----------------------------------------------------------------------------- specs: what each kind runs
@@ -193,7 +199,8 @@ def plan(preset: Preset) -> list[Job]:
                         _step_equivalents(preset.vae_epochs * rows * VAE_SECONDS_PER_ROW_EPOCH)))
     nk0, data0 = noise_folder(0.0), layout.activations_file(0.0)
     jobs.append(Job("tsne", TsneSpec(TsneConfig(0, preset.tsne_points), data0, vae[0.0], layout.TSNE_PNG),
-                    (data0, vae[0.0]), layout.FIGURES_DIR, layout.TSNE_JSON, (f"activations/{nk0}", f"vae/{nk0}"),
+                    (data0, vae[0.0], _info(vae[0.0])), layout.FIGURES_DIR, layout.TSNE_JSON,
+                    (f"activations/{nk0}", f"vae/{nk0}"),
                     _step_equivalents(TSNE_SECONDS[0] + TSNE_SECONDS[1] * min(preset.tsne_points, rows))))
     exp2_runs: list[str] = []
     for exp, noise, variants, seeds, episodes in _experiments(preset):
@@ -205,7 +212,8 @@ def plan(preset: Preset) -> list[Job]:
                 v = vae[noise] if variant in VAE_VARIANTS else None  # the bbrl_scaled control too
                 needs = beh_needs + ((f"vae/{noise_folder(noise)}",) if v else ())
                 jobs.append(Job(key.folder, ChoreographerSpec(key, config, beh, v, key.folder),
-                                tuple(x for x in (beh, v) if x), key.folder, f"{key.folder}/{RESULT_FILE}", needs,
+                                tuple(x for x in (beh, v, v and _info(v)) if x), key.folder,
+                                f"{key.folder}/{RESULT_FILE}", needs,
                                 choreographer_steps(config)))
                 if exp == 2:
                     exp2_runs.append(key.folder)

@@ -30,6 +30,8 @@ def _choreographer_driver(run_dir: Path, run: ChoreographerConfig, policy: Froze
     from introspect.choreographer import INTERNAL_STATE_VARIANTS
     from introspect.choreographer.actor_critic import ActorCritic
     from introspect.choreographer.readouts import make_readout
+    from introspect.introspection.io import fe_vae_problem
+    from introspect.introspection.records import VaeInfo
     from introspect.introspection.vae import VAE, load_vae
 
     ck = safe_torch_load(run_dir / MODEL_FILE, "choreographer model")
@@ -42,8 +44,12 @@ def _choreographer_driver(run_dir: Path, run: ChoreographerConfig, policy: Froze
         enc_state = {k[len("encoder."):]: v for k, v in ck["readout"].items() if k.startswith("encoder.")}
         try:
             encoder = load_vae(enc_state)
-        except ValueError as exc:
+        except (ValueError, TypeError) as exc:
             raise UsageError(f"{run_dir / MODEL_FILE}: {exc}") from None
+        # the one check of a VAE; the record of the run's VAE file was checked when the run trained
+        problem = fe_vae_problem(VaeInfo(), encoder)
+        if problem is not None:
+            raise UsageError(f"{run_dir / MODEL_FILE}: its encoder {problem}")
     if run.fc2_centre:
         encoder = VAE()  # the mean is in model.pt's readout
     readout = make_readout(run.variant, encoder, fc2_gain=run.fc2_gain, fc2_centre=run.fc2_centre)

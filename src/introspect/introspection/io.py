@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping
 from pathlib import Path
+from typing import Any
 
 from introspect.errors import UsageError
 from introspect.fileio import check_state_dict, read_json_dict, safe_torch_load
 from introspect.introspection.recorder import ENCODER_POINT
 from introspect.introspection.records import VaeInfo
-from introspect.introspection.vae import SCALER_KEYS, VAE, load_vae
+from introspect.introspection.vae import INPUT_DIM, SCALER_KEYS, VAE, load_vae
 from introspect.rundir import FAILED_FILE
 
 
@@ -37,21 +39,72 @@ def vae_info(vae_path: str | Path) -> VaeInfo | None:
         raise UsageError(f"VAE info {side} is not the record train-vae writes ({exc})") from None
 
 
-def load_vae_file(vae_path: str | Path) -> VAE:
-    """The trained VAE from a weights-only state dict (its encoder is what the readouts use).
+# The keys of a recording's settings that say whose activations it holds: another network's recording
+# (record_sb3_activations') states them, collect-activations' (the feature network's) states none of them.
+NETWORK_KEYS = ("source", "policy", "layers")
+# keys compared only when the VAE's recording states them (a recording made before they were written)
+IF_RECORDED = ("policy_sha256",)
+FE_RECORDING: dict[str, Any] = {**dict.fromkeys(NETWORK_KEYS), "point": ENCODER_POINT}
+FE_NETWORK = "the behaviours' feature network"
 
-    UsageError naming the problem: not a state dict of this architecture, NaN/inf, or a VAE trained
-    on pre-ELU recordings (the readouts feed post-ELU activations)."""
+
+def recording_differences(recorded: Mapping[str, Any], other: Mapping[str, Any],
+                          keys: Iterable[str] | None = None) -> list[str]:
+    """The keys (every key of either, sorted, or ``keys`` in their order) whose values differ between the
+    settings of two recordings: the VAE's (its info file's ``recording``) and another's."""
+    keys = sorted(set(recorded) | set(other)) if keys is None else list(keys)
+    return [k for k in keys if recorded.get(k) != other.get(k)]
+
+
+def recording_problem(recorded: Mapping[str, Any] | None, expected: Mapping[str, Any], network: str) -> str | None:
+    """Does a VAE belong to ``network``? The one check of every user of a trained VAE, in one line or None.
+
+    ``recorded``: the settings of the recording the VAE was trained on (its info file's ``recording``, with
+    its ``point``; None for an info file that predates them, which is a feature-network recording);
+    ``expected``: those of a recording of ``network`` (:data:`FE_RECORDING` for the feature network). Every
+    key of ``expected`` must be equal, those of :data:`IF_RECORDED` only where the VAE's recording states
+    them."""
+    recorded = dict(recorded or {})
+    recorded.setdefault("point", ENCODER_POINT)  # a recording that does not say predates the choice
+    keys = [k for k in expected if k not in IF_RECORDED or k in recorded]
+    diff = recording_differences(recorded, expected, keys)
+    if not diff:
+        return None
+    if diff == ["point"]:
+        return (f"was trained on {recorded['point']}-activation recordings, and {network} is read at point "
+                f"{expected['point']!r}: it would read a different signal than it learned")
+    what = ", ".join(f"{k} (VAE: {recorded.get(k)!r}, {network}: {expected.get(k)!r})" for k in diff)
+    return f"was not trained on {network}'s activations: its recording differs in {what}"
+
+
+def fe_vae_problem(info: VaeInfo | None, vae: VAE) -> str | None:
+    """Does a VAE (its info file's record and the VAE) belong to the behaviours' feature network? One line or
+    None: it must have an info file, read the FE's :data:`INPUT_DIM` activations, and its recording must be
+    the feature network's (:func:`recording_problem` against :data:`FE_RECORDING`)."""
+    if vae.input_dim != INPUT_DIM:
+        return f"reads {vae.input_dim} activations, not the feature network's {INPUT_DIM}"
+    if info is None:
+        return ("has no info file (the .json train-vae writes beside it): nothing says whose activations it was "
+                "trained on; train it with train-vae on a collect-activations dataset")
+    return recording_problem({**(info.recording or {}), "point": info.recorded_point()}, FE_RECORDING, FE_NETWORK)
+
+
+def load_vae_file(vae_path: str | Path) -> VAE:
+    """The trained VAE of the behaviours' feature network, from a weights-only state dict and its info file
+    (its encoder is what the readouts use).
+
+    UsageError naming the problem: not a state dict of this architecture, NaN/inf or a non-positive
+    ``input_std``, or not the feature network's VAE (:func:`fe_vae_problem`: no info file, another
+    network's recording, pre-ELU recordings)."""
     state = safe_torch_load(vae_path, "VAE")
     if isinstance(state, dict) and not any(k in state for k in SCALER_KEYS):  # saved before the scaler existed
         state = {**state, **{k: v for k, v in VAE().state_dict().items() if k in SCALER_KEYS}}
     check_state_dict(VAE(), state, f"VAE {vae_path}")
-    info = vae_info(vae_path)
-    point = info.recorded_point() if info is not None else ENCODER_POINT
-    if point != ENCODER_POINT:
-        raise UsageError(f"VAE {vae_path} was trained on {point}-activation recordings; the readouts feed "
-                         f"{ENCODER_POINT}-ELU activations, so it would read a different signal than it learned")
     try:
-        return load_vae(state)
+        vae = load_vae(state)
     except (ValueError, KeyError, TypeError, RuntimeError) as exc:
         raise UsageError(f"VAE {vae_path}: {exc}") from None
+    problem = fe_vae_problem(vae_info(vae_path), vae)
+    if problem is not None:
+        raise UsageError(f"VAE {vae_path} {problem}")
+    return vae

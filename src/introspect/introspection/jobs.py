@@ -34,7 +34,7 @@ from introspect.fileio import (
     safe_np_load,
 )
 from introspect.introspection.checkpoint import CKPT_KEYS, CheckpointError
-from introspect.introspection.io import load_vae_file, vae_info, vae_info_path, vae_outputs
+from introspect.introspection.io import load_vae_file, recording_differences, vae_info, vae_info_path, vae_outputs
 from introspect.introspection.recorder import ENCODER_POINT, POINTS, ActivationRecorder
 from introspect.introspection.records import TsneResult, VaeHealth, VaeInfo
 from introspect.introspection.vae import VAEConfig, load_vae, split_by_episode, train_vae, vae_health
@@ -298,10 +298,11 @@ def _train_vae_locked(data: dict, data_path: Path, digest: str, out: Path, names
     # Is the latent informative? Measured on the validation split (rows the VAE never trained on).
     _, val = split_by_episode(data["episodes"], config.val_fraction, config.seed)
     health = vae_health(load_vae(best), data["activations"][val])
-    atomic_torch_save(out, best)
     info = VaeInfo(point=dataset_point(data), data=str(data_path), data_sha256=digest, split_seed=config.seed,
                    val_fraction=config.val_fraction, recording=dataset_meta(data), config=asdict(config), health=health)
+    # the info file first: a VAE file (a sweep's done marker) always has the record every user of it checks
     atomic_write_json(info_path, info.to_json(keep_nan=True))
+    atomic_torch_save(out, best)
     ckpt_path.unlink(missing_ok=True)
     names["failure note"].unlink(missing_ok=True)  # an earlier diverged run's note: this rerun went through
     warning = collapse_warning(health, f"VAE {out}")
@@ -355,13 +356,12 @@ def _vae_split(info: VaeInfo | None, vae_path: Path, seed: int | None,
 
 
 def _check_pair(info: VaeInfo | None, data: dict, data_path: Path, vae_path: Path) -> None:
-    """Refuse a dataset the VAE was not trained on (sha256, else the recording's settings)."""
+    """Refuse a dataset the VAE was not trained on (sha256, else the recording's settings: the comparison
+    :func:`~.io.recording_problem` makes for every user of a VAE)."""
     if info is None:
         return
     rec, meta = info.recording, dataset_meta(data)
-    diff = []
-    if rec is not None and meta:
-        diff = [k for k in sorted(set(rec) | set(meta)) if rec.get(k) != meta.get(k)]
+    diff = recording_differences(rec, meta) if rec is not None and meta else []
     if diff:
         what = ", ".join(f"{k} (VAE: {rec.get(k)!r}, data: {meta.get(k)!r})" for k in diff)
         raise UsageError(f"activation dataset {data_path} is not the one VAE {vae_path} was trained on: "

@@ -98,6 +98,8 @@ class ActivationRecorder:
     ) -> None:
         if isinstance(names, str):
             names = [names]
+        if not isinstance(names, Sequence) or not all(isinstance(n, str) for n in names):
+            raise TypeError(f"names must be module names (str), got {list(names)!r}")
         if not names:
             raise ValueError("ActivationRecorder needs at least one module name")
         if len(set(names)) != len(names):
@@ -219,5 +221,17 @@ class ActivationRecorder:
         return recs[0] if len(recs) == 1 else torch.cat(recs, dim=0)
 
     def activations(self) -> torch.Tensor:
-        """All named modules' activations concatenated along the last dim, in ``names`` order."""
-        return torch.cat([self.get(n) for n in self.names], dim=-1)
+        """All named modules' activations concatenated along the last dim, in ``names`` order.
+
+        Outputs of the same shape but their last dim (linear layers) are concatenated as they are. Outputs of
+        other shapes (a conv layer's ``N×C×H×W`` beside a linear layer's ``N×D``) are first flattened per row
+        (dim 0), which they must share: the result is ``N × (C·H·W + D)``. A ValueError names the layers
+        whose outputs share no rows."""
+        outs = [self.get(n) for n in self.names]
+        if all(o.ndim >= 1 and o.shape[:-1] == outs[0].shape[:-1] for o in outs):
+            return torch.cat(outs, dim=-1)
+        if any(o.ndim < 1 or o.shape[0] != outs[0].shape[0] for o in outs):
+            shapes = {n: tuple(o.shape) for n, o in zip(self.names, outs)}
+            raise ValueError(f"the recorded outputs of {self.names} share no first (row) dimension: {shapes}; "
+                             "record them in separate recorders")
+        return torch.cat([o.reshape(o.shape[0], -1) for o in outs], dim=-1)
