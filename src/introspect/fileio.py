@@ -414,20 +414,69 @@ def safe_np_load(path: str | os.PathLike, what: str = "dataset") -> dict[str, np
         raise UsageError(f"{what} {path} is not a readable .npz without pickles ({str(exc)[:160]})") from None
 
 
-def read_json(path: str | os.PathLike, what: str = "file") -> Any:
+MAX_JSON_BYTES = 16 << 20  # a JSON input (a preset, a run's config or result, a record): the largest is a few kB
+
+
+class InputError(UsageError):
+    """A file a command reads is missing, not a regular file, or larger than its bound: ``reason`` says which,
+    without the path (for a caller that words the line itself)."""
+
+    def __init__(self, message: str, path: Path, reason: str):
+        super().__init__(message)
+        self.path, self.reason = path, reason
+
+
+def read_bounded_bytes(path: str | os.PathLike, what: str = "file", limit: int = MAX_JSON_BYTES) -> bytes:
+    """The bytes of ``path``, which must be a regular file of at most ``limit`` bytes, checked before it is
+    read and again on the open file: a folder, a device (``/dev/zero``), a FIFO (never waited on) or a
+    larger file is an :class:`InputError`; no permission, a :class:`MachineFault`."""
     path = Path(path)
-    try:
-        return json.loads(path.read_text())
-    except (FileNotFoundError, NotADirectoryError):
-        raise UsageError(f"{what} not found: {path}") from None
-    except IsADirectoryError:
-        raise UsageError(f"{what} {path} is a folder, not a JSON file") from None
-    except OSError as exc:
+
+    def check(st: os.stat_result) -> None:
+        if not stat.S_ISREG(st.st_mode):
+            kind = _kind(st.st_mode)
+            raise InputError(f"{what} {path} is {kind}, not a regular file", path, f"it is {kind}, not a regular file")
+        if st.st_size > limit:
+            raise InputError(f"{what} {path} holds {st.st_size:,} bytes, more than the {limit:,} it may",
+                             path, f"it holds {st.st_size:,} bytes, more than the {limit:,} it may")
+
+    def fault(exc: OSError) -> Exception:
+        if isinstance(exc, (FileNotFoundError, NotADirectoryError)):
+            return InputError(f"{what} not found: {path}", path, "not found")
         if exc.errno in MACHINE_ERRNOS:
-            raise os_fault(exc, f"read the {what}", path) from None
-        raise UsageError(f"{what} {path} is not valid JSON ({exc})") from None
-    except (ValueError, RecursionError) as exc:
-        raise UsageError(f"{what} {path} is not valid JSON ({str(exc)[:160]})") from None
+            return os_fault(exc, f"read the {what}", path)
+        why = (exc.strerror or type(exc).__name__).splitlines()[0]
+        return InputError(f"cannot read the {what} {path}: {why}", path, why)
+
+    try:
+        check(os.stat(path))
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)  # O_NONBLOCK: a FIFO swapped in never blocks
+    except OSError as exc:
+        raise fault(exc) from None
+    except ValueError:  # an embedded NUL
+        raise InputError(f"{what} not found: {path!r}", path, "not found") from None
+    try:
+        with os.fdopen(fd, "rb") as f:
+            check(os.fstat(f.fileno()))  # the file opened is the one checked
+            data = f.read(limit + 1)
+    except OSError as exc:
+        raise fault(exc) from None
+    if len(data) > limit:  # it grew meanwhile
+        raise InputError(f"{what} {path} holds more than the {limit:,} bytes it may", path,
+                         f"it holds more than the {limit:,} bytes it may")
+    return data
+
+
+def read_json(path: str | os.PathLike, what: str = "file", limit: int = MAX_JSON_BYTES) -> Any:
+    """The JSON document in ``path``, a regular file of at most ``limit`` bytes (:func:`read_bounded_bytes`);
+    UsageError if it is not one, or not JSON."""
+    path = Path(path)
+    data = read_bounded_bytes(path, what, limit)
+    try:
+        return json.loads(data.decode())
+    except (ValueError, RecursionError) as exc:  # not UTF-8, not JSON, nested too deep, an int too long
+        why = (str(exc).splitlines() or [type(exc).__name__])[0]
+        raise UsageError(f"{what} {path} is not valid JSON ({why[:160]})") from None
 
 
 def read_json_dict(path: str | os.PathLike, what: str = "file") -> dict:

@@ -1,16 +1,28 @@
 """What ``introspect bench`` measured (:class:`BenchResult`, :mod:`~.bench` measures it): its ``--json``
 document (``to_json``; ``reproduce --plan --rates FILE`` reads one back with ``from_json``) and its table
-for people (:func:`format_bench`).
+for people (:func:`format_bench`). A document read back is checked field by field first
+(:func:`bench_problem`): every number finite and of its field's type, a rate of env steps per second from
+``MIN_RATE`` to ``MAX_RATE``, a count at least 1, any other measure at least 0.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
+import reprlib
+import types
+import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Union
 
 from introspect.choreographer import VARIANTS
 from introspect.records import REST, JSONRecord, optional_field
+
+# env steps per second that a measurement on any machine can be: a step is a MuJoCo step of the Fetch arm
+MIN_RATE, MAX_RATE = 1e-3, 1e9
+MAX_COUNT = 10**9  # episodes, workers, cores
+RATE = {"rate": True}  # field metadata: env steps per second, from MIN_RATE to MAX_RATE
 
 
 @dataclass(frozen=True)
@@ -18,7 +30,7 @@ class Measure(JSONRecord):
     """One workload's env steps per second, and its ratio to raw physics (the expert's episodes) and, where
     measured, to the physics time of its own episodes."""
 
-    steps_per_s: float
+    steps_per_s: float = field(metadata=RATE)
     ratio_to_physics: float
     ratio_to_own_physics: float | None = optional_field()
 
@@ -33,10 +45,10 @@ class Measure(JSONRecord):
 class TwoProcesses(JSONRecord):
     """Two training runs at once in two warm workers, against one run alone in the same workers."""
 
-    steps_per_s: float
-    one_process_steps_per_s: float
+    steps_per_s: float = field(metadata=RATE)
+    one_process_steps_per_s: float = field(metadata=RATE)
     speedup_vs_one: float
-    per_process: tuple[float, ...]
+    per_process: tuple[float, ...] = field(metadata=RATE)
     cores: int | None
 
 
@@ -85,11 +97,13 @@ class SweepFailure(JSONRecord):
     error: str
 
 
-def _training_key(variant: str) -> str:
+def training_key(variant: str) -> str:
+    """The JSON key of a variant's training row."""
     return f"choreographer_{variant}"
 
 
-def _evaluation_key(variant: str) -> str:
+def evaluation_key(variant: str) -> str:
+    """The JSON key of a variant's evaluation row."""
     return f"evaluation_{variant}"
 
 
@@ -100,7 +114,7 @@ class BenchResult:
     optional sections only when measured; an older file (without ``projection``) still reads."""
 
     episodes_per_measure: int
-    physics_steps_per_s: float
+    physics_steps_per_s: float = field(metadata=RATE)
     env_step: Measure
     behaviour_cloning: Measure
     recording: Measure
@@ -116,9 +130,9 @@ class BenchResult:
         rows = {"env_step": self.env_step, "behaviour_cloning": self.behaviour_cloning, "recording": self.recording}
         for v in dict.fromkeys([*self.training, *self.evaluation]):
             if v in self.training:
-                rows[_training_key(v)] = self.training[v]
+                rows[training_key(v)] = self.training[v]
             if v in self.evaluation:
-                rows[_evaluation_key(v)] = self.evaluation[v]
+                rows[evaluation_key(v)] = self.evaluation[v]
         return rows
 
     def to_json(self) -> dict:
@@ -133,14 +147,14 @@ class BenchResult:
 
     @classmethod
     def from_json(cls, doc: Mapping) -> BenchResult:
-        """A ``--json`` document; KeyError, TypeError or ValueError if it is not one."""
-        if not isinstance(doc, Mapping):
-            raise ValueError(f"BenchResult: expected an object, got {type(doc).__name__}")
-        training = {v: Measure.from_json(doc[_training_key(v)]) for v in VARIANTS if _training_key(v) in doc}
-        evaluation = {v: Measure.from_json(doc[_evaluation_key(v)]) for v in VARIANTS if _evaluation_key(v) in doc}
+        """A ``--json`` document; ValueError naming the field if it is not one (:func:`bench_problem`)."""
+        if (problem := bench_problem(doc)) is not None:
+            raise ValueError(f"BenchResult: {problem}")
+        training = {v: Measure.from_json(doc[training_key(v)]) for v in VARIANTS if training_key(v) in doc}
+        evaluation = {v: Measure.from_json(doc[evaluation_key(v)]) for v in VARIANTS if evaluation_key(v) in doc}
         optional = {"projection": Projections, "whole_process_bbrl": WholeProcess}
         known = {"episodes_per_measure", "physics_steps_per_s", "env_step", "behaviour_cloning", "recording",
-                 "two_processes", "sweep", *optional, *map(_training_key, training), *map(_evaluation_key, evaluation)}
+                 "two_processes", "sweep", *optional, *map(training_key, training), *map(evaluation_key, evaluation)}
         if unknown := sorted(set(doc) - known):
             raise ValueError(f"BenchResult: unknown field(s) {', '.join(unknown)}")
         sweep = doc.get("sweep")
@@ -152,6 +166,99 @@ class BenchResult:
             two_processes=TwoProcesses.from_json(doc["two_processes"]),
             **{name: tp.from_json(doc[name]) if doc.get(name) is not None else None for name, tp in optional.items()},
             sweep=None if sweep is None else (SweepFailure if "error" in sweep else SweepMeasure).from_json(sweep))
+
+
+def _number_problem(kind: type, value: Any, rate: bool) -> str | None:
+    """Why ``value`` is not a number of type ``kind`` (int or float) within its bounds, or None."""
+    if isinstance(value, bool) or not isinstance(value, (int, float) if kind is float else int):
+        return "a whole number" if kind is int else "a number"
+    if kind is int:
+        return None if 1 <= value <= MAX_COUNT else f"a whole number from 1 to {MAX_COUNT:g}"
+    try:
+        x = float(value)
+    except OverflowError:  # an int beyond any float
+        x = math.inf
+    if rate:
+        return None if MIN_RATE <= x <= MAX_RATE else f"env steps per second from {MIN_RATE:g} to {MAX_RATE:g}"
+    return None if math.isfinite(x) and x >= 0 else "a finite number, at least 0"
+
+
+def _problem(tp: Any, value: Any, where: str, rate: bool = False) -> str | None:
+    """Why ``value`` (parsed JSON) cannot be of type ``tp`` (a record, a list, a dict, optional, a scalar), as
+    one line naming the field ``where``, or None."""
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin in (Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        inner = [a for a in args if a is not type(None)]
+        return _problem(inner[0], value, where, rate) if len(inner) == 1 else f"{where} is of no known kind"
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, Mapping):
+            return f"{where} must be an object, got {reprlib.repr(value)}"
+        hints = typing.get_type_hints(tp)
+        inside = f"{where}." if where else ""
+        if not any(f.metadata.get("rest") for f in dataclasses.fields(tp)):
+            if unknown := sorted(set(value) - {f.name for f in dataclasses.fields(tp)}):
+                return f"{inside}{', '.join(map(str, unknown))}: unknown field(s)"
+        for f in dataclasses.fields(tp):
+            if f.metadata.get("rest"):  # the other keys of an open record
+                named = {g.name for g in dataclasses.fields(tp) if g is not f}
+                rest = {k: v for k, v in value.items() if k not in named}
+                problem = _problem(hints[f.name], rest, where)
+            elif f.name not in value:
+                no_default = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+                problem = f"{inside}{f.name} is missing" if no_default else None
+            else:
+                problem = _problem(hints[f.name], value[f.name], f"{inside}{f.name}", bool(f.metadata.get("rate")))
+            if problem is not None:
+                return problem
+        return None
+    if origin in (list, tuple):
+        if not isinstance(value, (list, tuple)):
+            return f"{where} must be a list, got {reprlib.repr(value)}"
+        return next((p for i, v in enumerate(value) if (p := _problem(args[0], v, f"{where}[{i}]", rate))), None)
+    if origin is dict:
+        if not isinstance(value, Mapping):
+            return f"{where} must be an object, got {reprlib.repr(value)}"
+        return next((p for k, v in value.items() if (p := _problem(args[1], v, f"{where}.{k}" if where else k, rate))),
+                    None)
+    if tp in (int, float):
+        kind = _number_problem(tp, value, rate)
+        return None if kind is None else f"{where} must be {kind}, got {reprlib.repr(value)}"
+    if tp is bool and not isinstance(value, bool):
+        return f"{where} must be true or false, got {reprlib.repr(value)}"
+    if tp is str and not isinstance(value, str):
+        return f"{where} must be a string, got {reprlib.repr(value)}"
+    return None
+
+
+def bench_problem(doc: Any) -> str | None:
+    """Why ``doc`` (parsed JSON) is not an ``introspect bench --json`` document, as one line naming the field,
+    or None: a field missing or unknown, or a value of another type or out of its bounds."""
+    if not isinstance(doc, Mapping):
+        return f"expected an object, got {reprlib.repr(doc)}"
+    hints = typing.get_type_hints(BenchResult)
+    rows = {training_key(v): Measure for v in VARIANTS} | {evaluation_key(v): Measure for v in VARIANTS}
+    fields = {f.name: f for f in dataclasses.fields(BenchResult)}
+    sections = ("episodes_per_measure", "physics_steps_per_s", "env_step", "behaviour_cloning", "recording",
+                "two_processes", "projection", "whole_process_bbrl")
+    for name in sections:
+        if name not in doc:
+            if fields[name].default is dataclasses.MISSING:
+                return f"{name} is missing"
+        elif problem := _problem(hints[name], doc[name], name, bool(fields[name].metadata.get("rate"))):
+            return problem
+    for name, value in doc.items():
+        if name in rows and (problem := _problem(Measure, value, name)):
+            return problem
+    if unknown := sorted(set(doc) - {*sections, "sweep", *rows}, key=str):
+        return f"unknown field(s) {', '.join(map(str, unknown))}"
+    sweep = doc.get("sweep")
+    if sweep is not None:
+        if not isinstance(sweep, Mapping):
+            return f"sweep must be an object, got {reprlib.repr(sweep)}"
+        return _problem(SweepFailure if "error" in sweep else SweepMeasure, sweep, "sweep")
+    return None
 
 
 def format_bench(result: BenchResult) -> str:

@@ -13,19 +13,28 @@ do not step the env (VAE, t-SNE, video) take their cost model's seconds.
 
 from __future__ import annotations
 
-import json
+import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 from introspect.choreographer import INTERNAL_STATE_VARIANTS
 from introspect.errors import UsageError
-from introspect.experiments.bench_result import BenchResult
+from introspect.experiments.bench_result import (
+    MAX_RATE,
+    MIN_RATE,
+    BenchResult,
+    bench_problem,
+    evaluation_key,
+    training_key,
+)
 from introspect.experiments.plan import STEP_RATE, STEPS_PER_EPISODE, ChoreographerSpec, Job, JobKind, plan
 from introspect.experiments.presets import Preset
 from introspect.experiments.schedule import SimulatedLauncher, run_graph
+from introspect.fileio import InputError, read_json
 
 CALIBRATION_EPISODES = 8  # per measured kind: a few seconds in all
+MAX_BENCH_BYTES = 1 << 20  # an `introspect bench --json` document is about 4 kB
 # What a choreographer job does before its first episode (imports are warm in a worker): loading the
 # behaviours and the VAE, and making its environments (one, plus the evaluation's lockstep lanes).
 JOB_START_SECONDS = 1.0
@@ -49,12 +58,26 @@ class Rates:
     evaluation: float  # greedy evaluation in lockstep
     source: str  # "calibration" or the bench file it came from
 
+    def __post_init__(self):
+        for f in fields(self):
+            if f.name == "source":
+                if not isinstance(self.source, str):
+                    raise TypeError(f"Rates.source must be a string, got {type(self.source).__name__}")
+                continue
+            x = getattr(self, f.name)
+            if isinstance(x, bool) or not isinstance(x, (int, float)):
+                raise TypeError(f"Rates.{f.name} must be a number, got {type(x).__name__}")
+            if not (math.isfinite(x) and MIN_RATE <= x <= MAX_RATE):
+                raise ValueError(f"Rates.{f.name} must be env steps per second from {MIN_RATE:g} to {MAX_RATE:g}, "
+                                 f"got {x!r}")
+
     def training(self, variant: str) -> float:
         return self.training_vae if variant in INTERNAL_STATE_VARIANTS else self.training_bbrl
 
     @classmethod
     def from_bench(cls, result: BenchResult, source: str) -> Rates:
-        """The rates of an ``introspect bench`` result; KeyError if it lacks a variant's row."""
+        """The rates of an ``introspect bench`` result; KeyError if it lacks a variant's row, ValueError
+        or TypeError if a rate is out of bounds."""
         return cls(physics=float(result.physics_steps_per_s), cloning=float(result.behaviour_cloning.steps_per_s),
                    recording=float(result.recording.steps_per_s),
                    training_bbrl=float(result.training[FE_VARIANT].steps_per_s),
@@ -70,14 +93,26 @@ def calibrate(episodes: int = CALIBRATION_EPISODES) -> Rates:
 
 
 def rates_from_bench(path: str | Path) -> Rates:
-    """The rates of an ``introspect bench --json`` output; UsageError naming what is missing."""
+    """The rates of an ``introspect bench --json`` output, a regular file of at most ``MAX_BENCH_BYTES``
+    whose every field is within its bounds (:func:`~.bench_result.bench_problem`); UsageError naming the
+    file and what is wrong with it."""
     try:
-        return Rates.from_bench(BenchResult.from_json(json.loads(Path(path).read_text())), str(path))
-    except OSError as exc:
-        raise UsageError(f"--rates: cannot read {path}: {exc.strerror or exc}") from None
-    except (ValueError, KeyError, TypeError, AttributeError) as exc:
-        raise UsageError(f"--rates: {path} is not the output of a recent `introspect bench --json` "
-                         f"({type(exc).__name__}: {exc})") from None
+        doc = read_json(path, "bench file", MAX_BENCH_BYTES)
+    except InputError as exc:
+        raise UsageError(f"--rates: cannot read {path}: {exc.reason}") from None
+    except UsageError as exc:
+        raise UsageError(f"--rates: {exc}") from None
+    not_bench = f"--rates: {path} is not the output of a recent `introspect bench --json`"
+    if (problem := bench_problem(doc)) is not None:
+        raise UsageError(f"{not_bench}: {problem}")
+    missing = [key for key in (training_key(FE_VARIANT), training_key(ENCODER_VARIANT),
+                               evaluation_key(ENCODER_VARIANT)) if key not in doc]
+    if missing:
+        raise UsageError(f"{not_bench}: it has no {', '.join(missing)}")
+    try:
+        return Rates.from_bench(BenchResult.from_json(doc), str(path))
+    except (ValueError, KeyError, TypeError) as exc:  # an unknown field
+        raise UsageError(f"{not_bench} ({exc})") from None
 
 
 @dataclass

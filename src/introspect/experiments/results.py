@@ -1,13 +1,19 @@
 """A finished choreographer run's curves, read from its run folder, and whether it is whole.
 
 A run directory holds ``eval.csv`` and ``train.csv``, whose columns :mod:`introspect.choreographer.records`
-defines (``EVAL_HEADER``, ``TRAIN_HEADER``).
+defines (``EVAL_HEADER``, ``TRAIN_HEADER``). Every cell is checked before it is used: an episode is a whole
+number from 0 to ``MAX_EPISODES``, a success a fraction from 0 to 1, a reward or a critic's value a finite
+number within ``VALUE_BOUND`` (a value's cell is empty where its decision point was not reached), the
+behaviours the heads chosen (``0-1-2``, or empty). A run with any other cell is not used; the file, the
+line and the cell say why.
 """
 
 from __future__ import annotations
 
 import csv
+import io
 import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,9 +33,18 @@ from introspect.choreographer.records import (
 from introspect.choreographer.train import read_run_config
 from introspect.env import BEHAVIOURS
 from introspect.errors import MachineFault, UsageError
+from introspect.fileio import read_bounded_bytes
+from introspect.options import MAX_EPISODES
 from introspect.rundir import CONFIG_FILE, EVAL_CSV, FAILED_FILE, RESULT_FILE, TRAIN_CSV
 
 DECISION_POINTS: tuple[str, ...] = BEHAVIOURS  # the choreographer decides at the start of each
+# |reward| and |value| in train.csv: a run's rewards are +1 or -1 per decision point, and its values the
+# critic's estimates of their discounted sums; a number beyond this is no run's (and would swamp the curves)
+VALUE_BOUND = 1e6
+MAX_CSV_BYTES = 100 * MAX_EPISODES  # a train.csv row is about 60 bytes: room for the longest run
+MAX_FAILED_BYTES = 1 << 20  # a FAILED file holds a diagnostic of a few lines
+_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")  # what the runs write; no nan, inf, 1_0
+_CHOICES = re.compile(rf"[0-{len(BEHAVIOURS) - 1}](?:-[0-{len(BEHAVIOURS) - 1}]){{0,{len(BEHAVIOURS) - 1}}}")
 
 
 class RunLoadError(ValueError):
@@ -64,38 +79,71 @@ class RunCurves:
     train_behaviours: list[str] = field(default_factory=list)
 
 
-def _float(text: str | None, what: str, allow_empty: bool = False) -> float:
+def _shown(text: str) -> str:
+    return repr(text) if len(text) <= 40 else repr(text[:40]) + "..."
+
+
+def _number(text: str | None, where: str, low: float, high: float, kind: str, allow_empty: bool = False,
+            whole: bool = False) -> float:
+    """A cell as a number from ``low`` to ``high`` (NaN for an empty cell, if ``allow_empty``); a
+    :class:`RunLoadError` naming ``where`` and saying it must be ``kind`` otherwise."""
     text = (text or "").strip()
-    if text == "":
-        if allow_empty:
-            return math.nan
-        raise RunLoadError(f"empty {what}")
-    try:
-        return float(text)
-    except ValueError:
-        raise RunLoadError(f"{what} is not a number: {text!r}") from None
+    if text == "" and allow_empty:
+        return math.nan
+    x = float(text) if _NUMBER.fullmatch(text) else math.nan
+    if not low <= x <= high or (whole and not x.is_integer()):
+        raise RunLoadError(f"{where} must be {kind}, got {_shown(text) if text else 'an empty cell'}")
+    return x
 
 
-def _read_rows(path: Path, required: Sequence[str]) -> list[dict[str, str]]:
-    """The rows of a CSV file; a row with more or fewer fields than the header (a file cut
-    mid-line, a stray comma) is an error, never read as empty cells."""
+def _episodes(path: Path, rows: list[tuple[int, dict[str, str]]]) -> np.ndarray:
+    kind = f"a whole number from 0 to {MAX_EPISODES:,}"
+    return np.array([int(_number(r[EPISODE], f"{path}: line {n}: {EPISODE}", 0, MAX_EPISODES, kind, whole=True))
+                     for n, r in rows], dtype=np.int64)
+
+
+def _fractions(path: Path, rows: list[tuple[int, dict[str, str]]]) -> np.ndarray:
+    return np.array([_number(r[SUCCESS], f"{path}: line {n}: {SUCCESS}", 0.0, 1.0, "a fraction from 0 to 1")
+                     for n, r in rows], dtype=float)
+
+
+def _bounded(text: str | None, where: str, allow_empty: bool = False) -> float:
+    return _number(text, where, -VALUE_BOUND, VALUE_BOUND, f"a number from {-VALUE_BOUND:g} to {VALUE_BOUND:g}",
+                   allow_empty)
+
+
+def _choices(text: str | None, where: str) -> str:
+    text = (text or "").strip()
+    if text and not _CHOICES.fullmatch(text):
+        raise RunLoadError(f"{where} must be the heads chosen at the decision points (such as "
+                           f"{'-'.join(str(i) for i in range(len(BEHAVIOURS)))}), got {_shown(text)}")
+    return text
+
+
+def _read_rows(path: Path, required: Sequence[str]) -> list[tuple[int, dict[str, str]]]:
+    """The rows of a CSV file, each with its line number; a row with more or fewer fields than the
+    header (a file cut mid-line, a stray comma) is an error, never read as empty cells. The file must be a
+    regular file of at most ``MAX_CSV_BYTES``."""
     try:
-        with open(path, newline="") as f:
-            reader = csv.DictReader(f)
-            header = reader.fieldnames or []
-            missing = [c for c in required if c not in header]
-            if missing:
-                raise RunLoadError(f"{path}: missing column(s) {', '.join(missing)}")
-            rows = []
-            for r in reader:
-                if None in r or None in r.values():
-                    n = sum(v is not None for k, v in r.items() if k is not None) + len(r.get(None) or [])
-                    raise RunLoadError(f"{path}: line {reader.line_num} has {n} fields, the header {len(header)} "
-                                       "(cut short?)")
-                rows.append(r)
-            return rows
+        text = read_bounded_bytes(path, "run file", MAX_CSV_BYTES).decode()
+    except (UsageError, MachineFault) as exc:
+        raise RunLoadError(str(exc)) from None
     except UnicodeDecodeError:
         raise RunLoadError(f"{path}: not a text CSV file") from None
+    try:
+        reader = csv.DictReader(io.StringIO(text, newline=""))
+        header = reader.fieldnames or []
+        missing = [c for c in required if c not in header]
+        if missing:
+            raise RunLoadError(f"{path}: missing column(s) {', '.join(missing)}")
+        rows = []
+        for r in reader:
+            if None in r or None in r.values():
+                n = sum(v is not None for k, v in r.items() if k is not None) + len(r.get(None) or [])
+                raise RunLoadError(f"{path}: line {reader.line_num} has {n} fields, the header {len(header)} "
+                                   "(cut short?)")
+            rows.append((reader.line_num, r))
+        return rows
     except csv.Error as exc:
         raise RunLoadError(f"{path}: not a CSV file ({exc})") from None
 
@@ -113,7 +161,8 @@ def load_run(run_dir: str | Path) -> RunCurves:
     """Read ``eval.csv`` (required) and ``train.csv`` (optional) of one run.
 
     Rows are sorted by episode; a repeated episode keeps its last row. Raises
-    :class:`RunLoadError` when ``eval.csv`` is missing, empty or malformed."""
+    :class:`RunLoadError` when ``eval.csv`` is missing, empty or malformed, or a cell of either file is
+    not within its bounds (the module's docstring); the message names the file, the line and the column."""
     run_dir = Path(run_dir)
     eval_path = run_dir / EVAL_CSV
     if not eval_path.is_file():
@@ -127,24 +176,20 @@ def load_run(run_dir: str | Path) -> RunCurves:
     rows = _read_rows(eval_path, EVAL_HEADER)
     if not rows:
         raise RunLoadError(f"{eval_path}: no evaluation rows")
-    ep = np.array([int(_float(r[EPISODE], f"{eval_path} {EPISODE}")) for r in rows], dtype=np.int64)
-    su = np.array([_float(r[SUCCESS], f"{eval_path} {SUCCESS}") for r in rows], dtype=float)
-    if np.any(~np.isfinite(su)) or np.any((su < 0) | (su > 1)):
-        raise RunLoadError(f"{eval_path}: success must be a fraction in [0, 1]")
+    ep, su = _episodes(eval_path, rows), _fractions(eval_path, rows)
     order = _dedupe_sorted(ep)
     run = RunCurves(str(run_dir), ep[order], su[order])
 
     train_path = run_dir / TRAIN_CSV
-    if train_path.is_file():
+    if train_path.exists():
         # a train.csv without the choices column reads as choices unknown (empty)
         trows = _read_rows(train_path, [c for c in TRAIN_HEADER if c != CHOICES])
         if trows:
-            tep = np.array([int(_float(r[EPISODE], f"{train_path} {EPISODE}")) for r in trows], dtype=np.int64)
-            rew = np.array([_float(r[REWARD], f"{train_path} {REWARD}", True) for r in trows])
-            tsu = np.array([_float(r[SUCCESS], f"{train_path} {SUCCESS}", True) for r in trows])
-            val = np.array([[_float(r[c], f"{train_path} {c}", True) for c in VALUE_COLUMNS] for r in trows],
-                           dtype=float).reshape(-1, len(VALUE_COLUMNS))
-            beh = [(r.get(CHOICES) or "").strip() for r in trows]
+            tep, tsu = _episodes(train_path, trows), _fractions(train_path, trows)
+            rew = np.array([_bounded(r[REWARD], f"{train_path}: line {n}: {REWARD}") for n, r in trows])
+            val = np.array([[_bounded(r[c], f"{train_path}: line {n}: {c}", True) for c in VALUE_COLUMNS]
+                            for n, r in trows], dtype=float).reshape(-1, len(VALUE_COLUMNS))
+            beh = [_choices(r.get(CHOICES), f"{train_path}: line {n}: {CHOICES}") for n, r in trows]
             o = _dedupe_sorted(tep)
             run.train_episodes, run.train_reward, run.train_success = tep[o], rew[o], tsu[o]
             run.train_values = val[o]
@@ -211,9 +256,9 @@ def run_failure(run_dir: str | Path) -> RunProblem | None:
             return RunProblem("incomplete (no result.json): still running or killed", incomplete=True)
     if failed.exists():
         try:
-            msg = failed.read_text(errors="replace").strip()
-        except OSError:
-            msg = ""
+            msg = read_bounded_bytes(failed, "failure diagnostic", MAX_FAILED_BYTES).decode(errors="replace").strip()
+        except (UsageError, MachineFault) as exc:
+            msg = f"FAILED ({exc})"
         return RunProblem(msg.splitlines()[0][:500] if msg else "FAILED (no message)")
     if not (run_dir / EVAL_CSV).is_file():
         return RunProblem("missing eval.csv" if run_dir.is_dir() else "run directory missing")
