@@ -6,70 +6,112 @@ Writes ``docs/NAME.md`` (the sweep's report.md, its figure paths pointing into `
 HTML comment holding ``--header``: the command, the CPU model, the commit, the wall time, any interruption)
 and copies the report's figures (PNG, GIF) and ``summary.json`` into ``docs/NAME/``. Refuses to replace an
 earlier publication unless ``--replace``, and a header that tells how the work was done instead of what ran
-(a work session by its number, a helper, an issue number: scripts/making_of.py); writes each file atomically,
-so a failed copy leaves no half-written file.
+(a work session by its number, a helper, an issue number: scripts/making_of.py). ``docs/NAME/`` is made
+whole beside the old one and then takes its place, so a republication keeps no file of the earlier one and
+a failure leaves the earlier one as it was. A symbolic link in the sweep folder is refused, and no copy is
+more readable than its source (scripts/safe_copy.py). Errors are one line: exit 2 for bad input, 1 for the
+machine.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import re
 import sys
 from pathlib import Path
 
+from introspect.errors import UsageError
 from introspect.experiments.layout import FIGURES_DIR
 from introspect.experiments.report import REPORT_MD, SUMMARY_JSON
-from introspect.fileio import atomic_write_bytes, atomic_write_text
+from introspect.fileio import check_target, os_fault
 from making_of import find_making_of  # scripts/making_of.py, beside this script
+from safe_copy import check_no_link, copy_file, dest_problem, new_folder, read_source, run, temp_file, walk
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 FIGURE_SUFFIXES = (".png", ".gif")
+PROG = "publish_report.py"
 
 
-def publish(sweep: Path, name: str, header: str, docs: Path = DOCS) -> list[Path]:
-    """Copy the report of ``sweep`` to ``docs/NAME.md`` and its figures and summary to ``docs/NAME/``."""
-    report = (sweep / REPORT_MD).read_text()
-    figures = [p for p in sorted((sweep / FIGURES_DIR).iterdir()) if p.suffix in FIGURE_SUFFIXES]
-    out_dir = docs / name
-    written = []
-    for src in [*figures, sweep / SUMMARY_JSON]:
-        atomic_write_bytes(out_dir / src.name, src.read_bytes())
-        written.append(out_dir / src.name)
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2 (argparse prints the whole usage)
+        sys.stderr.write(f"{PROG}: error: {message}\n")
+        raise SystemExit(2)
+
+
+def _figures(sweep: Path) -> list[Path]:
+    """The sweep's figures (PNG, GIF in ``figures/``); none if it has no such folder. A link is refused."""
+    folder = sweep / FIGURES_DIR
+    check_no_link(folder)
+    if not folder.is_dir():
+        return []
+    return [p for p in walk(folder) if p.parent == folder and p.suffix in FIGURE_SUFFIXES]
+
+
+def publish(sweep: Path, name: str, header: str, docs: Path = DOCS, replace: bool = False) -> list[Path]:
+    """Copy the report of ``sweep`` to ``docs/NAME.md`` and its figures and summary to ``docs/NAME/``
+    (made beside it, then swapped in); the paths written."""
+    for p in (sweep / REPORT_MD, sweep / SUMMARY_JSON):
+        check_no_link(p)
+    data, report_mode = read_source(sweep / REPORT_MD)
+    try:
+        report = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise UsageError(f"{sweep / REPORT_MD} is not UTF-8 text") from None
+    figures = _figures(sweep)
+    shown = sorted(set(re.findall(rf"\]\({re.escape(FIGURES_DIR)}/([^)\s]+)\)", report)))
+    missing = [f for f in shown if f not in {p.name for p in figures}]
+    if missing:
+        raise UsageError(f"{sweep / REPORT_MD} shows {FIGURES_DIR}/{missing[0]}, which {sweep} does not hold "
+                         f"(run `introspect report {sweep}` again)")
+    out_dir, md = docs / name, docs / f"{name}.md"
+    check_target(md)
+    problem = dest_problem(out_dir, replace=replace)
+    if problem is not None:
+        raise UsageError(problem)
     # the report names its figures relative to the sweep folder ("figures/x.png")
     body = re.sub(rf"\]\({re.escape(FIGURES_DIR)}/", f"]({name}/", report)
-    atomic_write_text(docs / f"{name}.md", f"<!-- {header} -->\n{body}")
-    written.append(docs / f"{name}.md")
-    return written
+    text = f"<!-- {header} -->\n{body}".encode()
+    md_tmp = temp_file(md, report_mode, lambda f: f.write(text))
+    try:
+        with new_folder(out_dir, replace=replace) as stage:
+            for src in [*figures, sweep / SUMMARY_JSON]:
+                copy_file(src, stage / src.name)
+        try:
+            os.replace(md_tmp, md)
+        except OSError as exc:
+            raise os_fault(exc, "write", md) from None
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(md_tmp)
+    return [*(out_dir / src.name for src in [*figures, sweep / SUMMARY_JSON]), md]
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = _Parser(prog=PROG, description=__doc__.splitlines()[0])
     ap.add_argument("sweep", type=Path)
     ap.add_argument("name", help="docs/NAME.md and docs/NAME/, e.g. results-paper")
     ap.add_argument("--header", required=True,
                     help="the comment above the report: command, CPU model, commit, wall time")
     ap.add_argument("--replace", action="store_true", help="replace an earlier publication of NAME")
     a = ap.parse_args()
+    docs = DOCS
     if not (a.sweep / REPORT_MD).is_file() or not (a.sweep / SUMMARY_JSON).is_file():
-        print(f"error: {a.sweep} holds no report (run `introspect report {a.sweep}` first)", file=sys.stderr)
-        return 2
+        raise UsageError(f"{a.sweep} holds no report (run `introspect report {a.sweep}` first)")
     if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", a.name):
-        print(f"error: NAME must be a plain file name, got {a.name!r}", file=sys.stderr)
-        return 2
+        raise UsageError(f"NAME must be a plain file name, got {a.name!r}")
     if "-->" in a.header:
-        print("error: --header must not contain '-->' (it closes the comment)", file=sys.stderr)
-        return 2
+        raise UsageError("--header must not contain '-->' (it closes the comment)")
     if making_of := find_making_of(a.header):
-        print(f"error: --header says how the work was done ({making_of[0][1]!r}); state the command, the CPU "
-              "model, the commit and the wall time", file=sys.stderr)
-        return 2
-    if not a.replace and ((DOCS / f"{a.name}.md").exists() or (DOCS / a.name).exists()):
-        print(f"error: docs/{a.name}.md or docs/{a.name}/ exists (pass --replace to replace it)", file=sys.stderr)
-        return 2
-    for p in publish(a.sweep, a.name, a.header):
-        print(p.relative_to(DOCS.parent))
+        raise UsageError(f"--header says how the work was done ({making_of[0][1]!r}); state the command, the CPU "
+                         "model, the commit and the wall time")
+    if not a.replace and (os.path.lexists(docs / f"{a.name}.md") or os.path.lexists(docs / a.name)):
+        raise UsageError(f"docs/{a.name}.md or docs/{a.name}/ exists (pass --replace to replace it)")
+    for p in publish(a.sweep, a.name, a.header, docs, replace=a.replace):
+        print(p.relative_to(docs.parent))
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run(PROG, main))

@@ -7,70 +7,132 @@ the preset, the cost records, the cloned behaviours, each VAE and its record, th
 *finished* choreographer run. It leaves out what the resumed sweep makes again or never reads:
 activation datasets (re-recorded: the VAEs already trained on them are kept), unfinished runs and
 unfinished VAEs (they start over, so no artifact mixes two machines), TensorBoard folders, a finished
-VAE's training checkpoint, the locks. Prints what it kept and left out. DEST must be new or empty.
+VAE's training checkpoint, the locks. Prints what it kept and left out.
+
+DEST must be new or empty, and neither folder may lie inside the other; a sweep that is running (its
+lock held) is refused, and is kept from starting while the copy runs. A symbolic link in the sweep is
+refused, and no copy is more readable than its source (scripts/safe_copy.py). DEST is filled as a new
+folder beside it, renamed to DEST at the end: a failure (a full disk) leaves nothing behind. Errors
+are one line: exit 2 for bad input, 1 for the machine.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
+import json
+import os
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
+from introspect.errors import InUseError, UsageError
 from introspect.experiments import layout
-from introspect.experiments.presets import PRESET_FILE, preset_from_dict
-from introspect.fileio import atomic_write_bytes, read_json
+from introspect.experiments.presets import PRESET_FILE, Preset, preset_from_dict
+from introspect.fileio import LOCK_NAME, os_fault
 from introspect.introspection.io import vae_outputs
 from introspect.rundir import RESULT_FILE, TB_DIR
+from safe_copy import copy_file, dest_problem, new_folder, read_source, run, walk
 
 RUN_DEPTH = len(Path(layout.RUNS_GLOB).parts)  # a run folder's depth below the sweep folder
+PROG = "sweep_carry.py"
+
+
+def read_preset(sweep: Path) -> Preset:
+    path = sweep / PRESET_FILE
+    data, _ = read_source(path)
+    try:
+        obj = json.loads(data)
+    except (ValueError, RecursionError) as exc:
+        raise UsageError(f"preset {path} is not valid JSON ({str(exc)[:160]})") from None
+    return preset_from_dict(obj, str(path))
+
+
+@contextlib.contextmanager
+def sweep_not_running(sweep: Path) -> Iterator[None]:
+    """Refuse a sweep whose lock a live process holds (InUseError, naming it); meanwhile hold the lock
+    shared, so no ``reproduce`` starts there while the copy runs. Writes nothing into the sweep."""
+    try:
+        fd = os.open(sweep / LOCK_NAME, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+    except FileNotFoundError:  # never locked: no sweep has run there since it was made
+        yield
+        return
+    except OSError as exc:
+        raise os_fault(exc, "read the lock of", sweep) from None
+    with os.fdopen(fd, "rb") as f:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = f.read(200).decode("utf-8", "replace").strip() or "another process"
+            raise InUseError(f"{sweep} is in use by {holder} (a sweep is running there); carry it once that "
+                             "has ended") from None
+        except OSError as exc:
+            raise os_fault(exc, "lock", sweep) from None
+        yield
 
 
 def carry(sweep: Path, dest: Path) -> tuple[int, list[str]]:
-    preset = preset_from_dict(read_json(sweep / PRESET_FILE, "preset"), str(sweep / PRESET_FILE))
+    """Copy the finished work of ``sweep`` into the new folder ``dest``; how many files were kept, and
+    what was left out."""
+    preset = read_preset(sweep)
     levels = preset.noise_levels()
     activations = {sweep / layout.activations_file(n) for n in levels}
     vae_files = {f: sweep / layout.vae_file(n) for n in levels
                  for f in vae_outputs(sweep / layout.vae_file(n)).values()}  # each VAE file -> its VAE
     checkpoints = {vae_outputs(v)["checkpoint"] for v in vae_files.values()}
     kept, left = 0, []
-    for src in sorted(sweep.rglob("*")):
-        if src.is_dir():
-            continue
-        rel = src.relative_to(sweep)
-        if len(rel.parts) > RUN_DEPTH and Path(*rel.parts[:RUN_DEPTH]).match(layout.RUNS_GLOB):
-            run = Path(*rel.parts[:RUN_DEPTH])
-            if not (sweep / run / RESULT_FILE).exists():
-                left.append(f"{run}/ (unfinished)")
+    with sweep_not_running(sweep), new_folder(dest) as stage:
+        for src in walk(sweep):
+            rel = src.relative_to(sweep)
+            if len(rel.parts) > RUN_DEPTH and Path(*rel.parts[:RUN_DEPTH]).match(layout.RUNS_GLOB):
+                run = Path(*rel.parts[:RUN_DEPTH])
+                if not os.path.lexists(sweep / run / RESULT_FILE):
+                    left.append(f"{run}/ (unfinished)")
+                    continue
+                if rel.parts[RUN_DEPTH] == TB_DIR:
+                    continue
+            if src.name.startswith("."):  # hidden: locks, writes under way
                 continue
-            if rel.parts[RUN_DEPTH] == TB_DIR:
+            if src in activations or src in checkpoints:
+                left.append(str(rel))
                 continue
-        if src.name.startswith("."):  # hidden: locks, writes under way
-            continue
-        if src in activations or src in checkpoints:
-            left.append(str(rel))
-            continue
-        if src in vae_files and not vae_files[src].exists():
-            left.append(f"{rel} (unfinished VAE)")
-            continue
-        atomic_write_bytes(dest / rel, src.read_bytes())
-        kept += 1
+            if src in vae_files and not os.path.lexists(vae_files[src]):
+                left.append(f"{rel} (unfinished VAE)")
+                continue
+            copy_file(src, stage / rel)
+            kept += 1
     return kept, sorted(set(left))
+
+
+def check_folders(sweep: Path, dest: Path) -> None:
+    """Neither folder inside the other; DEST new or an empty folder (not a link)."""
+    try:
+        s, d = sweep.resolve(), dest.resolve()
+    except (OSError, RuntimeError) as exc:
+        raise UsageError(f"cannot resolve {sweep} or {dest}: {exc}") from None
+    if d == s:
+        raise UsageError(f"DEST {dest} is the sweep folder itself; choose a folder outside it")
+    if s in d.parents:
+        raise UsageError(f"DEST {dest} is inside the sweep folder {sweep} (the next carry would copy the copy); "
+                         "choose a folder outside it")
+    if d in s.parents:
+        raise UsageError(f"the sweep folder {sweep} is inside DEST {dest}; choose a DEST outside it")
+    problem = dest_problem(dest)
+    if problem is not None:
+        raise UsageError(problem)
 
 
 def main() -> int:
     if len(sys.argv) != 3:
-        print("usage: python scripts/sweep_carry.py SWEEP DEST", file=sys.stderr)
-        return 2
+        raise UsageError("usage: python scripts/sweep_carry.py SWEEP DEST")
     sweep, dest = Path(sys.argv[1]), Path(sys.argv[2])
     if not (sweep / PRESET_FILE).is_file():
-        print(f"error: {sweep} holds no sweep (no {PRESET_FILE})", file=sys.stderr)
-        return 2
-    if dest.exists() and (not dest.is_dir() or any(dest.iterdir())):
-        print(f"error: {dest} exists and is not an empty folder", file=sys.stderr)
-        return 2
+        raise UsageError(f"{sweep} holds no sweep (no {PRESET_FILE})")
+    check_folders(sweep, dest)
     kept, left = carry(sweep, dest)
     print(f"kept {kept} files; left out: " + (", ".join(left) or "nothing"))
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run(PROG, main))

@@ -1,0 +1,243 @@
+"""The scripts that copy a sweep (scripts/publish_report.py, scripts/sweep_carry.py) keep the command line's
+contract, and a failed job's fault reaches the user.
+
+The scripts run as a user runs them, in a process of their own, from a copy of ``scripts/`` in a temporary
+repository (so publish_report writes into that repository's ``docs/``), on sweep folders made by hand:
+bad input is one line and exit 2, a fault of the machine one line and exit 1, no traceback, nothing left
+behind; no symbolic link is followed out of the sweep and no copy is more readable than its source.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import stat
+import subprocess
+import sys
+import textwrap
+from dataclasses import asdict
+from pathlib import Path
+
+import pytest
+
+from introspect.experiments.presets import PRESETS
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPTS = ("publish_report.py", "sweep_carry.py", "making_of.py", "safe_copy.py")
+CLI = [sys.executable, "-m", "introspect.cli"]
+HEADER = "introspect reproduce --preset smoke on a 2-core test machine, commit abc1234, 20 s"
+
+
+# ----------------------------------------------------------------------------- helpers
+@pytest.fixture()
+def repo(tmp_path) -> Path:
+    """A repository of the scripts alone: ``repo/scripts/`` (copied) and ``repo/docs/``."""
+    root = tmp_path / "repo"
+    (root / "scripts").mkdir(parents=True)
+    (root / "docs").mkdir()
+    for name in SCRIPTS:
+        if (ROOT / "scripts" / name).exists():
+            shutil.copy(ROOT / "scripts" / name, root / "scripts" / name)
+    return root
+
+
+def _script(repo: Path, name: str, *args, wrapper: str = "") -> subprocess.CompletedProcess:
+    """``python scripts/NAME ARGS`` in ``repo``; ``wrapper``: Python run first in that process (a fault
+    injected into the os module), then the script as ``__main__``."""
+    script = repo / "scripts" / name
+    if wrapper:
+        code = (f"import runpy, sys\nsys.path.insert(0, {str(script.parent)!r})\n"
+                f"sys.argv = [{str(script)!r}, *{[str(a) for a in args]!r}]\n{textwrap.dedent(wrapper)}\n"
+                f"runpy.run_path({str(script)!r}, run_name='__main__')\n")
+        cmd = [sys.executable, "-c", code]
+    else:
+        cmd = [sys.executable, str(script), *map(str, args)]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=120, cwd=repo)
+
+
+def _one_line(r: subprocess.CompletedProcess, status: int, *needles: str) -> str:
+    err = r.stderr.strip()
+    assert r.returncode == status, (r.returncode, r.stdout[-2000:], r.stderr[-3000:])
+    assert "Traceback" not in r.stderr and len(err.splitlines()) == 1, r.stderr[-3000:]
+    for needle in needles:
+        assert needle in err, err
+    return err
+
+
+def _report_sweep(root: Path, figures: dict[str, bytes], summary: bytes = b'{"schema_version": 1}\n') -> Path:
+    """A sweep folder holding a report: report.md showing each of ``figures``, summary.json, figures/."""
+    root.mkdir(parents=True)
+    shown = "".join(f"![{n}](figures/{n})\n\n" for n in figures)
+    (root / "report.md").write_text(f"# Report\n\n{shown}done.\n")
+    (root / "summary.json").write_bytes(summary)
+    if figures:
+        (root / "figures").mkdir()
+        for name, data in figures.items():
+            (root / "figures" / name).write_bytes(data)
+    return root
+
+
+FINISHED = "runs/exp2/noise_0.00/bbrl/seed_0"
+UNFINISHED = "runs/exp2/noise_0.00/means/seed_0"
+
+
+def _carry_sweep(root: Path) -> Path:
+    """A sweep folder of the smoke preset: a finished run, an unfinished one, costs, a figure, a dataset."""
+    root.mkdir(parents=True)
+    (root / "preset.json").write_text(json.dumps(asdict(PRESETS["smoke"])))
+    for rel, text in {f"{FINISHED}/config.json": "{}", f"{FINISHED}/train.csv": "episode\n0\n",
+                      f"{FINISHED}/result.json": "{}", f"{UNFINISHED}/config.json": "{}",
+                      "costs/sweep.json": "{}", "figures/fig3_bbrl_success.png": "png",
+                      "introspection/noise_0.00/activations.npz": "npz", ".lock": ""}.items():
+        (root / rel).parent.mkdir(parents=True, exist_ok=True)
+        (root / rel).write_text(text)
+    return root
+
+
+def _files(root: Path) -> set[str]:
+    return {str(p.relative_to(root)) for p in root.rglob("*") if p.is_file()}
+
+
+# ----------------------------------------------------------------------------- a republication replaces all
+def test_republishing_without_a_video_keeps_no_file_of_the_earlier_publication(repo, tmp_path):
+    first = _report_sweep(tmp_path / "a", {"fig3.png": b"old png", "video.gif": b"old gif"})
+    second = _report_sweep(tmp_path / "b", {"fig3.png": b"new png"})
+    assert _script(repo, "publish_report.py", first, "results-x", "--header", HEADER).returncode == 0
+    assert (repo / "docs/results-x/video.gif").read_bytes() == b"old gif"
+    r = _script(repo, "publish_report.py", second, "results-x", "--header", HEADER, "--replace")
+    assert r.returncode == 0, r.stderr
+    assert _files(repo / "docs/results-x") == {"fig3.png", "summary.json"}
+    assert (repo / "docs/results-x/fig3.png").read_bytes() == b"new png"
+    assert "video.gif" not in (repo / "docs/results-x.md").read_text()
+    assert sorted(p.name for p in (repo / "docs").iterdir()) == ["results-x", "results-x.md"]  # no temp left
+
+
+# ----------------------------------------------------------------------------- links and permissions
+def _secret(tmp_path: Path) -> Path:
+    secret = tmp_path / "secret"
+    secret.write_text("root:x:0:0\n")
+    secret.chmod(0o640)
+    return secret
+
+
+def test_publish_refuses_a_figure_that_is_a_symbolic_link(repo, tmp_path):
+    sweep = _report_sweep(tmp_path / "s", {"fig3.png": b"png"})
+    (sweep / "figures/zz.png").symlink_to(_secret(tmp_path))
+    r = _script(repo, "publish_report.py", sweep, "results-x", "--header", HEADER)
+    _one_line(r, 2, "zz.png", "symbolic link")
+    assert list((repo / "docs").iterdir()) == []
+
+
+def test_publish_keeps_a_file_s_permissions_and_never_widens_them(repo, tmp_path):
+    sweep = _report_sweep(tmp_path / "s", {"fig3.png": b"png"})
+    (sweep / "summary.json").chmod(0o600)
+    (sweep / "figures/fig3.png").chmod(0o640)
+    assert _script(repo, "publish_report.py", sweep, "results-x", "--header", HEADER).returncode == 0
+    assert stat.S_IMODE((repo / "docs/results-x/summary.json").stat().st_mode) == 0o600
+    assert stat.S_IMODE((repo / "docs/results-x/fig3.png").stat().st_mode) == 0o640
+
+
+def test_carry_refuses_a_symbolic_link_and_copies_nothing(repo, tmp_path):
+    sweep = _carry_sweep(tmp_path / "s")
+    (sweep / "figures/secret.png").symlink_to(_secret(tmp_path))
+    dest = tmp_path / "dest"
+    r = _script(repo, "sweep_carry.py", sweep, dest)
+    _one_line(r, 2, "secret.png", "symbolic link")
+    assert not dest.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["repo", "s", "secret"]
+
+
+def test_carry_keeps_a_file_s_permissions_and_never_widens_them(repo, tmp_path):
+    sweep = _carry_sweep(tmp_path / "s")
+    (sweep / "figures/private.png").write_text("png")
+    (sweep / "figures/private.png").chmod(0o640)
+    dest = tmp_path / "dest"
+    r = _script(repo, "sweep_carry.py", sweep, dest)
+    assert r.returncode == 0, r.stderr
+    assert stat.S_IMODE((dest / "figures/private.png").stat().st_mode) == 0o640
+    assert stat.S_IMODE((dest / "costs/sweep.json").stat().st_mode) == \
+        stat.S_IMODE((sweep / "costs/sweep.json").stat().st_mode)
+    assert _files(dest) == {"preset.json", "costs/sweep.json", "figures/fig3_bbrl_success.png",
+                            "figures/private.png", f"{FINISHED}/config.json", f"{FINISHED}/train.csv",
+                            f"{FINISHED}/result.json"}
+
+
+# ----------------------------------------------------------------------------- one line, nothing left behind
+def test_publish_a_sweep_without_its_figures_is_one_line(repo, tmp_path):
+    sweep = _report_sweep(tmp_path / "s", {"fig3.png": b"png"})
+    shutil.rmtree(sweep / "figures")
+    r = _script(repo, "publish_report.py", sweep, "results-x", "--header", HEADER)
+    _one_line(r, 2, "figures/fig3.png")
+    assert list((repo / "docs").iterdir()) == []
+
+
+def test_publish_replace_over_a_file_is_one_line(repo, tmp_path):
+    sweep = _report_sweep(tmp_path / "s", {"fig3.png": b"png"})
+    (repo / "docs/results-x").write_text("not a publication")
+    r = _script(repo, "publish_report.py", sweep, "results-x", "--header", HEADER, "--replace")
+    _one_line(r, 2, "results-x", "not a folder")
+    assert (repo / "docs/results-x").read_text() == "not a publication"
+    assert sorted(p.name for p in (repo / "docs").iterdir()) == ["results-x"]
+
+
+def test_carry_a_bad_preset_is_one_line(repo, tmp_path):
+    sweep = _carry_sweep(tmp_path / "s")
+    (sweep / "preset.json").write_text(json.dumps({"name": "smoke", "no_such_field": 1}))
+    r = _script(repo, "sweep_carry.py", sweep, tmp_path / "dest")
+    _one_line(r, 2, "preset.json")
+    assert not (tmp_path / "dest").exists()
+
+
+PRELOAD = ("import introspect.experiments.layout, introspect.experiments.presets, introspect.fileio, "
+           "introspect.introspection.io, introspect.rundir")
+FULL_DISK = PRELOAD + """
+import errno, os
+_real, _calls = os.fsync, []
+def _fsync(fd):
+    _calls.append(fd)
+    if len(_calls) > 3:
+        raise OSError(errno.ENOSPC, "No space left on device")
+    return _real(fd)
+os.fsync = _fsync
+"""
+READ_ONLY = PRELOAD + """
+import errno, os
+def _mkdir(path, *args, **kw):
+    raise OSError(errno.EROFS, "Read-only file system", path)
+os.mkdir = _mkdir
+"""
+
+
+@pytest.mark.parametrize("fault, words", [(FULL_DISK, "No space left"), (READ_ONLY, "Read-only")],
+                         ids=["full disk", "read-only"])
+def test_carry_onto_a_failing_disk_is_one_line_leaves_nothing_and_a_retry_works(repo, tmp_path, fault, words):
+    sweep = _carry_sweep(tmp_path / "s")
+    dest = tmp_path / "out" / "dest"
+    r = _script(repo, "sweep_carry.py", sweep, dest, wrapper=fault)
+    assert ".new" not in _one_line(r, 1, words)  # named as the user knows it, not by its temporary name
+    assert not (tmp_path / "out").exists() or list((tmp_path / "out").iterdir()) == []
+    r = _script(repo, "sweep_carry.py", sweep, dest)
+    assert r.returncode == 0 and "kept 6 files" in r.stdout, r.stderr
+
+
+# ----------------------------------------------------------------------------- which folders may be carried
+def test_carry_refuses_a_dest_inside_the_sweep_and_a_sweep_inside_dest(repo, tmp_path):
+    sweep = _carry_sweep(tmp_path / "s")
+    before = _files(sweep)
+    _one_line(_script(repo, "sweep_carry.py", sweep, sweep / "carry"), 2, "inside")
+    _one_line(_script(repo, "sweep_carry.py", sweep, sweep / "runs" / "carry"), 2, "inside")
+    assert _files(sweep) == before
+    outer = tmp_path / "outer"
+    inner = _carry_sweep(outer / "sweep")
+    _one_line(_script(repo, "sweep_carry.py", inner, outer), 2)
+    assert _files(outer) == {f"sweep/{f}" for f in before}
+
+
+def test_carry_refuses_a_sweep_whose_lock_a_live_process_holds(repo, tmp_path):
+    from introspect.fileio import DirectoryLock
+
+    sweep = _carry_sweep(tmp_path / "s")
+    with DirectoryLock(sweep):
+        r = _script(repo, "sweep_carry.py", sweep, tmp_path / "dest")
+    _one_line(r, 2, "in use", f"pid {os.getpid()}")
+    assert not (tmp_path / "dest").exists()
