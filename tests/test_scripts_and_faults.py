@@ -162,6 +162,17 @@ def test_carry_keeps_a_file_s_permissions_and_never_widens_them(repo, tmp_path):
                             f"{FINISHED}/result.json"}
 
 
+def test_the_report_refuses_a_video_that_is_a_symbolic_link(tmp_path):
+    from introspect.errors import UsageError
+    from introspect.experiments.build import _extra_images
+    from introspect.experiments.layout import SweepLayout
+
+    (tmp_path / "figures").mkdir()
+    (tmp_path / "figures/video.gif").symlink_to(_secret(tmp_path))
+    with pytest.raises(UsageError, match="video.gif.*symbolic link"):
+        _extra_images(SweepLayout(tmp_path))
+
+
 # ----------------------------------------------------------------------------- one line, nothing left behind
 def test_publish_a_sweep_without_its_figures_is_one_line(repo, tmp_path):
     sweep = _report_sweep(tmp_path / "s", {"fig3.png": b"png"})
@@ -241,3 +252,70 @@ def test_carry_refuses_a_sweep_whose_lock_a_live_process_holds(repo, tmp_path):
         r = _script(repo, "sweep_carry.py", sweep, tmp_path / "dest")
     _one_line(r, 2, "in use", f"pid {os.getpid()}")
     assert not (tmp_path / "dest").exists()
+
+# ----------------------------------------------------------------------------- a failed job's fault is shown
+class _VideoHere:
+    """The sweep's launcher, but the video job runs in this process (where the test breaks its renderer)."""
+
+    def __init__(self, inner):
+        self.inner, self.slots, self.here = inner, inner.slots, []
+
+    def submit(self, job, root):
+        from introspect.experiments.execute import run_job
+        from introspect.experiments.plan import JobKind
+
+        if job.kind is JobKind.VIDEO:
+            self.here.append((job, run_job(job, root)))
+        else:
+            self.inner.submit(job, root)
+
+    def wait_any(self):
+        if self.here:
+            out, self.here = self.here, []
+            return out
+        return self.inner.wait_any()
+
+    def close(self):
+        self.inner.close()
+
+    def abort(self):
+        self.inner.abort()
+
+
+def test_a_failed_video_job_s_fault_reaches_the_console_the_summary_and_the_report(tmp_path, monkeypatch,
+                                                                                  capsys):
+    from introspect.experiments import render, sweep
+    from introspect.experiments.summary import SweepSummary
+
+    why = "cannot create an OpenGL context (libOSMesa.so.8 not found)"
+
+    def broken_renderer(*args, **kwargs):
+        raise RuntimeError(why)
+
+    real = sweep.make_launcher
+    monkeypatch.setattr(sweep, "make_launcher", lambda *a, **k: _VideoHere(real(*a, **k)))
+    monkeypatch.setattr(render, "render_episode", broken_renderer)
+    out = tmp_path / "smoke"
+    small = {"train_behaviours": False, "exp3_seeds": 0, "exp2_variants": ("bbrl", "means"), "activation_episodes": 4,
+             "vae_epochs": 1, "tsne_points": 60}  # the smoke sweep, cut down
+    result = sweep.reproduce(sweep.SweepConfig(preset="smoke", workers=2, overrides=small), out, progress=False)
+    assert "video" in result["failed"]
+    assert why in result["failures"]["video"] and "RuntimeError" in result["failures"]["video"]
+    assert why in capsys.readouterr().err
+    data = json.loads((out / "summary.json").read_text())
+    [job] = data["failed_jobs"]
+    assert (job["key"], job["kind"], job["exception"], job["message"]) == ("video", "video", "RuntimeError", why)
+    assert SweepSummary.from_json(data).failed_jobs[0].message == why
+    assert why in (out / "report.md").read_text() and why in (out / "report.html").read_text()
+
+
+@pytest.mark.parametrize("name", ["results-quick", "results-paper"])
+def test_a_committed_summary_still_reads_and_a_healthy_one_has_no_failed_jobs(name):
+    from introspect.experiments.summary import SweepSummary
+
+    path = ROOT / "docs" / name / "summary.json"
+    if not path.exists():
+        pytest.skip(f"no {path}")
+    data = json.loads(path.read_text())
+    summary = SweepSummary.from_json(data)
+    assert summary.failed_jobs is None and "failed_jobs" not in summary.to_json()

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import os
 import platform
+from collections.abc import Sequence
 from dataclasses import replace
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from introspect.errors import UsageError
 from introspect.experiments import layout
@@ -18,6 +20,9 @@ from introspect.experiments.sweep import run_mismatch, unplanned_runs
 from introspect.fileio import atomic_write_json, check_writable_dir, os_fault, read_json, read_json_dict
 from introspect.introspection.io import vae_info
 from introspect.introspection.records import TsneResult, VaeHealth
+
+if TYPE_CHECKING:
+    from introspect.experiments.summary import FailedJob
 
 
 def _vae_health_records(root: Path, preset: Preset) -> dict[str, VaeHealth]:
@@ -57,8 +62,25 @@ def _read_preset(root: Path) -> Preset:
     return preset_from_dict(read_json(p, "preset"), str(p))
 
 
-def build(root: Path, preset: Preset | None = None, wall_time: float | None = None, command: str = "") -> dict:
-    """Statistics and report from the finished runs in ``root``; where they are and which runs failed."""
+def _extra_images(where: SweepLayout) -> dict[str, Path]:
+    """The sweep's own images the report copies and embeds (the t-SNE, the video), where they exist; a
+    symbolic link there is refused (its target would be published with the report)."""
+    out = {}
+    for name, rel in (("fig4_tsne", layout.TSNE_PNG), ("video", layout.VIDEO_GIF)):
+        path = where / rel
+        if path.is_symlink():
+            raise UsageError(f"refusing to read {path}: it is a symbolic link (to {os.readlink(path)}); the "
+                             "report shows the sweep's own files: remove the link")
+        if path.exists():
+            out[name] = path
+    return out
+
+
+def build(root: Path, preset: Preset | None = None, wall_time: float | None = None, command: str = "",
+          failed_jobs: Sequence[FailedJob] = ()) -> dict:
+    """Statistics and report from the finished runs in ``root``; where they are and which runs failed.
+    ``failed_jobs``: the jobs that failed as the sweep ran them (their faults go into the summary and the
+    report)."""
     from introspect.experiments.report import build_report, write_summary
     from introspect.experiments.summarize import summarize_sweep
     from introspect.machine import machine_info
@@ -66,6 +88,7 @@ def build(root: Path, preset: Preset | None = None, wall_time: float | None = No
     root = Path(root)
     where = SweepLayout(root)
     preset = preset if preset is not None else _read_preset(root)
+    extra = _extra_images(where)
     check_writable_dir(root, "run folder")
     check_writable_dir(root / layout.FIGURES_DIR, "figures folder")
     jobs = plan(preset)
@@ -76,7 +99,8 @@ def build(root: Path, preset: Preset | None = None, wall_time: float | None = No
     except (UsageError, KeyError, TypeError, AttributeError, ValueError):  # a record of time spent, not a result
         cost = None
     summary = replace(summary, unplanned_runs=unplanned_runs(root, preset), experiment1=_tsne_result(where),
-                      sweep_cost=cost, vae=_vae_health_records(root, preset) or None, machine=machine_info())
+                      sweep_cost=cost, vae=_vae_health_records(root, preset) or None, machine=machine_info(),
+                      failed_jobs=list(failed_jobs) or None)
     write_summary(root, summary)
     meta = read_json_dict(where.meta, "meta") if where.meta.exists() else {}
     if cost is not None:  # every session's wall, an interrupted one's too (it never reached this step)
@@ -90,8 +114,7 @@ def build(root: Path, preset: Preset | None = None, wall_time: float | None = No
                  f"{platform.system()} {platform.release()}, Python {platform.python_version()}",
                  "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")})
     atomic_write_json(where.meta, meta)
-    extra = {"fig4_tsne": where / layout.TSNE_PNG, "video": where / layout.VIDEO_GIF}
-    build_report(root, summary, meta, {k: v for k, v in extra.items() if v.exists()})
+    build_report(root, summary, meta, extra)
     return {**report_paths(root), "failed": [f.run_dir for f in summary.failed]}
 
 

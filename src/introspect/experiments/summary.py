@@ -187,6 +187,25 @@ class FailedRun(JSONRecord):
 
 
 @dataclass(frozen=True)
+class FailedJob(JSONRecord):
+    """A job that failed when the sweep last ran it, and why: its key, its kind, what it writes (a run's
+    folder, the video's file) and its fault (the exception's class, its message's first line, whether the
+    machine is to blame)."""
+
+    key: str
+    kind: str
+    output: str
+    exception: str
+    message: str
+    machine: bool = False
+
+    @property
+    def error(self) -> str:
+        """One line for people: "RuntimeError: ..."."""
+        return f"{self.exception}: {self.message}" if self.message else self.exception
+
+
+@dataclass(frozen=True)
 class RunCounts(JSONRecord):
     used: int
     failed: int
@@ -195,11 +214,12 @@ class RunCounts(JSONRecord):
 @dataclass(frozen=True)
 class SweepSummary(JSONRecord):
     """``summary.json``. The blocks come from the runs; ``experiment1`` (the t-SNE), ``vae`` (each
-    noise level's VAE health, by noise key), ``sweep_cost``, ``machine`` and ``unplanned_runs`` are the
-    sweep's records. ``machine`` stays a dict: what :func:`introspect.machine.machine_info` finds, whose
-    keys depend on the platform and the libraries installed. ``experiment1`` and ``vae`` are the
-    introspection stage's own records (:mod:`introspect.introspection.records`), open records: an older
-    summary's keys they do not know are kept."""
+    noise level's VAE health, by noise key), ``sweep_cost``, ``machine``, ``unplanned_runs`` and
+    ``failed_jobs`` (each job that failed when the sweep last ran it, with its fault; left out when none
+    did) are the sweep's records. ``machine`` stays a dict: what :func:`introspect.machine.machine_info`
+    finds, whose keys depend on the platform and the libraries installed. ``experiment1`` and ``vae`` are
+    the introspection stage's own records (:mod:`introspect.introspection.records`), open records: an
+    older summary's keys they do not know are kept."""
 
     schema_version: int
     threshold: float
@@ -218,6 +238,7 @@ class SweepSummary(JSONRecord):
     vae: dict[str, VaeHealth] | None = field(default=None, metadata=OMIT_NONE)
     sweep_cost: SweepCost | None = field(default=None, metadata=OMIT_NONE)
     machine: dict[str, Any] | None = field(default=None, metadata=OMIT_NONE)
+    failed_jobs: list[FailedJob] | None = field(default=None, metadata=OMIT_NONE)
 
 
 # ----------------------------------------------------------------------------- reading a summary

@@ -20,12 +20,13 @@ from pathlib import Path
 
 from introspect.errors import Interrupted, MachineFault, UsageError
 from introspect.experiments.cost import SweepLog
-from introspect.experiments.execute import JobReturn
+from introspect.experiments.execute import Fault, JobReturn
 from introspect.experiments.launchers import BACKENDS, make_launcher, signals_ignored
 from introspect.experiments.layout import RUNS_GLOB, RunKey, SweepLayout
 from introspect.experiments.plan import ChoreographerSpec, Job, VideoSpec, plan, runs_by_group
 from introspect.experiments.presets import MAX_SEEDS, PRESETS, Preset
 from introspect.experiments.schedule import run_graph
+from introspect.experiments.summary import FailedJob
 from introspect.fileio import DirectoryLock, atomic_write_json, check_writable_dir, os_fault, read_json
 from introspect.options import MAX_WORKERS, WORKERS_WHY, Config, episodes_option, option
 from introspect.rundir import CONFIG_FILE, MACHINE_KEY, MODEL_FILE, RESULT_FILE
@@ -199,8 +200,29 @@ def _raise_fatal(jobs: list[Job], returns: list[JobReturn]) -> None:
         raise (MachineFault if first.fault.machine else UsageError)(f"job {first.key} failed: {first.fault.error}")
 
 
+def failed_jobs(jobs: list[Job], returns: list[JobReturn]) -> list[FailedJob]:
+    """The jobs that failed among ``returns``, each with its fault, in the plan's order."""
+    by_key = {j.key: j for j in jobs}
+    order = {j.key: i for i, j in enumerate(jobs)}
+    out = []
+    for r in sorted((r for r in returns if r.failed), key=lambda r: order.get(r.key, len(order))):
+        job = by_key.get(r.key)
+        fault = r.fault or Fault("UnknownError", "the job returned no fault")
+        out.append(FailedJob(key=r.key, kind=job.kind.value if job else "", output=job.output_dir if job else "",
+                             exception=fault.exception, message=fault.message, machine=fault.machine))
+    return out
+
+
+def _say_failed(failed: list[FailedJob]) -> None:
+    """One line on stderr per failed job, with its fault (the summary and the report hold them too)."""
+    for f in failed:
+        blame = " (the machine)" if f.machine else ""
+        sys.stderr.write(f"warning: job {f.key} failed{blame}: {' '.join(f.error.split())}\n")
+
+
 def reproduce(config: SweepConfig, out: str | Path, progress: bool = True, command: str = "") -> dict:
-    """Run (or resume) the whole pipeline into ``out``; returns where the report is and what failed."""
+    """Run (or resume) the whole pipeline into ``out``; returns where the report is, what failed, and
+    why each job that failed did (``failures``: job key -> its fault, in one line)."""
     from introspect.experiments.build import build, report_paths
 
     config.validate()
@@ -260,10 +282,12 @@ def reproduce(config: SweepConfig, out: str | Path, progress: bool = True, comma
                 if bar is not None:
                     bar.close()
         _raise_fatal(jobs, returns)
+        failed = failed_jobs(jobs, returns)
+        _say_failed(failed)
         wall = time.time() - start
-        report = build(root, preset, wall_time=wall, command=command)
+        report = build(root, preset, wall_time=wall, command=command, failed_jobs=failed)
     return {**report_paths(root), "failed": [r.key for r in returns if r.failed] + report["failed"],
-            "wall_seconds": round(wall, 1)}
+            "failures": {f.key: f.error for f in failed}, "wall_seconds": round(wall, 1)}
 
 
-__all__ = ["SweepConfig", "prepare_video", "reproduce", "run_mismatch", "unplanned_runs"]
+__all__ = ["SweepConfig", "failed_jobs", "prepare_video", "reproduce", "run_mismatch", "unplanned_runs"]

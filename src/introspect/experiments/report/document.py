@@ -357,11 +357,26 @@ def _sections(summary: SweepSummary, figures: Sequence[Path], meta: Mapping) -> 
         secs.append(Section("Where the time went", cost))
 
     failed = summary.failed
+    faults = {j.output: j for j in summary.failed_jobs or []}
+
+    def reason(f) -> str:  # the run's own diagnostic, and its job's fault where that says more
+        job = faults.get(str(f.run_dir))
+        return str(f.reason) if job is None or job.message in str(f.reason) else f"{f.reason} (job: {job.error})"
+
     if failed:
         secs.append(Section(f"Failed runs ({len(failed)}, excluded from all statistics)", [Table(
             ["experiment", "noise", "variant", "run directory", "reason"],
-            [[FAILED_LABEL + str(f.experiment), value_text(f.noise), str(f.variant), str(f.run_dir), str(f.reason)]
+            [[FAILED_LABEL + str(f.experiment), value_text(f.noise), str(f.variant), str(f.run_dir), reason(f)]
              for f in failed])]))
+    shown = {str(f.run_dir) for f in failed}
+    jobs = [j for j in summary.failed_jobs or [] if j.output not in shown]
+    if jobs:
+        secs.append(Section(f"Failed jobs ({len(jobs)})", [
+            Paragraph("Jobs that failed when the sweep last ran them; what they make is missing from this report. "
+                      "Running the same command again retries them."),
+            Table(["job", "kind", "output", "reason"],
+                  [[FAILED_LABEL + j.key, j.kind, j.output,
+                    j.error + (" (the machine is to blame)" if j.machine else "")] for j in jobs])]))
 
     extra = summary.unplanned_runs or []
     if extra:
