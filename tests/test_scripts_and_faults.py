@@ -253,6 +253,24 @@ def test_carry_refuses_a_sweep_whose_lock_a_live_process_holds(repo, tmp_path):
     _one_line(r, 2, "in use", f"pid {os.getpid()}")
     assert not (tmp_path / "dest").exists()
 
+
+# ----------------------------------------------------------------------------- MUJOCO_GL is the user's setting
+def test_an_unknown_mujoco_gl_is_bad_input_naming_the_variable_and_its_values(tmp_path):
+    env = {**os.environ, "MUJOCO_GL": "bogus"}
+    r = subprocess.run(CLI + ["expert", "--episodes", "1"], capture_output=True, text=True, timeout=120, env=env,
+                       cwd=tmp_path)
+    err = _one_line(r, 2, "MUJOCO_GL", "'bogus'", "egl", "osmesa")
+    assert "internal error" not in err and list(tmp_path.iterdir()) == []
+
+
+def test_render_with_a_mujoco_gl_that_does_not_render_is_bad_input(tmp_path):
+    env = {**os.environ, "MUJOCO_GL": "disable"}
+    r = subprocess.run(CLI + ["render", "--out", str(tmp_path / "v.gif")], capture_output=True, text=True,
+                       timeout=120, env=env)
+    _one_line(r, 2, "MUJOCO_GL", "'disable'", "egl")
+    assert list(tmp_path.iterdir()) == []
+
+
 # ----------------------------------------------------------------------------- a failed job's fault is shown
 class _VideoHere:
     """The sweep's launcher, but the video job runs in this process (where the test breaks its renderer)."""

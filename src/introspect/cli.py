@@ -400,6 +400,30 @@ def _fail(command: str, kind: str, message: str, status: int) -> int:
     return status
 
 
+_GL_OFF = ("disable", "disabled", "off", "false", "0")
+_GL_DEFAULT = ("enable", "enabled", "on", "true", "1", "glfw", "")
+_GL_PLATFORM = {"Linux": ("egl", "osmesa", "glx"), "Windows": ("wgl",), "Darwin": ("cgl",)}
+_GL_RENDER = {"Linux": ("egl", "osmesa", "glfw")}  # what Gymnasium's offscreen renderer opens (elsewhere: glfw)
+
+
+def _mujoco_gl_problem(command: str) -> str | None:
+    """Why the MUJOCO_GL setting cannot work here, in one line, or None. MuJoCo refuses a value it does not
+    know as it is imported, for every command; ``render`` needs one that renders."""
+    import platform
+
+    value = os.environ.get("MUJOCO_GL")
+    if value is None:
+        return None
+    system = platform.system()
+    render = _GL_RENDER.get(system, ("glfw",))
+    takes = f"one of {', '.join(render)}, or unset it (then: egl)"
+    if value.lower().strip() not in _GL_OFF + _GL_DEFAULT + _GL_PLATFORM.get(system, ()):
+        return f"the environment variable MUJOCO_GL is {value!r}, not a value MuJoCo takes: set it to {takes}"
+    if command == "render" and value not in render:
+        return f"the environment variable MUJOCO_GL is {value!r}, which does not render: set it to {takes}"
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run one command. Every failure is one line on stderr: exit 2 for bad input, 1 for a fault of
     the machine or a numerical fault, 130 (143 for SIGTERM) when interrupted; 0 on success."""
@@ -412,7 +436,11 @@ def main(argv: list[str] | None = None) -> int:
                      128 + signum)
     try:
         argv = sys.argv[1:] if argv is None else [str(x) for x in argv]
-        parser = build_parser(_command_in(argv))
+        named = _command_in(argv)
+        if named in COMMANDS and (gl_problem := _mujoco_gl_problem(named)):  # before its options import MuJoCo
+            command = named
+            raise UsageError(gl_problem)
+        parser = build_parser(named)
         try:
             args = parser.parse_args(argv)
         except SystemExit as exc:  # --help (0), or one line of bad arguments (2): said already
