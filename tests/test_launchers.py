@@ -2,6 +2,7 @@
 fake, the local process pool, and Ray on a real local Ray instance started here. Each runs real (tiny)
 jobs: a run, a failure, a dependency whose file must reach the next job, an abort."""
 
+import contextlib
 import time
 from pathlib import Path
 
@@ -39,10 +40,29 @@ class InlineLauncher:
 
 @pytest.fixture(scope="module")
 def ray_instance():
+    """A local Ray instance for the module; at the end, every process it started (its agents included) must
+    have ended within a few seconds of ``ray.shutdown()``."""
+    import os
+
+    from introspect.experiments.launchers import _watcher
+
     ray = pytest.importorskip("ray")
+    before = _watcher.children_of(os.getpid())
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    roots = _watcher.children_of(os.getpid()) - before
     yield ray
+    procs = _watcher.descendants(roots)
     ray.shutdown()
+    deadline = time.time() + 15
+    while _watcher.still_running(procs) and time.time() < deadline:
+        time.sleep(0.2)
+    left = _watcher.still_running(procs)
+    names = []
+    for pid in left:
+        with contextlib.suppress(OSError):
+            names.append(Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[0].decode(errors="replace"))
+    _watcher.stop(left, grace=1.0)  # nothing leaks into the tests that follow
+    assert not left, f"left running after ray.shutdown(): {names}"
 
 
 @pytest.fixture(params=["inline", "local", "ray"])

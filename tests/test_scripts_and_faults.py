@@ -9,6 +9,7 @@ behind; no symbolic link is followed out of the sweep and no copy is more readab
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -29,7 +30,7 @@ CLI = [sys.executable, "-m", "introspect.cli"]
 HEADER = "introspect reproduce --preset smoke on a 2-core test machine, commit abc1234, 20 s"
 
 
-# ----------------------------------------------------------------------------- helpers
+# ----------------------------------------------------------------------------- scripts and sweep folders made by hand
 @pytest.fixture()
 def repo(tmp_path) -> Path:
     """A repository of the scripts alone: ``repo/scripts/`` (copied) and ``repo/docs/``."""
@@ -160,6 +161,23 @@ def test_carry_keeps_a_file_s_permissions_and_never_widens_them(repo, tmp_path):
     assert _files(dest) == {"preset.json", "costs/sweep.json", "figures/fig3_bbrl_success.png",
                             "figures/private.png", f"{FINISHED}/config.json", f"{FINISHED}/train.csv",
                             f"{FINISHED}/result.json"}
+
+
+def test_a_job_input_behind_a_symbolic_link_is_never_sent_to_a_worker(tmp_path):
+    from introspect.errors import UsageError
+    from introspect.experiments.launchers.ray import _input_bytes
+
+    sweep = tmp_path / "s"
+    (sweep / "behaviours").mkdir(parents=True)
+    (sweep / "behaviours/behaviours.pt").symlink_to(_secret(tmp_path))
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "elsewhere/vae.pt").write_bytes(b"weights")
+    (sweep / "introspection").symlink_to(tmp_path / "elsewhere")
+    (sweep / "own.json").write_bytes(b"{}")
+    for rel in ("behaviours/behaviours.pt", "introspection/vae.pt"):
+        with pytest.raises(UsageError, match="symbolic link"):
+            _input_bytes(sweep, rel)
+    assert _input_bytes(sweep, "own.json") == b"{}"
 
 
 def test_the_report_refuses_a_video_that_is_a_symbolic_link(tmp_path):
@@ -337,3 +355,55 @@ def test_a_committed_summary_still_reads_and_a_healthy_one_has_no_failed_jobs(na
     data = json.loads(path.read_text())
     summary = SweepSummary.from_json(data)
     assert summary.failed_jobs is None and "failed_jobs" not in summary.to_json()
+
+
+# ----------------------------------------------------------------------------- a killed Ray driver leaves nothing
+RAY_DRIVER = """
+import json, os, time
+import ray
+from introspect.experiments.launchers import _watcher
+from introspect.experiments.launchers.ray import RayLauncher
+
+def one():
+    return 1
+
+launcher = RayLauncher(None, 1)
+assert ray.get(ray.remote(one).remote()) == 1
+time.sleep(2)  # the agents are up
+print(json.dumps(_watcher.descendants(_watcher.children_of(os.getpid()))), flush=True)
+time.sleep(600)
+"""
+
+
+def test_a_ray_driver_killed_by_sigkill_leaves_no_process_of_its_instance(tmp_path):
+    pytest.importorskip("ray")
+    import select
+    import signal
+    import time
+
+    from introspect.experiments.launchers import _watcher
+
+    if not _watcher.processes():
+        pytest.skip("no /proc: processes cannot be listed here")
+    driver = subprocess.Popen([sys.executable, "-c", RAY_DRIVER], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                              text=True, cwd=tmp_path)
+    procs: dict[int, int] = {}
+    try:
+        ready, _, _ = select.select([driver.stdout], [], [], 90)
+        assert ready, "the driver did not start Ray"
+        procs = {int(k): v for k, v in json.loads(driver.stdout.readline()).items()}
+        names = set()
+        for pid in _watcher.still_running(procs):
+            with contextlib.suppress(OSError):
+                names.add(Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[0].decode(errors="replace"))
+        assert len(procs) >= 3 and any("DashboardAgent" in n for n in names), names
+        driver.send_signal(signal.SIGKILL)
+        driver.wait(10)
+        deadline = time.time() + 15
+        while _watcher.still_running(procs) and time.time() < deadline:
+            time.sleep(0.2)
+        assert not _watcher.still_running(procs)
+    finally:
+        if driver.poll() is None:
+            driver.kill()
+        _watcher.stop(procs, grace=1.0)  # whatever is left, so that a failure leaks nothing
