@@ -10,7 +10,14 @@ from introspect.errors import UsageError
 from introspect.experiments.bench_result import BenchResult, SweepFailure, SweepMeasure
 from introspect.experiments.plan import STEPS_PER_EPISODE, Job, VAESpec, plan
 from introspect.experiments.presets import PRESETS
-from introspect.experiments.projection import Rates, job_seconds, project, rates_from_bench, simulate
+from introspect.experiments.projection import (
+    Rates,
+    at_task_physics,
+    job_seconds,
+    project,
+    rates_from_bench,
+    simulate,
+)
 from introspect.introspection.vae import VAEConfig
 
 RATES = Rates(physics=1000.0, cloning=500.0, recording=800.0, training_bbrl=900.0, training_vae=600.0,
@@ -93,7 +100,12 @@ def test_rates_from_a_bench_output_and_clear_errors(tmp_path):
     good = _bench_doc(RATES)
     path = tmp_path / "bench.json"
     path.write_text(json.dumps(good))
-    assert rates_from_bench(path) == replace(RATES, source=str(path))
+    assert rates_from_bench(path) == replace(  # training and evaluation at the task's physics
+        RATES, source=str(path),
+        training_bbrl=at_task_physics(1000.0, 900.0, 900.0 / OLD_BENCH["choreographer_bbrl"]["ratio_to_own_physics"]),
+        training_vae=at_task_physics(1000.0, 600.0,
+                                     600.0 / OLD_BENCH["choreographer_means_logvar"]["ratio_to_own_physics"]),
+        evaluation=at_task_physics(1000.0, 950.0, 950.0 / OLD_BENCH["evaluation_means_logvar"]["ratio_to_own_physics"]))
     for missing in ("recording", "choreographer_means_logvar"):
         path.write_text(json.dumps({k: v for k, v in good.items() if k != missing}))
         with pytest.raises(UsageError, match="not the output of"):
@@ -119,7 +131,13 @@ def test_a_bench_document_reads_back_as_itself(sweep, kind):
     assert result.env_step.ratio_to_own_physics is None and result.projection.wall_seconds["smoke"] == 15.7
     assert result.whole_process_bbrl.same_work is True and result.two_processes.per_process == (673.4, 503.6)
     assert isinstance(result.sweep, kind)
-    assert Rates.from_bench(result, "x") == Rates(1049.2, 356.7, 592.2, 997.1, 1075.9, 1287.9, "x")
+    def task(key):  # training and evaluation at the expert's physics
+        row = OLD_BENCH[key]
+        return at_task_physics(1049.2, row["steps_per_s"], row["steps_per_s"] / row["ratio_to_own_physics"])
+
+    assert Rates.from_bench(result, "x") == Rates(1049.2, 356.7, 592.2, task("choreographer_bbrl"),
+                                                  task("choreographer_means_logvar"),
+                                                  task("evaluation_means_logvar"), "x")
     older = {k: v for k, v in doc.items() if k not in ("projection", "whole_process_bbrl")}  # before bench projected
     assert BenchResult.from_json(older).to_json() == older
 
@@ -132,7 +150,11 @@ def test_cli_plan_reads_an_old_bench_file(tmp_path):
         r = run_cli("reproduce", "--preset", "smoke", "--plan", "--workers", "2", "--rates", tmp_path / name, "--json")
         assert r.returncode == 0, r.stderr
         rates = json.loads(r.stdout)["rates"]
-        assert rates["training_vae"] == 1075.9 and rates["evaluation"] == 1287.9 and rates["source"].endswith(name)
+        assert rates["source"].endswith(name)
+        for key, kind in (("training_vae", "choreographer_means_logvar"), ("evaluation", "evaluation_means_logvar")):
+            row = OLD_BENCH[kind]
+            own = row["steps_per_s"] / row["ratio_to_own_physics"]
+            assert rates[key] == pytest.approx(at_task_physics(1049.2, row["steps_per_s"], own))
 
 
 def test_cli_plan_runs_nothing_and_writes_nothing(tmp_path):
@@ -146,3 +168,11 @@ def test_cli_plan_runs_nothing_and_writes_nothing(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bench.json"]  # no sweep folder, no runs/
     refused(run_cli("reproduce", "--preset", "smoke", "--rates", bench, "--out", tmp_path / "x"), 2, "--plan")
     refused(run_cli("reproduce", "--plan", "--rates", tmp_path / "nope.json"), 2, "cannot read")
+
+
+def test_a_fresh_learners_rate_is_modelled_at_the_experts_physics():
+    """Its overhead per step is kept; its cheap physics per step becomes the expert's."""
+    assert at_task_physics(1000.0, 800.0, 1000.0) == pytest.approx(800.0)  # same physics: as measured
+    # 1/800 s per step, of which 1/1600 physics: 0.625 ms overhead; at the expert's 1/1000 s physics: 1.625 ms
+    assert at_task_physics(1000.0, 800.0, 1600.0) == pytest.approx(1 / 1.625e-3)
+    assert at_task_physics(500.0, 800.0, 1600.0) < at_task_physics(1000.0, 800.0, 1600.0)

@@ -51,7 +51,7 @@ from introspect.experiments.bench_result import (
 )
 from introspect.experiments.cost import PhysicsMeter
 from introspect.experiments.presets import PRESETS
-from introspect.experiments.projection import ENCODER_VARIANT, FE_VARIANT, Rates, project
+from introspect.experiments.projection import ENCODER_VARIANT, FE_VARIANT, Rates, at_task_physics, project
 from introspect.options import (
     EPISODES_WHY,
     MAX_EPISODES,
@@ -164,13 +164,19 @@ def _evaluation(variant: str, episodes: int) -> tuple[float, float]:
 
 def measure_rates(episodes: int) -> Rates:
     """``reproduce --plan``'s calibration: the rates of :class:`~.projection.Rates`, by the bench's own
-    measurements on ``episodes`` episodes each (the evaluation on at least one full lockstep batch)."""
+    measurements on ``episodes`` episodes each (the evaluation on at least one full lockstep batch).
+
+    Training and evaluation are measured on a fresh learner, whose episodes mostly fail early and cost
+    less physics per step than a learned one's; so their rate is modelled as the expert's physics per
+    step (a whole pick-and-place, as a trained choreographer's episodes are) plus their own measured
+    overhead per step (:func:`~.projection.at_task_physics`)."""
     physics, _ = _physics_and_env(episodes)
     _choreographer(FE_VARIANT, 2)  # warm: first calls pay for lazy initialisation
+    lanes = max(episodes, LOCKSTEP_LANES)
     return Rates(physics=physics, cloning=_cloning(episodes)[0], recording=_recording(episodes)[0],
-                 training_bbrl=_choreographer(FE_VARIANT, episodes)[0],
-                 training_vae=_choreographer(ENCODER_VARIANT, episodes)[0],
-                 evaluation=_evaluation(ENCODER_VARIANT, max(episodes, LOCKSTEP_LANES))[0], source="calibration")
+                 training_bbrl=at_task_physics(physics, *_choreographer(FE_VARIANT, episodes)),
+                 training_vae=at_task_physics(physics, *_choreographer(ENCODER_VARIANT, episodes)),
+                 evaluation=at_task_physics(physics, *_evaluation(ENCODER_VARIANT, lanes)), source="calibration")
 
 
 def _whole_process(episodes: int) -> WholeProcess:

@@ -76,13 +76,31 @@ class Rates:
 
     @classmethod
     def from_bench(cls, result: BenchResult, source: str) -> Rates:
-        """The rates of an ``introspect bench`` result; KeyError if it lacks a variant's row, ValueError
-        or TypeError if a rate is out of bounds."""
-        return cls(physics=float(result.physics_steps_per_s), cloning=float(result.behaviour_cloning.steps_per_s),
+        """The rates of an ``introspect bench`` result (training and evaluation at the task's physics:
+        :func:`at_task_physics`); KeyError if it lacks a variant's row, ValueError or TypeError if a rate
+        is out of bounds."""
+        physics = float(result.physics_steps_per_s)
+
+        def task(m) -> float:
+            if not m.ratio_to_own_physics:
+                return float(m.steps_per_s)
+            return at_task_physics(physics, float(m.steps_per_s), float(m.steps_per_s) / m.ratio_to_own_physics)
+
+        return cls(physics=physics, cloning=float(result.behaviour_cloning.steps_per_s),
                    recording=float(result.recording.steps_per_s),
-                   training_bbrl=float(result.training[FE_VARIANT].steps_per_s),
-                   training_vae=float(result.training[ENCODER_VARIANT].steps_per_s),
-                   evaluation=float(result.evaluation[ENCODER_VARIANT].steps_per_s), source=source)
+                   training_bbrl=task(result.training[FE_VARIANT]),
+                   training_vae=task(result.training[ENCODER_VARIANT]),
+                   evaluation=task(result.evaluation[ENCODER_VARIANT]), source=source)
+
+
+def at_task_physics(physics: float, rate: float, own_physics: float) -> float:
+    """Env steps/s of a workload measured at ``rate`` (``own_physics``: its env steps per second of its own
+    ``mj_step`` time) had its episodes cost ``physics`` per step, the expert's: its own overhead per step
+    plus the expert's physics. A fresh learner's episodes fail early and step cheaply; over a run they
+    become whole pick-and-places, whose contacts cost more (measured: a quick sweep's training ran at
+    0.75 of the expert's physics rate, where 8 fresh episodes ran at 0.90)."""
+    overhead = max(0.0, 1.0 / rate - 1.0 / own_physics)
+    return 1.0 / (1.0 / physics + overhead)
 
 
 def calibrate(episodes: int = CALIBRATION_EPISODES) -> Rates:
