@@ -5,10 +5,9 @@ in words, the paper's value, the unit, how our value is read from the sweep summ
 (``ours``, a small function of the :class:`~introspect.experiments.summary.SweepSummary` giving a
 :class:`~.rules.Measurement` of the kind its rule checks) and the agreement rule (``rule``: its text is
 built from the same parameters its check uses, so the two cannot drift apart). :func:`evaluate_claims`
-evaluates every row to a :class:`ClaimRow` whose ``agree`` is True / False / None (cannot tell: variant
-not run, too few seeds, trained too briefly). :func:`control_gains` is our scaling control (not a
-claim of the paper): how much of each internal-state variant's gain over ``bbrl``
-remains over ``bbrl_scaled``.
+evaluates every row to a :class:`ClaimRow` whose ``agree`` is True / False / None (cannot tell: what
+it needs is :mod:`.scale`'s). :func:`control_gains` is our scaling control (not a claim of the paper):
+how much of each internal-state variant's gain over ``bbrl`` remains over ``bbrl_scaled``.
 """
 
 from __future__ import annotations
@@ -19,7 +18,6 @@ from typing import Any
 
 from introspect.choreographer import INTERNAL_STATE_VARIANTS, PAPER_NAMES, PAPER_VARIANTS
 from introspect.experiments.layout import noise_key
-from introspect.experiments.presets import PRESETS
 from introspect.experiments.rules import (
     _EPS,
     BaselineLearning,
@@ -42,14 +40,8 @@ from introspect.experiments.rules import (
     significant_and_higher,
     within,
 )
-from introspect.experiments.summary import (
-    BASELINE,
-    CONTROL,
-    GroupSummary,
-    NoiseBlock,
-    SweepSummary,
-    vae_collapsed,
-)
+from introspect.experiments.scale import preset_that_tells, scale_of, told_by_text
+from introspect.experiments.summary import BASELINE, CONTROL, GroupSummary, NoiseBlock, SweepSummary, vae_collapsed
 from introspect.records import JSONRecord, to_jsonable
 
 __all__ = ["CLAIMS", "Claim", "ClaimRow", "ControlGain", "Measurement", "Rule", "Undecided", "control_gains",
@@ -349,10 +341,13 @@ def evaluate_claims(summary: SweepSummary) -> list[ClaimRow]:
         note = "; ".join(x for x in (verdict.why, m.note if m else "") if x)
         told_by = None
         if verdict.agree is None:
-            told_by = _preset_that_tells(c, verdict, *_scale(summary, c.experiment, c.noise))
+            try:
+                scale = scale_of(_block(summary, c.experiment, c.noise))
+            except Undecided:
+                scale = (0, 0)
+            told_by = preset_that_tells(c.experiment, c.noise, c.variants, verdict, *scale)
             needs = verdict.need.value if verdict.need else "a summary it can read"
-            note = f"cannot tell at this scale: needs {needs}" \
-                   f" ({_told_by_text(told_by, verdict)}); {note}"
+            note = f"cannot tell at this scale: needs {needs} ({told_by_text(told_by, verdict)}); {note}"
         if "episodes" in c.unit and thr != 0.8:
             note = f"{note}; threshold here is {thr:g}, not 0.8"
         collapsed = any(v != BASELINE and vae_collapsed(summary, c.noise) for v in c.variants)
@@ -360,57 +355,6 @@ def evaluate_claims(summary: SweepSummary) -> list[ClaimRow]:
                              m.text if m else None, None if verdict.agree is None else bool(verdict.agree), note,
                              c.rule.text, c.unit, c.experiment, c.noise, collapsed, verdict.need, told_by))
     return rows
-
-
-def _scale(summary: SweepSummary, exp: int, noise: float) -> tuple[int, int]:
-    """The seeds and the training episodes this sweep ran at a claim's experiment and noise level (the
-    largest over its variants; 0, 0 when it ran none)."""
-    try:
-        blk = _block(summary, exp, noise)
-    except Undecided:
-        return 0, 0
-    groups = list(blk.variants.values())
-    return (max((g.n_seeds for g in groups), default=0),
-            max((g.last_eval_episode or 0 for g in groups), default=0))
-
-
-def _preset_that_tells(claim: Claim, verdict: Verdict, seeds: int, episodes: int) -> str | None:
-    """The first preset (in :data:`PRESETS` order) that runs what the verdict needs at the claim's
-    experiment and noise level: the claim's variants, at no smaller a scale than this sweep's, with more
-    episodes or seeds than it (at least ``at_least``), or for a baseline that did not learn, more of
-    either."""
-    for name, p in PRESETS.items():
-        if claim.experiment == 2:
-            p_seeds, p_episodes, p_variants = p.exp2_seeds, p.episodes, p.exp2_variants
-        else:
-            if claim.noise not in p.exp3_noise or p.exp3_seeds <= 0:
-                continue
-            p_seeds, p_episodes, p_variants = p.exp3_seeds, p.exp3_episodes or p.episodes, p.exp3_variants
-        if not set(claim.variants) <= set(p_variants) and claim.variants != PAPER_VARIANTS:
-            continue
-        if p_seeds < seeds or p_episodes < episodes:  # never a smaller scale than this sweep's
-            continue
-        need, at_least = verdict.need, verdict.at_least or 0
-        if need is Need.EPISODES and p_episodes > episodes and p_episodes >= at_least:
-            return name
-        if need is Need.SEEDS and p_seeds > seeds and p_seeds >= at_least:
-            return name
-        if need is Need.BASELINE and (p_seeds, p_episodes) != (seeds, episodes):
-            return name
-        if need is Need.RUN:
-            return name
-    return None
-
-
-def _told_by_text(preset: str | None, verdict: Verdict) -> str:
-    if preset is not None:
-        return {Need.EPISODES: f"the {preset} preset runs more episodes",
-                Need.SEEDS: f"the {preset} preset runs more seeds",
-                Need.BASELINE: f"the {preset} preset runs more seeds or episodes, which may let bbrl learn",
-                }.get(verdict.need, f"the {preset} preset runs it") if verdict.need else f"the {preset} preset"
-    if verdict.need is Need.EPISODES and verdict.at_least:
-        return f"no preset runs {verdict.at_least} episodes: reproduce --episodes {verdict.at_least}"
-    return "no preset runs more of it"
 
 
 def _baseline_did_not_learn(summary: SweepSummary, exp: int, noise: float) -> str | None:

@@ -5,11 +5,21 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from introspect.experiments.claims import ClaimRow, control_gains, evaluate_claims
+from introspect.experiments.report.blocks import (
+    DAGGER,
+    FAILED_LABEL,
+    VERDICTS,
+    Block,
+    Document,
+    Figure,
+    Paragraph,
+    Section,
+    Table,
+)
 from introspect.experiments.report.figures import caption
 from introspect.experiments.report.numbers import (
     diff_pp,
@@ -42,49 +52,8 @@ from introspect.experiments.summary import (
 )
 from introspect.introspection.records import SeparationScores
 
-FAILED_LABEL = "FAILED: "  # the first cell of a failed run's row (the HTML marks such rows)
-DAGGER = "†"
-VERDICTS = {True: "agree", False: "disagree", None: "cannot tell"}  # a claim's verdict cell (the HTML colours it)
-
-
-@dataclass(frozen=True)
-class Paragraph:
-    """A paragraph of text; a ``warning`` stands out (the HTML boxes it)."""
-
-    text: str
-    warning: bool = False
-
-
-@dataclass(frozen=True)
-class Table:
-    """Rows of text cells under a header; a header of empty cells is no header (the HTML shows none)."""
-
-    header: Sequence[str]
-    rows: Sequence[Sequence[str]]
-
-
-@dataclass(frozen=True)
-class Figure:
-    """An image file of the report, with its caption."""
-
-    path: Path
-    caption: str
-
-
-Block = Paragraph | Table | Figure
-
-
-@dataclass(frozen=True)
-class Section:
-    title: str
-    blocks: Sequence[Block]
-
-
-@dataclass(frozen=True)
-class Document:
-    title: str
-    sections: Sequence[Section]
-
+__all__ = ["DAGGER", "FAILED_LABEL", "VERDICTS", "Block", "Document", "Figure", "Paragraph", "Section", "Table",
+           "build_document"]
 
 # --------------------------------------------------------------------------- table helpers
 

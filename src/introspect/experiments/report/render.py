@@ -11,16 +11,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from introspect.experiments.report.document import (
-    FAILED_LABEL,
-    VERDICTS,
-    Block,
-    Document,
-    Figure,
-    Paragraph,
-    Table,
-    build_document,
-)
+from introspect.experiments.report.blocks import FAILED_LABEL, VERDICTS, Block, Document, Figure, Paragraph, Table
+from introspect.experiments.report.document import build_document
 from introspect.experiments.report.figures import make_figures
 from introspect.experiments.summary import SweepSummary
 from introspect.fileio import atomic_write_text
