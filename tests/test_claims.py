@@ -241,16 +241,21 @@ def test_control_gains():
     assert claims.control_gains(_summary(exp2=exp2)) == []
 
 
-# the verdicts on docs/results-quick/summary.json when the claims still read it as a dict (before the typed
-# summary): reading it typed changes none of them
-COMMITTED_VERDICTS = {
-    "bbrl_learns": False, "bbrl_episodes_to_80": None, "means_fe_episodes_to_80": True,
-    "means_episodes_to_80": False, "means_logvar_episodes_to_80": True, "means_logvar_best": False,
+# the verdicts on docs/results-quick/summary.json, pinned: a change to a rule, or to how the summary is read, shows here
+COMMITTED_VERDICTS = {  # the quick preset's report (docs/results-quick): 18 agree, 12 disagree, none untold
+    "bbrl_learns": True, "bbrl_episodes_to_80": False, "means_fe_episodes_to_80": True,
+    "means_episodes_to_80": False, "means_logvar_episodes_to_80": True, "means_logvar_best": True,
     "introspection_success_gain": False, "means_logvar_value_gain_approach": False,
     "means_logvar_value_gain_grasp": False, "means_logvar_value_gain_retract": False, "welch_means_fe": True,
     "welch_means_logvar": True,
-    **{f"exp3_{k}_{v}_{c}": None for k in ("0.05", "0.1") for v in ("means_fe", "means", "means_logvar")
-       for c in ("faster", "higher_throughout", "final")},
+    "exp3_0.05_means_fe_faster": True, "exp3_0.05_means_fe_higher_throughout": True,
+    "exp3_0.05_means_fe_final": False, "exp3_0.05_means_faster": True, "exp3_0.05_means_higher_throughout": True,
+    "exp3_0.05_means_final": False, "exp3_0.05_means_logvar_faster": True,
+    "exp3_0.05_means_logvar_higher_throughout": True, "exp3_0.05_means_logvar_final": True,
+    "exp3_0.1_means_fe_faster": False, "exp3_0.1_means_fe_higher_throughout": False,
+    "exp3_0.1_means_fe_final": False, "exp3_0.1_means_faster": True, "exp3_0.1_means_higher_throughout": True,
+    "exp3_0.1_means_final": True, "exp3_0.1_means_logvar_faster": True,
+    "exp3_0.1_means_logvar_higher_throughout": True, "exp3_0.1_means_logvar_final": False,
 }
 
 

@@ -87,8 +87,8 @@ def test_the_committed_summary_reads_back_as_itself():
     summary = SweepSummary.from_json(doc)
     assert summary.to_json() == doc
     assert SweepSummary.from_json(summary.to_json()) == summary
-    assert summary.experiment2.variants["bbrl"].n_seeds == 10  # typed all the way down
-    assert summary.experiment3.by_noise["0.05"].variants["means"].mean_success.n == 3
+    assert summary.experiment2.variants["bbrl"].n_seeds == 3  # typed all the way down
+    assert summary.experiment3.by_noise["0.05"].variants["means"].mean_success.n == 2
     assert summary.vae["0.1"].active_units == 13 and summary.experiment1.latent.knn_k == 5
     assert summary.sweep_cost.by_kind["vae"].count == 3
     assert summary.experiment2.variants["bbrl"].value_curves.window == 50
