@@ -22,30 +22,9 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from introspect.errors import MachineFault, UsageError, os_error_line
-from introspect.fileio import os_fault
+from introspect.fileio import current_umask, file_kind, os_fault
 
 CHUNK = 1 << 20
-
-
-def _umask() -> int:
-    try:
-        with open("/proc/self/status") as f:
-            for line in f:
-                if line.startswith("Umask:"):
-                    return int(line.split()[1], 8)
-    except (OSError, ValueError, IndexError):
-        pass
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
-def _kind(mode: int) -> str:
-    for test, name in ((stat.S_ISDIR, "a folder"), (stat.S_ISLNK, "a symbolic link"), (stat.S_ISCHR, "a device"),
-                       (stat.S_ISBLK, "a device"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket")):
-        if test(mode):
-            return name
-    return "not a regular file"
 
 
 def refuse_link(path: Path) -> UsageError:
@@ -102,7 +81,7 @@ def open_source(path: Path) -> Iterator[tuple[object, int]]:
     with os.fdopen(fd, "rb") as f:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
-            raise UsageError(f"refusing to copy {path}: it is {_kind(st.st_mode)}, not a regular file")
+            raise UsageError(f"refusing to copy {path}: it is {file_kind(st.st_mode)}, not a regular file")
         yield f, stat.S_IMODE(st.st_mode)
 
 
@@ -128,7 +107,7 @@ def temp_file(path: Path, mode: int, fill: Callable[[object], None]) -> Path:
         raise os_fault(exc, "write", path) from None
     try:
         with os.fdopen(fd, "wb") as f:
-            os.fchmod(f.fileno(), mode & 0o666 & ~_umask())
+            os.fchmod(f.fileno(), mode & 0o666 & ~current_umask())
             fill(f)
             f.flush()
             os.fsync(f.fileno())
@@ -185,7 +164,7 @@ def dest_problem(dest: Path, replace: bool = False) -> str | None:
     except OSError as exc:
         raise os_fault(exc, "read", dest) from None
     if not stat.S_ISDIR(st.st_mode):
-        kind = "a file" if stat.S_ISREG(st.st_mode) else _kind(st.st_mode)
+        kind = "a file" if stat.S_ISREG(st.st_mode) else file_kind(st.st_mode)
         return f"{dest} exists and is {kind}, not a folder"
     if not replace:
         try:
@@ -246,7 +225,7 @@ def new_folder(dest: Path, replace: bool = False) -> Iterator[Path]:
         raise os_fault(exc, "write into", dest.parent) from None
     try:
         yield tmp
-        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; a folder follows the umask
+        os.chmod(tmp, 0o777 & ~current_umask())  # mkdtemp makes 0700; a folder follows the umask
         _swap_in(tmp, dest, replace)
     except BaseException as exc:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -41,7 +41,7 @@ def os_fault(exc: OSError, action: str, path: str | os.PathLike) -> Exception:
     return MachineFault(msg) if exc.errno in MACHINE_ERRNOS else UsageError(msg)
 
 
-def _umask() -> int:
+def current_umask() -> int:
     """The process umask, read without changing it (Linux), else by setting it back at once."""
     try:
         with open("/proc/self/status") as f:
@@ -82,7 +82,8 @@ def protect_inputs(inputs: Mapping[str, str | os.PathLike | None]) -> Iterator[N
             _PROTECTED.pop(key, None)
 
 
-def _kind(mode: int) -> str:
+def file_kind(mode: int) -> str:
+    """What a file that is not a regular file is, in words ("a FIFO", "a device"...), from its mode."""
     for test, name in ((stat.S_ISDIR, "a folder"), (stat.S_ISLNK, "a symbolic link"), (stat.S_ISCHR, "a device"),
                        (stat.S_ISBLK, "a device"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket")):
         if test(mode):
@@ -101,7 +102,7 @@ def check_target(path: str | os.PathLike) -> None:
     except OSError as exc:
         raise os_fault(exc, "write", path) from None
     if not stat.S_ISREG(st.st_mode):
-        raise UsageError(f"refusing to write {path}: it is {_kind(st.st_mode)}, not a regular file")
+        raise UsageError(f"refusing to write {path}: it is {file_kind(st.st_mode)}, not a regular file")
     owner = _PROTECTED.get((st.st_dev, st.st_ino))
     if owner is not None:
         raise UsageError(f"refusing to write {path}: it is the {owner} this command reads; choose another --out")
@@ -125,7 +126,7 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes, exclusive: bool = F
         raise os_fault(exc, "write", path) from None
     try:
         with os.fdopen(fd, "wb") as f:
-            os.fchmod(f.fileno(), 0o666 & ~_umask())  # mkstemp makes 0600; outputs follow the umask
+            os.fchmod(f.fileno(), 0o666 & ~current_umask())  # mkstemp makes 0600; outputs follow the umask
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
@@ -220,8 +221,8 @@ def check_writable_dir(folder: str | os.PathLike, what: str = "output folder") -
         raise os_fault(exc, f"use the {what}", folder) from None
     if not stat.S_ISDIR(st.st_mode):
         if base == folder:
-            raise UsageError(f"{what} {folder} is {_kind(st.st_mode)}, not a folder")
-        raise UsageError(f"cannot create the {what} {folder}: {base} is {_kind(st.st_mode)}, not a folder")
+            raise UsageError(f"{what} {folder} is {file_kind(st.st_mode)}, not a folder")
+        raise UsageError(f"cannot create the {what} {folder}: {base} is {file_kind(st.st_mode)}, not a folder")
     try:
         fd, tmp = tempfile.mkstemp(dir=base, prefix=".introspect-probe.", suffix=".tmp")
     except OSError as exc:
@@ -338,7 +339,7 @@ def _readable_file(path: Path, what: str) -> None:
     except OSError as exc:
         raise os_fault(exc, f"read the {what}", path) from None
     if not stat.S_ISREG(st.st_mode):
-        raise UsageError(f"{what} {path} is {_kind(st.st_mode)}, not a file")
+        raise UsageError(f"{what} {path} is {file_kind(st.st_mode)}, not a file")
     if not os.access(path, os.R_OK):
         raise MachineFault(f"cannot read the {what} {path}: Permission denied")
 
@@ -434,7 +435,7 @@ def read_bounded_bytes(path: str | os.PathLike, what: str = "file", limit: int =
 
     def check(st: os.stat_result) -> None:
         if not stat.S_ISREG(st.st_mode):
-            kind = _kind(st.st_mode)
+            kind = file_kind(st.st_mode)
             raise InputError(f"{what} {path} is {kind}, not a regular file", path, f"it is {kind}, not a regular file")
         if st.st_size > limit:
             raise InputError(f"{what} {path} holds {st.st_size:,} bytes, more than the {limit:,} it may",
