@@ -137,7 +137,8 @@ def cmd_evaluate_behaviours(a: argparse.Namespace, config) -> None:
 def _args_train_choreographer(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=out_path, required=True, help="run folder (resumed if it holds the same run)")
     _behaviours_flag(p)
-    p.add_argument("--vae", type=existing_file, default=None, help="trained VAE, with the .json train-vae writes beside it (required by bbrl_scaled and the "
+    p.add_argument("--vae", type=existing_file, default=None,
+                   help="trained VAE, with the .json train-vae writes beside it (required by bbrl_scaled and the "
                    "internal-state variants)")
     _json_flag(p)
 
