@@ -102,7 +102,8 @@ def diagnose(name: str, behaviours: Path) -> int:
         return 0
     tmp = out.with_suffix(".json.tmp")
     out.parent.mkdir(parents=True, exist_ok=True)
-    r = subprocess.run([_exe(), "fe-diagnostics", "--behaviours", str(behaviours), "--sequence-episodes", "20",
+    where = behaviours.relative_to(ROOT) if behaviours.is_relative_to(ROOT) else behaviours  # no machine path
+    r = subprocess.run([_exe(), "fe-diagnostics", "--behaviours", str(where), "--sequence-episodes", "20",
                         "--json"], capture_output=True, text=True, cwd=ROOT)
     if r.returncode != 0:
         print(f"{name}: fe-diagnostics failed: {r.stderr.strip()}", file=sys.stderr)
