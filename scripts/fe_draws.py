@@ -160,7 +160,7 @@ def table() -> str:
             continue
         d = json.loads(f.read_text())
         cfg = SHIPPED / "config.json" if name == "shipped" else RUNS / name / "config.json"
-        c = json.loads(cfg.read_text()).get("config", {}) if cfg.exists() else {}
+        c = json.loads(cfg.read_text()) if cfg.exists() else {}
         cloning = f"seed {c.get('seed', '?')}, {' / '.join(map(str, c.get('episodes', [])))}"
         g, s = d["greedy_variability"], d["fixed_order_success"]
         seqs = ", ".join(f"{k} ({v:.2f})" for k, v in (d.get("sequences_succeeding") or {}).items())
