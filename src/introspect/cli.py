@@ -15,14 +15,14 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from introspect.errors import Interrupted, MachineFault, NumericalFault, UsageError, os_error_line
 from introspect.options import ConfigError
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2 (argparse prints the whole usage)
+    def error(self, message: str) -> NoReturn:  # one line, exit 2 (argparse prints the whole usage)
         sys.stderr.write(f"{self.prog}: error: {message}\n")
         raise SystemExit(2)
 
