@@ -252,6 +252,62 @@ def cmd_bench(a: argparse.Namespace, config) -> None:
     print(json.dumps(result.to_json(), sort_keys=True) if a.json else format_bench(result))
 
 
+def _args_monitor(p: argparse.ArgumentParser) -> None:
+    _behaviours_flag(p)
+    p.add_argument("--vae", type=existing_file, required=True,
+                   help="trained VAE of the feature network, with the .json train-vae writes beside it: it reads "
+                   "every step's activations")
+    p.add_argument("--run", type=existing_dir, default=None,
+                   help="a finished train-choreographer folder: its greedy actor-critic picks the behaviours "
+                   "(default: the fixed order approach, grasp, retract)")
+    p.add_argument("--out", type=out_path, required=True,
+                   help="a new or empty output folder: monitor.npz, monitor.png, monitor.json")
+    _json_flag(p)
+
+
+def cmd_monitor(a: argparse.Namespace, config) -> None:
+    from introspect.monitor.jobs import monitor
+
+    bars: list[Any] = []  # made at the first episode: bad input is refused before any bar is drawn
+
+    def played(episode: int) -> None:
+        if a.json:
+            return
+        if not bars:
+            from tqdm import tqdm
+
+            bars.append(tqdm(total=config.episodes, desc="monitor", dynamic_ncols=True))
+        bars[0].update(1)
+
+    try:
+        result = monitor(a.out, a.vae, config, a.behaviours, a.run, progress=played)
+    finally:
+        for bar in bars:
+            bar.close()
+    _emit(result.to_json(), a.json)
+
+
+def _args_predict_state(p: argparse.ArgumentParser) -> None:
+    p.add_argument("monitor_dirs", type=existing_dir, nargs="+", help="folders `introspect monitor` wrote")
+    p.add_argument("--vae", type=existing_file, default=None,
+                   help="read every record's activations with this VAE (with its .json) instead of each record's "
+                   "own: needed to compare noise levels read by different VAEs")
+    p.add_argument("--out", type=out_path, required=True, help="a new or empty output folder: tables.json, tables.md")
+    _json_flag(p)
+
+
+def cmd_predict_state(a: argparse.Namespace, config) -> None:
+    from introspect.monitor.jobs import predict_state
+
+    def say(step: str) -> None:
+        if not a.json:
+            print(f"... {step}", file=sys.stderr, flush=True)
+
+    result = predict_state(a.monitor_dirs, a.out, config, a.vae, progress=say)
+    summary = {"out": str(a.out), "tables": len(result.tables), "records": len(result.records)}
+    print(json.dumps(summary, sort_keys=True) if a.json else "\n".join(f"{k}: {v}" for k, v in summary.items()))
+
+
 # name -> Command, in the order `--help` lists them.
 COMMANDS: dict[str, Command] = {
     "expert": Command(
@@ -279,6 +335,12 @@ COMMANDS: dict[str, Command] = {
     "fe-diagnostics": Command(
         "what BBRL reads from a trained feature network, and how freely a greedy actor-critic explores on it",
         "introspect.choreographer.jobs:FEDiagnosticsConfig", _args_fe_diagnostics, cmd_fe_diagnostics),
+    "monitor": Command(
+        "experiment 4: play episodes and record each step's internal state (latent, reconstruction error, KL)",
+        "introspect.monitor.jobs:MonitorConfig", _args_monitor, cmd_monitor),
+    "predict-state": Command(
+        "experiment 4: predict failure, noise level and phase from monitored episodes (grouped cross-validation)",
+        "introspect.monitor.jobs:PredictConfig", _args_predict_state, cmd_predict_state),
     "reproduce": Command(
         "the whole pipeline, resumable: figures, numbers and report",
         "introspect.experiments.jobs:SweepConfig", _args_reproduce, cmd_reproduce),
