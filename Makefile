@@ -8,7 +8,7 @@ DEV_STAMP  = $(VENV)/.installed-dev
 
 export MUJOCO_GL ?= egl
 
-.PHONY: test reproduce install clean bench pins pins-record docs lint
+.PHONY: test reproduce install clean bench pins pins-record docs lint type
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -38,6 +38,10 @@ $(DEV_STAMP): $(STAMP) pyproject.toml
 
 lint: $(DEV_STAMP)
 	$(VENV)/bin/ruff check src tests scripts examples docs/hooks
+
+# The type checker (mypy, pyproject.toml [tool.mypy]) on the package.
+type: $(DEV_STAMP)
+	$(VENV)/bin/mypy
 
 test: $(STAMP)
 	$(PY) -m pytest

@@ -8,7 +8,7 @@ does not import the package first.
 """
 
 # _signal, not signal: the C module is there at once, signal builds its enums first (a window of its own)
-import _signal as signal
+import _signal as signal  # type: ignore[import-not-found]  # typeshed has stubs for signal only
 import sys
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -27,16 +27,19 @@ def main() -> int:
                 old[sig] = signal.signal(sig, defer)
         except (ValueError, OSError):
             pass
+    def stopped() -> int:
+        what = "terminated" if received and received[0] == signal.SIGTERM else "interrupted"
+        sys.stderr.write(f"introspect: {what}: nothing was done\n")
+        return 128 + (received[0] if received else signal.SIGINT)
+
     try:
         from introspect import cli
     except BaseException:  # an import that failed because of the signal is the signal's doing
         if not received:
             raise
-        cli = None
-    if cli is None or received:
-        what = "terminated" if received and received[0] == signal.SIGTERM else "interrupted"
-        sys.stderr.write(f"introspect: {what}: nothing was done\n")
-        return 128 + (received[0] if received else signal.SIGINT)
+        return stopped()
+    if received:
+        return stopped()
     cli.PENDING_SIGNALS = received  # cli.main replaces these handlers; anything received until then counts
     try:
         return cli.main()

@@ -13,10 +13,10 @@ from introspect.errors import UsageError
 from introspect.experiments import build, schedule, sweep
 from introspect.experiments.cost import JobCost
 from introspect.experiments.execute import Fault, JobReturn, JobStatus, run_job
+from introspect.experiments.jobs import SweepConfig, reproduce
 from introspect.experiments.layout import SweepLayout
 from introspect.experiments.plan import STEPS_PER_EPISODE, plan
 from introspect.experiments.presets import PRESETS
-from introspect.experiments.sweep import SweepConfig, reproduce
 from introspect.fileio import DirectoryLock
 
 N_SMOKE_RUNS = sum(j.kind == "choreographer" for j in plan(PRESETS["smoke"]))
@@ -150,7 +150,7 @@ def test_lock_refuses_a_second_holder(tmp_path):
 def test_ray_backend_smoke(tmp_path):
     pytest.importorskip("ray")
     code = (
-        "import json,sys; from introspect.experiments.sweep import SweepConfig, reproduce;"
+        "import json,sys; from introspect.experiments.jobs import SweepConfig, reproduce;"
         "r = reproduce(SweepConfig('smoke', workers=2, backend='ray',"
         " overrides={'exp3_seeds': 0, 'video': False}), sys.argv[1], progress=False);"
         "print(json.dumps(r))"
@@ -213,7 +213,7 @@ def fake(monkeypatch):
     """reproduce() with the fake backend: everything but the jobs and the report. Returns the backend."""
     monkeypatch.setattr(sweep, "_progress", FakeBar)
     monkeypatch.setattr(build, "build", lambda root, preset, **kw: {"failed": []})
-    monkeypatch.setattr(sweep, "prepare_video", lambda root, preset, job: job)
+    monkeypatch.setattr(sweep, "prepare_video", lambda root, preset, job, analysis: job)
 
     def run(out, workers=2, kill_after=None, **overrides):
         be = FakeBackend(workers, kill_after)

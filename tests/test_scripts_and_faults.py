@@ -320,7 +320,7 @@ class _VideoHere:
 
 def test_a_failed_video_job_s_fault_reaches_the_console_the_summary_and_the_report(tmp_path, monkeypatch,
                                                                                   capsys):
-    from introspect.experiments import render, sweep
+    from introspect.experiments import execute, jobs, sweep
     from introspect.experiments.summary import SweepSummary
 
     why = "cannot create an OpenGL context (libOSMesa.so.8 not found)"
@@ -330,11 +330,11 @@ def test_a_failed_video_job_s_fault_reaches_the_console_the_summary_and_the_repo
 
     real = sweep.make_launcher
     monkeypatch.setattr(sweep, "make_launcher", lambda *a, **k: _VideoHere(real(*a, **k)))
-    monkeypatch.setattr(render, "render_episode", broken_renderer)
+    monkeypatch.setattr(execute, "render_episode", broken_renderer)
     out = tmp_path / "smoke"
     small = {"train_behaviours": False, "exp3_seeds": 0, "exp2_variants": ("bbrl", "means"), "activation_episodes": 4,
              "vae_epochs": 1, "tsne_points": 60}  # the smoke sweep, cut down
-    result = sweep.reproduce(sweep.SweepConfig(preset="smoke", workers=2, overrides=small), out, progress=False)
+    result = jobs.reproduce(jobs.SweepConfig(preset="smoke", workers=2, overrides=small), out, progress=False)
     assert "video" in result["failed"]
     assert why in result["failures"]["video"] and "RuntimeError" in result["failures"]["video"]
     assert why in capsys.readouterr().err

@@ -25,7 +25,7 @@ import warnings
 import zipfile
 from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -172,7 +172,7 @@ def atomic_torch_save(path: str | os.PathLike, obj: Any) -> None:
 
 def atomic_savez(path: str | os.PathLike, exclusive: bool = False, **arrays: np.ndarray) -> None:
     buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
+    np.savez_compressed(buf, **cast(dict[str, Any], arrays))  # (numpy's stubs type **kwds as its own flags)
     atomic_write_bytes(path, buf.getvalue(), exclusive=exclusive)
 
 

@@ -63,7 +63,7 @@ def machine_info() -> dict:
     except (AttributeError, RuntimeError):  # torch < 2.1 has no get_cpu_capability
         capability = None
     try:
-        usable = len(os.sched_getaffinity(0))
+        usable: int | None = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
         usable = os.cpu_count()
     return {

@@ -68,7 +68,7 @@ def lr_option(default: float, help: str = "Adam learning rate") -> Any:
     return option(default, help, above=0.0, high=10.0, why="Adam's steps would be as large as the weights")
 
 
-def episodes_option(default: int, help: str, high: int = MAX_EPISODES, why: str = EPISODES_WHY) -> Any:
+def episodes_option(default: int | None, help: str, high: int = MAX_EPISODES, why: str = EPISODES_WHY) -> Any:
     return option(default, help, low=1, high=high, why=why)
 
 

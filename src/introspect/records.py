@@ -94,7 +94,7 @@ def _from_json(tp: Any, value: Any) -> Any:
         return _from_json(inner[0], value) if len(inner) == 1 else value
     if isinstance(tp, type) and issubclass(tp, Enum):
         return tp(value)
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         if not isinstance(value, Mapping):
             raise ValueError(f"{tp.__name__}: expected an object, got {type(value).__name__}")
         return _dataclass_from_json(tp, value)

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from introspect.behaviours.io import BEHAVIOURS_FILE, load_behaviours, save_behaviours
 from introspect.behaviours.networks import APPROACH_INPUTS, FE_INITS, ReactiveNet
@@ -192,8 +193,6 @@ CKPT_KEYS = ("model", "optimizer", "stage", "episode", "log")
 
 
 def _train_behaviours_locked(config: CloningConfig, run: RunDir, progress: bool) -> dict:
-    from tqdm import tqdm
-
     out = run.path
     torch.manual_seed(config.seed)
     net = ReactiveNet(config.fe_init, config.approach_input)

@@ -6,6 +6,8 @@ Module names are the paper's words (``fc1``, ``fc2``, ``approach``, ``grasp``,
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -45,7 +47,7 @@ class BehaviourHead(nn.Module):
 
     def fused(self) -> tuple[torch.Tensor, torch.Tensor]:
         """Weights ``[2d, 128]`` and bias ``[2d]`` (means then log-stds) for one matmul at inference."""
-        layers = [self.mean[d] for d in self.dims] + [self.log_std[d] for d in self.dims]
+        layers = [cast(nn.Linear, table[d]) for table in (self.mean, self.log_std) for d in self.dims]
         w = torch.cat([layer.weight for layer in layers], dim=0).detach().clone()
         b = torch.cat([layer.bias for layer in layers], dim=0).detach().clone()
         return w, b
@@ -63,6 +65,8 @@ APPROACH_INPUTS = {"true": 0.0, "hover": 0.03}
 
 class ReactiveNet(nn.Module):
     """FE ``fc1 = Linear(29, 128)`` -> ELU -> ``fc2 = Linear(128, 128)`` -> ELU, and three heads."""
+
+    approach_input_offset: torch.Tensor  # a buffer (register_buffer)
 
     def __init__(self, fe_init: str = "xavier_normal", approach_input: str = "true") -> None:
         super().__init__()

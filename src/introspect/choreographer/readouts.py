@@ -14,6 +14,7 @@ from torch import nn
 
 from introspect.behaviours.networks import FEATURES, activation_vector
 from introspect.choreographer import INTERNAL_STATE_VARIANTS, PAPER_NAMES, VAE_VARIANTS, VARIANTS  # noqa: F401
+from introspect.introspection.vae import VAE
 
 FC2_START = FEATURES  # fc2 is the second half of the activation vector fc1 ⊕ fc2 (the VAE's input)
 
@@ -46,6 +47,9 @@ class DiagnosticFeatureReadout(Readout):
 
     d_in = FEATURES
 
+    gain: torch.Tensor  # buffers (register_buffer), frozen
+    mean: torch.Tensor
+
     def __init__(self, gain: float, mean: torch.Tensor | None):
         super().__init__()
         self.register_buffer("gain", torch.tensor(float(gain)))
@@ -62,7 +66,10 @@ class ScaledFeatureReadout(Readout):
 
     d_in = FEATURES
 
-    def __init__(self, encoder: nn.Module):
+    mean: torch.Tensor  # buffers (register_buffer), frozen
+    std: torch.Tensor
+
+    def __init__(self, encoder: VAE):
         super().__init__()
         self.register_buffer("mean", encoder.input_mean[FC2_START:].detach().clone())
         self.register_buffer("std", encoder.input_std[FC2_START:].detach().clone())
@@ -74,7 +81,7 @@ class ScaledFeatureReadout(Readout):
 class InternalStateReadout(Readout):
     """The VAE encoder on fc1 ⊕ fc2, combined per variant. Its parameters are trainable."""
 
-    def __init__(self, variant: str, encoder: nn.Module):
+    def __init__(self, variant: str, encoder: VAE):
         super().__init__()
         if variant not in INTERNAL_STATE_VARIANTS:
             raise ValueError(f"not an internal-state variant: {variant}")
@@ -102,7 +109,7 @@ class InternalStateReadout(Readout):
         return mu + torch.exp(0.5 * logvar) * eps
 
 
-def make_readout(variant: str, encoder: nn.Module | None = None, fc2_gain: float = 1.0,
+def make_readout(variant: str, encoder: VAE | None = None, fc2_gain: float = 1.0,
                  fc2_centre: bool = False) -> Readout:
     """The readout of ``variant``; every variant but ``bbrl`` needs the trained VAE (``encoder``).
     ``fc2_gain`` / ``fc2_centre`` (bbrl only, the latter with ``encoder``): :class:`DiagnosticFeatureReadout`."""
@@ -111,7 +118,8 @@ def make_readout(variant: str, encoder: nn.Module | None = None, fc2_gain: float
             return FeatureReadout()
         if fc2_centre and encoder is None:
             raise ValueError("fc2_centre needs the VAE file's statistics (its encoder)")
-        return DiagnosticFeatureReadout(fc2_gain, encoder.input_mean[FC2_START:] if fc2_centre else None)
+        centre = encoder.input_mean[FC2_START:] if fc2_centre and encoder is not None else None
+        return DiagnosticFeatureReadout(fc2_gain, centre)
     if variant not in VAE_VARIANTS:
         raise ValueError(f"unknown variant {variant!r}; choose from {', '.join(VARIANTS)}")
     if encoder is None:

@@ -22,6 +22,7 @@ from typing import NamedTuple
 import numpy as np
 import torch
 import torch.nn.functional as F
+from tqdm import tqdm
 
 from introspect.behaviours.driver import HeadsDriver, HeadsLanes
 from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
@@ -55,6 +56,7 @@ from introspect.env.runner import (
 )
 from introspect.errors import NumericalFault, UsageError
 from introspect.fileio import atomic_torch_save, atomic_write_csv
+from introspect.introspection.vae import VAE
 from introspect.machine import machine_info
 from introspect.options import Config, ConfigError, episodes_option, lr_option, noise_option, option, seed_option
 from introspect.protocol import EVAL_EPISODES, EVAL_EVERY, TRAINING_EPISODES
@@ -215,7 +217,7 @@ def _fmt(x: float) -> str:
 
 
 def make_learner(
-    config: ChoreographerConfig, encoder: torch.nn.Module | None
+    config: ChoreographerConfig, encoder: VAE | None
 ) -> tuple[Readout, ActorCritic, list[torch.nn.Parameter], torch.optim.Optimizer]:
     """Readout, actor-critic, their parameters and the Adam optimizer over all of them."""
     readout = make_readout(config.variant, encoder, fc2_gain=config.fc2_gain, fc2_centre=config.fc2_centre)
@@ -291,7 +293,7 @@ def train_choreographer(
     config: ChoreographerConfig,
     out_dir: str | Path,
     behaviours: ReactiveNet,
-    encoder: torch.nn.Module | None = None,
+    encoder: VAE | None = None,
     progress: bool = True,
     provenance: Provenance | None = None,
     env_factory: Callable[[], FetchPickAndPlaceRotEnv] = make_env,
@@ -333,7 +335,7 @@ def _restore(ck: dict, run: RunDir, model: ActorCritic, readout: Readout, opt: t
 
 
 def _train(config: ChoreographerConfig, run: RunDir, identity: dict, behaviours: ReactiveNet,
-           encoder: torch.nn.Module | None, progress: bool,
+           encoder: VAE | None, progress: bool,
            env_factory: Callable[[], FetchPickAndPlaceRotEnv],
            tensorboard: bool) -> RunResult:
     """The training loop, in a locked run folder that is new or holds this run unfinished."""
@@ -411,18 +413,16 @@ def _train(config: ChoreographerConfig, run: RunDir, identity: dict, behaviours:
     tb.close()
     write_csvs()
     atomic_torch_save(out / MODEL_FILE, {"model": model.state_dict(), "readout": readout.state_dict()})
-    result = RunResult(variant=config.variant, seed=config.seed, noise=config.noise, episodes=config.episodes,
-                       final_success=float(eval_rows[-1][1]), out=str(out))
-    run.finish(result.to_json())
-    return result
+    run_result = RunResult(variant=config.variant, seed=config.seed, noise=config.noise, episodes=config.episodes,
+                           final_success=float(eval_rows[-1][1]), out=str(out))
+    run.finish(run_result.to_json())
+    return run_result
 
 
 class ProgressBar:
     """The run's tqdm bar: episodes, the last evaluation and the mean values of the last 50 episodes."""
 
     def __init__(self, config: ChoreographerConfig, start: int, enabled: bool):
-        from tqdm import tqdm
-
         self.enabled = enabled
         self.bar = tqdm(total=config.episodes, initial=start, desc=f"{config.variant} s{config.seed}",
                         disable=not enabled, dynamic_ncols=True)

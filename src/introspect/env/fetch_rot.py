@@ -27,7 +27,6 @@ from gymnasium import spaces
 # our stdout clean (``--json`` output is parsed by other tools).
 with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
     from gymnasium_robotics.envs.fetch.pick_and_place import MujocoFetchPickAndPlaceEnv
-    from gymnasium_robotics.utils import rotations
 
 OBS_DIM = 26  # 25 Fetch entries + relative yaw
 GOAL_DIM = 3
@@ -38,7 +37,6 @@ QUARTER = math.pi / 2
 
 # The gripper's rest orientation in Fetch: quaternion (1, 0, 1, 0) normalised.
 _BASE_QUAT = np.array([1.0, 0.0, 1.0, 0.0]) / math.sqrt(2.0)
-_BASE_MAT_T = rotations.quat2mat(_BASE_QUAT).T
 _BASE_W = float(_BASE_QUAT[0])  # its w (= its y) component
 
 
@@ -100,13 +98,13 @@ class FetchPickAndPlaceRotEnv(MujocoFetchPickAndPlaceEnv):
         self._grip_yaw_cmd = 0.0
         self._ids_ready = False
         super().__init__(reward_type=reward_type, **kwargs)
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(5,), dtype="float32")
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(5,), dtype=np.float32)
         obs = self._get_obs()
         self.observation_space = spaces.Dict(
             dict(
-                desired_goal=spaces.Box(-np.inf, np.inf, shape=obs["achieved_goal"].shape, dtype="float64"),
-                achieved_goal=spaces.Box(-np.inf, np.inf, shape=obs["achieved_goal"].shape, dtype="float64"),
-                observation=spaces.Box(-np.inf, np.inf, shape=(OBS_DIM,), dtype="float64"),
+                desired_goal=spaces.Box(-np.inf, np.inf, shape=obs["achieved_goal"].shape, dtype=np.float64),
+                achieved_goal=spaces.Box(-np.inf, np.inf, shape=obs["achieved_goal"].shape, dtype=np.float64),
+                observation=spaces.Box(-np.inf, np.inf, shape=(OBS_DIM,), dtype=np.float64),
             )
         )
 

@@ -16,9 +16,10 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Generator, Sequence
 from dataclasses import dataclass, field
-from typing import NamedTuple, Protocol
+from typing import NamedTuple, Protocol, cast
 
 import numpy as np
+from tqdm import tqdm
 
 from introspect.env import BEHAVIOURS, PHASES
 from introspect.env.fetch_rot import GOAL_DIM, NET_INPUT_DIM, OBS_DIM, FetchPickAndPlaceRotEnv
@@ -63,6 +64,7 @@ class CommandRequest(NamedTuple):
 
 
 Request = Decision | CommandRequest
+Play = Generator[Request, "np.ndarray | None", "EpisodeResult"]  # an episode: requests out, commands in
 
 
 class Driver(Protocol):
@@ -232,7 +234,7 @@ class EpisodeRunner:
         driver: Driver,
         seed: EpisodeSeed,
         on_step: Callable[[StepRecord], None] | None = None,
-    ) -> Generator[Request, np.ndarray | None, EpisodeResult]:
+    ) -> Play:
         """The episode as a generator: it yields a :class:`Decision` at each decision point and a
         :class:`CommandRequest` for each step's command, which the caller sends back;
         it returns the :class:`EpisodeResult`. :meth:`run` answers with ``driver``; :func:`run_lockstep`
@@ -259,7 +261,7 @@ class EpisodeRunner:
             start, done = step, phase == HOLD
             act[3] = gripper[phase]
             if phase == HOLD:
-                cmd = _HOLD_COMMAND
+                cmd: np.ndarray = _HOLD_COMMAND
                 act[:3] = 0.0
                 act[4] = 0.0
             while step < EPISODE_STEPS:
@@ -268,7 +270,7 @@ class EpisodeRunner:
                     if math.sqrt(t.dot(t)) < TOLERANCE[phase]:  # np.linalg.norm's own formula, minus its overhead
                         done = True
                         break
-                    cmd = yield CommandRequest(phase, net_input, obs, goal)
+                    cmd = cast(np.ndarray, (yield CommandRequest(phase, net_input, obs, goal)))  # sent back
                     act[:3] = cmd[:3]
                     act[4] = cmd[3]
                 obs = env.fast_step(act)
@@ -313,7 +315,6 @@ def run_episodes(
     desc: str = "episodes",
 ) -> list[EpisodeResult]:
     """Run ``episodes`` episodes with seeds derived from ``(seed, stream, index)``."""
-    from tqdm import tqdm
 
     results: list[EpisodeResult] = []
     bar = tqdm(range(episodes), desc=desc, disable=not progress, leave=False, dynamic_ncols=True)
@@ -351,7 +352,7 @@ def run_lockstep(runners: Sequence[EpisodeRunner], driver: LockstepDriver,
     the same batches in the same order."""
     results: list[EpisodeResult | None] = [None] * len(seeds)
     waiting = iter(range(len(seeds)))
-    plays: dict[int, tuple[int, Generator]] = {}  # lane -> (episode, its play)
+    plays: dict[int, tuple[int, Play]] = {}  # lane -> (episode, its play)
     pending: dict[int, Request] = {}  # lane -> what its episode waits for
 
     def start(lane: int) -> None:
@@ -377,14 +378,14 @@ def run_lockstep(runners: Sequence[EpisodeRunner], driver: LockstepDriver,
     while pending:
         lanes = sorted(pending)
         requests = [pending[lane] for lane in lanes]
-        deciding = [k for k, r in enumerate(requests) if type(r) is Decision]
+        deciding = [(lane, r) for lane, r in zip(lanes, requests) if type(r) is Decision]
         if deciding:  # decisions first: a lane's next request after one may be another decision
-            lanes = [lanes[k] for k in deciding]
-            driver.decide(lanes, [requests[k] for k in deciding])
+            lanes = [lane for lane, _ in deciding]
+            driver.decide(lanes, [r for _, r in deciding])
             for lane in lanes:
                 advance(lane, None)
             continue
-        commands = driver.commands(lanes, requests)
+        commands = driver.commands(lanes, cast(list[CommandRequest], requests))  # no decision is left
         for k, lane in enumerate(lanes):
             advance(lane, commands[k])
     return results  # type: ignore[return-value]

@@ -19,17 +19,34 @@ sweep does.
 
 from __future__ import annotations
 
+import json
 import os
+import subprocess
+import sys
+import tempfile
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from multiprocessing import get_context
+from pathlib import Path
 from typing import Any
 
 import torch
 
+from introspect.behaviours.cloning import CloningDriver, _stage_optimizer
+from introspect.behaviours.io import load_behaviours
+from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
 from introspect.choreographer import PAPER_VARIANTS, VAE_VARIANTS
+from introspect.choreographer.records import Provenance
+from introspect.choreographer.train import (
+    ChoreographerConfig,
+    ChoreographerDriver,
+    a2c_update,
+    evaluate,
+    make_learner,
+    train_choreographer,
+)
 from introspect.env.expert import ExpertDriver
 from introspect.env.runner import (
     BENCH_STREAM,
@@ -40,6 +57,7 @@ from introspect.env.runner import (
     EpisodeSeed,
     make_env,
 )
+from introspect.errors import UsageError
 from introspect.experiments.bench_result import (
     BenchResult,
     Measure,
@@ -49,9 +67,14 @@ from introspect.experiments.bench_result import (
     TwoProcesses,
     WholeProcess,
 )
+from introspect.experiments.build import REPORTING
 from introspect.experiments.cost import PhysicsMeter
 from introspect.experiments.presets import PRESETS
 from introspect.experiments.projection import ENCODER_VARIANT, FE_VARIANT, Rates, at_task_physics, project
+from introspect.experiments.summary import SweepSummary
+from introspect.experiments.sweep import SweepConfig, reproduce
+from introspect.introspection.jobs import RecordingConfig, collect_activations
+from introspect.introspection.vae import VAE
 from introspect.options import (
     EPISODES_WHY,
     MAX_EPISODES,
@@ -100,15 +123,12 @@ def _physics_and_env(episodes: int) -> tuple[float, float]:
         step_time[0] += time.perf_counter() - t
         return out
 
-    env.fast_step = timed_step
+    env.fast_step = timed_step  # type: ignore[method-assign]  # the bench times the env's own step
     _, physics = _measure(episodes, _episodes(runner, ExpertDriver(), episodes, BENCH_STREAM))
     return physics, episodes * EPISODE_STEPS / step_time[0]
 
 
 def _cloning(episodes: int) -> tuple[float, float]:
-    from introspect.behaviours.cloning import CloningDriver, _stage_optimizer
-    from introspect.behaviours.networks import ReactiveNet
-
     torch.manual_seed(0)
     net = ReactiveNet()
     runner = EpisodeRunner(make_env(), 0.0)
@@ -118,9 +138,6 @@ def _cloning(episodes: int) -> tuple[float, float]:
 
 def _recording(episodes: int) -> tuple[float, float]:
     """Env steps/s of recording activations (``collect_activations``, the shipped behaviours driving)."""
-    import tempfile
-
-    from introspect.introspection.jobs import RecordingConfig, collect_activations
 
     with tempfile.TemporaryDirectory() as tmp:
         return _measure(episodes, lambda: collect_activations(None, f"{tmp}/activations.npz",
@@ -129,10 +146,6 @@ def _recording(episodes: int) -> tuple[float, float]:
 
 def _choreographer_learner(variant: str):
     """A fresh learner of ``variant`` (a fresh VAE for the variants that read one) on the shipped behaviours."""
-    from introspect.behaviours.io import load_behaviours
-    from introspect.behaviours.networks import FrozenPolicy
-    from introspect.choreographer.train import ChoreographerConfig, ChoreographerDriver, make_learner
-    from introspect.introspection.vae import VAE
 
     torch.set_num_threads(1)
     torch.manual_seed(0)
@@ -144,7 +157,6 @@ def _choreographer_learner(variant: str):
 
 def _choreographer(variant: str, episodes: int) -> tuple[float, float]:
     """Env steps/s of choreographer training (no evaluation), shipped behaviours, a fresh VAE."""
-    from introspect.choreographer.train import a2c_update
 
     config, params, opt, driver = _choreographer_learner(variant)
     runner = EpisodeRunner(make_env(), 0.0, driver.policy.approach_input_offset)
@@ -154,7 +166,6 @@ def _choreographer(variant: str, episodes: int) -> tuple[float, float]:
 
 def _evaluation(variant: str, episodes: int) -> tuple[float, float]:
     """Env steps/s of a greedy evaluation (lockstep, as training runs it) of a fresh learner."""
-    from introspect.choreographer.train import evaluate
 
     _, _, _, driver = _choreographer_learner(variant)
     runners = [EpisodeRunner(make_env(), 0.0, driver.policy.approach_input_offset)
@@ -183,14 +194,6 @@ def _whole_process(episodes: int) -> WholeProcess:
     """A whole ``introspect train-choreographer --episodes N`` process (start-up, evaluations, checkpoints,
     CSVs), wall clock, against the mj_step time of the same work: runs are deterministic, so the same
     run replayed here with timed physics makes exactly the same steps (checked: identical CSVs)."""
-    import subprocess
-    import sys
-    import tempfile
-    from pathlib import Path
-
-    from introspect.behaviours.io import load_behaviours
-    from introspect.choreographer.records import Provenance
-    from introspect.choreographer.train import ChoreographerConfig, train_choreographer
 
     with tempfile.TemporaryDirectory() as tmp:
         config = ChoreographerConfig(episodes=episodes, seed=0)  # the training's own evaluation schedule
@@ -237,17 +240,11 @@ def _two_processes(episodes: int) -> TwoProcesses:
 
 def _sweep(preset: str, workers: int) -> SweepMeasure | SweepFailure:
     """A whole ``reproduce`` of ``preset`` into a temporary folder; its ``summary.json``'s sweep cost."""
-    import json
-    import tempfile
-
-    from introspect.errors import UsageError
-    from introspect.experiments.summary import SweepSummary
-    from introspect.experiments.sweep import SweepConfig, reproduce
 
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
         try:
-            r = reproduce(SweepConfig(preset, workers=workers), f"{tmp}/sweep", progress=False)
+            r = reproduce(SweepConfig(preset, workers=workers), f"{tmp}/sweep", REPORTING, progress=False)
         except UsageError as exc:  # a broken upstream job: the other measurements still stand
             return SweepFailure(preset, workers, str(exc))
         with open(r["summary"]) as f:

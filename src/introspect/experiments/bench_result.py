@@ -152,7 +152,7 @@ class BenchResult:
             raise ValueError(f"BenchResult: {problem}")
         training = {v: Measure.from_json(doc[training_key(v)]) for v in VARIANTS if training_key(v) in doc}
         evaluation = {v: Measure.from_json(doc[evaluation_key(v)]) for v in VARIANTS if evaluation_key(v) in doc}
-        optional = {"projection": Projections, "whole_process_bbrl": WholeProcess}
+        optional = ("projection", "whole_process_bbrl")
         known = {"episodes_per_measure", "physics_steps_per_s", "env_step", "behaviour_cloning", "recording",
                  "two_processes", "sweep", *optional, *map(training_key, training), *map(evaluation_key, evaluation)}
         if unknown := sorted(set(doc) - known):
@@ -164,7 +164,9 @@ class BenchResult:
             env_step=Measure.from_json(doc["env_step"]), behaviour_cloning=Measure.from_json(doc["behaviour_cloning"]),
             recording=Measure.from_json(doc["recording"]), training=training, evaluation=evaluation,
             two_processes=TwoProcesses.from_json(doc["two_processes"]),
-            **{name: tp.from_json(doc[name]) if doc.get(name) is not None else None for name, tp in optional.items()},
+            projection=None if doc.get("projection") is None else Projections.from_json(doc["projection"]),
+            whole_process_bbrl=(None if doc.get("whole_process_bbrl") is None
+                                else WholeProcess.from_json(doc["whole_process_bbrl"])),
             sweep=None if sweep is None else (SweepFailure if "error" in sweep else SweepMeasure).from_json(sweep))
 
 

@@ -16,10 +16,13 @@ from introspect.experiments.cost import sweep_cost
 from introspect.experiments.layout import SweepLayout, noise_key
 from introspect.experiments.plan import plan, runs_by_group
 from introspect.experiments.presets import PRESET_FILE, Preset, preset_from_dict
+from introspect.experiments.report import REPORT_HTML, REPORT_MD, SUMMARY_JSON, build_report, write_summary
+from introspect.experiments.summarize import summarize_sweep
 from introspect.experiments.sweep import run_mismatch, unplanned_runs
 from introspect.fileio import atomic_write_json, check_writable_dir, os_fault, read_json, read_json_dict
 from introspect.introspection.io import vae_info
 from introspect.introspection.records import TsneResult, VaeHealth
+from introspect.machine import machine_info
 
 if TYPE_CHECKING:
     from introspect.experiments.summary import FailedJob
@@ -81,9 +84,6 @@ def build(root: Path, preset: Preset | None = None, wall_time: float | None = No
     """Statistics and report from the finished runs in ``root``; where they are and which runs failed.
     ``failed_jobs``: the jobs that failed as the sweep ran them (their faults go into the summary and the
     report)."""
-    from introspect.experiments.report import build_report, write_summary
-    from introspect.experiments.summarize import summarize_sweep
-    from introspect.machine import machine_info
 
     root = Path(root)
     where = SweepLayout(root)
@@ -118,9 +118,34 @@ def build(root: Path, preset: Preset | None = None, wall_time: float | None = No
     return {**report_paths(root), "failed": [f.run_dir for f in summary.failed]}
 
 
+def best_variant(root: Path, preset: Preset) -> str:
+    """Experiment 2's best variant by mean success among the finished runs (``bbrl`` if none): the one the
+    sweep's video shows."""
+    try:
+        runs = {k: v for k, v in runs_by_group(preset).items() if k[0] == 2}
+        block = summarize_sweep(runs, base=root, n_resamples=100).experiment2
+        return (block.best_variant_by_mean_success if block else None) or "bbrl"
+    except (KeyError, TypeError, ValueError, UsageError):
+        return "bbrl"
+
+
+class _Reporting:
+    """The analysis a sweep runs (:class:`~.sweep.SweepAnalysis`): this module's :func:`best_variant` and
+    :func:`build`."""
+
+    def best_variant(self, root: Path, preset: Preset) -> str:
+        return best_variant(root, preset)
+
+    def report(self, root: Path, preset: Preset, *, wall_time: float, command: str,
+               failed_jobs: Sequence[FailedJob]) -> dict:
+        return build(root, preset, wall_time=wall_time, command=command, failed_jobs=failed_jobs)
+
+
+REPORTING = _Reporting()
+
+
 def report_paths(root: Path) -> dict[str, str]:
     """Where a sweep's report and summary are."""
-    from introspect.experiments.report import REPORT_HTML, REPORT_MD, SUMMARY_JSON
 
     return {"report": str(Path(root) / REPORT_HTML), "markdown": str(Path(root) / REPORT_MD),
             "summary": str(Path(root) / SUMMARY_JSON)}

@@ -172,7 +172,7 @@ def best_paper_variant(s: SweepSummary) -> Measurement:
     ms = {v: g.mean_success.mean for v, g in variants.items() if g.mean_success.mean is not None}
     if not ms:
         raise Undecided("no mean success")
-    return Measurement(max(ms, key=ms.get),
+    return Measurement(max(ms, key=lambda v: ms[v]),
                        note="mean success over training: " + ", ".join(f"{v} {100 * m:.1f}%" for v, m in ms.items()))
 
 
@@ -184,7 +184,7 @@ def best_introspection_gain(s: SweepSummary) -> Measurement:
              if v in INTERNAL_STATE_VARIANTS and d.mean_success_gain.diff is not None}
     if not cands:
         raise Undecided("needs bbrl and at least one internal-state variant")
-    v = max(cands, key=cands.get)
+    v = max(cands, key=lambda v: cands[v])
     fin = diffs[v].final_success_gain.diff
     return Measurement(round(100 * cands[v], 3),
                        note=f"best variant {v}: 95% CI {_ci_pp(diffs[v].mean_success_gain.ci)}; final-success "
@@ -235,9 +235,9 @@ def share_of_points_above_bbrl(variant: str, noise: float, exp: int = 3) -> Call
     """% of the common evaluation points at which the variant's mean success curve is ≥ bbrl's."""
     def ours(s: SweepSummary) -> CurveShare:
         g, b = _group(s, variant, exp, noise), _group(s, BASELINE, exp, noise)
-        gv = dict(zip(g.eval_episodes, g.success_mean))
-        bv = dict(zip(b.eval_episodes, b.success_mean))
-        common = [e for e in sorted(gv) if e in bv and gv[e] is not None and bv[e] is not None]
+        gv = {e: m for e, m in zip(g.eval_episodes, g.success_mean) if m is not None}
+        bv = {e: m for e, m in zip(b.eval_episodes, b.success_mean) if m is not None}
+        common = [e for e in sorted(gv) if e in bv]
         if not common:
             raise Undecided("no common evaluation episode")
         share = sum(gv[e] >= bv[e] - _EPS for e in common) / len(common)

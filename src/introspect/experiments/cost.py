@@ -13,6 +13,9 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+import mujoco
+
+from introspect.env.fetch_rot import FetchPickAndPlaceRotEnv
 from introspect.errors import UsageError
 from introspect.experiments.layout import SweepLayout
 from introspect.experiments.plan import JobKind, JobStatus
@@ -34,10 +37,6 @@ class PhysicsMeter:
         self._saved: Any = None
 
     def __enter__(self) -> PhysicsMeter:
-        import mujoco
-
-        from introspect.env.fetch_rot import FetchPickAndPlaceRotEnv as env_class
-
         mj_step, clock, meter = mujoco.mj_step, time.perf_counter, self
 
         def _mujoco_step(env, action):  # what gymnasium-robotics' MujocoRobotEnv._mujoco_step does, timed
@@ -46,6 +45,7 @@ class PhysicsMeter:
             meter.seconds += clock() - t
             meter.steps += 1
 
+        env_class = FetchPickAndPlaceRotEnv
         self._class, self._saved = env_class, env_class.__dict__.get("_mujoco_step")
         env_class._mujoco_step = _mujoco_step
         return self

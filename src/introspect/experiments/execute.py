@@ -16,6 +16,11 @@ from dataclasses import dataclass
 from functools import singledispatch
 from pathlib import Path
 
+import torch
+
+from introspect.behaviours.io import load_behaviours
+from introspect.behaviours.jobs import train_behaviours
+from introspect.choreographer.jobs import run_choreographer
 from introspect.errors import InUseError, MachineFault
 from introspect.experiments.cost import JobCost, PhysicsMeter
 from introspect.experiments.plan import (
@@ -28,6 +33,8 @@ from introspect.experiments.plan import (
     VAESpec,
     VideoSpec,
 )
+from introspect.experiments.render import render_episode
+from introspect.introspection.jobs import collect_activations, train_vae_job, tsne_job
 from introspect.rundir import RunDir
 
 INJECT_NAN = "INTROSPECT_INJECT_NAN"  # fault injection, for the reliability tests: a run key whose weights go NaN
@@ -85,37 +92,26 @@ def run_spec(spec, root: Path, key: str) -> None:
 
 @run_spec.register
 def _(spec: BehavioursSpec, root: Path, key: str) -> None:
-    from introspect.behaviours.jobs import train_behaviours
-
     train_behaviours(spec.config, root / spec.out, progress=False)
 
 
 @run_spec.register
 def _(spec: ActivationsSpec, root: Path, key: str) -> None:
-    from introspect.introspection.jobs import collect_activations
-
     collect_activations(_behaviours_path(root, spec.behaviours), root / spec.out, spec.config)
 
 
 @run_spec.register
 def _(spec: VAESpec, root: Path, key: str) -> None:
-    from introspect.introspection.jobs import train_vae_job
-
     train_vae_job(root / spec.data, root / spec.out, spec.config)
 
 
 @run_spec.register
 def _(spec: TsneSpec, root: Path, key: str) -> None:
-    from introspect.introspection.jobs import tsne_job
-
     tsne_job(root / spec.data, root / spec.vae, root / spec.out, spec.config)
 
 
 @run_spec.register
 def _(spec: ChoreographerSpec, root: Path, key: str) -> None:
-    from introspect.behaviours.io import load_behaviours
-    from introspect.choreographer.jobs import run_choreographer
-
     net = load_behaviours(_behaviours_path(root, spec.behaviours))
     if os.environ.get(INJECT_NAN) == key:
         with __import__("torch").no_grad():
@@ -126,15 +122,14 @@ def _(spec: ChoreographerSpec, root: Path, key: str) -> None:
 
 @run_spec.register
 def _(spec: VideoSpec, root: Path, key: str) -> None:
-    from introspect.experiments.render import render_episode
-
+    if spec.run is None:  # the sweep names the run before the job starts (sweep.py)
+        raise ValueError(f"video job {key}: no run to show")
     render_episode(root / spec.out, run_dir=root / spec.run, behaviours=_behaviours_path(root, spec.behaviours))
 
 
 def run_job(job: Job, root: str | Path) -> JobReturn:
     """Run ``job`` with its files under ``root``; its cost (wall, CPU, env steps, physics) comes back with it."""
     wall0, cpu0, started = time.perf_counter(), time.process_time(), time.time()
-    import torch
 
     torch.set_num_threads(1)  # one process per core: more threads only oversubscribe
     root = Path(root)

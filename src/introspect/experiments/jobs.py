@@ -3,27 +3,46 @@
 (The sweep's own jobs call the earlier stages' ``jobs`` modules.)
 """
 
+import os
+import time
+from dataclasses import replace
 from pathlib import Path
 
 from introspect.errors import InUseError, UsageError
-from introspect.experiments.bench import BenchConfig, run_bench
+from introspect.experiments.bench import BenchConfig, measure_rates, run_bench
 from introspect.experiments.bench_result import format_bench
-from introspect.experiments.build import build
+from introspect.experiments.build import REPORTING, build
 from introspect.experiments.presets import PRESET_FILE
-from introspect.experiments.projection import format_projection
+from introspect.experiments.projection import (
+    CALIBRATION_EPISODES,
+    Projection,
+    format_projection,
+    project,
+    rates_from_bench,
+)
 from introspect.experiments.render import RenderConfig, render_episode
-from introspect.experiments.sweep import SweepConfig, reproduce
+from introspect.experiments.sweep import SweepConfig
+from introspect.experiments.sweep import reproduce as run_sweep
 from introspect.fileio import DirectoryLock
 
 
-def plan_sweep(config: SweepConfig):
-    """``introspect reproduce --plan``: the preset's projection on ``--workers`` (runs nothing, writes nothing)."""
-    import os
-
-    from introspect.experiments.projection import plan_preset
-
+def plan_sweep(config: SweepConfig) -> Projection:
+    """``introspect reproduce --plan``: the preset's projection on ``--workers`` at the rates of ``--rates``
+    (a bench file) or of a calibration in this process (the bench's own measurements); runs no job, writes
+    nothing."""
     config.validate()
-    return plan_preset(config.settings(), config.workers or os.cpu_count() or 1, config.rates)
+    t = time.perf_counter()
+    rates = rates_from_bench(config.rates) if config.rates else measure_rates(CALIBRATION_EPISODES)
+    p = project(config.settings(), config.workers or os.cpu_count() or 1, rates)
+    if not config.rates:
+        p.rates = replace(rates, source=f"calibration, {time.perf_counter() - t:.0f} s")
+    return p
+
+
+def reproduce(config: SweepConfig, out: str | Path, progress: bool = True, command: str = "") -> dict:
+    """``introspect reproduce``: the sweep (:func:`.sweep.reproduce`: plan, run, resume), then its statistics
+    and report (:mod:`.build`); where the report is and what failed."""
+    return run_sweep(config, out, REPORTING, progress=progress, command=command)
 
 
 def report(root: str | Path, **kw) -> dict:

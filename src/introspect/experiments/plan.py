@@ -14,6 +14,7 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 from introspect.behaviours.cloning import CloningConfig
 from introspect.choreographer import VAE_VARIANTS
@@ -181,8 +182,9 @@ def plan(preset: Preset) -> list[Job]:
     if preset.train_behaviours:
         out = layout.behaviours_dir()
         beh, beh_needs = layout.behaviours_file(), (out,)
-        config = CloningConfig(episodes=tuple(preset.behaviour_episodes), noise=0.0, seed=0)
-        jobs.append(Job(out, BehavioursSpec(config, out), (), out, beh, (),
+        cloning = CloningConfig(episodes=cast(tuple[int, int, int], tuple(preset.behaviour_episodes)), noise=0.0,
+                                seed=0)  # a preset's three stages (Preset.validate)
+        jobs.append(Job(out, BehavioursSpec(cloning, out), (), out, beh, (),
                         sum(preset.behaviour_episodes) * STEPS_PER_EPISODE))
     binputs = (beh,) if beh else ()
     rows = preset.activation_episodes * ROWS_PER_EPISODE

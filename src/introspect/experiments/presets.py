@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
+from typing import Any
 
 from introspect.choreographer import VARIANTS
 from introspect.errors import UsageError
+from introspect.introspection.jobs import MAX_POINTS, MAX_RECORDED_EPISODES, RECORDING_DRIVERS
+from introspect.introspection.vae import MAX_EPOCHS
 from introspect.options import MAX_EPISODES
 from introspect.protocol import (
     CLONING_EPISODES,
@@ -84,7 +87,6 @@ class Preset:
             raise UsageError(f"preset field tsne_points must be at least 10, got {self.tsne_points}")
         if self.eval_every > min(self.episodes, self.exp3_episodes or self.episodes):
             raise UsageError(f"eval_every ({self.eval_every}) is larger than the training episodes")
-        from introspect.introspection.jobs import RECORDING_DRIVERS
 
         if self.activation_driver not in RECORDING_DRIVERS:
             raise UsageError(f"preset field activation_driver must be one of {', '.join(RECORDING_DRIVERS)}, "
@@ -95,12 +97,8 @@ class Preset:
         if "bbrl" not in self.exp2_variants:
             raise UsageError("experiment 2 needs the bbrl baseline")
 
-
     @staticmethod
     def _limits() -> dict[str, int]:
-        from introspect.introspection.jobs import MAX_POINTS, MAX_RECORDED_EPISODES
-        from introspect.introspection.vae import MAX_EPOCHS
-
         return {"behaviour_episodes": MAX_EPISODES, "activation_episodes": MAX_RECORDED_EPISODES,
                 "vae_epochs": MAX_EPOCHS, "exp2_seeds": MAX_SEEDS, "exp3_seeds": MAX_SEEDS, "episodes": MAX_EPISODES,
                 "exp3_episodes": MAX_EPISODES, "eval_every": MAX_EPISODES, "eval_episodes": MAX_EPISODES,
@@ -145,7 +143,8 @@ def preset_from_dict(d, where: str = PRESET_FILE) -> Preset:
     for name, value in d.items():
         if name != "name" and not _field_ok(name, value, defaults[name]):
             raise UsageError(f"{where}: preset field {name} has an invalid value {value!r}")
-    p = Preset(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+    values: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+    p = Preset(**values)
     try:
         p.validate()
     except UsageError as exc:

@@ -14,7 +14,6 @@ do not step the env (VAE, t-SNE, video) take their cost model's seconds.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
@@ -101,13 +100,6 @@ def at_task_physics(physics: float, rate: float, own_physics: float) -> float:
     0.75 of the expert's physics rate, where 8 fresh episodes ran at 0.90)."""
     overhead = max(0.0, 1.0 / rate - 1.0 / own_physics)
     return 1.0 / (1.0 / physics + overhead)
-
-
-def calibrate(episodes: int = CALIBRATION_EPISODES) -> Rates:
-    """Measure the rates in this process (the bench's own measurements, on ``episodes`` episodes each)."""
-    from introspect.experiments.bench import measure_rates  # the bench imports this module
-
-    return measure_rates(episodes)
 
 
 def rates_from_bench(path: str | Path) -> Rates:
@@ -221,12 +213,3 @@ def format_projection(p: Projection) -> str:
                  "its own at these rates")
     return "\n".join(lines)
 
-
-def plan_preset(preset: Preset, workers: int, rates_file: str | Path | None = None) -> Projection:
-    """``reproduce --plan``: calibrate (or read ``rates_file``) and project; runs no job, writes nothing."""
-    t = time.perf_counter()
-    rates = rates_from_bench(rates_file) if rates_file else calibrate()
-    p = project(preset, workers, rates)
-    if not rates_file:
-        p.rates = Rates(**{**asdict(rates), "source": f"calibration, {time.perf_counter() - t:.0f} s"})
-    return p

@@ -17,22 +17,22 @@ from PIL import Image, ImageDraw
 from introspect.behaviours.driver import HeadsDriver
 from introspect.behaviours.io import load_behaviours
 from introspect.behaviours.networks import FrozenPolicy
+from introspect.choreographer import INTERNAL_STATE_VARIANTS
+from introspect.choreographer.actor_critic import ActorCritic
+from introspect.choreographer.readouts import make_readout
 from introspect.choreographer.train import ChoreographerConfig, ChoreographerDriver, read_run_config
 from introspect.env.runner import BEHAVIOURS, EVAL_SEED, EVAL_STREAM, HOLD, PHASES, EpisodeRunner, EpisodeSeed, make_env
 from introspect.errors import UsageError
 from introspect.fileio import atomic_write_bytes, claim_outputs, protect_inputs, safe_torch_load
+from introspect.introspection.io import fe_vae_problem
+from introspect.introspection.records import VaeInfo
+from introspect.introspection.vae import VAE, load_vae
 from introspect.options import Config, option
 from introspect.rundir import CONFIG_FILE, MODEL_FILE
 
 
 def _choreographer_driver(run_dir: Path, run: ChoreographerConfig, policy: FrozenPolicy) -> ChoreographerDriver:
     """The greedy actor-critic of the finished run in ``run_dir``, whose config is ``run``."""
-    from introspect.choreographer import INTERNAL_STATE_VARIANTS
-    from introspect.choreographer.actor_critic import ActorCritic
-    from introspect.choreographer.readouts import make_readout
-    from introspect.introspection.io import fe_vae_problem
-    from introspect.introspection.records import VaeInfo
-    from introspect.introspection.vae import VAE, load_vae
 
     ck = safe_torch_load(run_dir / MODEL_FILE, "choreographer model")
     if not isinstance(ck, dict) or not {"model", "readout"} <= set(ck):
@@ -91,7 +91,8 @@ def render_episode(out: str | Path, run_dir: str | Path | None = None, behaviour
             raise UsageError(f"--run {run_dir} is not a folder")
         run = read_run_config(run_dir)  # before the behaviours load: a bad config is refused first
     policy = FrozenPolicy(load_behaviours(behaviours))
-    if run is not None:
+    driver: ChoreographerDriver | HeadsDriver
+    if run is not None and run_dir is not None:
         driver, title = _choreographer_driver(Path(run_dir), run, policy), f"choreographer: {run.variant}"
     else:
         driver, title = HeadsDriver(policy), "fixed order"
@@ -106,7 +107,7 @@ def render_episode(out: str | Path, run_dir: str | Path | None = None, behaviour
         draw.rectangle([0, 0, size[0], 30], fill=(0, 0, 0))
         draw.text((4, 2), f"{title}  step {rec.step:2d}", fill=(255, 255, 255))
         draw.text((4, 16), f"phase: {PHASES[rec.phase]}   behaviour: {behaviour}", fill=(255, 255, 0))
-        frames.append(img.convert("P", palette=Image.ADAPTIVE))
+        frames.append(img.convert("P", palette=Image.Palette.ADAPTIVE))
 
     result = runner.run(driver, EpisodeSeed.derive(EVAL_SEED, episode, EVAL_STREAM), on_step=grab)
     env.close()

@@ -26,6 +26,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy import stats as sps
 
 from introspect.env import BEHAVIOURS
@@ -39,7 +40,7 @@ LOCK_RULE = (f"a seed is locked when its evaluation success never reaches the th
              f"sequence other than the fixed order {FIXED_ORDER} makes up ≥ {100 * LOCK_SHARE:g} % of episodes")
 
 
-def episodes_to_reach(episodes: Sequence[float], mean_curve: Sequence[float], threshold: float = 0.8) -> int | None:
+def episodes_to_reach(episodes: ArrayLike, mean_curve: ArrayLike, threshold: float = 0.8) -> int | None:
     """First evaluation episode at which ``mean_curve >= threshold`` (within 1e-9); None if never."""
     ep = np.asarray(episodes)
     curve = np.asarray(mean_curve, dtype=float)

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from introspect.experiments.layout import noise_key
 from introspect.experiments.results import (
@@ -87,7 +88,7 @@ def _stat_block(samples: np.ndarray, n_resamples: int, seed: int) -> StatBlock:
                      int(x.size), to_jsonable(raw.tolist()))
 
 
-def seed_outcome(run: RunCurves, episodes: Sequence[float], success: Sequence[float],
+def seed_outcome(run: RunCurves, episodes: ArrayLike, success: ArrayLike,
                  threshold: float = 0.8) -> SeedOutcome:
     """One seed's outcome: did its own evaluation curve (``success`` at ``episodes``) reach
     ``threshold``, and is it locked (:func:`~.stats.is_locked`)?"""
@@ -266,6 +267,7 @@ def summarize_sweep(
                 except (RunLoadError, OSError) as exc:
                     problem = RunProblem(str(exc).replace(str(path), str(run_dir)), getattr(exc, "incomplete", False))
             if run is None:
+                assert problem is not None  # a run is left unloaded only for a problem found
                 failed.append(FailedRun(exp, noise, variant, str(run_dir), problem.reason, problem.incomplete))
                 continue
             grouped.setdefault(exp, {}).setdefault(noise, {}).setdefault(variant, []).append(run)

@@ -4,7 +4,9 @@ Every job writes one artifact under the sweep folder and is skipped when that ar
 complete, so a killed ``reproduce`` goes on where it stopped and never redoes a finished run.
 The folder is checked, locked, and checked again (it holds nothing, or a sweep of exactly this
 preset); SIGTERM stops the sweep as Ctrl-C does. Jobs run on a launcher (:mod:`.launchers`);
-each job's cost goes to ``costs/``; at the end the statistics and the report are built.
+each job's cost goes to ``costs/``; at the end the statistics and the report are built, by the
+:class:`SweepAnalysis` the caller gives (``experiments/jobs.py``: :data:`~.build.REPORTING`): the sweep
+engine itself knows nothing of statistics or reports.
 """
 
 from __future__ import annotations
@@ -15,20 +17,25 @@ import os
 import signal
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Protocol
 
+from tqdm import tqdm
+
+from introspect.choreographer.train import ChoreographerConfig
 from introspect.errors import Interrupted, MachineFault, UsageError
 from introspect.experiments.cost import SweepLog
 from introspect.experiments.execute import Fault, JobReturn
 from introspect.experiments.launchers import BACKENDS, make_launcher, signals_ignored
 from introspect.experiments.layout import RUNS_GLOB, RunKey, SweepLayout
-from introspect.experiments.plan import ChoreographerSpec, Job, VideoSpec, plan, runs_by_group
+from introspect.experiments.plan import ChoreographerSpec, Job, VideoSpec, plan
 from introspect.experiments.presets import MAX_SEEDS, PRESETS, Preset
 from introspect.experiments.schedule import run_graph
 from introspect.experiments.summary import FailedJob
 from introspect.fileio import DirectoryLock, atomic_write_json, check_writable_dir, os_fault, read_json
-from introspect.options import MAX_WORKERS, WORKERS_WHY, Config, episodes_option, option
+from introspect.options import MAX_WORKERS, WORKERS_WHY, Config, episodes_option, flag_of, option
 from introspect.rundir import CONFIG_FILE, MACHINE_KEY, MODEL_FILE, RESULT_FILE
 
 
@@ -63,9 +70,6 @@ class SweepConfig(Config):
 def run_mismatch(root: Path, job: Job) -> str | None:
     """Why the choreographer run folder of ``job`` is not the run the preset asks for there (its
     ``config.json`` differs: the flags named), or None if it is (or holds no config yet)."""
-    from introspect.choreographer.train import ChoreographerConfig
-    from introspect.options import flag_of
-
     if not isinstance(job.spec, ChoreographerSpec):
         return None
     path = root / job.output_dir / CONFIG_FILE
@@ -130,27 +134,32 @@ def _check_sweep_folder(root: Path, preset: Preset) -> None:
         raise os_fault(exc, "read the run folder", root) from None
 
 
-# ----------------------------------------------------------------------------- the video shows the best variant
-def _best_variant(root: Path, preset: Preset) -> str:
-    """Experiment 2's best variant by mean success among the finished runs (``bbrl`` if none)."""
-    from introspect.experiments.summarize import summarize_sweep
+# ----------------------------------------------------------------------------- what the sweep asks of the analysis
+class SweepAnalysis(Protocol):
+    """The statistics a sweep needs and cannot make itself: the variant its video shows, and the report."""
 
-    try:
-        runs = {k: v for k, v in runs_by_group(preset).items() if k[0] == 2}
-        block = summarize_sweep(runs, base=root, n_resamples=100).experiment2
-        return (block.best_variant_by_mean_success if block else None) or "bbrl"
-    except (KeyError, TypeError, ValueError, UsageError):
-        return "bbrl"
+    def best_variant(self, root: Path, preset: Preset) -> str:
+        """Experiment 2's best variant by mean success among the finished runs (``bbrl`` if none)."""
+        ...
+
+    def report(self, root: Path, preset: Preset, *, wall_time: float, command: str,
+               failed_jobs: Sequence[FailedJob]) -> dict:
+        """Summary and report of the finished runs: where they are (``report``, ``markdown``, ``summary``)
+        and the runs that failed (``failed``)."""
+        ...
 
 
-def prepare_video(root: Path, preset: Preset, job: Job) -> Job | None:
+def prepare_video(root: Path, preset: Preset, job: Job, analysis: SweepAnalysis) -> Job | None:
     """The video job, once the experiment-2 runs are done: a GIF of one evaluation episode of the
     best variant (by mean success), or None when that variant's seed-0 run did not finish."""
-    run = RunKey(2, 0.0, _best_variant(root, preset), 0).folder
+    spec = job.spec
+    if not isinstance(spec, VideoSpec):
+        raise TypeError(f"job {job.key} is not the video job")
+    run = RunKey(2, 0.0, analysis.best_variant(root, preset), 0).folder
     if not (root / run / RESULT_FILE).exists():
         return None
-    inputs = tuple(x for x in (job.spec.behaviours, f"{run}/{MODEL_FILE}", f"{run}/{CONFIG_FILE}") if x)
-    return replace(job, spec=replace(job.spec, run=run), inputs=inputs)
+    inputs = tuple(x for x in (spec.behaviours, f"{run}/{MODEL_FILE}", f"{run}/{CONFIG_FILE}") if x)
+    return replace(job, spec=replace(spec, run=run), inputs=inputs)
 
 
 # ----------------------------------------------------------------------------- running it
@@ -175,8 +184,6 @@ def _sigterm_as_interrupt():
 
 
 def _progress(total: int, initial: int):
-    from tqdm import tqdm
-
     return tqdm(total=total, initial=initial, desc="sweep", unit="step", unit_scale=True, dynamic_ncols=True,
                 file=sys.stderr)
 
@@ -196,8 +203,9 @@ def _raise_fatal(jobs: list[Job], returns: list[JobReturn]) -> None:
     kinds = {j.key: j.kind for j in jobs}
     fatal = [r for r in returns if r.failed and not kinds[r.key].optional]
     if fatal:
-        first = fatal[0]
-        raise (MachineFault if first.fault.machine else UsageError)(f"job {first.key} failed: {first.fault.error}")
+        first, fault = fatal[0], fatal[0].fault
+        assert fault is not None  # a failed return carries its fault (JobReturn)
+        raise (MachineFault if fault.machine else UsageError)(f"job {first.key} failed: {fault.error}")
 
 
 def failed_jobs(jobs: list[Job], returns: list[JobReturn]) -> list[FailedJob]:
@@ -220,11 +228,10 @@ def _say_failed(failed: list[FailedJob]) -> None:
         sys.stderr.write(f"warning: job {f.key} failed{blame}: {' '.join(f.error.split())}\n")
 
 
-def reproduce(config: SweepConfig, out: str | Path, progress: bool = True, command: str = "") -> dict:
-    """Run (or resume) the whole pipeline into ``out``; returns where the report is, what failed, and
-    why each job that failed did (``failures``: job key -> its fault, in one line)."""
-    from introspect.experiments.build import build, report_paths
-
+def reproduce(config: SweepConfig, out: str | Path, analysis: SweepAnalysis, progress: bool = True,
+              command: str = "") -> dict:
+    """Run (or resume) the whole pipeline into ``out``, then ``analysis``'s report; returns where the report
+    is, what failed, and why each job that failed did (``failures``: job key -> its fault, in one line)."""
     config.validate()
     preset = config.settings()
     workers = config.workers or os.cpu_count() or 1
@@ -252,7 +259,7 @@ def reproduce(config: SweepConfig, out: str | Path, progress: bool = True, comma
         def prepare(job: Job) -> Job | None:
             tally.running += 1
             show()
-            return prepare_video(root, preset, job) if isinstance(job.spec, VideoSpec) else job
+            return prepare_video(root, preset, job, analysis) if isinstance(job.spec, VideoSpec) else job
 
         def on_end(job: Job, returned: JobReturn | None) -> None:
             tally.running -= 1
@@ -285,9 +292,10 @@ def reproduce(config: SweepConfig, out: str | Path, progress: bool = True, comma
         failed = failed_jobs(jobs, returns)
         _say_failed(failed)
         wall = time.time() - start
-        report = build(root, preset, wall_time=wall, command=command, failed_jobs=failed)
-    return {**report_paths(root), "failed": [r.key for r in returns if r.failed] + report["failed"],
+        report = analysis.report(root, preset, wall_time=wall, command=command, failed_jobs=failed)
+    return {**report, "failed": [r.key for r in returns if r.failed] + report["failed"],
             "failures": {f.key: f.error for f in failed}, "wall_seconds": round(wall, 1)}
 
 
-__all__ = ["SweepConfig", "failed_jobs", "prepare_video", "reproduce", "run_mismatch", "unplanned_runs"]
+__all__ = ["SweepAnalysis", "SweepConfig", "failed_jobs", "prepare_video", "reproduce", "run_mismatch",
+           "unplanned_runs"]

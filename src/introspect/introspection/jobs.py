@@ -10,12 +10,15 @@ import os
 import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
+from introspect.behaviours.driver import HeadsDriver
 from introspect.behaviours.io import behaviours_file, load_behaviours
-from introspect.behaviours.networks import ACTIVATION_DIM, FEATURE_ACTIVATION, FEATURE_LAYERS, ReactiveNet
+from introspect.behaviours.networks import ACTIVATION_DIM, FEATURE_ACTIVATION, FEATURE_LAYERS, FrozenPolicy, ReactiveNet
 from introspect.env.expert import ExpertDriver
 from introspect.env.runner import BEHAVIOURS, RECORDING_STREAM, Driver, EpisodeRunner, EpisodeSeed, make_env
 from introspect.errors import NumericalFault, UsageError
@@ -35,8 +38,9 @@ from introspect.fileio import (
 )
 from introspect.introspection.checkpoint import CKPT_KEYS, CheckpointError
 from introspect.introspection.io import load_vae_file, recording_differences, vae_info, vae_info_path, vae_outputs
-from introspect.introspection.recorder import ENCODER_POINT, POINTS, ActivationRecorder
+from introspect.introspection.recorder import ENCODER_POINT, POINTS, ActivationRecorder, Point
 from introspect.introspection.records import TsneResult, VaeHealth, VaeInfo
+from introspect.introspection.separation import latent_means, plot_tsne, separation_scores, tsne_2d
 from introspect.introspection.vae import VAEConfig, load_vae, split_by_episode, train_vae, vae_health
 from introspect.options import MAX_SEED, Config, episodes_option, noise_option, option, seed_option
 from introspect.protocol import RECORDED_EPISODES
@@ -105,10 +109,6 @@ def collect_activations(behaviours: ReactiveNet | str | Path | None, out: str | 
     heads in the fixed order, sampled) or ``"expert"`` (the paper's text: expert demonstrations).
     Hold steps are not kept: the driver is not asked for a command in hold.
     """
-    from tqdm import tqdm
-
-    from introspect.behaviours.driver import HeadsDriver
-    from introspect.behaviours.networks import FrozenPolicy
 
     config.validate()
     episodes, noise, seed, point, driver = config.episodes, config.noise, config.seed, config.point, config.driver
@@ -120,7 +120,7 @@ def collect_activations(behaviours: ReactiveNet | str | Path | None, out: str | 
     inner = HeadsDriver(FrozenPolicy(net)) if driver == "behaviours" else ExpertDriver()
     rec_driver = RecordingDriver(inner, net)
     successes = 0
-    with ActivationRecorder(net, list(FEATURE_LAYERS), point=point, activation=FEATURE_ACTIVATION,
+    with ActivationRecorder(net, list(FEATURE_LAYERS), point=cast(Point, point), activation=FEATURE_ACTIVATION,
                             accumulate=True) as rec:
         for i in tqdm(range(episodes), desc="activations", disable=not progress, dynamic_ncols=True):
             successes += runner.run(rec_driver, EpisodeSeed.derive(seed, i, RECORDING_STREAM)).success
@@ -362,7 +362,7 @@ def _check_pair(info: VaeInfo | None, data: dict, data_path: Path, vae_path: Pat
         return
     rec, meta = info.recording, dataset_meta(data)
     diff = recording_differences(rec, meta) if rec is not None and meta else []
-    if diff:
+    if rec is not None and diff:
         what = ", ".join(f"{k} (VAE: {rec.get(k)!r}, data: {meta.get(k)!r})" for k in diff)
         raise UsageError(f"activation dataset {data_path} is not the one VAE {vae_path} was trained on: "
                          f"its recording differs in {what}")
@@ -402,7 +402,6 @@ def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, c
     The validation split is the VAE's (seed and fraction from its info file; a different ``seed`` is
     refused), and the dataset must be the one it was trained on. The figure and its scores file are
     claimed before any work; an existing scores file that is not a t-SNE result is never replaced."""
-    from introspect.introspection.separation import latent_means, plot_tsne, separation_scores, tsne_2d
 
     data_path, vae_path, out_png = Path(data_path), Path(vae_path), Path(out_png)
     if out_png.suffix.lower() != ".png":

@@ -29,7 +29,7 @@ from torch import nn
 from introspect.errors import UsageError
 from introspect.fileio import atomic_savez
 from introspect.introspection.io import recording_problem
-from introspect.introspection.recorder import POINTS, ActivationRecorder
+from introspect.introspection.recorder import POINTS, ActivationRecorder, Point
 from introspect.introspection.records import VaeInfo
 from introspect.introspection.vae import VAE
 
@@ -42,7 +42,7 @@ MAX_LABEL = 2**62  # a label is an int64
 LabelFn = Callable[[np.ndarray, dict], int]
 
 
-def _policy_of(model_or_policy: Any) -> nn.Module:
+def _policy_of(model_or_policy: Any) -> Any:  # an SB3 BasePolicy (SB3 is an optional extra)
     """The policy network of an SB3 algorithm (``model.policy``), or the policy itself."""
     policy = getattr(model_or_policy, "policy", model_or_policy)
     if not isinstance(policy, nn.Module) or not hasattr(policy, "predict"):
@@ -131,7 +131,7 @@ def record_sb3_activations(
     episodes: int = 100,
     seed: int = 0,
     env: Any = None,
-    point: str = "post",
+    point: Point = "post",
     deterministic: bool = True,
     label_fn: LabelFn | None = None,
     label_names: Sequence[str] | None = None,
@@ -215,7 +215,7 @@ def record_sb3_activations(
 Row = tuple[np.ndarray, int]
 
 
-def _play(policy: nn.Module, venv: Any, names: list[str], point: str, deterministic: bool, quota: list[int],
+def _play(policy: Any, venv: Any, names: list[str], point: Point, deterministic: bool, quota: list[int],
           max_steps: int, label_fn: LabelFn | None,
           label_key: str) -> tuple[list[list[list[Row]]], list[list[float]], bool]:
     """Step ``venv`` until env ``i`` has completed ``quota[i]`` episodes: each env's kept episodes (rows of
@@ -379,7 +379,7 @@ class InternalStateObservation(gym.ObservationWrapper, gym.utils.RecordConstruct
     """
 
     def __init__(self, env: gym.Env, policy: Any, vae: VAE, variant: str = "means",
-                 layers: str | Sequence[str] | None = None, point: str = "post", seed: int = 0,
+                 layers: str | Sequence[str] | None = None, point: Point = "post", seed: int = 0,
                  recording: Mapping[str, Any] | VaeInfo | None = None) -> None:
         # recorded so that env.spec.make() rebuilds the wrapper (check_env does), in this process
         gym.utils.RecordConstructorArgs.__init__(self, policy=policy, vae=vae, variant=variant, layers=layers,

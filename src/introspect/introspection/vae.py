@@ -12,6 +12,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
+from tqdm import tqdm
 
 from introspect.behaviours.networks import ACTIVATION_DIM
 from introspect.fileio import state_dict_problem
@@ -91,6 +92,8 @@ class VAE(nn.Module):
         self.dec1 = nn.Linear(latent, 128)
         self.dec2 = nn.Linear(128, 400)
         self.dec3 = nn.Linear(400, input_dim)
+        self.input_mean: torch.Tensor  # buffers: the encoder's input statistics travel in the state dict
+        self.input_std: torch.Tensor
         self.register_buffer("input_mean", torch.zeros(input_dim))
         self.register_buffer("input_std", torch.ones(input_dim))
 
@@ -354,12 +357,11 @@ def train_vae(
         history = [dict(r) for r in resume["history"]]
 
     epochs = range(start_epoch, config.epochs)
+    bar = None
     if progress:
-        from tqdm import tqdm
-
-        epochs = tqdm(epochs, desc="vae", initial=start_epoch, total=config.epochs)
+        bar = tqdm(epochs, desc="vae", initial=start_epoch, total=config.epochs)
     n = len(x_train)
-    for epoch in epochs:
+    for epoch in epochs if bar is None else bar:
         vae.train()
         perm = torch.randperm(n, generator=gen)
         total = 0.0
@@ -385,8 +387,8 @@ def train_vae(
         if val_loss < best_val:
             best_val = val_loss
             best_state = _clone_state(vae.state_dict())
-        if progress:
-            epochs.set_postfix(train=f"{row['train_loss']:.4f}", val=f"{val_loss:.4f}")
+        if bar is not None:
+            bar.set_postfix(train=f"{row['train_loss']:.4f}", val=f"{val_loss:.4f}")
         if on_epoch is not None:
             on_epoch(dict(row))
         if checkpoint_fn is not None:

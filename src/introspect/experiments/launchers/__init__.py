@@ -4,15 +4,17 @@ decides what runs when; a launcher only runs what it is given."""
 
 from __future__ import annotations
 
-import contextlib
-import signal
 from pathlib import Path
 from typing import Protocol
 
 from introspect.experiments.execute import JobReturn
+from introspect.experiments.launchers.local import LocalLauncher
+from introspect.experiments.launchers.ray import RayLauncher
+from introspect.experiments.launchers.signals import signals_ignored
 from introspect.experiments.plan import Job
 
 BACKENDS = ("local", "ray")
+__all__ = ["BACKENDS", "Launcher", "LocalLauncher", "RayLauncher", "make_launcher", "signals_ignored"]
 
 
 class Launcher(Protocol):
@@ -32,26 +34,7 @@ class Launcher(Protocol):
 
 
 def make_launcher(backend: str, workers: int, ray_address: str | None = None) -> Launcher:
+    """The launcher of ``backend`` (``ray`` needs the ``ray`` extra, imported when the launcher starts)."""
     if backend == "ray":
-        from introspect.experiments.launchers.ray import RayLauncher
-
         return RayLauncher(ray_address, workers)
-    from introspect.experiments.launchers.local import LocalLauncher
-
     return LocalLauncher(workers)
-
-
-@contextlib.contextmanager
-def signals_ignored(*sigs: int):
-    """Signals ignored meanwhile (the main thread only): a process started now inherits SIG_IGN."""
-    old = {}
-    try:
-        for sig in sigs:
-            try:
-                old[sig] = signal.signal(sig, signal.SIG_IGN)
-            except (ValueError, OSError):
-                pass
-        yield
-    finally:
-        for sig, handler in old.items():
-            signal.signal(sig, handler)

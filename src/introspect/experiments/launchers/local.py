@@ -7,29 +7,27 @@ stops them with :meth:`LocalLauncher.abort`, which waits for them before the swe
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import os
 import signal
+import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from multiprocessing import get_context
 from pathlib import Path
 
+from tqdm import tqdm
+
 from introspect.experiments.execute import JobReturn, run_job, worker_died
-from introspect.experiments.launchers import signals_ignored
+from introspect.experiments.launchers.signals import signals_ignored
 from introspect.experiments.plan import Job
 
 
 def _warm_up() -> None:
-    """Import what jobs import, in a fresh worker: while the first job (often one that everything
-    needs, the behaviours) runs, the other workers get ready instead of waiting cold."""
-    try:
-        import torch  # noqa: F401
-
-        import introspect.choreographer.train  # noqa: F401
-        import introspect.introspection.jobs  # noqa: F401
-    except Exception:  # noqa: BLE001 -- the job that needs it will report the error
-        pass
+    """Nothing: a fresh worker imports this module for its initializer, and with it every stage (through
+    ``execute``), so a worker started by this task gets ready while the first job (often one that
+    everything needs, the behaviours) runs, instead of waiting cold."""
 
 
 _IN_JOB = False  # a worker: is a job running (SIGTERM then unwinds it) or is it idle (it exits at once)?
@@ -53,18 +51,12 @@ def _worker_init(parent: int) -> None:
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # blocked since the driver spawned us
     signal.signal(signal.SIGTERM, _worker_sigterm)
     try:
-        import ctypes
-
         ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG
     except Exception:  # noqa: BLE001 -- not Linux: the driver's signal handling still stops us
         pass
     if os.getppid() != parent:  # the driver died before prctl
         os._exit(0)
     try:  # tqdm's default lock is a multiprocessing semaphore, which a stopped worker would leak
-        import threading
-
-        from tqdm import tqdm
-
         tqdm.set_lock(threading.RLock())
     except Exception:  # noqa: BLE001
         pass

@@ -15,13 +15,16 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
+import subprocess
+import sys
 import tempfile
 from pathlib import Path
 from typing import Any
 
 from introspect.errors import UsageError
 from introspect.experiments.execute import JobReturn, run_job, worker_died
-from introspect.experiments.launchers import _watcher, signals_ignored
+from introspect.experiments.launchers import _watcher
+from introspect.experiments.launchers.signals import signals_ignored
 from introspect.experiments.plan import Job
 from introspect.fileio import atomic_write_bytes, os_fault
 
@@ -67,8 +70,6 @@ def _start_watcher(roots: set[int]) -> tuple[Any, int] | None:
     """The watcher (:mod:`._watcher`) of the processes ``roots`` and those below them, held by a pipe only this
     process writes to; None where processes cannot be listed. In a process session of its own, so that a signal to
     the driver's process group spares it."""
-    import subprocess
-    import sys
 
     if not roots or not _watcher.processes():
         return None

@@ -258,7 +258,7 @@ def _cost_items(summary: SweepSummary) -> list[Block]:
     return items
 
 
-def _sections(summary: SweepSummary, figures: Sequence[Path], meta: Mapping) -> list[Section]:
+def _sections(summary: SweepSummary, figures: Sequence[Path], meta: Mapping[str, Any]) -> list[Section]:
     """The report's sections, in order; the figures no section shows come in the "Figures" section."""
     secs: list[Section] = []
     collapsed = _collapsed_levels(summary)
@@ -272,7 +272,7 @@ def _sections(summary: SweepSummary, figures: Sequence[Path], meta: Mapping) -> 
     meta_keys = ["preset", "wall_time", "command", "machine", "date"]
     names = {"preset": "preset", "wall_time": "wall time", "command": "command", "machine": "machine", "date": "date",
              "sessions": "sessions (the wall time is their sum)"}
-    rows = []
+    rows: list[list[str]] = []
     for k in meta_keys + sorted(k for k in meta if k not in meta_keys):
         val = meta.get(k)
         rows.append([names.get(k, k), wall_time(val) if k == "wall_time" else ("—" if val is None else str(val))])
@@ -290,7 +290,7 @@ def _sections(summary: SweepSummary, figures: Sequence[Path], meta: Mapping) -> 
     exp2 = summary.experiment2
     if exp2 is not None:
         c = noise_collapsed(exp2)
-        items = [Paragraph(f"Noise {100 * float(exp2.noise):g} %. Success in %, 95 % bootstrap CIs over "
+        items: list[Block] = [Paragraph(f"Noise {100 * float(exp2.noise):g} %. Success in %, 95 % bootstrap CIs over "
                            "seeds in brackets; gains in percentage points (pp). Welch's t-test compares per-seed "
                            "mean success over training against bbrl (and against the control, bbrl_scaled). Seeds "
                            "reaching 80 %: on their own evaluation curve; locked: see Methods."),
@@ -307,7 +307,7 @@ def _sections(summary: SweepSummary, figures: Sequence[Path], meta: Mapping) -> 
     exp3 = summary.experiment3
     if exp3 is not None and exp3.by_noise:
         header = ["noise"]
-        rows = []
+        exp3_rows: list[list[str]] = []
         any_c = False
         for k in sorted(exp3.by_noise, key=float):
             blk = exp3.by_noise[k]
@@ -315,8 +315,10 @@ def _sections(summary: SweepSummary, figures: Sequence[Path], meta: Mapping) -> 
             any_c = any_c or c
             table = _variant_table(blk, full=False, collapsed=c)
             header = ["noise"] + list(table.header)
-            rows += [[f"{100 * float(k):g} %"] + list(row) for row in table.rows]
-        items = [Table(header, rows)] + ([_footnote(collapsed, collapse_threshold(summary))] if any_c else [])
+            exp3_rows += [[f"{100 * float(k):g} %"] + list(row) for row in table.rows]
+        items = [Table(header, exp3_rows)]
+        if any_c:
+            items.append(_footnote(collapsed, collapse_threshold(summary)))
         secs.append(Section("Experiment 3: robustness to noise", items))
     else:
         secs.append(Section("Experiment 3: robustness to noise", [Paragraph("Not run in this sweep.")]))

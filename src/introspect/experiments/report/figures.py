@@ -59,6 +59,10 @@ def _nan(values: Sequence[Any]) -> np.ndarray:
     return np.asarray([math.nan if v is None else v for v in values], dtype=float)
 
 
+def _percent(share: float | None) -> float:
+    return math.nan if share is None else 100 * share
+
+
 def _exp2_variants(summary: SweepSummary) -> dict[str, GroupSummary]:
     return dict(summary.experiment2.variants) if summary.experiment2 is not None else {}
 
@@ -187,7 +191,7 @@ def _vae_kl(summary: SweepSummary) -> Figure | None:
     fig = Figure(figsize=(5.6, 3.4))
     ax = fig.add_subplot(1, 1, 1)
     for i, (k, h) in enumerate(items):
-        kl = np.sort(_nan(h.kl_per_dim))[::-1]
+        kl = np.sort(_nan(h.kl_per_dim or []))[::-1]
         active = "?" if h.active_units is None else h.active_units
         latent = kl.size if h.latent is None else h.latent
         ax.plot(np.arange(1, kl.size + 1), kl, marker=".", ms=3, lw=1.2, color=f"C{i}",
@@ -214,9 +218,9 @@ def _bars(summary: SweepSummary) -> Figure | None:
     mean: list[StatBlock] = [variants[v].mean_success for v in names]
     for off, blocks, title, alpha in ((-w / 2, final, "final success", 0.95),
                                       (w / 2, mean, "mean success over training", 0.5)):
-        means = np.array([100 * b.mean for b in blocks])
-        lo = np.array([100 * (b.ci[0] if b.ci[0] is not None else b.mean) for b in blocks])
-        hi = np.array([100 * (b.ci[1] if b.ci[1] is not None else b.mean) for b in blocks])
+        means = np.array([_percent(b.mean) for b in blocks])
+        lo = np.array([_percent(b.ci[0] if b.ci[0] is not None else b.mean) for b in blocks])
+        hi = np.array([_percent(b.ci[1] if b.ci[1] is not None else b.mean) for b in blocks])
         err = np.vstack([np.maximum(means - lo, 0), np.maximum(hi - means, 0)])
         ax.bar(x + off, means, w, yerr=err, capsize=4, alpha=alpha, label=title,
                color=[_color(v, i) for i, v in enumerate(names)], edgecolor="k", lw=0.5)
