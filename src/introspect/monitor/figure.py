@@ -58,7 +58,7 @@ def plot_traces(record: MonitorRecord, path: str | Path, title: str) -> FigureEp
     succeeded, failed = pick_episodes(record)
     dims = [int(d) for d in np.argsort(-record.state.latent_mean.var(axis=0))[:LATENT_LINES]] \
         if len(record.phase) else []
-    fig = Figure(figsize=(9.0, 7.5), dpi=110)
+    fig = Figure(figsize=(9.0, 7.5), dpi=110, layout="constrained")  # room for a title of several lines
     FigureCanvasAgg(fig)
     axes = fig.subplots(3, 1, sharex=True)
     panels = [("reconstruction error", lambda rows: record.state.recon_error[rows]),
@@ -89,7 +89,6 @@ def plot_traces(record: MonitorRecord, path: str | Path, title: str) -> FigureEp
     axes[2].set_xlim(0, DECISIONS)
     missing = [what for what, e in (("succeeding", succeeded), ("failing", failed)) if e is None]
     fig.suptitle(title + "".join(f"\n(no {what} episode in this record)" for what in missing), fontsize=10)
-    fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     atomic_write_bytes(path, buf.getvalue())

@@ -125,8 +125,8 @@ def monitor(out: str | Path, vae: str | Path, config: MonitorConfig, behaviours:
         save_record(names[RECORD_FILE], record)
         where = FIXED_ORDER if run_dir is None or run_config is None else \
             f"choreographer {run_config.variant} ({'/'.join(run_dir.parts[-2:])})"
-        figure = plot_traces(record, names[FIGURE_FILE], f"{where}, noise {config.noise:.2f}: the VAE's reading of "
-                             "one succeeding and one failing episode (dashed: the decision points)")
+        figure = plot_traces(record, names[FIGURE_FILE], f"{where}, noise {config.noise:.2f}\nthe VAE's reading of "
+                             "one succeeding and one failing episode (dashed lines: the decision points)")
         result = MonitorResult(provenance=provenance, rows=len(record.phase),
                                success=round(float(record.success.mean()), 4),
                                failures=int((~record.success).sum()), timeouts=_timeouts(record), figure=figure,
