@@ -23,7 +23,7 @@ ALLOWED = {
     ("introspect/env/__init__.py", "gymnasium"): "gymnasium's plugin entry point: gymnasium imports this module "
                                                  "while it imports itself",
     ("introspect/experiments/launchers/ray.py", "ray"): EXTRA,
-    ("introspect/introspection/sb3.py", "stable_baselines3.common.vec_env"): EXTRA,
+    ("introspect/introspection/sb3/recording.py", "stable_baselines3.common.vec_env"): EXTRA,
     ("introspect/tblog.py", "torch.utils.tensorboard"): EXTRA,
     ("introspect/machine.py", "torch"): HELP,
     ("introspect/introspection/separation.py", "sklearn.metrics"): HEAVY,

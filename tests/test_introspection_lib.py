@@ -381,8 +381,8 @@ def test_vae_without_scaler_buffers_loads_as_unscaled():
 
 
 def test_vae_health_counts_active_units():
+    from introspect.introspection.health import vae_health
     from introspect.introspection.records import VaeHealth
-    from introspect.introspection.vae import vae_health
 
     torch.manual_seed(0)
     vae = VAE()

@@ -13,8 +13,8 @@ from typing import Any
 
 from introspect.choreographer import VARIANTS
 from introspect.experiments.cost import SweepCost
+from introspect.introspection.health import COLLAPSED_BELOW
 from introspect.introspection.records import TsneResult, VaeHealth
-from introspect.introspection.vae import COLLAPSED_BELOW
 from introspect.records import OMIT_NONE, JSONRecord
 
 SCHEMA_VERSION = 1
@@ -262,7 +262,7 @@ def _recorded_vae_health(summary: SweepSummary, noise: float) -> VaeHealth | Non
 
 def collapse_threshold(summary: SweepSummary) -> int:
     """Fewer active units than this and a VAE counts as collapsed: the rule its health records
-    (``introspection.vae.COLLAPSED_BELOW`` when it was trained; today's for older summaries)."""
+    (``introspection.health.COLLAPSED_BELOW`` when it was trained; today's for older summaries)."""
     for h in (summary.vae or {}).values():
         if isinstance(h.collapsed_below, int):
             return h.collapsed_below

@@ -1,6 +1,7 @@
 """Introspection: record the feature net's activations, learn a VAE over them, and measure
 how well its latent space separates the robot's behaviours (protocol §6)."""
 
+from introspect.introspection.health import vae_health
 from introspect.introspection.recorder import ACTIVATION_TYPES, ActivationRecorder
 from introspect.introspection.records import SeparationScores, TsneResult, VaeHealth, VaeInfo
 from introspect.introspection.separation import (
@@ -19,7 +20,6 @@ from introspect.introspection.vae import (
     load_vae,
     split_by_episode,
     train_vae,
-    vae_health,
     vae_loss,
 )
 

@@ -6,7 +6,6 @@ Each writes one artifact atomically; the VAE job checkpoints every epoch and res
 from __future__ import annotations
 
 import json
-import os
 import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -17,10 +16,10 @@ import torch
 from tqdm import tqdm
 
 from introspect.behaviours.driver import HeadsDriver
-from introspect.behaviours.io import behaviours_file, load_behaviours
-from introspect.behaviours.networks import ACTIVATION_DIM, FEATURE_ACTIVATION, FEATURE_LAYERS, FrozenPolicy, ReactiveNet
+from introspect.behaviours.io import load_behaviours
+from introspect.behaviours.networks import FEATURE_ACTIVATION, FEATURE_LAYERS, FrozenPolicy, ReactiveNet
 from introspect.env.expert import ExpertDriver
-from introspect.env.runner import BEHAVIOURS, RECORDING_STREAM, Driver, EpisodeRunner, EpisodeSeed, make_env
+from introspect.env.runner import BEHAVIOURS, RECORDING_STREAM, EpisodeRunner, EpisodeSeed, make_env
 from introspect.errors import NumericalFault, UsageError
 from introspect.fileio import (
     artifact_lock,
@@ -34,56 +33,27 @@ from introspect.fileio import (
     load_checkpoint,
     protect_inputs,
     read_json,
-    safe_np_load,
 )
 from introspect.introspection.checkpoint import CKPT_KEYS, CheckpointError
+from introspect.introspection.dataset import (
+    RecordingDriver,
+    claim_dataset_output,
+    dataset_meta,
+    dataset_point,
+    load_dataset,
+)
+from introspect.introspection.health import vae_health
 from introspect.introspection.io import load_vae_file, recording_differences, vae_info, vae_info_path, vae_outputs
 from introspect.introspection.recorder import ENCODER_POINT, POINTS, ActivationRecorder, Point
 from introspect.introspection.records import TsneResult, VaeHealth, VaeInfo
 from introspect.introspection.separation import latent_means, plot_tsne, separation_scores, tsne_2d
-from introspect.introspection.vae import VAEConfig, load_vae, split_by_episode, train_vae, vae_health
+from introspect.introspection.vae import VAEConfig, load_vae, split_by_episode, train_vae
 from introspect.options import MAX_SEED, Config, episodes_option, noise_option, option, seed_option
 from introspect.protocol import RECORDED_EPISODES
 
 VAE_DEFAULTS = VAEConfig()  # the split of a VAE whose info file does not say: the config's defaults
 RECORDING_DRIVERS = ("behaviours", "expert")  # who drives the recorded episodes
 MAX_RECORDED_EPISODES = 1_000_000  # activations are kept in memory: ~40 kB per episode (40 GB here)
-
-
-class RecordingDriver:
-    """Wraps the driver of the recorded episodes; runs the feature network on each step's (noisy)
-    network input, so the recorder's hooks see every driven step."""
-
-    def __init__(self, inner: Driver, net: ReactiveNet):
-        self.inner, self.net = inner, net
-        self.gripper, self.decides_after_timeout = inner.gripper, inner.decides_after_timeout
-        self.labels: list[int] = []
-        self.episode_ids: list[int] = []
-        self.steps: list[int] = []
-        self.episode = -1
-
-    def start_episode(self, seed):
-        self.episode += 1
-        self.step = 0
-        self.inner.start_episode(seed)
-
-    def start_phase(self, phase, net_input):
-        self.inner.start_phase(phase, net_input)
-
-    def command(self, phase, net_input, obs, goal):
-        with torch.no_grad():
-            self.net.features(torch.from_numpy(net_input).unsqueeze(0))  # the recorder keeps fc1, fc2 (1 row)
-        self.labels.append(phase)
-        self.episode_ids.append(self.episode)
-        self.steps.append(self.step)
-        self.step += 1
-        return self.inner.command(phase, net_input, obs, goal)
-
-    def end_phase(self, phase, completed):
-        self.inner.end_phase(phase, completed)
-
-    def end_episode(self, result):
-        self.inner.end_episode(result)
 
 
 @dataclass
@@ -141,64 +111,6 @@ def collect_activations(behaviours: ReactiveNet | str | Path | None, out: str | 
     )
     return {"rows": int(acts.shape[0]), "episodes": episodes, "driver": driver, "success": successes / episodes,
             "per_label": {BEHAVIOURS[k]: int((labels == k).sum()) for k in range(len(BEHAVIOURS))}, "out": str(out)}
-
-
-def claim_dataset_output(out: str | Path, behaviours: str | Path | None = None) -> None:
-    """collect-activations writes one new file: refuse an existing one, a bad name, an unwritable folder."""
-    out = Path(out)
-    if os.path.lexists(out):
-        raise UsageError(f"{out} exists; remove it or choose another --out")
-    beh = None
-    if behaviours is not None:
-        beh = behaviours_file(behaviours)
-    claim_outputs({"dataset": out}, {"behaviours": beh})
-
-
-def load_dataset(path: str | Path) -> dict[str, np.ndarray]:
-    """Load an activation dataset and check it (a UsageError says what is wrong with it).
-
-    Args:
-        path: an ``.npz`` written by ``collect-activations``: the FE's N × 256 activations, a behaviour
-            label (0, 1, 2) and an episode id per row, at least 2 episodes, every value finite.
-
-    Returns:
-        The dataset's arrays by key (``activations``, ``labels``, ``episodes``, ...).
-    """
-    data = safe_np_load(path, "activation dataset")
-    for key in ("activations", "labels", "episodes"):
-        if key not in data:
-            raise UsageError(f"activation dataset {path} has no '{key}' array")
-    acts, labels, episodes = data["activations"], data["labels"], data["episodes"]
-    if acts.ndim != 2 or acts.shape[1] != ACTIVATION_DIM or acts.dtype.kind not in "fiu":
-        raise UsageError(f"activation dataset {path}: expected numeric activations N×{ACTIVATION_DIM}, got "
-                         f"{acts.shape} {acts.dtype}")
-    if labels.ndim != 1 or episodes.ndim != 1 or len(labels) != len(acts) or len(episodes) != len(acts):
-        raise UsageError(f"activation dataset {path}: expected {len(acts)} labels and episode ids (1-D), got "
-                         f"shapes {labels.shape} and {episodes.shape}")
-    if episodes.dtype.kind not in "iu":
-        raise UsageError(f"activation dataset {path}: episode ids must be integers, got {episodes.dtype}")
-    if len(np.unique(data["episodes"])) < 2:
-        raise UsageError(f"activation dataset {path} holds fewer than 2 episodes: cannot split by episode")
-    if not np.isfinite(acts).all():
-        raise UsageError(f"activation dataset {path} holds NaN or inf")
-    if labels.dtype.kind not in "iu" or labels.min() < 0 or labels.max() > 2:
-        raise UsageError(f"activation dataset {path}: labels must be integers 0 (approach), 1 (grasp), 2 (retract)")
-    return data
-
-
-def dataset_meta(data: dict[str, np.ndarray]) -> dict:
-    """How the dataset was recorded (episodes, noise, seed, point, driver), ``{}`` if unknown."""
-    try:
-        meta = json.loads(str(data["meta"]))
-    except (KeyError, ValueError, AttributeError):
-        return {}
-    return meta if isinstance(meta, dict) else {}
-
-
-def dataset_point(data: dict[str, np.ndarray]) -> str:
-    """Where the dataset's activations were recorded (one of ``POINTS``; a dataset that does not say predates
-    the choice: ``ENCODER_POINT``)."""
-    return dataset_meta(data).get("point", ENCODER_POINT)
 
 
 def collapse_warning(health: VaeHealth, what: str) -> str | None:

@@ -1,4 +1,4 @@
-"""The introspection stage's records, defined once: what :func:`~.vae.vae_health` and
+"""The introspection stage's records, defined once: what :func:`~.health.vae_health` and
 :func:`~.separation.separation_scores` measure, the VAE's info file (``vae.json``, written by
 ``train-vae``) and the t-SNE job's result (the ``.json`` beside its figure). The jobs write them with
 ``to_json(keep_nan=True)`` (the files' bytes are those of the dicts they were before) and the sweep's
@@ -21,7 +21,7 @@ from introspect.records import REST, JSONRecord, optional_field
 @dataclass(frozen=True)
 class VaeHealth(JSONRecord):
     """Is a VAE's latent informative? Measured on its validation rows, without sampling
-    (:func:`~.vae.vae_health`)."""
+    (:func:`~.health.vae_health`)."""
 
     rows: int | None = optional_field()
     latent: int | None = optional_field()

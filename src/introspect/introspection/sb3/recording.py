@@ -1,15 +1,6 @@
-"""Introspection for a Stable-Baselines3 policy: record its activations, feed its internal state to a learner.
+"""Record a Stable-Baselines3 policy's activations (``record_sb3_activations``) and write them with the keys of
+``activations.npz`` (``save_activations``); SB3 itself is imported only where it is needed."""
 
-- :func:`record_sb3_activations` plays episodes of any SB3 model (PPO, SAC, ...) and records named
-  modules of its policy with :class:`ActivationRecorder` (hooks on the policy's own modules: the
-  policy runs its own ``predict``); :func:`save_activations` writes them with the keys of
-  ``activations.npz`` (activations, labels, label_names, episodes, steps, meta).
-- :class:`InternalStateObservation` appends the VAE's latent of the frozen policy's activations to
-  each observation, so an unchanged learner (SB3, CleanRL, ...) trains with internal states.
-
-``stable-baselines3`` is an optional extra (``introspect[sb3]``): it is imported inside the functions
-that need it, so this module imports without it.
-"""
 
 from __future__ import annotations
 
@@ -28,12 +19,9 @@ from torch import nn
 
 from introspect.errors import UsageError
 from introspect.fileio import atomic_savez
-from introspect.introspection.io import recording_problem
 from introspect.introspection.recorder import POINTS, ActivationRecorder, Point
 from introspect.introspection.records import VaeInfo
-from introspect.introspection.vae import VAE
 
-SB3_VARIANTS = ("means", "means_logvar", "sample", "scaled")  # what InternalStateObservation appends
 NO_LABEL = "none"  # label name when the env gives no label: every row gets label 0
 SB3_SOURCE = "stable-baselines3"  # a recording's "source"
 MAX_EPISODE_STEPS = 100_000  # record_sb3_activations' default bound on an episode's steps
@@ -42,7 +30,7 @@ MAX_LABEL = 2**62  # a label is an int64
 LabelFn = Callable[[np.ndarray, dict], int]
 
 
-def _policy_of(model_or_policy: Any) -> Any:  # an SB3 BasePolicy (SB3 is an optional extra)
+def policy_of(model_or_policy: Any) -> Any:  # an SB3 BasePolicy (SB3 is an optional extra)
     """The policy network of an SB3 algorithm (``model.policy``), or the policy itself."""
     policy = getattr(model_or_policy, "policy", model_or_policy)
     if not isinstance(policy, nn.Module) or not hasattr(policy, "predict"):
@@ -55,7 +43,7 @@ def policy_layers(model_or_policy: Any) -> list[str]:
 
     ``mlp_extractor.policy_net.*`` for on-policy actor-critics (PPO, A2C), ``actor.latent_pi.*`` for SAC,
     ``actor.mu.*`` for TD3/DDPG (its last Linear is the action output, left out)."""
-    policy = _policy_of(model_or_policy)
+    policy = policy_of(model_or_policy)
     modules = dict(policy.named_modules())
     for prefix, drop_last in (("mlp_extractor.policy_net", False), ("actor.latent_pi", False), ("actor.mu", True)):
         if prefix in modules:
@@ -82,7 +70,7 @@ def _vec_env(env: Any, model: Any) -> Any:
     raise ValueError(f"env must be a gymnasium.Env or an SB3 VecEnv, got {type(env).__name__}")
 
 
-def _layer_names(layers: str | Sequence[str] | None, policy: nn.Module) -> list[str]:
+def layer_names(layers: str | Sequence[str] | None, policy: nn.Module) -> list[str]:
     """``layers`` as a list of module names (one name given as a string is one layer), else the default."""
     if layers is None:
         return policy_layers(policy)
@@ -176,8 +164,8 @@ def record_sb3_activations(
         raise TypeError(f"label_names must be a list of names (str), got {label_names!r}")
     if not isinstance(label_key, str):
         raise TypeError(f"label_key must be a str, got {type(label_key).__name__}")
-    policy = _policy_of(model)
-    names = _layer_names(layers, policy)
+    policy = policy_of(model)
+    names = layer_names(layers, policy)
     venv = _vec_env(env, model)
     n_envs = venv.num_envs
     quota = [episodes // n_envs + (i < episodes % n_envs) for i in range(n_envs)]  # episodes kept per env
@@ -361,99 +349,7 @@ def save_activations(path: str | Path, dataset: Mapping[str, np.ndarray]) -> Non
     atomic_savez(path, exclusive=True, **{k: np.asarray(v) for k, v in dataset.items()})
 
 
-class InternalStateObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
-    """Append a frozen policy's internal state to each (flat ``Box``) observation.
-
-    ``variant``: ``"means"`` (the VAE's latent means of the policy's activations on this observation),
-    ``"means_logvar"`` (means ⊕ log-variances), ``"sample"`` (a sample of q(z|x), seeded by ``seed``
-    and reseeded by ``reset(seed=...)``) or ``"scaled"``, the scaling control: the activations
-    themselves, standardised with the VAE's input statistics (no VAE), as the project's ``bbrl_scaled``.
-    ``layers`` must be those the VAE was trained on (default :func:`policy_layers`), at the same ``point``.
-    The policy and VAE are used under ``torch.no_grad`` in eval mode: nothing of them trains.
-
-    ``recording``: the recording the VAE was trained on (what :func:`record_sb3_activations` returned, its
-    ``meta``, or the :class:`~.records.VaeInfo` of a VAE file). Given, the wrapper refuses a VAE that is not
-    its teacher's, with the check every user of a VAE makes (:func:`~.io.recording_problem`): the recording
-    must be of this policy (its class and its weights' sha256), of these ``layers``, at this ``point``.
-    Without it only the width is checked.
-    """
-
-    def __init__(self, env: gym.Env, policy: Any, vae: VAE, variant: str = "means",
-                 layers: str | Sequence[str] | None = None, point: Point = "post", seed: int = 0,
-                 recording: Mapping[str, Any] | VaeInfo | None = None) -> None:
-        # recorded so that env.spec.make() rebuilds the wrapper (check_env does), in this process
-        gym.utils.RecordConstructorArgs.__init__(self, policy=policy, vae=vae, variant=variant, layers=layers,
-                                                 point=point, seed=seed, recording=recording)
-        gym.ObservationWrapper.__init__(self, env)
-        if variant not in SB3_VARIANTS:
-            raise ValueError(f"unknown variant {variant!r}; choose from {', '.join(SB3_VARIANTS)}")
-        space = env.observation_space
-        if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1:
-            raise ValueError(f"InternalStateObservation needs a flat Box observation space, got {space}")
-        if not isinstance(vae, VAE):
-            raise ValueError(f"vae must be an introspect VAE (load_vae(state)), got {type(vae).__name__}")
-        self.policy = _policy_of(policy)
-        self.policy.set_training_mode(False)
-        self.vae = vae.eval()
-        self.variant = variant
-        self.layers = _layer_names(layers, self.policy)
-        self._recorder = ActivationRecorder(self.policy, self.layers, point=point)  # ValueError: unknown name
-        if recording is not None:
-            problem = recording_problem(_recording_meta(recording), self.teacher_recording(point), "the teacher")
-            if problem is not None:
-                raise ValueError(f"the VAE {problem}")
-        self._gen = torch.Generator().manual_seed(int(seed))
-        width = self._activations(np.zeros(space.shape, dtype=space.dtype)).shape[-1]
-        if width != vae.input_dim:
-            raise ValueError(f"the VAE takes {vae.input_dim} inputs but layers {self.layers} give {width} "
-                             "activations: train it on these layers' recording")
-        extra = {"means": vae.latent, "sample": vae.latent, "means_logvar": 2 * vae.latent, "scaled": width}[variant]
-        low = np.concatenate([np.broadcast_to(space.low, space.shape), np.full(extra, -np.inf)]).astype(np.float32)
-        high = np.concatenate([np.broadcast_to(space.high, space.shape), np.full(extra, np.inf)]).astype(np.float32)
-        self.observation_space = gym.spaces.Box(low, high, dtype=np.float32)
-
-    def teacher_recording(self, point: str) -> dict[str, Any]:
-        """What a recording of this wrapper's teacher states about its network (:func:`record_sb3_activations`'
-        ``meta``)."""
-        return {"source": SB3_SOURCE, "policy": type(self.policy).__name__, "layers": self.layers, "point": point,
-                "policy_sha256": module_sha256(self.policy)}
-
-    def _activations(self, obs: np.ndarray) -> torch.Tensor:
-        """The policy's recorded activations (1 × D) on one observation, through its own ``predict``."""
-        self._recorder.clear()
-        with self._recorder:
-            self.policy.predict(np.asarray(obs, dtype=self.env.observation_space.dtype), deterministic=True)
-        missing = [n for n in self.layers if not self._recorder.calls(n)]
-        if missing:
-            raise ValueError(f"layer(s) {missing} did not run in the policy's predict; record the actor's layers")
-        return self._recorder.activations().reshape(1, -1)
-
-    def internal_state(self, obs: np.ndarray) -> np.ndarray:
-        """What is appended to ``obs`` (float32, 1-D)."""
-        x = self._activations(obs)
-        with torch.no_grad():
-            if self.variant == "scaled":
-                out = self.vae.scale(x)
-            else:
-                mu, logvar = self.vae.encode(x)
-                if self.variant == "means":
-                    out = mu
-                elif self.variant == "means_logvar":
-                    out = torch.cat([mu, logvar], dim=-1)
-                else:
-                    out = self.vae.reparameterize(mu, logvar, self._gen)
-        return out.reshape(-1).numpy().astype(np.float32)
-
-    def observation(self, observation: np.ndarray) -> np.ndarray:
-        return np.concatenate([np.asarray(observation, dtype=np.float32), self.internal_state(observation)])
-
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        if seed is not None:  # the same seed, the same samples: reset(seed) is reproducible
-            self._gen.manual_seed(int(seed))
-        return super().reset(seed=seed, options=options)
-
-
-def _recording_meta(recording: Any) -> dict[str, Any]:
+def recording_meta(recording: Any) -> dict[str, Any]:
     """The settings of a recording: a dataset's ``meta``, a ``meta`` dict itself, or a VAE info's recording."""
     if isinstance(recording, VaeInfo):
         return {**(recording.recording or {}), "point": recording.recorded_point()}

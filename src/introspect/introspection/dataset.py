@@ -1,0 +1,112 @@
+"""The activation dataset ``collect-activations`` writes: the driver that records it (the FE run on every
+driven step) and its checked reading back (``load_dataset``), with how it was recorded (``dataset_meta``)."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from introspect.behaviours.io import behaviours_file
+from introspect.behaviours.networks import ACTIVATION_DIM, ReactiveNet
+from introspect.env.runner import Driver
+from introspect.errors import UsageError
+from introspect.fileio import claim_outputs, safe_np_load
+from introspect.introspection.recorder import ENCODER_POINT
+
+
+class RecordingDriver:
+    """Wraps the driver of the recorded episodes; runs the feature network on each step's (noisy)
+    network input, so the recorder's hooks see every driven step."""
+
+    def __init__(self, inner: Driver, net: ReactiveNet):
+        self.inner, self.net = inner, net
+        self.gripper, self.decides_after_timeout = inner.gripper, inner.decides_after_timeout
+        self.labels: list[int] = []
+        self.episode_ids: list[int] = []
+        self.steps: list[int] = []
+        self.episode = -1
+
+    def start_episode(self, seed):
+        self.episode += 1
+        self.step = 0
+        self.inner.start_episode(seed)
+
+    def start_phase(self, phase, net_input):
+        self.inner.start_phase(phase, net_input)
+
+    def command(self, phase, net_input, obs, goal):
+        with torch.no_grad():
+            self.net.features(torch.from_numpy(net_input).unsqueeze(0))  # the recorder keeps fc1, fc2 (1 row)
+        self.labels.append(phase)
+        self.episode_ids.append(self.episode)
+        self.steps.append(self.step)
+        self.step += 1
+        return self.inner.command(phase, net_input, obs, goal)
+
+    def end_phase(self, phase, completed):
+        self.inner.end_phase(phase, completed)
+
+    def end_episode(self, result):
+        self.inner.end_episode(result)
+
+
+def claim_dataset_output(out: str | Path, behaviours: str | Path | None = None) -> None:
+    """collect-activations writes one new file: refuse an existing one, a bad name, an unwritable folder."""
+    out = Path(out)
+    if os.path.lexists(out):
+        raise UsageError(f"{out} exists; remove it or choose another --out")
+    beh = None
+    if behaviours is not None:
+        beh = behaviours_file(behaviours)
+    claim_outputs({"dataset": out}, {"behaviours": beh})
+
+
+def load_dataset(path: str | Path) -> dict[str, np.ndarray]:
+    """Load an activation dataset and check it (a UsageError says what is wrong with it).
+
+    Args:
+        path: an ``.npz`` written by ``collect-activations``: the FE's N × 256 activations, a behaviour
+            label (0, 1, 2) and an episode id per row, at least 2 episodes, every value finite.
+
+    Returns:
+        The dataset's arrays by key (``activations``, ``labels``, ``episodes``, ...).
+    """
+    data = safe_np_load(path, "activation dataset")
+    for key in ("activations", "labels", "episodes"):
+        if key not in data:
+            raise UsageError(f"activation dataset {path} has no '{key}' array")
+    acts, labels, episodes = data["activations"], data["labels"], data["episodes"]
+    if acts.ndim != 2 or acts.shape[1] != ACTIVATION_DIM or acts.dtype.kind not in "fiu":
+        raise UsageError(f"activation dataset {path}: expected numeric activations N×{ACTIVATION_DIM}, got "
+                         f"{acts.shape} {acts.dtype}")
+    if labels.ndim != 1 or episodes.ndim != 1 or len(labels) != len(acts) or len(episodes) != len(acts):
+        raise UsageError(f"activation dataset {path}: expected {len(acts)} labels and episode ids (1-D), got "
+                         f"shapes {labels.shape} and {episodes.shape}")
+    if episodes.dtype.kind not in "iu":
+        raise UsageError(f"activation dataset {path}: episode ids must be integers, got {episodes.dtype}")
+    if len(np.unique(data["episodes"])) < 2:
+        raise UsageError(f"activation dataset {path} holds fewer than 2 episodes: cannot split by episode")
+    if not np.isfinite(acts).all():
+        raise UsageError(f"activation dataset {path} holds NaN or inf")
+    if labels.dtype.kind not in "iu" or labels.min() < 0 or labels.max() > 2:
+        raise UsageError(f"activation dataset {path}: labels must be integers 0 (approach), 1 (grasp), 2 (retract)")
+    return data
+
+
+def dataset_meta(data: dict[str, np.ndarray]) -> dict:
+    """How the dataset was recorded (episodes, noise, seed, point, driver), ``{}`` if unknown."""
+    try:
+        meta = json.loads(str(data["meta"]))
+    except (KeyError, ValueError, AttributeError):
+        return {}
+    return meta if isinstance(meta, dict) else {}
+
+
+def dataset_point(data: dict[str, np.ndarray]) -> str:
+    """Where the dataset's activations were recorded (one of ``POINTS``; a dataset that does not say predates
+    the choice: ``ENCODER_POINT``)."""
+    return dataset_meta(data).get("point", ENCODER_POINT)
