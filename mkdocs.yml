@@ -38,6 +38,8 @@ exclude_docs: |
   hooks/
 not_in_nav: |
   /sb3-example/results.md
+  /monitor/tables.md
+  /monitor/tables-noise.md
 
 validation:
   omitted_files: warn
@@ -110,4 +112,5 @@ nav:
       - "Results: the paper preset": results-paper.md
       - "Results: the quick preset": results-quick.md
       - "Results: a Stable-Baselines3 learner": sb3-example.md
+      - "Experiment 4: the monitor": monitor.md
   - Changelog: changelog.md
