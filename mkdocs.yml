@@ -103,6 +103,7 @@ nav:
           - introspect.behaviours: reference/api/behaviours.md
           - introspect.introspection: reference/api/introspection.md
           - introspect.choreographer: reference/api/choreographer.md
+          - introspect.monitor: reference/api/monitor.md
           - introspect.experiments: reference/api/experiments.md
   - Explanation:
       - The protocol: protocol.md

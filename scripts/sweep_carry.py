@@ -29,8 +29,9 @@ from pathlib import Path
 from introspect.errors import InUseError, UsageError
 from introspect.experiments import layout
 from introspect.experiments.presets import PRESET_FILE, Preset, preset_from_dict
-from introspect.fileio import LOCK_NAME, os_fault
+from introspect.fileio import os_fault
 from introspect.introspection.io import vae_outputs
+from introspect.locks import LOCK_NAME
 from introspect.rundir import RESULT_FILE, TB_DIR
 from safe_copy import copy_file, dest_problem, new_folder, read_source, run, walk
 

@@ -17,7 +17,8 @@ from introspect.options import ConfigError, add_options, check_fields, config_fr
 SRC = Path(cli.__file__).parent
 # The pipeline's stages, in order: a stage may import from an earlier one, never from a later one.
 STAGES = ["env", "behaviours", "introspection", "choreographer", "monitor", "experiments"]
-SHARED = {"errors", "fileio", "options", "protocol", "records", "rundir", "machine", "tblog"}  # below every stage
+# below every stage
+SHARED = {"errors", "fileio", "locks", "options", "protocol", "records", "rundir", "machine", "tblog"}
 
 
 def _imports(path: Path) -> set[str]:

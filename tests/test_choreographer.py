@@ -342,18 +342,19 @@ def test_run_config_as_read(tmp_path, finished_run):
 
 
 def test_an_old_runs_config_renders_with_our_phase_commands(tmp_path, finished_run, monkeypatch):
+    from introspect.choreographer import trained
     from introspect.experiments import render
 
     run = shutil.copytree(finished_run, tmp_path / "run")
     _rewrite(run / "config.json", lambda c: {k: v for k, v in c.items() if k != "phase_commands"})
     seen = []
-    real = render.ChoreographerDriver
+    real = trained.ChoreographerDriver
 
     def driver(*args, **kwargs):
         seen.append(kwargs["phase_commands"])
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(render, "ChoreographerDriver", driver)
+    monkeypatch.setattr(trained, "ChoreographerDriver", driver)
     out = render.render_episode(tmp_path / "x.gif", run_dir=run, config=render.RenderConfig(size=(32, 24)))
     assert seen == ["ours"] and out["frames"] > 0 and (tmp_path / "x.gif").stat().st_size > 0
 

@@ -18,7 +18,8 @@ def test_help_lists_commands():
     r = run_cli("--help")
     assert r.returncode == 0
     for name in ["expert", "train-behaviours", "evaluate-behaviours", "collect-activations", "train-vae", "tsne",
-                 "train-choreographer", "reproduce", "report", "render", "bench"]:
+                 "train-choreographer", "fe-diagnostics", "monitor", "predict-state", "reproduce", "report", "render",
+                 "bench"]:
         assert name in r.stdout
 
 

@@ -113,14 +113,14 @@ def test_render_refuses_a_run_whose_encoder_is_not_the_feature_networks(tmp_path
     from introspect.choreographer.actor_critic import ActorCritic
     from introspect.choreographer.readouts import make_readout
     from introspect.choreographer.train import ChoreographerConfig
-    from introspect.experiments.render import _choreographer_driver
+    from introspect.choreographer.trained import trained_driver
     from introspect.rundir import MODEL_FILE
 
     readout = make_readout("means", VAE(32))
     torch.save({"model": ActorCritic(readout.d_in).state_dict(), "readout": readout.state_dict()},
                tmp_path / MODEL_FILE)
     with pytest.raises(UsageError, match="reads 32 activations"):
-        _choreographer_driver(tmp_path, ChoreographerConfig("means"), FrozenPolicy(load_behaviours()))
+        trained_driver(tmp_path, ChoreographerConfig("means"), FrozenPolicy(load_behaviours()))
 
 
 # ----------------------------------------------------------------------------- broken VAE weights

@@ -17,7 +17,7 @@ from introspect.experiments.jobs import SweepConfig, reproduce
 from introspect.experiments.layout import SweepLayout
 from introspect.experiments.plan import STEPS_PER_EPISODE, plan
 from introspect.experiments.presets import PRESETS
-from introspect.fileio import DirectoryLock
+from introspect.locks import DirectoryLock
 
 N_SMOKE_RUNS = sum(j.kind == "choreographer" for j in plan(PRESETS["smoke"]))
 COST_FIELDS = {"kind", "status", "wall_seconds", "cpu_seconds", "env_steps", "physics_seconds", "expected_steps"}

@@ -153,7 +153,7 @@ def test_nan_in_one_run_fails_that_run_only(tmp_path):
 
 
 def test_second_reproduce_on_same_dir_exits_2(tmp_path):
-    from introspect.fileio import DirectoryLock
+    from introspect.locks import DirectoryLock
 
     out = tmp_path / "locked"
     with DirectoryLock(out):

@@ -26,7 +26,8 @@ from hypothesis import strategies as st
 
 from introspect import cli
 from introspect.errors import MachineFault, UsageError
-from introspect.fileio import DirectoryLock, atomic_write_bytes, claim_outputs
+from introspect.fileio import atomic_write_bytes, claim_outputs
+from introspect.locks import DirectoryLock
 
 SRC = str(Path(__file__).resolve().parents[1] / "src")
 CLI = [sys.executable, "-m", "introspect.cli"]

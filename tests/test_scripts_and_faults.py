@@ -263,7 +263,7 @@ def test_carry_refuses_a_dest_inside_the_sweep_and_a_sweep_inside_dest(repo, tmp
 
 
 def test_carry_refuses_a_sweep_whose_lock_a_live_process_holds(repo, tmp_path):
-    from introspect.fileio import DirectoryLock
+    from introspect.locks import DirectoryLock
 
     sweep = _carry_sweep(tmp_path / "s")
     with DirectoryLock(sweep):

@@ -9,6 +9,7 @@ import argparse
 import importlib
 import json
 import os
+import platform
 import re
 import signal
 import sys
@@ -473,8 +474,6 @@ _GL_RENDER = {"Linux": ("egl", "osmesa", "glfw")}  # what Gymnasium's offscreen 
 def _mujoco_gl_problem(command: str) -> str | None:
     """Why the MUJOCO_GL setting cannot work here, in one line, or None. MuJoCo refuses a value it does not
     know as it is imported, for every command; ``render`` needs one that renders."""
-    import platform
-
     value = os.environ.get("MUJOCO_GL")
     if value is None:
         return None

@@ -25,8 +25,6 @@ from typing import Any, TypeVar
 
 from introspect.errors import UsageError
 from introspect.fileio import (
-    LOCK_NAME,
-    DirectoryLock,
     atomic_torch_save,
     atomic_write_json,
     atomic_write_text,
@@ -35,6 +33,7 @@ from introspect.fileio import (
     os_fault,
     read_json,
 )
+from introspect.locks import LOCK_NAME, DirectoryLock
 from introspect.options import flag_of
 
 CONFIG_FILE = "config.json"  # identity of the run (+ MACHINE_KEY)

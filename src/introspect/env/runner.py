@@ -125,6 +125,7 @@ BENCH_STREAM = 9  # ``introspect bench``: the physics and env-step episodes
 BENCH_TRAINING_STREAM = 0  # ``introspect bench``: the cloning and choreographer-training episodes
 FE_DIAGNOSTICS_STREAM = 11  # ``introspect fe-diagnostics``: the expert episodes whose fc2 it reads
 FE_SEQUENCE_STREAM = 12  # ``introspect fe-diagnostics``: the fixed behaviour sequences' episodes
+MONITOR_STREAM = 13  # ``introspect monitor``: never an episode anything was trained or evaluated on
 # Lanes of a lockstep evaluation (run_lockstep): the episodes batched in one forward. Part of what a run
 # computes (the batch size can move a matmul's last bits); beyond ~25 the batch saves no more overhead.
 LOCKSTEP_LANES = 25

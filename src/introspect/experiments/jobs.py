@@ -23,7 +23,7 @@ from introspect.experiments.projection import (
 from introspect.experiments.render import RenderConfig, render_episode
 from introspect.experiments.sweep import SweepConfig
 from introspect.experiments.sweep import reproduce as run_sweep
-from introspect.fileio import DirectoryLock
+from introspect.locks import DirectoryLock
 
 
 def plan_sweep(config: SweepConfig) -> Projection:

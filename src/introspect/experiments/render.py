@@ -17,49 +17,13 @@ from PIL import Image, ImageDraw
 from introspect.behaviours.driver import HeadsDriver
 from introspect.behaviours.io import load_behaviours
 from introspect.behaviours.networks import FrozenPolicy
-from introspect.choreographer import INTERNAL_STATE_VARIANTS
-from introspect.choreographer.actor_critic import ActorCritic
-from introspect.choreographer.readouts import make_readout
-from introspect.choreographer.train import ChoreographerConfig, ChoreographerDriver, read_run_config
+from introspect.choreographer.train import ChoreographerDriver, read_run_config
+from introspect.choreographer.trained import trained_driver
 from introspect.env.runner import BEHAVIOURS, EVAL_SEED, EVAL_STREAM, HOLD, PHASES, EpisodeRunner, EpisodeSeed, make_env
 from introspect.errors import UsageError
-from introspect.fileio import atomic_write_bytes, claim_outputs, protect_inputs, safe_torch_load
-from introspect.introspection.io import fe_vae_problem
-from introspect.introspection.records import VaeInfo
-from introspect.introspection.vae import VAE, load_vae
+from introspect.fileio import atomic_write_bytes, claim_outputs, protect_inputs
 from introspect.options import Config, option
 from introspect.rundir import CONFIG_FILE, MODEL_FILE
-
-
-def _choreographer_driver(run_dir: Path, run: ChoreographerConfig, policy: FrozenPolicy) -> ChoreographerDriver:
-    """The greedy actor-critic of the finished run in ``run_dir``, whose config is ``run``."""
-
-    ck = safe_torch_load(run_dir / MODEL_FILE, "choreographer model")
-    if not isinstance(ck, dict) or not {"model", "readout"} <= set(ck):
-        raise UsageError(f"{run_dir} is not a finished train-choreographer run ({MODEL_FILE})")
-    encoder = None
-    if run.variant == "bbrl_scaled":  # only the VAE's statistics, which model.pt's readout carries
-        encoder = VAE()
-    elif run.variant in INTERNAL_STATE_VARIANTS:
-        enc_state = {k[len("encoder."):]: v for k, v in ck["readout"].items() if k.startswith("encoder.")}
-        try:
-            encoder = load_vae(enc_state)
-        except (ValueError, TypeError) as exc:
-            raise UsageError(f"{run_dir / MODEL_FILE}: {exc}") from None
-        # the one check of a VAE; the record of the run's VAE file was checked when the run trained
-        problem = fe_vae_problem(VaeInfo(), encoder)
-        if problem is not None:
-            raise UsageError(f"{run_dir / MODEL_FILE}: its encoder {problem}")
-    if run.fc2_centre:
-        encoder = VAE()  # the mean is in model.pt's readout
-    readout = make_readout(run.variant, encoder, fc2_gain=run.fc2_gain, fc2_centre=run.fc2_centre)
-    model = ActorCritic(readout.d_in)
-    try:
-        model.load_state_dict(ck["model"])
-        readout.load_state_dict(ck["readout"])
-    except (RuntimeError, KeyError) as exc:
-        raise UsageError(f"{run_dir / MODEL_FILE} does not match variant {run.variant}: {exc}") from None
-    return ChoreographerDriver(policy, readout, model, "greedy", learn=False, phase_commands=run.phase_commands)
 
 
 @dataclass
@@ -93,7 +57,7 @@ def render_episode(out: str | Path, run_dir: str | Path | None = None, behaviour
     policy = FrozenPolicy(load_behaviours(behaviours))
     driver: ChoreographerDriver | HeadsDriver
     if run is not None and run_dir is not None:
-        driver, title = _choreographer_driver(Path(run_dir), run, policy), f"choreographer: {run.variant}"
+        driver, title = trained_driver(Path(run_dir), run, policy), f"choreographer: {run.variant}"
     else:
         driver, title = HeadsDriver(policy), "fixed order"
     env = make_env(render_mode="rgb_array", width=size[0], height=size[1])

@@ -22,7 +22,6 @@ from introspect.env.expert import ExpertDriver
 from introspect.env.runner import BEHAVIOURS, RECORDING_STREAM, EpisodeRunner, EpisodeSeed, make_env
 from introspect.errors import NumericalFault, UsageError
 from introspect.fileio import (
-    artifact_lock,
     atomic_savez,
     atomic_torch_save,
     atomic_write_csv,
@@ -48,6 +47,7 @@ from introspect.introspection.recorder import ENCODER_POINT, POINTS, ActivationR
 from introspect.introspection.records import TsneResult, VaeHealth, VaeInfo
 from introspect.introspection.separation import latent_means, plot_tsne, separation_scores, tsne_2d
 from introspect.introspection.vae import VAEConfig, load_vae, split_by_episode, train_vae
+from introspect.locks import artifact_lock
 from introspect.options import MAX_SEED, Config, episodes_option, noise_option, option, seed_option
 from introspect.protocol import RECORDED_EPISODES
 

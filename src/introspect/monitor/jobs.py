@@ -17,7 +17,9 @@ from introspect.behaviours.io import behaviours_file, load_behaviours
 from introspect.behaviours.networks import FrozenPolicy
 from introspect.choreographer.records import SHIPPED
 from introspect.choreographer.train import read_run_config
+from introspect.choreographer.trained import trained_driver
 from introspect.env import BEHAVIOURS
+from introspect.env.runner import MONITOR_STREAM
 from introspect.errors import UsageError
 from introspect.fileio import (
     atomic_write_json,
@@ -30,7 +32,7 @@ from introspect.fileio import (
 from introspect.introspection.io import load_vae_file, vae_info_path
 from introspect.introspection.vae import VAE
 from introspect.monitor.figure import FigureEpisodes, plot_traces
-from introspect.monitor.play import MONITOR_STREAM, play_monitored, run_driver
+from introspect.monitor.play import play_monitored
 from introspect.monitor.predict import CI_LEVEL, MAX_ITER
 from introspect.monitor.records import FIXED_ORDER, MonitorProvenance, MonitorRecord, load_record, save_record
 from introspect.monitor.tables import tables_markdown
@@ -113,7 +115,7 @@ def monitor(out: str | Path, vae: str | Path, config: MonitorConfig, behaviours:
     run_config = read_run_config(run_dir) if run_dir is not None else None  # before any network loads
     encoder = load_vae_file(vae)
     policy = FrozenPolicy(load_behaviours(behaviours))
-    controller = run_driver(run_dir, run_config, policy) if run_dir is not None and run_config is not None \
+    controller = trained_driver(run_dir, run_config, policy) if run_dir is not None and run_config is not None \
         else HeadsDriver(policy)
     provenance = MonitorProvenance(
         controller=FIXED_ORDER if run_dir is None else str(run_dir),
