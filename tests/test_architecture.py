@@ -18,7 +18,7 @@ SRC = Path(cli.__file__).parent
 # The pipeline's stages, in order: a stage may import from an earlier one, never from a later one.
 STAGES = ["env", "behaviours", "introspection", "choreographer", "monitor", "experiments"]
 # below every stage
-SHARED = {"errors", "fileio", "locks", "options", "protocol", "records", "rundir", "machine", "tblog"}
+SHARED = {"errors", "fileio", "loading", "locks", "options", "protocol", "records", "rundir", "machine", "tblog"}
 
 
 def _imports(path: Path) -> set[str]:

@@ -34,7 +34,7 @@ from introspect.experiments.bench_result import MAX_RATE, MIN_RATE, BenchResult
 from introspect.experiments.presets import PRESETS
 from introspect.experiments.projection import MAX_BENCH_BYTES, Rates, project
 from introspect.experiments.results import VALUE_BOUND, RunLoadError, load_run
-from introspect.fileio import MAX_JSON_BYTES, InputError, read_bounded_bytes, read_json
+from introspect.loading import MAX_JSON_BYTES, InputError, read_bounded_bytes, read_json
 from introspect.options import MAX_EPISODES
 
 SMOKE = PRESETS["smoke"]  # 12 training episodes, an evaluation every 6

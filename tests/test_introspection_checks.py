@@ -17,10 +17,10 @@ from torch import nn
 
 from introspect import cli
 from introspect.errors import UsageError
-from introspect.fileio import safe_torch_load
 from introspect.introspection import VAE, ActivationRecorder, VAEConfig, load_vae, train_vae, vae_health
 from introspect.introspection.io import load_vae_file
 from introspect.introspection.jobs import train_vae_job
+from introspect.loading import safe_torch_load
 
 ENV_ID = "CartPole-v1"
 LAYERS = ["mlp_extractor.policy_net.0", "mlp_extractor.policy_net.2"]

@@ -10,11 +10,12 @@ import torch
 from introspect.behaviours.io import load_behaviours
 from introspect.choreographer.train import ChoreographerConfig, train_choreographer
 from introspect.errors import UsageError
-from introspect.fileio import atomic_write_json, safe_np_load, safe_torch_load
+from introspect.fileio import atomic_write_json
 from introspect.introspection.io import vae_info
 from introspect.introspection.jobs import RecordingConfig, TsneConfig, collect_activations, train_vae_job, tsne_job
 from introspect.introspection.records import TsneResult, VaeHealth, VaeInfo
 from introspect.introspection.vae import N_PARAMETERS, VAEConfig, load_vae
+from introspect.loading import safe_np_load, safe_torch_load
 
 
 @pytest.fixture(scope="module")

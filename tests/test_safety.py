@@ -429,7 +429,7 @@ def test_train_vae_resume_refuses_another_identity(art, vae_ckpt, change, field)
 def test_train_vae_resume_continues_to_more_epochs_and_refuses_another_lr(art, vae_ckpt):
     """The command line resumes by the library's rule (one copy of it): more --epochs continue the run, as a
     fresh run of that many epochs goes; another --lr is refused, exit 2, one line, nothing touched."""
-    from introspect.fileio import safe_torch_load
+    from introspect.loading import safe_torch_load
 
     data = art / "data.npz"
     before = snapshot(vae_ckpt.parent)

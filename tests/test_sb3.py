@@ -13,7 +13,6 @@ from gymnasium.utils.env_checker import check_env  # noqa: E402
 from stable_baselines3 import PPO  # noqa: E402
 
 from introspect.errors import UsageError  # noqa: E402
-from introspect.fileio import safe_np_load  # noqa: E402
 from introspect.introspection import VAEConfig, load_vae, train_vae, vae_health  # noqa: E402
 from introspect.introspection.sb3 import (  # noqa: E402
     SB3_VARIANTS,
@@ -22,6 +21,7 @@ from introspect.introspection.sb3 import (  # noqa: E402
     record_sb3_activations,
     save_activations,
 )
+from introspect.loading import safe_np_load
 
 ENV_ID = "CartPole-v1"
 LAYERS = ["mlp_extractor.policy_net.0", "mlp_extractor.policy_net.2"]  # SB3's default [64, 64] actor MLP

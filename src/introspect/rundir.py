@@ -24,15 +24,8 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from introspect.errors import UsageError
-from introspect.fileio import (
-    atomic_torch_save,
-    atomic_write_json,
-    atomic_write_text,
-    check_writable_dir,
-    load_checkpoint,
-    os_fault,
-    read_json,
-)
+from introspect.fileio import atomic_torch_save, atomic_write_json, atomic_write_text, check_writable_dir, os_fault
+from introspect.loading import load_checkpoint, read_json
 from introspect.locks import LOCK_NAME, DirectoryLock
 from introspect.options import flag_of
 

@@ -8,7 +8,8 @@ import torch
 
 from introspect.behaviours.networks import ReactiveNet
 from introspect.errors import UsageError
-from introspect.fileio import atomic_torch_save, atomic_write_json, check_state_dict, safe_torch_load
+from introspect.fileio import atomic_torch_save, atomic_write_json
+from introspect.loading import check_state_dict, safe_torch_load
 
 BEHAVIOURS_FILE = "behaviours.pt"
 # The shipped behaviours, cloned noise-free. Every noise level uses them: the reference's cloning has no

@@ -11,10 +11,10 @@ from introspect.choreographer.actor_critic import ActorCritic
 from introspect.choreographer.readouts import make_readout
 from introspect.choreographer.train import ChoreographerConfig, ChoreographerDriver
 from introspect.errors import UsageError
-from introspect.fileio import safe_torch_load
 from introspect.introspection.io import fe_vae_problem
 from introspect.introspection.records import VaeInfo
 from introspect.introspection.vae import VAE, load_vae
+from introspect.loading import safe_torch_load
 from introspect.rundir import MODEL_FILE
 
 

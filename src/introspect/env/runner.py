@@ -112,9 +112,8 @@ class DriverBase:
         pass
 
 
-# The streams of EpisodeSeed.derive. Within one run, episodes of different purposes never share their
-# seeds (runs of different kinds may reuse a number: they never mix). The numbers are part of every
-# recorded result: changing one changes the runs.
+# The streams of EpisodeSeed.derive: within one run, episodes of different purposes never share seeds (runs
+# of different kinds may reuse a number: they never mix). Part of every recorded result: never renumber.
 CLONING_STREAMS = (0, 1, 2)  # behaviour cloning: stage k's episodes (approach, grasp, retract)
 CHOREOGRAPHER_TRAIN_STREAM = 0  # the choreographer's training episodes
 EVAL_STREAM = 1  # the choreographer's greedy evaluations (always with EVAL_SEED) and the video

@@ -19,9 +19,10 @@ from introspect.experiments.presets import PRESET_FILE, Preset, preset_from_dict
 from introspect.experiments.report import REPORT_HTML, REPORT_MD, SUMMARY_JSON, build_report, write_summary
 from introspect.experiments.summarize import summarize_sweep
 from introspect.experiments.sweep import run_mismatch, unplanned_runs
-from introspect.fileio import atomic_write_json, check_writable_dir, os_fault, read_json, read_json_dict
+from introspect.fileio import atomic_write_json, check_writable_dir, os_fault
 from introspect.introspection.io import vae_info
 from introspect.introspection.records import TsneResult, VaeHealth
+from introspect.loading import read_json, read_json_dict
 from introspect.machine import machine_info
 
 if TYPE_CHECKING:

@@ -30,7 +30,7 @@ from introspect.experiments.bench_result import (
 from introspect.experiments.plan import STEP_RATE, STEPS_PER_EPISODE, ChoreographerSpec, Job, JobKind, plan
 from introspect.experiments.presets import Preset
 from introspect.experiments.schedule import SimulatedLauncher, run_graph
-from introspect.fileio import InputError, read_json
+from introspect.loading import InputError, read_json
 
 CALIBRATION_EPISODES = 8  # per measured kind: a few seconds in all
 MAX_BENCH_BYTES = 1 << 20  # an `introspect bench --json` document is about 4 kB

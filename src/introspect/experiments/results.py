@@ -33,7 +33,7 @@ from introspect.choreographer.records import (
 from introspect.choreographer.train import read_run_config
 from introspect.env import BEHAVIOURS
 from introspect.errors import MachineFault, UsageError
-from introspect.fileio import read_bounded_bytes
+from introspect.loading import read_bounded_bytes
 from introspect.options import MAX_EPISODES
 from introspect.rundir import CONFIG_FILE, EVAL_CSV, FAILED_FILE, RESULT_FILE, TRAIN_CSV
 

@@ -34,7 +34,8 @@ from introspect.experiments.plan import ChoreographerSpec, Job, VideoSpec, plan
 from introspect.experiments.presets import MAX_SEEDS, PRESETS, Preset
 from introspect.experiments.schedule import run_graph
 from introspect.experiments.summary import FailedJob
-from introspect.fileio import atomic_write_json, check_writable_dir, os_fault, read_json
+from introspect.fileio import atomic_write_json, check_writable_dir, os_fault
+from introspect.loading import read_json
 from introspect.locks import DirectoryLock
 from introspect.options import MAX_WORKERS, WORKERS_WHY, Config, episodes_option, flag_of, option
 from introspect.rundir import CONFIG_FILE, MACHINE_KEY, MODEL_FILE, RESULT_FILE

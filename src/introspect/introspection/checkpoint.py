@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any
 
 import torch
 
-from introspect.fileio import state_dict_problem
+from introspect.loading import state_dict_problem
 from introspect.options import flag_of
 
 if TYPE_CHECKING:

@@ -14,8 +14,9 @@ from introspect.behaviours.io import behaviours_file
 from introspect.behaviours.networks import ACTIVATION_DIM, ReactiveNet
 from introspect.env.runner import Driver
 from introspect.errors import UsageError
-from introspect.fileio import claim_outputs, safe_np_load
+from introspect.fileio import claim_outputs
 from introspect.introspection.recorder import ENCODER_POINT
+from introspect.loading import safe_np_load
 
 
 class RecordingDriver:

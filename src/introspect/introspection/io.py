@@ -7,10 +7,10 @@ from pathlib import Path
 from typing import Any
 
 from introspect.errors import UsageError
-from introspect.fileio import check_state_dict, read_json_dict, safe_torch_load
 from introspect.introspection.recorder import ENCODER_POINT
 from introspect.introspection.records import VaeInfo
 from introspect.introspection.vae import INPUT_DIM, SCALER_KEYS, VAE, load_vae
+from introspect.loading import check_state_dict, read_json_dict, safe_torch_load
 from introspect.rundir import FAILED_FILE
 
 

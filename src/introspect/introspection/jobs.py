@@ -28,10 +28,7 @@ from introspect.fileio import (
     atomic_write_json,
     atomic_write_text,
     claim_outputs,
-    file_sha256,
-    load_checkpoint,
     protect_inputs,
-    read_json,
 )
 from introspect.introspection.checkpoint import CKPT_KEYS, CheckpointError
 from introspect.introspection.dataset import (
@@ -47,6 +44,7 @@ from introspect.introspection.recorder import ENCODER_POINT, POINTS, ActivationR
 from introspect.introspection.records import TsneResult, VaeHealth, VaeInfo
 from introspect.introspection.separation import latent_means, plot_tsne, separation_scores, tsne_2d
 from introspect.introspection.vae import VAEConfig, load_vae, split_by_episode, train_vae
+from introspect.loading import file_sha256, load_checkpoint, read_json
 from introspect.locks import artifact_lock
 from introspect.options import MAX_SEED, Config, episodes_option, noise_option, option, seed_option
 from introspect.protocol import RECORDED_EPISODES

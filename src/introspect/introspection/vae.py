@@ -15,8 +15,8 @@ from torch import nn
 from tqdm import tqdm
 
 from introspect.behaviours.networks import ACTIVATION_DIM
-from introspect.fileio import state_dict_problem
 from introspect.introspection.checkpoint import CheckpointError, checkpoint_problem
+from introspect.loading import state_dict_problem
 from introspect.options import Config, flag_of, lr_option, option, seed_option
 from introspect.protocol import VAE_EPOCHS
 

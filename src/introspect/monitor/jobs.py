@@ -21,16 +21,10 @@ from introspect.choreographer.trained import trained_driver
 from introspect.env import BEHAVIOURS
 from introspect.env.runner import MONITOR_STREAM
 from introspect.errors import UsageError
-from introspect.fileio import (
-    atomic_write_json,
-    atomic_write_text,
-    check_target,
-    claim_outputs,
-    file_sha256,
-    protect_inputs,
-)
+from introspect.fileio import atomic_write_json, atomic_write_text, check_target, claim_outputs, protect_inputs
 from introspect.introspection.io import load_vae_file, vae_info_path
 from introspect.introspection.vae import VAE
+from introspect.loading import file_sha256
 from introspect.monitor.figure import FigureEpisodes, plot_traces
 from introspect.monitor.play import play_monitored
 from introspect.monitor.predict import CI_LEVEL, MAX_ITER

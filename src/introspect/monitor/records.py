@@ -12,7 +12,8 @@ import numpy as np
 from introspect.env.fetch_rot import NET_INPUT_DIM
 from introspect.env.runner import HOLD
 from introspect.errors import UsageError
-from introspect.fileio import atomic_savez, safe_np_load
+from introspect.fileio import atomic_savez
+from introspect.loading import safe_np_load
 from introspect.records import JSONRecord
 
 DECISIONS = HOLD  # decision points per episode: the starts of approach, grasp and retract
