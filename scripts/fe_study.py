@@ -7,7 +7,7 @@ and once for 5 000 episodes on the shipped FE, all with the real CLI:
     python scripts/fe_study.py plan                  # which FEs, from runs/fe-draws/*/diagnostics.json
     python scripts/fe_study.py run [--workers 2]     # every FE row, then the long row; finished runs skipped
     python scripts/fe_study.py run --rows shipped approach_10000 --seeds 0-9
-    python scripts/fe_study.py table                 # rewrites the FE section of docs/baseline.md
+    python scripts/fe_study.py table --commit C      # rewrites the FE section of docs/baseline.md (C: the runs' code)
     python scripts/fe_study.py carry DEST            # finished runs and draws, small enough to commit
 
 The FEs (``scripts/fe_draws.py`` clones and diagnoses them):
@@ -253,7 +253,7 @@ def _row_line(r: RowResult, episodes: tuple[int, ...]) -> str:
             f"{curve} | {m:.2f} [{mlo:.2f}, {mhi:.2f}] | {vals} |")
 
 
-def table() -> None:
+def table(commit: str) -> None:
     rows, missing = plan()
     at = (1000, 2000)
     results = [r for r in (row_result(row, row.name, SEEDS, at) for row in rows) if r is not None]
@@ -261,7 +261,7 @@ def table() -> None:
              f"Every row: BBRL on raw fc2 with the reference's phase commands (row c above), {EPISODES} training "
              f"episodes, a greedy evaluation of {EVAL_EPISODES} episodes every {EVAL_EVERY}, seeds 0-{SEEDS[-1]}; "
              "only the behaviours (and so the FE) differ. Made by `python scripts/fe_draws.py run` (the draws) and "
-             "`python scripts/fe_study.py run` then `... table` on a 2-core AMD EPYC VM.", "",
+             f"`python scripts/fe_study.py run` then `... table` on a 2-core AMD EPYC VM, at commit {commit}.", "",
              "The draws, and what each FE gives the actor-critic to read (`introspect fe-diagnostics --behaviours B "
              "--sequence-episodes 20`; valid: fixed-order success ≥ 0.95):", "", draws_table().rstrip(), "",
              "| row | FE | fixed-order success | greedy variability raw / centred / standardised | seeds | "
@@ -342,7 +342,8 @@ def main() -> None:
     r.add_argument("--seeds", type=_seed_range, default=SEEDS, help="N or N-M (default 0-19)")
     r.add_argument("--no-long", action="store_true", help="leave out the shipped FE's 5 000-episode row")
     r.add_argument("--workers", type=int, default=2)
-    sub.add_parser("table")
+    t = sub.add_parser("table")
+    t.add_argument("--commit", required=True, help="the commit whose code made the runs")
     c = sub.add_parser("carry")
     c.add_argument("dest", type=Path)
     a = p.parse_args()
@@ -357,7 +358,7 @@ def main() -> None:
             p.error("--workers must be positive")
         run(a.rows, a.seeds, not a.no_long, a.workers)
     elif a.cmd == "table":
-        table()
+        table(a.commit)
     else:
         carry(a.dest)
 
