@@ -123,7 +123,7 @@ def best_variant(root: Path, preset: Preset) -> str:
     """Experiment 2's best variant by mean success among the finished runs (``bbrl`` if none): the one the
     sweep's video shows."""
     try:
-        runs = {k: v for k, v in runs_by_group(preset).items() if k[0] == 2}
+        runs = {k: v for k, v in runs_by_group(preset).items() if k.exp == 2}
         block = summarize_sweep(runs, base=root, n_resamples=100).experiment2
         return (block.best_variant_by_mean_success if block else None) or "bbrl"
     except (KeyError, TypeError, ValueError, UsageError):

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 from introspect.behaviours.io import BEHAVIOURS_FILE
 from introspect.experiments.presets import PRESET_FILE
@@ -30,6 +31,14 @@ def noise_key(noise: float) -> str:
     return f"{float(noise):g}"
 
 
+class GroupKey(NamedTuple):
+    """One group of the statistics: the seeds of one (experiment, noise level, variant)."""
+
+    exp: int
+    noise: float
+    variant: str
+
+
 @dataclass(frozen=True, order=True)
 class RunKey:
     """Which choreographer run: experiment, noise level, variant, seed."""
@@ -44,9 +53,9 @@ class RunKey:
         return f"runs/exp{self.exp}/{noise_folder(self.noise)}/{self.variant}/seed_{self.seed}"
 
     @property
-    def group(self) -> tuple[int, float, str]:
+    def group(self) -> GroupKey:
         """The seeds of one (experiment, noise, variant) are one group of the statistics."""
-        return self.exp, self.noise, self.variant
+        return GroupKey(self.exp, self.noise, self.variant)
 
 
 RUNS_GLOB = "runs/*/*/*/*"  # every run folder (RunKey.folder's depth)

@@ -22,7 +22,7 @@ from introspect.choreographer.records import SHIPPED, Provenance, run_identity
 from introspect.choreographer.train import ChoreographerConfig
 from introspect.env.runner import EPISODE_STEPS
 from introspect.experiments import layout
-from introspect.experiments.layout import RunKey, noise_folder
+from introspect.experiments.layout import GroupKey, RunKey, noise_folder
 from introspect.experiments.presets import Preset
 from introspect.introspection.io import vae_info_path
 from introspect.introspection.jobs import RecordingConfig, TsneConfig
@@ -225,9 +225,9 @@ def plan(preset: Preset) -> list[Job]:
     return jobs
 
 
-def runs_by_group(preset: Preset) -> dict[tuple[int, float, str], list[str]]:
+def runs_by_group(preset: Preset) -> dict[GroupKey, list[str]]:
     """The run folders of each (experiment, noise, variant), in plan order."""
-    out: dict[tuple[int, float, str], list[str]] = {}
+    out: dict[GroupKey, list[str]] = {}
     for job in plan(preset):
         if isinstance(job.spec, ChoreographerSpec):
             out.setdefault(job.spec.run.group, []).append(job.output_dir)

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from introspect.experiments.layout import noise_key
+from introspect.experiments.layout import GroupKey, noise_key
 from introspect.experiments.results import (
     DECISION_POINTS,
     RunCurves,
@@ -232,15 +232,15 @@ def _block(noise: float, groups: dict[str, list[RunCurves]], threshold: float, n
 
 
 def summarize_sweep(
-    runs_by_group: Mapping[tuple[int, float, str], Sequence[str | Path]],
+    runs_by_group: Mapping[GroupKey, Sequence[str | Path]],
     threshold: float = 0.8,
     n_resamples: int = 10000,
     seed: int = 0,
     base: str | Path | None = None,
     unusable: Mapping[str, str] | None = None,
 ) -> SweepSummary:
-    """The summary of a sweep's runs, deterministic: ``runs_by_group`` maps ``(experiment, noise,
-    variant)`` (experiment 2 or 3) to run directories.
+    """The summary of a sweep's runs, deterministic: ``runs_by_group`` maps each :class:`~.layout.GroupKey`
+    ``(experiment, noise, variant)`` (experiment 2 or 3) to run directories.
 
     With ``base``, run directories are relative to it and recorded as given, so the summary does
     not depend on where the sweep folder lives. Failed runs (a ``FAILED`` file, no ``eval.csv``, an
@@ -252,7 +252,7 @@ def summarize_sweep(
         exp, noise = int(exp), float(noise)
         if exp not in (2, 3):
             raise ValueError(f"experiment {exp}: the summary holds experiments 2 and 3")
-        for run_dir in runs_by_group[(exp, noise, variant)]:
+        for run_dir in runs_by_group[GroupKey(exp, noise, variant)]:
             path = Path(base) / run_dir if base is not None else Path(run_dir)
             try:
                 why = (unusable or {}).get(str(run_dir))
