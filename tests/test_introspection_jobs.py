@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from introspect import cli
 from introspect.behaviours.io import load_behaviours
 from introspect.choreographer.train import ChoreographerConfig, train_choreographer
 from introspect.errors import UsageError
@@ -175,8 +176,35 @@ def test_crafted_pickle_runs_no_code(tmp_path):
 
 
 def test_bad_dataset_is_a_usage_error(tmp_path):
-    np.savez(tmp_path / "bad.npz", activations=np.zeros((5, 10), dtype=np.float32), labels=np.zeros(5),
+    np.savez(tmp_path / "bad.npz", activations=np.zeros(5, dtype=np.float32), labels=np.zeros(5, dtype=int),
              episodes=np.arange(5))
-    with pytest.raises(UsageError, match="N×256"):
+    with pytest.raises(UsageError, match="N×D"):
+        train_vae_job(tmp_path / "bad.npz", tmp_path / "v.pt", VAEConfig(epochs=1))
+    np.savez(tmp_path / "bad.npz", activations=np.zeros((5, 10), dtype=np.float32), labels=np.full(5, 2),
+             episodes=np.arange(5), label_names=np.array(["left", "right"]))
+    with pytest.raises(UsageError, match="from 0 to 1 \\(left, right\\)"):
         train_vae_job(tmp_path / "bad.npz", tmp_path / "v.pt", VAEConfig(epochs=1))
     assert not (tmp_path / "v.pt").exists()
+
+
+def test_train_vae_and_tsne_take_any_recorded_width(tmp_path):
+    """A 64-wide recording of another network with its own label names: the VAE's width comes from the
+    file, t-SNE colours its labels by their names, and a VAE of another width is refused."""
+    rng = np.random.default_rng(0)
+    episodes = np.repeat(np.arange(40), 10)
+    labels = (np.arange(400) % 10 >= 5).astype(np.int64)  # two labels within every episode
+    acts = (rng.normal(size=(400, 64)) + 3.0 * labels[:, None]).astype(np.float32)
+    data = tmp_path / "other.npz"
+    np.savez(data, activations=acts, labels=labels, episodes=episodes, label_names=np.array(["left", "right"]))
+    assert cli.main(["train-vae", "--data", str(data), "--out", str(tmp_path / "v.pt"), "--epochs", "2"]) == 0
+    vae = load_vae(torch.load(tmp_path / "v.pt", weights_only=True))
+    assert vae.input_dim == 64
+    png = tmp_path / "t.png"
+    assert cli.main(["tsne", "--data", str(data), "--vae", str(tmp_path / "v.pt"), "--out", str(png)]) == 0
+    scores = json.loads((tmp_path / "t.json").read_text())
+    assert (tmp_path / "t.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and scores["rows"] > 0
+    assert scores["raw_activations"]["knn_accuracy"] > 0.9  # the labels are 3 std apart in every dimension
+    wide = tmp_path / "wide.npz"
+    np.savez(wide, activations=np.concatenate([acts, acts], axis=1), labels=labels, episodes=episodes)
+    with pytest.raises(UsageError, match="reads 64 activations"):
+        tsne_job(wide, tmp_path / "v.pt", tmp_path / "t2.png", TsneConfig())

@@ -177,8 +177,11 @@ def cmd_collect(a: argparse.Namespace, config) -> None:
     _emit(collect_activations(a.behaviours, a.out, config, progress=not a.json), a.json)
 
 
+DATASET_HELP = "activation dataset (.npz from collect-activations, or any network's from save_activations)"
+
+
 def _args_train_vae(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data", type=existing_file, required=True, help="activation dataset (.npz)")
+    p.add_argument("--data", type=existing_file, required=True, help=DATASET_HELP)
     p.add_argument("--out", type=out_path, required=True,
                    help="output state dict (.pt); beside it: losses (.csv), info (.json), checkpoint (.ckpt)")
     _json_flag(p)
@@ -191,7 +194,7 @@ def cmd_train_vae(a: argparse.Namespace, config) -> None:
 
 
 def _args_tsne(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data", type=existing_file, required=True, help="activation dataset (.npz)")
+    p.add_argument("--data", type=existing_file, required=True, help=DATASET_HELP)
     p.add_argument("--vae", type=existing_file, required=True, help="trained VAE state dict, with its .json beside it")
     p.add_argument("--out", type=out_path, required=True, help="output .png (scores go to the .json beside it)")
     _json_flag(p)
@@ -327,7 +330,7 @@ COMMANDS: dict[str, Command] = {
         "train the VAE on an activation dataset",
         "introspect.introspection.jobs:VAEConfig", _args_train_vae, cmd_train_vae),
     "tsne": Command(
-        "experiment 1: t-SNE of the latent and how well it separates behaviours",
+        "experiment 1: t-SNE of the latent and how well it separates the dataset's labels (behaviours)",
         "introspect.introspection.jobs:TsneConfig", _args_tsne, cmd_tsne),
     "train-choreographer": Command(
         "train the LSTM actor-critic that orders the behaviours (one run)",

@@ -11,7 +11,8 @@ import numpy as np
 import torch
 
 from introspect.behaviours.io import behaviours_file
-from introspect.behaviours.networks import ACTIVATION_DIM, ReactiveNet
+from introspect.behaviours.networks import ReactiveNet
+from introspect.env import BEHAVIOURS
 from introspect.env.runner import Driver
 from introspect.errors import UsageError
 from introspect.fileio import claim_outputs
@@ -70,8 +71,10 @@ def load_dataset(path: str | Path) -> dict[str, np.ndarray]:
     """Load an activation dataset and check it (a UsageError says what is wrong with it).
 
     Args:
-        path: an ``.npz`` written by ``collect-activations``: the FE's N × 256 activations, a behaviour
-            label (0, 1, 2) and an episode id per row, at least 2 episodes, every value finite.
+        path: an ``.npz`` written by ``collect-activations`` (the FE's N × 256 activations, a behaviour
+            label 0, 1, 2 per row) or by ``save_activations`` (any network's N × D activations, the labels
+            its ``label_names`` name): an integer label and an episode id per row, at least 2 episodes,
+            every value finite.
 
     Returns:
         The dataset's arrays by key (``activations``, ``labels``, ``episodes``, ...).
@@ -81,9 +84,9 @@ def load_dataset(path: str | Path) -> dict[str, np.ndarray]:
         if key not in data:
             raise UsageError(f"activation dataset {path} has no '{key}' array")
     acts, labels, episodes = data["activations"], data["labels"], data["episodes"]
-    if acts.ndim != 2 or acts.shape[1] != ACTIVATION_DIM or acts.dtype.kind not in "fiu":
-        raise UsageError(f"activation dataset {path}: expected numeric activations N×{ACTIVATION_DIM}, got "
-                         f"{acts.shape} {acts.dtype}")
+    if acts.ndim != 2 or acts.shape[1] < 1 or acts.dtype.kind not in "fiu":
+        raise UsageError(f"activation dataset {path}: expected numeric activations N×D, got {acts.shape} "
+                         f"{acts.dtype}")
     if labels.ndim != 1 or episodes.ndim != 1 or len(labels) != len(acts) or len(episodes) != len(acts):
         raise UsageError(f"activation dataset {path}: expected {len(acts)} labels and episode ids (1-D), got "
                          f"shapes {labels.shape} and {episodes.shape}")
@@ -93,9 +96,20 @@ def load_dataset(path: str | Path) -> dict[str, np.ndarray]:
         raise UsageError(f"activation dataset {path} holds fewer than 2 episodes: cannot split by episode")
     if not np.isfinite(acts).all():
         raise UsageError(f"activation dataset {path} holds NaN or inf")
-    if labels.dtype.kind not in "iu" or labels.min() < 0 or labels.max() > 2:
-        raise UsageError(f"activation dataset {path}: labels must be integers 0 (approach), 1 (grasp), 2 (retract)")
+    names = label_names(data)
+    if labels.dtype.kind not in "iu" or labels.min() < 0 or labels.max() >= len(names):
+        raise UsageError(f"activation dataset {path}: labels must be integers from 0 to {len(names) - 1} "
+                         f"({', '.join(names)})")
     return data
+
+
+def label_names(data: dict[str, np.ndarray]) -> list[str]:
+    """What each label means: the dataset's ``label_names``, or the behaviours of a recording that does not say
+    (approach, grasp, retract)."""
+    names = data.get("label_names")
+    if names is None or np.asarray(names).ndim != 1 or len(names) == 0:
+        return list(BEHAVIOURS)
+    return [str(n) for n in np.asarray(names)]
 
 
 def dataset_meta(data: dict[str, np.ndarray]) -> dict:

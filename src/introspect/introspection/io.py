@@ -6,6 +6,8 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+import torch
+
 from introspect.errors import UsageError
 from introspect.introspection.recorder import ENCODER_POINT
 from introspect.introspection.records import VaeInfo
@@ -89,6 +91,22 @@ def fe_vae_problem(info: VaeInfo | None, vae: VAE) -> str | None:
     return recording_problem({**(info.recording or {}), "point": info.recorded_point()}, FE_RECORDING, FE_NETWORK)
 
 
+def load_any_vae_file(vae_path: str | Path) -> VAE:
+    """A trained VAE of any recorded network (its input width read from the file), from a weights-only state
+    dict. UsageError naming the problem: not a VAE's state dict, NaN/inf or a non-positive ``input_std``."""
+    state = safe_torch_load(vae_path, "VAE")
+    if isinstance(state, dict) and not any(k in state for k in SCALER_KEYS):  # saved before the scaler existed
+        width = state.get("enc1.weight")
+        dim = int(width.shape[1]) if isinstance(width, torch.Tensor) and width.ndim == 2 else INPUT_DIM
+        state = {**state, **{k: v for k, v in VAE(input_dim=dim).state_dict().items() if k in SCALER_KEYS}}
+    try:
+        vae = load_vae(state)
+    except (ValueError, KeyError, TypeError, RuntimeError) as exc:
+        raise UsageError(f"VAE {vae_path}: {exc}") from None
+    check_state_dict(vae, state, f"VAE {vae_path}")
+    return vae
+
+
 def load_vae_file(vae_path: str | Path) -> VAE:
     """The trained VAE of the behaviours' feature network, from a weights-only state dict and its info file
     (its encoder is what the readouts use).
@@ -96,14 +114,7 @@ def load_vae_file(vae_path: str | Path) -> VAE:
     UsageError naming the problem: not a state dict of this architecture, NaN/inf or a non-positive
     ``input_std``, or not the feature network's VAE (:func:`fe_vae_problem`: no info file, another
     network's recording, pre-ELU recordings)."""
-    state = safe_torch_load(vae_path, "VAE")
-    if isinstance(state, dict) and not any(k in state for k in SCALER_KEYS):  # saved before the scaler existed
-        state = {**state, **{k: v for k, v in VAE().state_dict().items() if k in SCALER_KEYS}}
-    check_state_dict(VAE(), state, f"VAE {vae_path}")
-    try:
-        vae = load_vae(state)
-    except (ValueError, KeyError, TypeError, RuntimeError) as exc:
-        raise UsageError(f"VAE {vae_path}: {exc}") from None
+    vae = load_any_vae_file(vae_path)
     problem = fe_vae_problem(vae_info(vae_path), vae)
     if problem is not None:
         raise UsageError(f"VAE {vae_path} {problem}")

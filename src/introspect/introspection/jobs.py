@@ -36,10 +36,11 @@ from introspect.introspection.dataset import (
     claim_dataset_output,
     dataset_meta,
     dataset_point,
+    label_names,
     load_dataset,
 )
 from introspect.introspection.health import vae_health
-from introspect.introspection.io import load_vae_file, recording_differences, vae_info, vae_info_path, vae_outputs
+from introspect.introspection.io import load_any_vae_file, recording_differences, vae_info, vae_info_path, vae_outputs
 from introspect.introspection.recorder import ENCODER_POINT, POINTS, ActivationRecorder, Point
 from introspect.introspection.records import TsneResult, VaeHealth, VaeInfo
 from introspect.introspection.separation import latent_means, plot_tsne, separation_scores, tsne_2d
@@ -331,8 +332,14 @@ def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, c
         raise UsageError(f"--out {out_png} exists and is not a PNG: it would be replaced; remove it or choose "
                          "another --out")
     data = load_dataset(data_path)
-    vae = load_vae_file(vae_path)
+    vae = load_any_vae_file(vae_path)  # any recorded network's: the pair check below ties it to this dataset
+    if vae.input_dim != data["activations"].shape[1]:
+        raise UsageError(f"VAE {vae_path} reads {vae.input_dim} activations; dataset {data_path} holds "
+                         f"{data['activations'].shape[1]} per row")
     info = vae_info(vae_path)
+    if info is None:  # its split and its dataset are unknown: the t-SNE could show rows the VAE trained on
+        raise UsageError(f"VAE {vae_path} has no info file (the .json train-vae writes beside it): nothing says "
+                         "which dataset and split it was trained on")
     seed, val_fraction = _vae_split(info, vae_path, seed, val_fraction)
     _check_pair(info, data, data_path, vae_path)
     _, val = split_by_episode(data["episodes"], val_fraction, seed)
@@ -340,7 +347,7 @@ def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, c
     counts = np.unique(labels, return_counts=True)[1]
     if len(acts) < MIN_TSNE_POINTS or len(counts) < 2 or counts.min() < 2:
         raise UsageError(f"activation dataset {data_path}: its validation split has {len(acts)} rows and "
-                         f"{len(counts)} behaviour(s) (fewest rows of one: {counts.min() if len(counts) else 0}); "
+                         f"{len(counts)} label(s) (fewest rows of one: {counts.min() if len(counts) else 0}); "
                          "t-SNE and separation need more")
     with protect_inputs(inputs):
         try:
@@ -356,6 +363,7 @@ def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, c
             emb, idx = tsne_2d(mu, seed=seed, max_points=max_points)
         except ValueError as exc:
             raise UsageError(f"t-SNE of {data_path}: {str(exc).splitlines()[0][:200]}") from None
-        plot_tsne(emb, labels[idx], out_png, title="VAE latent means (validation set), t-SNE")
+        plot_tsne(emb, labels[idx], out_png, title="VAE latent means (validation set), t-SNE",
+                  names=label_names(data))
         atomic_write_json(scores, result)
     return {**result, "png": str(out_png)}

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -115,9 +116,11 @@ def tsne_2d(
 
 
 def plot_tsne(
-    embedding: np.ndarray, labels: np.ndarray, path: str | os.PathLike, title: str
+    embedding: np.ndarray, labels: np.ndarray, path: str | os.PathLike, title: str,
+    names: Sequence[str] = BEHAVIOURS,
 ) -> None:
-    """Scatter the 2-D embedding coloured by behaviour (0 approach, 1 grasp, 2 retract) to a PNG.
+    """Scatter the 2-D embedding coloured by label to a PNG: label k is ``names[k]`` (by default the behaviours,
+    0 approach, 1 grasp, 2 retract, in the paper's Fig. 4 colours; other labels in matplotlib's cycle).
 
     Uses the Agg canvas directly (no pyplot) so no global backend is set and no window can
     open; the file is written atomically.
@@ -129,13 +132,14 @@ def plot_tsne(
     lab = np.asarray(labels).astype(int)
     if emb.ndim != 2 or emb.shape[1] != 2 or len(emb) != len(lab):
         raise ValueError(f"need an N x 2 embedding and N labels, got {emb.shape}, {lab.shape}")
-    bad = sorted(set(np.unique(lab).tolist()) - set(range(len(BEHAVIOURS))))
+    bad = sorted(set(np.unique(lab).tolist()) - set(range(len(names))))
     if bad:
-        raise ValueError(f"labels must be 0/1/2 ({', '.join(BEHAVIOURS)}), got {bad}")
+        raise ValueError(f"labels must be 0 to {len(names) - 1} ({', '.join(names)}), got {bad}")
+    colours = BEHAVIOUR_COLOURS if tuple(names) == tuple(BEHAVIOURS) else [f"C{k % 10}" for k in range(len(names))]
     fig = Figure(figsize=(6, 5), dpi=120)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
-    for code, (name, colour) in enumerate(zip(BEHAVIOURS, BEHAVIOUR_COLOURS)):
+    for code, (name, colour) in enumerate(zip(names, colours)):
         sel = lab == code
         if sel.any():
             ax.scatter(emb[sel, 0], emb[sel, 1], s=4, c=colour, label=name, alpha=0.7, linewidths=0)
