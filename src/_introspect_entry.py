@@ -34,13 +34,14 @@ def main() -> int:
 
     try:
         from introspect import cli
+        from introspect import signals as policy
     except BaseException:  # an import that failed because of the signal is the signal's doing
         if not received:
             raise
         return stopped()
     if received:
         return stopped()
-    cli.PENDING_SIGNALS = received  # cli.main replaces these handlers; anything received until then counts
+    policy.PENDING = received  # cli.main replaces these handlers; anything received until then counts
     try:
         return cli.main()
     finally:  # the command has ended (and said so): a signal now only races the exit, and is ignored

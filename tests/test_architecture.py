@@ -18,7 +18,8 @@ SRC = Path(cli.__file__).parent
 # The pipeline's stages, in order: a stage may import from an earlier one, never from a later one.
 STAGES = ["env", "behaviours", "introspection", "choreographer", "monitor", "experiments"]
 # below every stage
-SHARED = {"errors", "fileio", "loading", "locks", "options", "protocol", "records", "rundir", "machine", "tblog"}
+SHARED = {"errors", "fileio", "loading", "locks", "options", "protocol", "records", "rundir", "machine", "signals",
+          "tblog"}
 
 
 def _imports(path: Path) -> set[str]:
@@ -55,7 +56,7 @@ def test_every_stage_has_its_entry_point_module():
         assert (SRC / stage / "jobs.py").is_file(), stage
     assert not (SRC / "pipeline_api.py").exists()
     for cmd in cli.COMMANDS.values():  # the command line reaches a stage through its jobs module only
-        assert cmd.config is None or cmd.config.split(":")[0].endswith(".jobs"), cmd.config
+        assert cmd.config is None or cmd.config.module.endswith(".jobs"), cmd.config
     called = {n.module for n in ast.walk(ast.parse(Path(cli.__file__).read_text()))
               if isinstance(n, ast.ImportFrom) and n.module and n.module.count(".") >= 2}
     assert all(m.endswith(".jobs") for m in called), called
@@ -82,7 +83,7 @@ def test_the_command_line_defaults_are_the_configs(command):
 
 
 def test_check_fields_names_the_field_and_the_cli_its_flag(capsys):
-    from introspect.choreographer.train import ChoreographerConfig
+    from introspect.choreographer.config import ChoreographerConfig
 
     with pytest.raises(ConfigError) as err:
         ChoreographerConfig(eval_episodes=0).validate()

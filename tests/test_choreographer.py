@@ -11,14 +11,9 @@ import torch
 from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
 from introspect.choreographer import train as train_mod
 from introspect.choreographer.actor_critic import ActorCritic, a2c_losses
+from introspect.choreographer.config import ChoreographerConfig
 from introspect.choreographer.readouts import make_readout
-from introspect.choreographer.train import (
-    ChoreographerConfig,
-    ChoreographerDriver,
-    a2c_update,
-    make_learner,
-    train_choreographer,
-)
+from introspect.choreographer.train import ChoreographerDriver, a2c_update, make_learner, train_choreographer
 from introspect.env.runner import GRIPPER, EpisodeSeed
 from introspect.errors import UsageError
 
@@ -319,7 +314,7 @@ def test_result_json_keeps_the_bytes_of_the_dict_it_was(tmp_path, finished_run):
 
 
 def test_run_config_as_read(tmp_path, finished_run):
-    from introspect.choreographer.train import read_run_config
+    from introspect.choreographer.config import read_run_config
 
     assert read_run_config(finished_run) == _cfg(episodes=2, eval_every=1, eval_episodes=1)
     run = shutil.copytree(finished_run, tmp_path / "run")

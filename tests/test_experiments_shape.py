@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from introspect import experiments
-from introspect.choreographer.train import ChoreographerConfig
+from introspect.choreographer.config import ChoreographerConfig
 from introspect.experiments.results import DECISION_POINTS
 from introspect.experiments.summary import SweepSummary, ValueCurves
 from introspect.introspection.records import VaeHealth

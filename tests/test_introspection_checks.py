@@ -111,8 +111,8 @@ def test_render_refuses_a_run_whose_encoder_is_not_the_feature_networks(tmp_path
     from introspect.behaviours.io import load_behaviours
     from introspect.behaviours.networks import FrozenPolicy
     from introspect.choreographer.actor_critic import ActorCritic
+    from introspect.choreographer.config import ChoreographerConfig
     from introspect.choreographer.readouts import make_readout
-    from introspect.choreographer.train import ChoreographerConfig
     from introspect.choreographer.trained import trained_driver
     from introspect.rundir import MODEL_FILE
 

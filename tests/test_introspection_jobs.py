@@ -9,7 +9,8 @@ import torch
 
 from introspect import cli
 from introspect.behaviours.io import load_behaviours
-from introspect.choreographer.train import ChoreographerConfig, train_choreographer
+from introspect.choreographer.config import ChoreographerConfig
+from introspect.choreographer.train import train_choreographer
 from introspect.errors import UsageError
 from introspect.fileio import atomic_write_json
 from introspect.introspection.io import vae_info

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from introspect.choreographer.train import ChoreographerConfig
+from introspect.choreographer.config import ChoreographerConfig
 from introspect.experiments.execute import JobStatus, run_job
 from introspect.experiments.layout import RunKey
 from introspect.experiments.plan import ActivationsSpec, ChoreographerSpec, Job, VAESpec, choreographer_steps

@@ -13,8 +13,9 @@ import torch
 from introspect import cli
 from introspect.behaviours.io import load_behaviours
 from introspect.behaviours.networks import ACTIVATION_DIM
+from introspect.choreographer.config import ChoreographerConfig
 from introspect.choreographer.records import Provenance
-from introspect.choreographer.train import ChoreographerConfig, train_choreographer
+from introspect.choreographer.train import train_choreographer
 from introspect.env.fetch_rot import NET_INPUT_DIM
 from introspect.introspection.io import load_vae_file
 from introspect.introspection.jobs import RecordingConfig, collect_activations, train_vae_job

@@ -1,7 +1,7 @@
 """``reproduce --plan``: the job graph's size, expected steps and a projected wall time (nothing run)."""
 
 import json
-from dataclasses import replace
+from dataclasses import asdict, replace
 
 import pytest
 from tests.test_safety import refused, run_cli
@@ -169,6 +169,26 @@ def test_cli_plan_runs_nothing_and_writes_nothing(tmp_path):
     refused(run_cli("reproduce", "--preset", "smoke", "--rates", bench, "--out", tmp_path / "x"), 2, "--plan")
     refused(run_cli("reproduce", "--plan", "--rates", tmp_path / "nope.json"), 2, "cannot read")
 
+
+def test_a_preset_file_plans_its_own_sizes_and_a_bad_one_is_refused(tmp_path):
+    """``--preset-file``: the user's preset (experiment 3 skipped, 4 seeds) plans exactly its jobs; a file with
+    an unknown field or a bad value is one line and exit 2, and nothing is written."""
+    bench = tmp_path / "bench.json"
+    bench.write_text(json.dumps(_bench_doc(Rates(1000.0, *[700.0] * 5, "test"))))
+    mine = replace(PRESETS["smoke"], name="mine", exp2_seeds=4, exp3_seeds=0)
+    (tmp_path / "mine.json").write_text(json.dumps(asdict(mine)))
+    r = run_cli("reproduce", "--preset-file", tmp_path / "mine.json", "--plan", "--workers", "2", "--rates", bench,
+                "--json", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["preset"] == "mine" and out["jobs"] == len(plan(mine)) != len(plan(PRESETS["smoke"]))
+    assert out["by_kind"]["choreographer"]["jobs"] == 4 * len(mine.exp2_variants)
+    (tmp_path / "bad.json").write_text(json.dumps({**asdict(mine), "exp2_seeds": 0}))
+    (tmp_path / "odd.json").write_text(json.dumps({**asdict(mine), "colour": "red"}))
+    refused(run_cli("reproduce", "--preset-file", tmp_path / "bad.json", "--plan", "--rates", bench), 2, "exp2_seeds")
+    refused(run_cli("reproduce", "--preset-file", tmp_path / "odd.json", "--out", tmp_path / "s"), 2, "colour")
+    refused(run_cli("reproduce", "--preset-file", tmp_path / "nope.json", "--out", tmp_path / "s"), 2, "nope.json")
+    assert not (tmp_path / "s").exists() and not (tmp_path / "runs").exists()
 
 def test_a_fresh_learners_rate_is_modelled_at_the_experts_physics():
     """Its overhead per step is kept; its cheap physics per step becomes the expert's."""

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from introspect.choreographer.train import ChoreographerConfig
+from introspect.choreographer.config import ChoreographerConfig
 from introspect.errors import UsageError
 
 CLI = [sys.executable, "-m", "introspect.cli"]

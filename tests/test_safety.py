@@ -89,8 +89,8 @@ def _dataset(path: Path, seed: int, noise: float = 0.0, episodes: int = 60, rows
 @pytest.fixture(scope="module")
 def art():
     """Small real artifacts in a folder everyone may read (some tests run as an unprivileged user)."""
+    from introspect.choreographer.config import ChoreographerConfig
     from introspect.choreographer.jobs import run_choreographer
-    from introspect.choreographer.train import ChoreographerConfig
     from introspect.introspection.jobs import train_vae_job
     from introspect.introspection.vae import VAEConfig
 
@@ -223,7 +223,8 @@ def test_run_finished_by_another_process_while_this_one_waited_is_not_redone(scr
     """The issue's SIGSTOP case: the state is read again under the lock."""
     from introspect import rundir as lock_mod  # where run folders take their lock
     from introspect.behaviours.io import load_behaviours
-    from introspect.choreographer.train import ChoreographerConfig, train_choreographer
+    from introspect.choreographer.config import ChoreographerConfig
+    from introspect.choreographer.train import train_choreographer
 
     net = load_behaviours()
     cfg = ChoreographerConfig(variant="bbrl", episodes=6, eval_every=3, eval_episodes=1)
@@ -635,7 +636,7 @@ def test_config_json_of_a_list(art, scratch):
 def test_checkpoint_missing_a_key(scratch):
     import torch
 
-    from introspect.choreographer.train import ChoreographerConfig
+    from introspect.choreographer.config import ChoreographerConfig
 
     out = scratch / "run"
     cmd = ["train-choreographer", "--out", out, "--variant", "bbrl", "--episodes", "4", "--eval-every", "2",
@@ -959,13 +960,13 @@ def test_fuzz_run_config_json(art, config):
 def test_a_ctrl_c_during_the_package_imports_is_held_until_they_end():
     """numpy turns a KeyboardInterrupt raised inside its C import into an ImportError (a traceback): the
     package's imports hold a Ctrl-C until they end, then exit 130 with one line; the handler comes back."""
-    import introspect
+    import introspect.signals
 
     before = signal.signal(signal.SIGINT, signal.default_int_handler)  # a test before may have set another
     try:
         reached_the_end = []
         with pytest.raises(SystemExit) as exit_:
-            with introspect._ctrl_c_deferred():
+            with introspect.signals.ctrl_c_deferred():
                 os.kill(os.getpid(), signal.SIGINT)
                 time.sleep(0.05)  # the handler runs here: no KeyboardInterrupt inside the block
                 reached_the_end.append(True)

@@ -110,8 +110,8 @@ def command_markdown(name: str, level: int = 2) -> str:
     out = [f"{'#' * level} introspect {name}", "", cmd.help[0].upper() + cmd.help[1:] + ".", "",
            "```text", _usage(parser), "```", ""]
     if cmd.config:
-        module, cls = cmd.config.split(":")
-        out += [f"Options from the fields of `{cls}` (`{module}`), besides the command's own arguments.", ""]
+        out += [f"Options from the fields of `{cmd.config.name}` (`{cmd.config.module}`), besides the command's own "
+                "arguments.", ""]
     out += [_TABLE_OPEN, "", "| option | description | accepts |", "|---|---|---|"]
     for action in parser._actions:
         if isinstance(action, argparse._HelpAction):

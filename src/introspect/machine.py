@@ -79,3 +79,27 @@ def machine_info() -> dict:
         "mujoco": _version("mujoco"),
         "numpy": _version("numpy"),
     }
+
+
+# MUJOCO_GL: what MuJoCo takes as it is imported, and what Gymnasium's offscreen renderer opens.
+_GL_OFF = ("disable", "disabled", "off", "false", "0")
+_GL_DEFAULT = ("enable", "enabled", "on", "true", "1", "glfw", "")
+_GL_PLATFORM = {"Linux": ("egl", "osmesa", "glx"), "Windows": ("wgl",), "Darwin": ("cgl",)}
+_GL_RENDER = {"Linux": ("egl", "osmesa", "glfw")}  # what Gymnasium's offscreen renderer opens (elsewhere: glfw)
+
+
+def mujoco_gl_problem(renders: bool) -> str | None:
+    """Why the MUJOCO_GL setting cannot work here, in one line, or None. MuJoCo refuses a value it does not
+    know as it is imported, for every command; one that ``renders`` (the ``render`` command) needs a value that
+    renders offscreen."""
+    value = os.environ.get("MUJOCO_GL")
+    if value is None:
+        return None
+    system = platform.system()
+    render = _GL_RENDER.get(system, ("glfw",))
+    takes = f"one of {', '.join(render)}, or unset it (then: egl)"
+    if value.lower().strip() not in _GL_OFF + _GL_DEFAULT + _GL_PLATFORM.get(system, ()):
+        return f"the environment variable MUJOCO_GL is {value!r}, not a value MuJoCo takes: set it to {takes}"
+    if renders and value not in render:
+        return f"the environment variable MUJOCO_GL is {value!r}, which does not render: set it to {takes}"
+    return None

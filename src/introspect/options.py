@@ -7,7 +7,8 @@ Each field of a config says its default, a one-line help and its bounds or choic
   with a :class:`ConfigError` naming the field, for library users and the CLI alike;
 - ``add_options(parser, Config)`` gives the command line a ``--field-name`` per field, with the
   field's default and help; ``config_from_args(Config, args)`` builds the config back;
-- the CLI names a ConfigError's field by its flag (``episodes`` -> ``--episodes``).
+- a ConfigError holds the fields it names as data, and the CLI writes each as its flag
+  (``episodes`` -> ``--episodes``).
 
 Torch-free and light: ``introspect --help`` imports this.
 """
@@ -17,7 +18,10 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
-from collections.abc import Sequence
+import reprlib
+import types
+import typing
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from introspect.errors import UsageError
@@ -29,14 +33,30 @@ MAX_WORKERS = 1024
 WORKERS_WHY = "one process each"
 
 
-class ConfigError(UsageError, ValueError):
-    """A config field holds a value it cannot take: ``field`` names it, the message says why (naming
-    it, and the other fields of a rule across fields, ``also``). The CLI writes each of them as its
-    flag: ``--episodes must be positive, got 0``. A bad value: also a ValueError for library callers."""
+@dataclasses.dataclass(frozen=True)
+class FieldName:
+    """A config field named inside a :class:`ConfigError`'s message: written as the field for library
+    callers, as its flag by the CLI."""
 
-    def __init__(self, field: str, message: str, also: tuple[str, ...] = ()):
-        super().__init__(message)
-        self.field, self.fields = field, (field, *also)
+    name: str
+
+
+class ConfigError(UsageError, ValueError):
+    """A config field holds a value it cannot take: ``field`` names it; the message is text and the
+    :class:`FieldName` s it names (the field, and the other fields of a rule across fields). :meth:`text`
+    writes each field as its caller names it: the CLI's ``--episodes must be positive, got 0``. A message
+    that names no field is prefixed by the field. A bad value: also a ValueError for library callers."""
+
+    def __init__(self, field: str, *message: str | FieldName):
+        self.field, self.message = field, message
+        named = [m.name for m in message if isinstance(m, FieldName)]
+        self.fields = (field, *(n for n in dict.fromkeys(named) if n != field))
+        super().__init__(self.text())
+
+    def text(self, name: Callable[[str], str] = str) -> str:
+        """The message with each field written as ``name(field)``."""
+        words = "".join(name(m.name) if isinstance(m, FieldName) else m for m in self.message)
+        return words if any(isinstance(m, FieldName) for m in self.message) else f"{name(self.field)}: {words}"
 
 
 def option(default: Any, help: str, *, low: float | None = None, high: float | None = None, why: str = "",
@@ -68,7 +88,8 @@ def lr_option(default: float, help: str = "Adam learning rate") -> Any:
     return option(default, help, above=0.0, high=10.0, why="Adam's steps would be as large as the weights")
 
 
-def episodes_option(default: int | None, help: str, high: int = MAX_EPISODES, why: str = EPISODES_WHY) -> Any:
+def episodes_option(default: int | tuple[int, ...] | None, help: str, high: int = MAX_EPISODES,
+                    why: str = EPISODES_WHY) -> Any:
     return option(default, help, low=1, high=high, why=why)
 
 
@@ -77,24 +98,25 @@ def check_fields(config: Any) -> None:
     (ConfigError naming the first field that is not)."""
     for f in dataclasses.fields(config):
         value, meta = getattr(config, f.name), f.metadata
-        if meta.get("choices") is not None and value not in meta["choices"]:
-            raise ConfigError(f.name, f"unknown {meta.get('label') or f.name.replace('_', ' ')} {value!r}; choose from "
-                                      f"{', '.join(map(str, meta['choices']))}")
+        for v in value if isinstance(value, tuple) and meta.get("choices") is not None else (value,):
+            if meta.get("choices") is not None and v not in meta["choices"]:
+                raise ConfigError(f.name, f"unknown {meta.get('label') or f.name.replace('_', ' ')} {v!r}; choose "
+                                          f"from {', '.join(map(str, meta['choices']))}")
         low, high, above = meta.get("low"), meta.get("high"), meta.get("above")
         for v in value if isinstance(value, (tuple, list)) else (value,):
             if isinstance(v, float) and not math.isfinite(v):
-                raise ConfigError(f.name, f"{f.name} must be a finite number, got {v!r}")
+                raise ConfigError(f.name, FieldName(f.name), f" must be a finite number, got {v!r}")
             if v is None or (low is None and high is None and above is None):
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise ConfigError(f.name, f"{f.name} must be a number, got {v!r}")
+                raise ConfigError(f.name, FieldName(f.name), f" must be a number, got {v!r}")
             if above is not None and v <= above:
-                raise ConfigError(f.name, f"{f.name} must be more than {_num(above)}, got {v!r}")
+                raise ConfigError(f.name, FieldName(f.name), f" must be more than {_num(above)}, got {v!r}")
             if low is not None and v < low:
                 bound = "positive" if low == 1 else f"at least {_num(low)}"
-                raise ConfigError(f.name, f"{f.name} must be {bound}, got {v!r}")
+                raise ConfigError(f.name, FieldName(f.name), f" must be {bound}, got {v!r}")
             if high is not None and v > high:
-                raise ConfigError(f.name, f"{f.name} {v!r} is more than the limit {_num(high)}{_why(meta)}")
+                raise ConfigError(f.name, FieldName(f.name), f" {v!r} is more than the limit {_num(high)}{_why(meta)}")
 
 
 def _num(x: float) -> str:
@@ -121,8 +143,76 @@ def flag_of(config_cls: type, field: str) -> str:
     return "--" + field.replace("_", "-")
 
 
-# argparse ``type`` per field annotation (the annotations are strings: ``from __future__ import
-# annotations``); bounds are checked later, by check_fields. Any other annotation is a programming error.
+@dataclasses.dataclass(frozen=True)
+class FieldType:
+    """A config field's type, resolved from its annotation: a scalar (int, float, str or bool), maybe None, or a
+    tuple of one scalar type (``length`` values, or any number: -1)."""
+
+    scalar: type
+    optional: bool = False
+    length: int | None = None  # a tuple's length (-1: any); None: not a tuple
+
+    def problem(self, value: Any) -> str | None:
+        """Why ``value`` (parsed JSON: lists for tuples) is not of this type, or None."""
+        if value is None:
+            return None if self.optional else "null"
+        if self.length is None:
+            return None if _is(self.scalar, value) else f"not {_KIND[self.scalar]}"
+        if not isinstance(value, (list, tuple)):
+            return "not a list"
+        if self.length >= 0 and len(value) != self.length:
+            return f"not {self.length} values"
+        return None if all(_is(self.scalar, v) for v in value) else f"not a list of {_KIND[self.scalar]}s"
+
+
+_KIND = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}
+
+
+def _is(kind: type, v: Any) -> bool:
+    if kind is bool or isinstance(v, bool):  # JSON's true/false: only a bool, never a number
+        return kind is bool and isinstance(v, bool)
+    return isinstance(v, (int, float) if kind is float else kind)
+
+
+def field_type(config_cls: type, name: str) -> FieldType | None:
+    """The type of field ``name`` of ``config_cls``, or None if it is no :class:`FieldType` (a dict, a record)."""
+    tp = typing.get_type_hints(config_cls)[name]
+    args = typing.get_args(tp)
+    optional = typing.get_origin(tp) in (typing.Union, types.UnionType) and type(None) in args
+    if optional:
+        inner = [a for a in args if a is not type(None)]
+        if len(inner) != 1:
+            return None
+        tp, args = inner[0], typing.get_args(inner[0])
+    if typing.get_origin(tp) is tuple and args and len(set(args) - {Ellipsis}) == 1 and args[0] in _KIND:
+        return FieldType(args[0], optional, -1 if Ellipsis in args else len(args))
+    return FieldType(tp, optional) if tp in _KIND else None
+
+
+def config_from_json(config_cls: type, values: Any, required: Sequence[str] = ()) -> Any:
+    """The config ``values`` (parsed JSON: a file's object) holds, every field's type checked (a list becomes a
+    tuple; a field left out keeps its default, unless it is ``required``), then validated. UsageError naming
+    an unknown or missing field; ConfigError naming a field of the wrong type, or out of bounds."""
+    if not isinstance(values, dict):
+        raise UsageError(f"holds a JSON {type(values).__name__}, not an object")
+    known = {f.name for f in dataclasses.fields(config_cls)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise UsageError(f"unknown field(s) {', '.join(map(str, unknown))}")
+    missing = [n for n in required if n not in values]
+    if missing:
+        raise UsageError(f"{missing[0]} is missing")
+    for name, value in values.items():
+        kind = field_type(config_cls, name)
+        problem = kind.problem(value) if kind is not None else "not a value a file can hold"
+        if problem is not None:
+            raise ConfigError(name, FieldName(name), f" has an invalid value {reprlib.repr(value)} ({problem})")
+    config = config_cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+    config.validate()
+    return config
+
+
+# ASCII decimal parsers (bounds are checked later, by check_fields). A field of another type is a programming error.
 def _ascii_number(kind: type) -> Any:
     """int / float of an ASCII decimal only: Python's own parsers also take '1_0' and other scripts' digits."""
     pattern = re.compile(r"[+-]?[0-9]+" if kind is int else
@@ -137,16 +227,14 @@ def _ascii_number(kind: type) -> Any:
     return parse
 
 
-_INT, _FLOAT = _ascii_number(int), _ascii_number(float)
-_PARSERS = {"int": _INT, "int | None": _INT, "float": _FLOAT, "float | None": _FLOAT, "str": str, "str | None": str,
-            "tuple[int, int, int]": _INT, "tuple[int, int]": _INT}
+_PARSERS: dict[type, Any] = {int: _ascii_number(int), float: _ascii_number(float), str: str}
 
 
-def _parse(field: dataclasses.Field) -> Any:
-    try:
-        return _PARSERS[str(field.type)]
-    except KeyError:
-        raise TypeError(f"option {field.name}: annotation {field.type!r} has no command-line parser") from None
+def _parse(config_cls: type, field: dataclasses.Field) -> Any:
+    kind = field_type(config_cls, field.name)
+    if kind is None or kind.scalar not in _PARSERS:
+        raise TypeError(f"option {field.name}: its type {field.type!r} has no command-line parser")
+    return _PARSERS[kind.scalar]
 
 
 def add_options(parser: Any, config_cls: type, only: Sequence[str] | None = None,
@@ -162,11 +250,11 @@ def add_options(parser: Any, config_cls: type, only: Sequence[str] | None = None
         default = f.default if f.default is not dataclasses.MISSING else None
         flag = meta.get("flag") or "--" + f.name.replace("_", "-")
         help_text = meta.get("help", "")
-        if str(f.type) == "bool":
+        if field_type(config_cls, f.name) == FieldType(bool):
             parser.add_argument(flag, dest=f.name, action="store_false" if default else "store_true",
                                 help=help_text)
             continue
-        kw: dict[str, Any] = {"dest": f.name, "type": _parse(f), "help": help_text}
+        kw: dict[str, Any] = {"dest": f.name, "type": _parse(config_cls, f), "help": help_text}
         if meta.get("choices") is not None:  # checked by validate(), like every other bound
             kw["metavar"] = "|".join(map(str, meta["choices"]))
         if meta.get("metavar") is not None:

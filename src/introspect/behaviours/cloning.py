@@ -36,6 +36,7 @@ from introspect.options import (
     MAX_EPISODES,
     Config,
     ConfigError,
+    FieldName,
     lr_option,
     noise_option,
     option,
@@ -81,11 +82,12 @@ class CloningConfig(Config):
         """ConfigError naming the first field out of its bounds (see :mod:`introspect.options`)."""
         super().validate()
         if self.init is not None and not Path(self.init).exists():
-            raise ConfigError("init", f"init: not found: {self.init}")
+            raise ConfigError("init", f"not found: {self.init}")
         low = 0 if self.init else 1  # continuing from --init may skip stages
         if len(self.episodes) != 3 or any(int(e) < low for e in self.episodes) or sum(self.episodes) == 0:
             what = "non-negative" if self.init else "positive"
-            raise ConfigError("episodes", f"episodes needs three {what} counts (approach grasp retract), "
+            raise ConfigError("episodes", FieldName("episodes"),
+                              f" needs three {what} counts (approach grasp retract), "
                               f"got {self.episodes}")
 
     def identity(self) -> dict:

@@ -31,8 +31,9 @@ from introspect.behaviours.io import load_behaviours
 from introspect.behaviours.jobs import BehaviourEvaluationConfig, evaluate_behaviours
 from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
 from introspect.choreographer.actor_critic import INITS, ActorCritic
+from introspect.choreographer.config import PHASE_COMMANDS
 from introspect.choreographer.readouts import FeatureReadout
-from introspect.choreographer.train import PHASE_COMMANDS, ChoreographerDriver
+from introspect.choreographer.train import ChoreographerDriver
 from introspect.env import BEHAVIOURS
 from introspect.env.expert import ExpertDriver
 from introspect.env.runner import (

@@ -6,9 +6,10 @@ from pathlib import Path
 
 from introspect.behaviours.io import load_behaviours
 from introspect.behaviours.networks import ReactiveNet
+from introspect.choreographer.config import ChoreographerConfig
 from introspect.choreographer.diagnostics import FEDiagnostics, FEDiagnosticsConfig, fe_diagnostics
 from introspect.choreographer.records import SHIPPED, Provenance, RunResult
-from introspect.choreographer.train import ChoreographerConfig, train_choreographer
+from introspect.choreographer.train import train_choreographer
 from introspect.errors import UsageError
 from introspect.introspection.io import load_vae_file
 

@@ -1,21 +1,18 @@
 """A choreographer run's files, defined once for :mod:`.train`, which writes them, and the statistics and
 ``render``, which read them: the CSVs' columns and ``result.json`` (:class:`RunResult`). Its
-``config.json`` is read as a :class:`~.train.ChoreographerConfig` (:func:`~.train.read_run_config`).
+``config.json`` is read as a :class:`~.config.ChoreographerConfig` (:func:`~.config.read_run_config`).
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
+from introspect.choreographer.config import ChoreographerConfig
 from introspect.env import BEHAVIOURS
 from introspect.errors import UsageError
 from introspect.records import JSONRecord, scalar_problem
 from introspect.rundir import RESULT_FILE, RunDir
-
-if TYPE_CHECKING:
-    from introspect.choreographer.train import ChoreographerConfig
 
 EPISODE, REWARD, SUCCESS, CHOICES = "episode", "reward", "success", "behaviours"
 VALUE_COLUMNS = tuple(f"value_{b}" for b in BEHAVIOURS)  # the critic's value at each decision point

@@ -8,8 +8,9 @@ from pathlib import Path
 from introspect.behaviours.networks import FrozenPolicy
 from introspect.choreographer import INTERNAL_STATE_VARIANTS
 from introspect.choreographer.actor_critic import ActorCritic
+from introspect.choreographer.config import ChoreographerConfig
 from introspect.choreographer.readouts import make_readout
-from introspect.choreographer.train import ChoreographerConfig, ChoreographerDriver
+from introspect.choreographer.train import ChoreographerDriver
 from introspect.errors import UsageError
 from introspect.introspection.io import fe_vae_problem
 from introspect.introspection.records import VaeInfo

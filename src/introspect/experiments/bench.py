@@ -38,15 +38,9 @@ from introspect.behaviours.cloning import CloningDriver, _stage_optimizer
 from introspect.behaviours.io import load_behaviours
 from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
 from introspect.choreographer import PAPER_VARIANTS, VAE_VARIANTS
+from introspect.choreographer.config import ChoreographerConfig
 from introspect.choreographer.records import Provenance
-from introspect.choreographer.train import (
-    ChoreographerConfig,
-    ChoreographerDriver,
-    a2c_update,
-    evaluate,
-    make_learner,
-    train_choreographer,
-)
+from introspect.choreographer.train import ChoreographerDriver, a2c_update, evaluate, make_learner, train_choreographer
 from introspect.env.expert import ExpertDriver
 from introspect.env.runner import (
     BENCH_STREAM,

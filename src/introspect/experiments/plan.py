@@ -18,8 +18,8 @@ from typing import cast
 
 from introspect.behaviours.cloning import CloningConfig
 from introspect.choreographer import VAE_VARIANTS
+from introspect.choreographer.config import ChoreographerConfig
 from introspect.choreographer.records import SHIPPED, Provenance, run_identity
-from introspect.choreographer.train import ChoreographerConfig
 from introspect.env.runner import EPISODE_STEPS
 from introspect.experiments import layout
 from introspect.experiments.layout import GroupKey, RunKey, noise_folder

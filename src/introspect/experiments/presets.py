@@ -9,7 +9,7 @@ from introspect.choreographer import VARIANTS
 from introspect.errors import UsageError
 from introspect.introspection.jobs import MAX_POINTS, MAX_RECORDED_EPISODES, RECORDING_DRIVERS
 from introspect.introspection.vae import MAX_EPOCHS
-from introspect.options import MAX_EPISODES
+from introspect.options import Config, ConfigError, FieldName, config_from_json, episodes_option, option
 from introspect.protocol import (
     CLONING_EPISODES,
     EVAL_EPISODES,
@@ -20,29 +20,43 @@ from introspect.protocol import (
 )
 
 MAX_SEEDS = 1000  # seeds per variant: one run each
+SEEDS_WHY = "one run per seed and variant"
+RECORDED_WHY = "the recording is held in memory"
+EPOCHS_WHY = "the VAE's training time grows with them"
+
+
+_POINTS_WHY = "the t-SNE of more points would take hours"
 
 
 @dataclass(frozen=True)
-class Preset:
-    """The sizes of every stage of a sweep; a field left out keeps the paper's protocol."""
+class Preset(Config):
+    """The sizes of every stage of a sweep; a field left out keeps the paper's protocol. Each field declares
+    its bounds once (:mod:`introspect.options`), as every config does."""
 
-    name: str
-    train_behaviours: bool = False  # False: use the behaviours shipped in the package (noise-free, as trained)
-    behaviour_episodes: tuple[int, int, int] = CLONING_EPISODES  # cloning stages, noise-free (when trained)
-    activation_episodes: int = RECORDED_EPISODES  # episodes recorded for each noise level's VAE dataset
-    activation_driver: str = "behaviours"  # who drives them: behaviours (reference code) | expert (paper text)
-    vae_epochs: int = VAE_EPOCHS  # VAE training epochs
-    exp2_seeds: int = 10  # experiment 2: seeds per variant
-    exp2_variants: tuple[str, ...] = VARIANTS  # experiment 2: variants
-    exp3_seeds: int = 5  # experiment 3: seeds per variant and noise level (0: skip)
-    exp3_noise: tuple[float, ...] = (0.05, 0.10)  # experiment 3: noise levels
-    exp3_variants: tuple[str, ...] = ("bbrl", "means_fe", "means", "means_logvar")  # the paper drops 2D
-    exp3_episodes: int | None = None  # experiment 3 training episodes (None: same as ``episodes``)
-    episodes: int = TRAINING_EPISODES  # choreographer training episodes
-    eval_every: int = EVAL_EVERY  # episodes between evaluations
-    eval_episodes: int = EVAL_EPISODES  # episodes per evaluation
-    tsne_points: int = 3000  # points embedded in the t-SNE figure
-    video: bool = True  # render a GIF of the best variant into the report
+    name: str = option("custom", "the preset's name: the report's, and the default sweep folder's")
+    train_behaviours: bool = option(False, "train the behaviours (False: use the ones shipped in the package, "
+                                    "noise-free, as trained)")
+    behaviour_episodes: tuple[int, int, int] = episodes_option(CLONING_EPISODES, "cloning stages, noise-free "
+                                                               "(when trained)")
+    activation_episodes: int = episodes_option(RECORDED_EPISODES, "episodes recorded for each noise level's VAE "
+                                               "dataset", high=MAX_RECORDED_EPISODES, why=RECORDED_WHY)
+    activation_driver: str = option("behaviours", "who drives them: behaviours (reference code) | expert (paper "
+                                    "text)", choices=RECORDING_DRIVERS, label="recording driver")
+    vae_epochs: int = option(VAE_EPOCHS, "VAE training epochs", low=1, high=MAX_EPOCHS, why=EPOCHS_WHY)
+    exp2_seeds: int = option(10, "experiment 2: seeds per variant", low=1, high=MAX_SEEDS, why=SEEDS_WHY)
+    exp2_variants: tuple[str, ...] = option(VARIANTS, "experiment 2: variants", choices=VARIANTS, label="variant")
+    exp3_seeds: int = option(5, "experiment 3: seeds per variant and noise level (0: skip)", low=0, high=MAX_SEEDS,
+                             why=SEEDS_WHY)
+    exp3_noise: tuple[float, ...] = option((0.05, 0.10), "experiment 3: noise levels", low=0.0, high=1.0)
+    exp3_variants: tuple[str, ...] = option(("bbrl", "means_fe", "means", "means_logvar"),
+                                            "experiment 3: variants (the paper drops 2D)", choices=VARIANTS,
+                                            label="variant")
+    exp3_episodes: int | None = episodes_option(None, "experiment 3 training episodes (None: same as episodes)")
+    episodes: int = episodes_option(TRAINING_EPISODES, "choreographer training episodes")
+    eval_every: int = episodes_option(EVAL_EVERY, "episodes between evaluations")
+    eval_episodes: int = episodes_option(EVAL_EPISODES, "episodes per evaluation")
+    tsne_points: int = option(3000, "points embedded in the t-SNE figure", low=10, high=MAX_POINTS, why=_POINTS_WHY)
+    video: bool = option(True, "render a GIF of the best variant into the report")
 
     def noise_levels(self) -> tuple[float, ...]:
         """The noise levels the sweep trains a VAE for.
@@ -70,86 +84,34 @@ class Preset:
         return p
 
     def validate(self) -> None:
-        """Refuse (UsageError) sizes that are not positive or above a stage's limit, an evaluation interval
-        longer than the training, an unknown variant or driver, and an experiment 2 without ``bbrl``."""
-        for name in ("activation_episodes", "vae_epochs", "exp2_seeds", "episodes", "eval_every", "eval_episodes",
-                     "tsne_points"):
-            if getattr(self, name) <= 0:
-                raise UsageError(f"preset field {name} must be positive, got {getattr(self, name)}")
-        for name, limit in self._limits().items():  # the stages' own limits: a preset.json cannot exhaust memory
-            values = getattr(self, name)
-            for v in values if isinstance(values, tuple) else (values,):
-                if v is not None and v > limit:
-                    raise UsageError(f"preset field {name} {v} is more than the limit {limit}")
-        if self.exp3_seeds < 0:
-            raise UsageError(f"preset field exp3_seeds must be 0 or positive, got {self.exp3_seeds}")
-        if self.tsne_points < 10:
-            raise UsageError(f"preset field tsne_points must be at least 10, got {self.tsne_points}")
-        if self.eval_every > min(self.episodes, self.exp3_episodes or self.episodes):
-            raise UsageError(f"eval_every ({self.eval_every}) is larger than the training episodes")
-
-        if self.activation_driver not in RECORDING_DRIVERS:
-            raise UsageError(f"preset field activation_driver must be one of {', '.join(RECORDING_DRIVERS)}, "
-                             f"got {self.activation_driver!r}")
-        for v in (*self.exp2_variants, *self.exp3_variants):
-            if v not in VARIANTS:
-                raise UsageError(f"unknown variant {v!r} in preset {self.name}")
-        if "bbrl" not in self.exp2_variants:
-            raise UsageError("experiment 2 needs the bbrl baseline")
-
-    @staticmethod
-    def _limits() -> dict[str, int]:
-        return {"behaviour_episodes": MAX_EPISODES, "activation_episodes": MAX_RECORDED_EPISODES,
-                "vae_epochs": MAX_EPOCHS, "exp2_seeds": MAX_SEEDS, "exp3_seeds": MAX_SEEDS, "episodes": MAX_EPISODES,
-                "exp3_episodes": MAX_EPISODES, "eval_every": MAX_EPISODES, "eval_episodes": MAX_EPISODES,
-                "tsne_points": MAX_POINTS}
-
-
-def _field_ok(name: str, value, default) -> bool:
-    """Does ``value`` (from JSON) have the type of the preset field whose default is ``default``?"""
-    if name == "exp3_episodes":
-        return value is None or (type(value) is int and value > 0)
-    if isinstance(default, bool):
-        return isinstance(value, bool)
-    if isinstance(default, int):
-        return type(value) is int
-    if isinstance(default, str):
-        return isinstance(value, str)
-    if isinstance(default, tuple):
-        if not isinstance(value, (list, tuple)):
-            return False
-        if name == "behaviour_episodes":
-            return len(value) == 3 and all(type(v) is int and v > 0 for v in value)
-        if name == "exp3_noise":
-            return all(type(v) in (int, float) and 0.0 <= v <= 1.0 for v in value)
-        return all(isinstance(v, str) for v in value)
-    return True
+        """Refuse (UsageError, "preset field ...") a field out of its declared bounds or choices, an evaluation
+        interval longer than the training and an experiment 2 without ``bbrl``. A preset's fields are not
+        ``reproduce``'s flags, so the error names the field."""
+        try:
+            super().validate()
+            if self.eval_every > min(self.episodes, self.exp3_episodes or self.episodes):
+                raise ConfigError("eval_every", FieldName("eval_every"), f" ({self.eval_every}) is larger than the "
+                                  "training episodes")
+            if "bbrl" not in self.exp2_variants:
+                raise ConfigError("exp2_variants", FieldName("exp2_variants"), " needs the bbrl baseline")
+        except ConfigError as exc:
+            raise UsageError(f"preset field {exc.text()}") from None
 
 
 PRESET_FILE = "preset.json"  # a sweep folder's record of its preset (and overrides)
 
 
-def preset_from_dict(d, where: str = PRESET_FILE) -> Preset:
-    """A :class:`Preset` from its JSON (``preset.json``), every field's type and value checked."""
+def preset_from_dict(d: Any, where: str = PRESET_FILE) -> Preset:
+    """A :class:`Preset` from its JSON (``preset.json``, or a user's preset file), every field's type and
+    bounds checked (UsageError naming ``where`` and the field)."""
     if not isinstance(d, dict):
         raise UsageError(f"{where} holds a JSON {type(d).__name__}, not a preset")
-    known = {f.name: f for f in fields(Preset)}
-    unknown = sorted(set(d) - set(known))
-    if unknown:
-        raise UsageError(f"{where}: unknown preset field(s) {', '.join(unknown)}")
-    if not isinstance(d.get("name"), str):
-        raise UsageError(f"{where}: the preset has no name")
-    defaults = {n: f.default for n, f in known.items() if n != "name"}
-    for name, value in d.items():
-        if name != "name" and not _field_ok(name, value, defaults[name]):
-            raise UsageError(f"{where}: preset field {name} has an invalid value {value!r}")
-    values: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-    p = Preset(**values)
     try:
-        p.validate()
-    except UsageError as exc:
+        return config_from_json(Preset, d, required=("name",))
+    except ConfigError as exc:  # a field of the wrong type
+        raise UsageError(f"{where}: preset field {exc.text()}") from None
+    except UsageError as exc:  # an unknown or missing field, or one out of bounds (Preset.validate)
         raise UsageError(f"{where}: {exc}") from None
-    return p
 
 
 PRESETS: dict[str, Preset] = {

@@ -17,7 +17,8 @@ from PIL import Image, ImageDraw
 from introspect.behaviours.driver import HeadsDriver
 from introspect.behaviours.io import load_behaviours
 from introspect.behaviours.networks import FrozenPolicy
-from introspect.choreographer.train import ChoreographerDriver, read_run_config
+from introspect.choreographer.config import read_run_config
+from introspect.choreographer.train import ChoreographerDriver
 from introspect.choreographer.trained import trained_driver
 from introspect.env.runner import BEHAVIOURS, EVAL_SEED, EVAL_STREAM, HOLD, PHASES, EpisodeRunner, EpisodeSeed, make_env
 from introspect.errors import UsageError

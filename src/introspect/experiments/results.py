@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from introspect.choreographer.config import read_run_config
 from introspect.choreographer.records import (
     CHOICES,
     EPISODE,
@@ -30,7 +31,6 @@ from introspect.choreographer.records import (
     VALUE_COLUMNS,
     read_run_result,
 )
-from introspect.choreographer.train import read_run_config
 from introspect.env import BEHAVIOURS
 from introspect.errors import MachineFault, UsageError
 from introspect.loading import read_bounded_bytes

@@ -14,7 +14,6 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import signal
 import sys
 import time
 from collections.abc import Sequence
@@ -24,14 +23,15 @@ from typing import Protocol
 
 from tqdm import tqdm
 
-from introspect.choreographer.train import ChoreographerConfig
-from introspect.errors import Interrupted, MachineFault, UsageError
+from introspect import signals
+from introspect.choreographer.config import ChoreographerConfig
+from introspect.errors import MachineFault, UsageError
 from introspect.experiments.cost import SweepLog
 from introspect.experiments.execute import Fault, JobReturn
-from introspect.experiments.launchers import BACKENDS, make_launcher, signals_ignored
+from introspect.experiments.launchers import BACKENDS, make_launcher
 from introspect.experiments.layout import RUNS_GLOB, RunKey, SweepLayout
 from introspect.experiments.plan import ChoreographerSpec, Job, VideoSpec, plan
-from introspect.experiments.presets import MAX_SEEDS, PRESETS, Preset
+from introspect.experiments.presets import MAX_SEEDS, PRESETS, Preset, preset_from_dict
 from introspect.experiments.schedule import run_graph
 from introspect.experiments.summary import FailedJob
 from introspect.fileio import atomic_write_json, check_writable_dir, os_fault
@@ -47,6 +47,8 @@ class SweepConfig(Config):
     field, from Python only)."""
 
     preset: str = option("quick", "sizes of every stage", choices=tuple(PRESETS))
+    preset_file: str | None = option(None, "a preset of your own, as JSON: the fields of a sweep folder's "
+                                     "preset.json, each checked (instead of --preset)")
     workers: int | None = option(None, "parallel runs (default: number of cores)", low=1, high=MAX_WORKERS,
                                  why=WORKERS_WHY)
     backend: str = option("local", "local process pool or a Ray cluster", choices=BACKENDS)
@@ -63,7 +65,9 @@ class SweepConfig(Config):
 
     def settings(self) -> Preset:
         """The preset with this sweep's overrides (validated)."""
-        return PRESETS[self.preset].with_overrides(
+        base = preset_from_dict(read_json(self.preset_file, "preset file"), self.preset_file) if self.preset_file \
+            else PRESETS[self.preset]
+        return base.with_overrides(
             **{"exp2_seeds": self.seeds, "episodes": self.episodes, "eval_episodes": self.eval_episodes,
                **self.overrides})
 
@@ -165,26 +169,6 @@ def prepare_video(root: Path, preset: Preset, job: Job, analysis: SweepAnalysis)
 
 
 # ----------------------------------------------------------------------------- running it
-@contextlib.contextmanager
-def _sigterm_as_interrupt():
-    """SIGTERM raises :class:`Interrupted` (a KeyboardInterrupt) in the main thread, as Ctrl-C does,
-    unless a handler is installed already (the CLI's) or this is not the main thread."""
-    old = None
-    try:
-        if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
-            def handler(signum, frame):
-                raise Interrupted(signum)
-
-            old = signal.signal(signal.SIGTERM, handler)
-    except (ValueError, OSError):
-        old = None
-    try:
-        yield
-    finally:
-        if old is not None:
-            signal.signal(signal.SIGTERM, old)
-
-
 def _progress(total: int, initial: int):
     return tqdm(total=total, initial=initial, desc="sweep", unit="step", unit_scale=True, dynamic_ncols=True,
                 file=sys.stderr)
@@ -242,7 +226,7 @@ def reproduce(config: SweepConfig, out: str | Path, analysis: SweepAnalysis, pro
     check_writable_dir(root, "run folder")
 
     start = time.time()
-    with _sigterm_as_interrupt(), DirectoryLock(root):
+    with signals.sigterm_as_interrupt(), DirectoryLock(root):
         _check_sweep_folder(root, preset)  # again, under the lock
         atomic_write_json(SweepLayout(root).preset, asdict(preset))
         jobs = plan(preset)
@@ -281,7 +265,7 @@ def reproduce(config: SweepConfig, out: str | Path, analysis: SweepAnalysis, pro
             # Interrupted (Ctrl-C, SIGTERM) or failed: the workers are stopped and waited for while the
             # lock is still held, so nothing writes into the folder once it is released. A second
             # Ctrl-C meanwhile is ignored.
-            with signals_ignored(signal.SIGINT, signal.SIGTERM):
+            with signals.ignored(*signals.STOPPING):
                 if finished:
                     launcher.close()
                 else:

@@ -15,8 +15,8 @@ from threadpoolctl import threadpool_limits
 from introspect.behaviours.driver import HeadsDriver
 from introspect.behaviours.io import behaviours_file, load_behaviours
 from introspect.behaviours.networks import FrozenPolicy
+from introspect.choreographer.config import read_run_config
 from introspect.choreographer.records import SHIPPED
-from introspect.choreographer.train import read_run_config
 from introspect.choreographer.trained import trained_driver
 from introspect.env import BEHAVIOURS
 from introspect.env.runner import MONITOR_STREAM

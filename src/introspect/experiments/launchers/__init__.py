@@ -10,11 +10,10 @@ from typing import Protocol
 from introspect.experiments.execute import JobReturn
 from introspect.experiments.launchers.local import LocalLauncher
 from introspect.experiments.launchers.ray import RayLauncher
-from introspect.experiments.launchers.signals import signals_ignored
 from introspect.experiments.plan import Job
 
 BACKENDS = ("local", "ray")
-__all__ = ["BACKENDS", "Launcher", "LocalLauncher", "RayLauncher", "make_launcher", "signals_ignored"]
+__all__ = ["BACKENDS", "Launcher", "LocalLauncher", "RayLauncher", "make_launcher"]
 
 
 class Launcher(Protocol):

@@ -19,8 +19,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from introspect import signals
 from introspect.experiments.execute import JobReturn, run_job, worker_died
-from introspect.experiments.launchers.signals import signals_ignored
 from introspect.experiments.plan import Job
 
 
@@ -135,7 +135,7 @@ class LocalLauncher:
     def abort(self, timeout: float = 30.0) -> None:
         """Stop now: SIGTERM to every worker (a running job unwinds, its checkpoint stays), wait for
         them (SIGKILL after ``timeout`` seconds). Ctrl-C and SIGTERM are ignored meanwhile."""
-        with signals_ignored(signal.SIGINT, signal.SIGTERM):
+        with signals.ignored(*signals.STOPPING):
             procs = list((getattr(self.pool, "_processes", None) or {}).values())
             self.pool.shutdown(wait=False, cancel_futures=True)
             for p in procs:

@@ -14,17 +14,16 @@ from __future__ import annotations
 
 import contextlib
 import os
-import signal
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 from typing import Any
 
+from introspect import signals
 from introspect.errors import UsageError
 from introspect.experiments.execute import JobReturn, run_job, worker_died
 from introspect.experiments.launchers import _watcher
-from introspect.experiments.launchers.signals import signals_ignored
 from introspect.experiments.plan import Job
 from introspect.fileio import atomic_write_bytes, os_fault
 
@@ -129,7 +128,7 @@ class RayLauncher:
 
     def abort(self) -> None:
         """Cancel the running tasks (their outputs never come back, so nothing is written)."""
-        with signals_ignored(signal.SIGINT, signal.SIGTERM):
+        with signals.ignored(*signals.STOPPING):
             for ref in list(self.running):
                 with contextlib.suppress(Exception):
                     self.ray.cancel(ref, force=True)
