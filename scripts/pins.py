@@ -110,8 +110,9 @@ def choreographer_pin(env=None, out_dir: str | Path | None = None) -> dict[str, 
     """The run's train.csv/eval.csv as typed columns (values NaN where not computed), plus the
     CSVs' text and the final weights for the bit-exact check."""
     from introspect.behaviours.io import load_behaviours
+    from introspect.choreographer.config import ChoreographerConfig
     from introspect.choreographer.records import Provenance
-    from introspect.choreographer.train import ChoreographerConfig, train_choreographer
+    from introspect.choreographer.train import train_choreographer
 
     torch = _torch_one_thread()
     with tempfile.TemporaryDirectory() as tmp:
