@@ -127,7 +127,8 @@ PRESETS: dict[str, Preset] = {
     # episodes per run (3 seeds x 6 variants, the scaling control included; 2 seeds x 4 variants x 2 noise
     # levels), evaluation of 10 episodes every 100; 300 recorded episodes and a 50-epoch VAE per noise
     # level (the reference's file is its 46-epoch state). Fewer seeds than the paper widen every CI;
-    # sized so a quiet 2-core run of this AMD EPYC (raw physics ~700-800 env steps/s per core) ends in <= 55 min.
+    # a quiet 2-core AMD EPYC ran it in 16 min at ~2 470 raw env steps/s per core, and needs about 59 min at
+    # ~755 (docs/measurements.md).
     "quick": Preset(
         name="quick", train_behaviours=False, activation_episodes=300, vae_epochs=50, exp2_seeds=3,
         exp3_seeds=2, episodes=2000, eval_every=100, eval_episodes=10, tsne_points=2000,
