@@ -44,6 +44,29 @@ def test_smoke_writes_report_summary_and_figures(smoke_dir):
     assert "data:image/png;base64" in html and 'src="http' not in html
 
 
+def test_the_fe_headline_section_reads_a_sweeps_experiment_2(smoke_dir, tmp_path, monkeypatch):
+    """scripts/fe_study.py headline: one row per experiment-2 variant, BBRL's learned seeds as the summary says,
+    and a second call replaces its section instead of adding one."""
+    out, _ = smoke_dir
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "scripts"))
+    for name in ("fe_study", "fe_draws"):
+        sys.modules.pop(name, None)
+    import fe_study
+
+    doc = tmp_path / "baseline.md"
+    doc.write_text("# BBRL\n\nkept\n")
+    monkeypatch.setattr(fe_study, "DOC", doc)
+    fe_study.headline([out], "abc1234")
+    fe_study.headline([out], "abc1234")
+    text = doc.read_text()
+    assert text.startswith("# BBRL\n\nkept\n") and text.count(fe_study.HEAD_START) == 1
+    summary = json.loads((out / "summary.json").read_text())["experiment2"]
+    rows = [line for line in text.splitlines() if line.startswith("| ") and not line.startswith("| variant")]
+    assert [r.split(" | ")[0][2:] for r in rows] == list(summary["variants"])
+    bbrl = summary["variants"]["bbrl"]["seed_outcomes"]
+    assert f"BBRL learned in {bbrl['reached']} of {bbrl['n']} seeds" in text and "commit abc1234" in text
+
+
 def test_second_run_skips_everything(smoke_dir):
     out, _ = smoke_dir
     stamps = {p: p.stat().st_mtime_ns for p in out.rglob("result.json")}
