@@ -42,7 +42,10 @@ def test_the_plan_waits_for_every_draw_then_takes_the_valid_extremes(fe_study):
     assert not missing
     chosen = {r.name: r.draw for r in rows}
     assert chosen == {"shipped": "shipped", "approach_10000": "approach_10000", "highest": "seed_2",
-                      "lowest": "seed_1"}
+                      "lowest": "seed_1", "converged": "converged"}  # valid, and neither extreme: its own row
+    _diagnose(root, "converged", 0.20)  # now the lowest: no row of its own
+    assert {r.name: r.draw for r in fe_study.plan()[0]} == {"shipped": "shipped", "approach_10000": "approach_10000",
+                                                           "highest": "seed_2", "lowest": "converged"}
     assert fe_study.FeRow("x", "shipped", "").behaviours == fe_study.SHIPPED
     command = rows[2].command(7)
     assert command[command.index("--seed") + 1] == "7" and command[command.index("--behaviours") + 1].endswith(
