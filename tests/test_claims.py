@@ -242,7 +242,7 @@ def test_control_gains():
 
 
 # the verdicts on docs/results-quick/summary.json, pinned: a change to a rule, or to how the summary is read, shows here
-COMMITTED_VERDICTS = {  # the quick preset's report (docs/results-quick): 18 agree, 12 disagree, none untold
+COMMITTED_VERDICTS = {  # the quick preset's report (docs/results-quick): 21 agree, 9 disagree, none untold
     "bbrl_learns": True, "bbrl_episodes_to_80": False, "means_fe_episodes_to_80": True,
     "means_episodes_to_80": False, "means_logvar_episodes_to_80": True, "means_logvar_best": True,
     "introspection_success_gain": False, "means_logvar_value_gain_approach": False,
@@ -252,8 +252,8 @@ COMMITTED_VERDICTS = {  # the quick preset's report (docs/results-quick): 18 agr
     "exp3_0.05_means_fe_final": False, "exp3_0.05_means_faster": True, "exp3_0.05_means_higher_throughout": True,
     "exp3_0.05_means_final": False, "exp3_0.05_means_logvar_faster": True,
     "exp3_0.05_means_logvar_higher_throughout": True, "exp3_0.05_means_logvar_final": True,
-    "exp3_0.1_means_fe_faster": False, "exp3_0.1_means_fe_higher_throughout": False,
-    "exp3_0.1_means_fe_final": False, "exp3_0.1_means_faster": True, "exp3_0.1_means_higher_throughout": True,
+    "exp3_0.1_means_fe_faster": True, "exp3_0.1_means_fe_higher_throughout": True,
+    "exp3_0.1_means_fe_final": True, "exp3_0.1_means_faster": True, "exp3_0.1_means_higher_throughout": True,
     "exp3_0.1_means_final": True, "exp3_0.1_means_logvar_faster": True,
     "exp3_0.1_means_logvar_higher_throughout": True, "exp3_0.1_means_logvar_final": False,
 }

@@ -67,6 +67,32 @@ def test_the_fe_headline_section_reads_a_sweeps_experiment_2(smoke_dir, tmp_path
     assert f"BBRL learned in {bbrl['reached']} of {bbrl['n']} seeds" in text and "commit abc1234" in text
 
 
+def test_a_sweep_over_two_fe_draws_clones_each_pools_them_and_reports_each(tmp_path):
+    """fe_draws=2 on smoke: draw 1's behaviours are cloned with seed 1 under fe_1/, with their own VAE; its runs
+    sit beside draw 0's; the summary pools both draws (twice the seeds) and holds each alone; the report shows
+    the draws' table. A preset of one draw plans no fe_ path, and two draws of the shipped FE are refused."""
+    out = tmp_path / "draws"
+    config = SweepConfig("smoke", workers=2, overrides={"fe_draws": 2, "video": False, "exp3_seeds": 0})
+    assert reproduce(config, out, progress=False)["failed"] == []
+    seeds = [json.loads((out / d / "behaviours/noise_0.00/config.json").read_text())["seed"] for d in ("", "fe_1")]
+    assert seeds == [0, 1]
+    weights = [(out / d / "behaviours/noise_0.00/behaviours.pt").read_bytes() for d in ("", "fe_1")]
+    assert weights[0] != weights[1] and (out / "fe_1/introspection/noise_0.00/vae.pt").is_file()
+    summary = json.loads((out / "summary.json").read_text())
+    n = PRESETS["smoke"].exp2_seeds
+    assert {g["n_seeds"] for g in summary["experiment2"]["variants"].values()} == {2 * n}
+    by_draw = summary["experiment2_by_draw"]
+    assert len(by_draw) == 2 and {g["n_seeds"] for b in by_draw for g in b["variants"].values()} == {n}
+    assert by_draw[1]["variants"]["bbrl"]["run_dirs"] == [f"runs/exp2/noise_0.00/bbrl/fe_1-seed_{s}" for s in
+                                                          range(n)]
+    report = (out / "report.md").read_text()
+    assert "Feature-network draws" in report and "all 2, pooled" in report and "1 (cloning seed 1)" in report
+    for preset in PRESETS.values():
+        assert not any("fe_" in job.key or "fe_" in job.output_dir for job in plan(preset))
+    with pytest.raises(UsageError, match="fe_draws 2 needs train_behaviours"):
+        PRESETS["quick"].with_overrides(fe_draws=2)
+
+
 def test_second_run_skips_everything(smoke_dir):
     out, _ = smoke_dir
     stamps = {p: p.stat().st_mtime_ns for p in out.rglob("result.json")}

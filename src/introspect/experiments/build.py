@@ -8,7 +8,6 @@ from collections.abc import Sequence
 from dataclasses import replace
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from introspect.errors import UsageError
 from introspect.experiments import layout
@@ -18,15 +17,13 @@ from introspect.experiments.plan import plan, runs_by_group
 from introspect.experiments.presets import PRESET_FILE, Preset, preset_from_dict
 from introspect.experiments.report import REPORT_HTML, REPORT_MD, SUMMARY_JSON, build_report, write_summary
 from introspect.experiments.summarize import summarize_sweep
+from introspect.experiments.summary import FailedJob, NoiseBlock
 from introspect.experiments.sweep import run_mismatch, unplanned_runs
 from introspect.fileio import atomic_write_json, check_writable_dir, os_fault
 from introspect.introspection.io import vae_info
 from introspect.introspection.records import TsneResult, VaeHealth
 from introspect.loading import read_json, read_json_dict
 from introspect.machine import machine_info
-
-if TYPE_CHECKING:
-    from introspect.experiments.summary import FailedJob
 
 
 def _vae_health_records(root: Path, preset: Preset) -> dict[str, VaeHealth]:
@@ -101,7 +98,8 @@ def build(root: Path, preset: Preset | None = None, wall_time: float | None = No
         cost = None
     summary = replace(summary, unplanned_runs=unplanned_runs(root, preset), experiment1=_tsne_result(where),
                       sweep_cost=cost, vae=_vae_health_records(root, preset) or None, machine=machine_info(),
-                      failed_jobs=list(failed_jobs) or None)
+                      failed_jobs=list(failed_jobs) or None,
+                      experiment2_by_draw=_by_draw(root, preset, unusable) if preset.fe_draws > 1 else None)
     write_summary(root, summary)
     meta = read_json_dict(where.meta, "meta") if where.meta.exists() else {}
     if cost is not None:  # every session's wall, an interrupted one's too (it never reached this step)
@@ -117,6 +115,18 @@ def build(root: Path, preset: Preset | None = None, wall_time: float | None = No
     atomic_write_json(where.meta, meta)
     build_report(root, summary, meta, extra)
     return {**report_paths(root), "failed": [f.run_dir for f in summary.failed]}
+
+
+def _by_draw(root: Path, preset: Preset, unusable: dict[str, str]) -> list[NoiseBlock] | None:
+    """Experiment 2 of each feature-network draw alone (None if a draw has no usable run yet)."""
+    blocks = []
+    for draw in range(preset.fe_draws):
+        runs = {k: v for k, v in runs_by_group(preset, draw).items() if k.exp == 2}
+        block = summarize_sweep(runs, base=root, unusable=unusable).experiment2
+        if block is None:
+            return None
+        blocks.append(block)
+    return blocks
 
 
 def best_variant(root: Path, preset: Preset) -> str:

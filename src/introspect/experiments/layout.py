@@ -39,18 +39,26 @@ class GroupKey(NamedTuple):
     variant: str
 
 
+def draw_prefix(draw: int) -> str:
+    """Where a feature-network draw's files sit: draw 0 (the only one of most sweeps) at the top of the sweep
+    folder, draw d under ``fe_<d>/``."""
+    return f"fe_{draw}/" if draw else ""
+
+
 @dataclass(frozen=True, order=True)
 class RunKey:
-    """Which choreographer run: experiment, noise level, variant, seed."""
+    """Which choreographer run: experiment, noise level, variant, seed, and the feature-network draw it reads."""
 
     exp: int
     noise: float
     variant: str
     seed: int
+    draw: int = 0
 
     @property
     def folder(self) -> str:
-        return f"runs/exp{self.exp}/{noise_folder(self.noise)}/{self.variant}/seed_{self.seed}"
+        seed = f"seed_{self.seed}" if self.draw == 0 else f"fe_{self.draw}-seed_{self.seed}"  # the same depth
+        return f"runs/exp{self.exp}/{noise_folder(self.noise)}/{self.variant}/{seed}"
 
     @property
     def group(self) -> GroupKey:
@@ -61,27 +69,27 @@ class RunKey:
 RUNS_GLOB = "runs/*/*/*/*"  # every run folder (RunKey.folder's depth)
 
 
-def behaviours_dir() -> str:
-    """The behaviours the sweep clones (once, noise-free)."""
-    return f"behaviours/{noise_folder(0.0)}"
+def behaviours_dir(draw: int = 0) -> str:
+    """The behaviours the sweep clones (once per draw, noise-free)."""
+    return f"{draw_prefix(draw)}behaviours/{noise_folder(0.0)}"
 
 
-def behaviours_file() -> str:
-    return f"{behaviours_dir()}/{BEHAVIOURS_FILE}"
+def behaviours_file(draw: int = 0) -> str:
+    return f"{behaviours_dir(draw)}/{BEHAVIOURS_FILE}"
 
 
-def introspection_dir(noise: float) -> str:
-    return f"introspection/{noise_folder(noise)}"
+def introspection_dir(noise: float, draw: int = 0) -> str:
+    return f"{draw_prefix(draw)}introspection/{noise_folder(noise)}"
 
 
-def activations_file(noise: float) -> str:
-    """The activation dataset of a noise level."""
-    return f"{introspection_dir(noise)}/activations.npz"
+def activations_file(noise: float, draw: int = 0) -> str:
+    """The activation dataset of a noise level (of a draw's FE)."""
+    return f"{introspection_dir(noise, draw)}/activations.npz"
 
 
-def vae_file(noise: float) -> str:
-    """The VAE of a noise level."""
-    return f"{introspection_dir(noise)}/vae.pt"
+def vae_file(noise: float, draw: int = 0) -> str:
+    """The VAE of a noise level (of a draw's FE)."""
+    return f"{introspection_dir(noise, draw)}/vae.pt"
 
 
 def cost_file(job_key: str) -> str:

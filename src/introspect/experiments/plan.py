@@ -175,60 +175,85 @@ def _experiments(preset: Preset) -> list[tuple[int, float, tuple[str, ...], int,
 
 
 def plan(preset: Preset) -> list[Job]:
-    """The jobs of a preset, in a fixed order; each names the jobs it ``needs``."""
+    """The jobs of a preset, in a fixed order; each names the jobs it ``needs``. Each feature-network draw
+    (``preset.fe_draws``) has its own behaviours, recordings, VAEs and runs; draw 0's keys and paths are those
+    of a sweep of one draw, and only draw 0 has the t-SNE and the video."""
+    jobs: list[Job] = []
+    exp2_runs: list[str] = []
+    for draw in range(preset.fe_draws):
+        jobs += _draw_jobs(preset, draw, exp2_runs)
+        if draw == 0:
+            tsne_at = len(jobs) - sum(isinstance(j.spec, ChoreographerSpec) for j in jobs)
+            jobs.insert(tsne_at, _tsne_job(preset))
+    if preset.video:
+        beh = layout.behaviours_file() if preset.train_behaviours else None
+        jobs.append(Job("video", VideoSpec(beh, layout.VIDEO_GIF), (beh,) if beh else (), layout.VIDEO_GIF,
+                        layout.VIDEO_GIF, tuple(exp2_runs), _step_equivalents(VIDEO_SECONDS)))
+    return jobs
+
+
+def _key(draw: int, key: str) -> str:
+    """A job key of a draw: draw 0's as in a sweep of one draw, draw d's under ``fe_<d>/``."""
+    return layout.draw_prefix(draw) + key
+
+
+def _tsne_job(preset: Preset) -> Job:
+    nk0, data0, vae0 = noise_folder(0.0), layout.activations_file(0.0), layout.vae_file(0.0)
+    rows = preset.activation_episodes * ROWS_PER_EPISODE
+    return Job("tsne", TsneSpec(TsneConfig(0, preset.tsne_points), data0, vae0, layout.TSNE_PNG),
+               (data0, vae0, _info(vae0)), layout.FIGURES_DIR, layout.TSNE_JSON,
+               (f"activations/{nk0}", f"vae/{nk0}"),
+               _step_equivalents(TSNE_SECONDS[0] + TSNE_SECONDS[1] * min(preset.tsne_points, rows)))
+
+
+def _draw_jobs(preset: Preset, draw: int, exp2_runs: list[str]) -> list[Job]:
+    """One draw's jobs: behaviours (cloned with seed ``draw``, when trained) -> activations and VAE per noise
+    level -> the choreographer runs; its experiment-2 run folders are added to ``exp2_runs``."""
     jobs: list[Job] = []
     beh: str | None = None  # trained once, noise-free; every noise level uses them (None: the shipped ones)
     beh_needs: tuple[str, ...] = ()
     if preset.train_behaviours:
-        out = layout.behaviours_dir()
-        beh, beh_needs = layout.behaviours_file(), (out,)
+        out = layout.behaviours_dir(draw)
+        beh, beh_needs = layout.behaviours_file(draw), (out,)
         cloning = CloningConfig(episodes=cast(tuple[int, int, int], tuple(preset.behaviour_episodes)), noise=0.0,
-                                seed=0)  # a preset's three stages (Preset.validate)
+                                seed=draw)  # a preset's three stages (Preset.validate)
         jobs.append(Job(out, BehavioursSpec(cloning, out), (), out, beh, (),
                         sum(preset.behaviour_episodes) * STEPS_PER_EPISODE))
     binputs = (beh,) if beh else ()
     rows = preset.activation_episodes * ROWS_PER_EPISODE
     vae: dict[float, str] = {}
     for noise in preset.noise_levels():
-        nk, data = noise_folder(noise), layout.activations_file(noise)
+        nk, data = noise_folder(noise), layout.activations_file(noise, draw)
         recording = RecordingConfig(episodes=preset.activation_episodes, noise=noise, seed=0,
                                     driver=preset.activation_driver)
-        jobs.append(Job(f"activations/{nk}", ActivationsSpec(recording, beh, data), binputs, data, data, beh_needs,
-                        preset.activation_episodes * STEPS_PER_EPISODE))
-        vae[noise] = layout.vae_file(noise)
-        jobs.append(Job(f"vae/{nk}", VAESpec(VAEConfig(epochs=preset.vae_epochs, seed=0), data, vae[noise]), (data,),
-                        layout.introspection_dir(noise), vae[noise], (f"activations/{nk}",),
+        jobs.append(Job(_key(draw, f"activations/{nk}"), ActivationsSpec(recording, beh, data), binputs, data, data,
+                        beh_needs, preset.activation_episodes * STEPS_PER_EPISODE))
+        vae[noise] = layout.vae_file(noise, draw)
+        jobs.append(Job(_key(draw, f"vae/{nk}"), VAESpec(VAEConfig(epochs=preset.vae_epochs, seed=0), data, vae[noise]),
+                        (data,), layout.introspection_dir(noise, draw), vae[noise], (_key(draw, f"activations/{nk}"),),
                         _step_equivalents(preset.vae_epochs * rows * VAE_SECONDS_PER_ROW_EPOCH)))
-    nk0, data0 = noise_folder(0.0), layout.activations_file(0.0)
-    jobs.append(Job("tsne", TsneSpec(TsneConfig(0, preset.tsne_points), data0, vae[0.0], layout.TSNE_PNG),
-                    (data0, vae[0.0], _info(vae[0.0])), layout.FIGURES_DIR, layout.TSNE_JSON,
-                    (f"activations/{nk0}", f"vae/{nk0}"),
-                    _step_equivalents(TSNE_SECONDS[0] + TSNE_SECONDS[1] * min(preset.tsne_points, rows))))
-    exp2_runs: list[str] = []
     for exp, noise, variants, seeds, episodes in _experiments(preset):
         for variant in variants:
             for seed in range(seeds):
-                key = RunKey(exp, noise, variant, seed)
+                key = RunKey(exp, noise, variant, seed, draw)
                 config = ChoreographerConfig(variant=variant, episodes=episodes, eval_every=preset.eval_every,
                                              eval_episodes=preset.eval_episodes, seed=seed, noise=noise)
                 v = vae[noise] if variant in VAE_VARIANTS else None  # the bbrl_scaled control too
-                needs = beh_needs + ((f"vae/{noise_folder(noise)}",) if v else ())
+                needs = beh_needs + ((_key(draw, f"vae/{noise_folder(noise)}"),) if v else ())
                 jobs.append(Job(key.folder, ChoreographerSpec(key, config, beh, v, key.folder),
                                 tuple(x for x in (beh, v, v and _info(v)) if x), key.folder,
                                 f"{key.folder}/{RESULT_FILE}", needs,
                                 choreographer_steps(config)))
-                if exp == 2:
+                if exp == 2 and draw == 0:
                     exp2_runs.append(key.folder)
-    if preset.video:
-        jobs.append(Job("video", VideoSpec(beh, layout.VIDEO_GIF), binputs, layout.VIDEO_GIF, layout.VIDEO_GIF,
-                        tuple(exp2_runs), _step_equivalents(VIDEO_SECONDS)))
     return jobs
 
 
-def runs_by_group(preset: Preset) -> dict[GroupKey, list[str]]:
-    """The run folders of each (experiment, noise, variant), in plan order."""
+def runs_by_group(preset: Preset, draw: int | None = None) -> dict[GroupKey, list[str]]:
+    """The run folders of each (experiment, noise, variant), in plan order: every draw's (pooled), or one
+    ``draw``'s."""
     out: dict[GroupKey, list[str]] = {}
     for job in plan(preset):
-        if isinstance(job.spec, ChoreographerSpec):
+        if isinstance(job.spec, ChoreographerSpec) and draw in (None, job.spec.run.draw):
             out.setdefault(job.spec.run.group, []).append(job.output_dir)
     return out

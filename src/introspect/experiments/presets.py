@@ -23,6 +23,8 @@ MAX_SEEDS = 1000  # seeds per variant: one run each
 SEEDS_WHY = "one run per seed and variant"
 RECORDED_WHY = "the recording is held in memory"
 EPOCHS_WHY = "the VAE's training time grows with them"
+MAX_FE_DRAWS = 50
+FE_DRAWS_WHY = "each draw is a whole sweep of behaviours, VAEs and runs"
 
 
 _POINTS_WHY = "the t-SNE of more points would take hours"
@@ -57,6 +59,9 @@ class Preset(Config):
     eval_episodes: int = episodes_option(EVAL_EPISODES, "episodes per evaluation")
     tsne_points: int = option(3000, "points embedded in the t-SNE figure", low=10, high=MAX_POINTS, why=_POINTS_WHY)
     video: bool = option(True, "render a GIF of the best variant into the report")
+    fe_draws: int = option(1, "feature networks the sweep replicates over: draw d clones the behaviours with seed "
+                           "d and has its own VAEs and runs; the statistics pool them and the report shows each "
+                           "(more than 1 needs train_behaviours)", low=1, high=MAX_FE_DRAWS, why=FE_DRAWS_WHY)
 
     def noise_levels(self) -> tuple[float, ...]:
         """The noise levels the sweep trains a VAE for.
@@ -85,7 +90,8 @@ class Preset(Config):
 
     def validate(self) -> None:
         """Refuse (UsageError, "preset field ...") a field out of its declared bounds or choices, an evaluation
-        interval longer than the training and an experiment 2 without ``bbrl``. A preset's fields are not
+        interval longer than the training, an experiment 2 without ``bbrl``, and more than one FE draw of the
+        shipped behaviours. A preset's fields are not
         ``reproduce``'s flags, so the error names the field."""
         try:
             super().validate()
@@ -94,6 +100,9 @@ class Preset(Config):
                                   "training episodes")
             if "bbrl" not in self.exp2_variants:
                 raise ConfigError("exp2_variants", FieldName("exp2_variants"), " needs the bbrl baseline")
+            if self.fe_draws > 1 and not self.train_behaviours:
+                raise ConfigError("fe_draws", FieldName("fe_draws"), f" {self.fe_draws} needs ",
+                                  FieldName("train_behaviours"), " (the shipped behaviours are one draw)")
         except ConfigError as exc:
             raise UsageError(f"preset field {exc.text()}") from None
 

@@ -239,6 +239,8 @@ class SweepSummary(JSONRecord):
     sweep_cost: SweepCost | None = field(default=None, metadata=OMIT_NONE)
     machine: dict[str, Any] | None = field(default=None, metadata=OMIT_NONE)
     failed_jobs: list[FailedJob] | None = field(default=None, metadata=OMIT_NONE)
+    # a sweep over feature-network draws: experiment 2 of each draw alone (``experiment2`` pools them)
+    experiment2_by_draw: list[NoiseBlock] | None = field(default=None, metadata=OMIT_NONE)
 
 
 # ----------------------------------------------------------------------------- reading a summary

@@ -73,6 +73,8 @@ class SweepConfig(Config):
 
 
 # ----------------------------------------------------------------------------- is this folder the preset's?
+# Preset fields added since sweeps were first made: a preset.json without one was made with its default.
+ADDED_FIELDS = ("fe_draws",)
 def run_mismatch(root: Path, job: Job) -> str | None:
     """Why the choreographer run folder of ``job`` is not the run the preset asks for there (its
     ``config.json`` differs: the flags named), or None if it is (or holds no config yet)."""
@@ -125,6 +127,8 @@ def _check_sweep_folder(root: Path, preset: Preset) -> None:
             new = json.loads(json.dumps(asdict(preset)))
             if not isinstance(old, dict):
                 raise UsageError(f"{preset_path} holds a JSON {type(old).__name__}, not a preset; choose another --out")
+            # a field added since the folder was made holds its default there (fe_draws: one draw)
+            old = {**{name: getattr(Preset(), name) for name in ADDED_FIELDS}, **old}
             if old != new:
                 what = (f"preset {new['name']} with other settings" if old.get("name") == new["name"]
                         else f"a different preset ({old.get('name')})")

@@ -20,6 +20,7 @@ from introspect.experiments.report.blocks import (
     Section,
     Table,
 )
+from introspect.experiments.report.draws import draws_items
 from introspect.experiments.report.figures import caption
 from introspect.experiments.report.numbers import (
     diff_pp,
@@ -300,6 +301,7 @@ def _sections(summary: SweepSummary, figures: Sequence[Path], meta: Mapping[str,
             items += [Paragraph("Differences from bbrl (final success, mean state values over training):"), vd]
         if c:
             items.append(_footnote(collapsed, collapse_threshold(summary)))
+        items += draws_items(summary)
         secs.append(Section("Experiment 2: internal-state variants", items))
     else:
         secs.append(Section("Experiment 2: internal-state variants", [Paragraph("Not run in this sweep.")]))
