@@ -348,7 +348,7 @@ def evaluate_claims(summary: SweepSummary) -> list[ClaimRow]:
             told_by = preset_that_tells(c.experiment, c.noise, c.variants, verdict, *scale)
             needs = verdict.need.value if verdict.need else "a summary it can read"
             note = f"cannot tell at this scale: needs {needs} ({told_by_text(told_by, verdict)}); {note}"
-        if "episodes" in c.unit and thr != 0.8:
+        if c.rule.reads_threshold and thr != 0.8:
             note = f"{note}; threshold here is {thr:g}, not 0.8"
         collapsed = any(v != BASELINE and vae_collapsed(summary, c.noise) for v in c.variants)
         rows.append(ClaimRow(c.key, c.text, to_jsonable(c.paper), to_jsonable(m.value if m else None),

@@ -96,6 +96,7 @@ M = TypeVar("M", bound=Measurement)
 class Rule(Generic[M]):
     text: str  # the rule in words, shown in the report
     check: Callable[[M], Verdict]
+    reads_threshold: bool = False  # it reads episodes to the success threshold (80 % in the paper)
 
 
 # --------------------------------------------------------------------------- the rules
@@ -115,7 +116,8 @@ def within(lo: float, hi: float, undecided_below: float | None = None) -> Rule[E
         return Verdict(lo <= m.value <= hi,
                        "faster than the paper" if m.value < lo else "slower than the paper" if m.value > hi else "")
     return Rule(f"agree if our mean curve first reaches 80 % at {lo:g}-{hi:g} episodes; cannot tell if not run "
-                f"or never reached within < {short:g} evaluated episodes; disagree otherwise", check)
+                f"or never reached within < {short:g} evaluated episodes; disagree otherwise", check,
+                reads_threshold=True)
 
 
 def learns(max_locked: int = BBRL_MAX_LOCKED, of: int = BBRL_LOCKED_OF,
@@ -157,7 +159,7 @@ def converges_faster() -> Rule[EpisodesPair]:
         return Verdict(b is None or v < b, "bbrl never reached 80 %" if b is None else "")
     return Rule("agree if the variant's mean curve reaches 80 % at an earlier evaluation episode than bbrl's, or "
                 "it does and bbrl never does; disagree if it is later, equal, or only bbrl reaches it; "
-                "cannot tell if neither reaches 80 %", check)
+                "cannot tell if neither reaches 80 %", check, reads_threshold=True)
 
 
 def higher_at_share(share: float = HIGHER_SHARE) -> Rule[CurveShare]:
