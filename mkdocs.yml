@@ -40,6 +40,7 @@ not_in_nav: |
   /sb3-example/results.md
   /monitor/tables.md
   /monitor/tables-noise.md
+  /sb3-monitor/table.md
 
 validation:
   omitted_files: warn

@@ -25,7 +25,7 @@ def run(which: str, out: str) -> None:
     from introspect.experiments.jobs import SweepConfig, reproduce
 
     config = SweepConfig(preset="smoke", workers=1) if which == "smoke" else SweepConfig(workers=1, **REDUCED)
-    print(json.dumps(reproduce(config, out, progress=False)))
+    print(json.dumps(reproduce(config, out, progress=False).to_json()))
 
 
 def _summary(root: Path) -> dict:

@@ -32,7 +32,7 @@ def smoke_dir(tmp_path_factory):
 
 def test_smoke_writes_report_summary_and_figures(smoke_dir):
     out, result = smoke_dir
-    assert result["failed"] == []
+    assert result.failed == []
     for f in ("report.html", "report.md", "summary.json"):
         assert (out / f).stat().st_size > 0
     summary = json.loads((out / "summary.json").read_text())
@@ -73,7 +73,7 @@ def test_a_sweep_over_two_fe_draws_clones_each_pools_them_and_reports_each(tmp_p
     the draws' table. A preset of one draw plans no fe_ path, and two draws of the shipped FE are refused."""
     out = tmp_path / "draws"
     config = SweepConfig("smoke", workers=2, overrides={"fe_draws": 2, "video": False, "exp3_seeds": 0})
-    assert reproduce(config, out, progress=False)["failed"] == []
+    assert reproduce(config, out, progress=False).failed == []
     seeds = [json.loads((out / d / "behaviours/noise_0.00/config.json").read_text())["seed"] for d in ("", "fe_1")]
     assert seeds == [0, 1]
     weights = [(out / d / "behaviours/noise_0.00/behaviours.pt").read_bytes() for d in ("", "fe_1")]
@@ -202,7 +202,7 @@ def test_ray_backend_smoke(tmp_path):
         "import json,sys; from introspect.experiments.jobs import SweepConfig, reproduce;"
         "r = reproduce(SweepConfig('smoke', workers=2, backend='ray',"
         " overrides={'exp3_seeds': 0, 'video': False}), sys.argv[1], progress=False);"
-        "print(json.dumps(r))"
+        "print(json.dumps(r.to_json()))"
     )
     out = tmp_path / "ray"
     r = subprocess.run([sys.executable, "-c", code, str(out)], capture_output=True, text=True, timeout=900)

@@ -145,15 +145,20 @@ def test_no_episode_is_in_a_folds_train_and_test_rows(run):
 
 
 def test_a_label_independent_of_the_inputs_scores_near_chance(run):
-    """An outcome drawn at random per episode, read from the activations (128 inputs, enough to learn the
-    episodes apart if an episode were on both sides of a fold): the mean AUROC over draws stays near 0.5."""
+    """An outcome drawn at random per episode, read from the means + log-variances (100 inputs): the mean AUROC
+    over 20 draws stays near 0.5 on folds grouped by episode. On folds that split episodes (a row on each side)
+    the same labels are learned from the episodes' own rows, and the mean is well above: what the grouping
+    prevents."""
     m = run["monitored"]
     inputs, _ = monitor.table_inputs(m)
-    x, groups = inputs["activations (128)"], m["episode"]
-    rng = np.random.default_rng(0)
-    means = []
-    for _ in range(6):
-        per_episode = rng.permutation(np.arange(len(m["lengths"])) % 2)  # half the episodes "fail"
-        score = cross_validated(x, per_episode[groups], groups, AUROC, FOLDS, seed=0, permuted=False)
-        means.append(score.mean)
-    assert abs(np.mean(means) - 0.5) < 0.12, means
+    x, groups = inputs["means + log-variances (100)"], m["episode"]
+
+    def mean_auroc(folds_by: np.ndarray) -> float:
+        rng = np.random.default_rng(0)
+        labels = [rng.permutation(np.arange(len(m["lengths"])) % 2)[groups] for _ in range(20)]  # half "fail"
+        return float(np.mean([cross_validated(x, y, folds_by, AUROC, FOLDS, seed=0, permuted=False).mean
+                              for y in labels]))
+
+    grouped = mean_auroc(groups)
+    assert abs(grouped - 0.5) < 0.08, grouped
+    assert mean_auroc(np.arange(len(groups))) > grouped + 0.08  # rows as groups: episodes leak

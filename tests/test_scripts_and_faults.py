@@ -335,8 +335,8 @@ def test_a_failed_video_job_s_fault_reaches_the_console_the_summary_and_the_repo
     small = {"train_behaviours": False, "exp3_seeds": 0, "exp2_variants": ("bbrl", "means"), "activation_episodes": 4,
              "vae_epochs": 1, "tsne_points": 60}  # the smoke sweep, cut down
     result = jobs.reproduce(jobs.SweepConfig(preset="smoke", workers=2, overrides=small), out, progress=False)
-    assert "video" in result["failed"]
-    assert why in result["failures"]["video"] and "RuntimeError" in result["failures"]["video"]
+    assert "video" in result.failed
+    assert why in result.failures["video"] and "RuntimeError" in result.failures["video"]
     assert why in capsys.readouterr().err
     data = json.loads((out / "summary.json").read_text())
     [job] = data["failed_jobs"]

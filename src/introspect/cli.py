@@ -146,7 +146,8 @@ def cmd_reproduce(a: argparse.Namespace, config) -> None:
     if config.rates:
         raise UsageError("--rates is read only with --plan")
     out = a.out or Path("runs") / config.settings().name
-    emit(reproduce(config, out, progress=not a.json, command="introspect " + " ".join(sys.argv[1:])), a.json)
+    emit(reproduce(config, out, progress=not a.json, command="introspect " + " ".join(sys.argv[1:])).to_json(),
+         a.json)
 
 
 def _args_report(p: argparse.ArgumentParser) -> None:
@@ -157,7 +158,7 @@ def _args_report(p: argparse.ArgumentParser) -> None:
 def cmd_report(a: argparse.Namespace, config) -> None:
     from introspect.experiments.jobs import report
 
-    emit(report(a.dir), a.json)
+    emit(report(a.dir).to_json(), a.json)
 
 
 def _args_render(p: argparse.ArgumentParser) -> None:

@@ -19,7 +19,6 @@ sweep does.
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
@@ -65,7 +64,6 @@ from introspect.experiments.build import REPORTING
 from introspect.experiments.cost import PhysicsMeter
 from introspect.experiments.presets import PRESETS
 from introspect.experiments.projection import ENCODER_VARIANT, FE_VARIANT, Rates, at_task_physics, project
-from introspect.experiments.summary import SweepSummary
 from introspect.experiments.sweep import SweepConfig, reproduce
 from introspect.introspection.jobs import RecordingConfig, collect_activations
 from introspect.introspection.vae import VAE
@@ -233,7 +231,7 @@ def _two_processes(episodes: int) -> TwoProcesses:
 
 
 def _sweep(preset: str, workers: int) -> SweepMeasure | SweepFailure:
-    """A whole ``reproduce`` of ``preset`` into a temporary folder; its ``summary.json``'s sweep cost."""
+    """A whole ``reproduce`` of ``preset`` into a temporary folder; its summary's sweep cost."""
 
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
@@ -241,13 +239,12 @@ def _sweep(preset: str, workers: int) -> SweepMeasure | SweepFailure:
             r = reproduce(SweepConfig(preset, workers=workers), f"{tmp}/sweep", REPORTING, progress=False)
         except UsageError as exc:  # a broken upstream job: the other measurements still stand
             return SweepFailure(preset, workers, str(exc))
-        with open(r["summary"]) as f:
-            cost = SweepSummary.from_json(json.load(f)).sweep_cost
+        cost = r.analysis.summary.sweep_cost  # the summary the sweep just built
         wall = time.perf_counter() - t  # the report included; the sweep's own wall ends with its last job
     return SweepMeasure(preset, workers, round(wall, 1), cost.wall_seconds if cost else None,
                         cost.busy_core_seconds if cost else None, cost.efficiency if cost else None,
                         cost.physics_ratio if cost else None,
-                        {k: b.share for k, b in cost.by_kind.items()} if cost else {}, tuple(r["failed"]))
+                        {k: b.share for k, b in cost.by_kind.items()} if cost else {}, tuple(r.failed))
 
 
 @dataclass

@@ -5,9 +5,10 @@ from __future__ import annotations
 import os
 import platform
 from collections.abc import Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import Any
 
 from introspect.errors import UsageError
 from introspect.experiments import layout
@@ -17,7 +18,7 @@ from introspect.experiments.plan import plan, runs_by_group
 from introspect.experiments.presets import PRESET_FILE, Preset, preset_from_dict
 from introspect.experiments.report import REPORT_HTML, REPORT_MD, SUMMARY_JSON, build_report, write_summary
 from introspect.experiments.summarize import summarize_sweep
-from introspect.experiments.summary import FailedJob, NoiseBlock
+from introspect.experiments.summary import FailedJob, NoiseBlock, SweepSummary
 from introspect.experiments.sweep import run_mismatch, unplanned_runs
 from introspect.fileio import atomic_write_json, check_writable_dir, os_fault
 from introspect.introspection.io import vae_info
@@ -77,11 +78,26 @@ def _extra_images(where: SweepLayout) -> dict[str, Path]:
     return out
 
 
+@dataclass(frozen=True)
+class BuiltReport:
+    """What ``introspect report`` made: the summary, where it and the report are, and the runs it found failed."""
+
+    root: Path
+    summary: SweepSummary
+
+    @property
+    def failed(self) -> list[str]:
+        return [f.run_dir for f in self.summary.failed]
+
+    def to_json(self) -> dict[str, Any]:
+        """The command line's record (``--json``)."""
+        return {**report_paths(self.root), "failed": self.failed}
+
+
 def build(root: Path, preset: Preset | None = None, wall_time: float | None = None, command: str = "",
-          failed_jobs: Sequence[FailedJob] = ()) -> dict:
-    """Statistics and report from the finished runs in ``root``; where they are and which runs failed.
-    ``failed_jobs``: the jobs that failed as the sweep ran them (their faults go into the summary and the
-    report)."""
+          failed_jobs: Sequence[FailedJob] = ()) -> BuiltReport:
+    """Statistics and report from the finished runs in ``root``. ``failed_jobs``: the jobs that failed as the
+    sweep ran them (their faults go into the summary and the report)."""
 
     root = Path(root)
     where = SweepLayout(root)
@@ -114,7 +130,7 @@ def build(root: Path, preset: Preset | None = None, wall_time: float | None = No
                  "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")})
     atomic_write_json(where.meta, meta)
     build_report(root, summary, meta, extra)
-    return {**report_paths(root), "failed": [f.run_dir for f in summary.failed]}
+    return BuiltReport(root, summary)
 
 
 def _by_draw(root: Path, preset: Preset, unusable: dict[str, str]) -> list[NoiseBlock] | None:
@@ -148,7 +164,7 @@ class _Reporting:
         return best_variant(root, preset)
 
     def report(self, root: Path, preset: Preset, *, wall_time: float, command: str,
-               failed_jobs: Sequence[FailedJob]) -> dict:
+               failed_jobs: Sequence[FailedJob]) -> BuiltReport:
         return build(root, preset, wall_time=wall_time, command=command, failed_jobs=failed_jobs)
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 from introspect.errors import InUseError, UsageError
 from introspect.experiments.bench import BenchConfig, measure_rates, run_bench
 from introspect.experiments.bench_result import format_bench
-from introspect.experiments.build import REPORTING, build
+from introspect.experiments.build import REPORTING, BuiltReport, build
 from introspect.experiments.presets import PRESET_FILE
 from introspect.experiments.projection import (
     CALIBRATION_EPISODES,
@@ -21,7 +21,7 @@ from introspect.experiments.projection import (
     rates_from_bench,
 )
 from introspect.experiments.render import RenderConfig, render_episode
-from introspect.experiments.sweep import SweepConfig
+from introspect.experiments.sweep import SweepConfig, SweepOutcome
 from introspect.experiments.sweep import reproduce as run_sweep
 from introspect.locks import DirectoryLock
 
@@ -39,13 +39,14 @@ def plan_sweep(config: SweepConfig) -> Projection:
     return p
 
 
-def reproduce(config: SweepConfig, out: str | Path, progress: bool = True, command: str = "") -> dict:
+def reproduce(config: SweepConfig, out: str | Path, progress: bool = True,
+              command: str = "") -> SweepOutcome[BuiltReport]:
     """``introspect reproduce``: the sweep (:func:`.sweep.reproduce`: plan, run, resume), then its statistics
-    and report (:mod:`.build`); where the report is and what failed."""
+    and report (:mod:`.build`); the report, its summary, and what failed."""
     return run_sweep(config, out, REPORTING, progress=progress, command=command)
 
 
-def report(root: str | Path, **kw) -> dict:
+def report(root: str | Path, **kw) -> BuiltReport:
     """``introspect report DIR``: statistics and report from the finished runs, under the sweep's lock, so a
     sweep that is still running (its runs unfinished, not failed) is refused rather than misreported."""
     root = Path(root)
@@ -58,5 +59,5 @@ def report(root: str | Path, **kw) -> dict:
         raise UsageError(f"a sweep is running in {root}: report it when it has ended (its unfinished runs "
                          "are not failures)") from None
 
-__all__ = ["BenchConfig", "RenderConfig", "SweepConfig", "format_bench", "format_projection", "plan_sweep",
-           "render_episode", "report", "reproduce", "run_bench"]
+__all__ = ["BenchConfig", "BuiltReport", "RenderConfig", "SweepConfig", "SweepOutcome", "format_bench",
+           "format_projection", "plan_sweep", "render_episode", "report", "reproduce", "run_bench"]

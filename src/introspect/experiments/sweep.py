@@ -19,7 +19,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Generic, Protocol, TypeVar
 
 from tqdm import tqdm
 
@@ -145,7 +145,20 @@ def _check_sweep_folder(root: Path, preset: Preset) -> None:
 
 
 # ----------------------------------------------------------------------------- what the sweep asks of the analysis
-class SweepAnalysis(Protocol):
+class AnalysisOutcome(Protocol):
+    """What an analysis of a sweep made: it lists the runs it found failed, and says where its report is."""
+
+    @property
+    def failed(self) -> list[str]: ...
+
+    def to_json(self) -> dict[str, Any]: ...
+
+
+R = TypeVar("R", bound=AnalysisOutcome)
+R_co = TypeVar("R_co", bound=AnalysisOutcome, covariant=True)
+
+
+class SweepAnalysis(Protocol[R_co]):
     """The statistics a sweep needs and cannot make itself: the variant its video shows, and the report."""
 
     def best_variant(self, root: Path, preset: Preset) -> str:
@@ -153,13 +166,33 @@ class SweepAnalysis(Protocol):
         ...
 
     def report(self, root: Path, preset: Preset, *, wall_time: float, command: str,
-               failed_jobs: Sequence[FailedJob]) -> dict:
-        """Summary and report of the finished runs: where they are (``report``, ``markdown``, ``summary``)
-        and the runs that failed (``failed``)."""
+               failed_jobs: Sequence[FailedJob]) -> R_co:
+        """Summary and report of the finished runs."""
         ...
 
 
-def prepare_video(root: Path, preset: Preset, job: Job, analysis: SweepAnalysis) -> Job | None:
+@dataclass(frozen=True)
+class SweepOutcome(Generic[R]):
+    """What ``reproduce`` did: its analysis's outcome (the report, the summary), the jobs that failed with
+    their faults in one line each, and the session's wall time."""
+
+    analysis: R
+    failed_jobs: list[str]
+    failures: dict[str, str]
+    wall_seconds: float
+
+    @property
+    def failed(self) -> list[str]:
+        """The failed jobs, then the failed runs the analysis found."""
+        return self.failed_jobs + self.analysis.failed
+
+    def to_json(self) -> dict[str, Any]:
+        """The command line's record (``--json``)."""
+        return {**self.analysis.to_json(), "failed": self.failed, "failures": dict(self.failures),
+                "wall_seconds": self.wall_seconds}
+
+
+def prepare_video(root: Path, preset: Preset, job: Job, analysis: SweepAnalysis[Any]) -> Job | None:
     """The video job, once the experiment-2 runs are done: a GIF of one evaluation episode of the
     best variant (by mean success), or None when that variant's seed-0 run did not finish."""
     spec = job.spec
@@ -218,10 +251,10 @@ def _say_failed(failed: list[FailedJob]) -> None:
         sys.stderr.write(f"warning: job {f.key} failed{blame}: {' '.join(f.error.split())}\n")
 
 
-def reproduce(config: SweepConfig, out: str | Path, analysis: SweepAnalysis, progress: bool = True,
-              command: str = "") -> dict:
-    """Run (or resume) the whole pipeline into ``out``, then ``analysis``'s report; returns where the report
-    is, what failed, and why each job that failed did (``failures``: job key -> its fault, in one line)."""
+def reproduce(config: SweepConfig, out: str | Path, analysis: SweepAnalysis[R], progress: bool = True,
+              command: str = "") -> SweepOutcome[R]:
+    """Run (or resume) the whole pipeline into ``out``, then ``analysis``'s report; returns it, what failed,
+    and why each job that failed did (``failures``: job key -> its fault, in one line)."""
     config.validate()
     preset = config.settings()
     workers = config.workers or os.cpu_count() or 1
@@ -283,9 +316,9 @@ def reproduce(config: SweepConfig, out: str | Path, analysis: SweepAnalysis, pro
         _say_failed(failed)
         wall = time.time() - start
         report = analysis.report(root, preset, wall_time=wall, command=command, failed_jobs=failed)
-    return {**report, "failed": [r.key for r in returns if r.failed] + report["failed"],
-            "failures": {f.key: f.error for f in failed}, "wall_seconds": round(wall, 1)}
+    return SweepOutcome(report, [r.key for r in returns if r.failed], {f.key: f.error for f in failed},
+                        round(wall, 1))
 
 
-__all__ = ["SweepAnalysis", "SweepConfig", "failed_jobs", "prepare_video", "reproduce", "run_mismatch",
-           "unplanned_runs"]
+__all__ = ["AnalysisOutcome", "SweepAnalysis", "SweepConfig", "SweepOutcome", "failed_jobs", "prepare_video",
+           "reproduce", "run_mismatch", "unplanned_runs"]
