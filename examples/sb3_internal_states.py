@@ -5,7 +5,7 @@ print its health; 4. train fresh PPO learners over several seeds: on the plain o
 with the teacher's internal state appended (``means``: the VAE's latent means, via
 ``InternalStateObservation``) and with the scaling control (``scaled``: the teacher's standardised
 activations, no VAE); 5. report the evaluation curves with bootstrap CIs and Welch's test
-(``introspect.experiments.stats``): ``OUT/curves.png``, ``OUT/results.md``, ``OUT/results.json``.
+(``introspect.experiments.analysis.stats``): ``OUT/curves.png``, ``OUT/results.md``, ``OUT/results.json``.
 
     pip install 'introspect[sb3]'
     OMP_NUM_THREADS=1 python examples/sb3_internal_states.py --out runs/sb3-example
@@ -109,7 +109,7 @@ def train_learner(args: Args, variant: str, seed: int, eval_seeds: list[int], te
 def report(args: Args, steps: np.ndarray, curves: dict[str, np.ndarray], header: dict) -> tuple[str, dict]:
     """The Markdown table and the JSON summary: per variant, mean evaluation return over training and final,
     with bootstrap 95 % CIs over seeds; each pair of variants, the difference (bootstrap CI) and Welch's p."""
-    from introspect.experiments.stats import bootstrap_ci, bootstrap_diff_ci, welch
+    from introspect.experiments.analysis.stats import bootstrap_ci, bootstrap_diff_ci, welch
 
     B = args.bootstrap_resamples
     metrics = {v: {"mean over training": c.mean(axis=1), "final": c[:, -1]} for v, c in curves.items()}
@@ -152,7 +152,7 @@ def plot(args: Args, steps: np.ndarray, curves: dict[str, np.ndarray]) -> bytes:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from introspect.experiments.stats import bootstrap_ci
+    from introspect.experiments.analysis.stats import bootstrap_ci
 
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for v, c in curves.items():

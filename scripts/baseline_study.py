@@ -94,9 +94,9 @@ def run_rows(names: list[str], workers: int) -> None:
 
 def table() -> None:
     sys.path.insert(0, str(ROOT / "src"))
-    from introspect.experiments.results import load_run
-    from introspect.experiments.stats import LOCK_RULE
-    from introspect.experiments.summarize import summarize_group
+    from introspect.experiments.analysis.results import load_run
+    from introspect.experiments.analysis.stats import LOCK_RULE
+    from introspect.experiments.analysis.summarize import summarize_group
 
     lines = ["# The BBRL baseline study", "",
              f"Each row: 10 seeds (0-9) x {EPISODES} training episodes, a greedy evaluation of "

@@ -46,11 +46,11 @@ from scipy import stats
 from fe_draws import DIAGNOSTICS, ROOT, SHIPPED, VALID_SUCCESS
 from fe_draws import RUNS as DRAWS
 from fe_draws import table as draws_table
+from introspect.experiments.analysis.report import SUMMARY_JSON
+from introspect.experiments.analysis.results import load_run
+from introspect.experiments.analysis.summarize import summarize_group
+from introspect.experiments.analysis.summary import Difference, GroupSummary, SweepSummary, Welch
 from introspect.experiments.presets import PRESET_FILE
-from introspect.experiments.report import SUMMARY_JSON
-from introspect.experiments.results import load_run
-from introspect.experiments.summarize import summarize_group
-from introspect.experiments.summary import Difference, GroupSummary, SweepSummary, Welch
 from introspect.loading import read_json
 
 RUNS = ROOT / "runs" / "fe-study"

@@ -23,8 +23,8 @@ import sys
 from pathlib import Path
 
 from introspect.errors import UsageError
+from introspect.experiments.analysis.report import REPORT_MD, SUMMARY_JSON
 from introspect.experiments.layout import FIGURES_DIR
-from introspect.experiments.report import REPORT_MD, SUMMARY_JSON
 from introspect.fileio import check_target, os_fault
 from making_of import find_making_of  # scripts/making_of.py, beside this script
 from safe_copy import check_no_link, copy_file, dest_problem, new_folder, read_source, run, temp_file, walk

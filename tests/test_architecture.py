@@ -51,6 +51,39 @@ def test_no_module_imports_from_a_later_stage(path):
     assert not later, f"{rel} (stage {own}) imports from {later}"
 
 
+# The experiments stage's wings, in the order a sweep flows: a wing imports only from earlier wings. The
+# modules at the stage's top (presets, layout, video) come first; jobs.py, the entry points, composes them all.
+WINGS = ["top", "sweep", "analysis", "bench", "jobs"]
+EXPERIMENTS = SRC / "experiments"
+
+
+def _wing(module: str) -> str:
+    """The wing of ``introspect.experiments.<module...>`` (``sweep.plan`` -> sweep, ``presets`` -> top)."""
+    first = module.split(".")[0]
+    return first if first in WINGS else "top"
+
+
+def _experiments_imports(path: Path) -> set[str]:
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("introspect.experiments."):
+            found.add(node.module.removeprefix("introspect.experiments."))
+        elif isinstance(node, ast.ImportFrom) and node.module == "introspect.experiments":
+            found |= {a.name for a in node.names}
+    return found
+
+
+@pytest.mark.parametrize("path", sorted(EXPERIMENTS.rglob("*.py")), ids=lambda p: str(p.relative_to(EXPERIMENTS)))
+def test_the_experiments_wings_import_only_earlier_wings(path):
+    """The sweep engine knows nothing of the analysis or the bench; the analysis nothing of the bench."""
+    rel = path.relative_to(EXPERIMENTS)
+    own = "jobs" if rel.as_posix() == "jobs.py" else _wing(".".join(rel.with_suffix("").parts))
+    later = sorted(m for m in _experiments_imports(path) if WINGS.index(_wing(m)) > WINGS.index(own))
+    assert not later, f"experiments/{rel} ({own}) imports {later}"
+    assert {p.name for p in EXPERIMENTS.iterdir() if p.is_dir() and p.name != "__pycache__"} == \
+        set(WINGS) - {"top", "jobs"}
+
+
 def test_every_stage_has_its_entry_point_module():
     for stage in STAGES:
         assert (SRC / stage / "jobs.py").is_file(), stage

@@ -338,7 +338,7 @@ def test_run_config_as_read(tmp_path, finished_run):
 
 def test_an_old_runs_config_renders_with_our_phase_commands(tmp_path, finished_run, monkeypatch):
     from introspect.choreographer import trained
-    from introspect.experiments import render
+    from introspect.experiments import video as render
 
     run = shutil.copytree(finished_run, tmp_path / "run")
     _rewrite(run / "config.json", lambda c: {k: v for k, v in c.items() if k != "phase_commands"})
@@ -355,7 +355,7 @@ def test_an_old_runs_config_renders_with_our_phase_commands(tmp_path, finished_r
 
 
 def test_a_nan_final_success_makes_the_run_incomplete(tmp_path, finished_run):
-    from introspect.experiments.results import RunLoadError, load_run
+    from introspect.experiments.analysis.results import RunLoadError, load_run
 
     assert load_run(finished_run).eval_episodes.tolist() == [1, 2]
     run = shutil.copytree(finished_run, tmp_path / "run")

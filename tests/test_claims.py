@@ -1,4 +1,4 @@
-"""The paper's claims as data (introspect.experiments.claims): rules evaluated on synthetic summaries
+"""The paper's claims as data (introspect.experiments.analysis.claims): rules evaluated on synthetic summaries
 (written as summary.json documents, read with SweepSummary.from_json) and on the committed one."""
 
 from __future__ import annotations
@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from introspect.experiments import claims
-from introspect.experiments.summary import SweepSummary
+from introspect.experiments.analysis import claims
+from introspect.experiments.analysis.summary import SweepSummary
 
 EPISODES = list(range(0, 2001, 200))  # 11 evaluation points
 COMMITTED_SUMMARY = Path(__file__).parent.parent / "docs" / "results-quick" / "summary.json"

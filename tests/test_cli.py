@@ -48,7 +48,7 @@ def test_bench_reports_every_measurement_and_replays_the_same_work():
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout.strip().splitlines()[-1])
     from introspect.choreographer import PAPER_VARIANTS as variants  # the bench's (the control trains as bbrl)
-    from introspect.experiments.bench_result import BenchResult, format_bench
+    from introspect.experiments.bench.result import BenchResult, format_bench
 
     for name in ["env_step", "behaviour_cloning"] + [f"choreographer_{v}" for v in variants]:
         assert out[name]["steps_per_s"] > 0 and out[name]["ratio_to_physics"] > 0

@@ -9,8 +9,8 @@ import pytest
 
 from introspect import experiments
 from introspect.choreographer.config import ChoreographerConfig
-from introspect.experiments.results import DECISION_POINTS
-from introspect.experiments.summary import SweepSummary, ValueCurves
+from introspect.experiments.analysis.results import DECISION_POINTS
+from introspect.experiments.analysis.summary import SweepSummary, ValueCurves
 from introspect.introspection.records import VaeHealth
 
 SRC = Path(experiments.__file__).parent.parent

@@ -22,7 +22,7 @@ ALLOWED = {
     ("_introspect_entry.py", "introspect"): "the console script holds Ctrl-C before the package's imports",
     ("introspect/env/__init__.py", "gymnasium"): "gymnasium's plugin entry point: gymnasium imports this module "
                                                  "while it imports itself",
-    ("introspect/experiments/launchers/ray.py", "ray"): EXTRA,
+    ("introspect/experiments/sweep/launchers/ray.py", "ray"): EXTRA,
     ("introspect/introspection/sb3/recording.py", "stable_baselines3.common.vec_env"): EXTRA,
     ("introspect/tblog.py", "torch.utils.tensorboard"): EXTRA,
     ("introspect/machine.py", "torch"): HELP,
@@ -69,6 +69,7 @@ def test_every_named_late_import_still_exists():
 def test_the_command_line_help_loads_no_stage():
     """HELP's reason holds: importing the CLI imports no stage and no numeric library."""
     code = ("import sys, introspect.cli; heavy = [m for m in ('torch', 'mujoco', 'matplotlib', 'sklearn', "
-            "'introspect.choreographer.train', 'introspect.experiments.sweep') if m in sys.modules]; print(heavy)")
+            "'introspect.choreographer.train', 'introspect.experiments.sweep.engine') if m in sys.modules]; "
+            "print(heavy)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]", out

@@ -29,11 +29,11 @@ from tests.test_safety import one_line, refused
 from introspect import cli
 from introspect.choreographer.records import EVAL_HEADER, TRAIN_HEADER, RunResult
 from introspect.errors import UsageError
-from introspect.experiments import results
-from introspect.experiments.bench_result import MAX_RATE, MIN_RATE, BenchResult
+from introspect.experiments.analysis import results
+from introspect.experiments.analysis.results import VALUE_BOUND, RunLoadError, load_run
+from introspect.experiments.bench.projection import MAX_BENCH_BYTES, Rates, project
+from introspect.experiments.bench.result import MAX_RATE, MIN_RATE, BenchResult
 from introspect.experiments.presets import PRESETS
-from introspect.experiments.projection import MAX_BENCH_BYTES, Rates, project
-from introspect.experiments.results import VALUE_BOUND, RunLoadError, load_run
 from introspect.loading import MAX_JSON_BYTES, InputError, read_bounded_bytes, read_json
 from introspect.options import MAX_EPISODES
 
@@ -92,7 +92,7 @@ def with_cell(rows: list[list[str]], header: list[str], row: int, column: str, c
 
 
 def summarize(*folders: Path):
-    from introspect.experiments.summarize import summarize_sweep
+    from introspect.experiments.analysis.summarize import summarize_sweep
 
     return summarize_sweep({(2, 0.0, "bbrl"): [str(f) for f in folders]}, n_resamples=20)
 
@@ -101,7 +101,7 @@ def smoke_sweep(root: Path, edit=None) -> dict[str, Path]:
     """A sweep folder of the smoke preset holding two finished runs of experiment 2 (bbrl and bbrl_scaled, seed
     0), each the run the preset asks for there; ``edit(variant, folder)`` may then spoil one."""
     from introspect.experiments.layout import RunKey
-    from introspect.experiments.plan import plan
+    from introspect.experiments.sweep.plan import plan
 
     root.mkdir(parents=True, exist_ok=True)
     (root / "preset.json").write_text(json.dumps(asdict(SMOKE)))

@@ -9,10 +9,10 @@ from pathlib import Path
 import pytest
 
 from introspect.choreographer.config import ChoreographerConfig
-from introspect.experiments.execute import JobStatus, run_job
 from introspect.experiments.layout import RunKey
-from introspect.experiments.plan import ActivationsSpec, ChoreographerSpec, Job, VAESpec, choreographer_steps
-from introspect.experiments.schedule import run_graph
+from introspect.experiments.sweep.execute import JobStatus, run_job
+from introspect.experiments.sweep.plan import ActivationsSpec, ChoreographerSpec, Job, VAESpec, choreographer_steps
+from introspect.experiments.sweep.schedule import run_graph
 from introspect.introspection.jobs import RecordingConfig
 from introspect.introspection.vae import VAEConfig
 from introspect.rundir import RESULT_FILE
@@ -44,7 +44,7 @@ def ray_instance():
     have ended within a few seconds of ``ray.shutdown()``."""
     import os
 
-    from introspect.experiments.launchers import _watcher
+    from introspect.experiments.sweep.launchers import _watcher
 
     ray = pytest.importorskip("ray")
     before = _watcher.children_of(os.getpid())
@@ -70,12 +70,12 @@ def launcher(request):
     if request.param == "inline":
         made = InlineLauncher()
     elif request.param == "local":
-        from introspect.experiments.launchers.local import LocalLauncher
+        from introspect.experiments.sweep.launchers.local import LocalLauncher
 
         made = LocalLauncher(2)
     else:
         request.getfixturevalue("ray_instance")
-        from introspect.experiments.launchers.ray import RayLauncher
+        from introspect.experiments.sweep.launchers.ray import RayLauncher
 
         made = RayLauncher(None, 2)
     yield made
@@ -169,7 +169,7 @@ def test_a_dead_worker_fails_its_job_as_the_machine_s_fault_and_the_pool_goes_on
     import os
     import signal
 
-    from introspect.experiments.launchers.local import LocalLauncher
+    from introspect.experiments.sweep.launchers.local import LocalLauncher
 
     launcher = LocalLauncher(1)
     try:

@@ -10,13 +10,15 @@ from pathlib import Path
 import pytest
 
 from introspect.errors import UsageError
-from introspect.experiments import build, schedule, sweep
-from introspect.experiments.cost import JobCost
-from introspect.experiments.execute import Fault, JobReturn, JobStatus, run_job
+from introspect.experiments.analysis import build
 from introspect.experiments.jobs import SweepConfig, reproduce
 from introspect.experiments.layout import SweepLayout
-from introspect.experiments.plan import STEPS_PER_EPISODE, plan
 from introspect.experiments.presets import PRESETS
+from introspect.experiments.sweep import engine as sweep
+from introspect.experiments.sweep import schedule
+from introspect.experiments.sweep.cost import JobCost
+from introspect.experiments.sweep.execute import Fault, JobReturn, JobStatus, run_job
+from introspect.experiments.sweep.plan import STEPS_PER_EPISODE, plan
 from introspect.locks import DirectoryLock
 
 N_SMOKE_RUNS = sum(j.kind == "choreographer" for j in plan(PRESETS["smoke"]))

@@ -7,10 +7,7 @@ import pytest
 from tests.test_safety import refused, run_cli
 
 from introspect.errors import UsageError
-from introspect.experiments.bench_result import BenchResult, SweepFailure, SweepMeasure
-from introspect.experiments.plan import STEPS_PER_EPISODE, Job, VAESpec, plan
-from introspect.experiments.presets import PRESETS
-from introspect.experiments.projection import (
+from introspect.experiments.bench.projection import (
     Rates,
     at_task_physics,
     job_seconds,
@@ -18,6 +15,9 @@ from introspect.experiments.projection import (
     rates_from_bench,
     simulate,
 )
+from introspect.experiments.bench.result import BenchResult, SweepFailure, SweepMeasure
+from introspect.experiments.presets import PRESETS
+from introspect.experiments.sweep.plan import STEPS_PER_EPISODE, Job, VAESpec, plan
 from introspect.introspection.vae import VAEConfig
 
 RATES = Rates(physics=1000.0, cloning=500.0, recording=800.0, training_bbrl=900.0, training_vae=600.0,

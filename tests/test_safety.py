@@ -336,7 +336,7 @@ def _cut_rows(path: Path, keep: int) -> None:
 
 
 def test_truncated_csvs_make_a_run_incomplete_not_used(art, scratch):
-    from introspect.experiments.summarize import summarize_sweep
+    from introspect.experiments.analysis.summarize import summarize_sweep
 
     good = copy_run(art, scratch / "good")
     short_eval = copy_run(art, scratch / "short_eval")
@@ -357,8 +357,8 @@ def test_truncated_csvs_make_a_run_incomplete_not_used(art, scratch):
 
 def test_report_lists_a_truncated_run_as_incomplete(art, scratch):
     from introspect.experiments.layout import RunKey
-    from introspect.experiments.plan import plan
     from introspect.experiments.presets import PRESETS
+    from introspect.experiments.sweep.plan import plan
 
     def run_dir(*key):
         return RunKey(*key).folder

@@ -165,7 +165,7 @@ def test_carry_keeps_a_file_s_permissions_and_never_widens_them(repo, tmp_path):
 
 def test_a_job_input_behind_a_symbolic_link_is_never_sent_to_a_worker(tmp_path):
     from introspect.errors import UsageError
-    from introspect.experiments.launchers.ray import _input_bytes
+    from introspect.experiments.sweep.launchers.ray import _input_bytes
 
     sweep = tmp_path / "s"
     (sweep / "behaviours").mkdir(parents=True)
@@ -182,7 +182,7 @@ def test_a_job_input_behind_a_symbolic_link_is_never_sent_to_a_worker(tmp_path):
 
 def test_the_report_refuses_a_video_that_is_a_symbolic_link(tmp_path):
     from introspect.errors import UsageError
-    from introspect.experiments.build import _extra_images
+    from introspect.experiments.analysis.build import _extra_images
     from introspect.experiments.layout import SweepLayout
 
     (tmp_path / "figures").mkdir()
@@ -297,8 +297,8 @@ class _VideoHere:
         self.inner, self.slots, self.here = inner, inner.slots, []
 
     def submit(self, job, root):
-        from introspect.experiments.execute import run_job
-        from introspect.experiments.plan import JobKind
+        from introspect.experiments.sweep.execute import run_job
+        from introspect.experiments.sweep.plan import JobKind
 
         if job.kind is JobKind.VIDEO:
             self.here.append((job, run_job(job, root)))
@@ -320,8 +320,10 @@ class _VideoHere:
 
 def test_a_failed_video_job_s_fault_reaches_the_console_the_summary_and_the_report(tmp_path, monkeypatch,
                                                                                   capsys):
-    from introspect.experiments import execute, jobs, sweep
-    from introspect.experiments.summary import SweepSummary
+    from introspect.experiments import jobs
+    from introspect.experiments.analysis.summary import SweepSummary
+    from introspect.experiments.sweep import engine as sweep
+    from introspect.experiments.sweep import execute
 
     why = "cannot create an OpenGL context (libOSMesa.so.8 not found)"
 
@@ -347,7 +349,7 @@ def test_a_failed_video_job_s_fault_reaches_the_console_the_summary_and_the_repo
 
 @pytest.mark.parametrize("name", ["results-quick", "results-paper"])
 def test_a_committed_summary_still_reads_and_a_healthy_one_has_no_failed_jobs(name):
-    from introspect.experiments.summary import SweepSummary
+    from introspect.experiments.analysis.summary import SweepSummary
 
     path = ROOT / "docs" / name / "summary.json"
     if not path.exists():
@@ -361,8 +363,8 @@ def test_a_committed_summary_still_reads_and_a_healthy_one_has_no_failed_jobs(na
 RAY_DRIVER = """
 import json, os, time
 import ray
-from introspect.experiments.launchers import _watcher
-from introspect.experiments.launchers.ray import RayLauncher
+from introspect.experiments.sweep.launchers import _watcher
+from introspect.experiments.sweep.launchers.ray import RayLauncher
 
 def one():
     return 1
@@ -381,7 +383,7 @@ def test_a_ray_driver_killed_by_sigkill_leaves_no_process_of_its_instance(tmp_pa
     import signal
     import time
 
-    from introspect.experiments.launchers import _watcher
+    from introspect.experiments.sweep.launchers import _watcher
 
     if not _watcher.processes():
         pytest.skip("no /proc: processes cannot be listed here")

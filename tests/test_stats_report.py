@@ -1,4 +1,4 @@
-"""Statistics (introspect.experiments.stats) and report (introspect.experiments.report)."""
+"""Statistics (introspect.experiments.analysis.stats) and report (introspect.experiments.analysis.report)."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from introspect.experiments import claims, report, results, stats, summarize
-from introspect.experiments.summary import SweepSummary
+from introspect.experiments.analysis import claims, report, results, stats, summarize
+from introspect.experiments.analysis.summary import SweepSummary
 
 VARIANTS = ("bbrl", "bbrl_scaled", "means_fe", "means", "means_logvar", "sample")
 EXP3 = ("bbrl", "means_fe", "means", "means_logvar")

@@ -9,20 +9,20 @@ from dataclasses import replace
 from pathlib import Path
 
 from introspect.errors import InUseError, UsageError
-from introspect.experiments.bench import BenchConfig, measure_rates, run_bench
-from introspect.experiments.bench_result import format_bench
-from introspect.experiments.build import REPORTING, BuiltReport, build
-from introspect.experiments.presets import PRESET_FILE
-from introspect.experiments.projection import (
+from introspect.experiments.analysis.build import REPORTING, BuiltReport, build
+from introspect.experiments.bench.measure import BenchConfig, measure_rates, run_bench
+from introspect.experiments.bench.projection import (
     CALIBRATION_EPISODES,
     Projection,
     format_projection,
     project,
     rates_from_bench,
 )
-from introspect.experiments.render import RenderConfig, render_episode
-from introspect.experiments.sweep import SweepConfig, SweepOutcome
-from introspect.experiments.sweep import reproduce as run_sweep
+from introspect.experiments.bench.result import format_bench
+from introspect.experiments.presets import PRESET_FILE
+from introspect.experiments.sweep.engine import SweepConfig, SweepOutcome
+from introspect.experiments.sweep.engine import reproduce as run_sweep
+from introspect.experiments.video import RenderConfig, render_episode
 from introspect.locks import DirectoryLock
 
 

@@ -15,8 +15,8 @@ from collections.abc import Callable
 from graphlib import TopologicalSorter
 from pathlib import Path
 
-from introspect.experiments.execute import JobReturn, JobStatus
-from introspect.experiments.plan import Job
+from introspect.experiments.sweep.execute import JobReturn, JobStatus
+from introspect.experiments.sweep.plan import Job
 
 
 def critical_path(jobs: list[Job]) -> dict[str, int]:

@@ -7,7 +7,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from introspect.experiments.summary import VARIANT_LABELS, VARIANT_ORDER, SweepSummary, vae_noise_level
+from introspect.experiments.analysis.summary import VARIANT_LABELS, VARIANT_ORDER, SweepSummary, vae_noise_level
 from introspect.introspection.records import VaeHealth
 
 

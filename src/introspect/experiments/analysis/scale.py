@@ -8,9 +8,9 @@ baseline that learns, runs not made); :func:`preset_that_tells` finds the first 
 from __future__ import annotations
 
 from introspect.choreographer import PAPER_VARIANTS
+from introspect.experiments.analysis.rules import Need, Verdict
+from introspect.experiments.analysis.summary import NoiseBlock
 from introspect.experiments.presets import PRESETS
-from introspect.experiments.rules import Need, Verdict
-from introspect.experiments.summary import NoiseBlock
 
 __all__ = ["preset_that_tells", "scale_of", "told_by_text"]
 

@@ -1,13 +1,12 @@
 """The paper's claims as data: what the report compares with the paper, and by what rule.
 
-:data:`CLAIMS` (at the bottom) is the whole comparison, one row per claim: the claim
-in words, the paper's value, the unit, how our value is read from the sweep summary
-(``ours``, a small function of the :class:`~introspect.experiments.summary.SweepSummary` giving a
-:class:`~.rules.Measurement` of the kind its rule checks) and the agreement rule (``rule``: its text is
-built from the same parameters its check uses, so the two cannot drift apart). :func:`evaluate_claims`
-evaluates every row to a :class:`ClaimRow` whose ``agree`` is True / False / None (cannot tell: what
-it needs is :mod:`.scale`'s). :func:`control_gains` is our scaling control (not a claim of the paper):
-how much of each internal-state variant's gain over ``bbrl`` remains over ``bbrl_scaled``.
+:data:`CLAIMS` (at the bottom) is the whole comparison, one row per claim: the claim in words, the paper's
+value, the unit, how our value is read from the sweep summary (``ours``: a :class:`~.summary.SweepSummary`
+to the :class:`~.rules.Measurement` its rule checks) and the agreement rule (``rule``: its text is built
+from the parameters its check uses, so the two cannot drift apart). :func:`evaluate_claims` evaluates every
+row to a :class:`ClaimRow` whose ``agree`` is True / False / None (cannot tell: what it needs is
+:mod:`.scale`'s). :func:`control_gains` is our scaling control (not a claim of the paper): how much of each
+internal-state variant's gain over ``bbrl`` remains over ``bbrl_scaled``.
 """
 
 from __future__ import annotations
@@ -17,8 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from introspect.choreographer import INTERNAL_STATE_VARIANTS, PAPER_NAMES, PAPER_VARIANTS
-from introspect.experiments.layout import noise_key
-from introspect.experiments.rules import (
+from introspect.experiments.analysis.rules import (
     _EPS,
     BaselineLearning,
     CurveShare,
@@ -40,8 +38,16 @@ from introspect.experiments.rules import (
     significant_and_higher,
     within,
 )
-from introspect.experiments.scale import preset_that_tells, scale_of, told_by_text
-from introspect.experiments.summary import BASELINE, CONTROL, GroupSummary, NoiseBlock, SweepSummary, vae_collapsed
+from introspect.experiments.analysis.scale import preset_that_tells, scale_of, told_by_text
+from introspect.experiments.analysis.summary import (
+    BASELINE,
+    CONTROL,
+    GroupSummary,
+    NoiseBlock,
+    SweepSummary,
+    vae_collapsed,
+)
+from introspect.experiments.layout import noise_key
 from introspect.records import JSONRecord, to_jsonable
 
 __all__ = ["CLAIMS", "Claim", "ClaimRow", "ControlGain", "Measurement", "Rule", "Undecided", "control_gains",

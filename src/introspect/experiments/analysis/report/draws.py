@@ -3,10 +3,10 @@ sweep with ``fe_draws`` > 1)."""
 
 from __future__ import annotations
 
-from introspect.experiments.report.blocks import Block, Paragraph, Table
-from introspect.experiments.report.numbers import diff_pp, p_value, percent_ci
-from introspect.experiments.report.reading import variant_label
-from introspect.experiments.summary import BASELINE, CONTROL, NoiseBlock, SweepSummary
+from introspect.experiments.analysis.report.blocks import Block, Paragraph, Table
+from introspect.experiments.analysis.report.numbers import diff_pp, p_value, percent_ci
+from introspect.experiments.analysis.report.reading import variant_label
+from introspect.experiments.analysis.summary import BASELINE, CONTROL, NoiseBlock, SweepSummary
 
 
 def _row(name: str, block: NoiseBlock) -> list[str]:

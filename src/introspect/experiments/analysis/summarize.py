@@ -18,8 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from introspect.experiments.layout import GroupKey, noise_key
-from introspect.experiments.results import (
+from introspect.experiments.analysis.results import (
     DECISION_POINTS,
     RunCurves,
     RunLoadError,
@@ -27,7 +26,7 @@ from introspect.experiments.results import (
     load_run,
     run_failure,
 )
-from introspect.experiments.stats import (
+from introspect.experiments.analysis.stats import (
     LOCK_RULE,
     VALUE_WINDOW,
     _curve_ci,
@@ -40,7 +39,7 @@ from introspect.experiments.stats import (
     moving_average,
     welch,
 )
-from introspect.experiments.summary import (
+from introspect.experiments.analysis.summary import (
     BASELINE,
     CONTROL,
     SCHEMA_VERSION,
@@ -63,6 +62,7 @@ from introspect.experiments.summary import (
     ValueCurves,
     Welch,
 )
+from introspect.experiments.layout import GroupKey, noise_key
 from introspect.records import to_jsonable
 
 CURVE_DECIMALS = 6

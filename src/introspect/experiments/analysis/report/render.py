@@ -11,10 +11,18 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from introspect.experiments.report.blocks import FAILED_LABEL, VERDICTS, Block, Document, Figure, Paragraph, Table
-from introspect.experiments.report.document import build_document
-from introspect.experiments.report.figures import make_figures
-from introspect.experiments.summary import SweepSummary
+from introspect.experiments.analysis.report.blocks import (
+    FAILED_LABEL,
+    VERDICTS,
+    Block,
+    Document,
+    Figure,
+    Paragraph,
+    Table,
+)
+from introspect.experiments.analysis.report.document import build_document
+from introspect.experiments.analysis.report.figures import make_figures
+from introspect.experiments.analysis.summary import SweepSummary
 from introspect.fileio import atomic_write_text
 
 REPORT_HTML, REPORT_MD, SUMMARY_JSON = "report.html", "report.md", "summary.json"  # in the sweep's folder

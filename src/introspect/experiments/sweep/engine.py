@@ -26,14 +26,14 @@ from tqdm import tqdm
 from introspect import signals
 from introspect.choreographer.config import ChoreographerConfig
 from introspect.errors import MachineFault, UsageError
-from introspect.experiments.cost import SweepLog
-from introspect.experiments.execute import Fault, JobReturn
-from introspect.experiments.launchers import BACKENDS, make_launcher
 from introspect.experiments.layout import RUNS_GLOB, RunKey, SweepLayout
-from introspect.experiments.plan import ChoreographerSpec, Job, VideoSpec, plan
 from introspect.experiments.presets import MAX_SEEDS, PRESETS, Preset, preset_from_dict
-from introspect.experiments.schedule import run_graph
-from introspect.experiments.summary import FailedJob
+from introspect.experiments.sweep.cost import SweepLog
+from introspect.experiments.sweep.execute import Fault, JobReturn
+from introspect.experiments.sweep.failures import FailedJob
+from introspect.experiments.sweep.launchers import BACKENDS, make_launcher
+from introspect.experiments.sweep.plan import ChoreographerSpec, Job, VideoSpec, plan
+from introspect.experiments.sweep.schedule import run_graph
 from introspect.fileio import atomic_write_json, check_writable_dir, os_fault
 from introspect.loading import read_json
 from introspect.locks import DirectoryLock

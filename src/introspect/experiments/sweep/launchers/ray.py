@@ -22,9 +22,9 @@ from typing import Any
 
 from introspect import signals
 from introspect.errors import UsageError
-from introspect.experiments.execute import JobReturn, run_job, worker_died
-from introspect.experiments.launchers import _watcher
-from introspect.experiments.plan import Job
+from introspect.experiments.sweep.execute import JobReturn, run_job, worker_died
+from introspect.experiments.sweep.launchers import _watcher
+from introspect.experiments.sweep.plan import Job
 from introspect.fileio import atomic_write_bytes, os_fault
 
 

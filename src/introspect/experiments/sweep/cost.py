@@ -18,7 +18,7 @@ import mujoco
 from introspect.env.fetch_rot import FetchPickAndPlaceRotEnv
 from introspect.errors import UsageError
 from introspect.experiments.layout import SweepLayout
-from introspect.experiments.plan import JobKind, JobStatus
+from introspect.experiments.sweep.plan import JobKind, JobStatus
 from introspect.fileio import atomic_write_json
 from introspect.loading import read_json, read_json_dict
 from introspect.records import OMIT_NONE

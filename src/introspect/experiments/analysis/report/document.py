@@ -8,8 +8,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from introspect.experiments.claims import ClaimRow, control_gains, evaluate_claims
-from introspect.experiments.report.blocks import (
+from introspect.experiments.analysis.claims import ClaimRow, control_gains, evaluate_claims
+from introspect.experiments.analysis.report.blocks import (
     DAGGER,
     FAILED_LABEL,
     VERDICTS,
@@ -20,9 +20,9 @@ from introspect.experiments.report.blocks import (
     Section,
     Table,
 )
-from introspect.experiments.report.draws import draws_items
-from introspect.experiments.report.figures import caption
-from introspect.experiments.report.numbers import (
+from introspect.experiments.analysis.report.draws import draws_items
+from introspect.experiments.analysis.report.figures import caption
+from introspect.experiments.analysis.report.numbers import (
     diff_pp,
     episodes_to_threshold,
     episodes_to_threshold_seeds,
@@ -33,16 +33,16 @@ from introspect.experiments.report.numbers import (
     value_text,
     wall_time,
 )
-from introspect.experiments.report.reading import (
+from introspect.experiments.analysis.report.reading import (
     in_report_order,
     noise_of,
     noise_text,
     vae_health_items,
     variant_label,
 )
-from introspect.experiments.results import DECISION_POINTS
-from introspect.experiments.stats import LOCK_RULE
-from introspect.experiments.summary import (
+from introspect.experiments.analysis.results import DECISION_POINTS
+from introspect.experiments.analysis.stats import LOCK_RULE
+from introspect.experiments.analysis.summary import (
     BASELINE,
     CONTROL,
     GroupSummary,
@@ -147,7 +147,8 @@ def _claims_items(summary: SweepSummary) -> list[Block]:
     why = f" ({', '.join(f'{n} need {need}' for need, n in needs.most_common())})" if needs else ""
     items: list[Block] = [Paragraph(f"{counts[True]} claim(s) agree, {counts[False]} disagree; {counts[None]} "
                                     f"cannot be told at this scale{why}. Each row's rule is the whole test; "
-                                    "the claims and rules are one table, introspect.experiments.claims.CLAIMS.")]
+                                    "the claims and rules are one table, "
+                                    "introspect.experiments.analysis.claims.CLAIMS.")]
     header = ["paper's claim", "paper", "ours", "verdict", "note", "rule"]
 
     def row(r: ClaimRow) -> list[str]:
@@ -376,7 +377,7 @@ def _sections(summary: SweepSummary, figures: Sequence[Path], meta: Mapping[str,
 
 def build_document(summary: SweepSummary, figures: Sequence[Path], meta: Mapping) -> Document:
     """The report of a sweep summary; ``figures`` are image files that exist, ``meta`` as for
-    :func:`~introspect.experiments.report.write_report`."""
+    :func:`~introspect.experiments.analysis.report.write_report`."""
     title = "Intrinsic Robotic Introspection — reproduction report"
     if meta.get("preset"):
         title += f" (preset: {meta['preset']})"

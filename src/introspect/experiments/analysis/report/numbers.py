@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from introspect.experiments.summary import Difference, GroupSummary, StatBlock
+from introspect.experiments.analysis.summary import Difference, GroupSummary, StatBlock
 
 
 def percent(x: Any, digits: int = 1) -> str:

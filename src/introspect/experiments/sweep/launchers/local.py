@@ -20,8 +20,8 @@ from pathlib import Path
 from tqdm import tqdm
 
 from introspect import signals
-from introspect.experiments.execute import JobReturn, run_job, worker_died
-from introspect.experiments.plan import Job
+from introspect.experiments.sweep.execute import JobReturn, run_job, worker_died
+from introspect.experiments.sweep.plan import Job
 
 
 def _warm_up() -> None:

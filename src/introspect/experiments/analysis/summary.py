@@ -12,7 +12,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from introspect.choreographer import VARIANTS
-from introspect.experiments.cost import SweepCost
+from introspect.experiments.sweep.cost import SweepCost
+from introspect.experiments.sweep.failures import FailedJob
 from introspect.introspection.health import COLLAPSED_BELOW
 from introspect.introspection.records import TsneResult, VaeHealth
 from introspect.records import OMIT_NONE, JSONRecord
@@ -184,25 +185,6 @@ class FailedRun(JSONRecord):
     run_dir: str
     reason: str
     incomplete: bool = False  # cut short or unfinished (it may yet finish), not failed
-
-
-@dataclass(frozen=True)
-class FailedJob(JSONRecord):
-    """A job that failed when the sweep last ran it, and why: its key, its kind, what it writes (a run's
-    folder, the video's file) and its fault (the exception's class, its message's first line, whether the
-    machine is to blame)."""
-
-    key: str
-    kind: str
-    output: str
-    exception: str
-    message: str
-    machine: bool = False
-
-    @property
-    def error(self) -> str:
-        """One line for people: "RuntimeError: ..."."""
-        return f"{self.exception}: {self.message}" if self.message else self.exception
 
 
 @dataclass(frozen=True)

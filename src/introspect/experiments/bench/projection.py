@@ -19,7 +19,7 @@ from pathlib import Path
 
 from introspect.choreographer import INTERNAL_STATE_VARIANTS
 from introspect.errors import UsageError
-from introspect.experiments.bench_result import (
+from introspect.experiments.bench.result import (
     MAX_RATE,
     MIN_RATE,
     BenchResult,
@@ -27,9 +27,9 @@ from introspect.experiments.bench_result import (
     evaluation_key,
     training_key,
 )
-from introspect.experiments.plan import STEP_RATE, STEPS_PER_EPISODE, ChoreographerSpec, Job, JobKind, plan
 from introspect.experiments.presets import Preset
-from introspect.experiments.schedule import SimulatedLauncher, run_graph
+from introspect.experiments.sweep.plan import STEP_RATE, STEPS_PER_EPISODE, ChoreographerSpec, Job, JobKind, plan
+from introspect.experiments.sweep.schedule import SimulatedLauncher, run_graph
 from introspect.loading import InputError, read_json
 
 CALIBRATION_EPISODES = 8  # per measured kind: a few seconds in all

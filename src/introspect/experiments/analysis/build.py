@@ -12,14 +12,15 @@ from typing import Any
 
 from introspect.errors import UsageError
 from introspect.experiments import layout
-from introspect.experiments.cost import sweep_cost
+from introspect.experiments.analysis.report import REPORT_HTML, REPORT_MD, SUMMARY_JSON, build_report, write_summary
+from introspect.experiments.analysis.summarize import summarize_sweep
+from introspect.experiments.analysis.summary import NoiseBlock, SweepSummary
 from introspect.experiments.layout import SweepLayout, noise_key
-from introspect.experiments.plan import plan, runs_by_group
 from introspect.experiments.presets import PRESET_FILE, Preset, preset_from_dict
-from introspect.experiments.report import REPORT_HTML, REPORT_MD, SUMMARY_JSON, build_report, write_summary
-from introspect.experiments.summarize import summarize_sweep
-from introspect.experiments.summary import FailedJob, NoiseBlock, SweepSummary
-from introspect.experiments.sweep import run_mismatch, unplanned_runs
+from introspect.experiments.sweep.cost import sweep_cost
+from introspect.experiments.sweep.engine import run_mismatch, unplanned_runs
+from introspect.experiments.sweep.failures import FailedJob
+from introspect.experiments.sweep.plan import plan, runs_by_group
 from introspect.fileio import atomic_write_json, check_writable_dir, os_fault
 from introspect.introspection.io import vae_info
 from introspect.introspection.records import TsneResult, VaeHealth

@@ -22,8 +22,8 @@ from introspect.behaviours.io import load_behaviours
 from introspect.behaviours.jobs import train_behaviours
 from introspect.choreographer.jobs import run_choreographer
 from introspect.errors import InUseError, MachineFault
-from introspect.experiments.cost import JobCost, PhysicsMeter
-from introspect.experiments.plan import (
+from introspect.experiments.sweep.cost import JobCost, PhysicsMeter
+from introspect.experiments.sweep.plan import (
     ActivationsSpec,
     BehavioursSpec,
     ChoreographerSpec,
@@ -33,7 +33,7 @@ from introspect.experiments.plan import (
     VAESpec,
     VideoSpec,
 )
-from introspect.experiments.render import render_episode
+from introspect.experiments.video import render_episode
 from introspect.introspection.jobs import collect_activations, train_vae_job, tsne_job
 from introspect.rundir import RunDir
 

@@ -1,7 +1,7 @@
 """Figures and the HTML / Markdown report, pure functions of a sweep summary.
 
-``summary`` is the :class:`~introspect.experiments.summary.SweepSummary` that
-:func:`introspect.experiments.summarize.summarize_sweep` returns (equivalently,
+``summary`` is the :class:`~introspect.experiments.analysis.summary.SweepSummary` that
+:func:`introspect.experiments.analysis.summarize.summarize_sweep` returns (equivalently,
 ``SweepSummary.from_json`` of ``summary.json``), so ``introspect report DIR`` can
 rebuild the same report from finished runs. Figures are drawn with matplotlib's
 Agg canvas (no pyplot global state); ``report.html`` is self-contained (images
@@ -14,8 +14,8 @@ writes the summary's numbers as text, ``reading`` reads the summary) and
 ``render`` (the document as Markdown and HTML, and the files).
 """
 
-from introspect.experiments.report.figures import CAPTIONS, FIGURE_ORDER, make_figures
-from introspect.experiments.report.render import (
+from introspect.experiments.analysis.report.figures import CAPTIONS, FIGURE_ORDER, make_figures
+from introspect.experiments.analysis.report.render import (
     REPORT_HTML,
     REPORT_MD,
     SUMMARY_JSON,

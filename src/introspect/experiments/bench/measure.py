@@ -51,7 +51,9 @@ from introspect.env.runner import (
     make_env,
 )
 from introspect.errors import UsageError
-from introspect.experiments.bench_result import (
+from introspect.experiments.analysis.build import REPORTING
+from introspect.experiments.bench.projection import ENCODER_VARIANT, FE_VARIANT, Rates, at_task_physics, project
+from introspect.experiments.bench.result import (
     BenchResult,
     Measure,
     Projections,
@@ -60,11 +62,9 @@ from introspect.experiments.bench_result import (
     TwoProcesses,
     WholeProcess,
 )
-from introspect.experiments.build import REPORTING
-from introspect.experiments.cost import PhysicsMeter
 from introspect.experiments.presets import PRESETS
-from introspect.experiments.projection import ENCODER_VARIANT, FE_VARIANT, Rates, at_task_physics, project
-from introspect.experiments.sweep import SweepConfig, reproduce
+from introspect.experiments.sweep.cost import PhysicsMeter
+from introspect.experiments.sweep.engine import SweepConfig, reproduce
 from introspect.introspection.jobs import RecordingConfig, collect_activations
 from introspect.introspection.vae import VAE
 from introspect.options import (

@@ -13,9 +13,9 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from introspect.experiments.report.reading import in_report_order, noise_text, vae_health_items, variant_label
-from introspect.experiments.results import DECISION_POINTS
-from introspect.experiments.summary import BASELINE, CONTROL, GroupSummary, StatBlock, SweepSummary
+from introspect.experiments.analysis.report.reading import in_report_order, noise_text, vae_health_items, variant_label
+from introspect.experiments.analysis.results import DECISION_POINTS
+from introspect.experiments.analysis.summary import BASELINE, CONTROL, GroupSummary, StatBlock, SweepSummary
 from introspect.fileio import atomic_write_bytes
 
 COLORS = {"bbrl": "#444444", "bbrl_scaled": "#8c564b", "means_fe": "#1f77b4", "means": "#ff7f0e",

@@ -1,5 +1,5 @@
 """Where a sweep's jobs run: one :class:`Launcher` protocol, a local process pool (the default,
-:mod:`.local`) and a Ray cluster (:mod:`.ray`). The scheduler (:mod:`introspect.experiments.schedule`)
+:mod:`.local`) and a Ray cluster (:mod:`.ray`). The scheduler (:mod:`introspect.experiments.sweep.schedule`)
 decides what runs when; a launcher only runs what it is given."""
 
 from __future__ import annotations
@@ -7,10 +7,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Protocol
 
-from introspect.experiments.execute import JobReturn
-from introspect.experiments.launchers.local import LocalLauncher
-from introspect.experiments.launchers.ray import RayLauncher
-from introspect.experiments.plan import Job
+from introspect.experiments.sweep.execute import JobReturn
+from introspect.experiments.sweep.launchers.local import LocalLauncher
+from introspect.experiments.sweep.launchers.ray import RayLauncher
+from introspect.experiments.sweep.plan import Job
 
 BACKENDS = ("local", "ray")
 __all__ = ["BACKENDS", "Launcher", "LocalLauncher", "RayLauncher", "make_launcher"]

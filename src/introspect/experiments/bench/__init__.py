@@ -1,0 +1,2 @@
+"""``introspect bench`` (``measure``), its typed result (``result``) and ``reproduce --plan``
+(``projection``)."""
