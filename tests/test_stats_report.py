@@ -12,6 +12,9 @@ import pytest
 from scipy import stats as sps
 
 from introspect.experiments.analysis import claims, report, results, stats, summarize
+from introspect.experiments.analysis.report.blocks import Cell, Mark, Table
+from introspect.experiments.analysis.report.document import build_document
+from introspect.experiments.analysis.report.render import render_html
 from introspect.experiments.analysis.summary import SweepSummary
 
 VARIANTS = ("bbrl", "bbrl_scaled", "means_fe", "means", "means_logvar", "sample")
@@ -361,3 +364,18 @@ def test_report_vae_health_cost_and_collapse_warning(sweep, tmp_path):
     claims_sec = md[md.index("## How close"):md.index("## Experiment 1")]
     assert "†" in claims_sec and "| YES |" in md
     assert 'class="warning"' in html_path.read_text()
+
+
+def test_the_html_styles_verdicts_and_failed_rows_from_their_cells_not_their_text(sweep):
+    """A verdict cell and a failed run's first cell carry their mark as data; a cell that merely reads
+    "agree" or starts with "FAILED: " (a note, a run folder's name) is not styled."""
+    _, _, summary = sweep
+    doc = build_document(summary, [], {})
+    cells = [c for s in doc.sections for b in s.blocks if isinstance(b, Table) for row in b.rows for c in row]
+    marks = [c.mark for c in cells if isinstance(c, Cell)]
+    assert marks.count(Mark.FAILED) == len(summary.failed) == 2
+    assert sum(m in (Mark.AGREE, Mark.DISAGREE, Mark.CANNOT_TELL) for m in marks) == len(claims.CLAIMS)
+    page = render_html(type(doc)("t", [type(doc.sections[0])("s", [Table(["a", "b"], [
+        ["agree", Cell.verdict(True)], ["FAILED: not a run", Cell.failed("2")]])])]))
+    assert "<td>agree</td>" in page and '<td class="agree">agree</td>' in page
+    assert "<td>FAILED: not a run</td>" in page and '<td class="failed">FAILED: 2</td>' in page

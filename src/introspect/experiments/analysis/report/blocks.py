@@ -4,11 +4,43 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from enum import Enum
 from pathlib import Path
 
-FAILED_LABEL = "FAILED: "  # the first cell of a failed run's row (the HTML marks such rows)
+FAILED_LABEL = "FAILED: "  # the first cell of a failed run's row
 DAGGER = "†"
-VERDICTS = {True: "agree", False: "disagree", None: "cannot tell"}  # a claim's verdict cell (the HTML colours it)
+VERDICTS = {True: "agree", False: "disagree", None: "cannot tell"}  # a claim's verdict, in words
+
+
+class Mark(str, Enum):
+    """What a table cell is, beyond its text: the renderers style from this (the HTML's CSS class)."""
+
+    AGREE = "agree"
+    DISAGREE = "disagree"
+    CANNOT_TELL = "cannot-tell"
+    FAILED = "failed"
+
+
+VERDICT_MARKS = {True: Mark.AGREE, False: Mark.DISAGREE, None: Mark.CANNOT_TELL}
+
+
+@dataclass(frozen=True)
+class Cell:
+    """A table cell with a :class:`Mark`: a claim's verdict, or the first cell of a failed run's row."""
+
+    text: str
+    mark: Mark
+
+    @classmethod
+    def verdict(cls, agree: bool | None) -> Cell:
+        return cls(VERDICTS[agree], VERDICT_MARKS[agree])
+
+    @classmethod
+    def failed(cls, what: str) -> Cell:
+        return cls(FAILED_LABEL + what, Mark.FAILED)
+
+    def __str__(self) -> str:
+        return self.text
 
 
 @dataclass(frozen=True)
@@ -24,7 +56,7 @@ class Table:
     """Rows of text cells under a header; a header of empty cells is no header (the HTML shows none)."""
 
     header: Sequence[str]
-    rows: Sequence[Sequence[str]]
+    rows: Sequence[Sequence[str | Cell]]
 
 
 @dataclass(frozen=True)

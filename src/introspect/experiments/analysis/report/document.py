@@ -14,6 +14,7 @@ from introspect.experiments.analysis.report.blocks import (
     FAILED_LABEL,
     VERDICTS,
     Block,
+    Cell,
     Document,
     Figure,
     Paragraph,
@@ -151,9 +152,9 @@ def _claims_items(summary: SweepSummary) -> list[Block]:
                                     "introspect.experiments.analysis.claims.CLAIMS.")]
     header = ["paper's claim", "paper", "ours", "verdict", "note", "rule"]
 
-    def row(r: ClaimRow) -> list[str]:
+    def row(r: ClaimRow) -> list[str | Cell]:
         ours = (r.ours_text or value_text(r.ours)) + (f" {DAGGER}" if r.vae_collapsed else "")
-        return [r.claim, value_text(r.paper), ours, VERDICTS[r.agree], r.note or "", r.rule or ""]
+        return [r.claim, value_text(r.paper), ours, Cell.verdict(r.agree), r.note or "", r.rule or ""]
 
     for exp, title in ((2, "Experiment 2 (no noise):"), (3, "Experiment 3 (noisy inputs; paper section "
                                                            "\"Experiment 3\", in words):")):
@@ -310,7 +311,7 @@ def _sections(summary: SweepSummary, figures: Sequence[Path], meta: Mapping[str,
     exp3 = summary.experiment3
     if exp3 is not None and exp3.by_noise:
         header = ["noise"]
-        exp3_rows: list[list[str]] = []
+        exp3_rows: list[list[str | Cell]] = []
         any_c = False
         for k in sorted(exp3.by_noise, key=float):
             blk = exp3.by_noise[k]
@@ -318,7 +319,7 @@ def _sections(summary: SweepSummary, figures: Sequence[Path], meta: Mapping[str,
             any_c = any_c or c
             table = _variant_table(blk, full=False, collapsed=c)
             header = ["noise"] + list(table.header)
-            exp3_rows += [[f"{100 * float(k):g} %"] + list(row) for row in table.rows]
+            exp3_rows += [[f"{100 * float(k):g} %", *row] for row in table.rows]
         items = [Table(header, exp3_rows)]
         if any_c:
             items.append(_footnote(collapsed, collapse_threshold(summary)))
@@ -340,7 +341,7 @@ def _sections(summary: SweepSummary, figures: Sequence[Path], meta: Mapping[str,
     if failed:
         secs.append(Section(f"Failed runs ({len(failed)}, excluded from all statistics)", [Table(
             ["experiment", "noise", "variant", "run directory", "reason"],
-            [[FAILED_LABEL + str(f.experiment), value_text(f.noise), str(f.variant), str(f.run_dir), reason(f)]
+            [[Cell.failed(str(f.experiment)), value_text(f.noise), str(f.variant), str(f.run_dir), reason(f)]
              for f in failed])]))
     shown = {str(f.run_dir) for f in failed}
     jobs = [j for j in summary.failed_jobs or [] if j.output not in shown]
@@ -349,7 +350,7 @@ def _sections(summary: SweepSummary, figures: Sequence[Path], meta: Mapping[str,
             Paragraph("Jobs that failed when the sweep last ran them; what they make is missing from this report. "
                       "Running the same command again retries them."),
             Table(["job", "kind", "output", "reason"],
-                  [[FAILED_LABEL + j.key, j.kind, j.output,
+                  [[Cell.failed(j.key), j.kind, j.output,
                     j.error + (" (the machine is to blame)" if j.machine else "")] for j in jobs])]))
 
     extra = summary.unplanned_runs or []

@@ -12,9 +12,8 @@ from pathlib import Path
 from typing import Any
 
 from introspect.experiments.analysis.report.blocks import (
-    FAILED_LABEL,
-    VERDICTS,
     Block,
+    Cell,
     Document,
     Figure,
     Paragraph,
@@ -41,7 +40,7 @@ def _rel(path: Path, run_dir: Path) -> str:
         return f"figures/{path.name}"
 
 
-def _md_cell(x: str) -> str:
+def _md_cell(x: str | Cell) -> str:
     return str(x).replace("|", "\\|").replace("\n", " ")
 
 
@@ -84,7 +83,6 @@ figure{margin:1.2em 0}figure img{max-width:100%;border:1px solid #eee}
 figcaption{font-size:.9em;color:#444;margin-top:.3em}
 code{background:#f6f6f6;padding:0 .2em}
 """
-_VERDICT_CLASSES = {v: v.replace(" ", "-") for v in VERDICTS.values()}  # a verdict cell's CSS class
 
 
 def _data_uri(path: Path) -> str:
@@ -92,11 +90,8 @@ def _data_uri(path: Path) -> str:
     return f"data:{mime};base64," + base64.b64encode(path.read_bytes()).decode("ascii")
 
 
-def _html_cell(c: str) -> str:
-    cls = _VERDICT_CLASSES.get(c)
-    if cls is None and str(c).startswith(FAILED_LABEL):
-        cls = "failed"
-    attr = f' class="{cls}"' if cls else ""
+def _html_cell(c: str | Cell) -> str:
+    attr = f' class="{c.mark.value}"' if isinstance(c, Cell) else ""  # the mark is the CSS class
     return f"<td{attr}>{html.escape(str(c))}</td>"
 
 
