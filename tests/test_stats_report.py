@@ -12,6 +12,7 @@ import pytest
 from scipy import stats as sps
 
 from introspect.experiments.analysis import claims, report, results, stats, summarize
+from introspect.experiments.analysis.meta import RunMeta
 from introspect.experiments.analysis.report.blocks import Cell, Mark, Table
 from introspect.experiments.analysis.report.document import build_document
 from introspect.experiments.analysis.report.render import render_html
@@ -244,8 +245,8 @@ def test_report(sweep, tmp_path):
     assert names == ["fig3_bbrl_success.png", "fig4_tsne.png", "fig5_variants_success.png", "fig6_state_values.png",
                      "fig7_noise.png", "final_success_bars.png", "train_reward.png"]
     assert all(p.is_file() and p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in figures)
-    meta = {"preset": "test", "wall_time": 3723.4, "command": "introspect reproduce --preset test",
-            "machine": "2 cores", "date": "2024-01-01"}
+    meta = RunMeta(preset="test", wall_time=3723.4, command="introspect reproduce --preset test",
+                   machine="2 cores", date="2024-01-01")
     html_path, md_path = report.write_report(out, summary, figures, meta)
     html_text, md = html_path.read_text(), md_path.read_text()
     assert 'src="http' not in html_text and 'href="http' not in html_text and "http://" not in html_text
@@ -268,10 +269,10 @@ def test_report_without_experiment3_or_data(sweep, tmp_path):
     s = dataclasses.replace(summary, experiment3=None)
     figs = report.make_figures(s, tmp_path / "a" / "figures")
     assert "fig7_noise.png" not in [p.name for p in figs] and len(figs) >= 4
-    report.write_report(tmp_path / "a", s, figs, {})
+    report.write_report(tmp_path / "a", s, figs, RunMeta())
     empty = summarize.summarize_sweep({})
     assert report.make_figures(empty, tmp_path / "b" / "figures") == []
-    h, m = report.build_report(tmp_path / "b", empty, {"preset": "smoke"})
+    h, m = report.build_report(tmp_path / "b", empty, RunMeta(preset="smoke"))
     assert "Not run in this sweep" in m.read_text()
     assert report.write_summary(tmp_path / "b", empty).is_file()
 
@@ -342,7 +343,7 @@ def test_report_vae_health_cost_and_collapse_warning(sweep, tmp_path):
     s = SweepSummary.from_json(doc)
     figs = report.make_figures(s, tmp_path / "ok" / "figures")
     assert "vae_kl_per_dim.png" in [p.name for p in figs]
-    _, md_path = report.write_report(tmp_path / "ok", s, figs, {})
+    _, md_path = report.write_report(tmp_path / "ok", s, figs, RunMeta())
     md = md_path.read_text()
     assert "WARNING" not in md and "†" not in md
     assert "## Experiment 1" in md and "18 of 50" in md and "figures/vae_kl_per_dim.png" in md
@@ -352,7 +353,7 @@ def test_report_vae_health_cost_and_collapse_warning(sweep, tmp_path):
 
     # the noise-0 VAE collapsed: a warning at the top, every variant but bbrl marked with a footnote
     doc["vae"]["0"] = _health(2)
-    html_path, md_path = report.write_report(tmp_path / "bad", SweepSummary.from_json(doc), figs, {})
+    html_path, md_path = report.write_report(tmp_path / "bad", SweepSummary.from_json(doc), figs, RunMeta())
     md = md_path.read_text()
     assert "WARNING" in md and md.index("WARNING") < md.index("## Run")
     assert "noise 0 %" in md[:md.index("## Run")]
@@ -370,7 +371,7 @@ def test_the_html_styles_verdicts_and_failed_rows_from_their_cells_not_their_tex
     """A verdict cell and a failed run's first cell carry their mark as data; a cell that merely reads
     "agree" or starts with "FAILED: " (a note, a run folder's name) is not styled."""
     _, _, summary = sweep
-    doc = build_document(summary, [], {})
+    doc = build_document(summary, [], RunMeta())
     cells = [c for s in doc.sections for b in s.blocks if isinstance(b, Table) for row in b.rows for c in row]
     marks = [c.mark for c in cells if isinstance(c, Cell)]
     assert marks.count(Mark.FAILED) == len(summary.failed) == 2

@@ -12,6 +12,7 @@ from typing import Any
 
 from introspect.errors import UsageError
 from introspect.experiments import layout
+from introspect.experiments.analysis.meta import RunMeta
 from introspect.experiments.analysis.report import REPORT_HTML, REPORT_MD, SUMMARY_JSON, build_report, write_summary
 from introspect.experiments.analysis.summarize import summarize_sweep
 from introspect.experiments.analysis.summary import NoiseBlock, SweepSummary
@@ -26,6 +27,7 @@ from introspect.introspection.io import vae_info
 from introspect.introspection.records import TsneResult, VaeHealth
 from introspect.loading import read_json, read_json_dict
 from introspect.machine import machine_info
+from introspect.records import scalar_problem
 
 
 def _vae_health_records(root: Path, preset: Preset) -> dict[str, VaeHealth]:
@@ -118,18 +120,17 @@ def build(root: Path, preset: Preset | None = None, wall_time: float | None = No
                       failed_jobs=list(failed_jobs) or None,
                       experiment2_by_draw=_by_draw(root, preset, unusable) if preset.fe_draws > 1 else None)
     write_summary(root, summary)
-    meta = read_json_dict(where.meta, "meta") if where.meta.exists() else {}
+    meta = _read_meta(where.meta) if where.meta.exists() else RunMeta()
     if cost is not None:  # every session's wall, an interrupted one's too (it never reached this step)
-        meta["wall_time"] = cost.wall_seconds
-        meta["sessions"] = cost.sessions
+        meta = replace(meta, wall_time=cost.wall_seconds, sessions=cost.sessions)
     elif wall_time is not None:  # no cost record: the finished sessions' own walls
-        meta["wall_time"] = round(meta.get("wall_time", 0.0) + wall_time, 1)
+        meta = replace(meta, wall_time=round((meta.wall_time or 0.0) + wall_time, 1))
     if wall_time is not None:
-        meta["command"] = command or meta.get("command", "")
-    meta.update({"preset": preset.name, "machine": f"{platform.machine()}, {os.cpu_count()} cores, "
-                 f"{platform.system()} {platform.release()}, Python {platform.python_version()}",
-                 "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")})
-    atomic_write_json(where.meta, meta)
+        meta = replace(meta, command=command or meta.command or "")
+    meta = replace(meta, preset=preset.name, machine=f"{platform.machine()}, {os.cpu_count()} cores, "
+                   f"{platform.system()} {platform.release()}, Python {platform.python_version()}",
+                   date=datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"))
+    atomic_write_json(where.meta, meta.to_json())
     build_report(root, summary, meta, extra)
     return BuiltReport(root, summary)
 
@@ -144,6 +145,18 @@ def _by_draw(root: Path, preset: Preset, unusable: dict[str, str]) -> list[Noise
             return None
         blocks.append(block)
     return blocks
+
+
+def _read_meta(path: Path) -> RunMeta:
+    """The ``meta.json`` of an earlier build (UsageError naming it if it is not one)."""
+    doc = read_json_dict(path, "meta")
+    problem = scalar_problem(RunMeta, doc)
+    if problem is None:
+        try:
+            return RunMeta.from_json(doc)
+        except ValueError as exc:  # a key it does not know
+            problem = str(exc)
+    raise UsageError(f"meta {path}: {problem}; remove it to rebuild it")
 
 
 def best_variant(root: Path, preset: Preset) -> str:

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from introspect.experiments.analysis.claims import ClaimRow, control_gains, evaluate_claims
+from introspect.experiments.analysis.meta import RunMeta
 from introspect.experiments.analysis.report.blocks import (
     DAGGER,
     FAILED_LABEL,
@@ -261,7 +262,7 @@ def _cost_items(summary: SweepSummary) -> list[Block]:
     return items
 
 
-def _sections(summary: SweepSummary, figures: Sequence[Path], meta: Mapping[str, Any]) -> list[Section]:
+def _sections(summary: SweepSummary, figures: Sequence[Path], meta: RunMeta) -> list[Section]:
     """The report's sections, in order; the figures no section shows come in the "Figures" section."""
     secs: list[Section] = []
     collapsed = _collapsed_levels(summary)
@@ -272,13 +273,11 @@ def _sections(summary: SweepSummary, figures: Sequence[Path], meta: Mapping[str,
             "input, so the internal state carries no information. Every number of a variant that reads it (all "
             f"but bbrl) is marked {DAGGER}.", warning=True)]))
 
-    meta_keys = ["preset", "wall_time", "command", "machine", "date"]
-    names = {"preset": "preset", "wall_time": "wall time", "command": "command", "machine": "machine", "date": "date",
-             "sessions": "sessions (the wall time is their sum)"}
-    rows: list[list[str]] = []
-    for k in meta_keys + sorted(k for k in meta if k not in meta_keys):
-        val = meta.get(k)
-        rows.append([names.get(k, k), wall_time(val) if k == "wall_time" else ("—" if val is None else str(val))])
+    rows: list[list[str | Cell]] = [["preset", _or_dash(meta.preset)], ["wall time", wall_time(meta.wall_time)],
+                                    ["command", _or_dash(meta.command)], ["machine", _or_dash(meta.machine)],
+                                    ["date", _or_dash(meta.date)]]
+    if meta.sessions is not None:
+        rows.append(["sessions (the wall time is their sum)", str(meta.sessions)])
     incomplete = sum(bool(f.incomplete) for f in summary.failed)
     rows.append(["runs used / failed", f"{summary.n_runs.used} / {summary.n_runs.failed}"
                  + (f" ({incomplete} of them incomplete)" if incomplete else "")])
@@ -376,10 +375,10 @@ def _sections(summary: SweepSummary, figures: Sequence[Path], meta: Mapping[str,
     return secs
 
 
-def build_document(summary: SweepSummary, figures: Sequence[Path], meta: Mapping) -> Document:
+def build_document(summary: SweepSummary, figures: Sequence[Path], meta: RunMeta) -> Document:
     """The report of a sweep summary; ``figures`` are image files that exist, ``meta`` as for
     :func:`~introspect.experiments.analysis.report.write_report`."""
     title = "Intrinsic Robotic Introspection — reproduction report"
-    if meta.get("preset"):
-        title += f" (preset: {meta['preset']})"
+    if meta.preset:
+        title += f" (preset: {meta.preset})"
     return Document(title, _sections(summary, figures, meta))

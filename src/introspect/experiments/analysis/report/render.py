@@ -9,8 +9,8 @@ import html
 import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
 
+from introspect.experiments.analysis.meta import RunMeta
 from introspect.experiments.analysis.report.blocks import (
     Block,
     Cell,
@@ -128,16 +128,14 @@ def render_html(document: Document) -> str:
 
 
 def write_report(run_dir: str | Path, summary: SweepSummary, figures: Sequence[str | Path],
-                 meta: Mapping[str, Any] | None = None) -> tuple[Path, Path]:
+                 meta: RunMeta | None = None) -> tuple[Path, Path]:
     """Write ``run_dir/report.html`` (self-contained) and ``run_dir/report.md``
-    (figures referenced as ``figures/NAME.png``). ``meta`` may hold ``preset``,
-    ``wall_time`` (seconds or text), ``command``, ``machine``, ``date`` and any
-    other key (shown as is). Missing figure files are left out. Deterministic
-    for a given summary, meta and figure files."""
+    (figures referenced as ``figures/NAME.png``), with ``meta`` as the run's record. Missing figure files are
+    left out. Deterministic for a given summary, meta and figure files."""
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     figs = [Path(f) for f in figures if Path(f).is_file()]
-    document = build_document(summary, figs, dict(meta or {}))
+    document = build_document(summary, figs, meta or RunMeta())
     html_path, md_path = run_dir / REPORT_HTML, run_dir / REPORT_MD
     atomic_write_text(md_path, render_markdown(document, run_dir))
     atomic_write_text(html_path, render_html(document))
@@ -151,7 +149,7 @@ def write_summary(run_dir: str | Path, summary: SweepSummary) -> Path:
     return path
 
 
-def build_report(run_dir: str | Path, summary: SweepSummary, meta: Mapping[str, Any] | None = None,
+def build_report(run_dir: str | Path, summary: SweepSummary, meta: RunMeta | None = None,
                  extra_images: Mapping[str, str | Path | None] | None = None) -> tuple[Path, Path]:
     """``make_figures`` into ``run_dir/figures`` then ``write_report``."""
     figures = make_figures(summary, Path(run_dir) / "figures", extra_images)
