@@ -21,7 +21,7 @@ from introspect.experiments.presets import PRESET_FILE, Preset, preset_from_dict
 from introspect.experiments.sweep.cost import sweep_cost
 from introspect.experiments.sweep.engine import run_mismatch, unplanned_runs
 from introspect.experiments.sweep.failures import FailedJob
-from introspect.experiments.sweep.plan import plan, runs_by_group
+from introspect.experiments.sweep.plan import Job, plan, runs_by_group
 from introspect.fileio import atomic_write_json, check_writable_dir, os_fault
 from introspect.introspection.io import vae_info
 from introspect.introspection.records import TsneResult, VaeHealth
@@ -98,9 +98,10 @@ class BuiltReport:
 
 
 def build(root: Path, preset: Preset | None = None, wall_time: float | None = None, command: str = "",
-          failed_jobs: Sequence[FailedJob] = ()) -> BuiltReport:
+          failed_jobs: Sequence[FailedJob] = (), jobs: Sequence[Job] | None = None) -> BuiltReport:
     """Statistics and report from the finished runs in ``root``. ``failed_jobs``: the jobs that failed as the
-    sweep ran them (their faults go into the summary and the report)."""
+    sweep ran them (their faults go into the summary and the report); ``jobs``: the sweep's plan of
+    ``preset`` (planned here when not given)."""
 
     root = Path(root)
     where = SweepLayout(root)
@@ -108,17 +109,17 @@ def build(root: Path, preset: Preset | None = None, wall_time: float | None = No
     extra = _extra_images(where)
     check_writable_dir(root, "run folder")
     check_writable_dir(root / layout.FIGURES_DIR, "figures folder")
-    jobs = plan(preset)
+    jobs = plan(preset) if jobs is None else jobs
     unusable = {job.output_dir: reason for job in jobs if (reason := run_mismatch(root, job))}
-    summary = summarize_sweep(runs_by_group(preset), base=root, unusable=unusable)
+    summary = summarize_sweep(runs_by_group(jobs), base=root, unusable=unusable)
     try:
         cost = sweep_cost(root, [j.key for j in jobs])
     except (UsageError, KeyError, TypeError, AttributeError, ValueError):  # a record of time spent, not a result
         cost = None
-    summary = replace(summary, unplanned_runs=unplanned_runs(root, preset), experiment1=_tsne_result(where),
+    summary = replace(summary, unplanned_runs=unplanned_runs(root, jobs), experiment1=_tsne_result(where),
                       sweep_cost=cost, vae=_vae_health_records(root, preset) or None, machine=machine_info(),
                       failed_jobs=list(failed_jobs) or None,
-                      experiment2_by_draw=_by_draw(root, preset, unusable) if preset.fe_draws > 1 else None)
+                      experiment2_by_draw=_by_draw(root, preset, jobs, unusable) if preset.fe_draws > 1 else None)
     write_summary(root, summary)
     meta = _read_meta(where.meta) if where.meta.exists() else RunMeta()
     if cost is not None:  # every session's wall, an interrupted one's too (it never reached this step)
@@ -135,11 +136,11 @@ def build(root: Path, preset: Preset | None = None, wall_time: float | None = No
     return BuiltReport(root, summary)
 
 
-def _by_draw(root: Path, preset: Preset, unusable: dict[str, str]) -> list[NoiseBlock] | None:
+def _by_draw(root: Path, preset: Preset, jobs: Sequence[Job], unusable: dict[str, str]) -> list[NoiseBlock] | None:
     """Experiment 2 of each feature-network draw alone (None if a draw has no usable run yet)."""
     blocks = []
     for draw in range(preset.fe_draws):
-        runs = {k: v for k, v in runs_by_group(preset, draw).items() if k.exp == 2}
+        runs = {k: v for k, v in runs_by_group(jobs, draw).items() if k.exp == 2}
         block = summarize_sweep(runs, base=root, unusable=unusable).experiment2
         if block is None:
             return None
@@ -159,11 +160,11 @@ def _read_meta(path: Path) -> RunMeta:
     raise UsageError(f"meta {path}: {problem}; remove it to rebuild it")
 
 
-def best_variant(root: Path, preset: Preset) -> str:
+def best_variant(root: Path, jobs: Sequence[Job]) -> str:
     """Experiment 2's best variant by mean success among the finished runs (``bbrl`` if none): the one the
     sweep's video shows."""
     try:
-        runs = {k: v for k, v in runs_by_group(preset).items() if k.exp == 2}
+        runs = {k: v for k, v in runs_by_group(jobs).items() if k.exp == 2}
         block = summarize_sweep(runs, base=root, n_resamples=100).experiment2
         return (block.best_variant_by_mean_success if block else None) or "bbrl"
     except (KeyError, TypeError, ValueError, UsageError):
@@ -174,12 +175,12 @@ class _Reporting:
     """The analysis a sweep runs (:class:`~.sweep.SweepAnalysis`): this module's :func:`best_variant` and
     :func:`build`."""
 
-    def best_variant(self, root: Path, preset: Preset) -> str:
-        return best_variant(root, preset)
+    def best_variant(self, root: Path, jobs: Sequence[Job]) -> str:
+        return best_variant(root, jobs)
 
-    def report(self, root: Path, preset: Preset, *, wall_time: float, command: str,
+    def report(self, root: Path, preset: Preset, jobs: Sequence[Job], *, wall_time: float, command: str,
                failed_jobs: Sequence[FailedJob]) -> BuiltReport:
-        return build(root, preset, wall_time=wall_time, command=command, failed_jobs=failed_jobs)
+        return build(root, preset, wall_time=wall_time, command=command, failed_jobs=failed_jobs, jobs=jobs)
 
 
 REPORTING = _Reporting()

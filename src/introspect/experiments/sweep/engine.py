@@ -101,9 +101,9 @@ def run_mismatch(root: Path, job: Job) -> str | None:
                         for k in diff))
 
 
-def unplanned_runs(root: Path, preset: Preset) -> list[str]:
-    """Run folders under ``runs/`` that the preset does not plan (listed by the report, never used)."""
-    planned = {job.output_dir for job in plan(preset) if isinstance(job.spec, ChoreographerSpec)}
+def unplanned_runs(root: Path, jobs: Sequence[Job]) -> list[str]:
+    """Run folders under ``runs/`` that the plan's ``jobs`` do not hold (listed by the report, never used)."""
+    planned = {job.output_dir for job in jobs if isinstance(job.spec, ChoreographerSpec)}
     if not (root / "runs").is_dir():
         return []
     found = {str(p.parent.relative_to(root)) for p in root.glob(f"{RUNS_GLOB}/{CONFIG_FILE}")}
@@ -116,7 +116,7 @@ def _preset_difference(old: dict, new: dict) -> str:
         (f" and {len(diff) - 6} more" if len(diff) > 6 else "")
 
 
-def _check_sweep_folder(root: Path, preset: Preset) -> None:
+def _check_sweep_folder(root: Path, preset: Preset, jobs: Sequence[Job]) -> None:
     """``root`` is absent, empty, or holds a sweep of exactly this preset (and its overrides)."""
     try:
         if root.exists() and not root.is_dir():
@@ -134,7 +134,7 @@ def _check_sweep_folder(root: Path, preset: Preset) -> None:
                         else f"a different preset ({old.get('name')})")
                 raise UsageError(f"{root} holds a run of {what}: {_preset_difference(old, new)}; use the same "
                                  "preset and overrides, or choose another --out")
-            for job in plan(preset):  # a run is skipped as done only if it is the run planned there
+            for job in jobs:  # a run is skipped as done only if it is the run planned there
                 reason = run_mismatch(root, job)
                 if reason is not None:
                     raise UsageError(f"{root / job.output_dir} is {reason}; remove that folder to run it again")
@@ -161,11 +161,11 @@ R_co = TypeVar("R_co", bound=AnalysisOutcome, covariant=True)
 class SweepAnalysis(Protocol[R_co]):
     """The statistics a sweep needs and cannot make itself: the variant its video shows, and the report."""
 
-    def best_variant(self, root: Path, preset: Preset) -> str:
+    def best_variant(self, root: Path, jobs: Sequence[Job]) -> str:
         """Experiment 2's best variant by mean success among the finished runs (``bbrl`` if none)."""
         ...
 
-    def report(self, root: Path, preset: Preset, *, wall_time: float, command: str,
+    def report(self, root: Path, preset: Preset, jobs: Sequence[Job], *, wall_time: float, command: str,
                failed_jobs: Sequence[FailedJob]) -> R_co:
         """Summary and report of the finished runs."""
         ...
@@ -192,13 +192,13 @@ class SweepOutcome(Generic[R]):
                 "wall_seconds": self.wall_seconds}
 
 
-def prepare_video(root: Path, preset: Preset, job: Job, analysis: SweepAnalysis[Any]) -> Job | None:
+def prepare_video(root: Path, jobs: Sequence[Job], job: Job, analysis: SweepAnalysis[Any]) -> Job | None:
     """The video job, once the experiment-2 runs are done: a GIF of one evaluation episode of the
     best variant (by mean success), or None when that variant's seed-0 run did not finish."""
     spec = job.spec
     if not isinstance(spec, VideoSpec):
         raise TypeError(f"job {job.key} is not the video job")
-    run = RunKey(2, 0.0, analysis.best_variant(root, preset), 0).folder
+    run = RunKey(2, 0.0, analysis.best_variant(root, jobs), 0).folder
     if not (root / run / RESULT_FILE).exists():
         return None
     inputs = tuple(x for x in (spec.behaviours, f"{run}/{MODEL_FILE}", f"{run}/{CONFIG_FILE}") if x)
@@ -259,14 +259,14 @@ def reproduce(config: SweepConfig, out: str | Path, analysis: SweepAnalysis[R], 
     preset = config.settings()
     workers = config.workers or os.cpu_count() or 1
     root = Path(out)
-    _check_sweep_folder(root, preset)
+    jobs = plan(preset)  # the sweep's one plan: every step below reads it
+    _check_sweep_folder(root, preset, jobs)
     check_writable_dir(root, "run folder")
 
     start = time.time()
     with signals.sigterm_as_interrupt(), DirectoryLock(root):
-        _check_sweep_folder(root, preset)  # again, under the lock
+        _check_sweep_folder(root, preset, jobs)  # again, under the lock
         atomic_write_json(SweepLayout(root).preset, asdict(preset))
-        jobs = plan(preset)
         done_before = [j for j in jobs if j.done(root)]
         launcher = make_launcher(config.backend, workers, config.ray_address)
         log = SweepLog(root, launcher.slots, start)
@@ -282,7 +282,7 @@ def reproduce(config: SweepConfig, out: str | Path, analysis: SweepAnalysis[R], 
         def prepare(job: Job) -> Job | None:
             tally.running += 1
             show()
-            return prepare_video(root, preset, job, analysis) if isinstance(job.spec, VideoSpec) else job
+            return prepare_video(root, jobs, job, analysis) if isinstance(job.spec, VideoSpec) else job
 
         def on_end(job: Job, returned: JobReturn | None) -> None:
             tally.running -= 1
@@ -315,7 +315,7 @@ def reproduce(config: SweepConfig, out: str | Path, analysis: SweepAnalysis[R], 
         failed = failed_jobs(jobs, returns)
         _say_failed(failed)
         wall = time.time() - start
-        report = analysis.report(root, preset, wall_time=wall, command=command, failed_jobs=failed)
+        report = analysis.report(root, preset, jobs, wall_time=wall, command=command, failed_jobs=failed)
     return SweepOutcome(report, [r.key for r in returns if r.failed], {f.key: f.error for f in failed},
                         round(wall, 1))
 

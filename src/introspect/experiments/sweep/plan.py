@@ -12,6 +12,7 @@ writes. A job writes one artifact; its ``done_file`` exists only when that is co
 from __future__ import annotations
 
 import enum
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import cast
@@ -249,11 +250,11 @@ def _draw_jobs(preset: Preset, draw: int, exp2_runs: list[str]) -> list[Job]:
     return jobs
 
 
-def runs_by_group(preset: Preset, draw: int | None = None) -> dict[GroupKey, list[str]]:
-    """The run folders of each (experiment, noise, variant), in plan order: every draw's (pooled), or one
-    ``draw``'s."""
+def runs_by_group(jobs: Sequence[Job], draw: int | None = None) -> dict[GroupKey, list[str]]:
+    """The run folders of each (experiment, noise, variant) of a plan's ``jobs``, in plan order: every draw's
+    (pooled), or one ``draw``'s."""
     out: dict[GroupKey, list[str]] = {}
-    for job in plan(preset):
+    for job in jobs:
         if isinstance(job.spec, ChoreographerSpec) and draw in (None, job.spec.run.draw):
             out.setdefault(job.spec.run.group, []).append(job.output_dir)
     return out
