@@ -208,6 +208,15 @@ def clopper_pearson(k: int, n: int) -> tuple[float, float]:
     return float(ci.low), float(ci.high)
 
 
+def spearman_exact(x: list[float], y: list[float]) -> tuple[float, float]:
+    """Spearman's ρ and its exact two-sided permutation p (every pairing of a few FEs: scipy's t-approximation
+    gives p = 0 for a perfect order of 4)."""
+    rho = float(stats.spearmanr(x, y).statistic)
+    res = stats.permutation_test((x, y), lambda a, b: stats.spearmanr(a, b).statistic, permutation_type="pairings",
+                                 n_resamples=np.inf, alternative="two-sided")  # inf: every pairing, exactly
+    return rho, float(res.pvalue)
+
+
 def _fmt_p(p: float) -> str:
     return f"{p:.3f}" if p >= 0.001 else f"{p:.1e}"
 
@@ -220,13 +229,14 @@ def tests(results: list[RowResult]) -> list[str]:
     metrics = [metric(diagnostics(r.row.draw) or {}) for r in results]
     lines = []
     if len(results) >= 3:
-        rho, p = stats.spearmanr(metrics, rates)
-        rho_m, p_m = stats.spearmanr(metrics, [r.mean_success[0] for r in results])
+        rho, p = spearman_exact(metrics, rates)
+        rho_m, p_m = spearman_exact(metrics, [r.mean_success[0] for r in results])
+        n = len(results)
         lines.append(f"- **Does the metric order the FEs' learn rates?** Spearman's rank correlation of the raw "
-                     f"greedy variability with the learn rate over the {len(results)} FE rows: ρ = {rho:+.2f}, "
-                     f"p = {_fmt_p(p)}; with the mean success over training: ρ = {rho_m:+.2f}, p = {_fmt_p(p_m)}. "
-                     f"With {len(results)} FEs only a perfect order can reach p < 0.05 "
-                     f"({'possible' if len(results) >= 5 else 'not even that'}).")
+                     f"greedy variability with the learn rate over the {n} FE rows: ρ = {rho:+.2f}, "
+                     f"p = {_fmt_p(p)}; with the mean success over training: ρ = {rho_m:+.2f}, p = {_fmt_p(p_m)} "
+                     f"(exact two-sided permutation p over the {math.factorial(n)} orders; with {n} FEs even a "
+                     f"perfect order gives p = {2 / math.factorial(n):.3f}).")
     table = np.array([[r.learned, r.n - r.learned] for r in results])
     if table[:, 0].sum() and table[:, 1].sum():
         chi2, p, dof, _ = stats.chi2_contingency(table)

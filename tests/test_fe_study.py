@@ -73,8 +73,8 @@ def test_the_across_fe_tests_report_what_their_numbers_say(fe_study):
                _result(fe_study, "highest", "seed_2", 19, mean=0.60),
                _result(fe_study, "lowest", "seed_1", 3, mean=0.10)]
     text = "\n".join(fe_study.tests(results))
-    # the metric orders the learn rates perfectly: rho = +1
-    assert "ρ = +1.00" in text
+    # the metric orders the learn rates perfectly: rho = +1, and with 4 FEs the exact p is 2 of 24 orders
+    assert "ρ = +1.00, p = 0.083" in text
     # 3/20 against 19/20 is far beyond binomial noise
     assert "χ² test of homogeneity" in text and "3 degrees of freedom" in text
     assert "19/20 against 3/20 learned" in text
