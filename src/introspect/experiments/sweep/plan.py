@@ -188,8 +188,9 @@ def plan(preset: Preset) -> list[Job]:
             jobs.insert(tsne_at, _tsne_job(preset))
     if preset.video:
         beh = layout.behaviours_file() if preset.train_behaviours else None
-        jobs.append(Job("video", VideoSpec(beh, layout.VIDEO_GIF), (beh,) if beh else (), layout.VIDEO_GIF,
-                        layout.VIDEO_GIF, tuple(exp2_runs), _step_equivalents(VIDEO_SECONDS)))
+        jobs.append(Job(key="video", spec=VideoSpec(beh, layout.VIDEO_GIF), inputs=(beh,) if beh else (),
+                        output_dir=layout.VIDEO_GIF, done_file=layout.VIDEO_GIF, needs=tuple(exp2_runs),
+                        expected_steps=_step_equivalents(VIDEO_SECONDS)))
     return jobs
 
 
@@ -201,10 +202,10 @@ def _key(draw: int, key: str) -> str:
 def _tsne_job(preset: Preset) -> Job:
     nk0, data0, vae0 = noise_folder(0.0), layout.activations_file(0.0), layout.vae_file(0.0)
     rows = preset.activation_episodes * ROWS_PER_EPISODE
-    return Job("tsne", TsneSpec(TsneConfig(0, preset.tsne_points), data0, vae0, layout.TSNE_PNG),
-               (data0, vae0, _info(vae0)), layout.FIGURES_DIR, layout.TSNE_JSON,
-               (f"activations/{nk0}", f"vae/{nk0}"),
-               _step_equivalents(TSNE_SECONDS[0] + TSNE_SECONDS[1] * min(preset.tsne_points, rows)))
+    return Job(key="tsne", spec=TsneSpec(TsneConfig(0, preset.tsne_points), data0, vae0, layout.TSNE_PNG),
+               inputs=(data0, vae0, _info(vae0)), output_dir=layout.FIGURES_DIR, done_file=layout.TSNE_JSON,
+               needs=(f"activations/{nk0}", f"vae/{nk0}"),
+               expected_steps=_step_equivalents(TSNE_SECONDS[0] + TSNE_SECONDS[1] * min(preset.tsne_points, rows)))
 
 
 def _draw_jobs(preset: Preset, draw: int, exp2_runs: list[str]) -> list[Job]:
@@ -218,8 +219,8 @@ def _draw_jobs(preset: Preset, draw: int, exp2_runs: list[str]) -> list[Job]:
         beh, beh_needs = layout.behaviours_file(draw), (out,)
         cloning = CloningConfig(episodes=cast(tuple[int, int, int], tuple(preset.behaviour_episodes)), noise=0.0,
                                 seed=draw)  # a preset's three stages (Preset.validate)
-        jobs.append(Job(out, BehavioursSpec(cloning, out), (), out, beh, (),
-                        sum(preset.behaviour_episodes) * STEPS_PER_EPISODE))
+        jobs.append(Job(key=out, spec=BehavioursSpec(cloning, out), output_dir=out, done_file=beh,
+                        expected_steps=sum(preset.behaviour_episodes) * STEPS_PER_EPISODE))
     binputs = (beh,) if beh else ()
     rows = preset.activation_episodes * ROWS_PER_EPISODE
     vae: dict[float, str] = {}
@@ -227,12 +228,15 @@ def _draw_jobs(preset: Preset, draw: int, exp2_runs: list[str]) -> list[Job]:
         nk, data = noise_folder(noise), layout.activations_file(noise, draw)
         recording = RecordingConfig(episodes=preset.activation_episodes, noise=noise, seed=0,
                                     driver=preset.activation_driver)
-        jobs.append(Job(_key(draw, f"activations/{nk}"), ActivationsSpec(recording, beh, data), binputs, data, data,
-                        beh_needs, preset.activation_episodes * STEPS_PER_EPISODE))
+        jobs.append(Job(key=_key(draw, f"activations/{nk}"), spec=ActivationsSpec(recording, beh, data),
+                        inputs=binputs, output_dir=data, done_file=data, needs=beh_needs,
+                        expected_steps=preset.activation_episodes * STEPS_PER_EPISODE))
         vae[noise] = layout.vae_file(noise, draw)
-        jobs.append(Job(_key(draw, f"vae/{nk}"), VAESpec(VAEConfig(epochs=preset.vae_epochs, seed=0), data, vae[noise]),
-                        (data,), layout.introspection_dir(noise, draw), vae[noise], (_key(draw, f"activations/{nk}"),),
-                        _step_equivalents(preset.vae_epochs * rows * VAE_SECONDS_PER_ROW_EPOCH)))
+        jobs.append(Job(key=_key(draw, f"vae/{nk}"),
+                        spec=VAESpec(VAEConfig(epochs=preset.vae_epochs, seed=0), data, vae[noise]),
+                        inputs=(data,), output_dir=layout.introspection_dir(noise, draw), done_file=vae[noise],
+                        needs=(_key(draw, f"activations/{nk}"),),
+                        expected_steps=_step_equivalents(preset.vae_epochs * rows * VAE_SECONDS_PER_ROW_EPOCH)))
     for exp, noise, variants, seeds, episodes in _experiments(preset):
         for variant in variants:
             for seed in range(seeds):
@@ -241,10 +245,10 @@ def _draw_jobs(preset: Preset, draw: int, exp2_runs: list[str]) -> list[Job]:
                                              eval_episodes=preset.eval_episodes, seed=seed, noise=noise)
                 v = vae[noise] if variant in VAE_VARIANTS else None  # the bbrl_scaled control too
                 needs = beh_needs + ((_key(draw, f"vae/{noise_folder(noise)}"),) if v else ())
-                jobs.append(Job(key.folder, ChoreographerSpec(key, config, beh, v, key.folder),
-                                tuple(x for x in (beh, v, v and _info(v)) if x), key.folder,
-                                f"{key.folder}/{RESULT_FILE}", needs,
-                                choreographer_steps(config)))
+                jobs.append(Job(key=key.folder, spec=ChoreographerSpec(key, config, beh, v, key.folder),
+                                inputs=tuple(x for x in (beh, v, v and _info(v)) if x), output_dir=key.folder,
+                                done_file=f"{key.folder}/{RESULT_FILE}", needs=needs,
+                                expected_steps=choreographer_steps(config)))
                 if exp == 2 and draw == 0:
                     exp2_runs.append(key.folder)
     return jobs
