@@ -157,18 +157,19 @@ class FieldType:
         if value is None:
             return None if self.optional else "null"
         if self.length is None:
-            return None if _is(self.scalar, value) else f"not {_KIND[self.scalar]}"
+            return None if is_scalar(self.scalar, value) else f"not {SCALAR_KINDS[self.scalar]}"
         if not isinstance(value, (list, tuple)):
             return "not a list"
         if self.length >= 0 and len(value) != self.length:
             return f"not {self.length} values"
-        return None if all(_is(self.scalar, v) for v in value) else f"not a list of {_KIND[self.scalar]}s"
+        return None if all(is_scalar(self.scalar, v) for v in value) else f"not a list of {SCALAR_KINDS[self.scalar]}s"
 
 
-_KIND = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}
+SCALAR_KINDS = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}  # what a JSON scalar is
 
 
-def _is(kind: type, v: Any) -> bool:
+def is_scalar(kind: type, v: Any) -> bool:
+    """Is the parsed JSON value ``v`` of the scalar type ``kind`` (an int is a float; a bool is neither)?"""
     if kind is bool or isinstance(v, bool):  # JSON's true/false: only a bool, never a number
         return kind is bool and isinstance(v, bool)
     return isinstance(v, (int, float) if kind is float else kind)
@@ -184,9 +185,9 @@ def field_type(config_cls: type, name: str) -> FieldType | None:
         if len(inner) != 1:
             return None
         tp, args = inner[0], typing.get_args(inner[0])
-    if typing.get_origin(tp) is tuple and args and len(set(args) - {Ellipsis}) == 1 and args[0] in _KIND:
+    if typing.get_origin(tp) is tuple and args and len(set(args) - {Ellipsis}) == 1 and args[0] in SCALAR_KINDS:
         return FieldType(args[0], optional, -1 if Ellipsis in args else len(args))
-    return FieldType(tp, optional) if tp in _KIND else None
+    return FieldType(tp, optional) if tp in SCALAR_KINDS else None
 
 
 def config_from_json(config_cls: type, values: Any, required: Sequence[str] = ()) -> Any:

@@ -21,6 +21,8 @@ from typing import Any, Union
 
 import numpy as np
 
+from introspect.options import SCALAR_KINDS, is_scalar
+
 OMIT_NONE = {"omit_none": True}  # field metadata: the key is left out of the JSON when the value is None
 # field metadata of an open record (one another module writes, which may grow): its other keys, as read
 REST = {"rest": True}
@@ -124,9 +126,6 @@ class JSONRecord:
         return _from_json(cls, d)
 
 
-_SCALARS = {str: "a string", int: "an integer", float: "a number", bool: "true or false"}
-
-
 def scalar_problem(tp: type, values: Mapping[str, Any], required: tuple[str, ...] = ()) -> str | None:
     """Why ``values`` (parsed JSON) cannot be the dataclass ``tp``'s scalar fields (str, int, float, bool),
     as one line, or None: a field without a default or in ``required`` is missing, or a field holds
@@ -140,15 +139,9 @@ def scalar_problem(tp: type, values: Mapping[str, Any], required: tuple[str, ...
             if no_default or f.name in required:
                 return f"{f.name} is missing"
             continue
-        if kind in _SCALARS and not _is_scalar(kind, values[f.name]):
-            return f"{f.name} must be {_SCALARS[kind]}, got {reprlib.repr(values[f.name])}"
+        if kind in SCALAR_KINDS and not is_scalar(kind, values[f.name]):
+            return f"{f.name} must be {SCALAR_KINDS[kind]}, got {reprlib.repr(values[f.name])}"
     return None
-
-
-def _is_scalar(kind: type, v: Any) -> bool:
-    if kind is bool or isinstance(v, bool):  # JSON's true/false: only a bool, never a number
-        return kind is bool and isinstance(v, bool)
-    return isinstance(v, (int, float) if kind is float else kind)
 
 
 def optional_field() -> Any:
