@@ -3,9 +3,10 @@
     python scripts/sweep_carry.py SWEEP DEST
 
 Copies what ``reproduce`` needs to go on where it stopped (the same command on DEST resumes it):
-the preset, the cost records, the cloned behaviours, each VAE and its record, the figures, and every
-*finished* choreographer run. It leaves out what the resumed sweep makes again or never reads:
-activation datasets (re-recorded: the VAEs already trained on them are kept), unfinished runs and
+the preset, the cost records, the cloned behaviours, each VAE and its record, the figures, every
+*finished* choreographer run and experiment 4's finished tables. It leaves out what the resumed sweep
+makes again or never reads: activation datasets (re-recorded: the VAEs already trained on them are
+kept), experiment 4's monitored records (large; remade, the same bytes on the same machine), unfinished runs and
 unfinished VAEs (they start over, so no artifact mixes two machines), TensorBoard folders, a finished
 VAE's training checkpoint, the locks. Prints what it kept and left out.
 
@@ -29,6 +30,7 @@ from pathlib import Path
 from introspect.errors import InUseError, UsageError
 from introspect.experiments import layout
 from introspect.experiments.presets import PRESET_FILE, Preset, preset_from_dict
+from introspect.experiments.sweep.plan import MonitorSpec, plan
 from introspect.fileio import os_fault
 from introspect.introspection.io import vae_outputs
 from introspect.locks import LOCK_NAME
@@ -46,7 +48,7 @@ def read_preset(sweep: Path) -> Preset:
         obj = json.loads(data)
     except (ValueError, RecursionError) as exc:
         raise UsageError(f"preset {path} is not valid JSON ({str(exc)[:160]})") from None
-    return preset_from_dict(obj, str(path))
+    return preset_from_dict(obj, str(path), recorded=True)
 
 
 @contextlib.contextmanager
@@ -81,16 +83,24 @@ def carry(sweep: Path, dest: Path) -> tuple[int, list[str]]:
     vae_files = {f: sweep / layout.vae_file(n) for n in levels
                  for f in vae_outputs(sweep / layout.vae_file(n)).values()}  # each VAE file -> its VAE
     checkpoints = {vae_outputs(v)["checkpoint"] for v in vae_files.values()}
+    jobs = plan(preset)
+    records = {Path(j.output_dir) for j in jobs if isinstance(j.spec, MonitorSpec)}  # large, and remade the same
+    brief = Path(layout.BRIEF_RUN)
     kept, left = 0, []
     with sweep_not_running(sweep), new_folder(dest) as stage:
         for src in walk(sweep):
             rel = src.relative_to(sweep)
-            if len(rel.parts) > RUN_DEPTH and Path(*rel.parts[:RUN_DEPTH]).match(layout.RUNS_GLOB):
-                run = Path(*rel.parts[:RUN_DEPTH])
+            record = next((r for r in records if r in rel.parents), None)
+            if record is not None:
+                left.append(f"{record}/ (a monitored record: remade)")
+                continue
+            in_run = len(rel.parts) > RUN_DEPTH and Path(*rel.parts[:RUN_DEPTH]).match(layout.RUNS_GLOB)
+            if in_run or brief in rel.parents:
+                run = Path(*rel.parts[:RUN_DEPTH]) if in_run else brief
                 if not os.path.lexists(sweep / run / RESULT_FILE):
                     left.append(f"{run}/ (unfinished)")
                     continue
-                if rel.parts[RUN_DEPTH] == TB_DIR:
+                if rel.parts[len(run.parts)] == TB_DIR:
                     continue
             if src.name.startswith("."):  # hidden: locks, writes under way
                 continue

@@ -134,13 +134,13 @@ def test_monitor_refuses_bad_input_with_one_line(vae_file, tmp_path, capsys):
 
 
 # ----------------------------------------------------------------------------- the cross-validation
-def _episodes(n_episodes: int, rows: int) -> np.ndarray:
+def episodes_of(n_episodes: int, rows: int) -> np.ndarray:
     return np.repeat(np.arange(n_episodes), rows)
 
 
 def test_the_folds_are_grouped_by_episode():
     rng = np.random.default_rng(0)
-    groups = _episodes(40, 7)
+    groups = episodes_of(40, 7)
     outcome = rng.integers(0, 2, 40)[groups]  # constant within an episode
     phase = np.tile(np.array([0, 0, 1, 1, 2, 2, 2]), 40)  # varies within an episode
     for labels in (outcome, phase):
@@ -159,7 +159,7 @@ def test_a_label_independent_of_the_inputs_scores_chance():
     rng = np.random.default_rng(1)
     n = 2000  # episodes: with few, cross-validation under the null scores below chance (the held-out folds'
     # class means sit opposite the training folds'), by about 0.07 AUROC at 300 episodes here
-    groups = _episodes(n, 5)
+    groups = episodes_of(n, 5)
     # rows of an episode share a fingerprint: a split that let an episode into train and test could learn it
     x = rng.normal(size=(n, 8))[groups] + 0.1 * rng.normal(size=(5 * n, 8))
     y = rng.integers(0, 2, n)[groups]
@@ -174,7 +174,7 @@ def test_a_label_independent_of_the_inputs_scores_chance():
 
 def test_a_separable_label_scores_near_one():
     rng = np.random.default_rng(2)
-    groups = _episodes(60, 10)
+    groups = episodes_of(60, 10)
     y = rng.integers(0, 2, 60)[groups]
     x = np.c_[y + 0.1 * rng.normal(size=600), rng.normal(size=(600, 5))]
     score = cross_validated(x, y, groups, AUROC, 5, seed=0, permuted=True)
@@ -187,7 +187,7 @@ def test_a_separable_label_scores_near_one():
 
 
 def test_permuted_labels_keep_an_episode_label_per_episode():
-    groups = _episodes(20, 4)
+    groups = episodes_of(20, 4)
     y = np.arange(20)[groups] % 2
     p = permuted_labels(y, groups, seed=0)
     assert all(len(np.unique(p[groups == g])) == 1 for g in range(20))
@@ -195,12 +195,12 @@ def test_permuted_labels_keep_an_episode_label_per_episode():
 
 
 # ----------------------------------------------------------------------------- predict-state
-def _synthetic_record(noise: float, seed: int, vae_sha: str = "v") -> MonitorRecord:
+def synthetic_record(noise: float, seed: int, vae_sha: str = "v") -> MonitorRecord:
     """A record whose first activation column says the outcome and whose KL says the noise level."""
     rng = np.random.default_rng(seed)
     episodes, rows = 30, 6
     success = rng.integers(0, 2, episodes).astype(bool)
-    episode = _episodes(episodes, rows)
+    episode = episodes_of(episodes, rows)
     acts = rng.normal(size=(episodes * rows, ACTIVATION_DIM)).astype(np.float32)
     acts[:, 0] = (~success[episode]) * 3.0
     state = InternalStateTrace(latent_mean=acts[:, :50], latent_logvar=acts[:, 50:100],
@@ -217,7 +217,7 @@ def _synthetic_record(noise: float, seed: int, vae_sha: str = "v") -> MonitorRec
 def test_predict_state_writes_the_tables(tmp_path):
     for i, noise in enumerate((0.0, 0.1)):
         (tmp_path / f"m{i}").mkdir()
-        save_record(tmp_path / f"m{i}" / RECORD_FILE, _synthetic_record(noise, i))
+        save_record(tmp_path / f"m{i}" / RECORD_FILE, synthetic_record(noise, i))
     result = predict_state([tmp_path / "m0", tmp_path / "m1"], tmp_path / "t", PredictConfig(folds=3,
                                                                                             permuted=False))
     kinds = [(t.task, t.noise) for t in result.tables]
@@ -236,7 +236,7 @@ def test_predict_state_writes_the_tables(tmp_path):
 def test_predict_state_compares_noise_levels_only_under_one_vae(tmp_path, capsys):
     for i, (noise, sha) in enumerate(((0.0, "a"), (0.1, "b"))):
         (tmp_path / f"m{i}").mkdir()
-        save_record(tmp_path / f"m{i}" / RECORD_FILE, _synthetic_record(noise, i, sha))
+        save_record(tmp_path / f"m{i}" / RECORD_FILE, synthetic_record(noise, i, sha))
     result = predict_state([tmp_path / "m0", tmp_path / "m1"], tmp_path / "t", PredictConfig(folds=3,
                                                                                             task="noise"))
     assert len(result.tables) == 1 and not result.tables[0].cells and "--vae" in result.tables[0].note

@@ -42,6 +42,10 @@ def test_smoke_writes_report_summary_and_figures(smoke_dir):
     assert summary["experiment3"] is not None
     assert len(list((out / "figures").glob("*.png"))) >= 5
     assert (out / "figures" / "video.gif").exists()
+    exp4 = summary["experiment4"]  # three controllers at two noise levels, each task's tables
+    assert len(exp4["records"]) == 6 and [t["tables"][0]["task"] for t in exp4["tables"]] == ["failure", "phase",
+                                                                                              "noise"]
+    assert "## Experiment 4 (ours, not in the paper)" in (out / "report.md").read_text()
     html = (out / "report.html").read_text()
     assert "data:image/png;base64" in html and 'src="http' not in html
 
@@ -117,7 +121,8 @@ def test_smoke_costs_and_sweep_cost(smoke_dir):
     assert 0 < sc["efficiency"] <= 1 and 0 < sc["physics_ratio"] < sc["efficiency"]
     assert set(sc) == {"workers", "wall_seconds", "busy_core_seconds", "efficiency", "physics_seconds",
                        "physics_ratio", "by_kind", "sessions"}
-    assert set(sc["by_kind"]) == {"behaviours", "activations", "vae", "tsne", "choreographer", "video"}
+    assert set(sc["by_kind"]) == {"behaviours", "activations", "vae", "tsne", "choreographer", "video", "monitor",
+                                  "predict"}
     assert sc["by_kind"]["choreographer"]["count"] == N_SMOKE_RUNS
     assert abs(sum(k["share"] for k in sc["by_kind"].values()) - 1) < 1e-3
 
@@ -211,7 +216,8 @@ def test_ray_backend_smoke(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     result = json.loads(r.stdout.strip().splitlines()[-1])
     assert result["failed"] == []
-    assert len(list(out.rglob("result.json"))) == len(PRESETS["smoke"].exp2_variants)
+    assert len(list(out.rglob("result.json"))) == len(PRESETS["smoke"].exp2_variants) + 1  # experiment 4's brief run
+    assert (out / "monitor/tables-phase/tables.json").exists()  # experiment 4's files came back from the workers
     assert (out / "report.html").exists()
 
 

@@ -175,7 +175,7 @@ def test_a_preset_file_plans_its_own_sizes_and_a_bad_one_is_refused(tmp_path):
     an unknown field or a bad value is one line and exit 2, and nothing is written."""
     bench = tmp_path / "bench.json"
     bench.write_text(json.dumps(_bench_doc(Rates(1000.0, *[700.0] * 5, "test"))))
-    mine = replace(PRESETS["smoke"], name="mine", exp2_seeds=4, exp3_seeds=0)
+    mine = replace(PRESETS["smoke"], name="mine", exp2_seeds=4, exp3_seeds=0, exp4_episodes=0)
     (tmp_path / "mine.json").write_text(json.dumps(asdict(mine)))
     r = run_cli("reproduce", "--preset-file", tmp_path / "mine.json", "--plan", "--workers", "2", "--rates", bench,
                 "--json", cwd=tmp_path)

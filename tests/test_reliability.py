@@ -147,6 +147,8 @@ def test_nan_in_one_run_fails_that_run_only(tmp_path):
     exp3_runs = len(smoke.exp3_variants) * smoke.exp3_seeds * len(smoke.exp3_noise)
     runs = len(smoke.exp2_variants) * smoke.exp2_seeds + exp3_runs
     assert len(list((out / "runs").rglob("result.json"))) == runs - 1  # every run but the poisoned one
+    # experiment 4 monitors that run: its records are skipped, and the tables read the others
+    assert not (out / "monitor/trained").exists() and (out / "monitor/brief/noise_0.00/monitor.json").exists()
     summary = __import__("json").loads((out / "summary.json").read_text())
     assert [f["variant"] for f in summary["failed"]] == ["means"]
     assert "FAILED" in (out / "report.md").read_text() or "failed" in (out / "report.md").read_text().lower()

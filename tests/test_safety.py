@@ -680,6 +680,8 @@ def test_ctrl_c_at_any_moment_of_startup_is_one_line(scratch):
         time.sleep(delay)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=120)
+        if err.startswith("Could not import runpy module"):
+            continue  # CPython's own start-up, before `-m` runs any module (a loaded machine reaches it late)
         assert proc.returncode in (130, -signal.SIGINT), (delay, proc.returncode, err)
         if _interrupted_while_python_loads_the_cli(err):
             continue  # python -m introspect.cli: Python is still loading the CLI module (the console script has no gap)

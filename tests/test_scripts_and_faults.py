@@ -90,7 +90,11 @@ def _carry_sweep(root: Path) -> Path:
     for rel, text in {f"{FINISHED}/config.json": "{}", f"{FINISHED}/train.csv": "episode\n0\n",
                       f"{FINISHED}/result.json": "{}", f"{UNFINISHED}/config.json": "{}",
                       "costs/sweep.json": "{}", "figures/fig3_bbrl_success.png": "png",
-                      "introspection/noise_0.00/activations.npz": "npz", ".lock": ""}.items():
+                      "introspection/noise_0.00/activations.npz": "npz", ".lock": "",
+                      # experiment 4: a record (remade, not carried), finished tables, an unfinished brief run
+                      "monitor/fixed/noise_0.00/monitor.npz": "npz", "monitor/fixed/noise_0.00/monitor.json": "{}",
+                      "monitor/tables-failure/tables.json": "{}", "monitor/brief-choreographer/config.json": "{}",
+                      }.items():
         (root / rel).parent.mkdir(parents=True, exist_ok=True)
         (root / rel).write_text(text)
     return root
@@ -160,7 +164,9 @@ def test_carry_keeps_a_file_s_permissions_and_never_widens_them(repo, tmp_path):
         stat.S_IMODE((sweep / "costs/sweep.json").stat().st_mode)
     assert _files(dest) == {"preset.json", "costs/sweep.json", "figures/fig3_bbrl_success.png",
                             "figures/private.png", f"{FINISHED}/config.json", f"{FINISHED}/train.csv",
-                            f"{FINISHED}/result.json"}
+                            f"{FINISHED}/result.json", "monitor/tables-failure/tables.json"}
+    assert "monitor/fixed/noise_0.00/ (a monitored record: remade)" in r.stdout
+    assert "monitor/brief-choreographer/ (unfinished)" in r.stdout
 
 
 def test_a_job_input_behind_a_symbolic_link_is_never_sent_to_a_worker(tmp_path):
@@ -246,7 +252,7 @@ def test_carry_onto_a_failing_disk_is_one_line_leaves_nothing_and_a_retry_works(
     assert ".new" not in _one_line(r, 1, words)  # named as the user knows it, not by its temporary name
     assert not (tmp_path / "out").exists() or list((tmp_path / "out").iterdir()) == []
     r = _script(repo, "sweep_carry.py", sweep, dest)
-    assert r.returncode == 0 and "kept 6 files" in r.stdout, r.stderr
+    assert r.returncode == 0 and "kept 7 files" in r.stdout, r.stderr
 
 
 # ----------------------------------------------------------------------------- which folders may be carried

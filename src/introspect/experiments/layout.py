@@ -92,6 +92,21 @@ def vae_file(noise: float, draw: int = 0) -> str:
     return f"{introspection_dir(noise, draw)}/vae.pt"
 
 
+# Experiment 4 (ours): the monitored controllers' records, the briefly trained choreographer, the tables.
+MONITOR_DIR = "monitor"
+BRIEF_RUN = f"{MONITOR_DIR}/brief-choreographer"
+# the tables of each task: failure and phase read each record with its own noise level's VAE; the noise task
+# reads every record with the noise-0 VAE
+MONITOR_FAILURE_TABLES = f"{MONITOR_DIR}/tables-failure"
+MONITOR_PHASE_TABLES = f"{MONITOR_DIR}/tables-phase"
+MONITOR_NOISE_TABLES = f"{MONITOR_DIR}/tables-noise"
+
+
+def monitor_dir(controller: str, noise: float) -> str:
+    """One monitored record: a controller (a :class:`~.sweep.plan.Monitored` value) at one noise level."""
+    return f"{MONITOR_DIR}/{controller}/{noise_folder(noise)}"
+
+
 def cost_file(job_key: str) -> str:
     return f"{COSTS_DIR}/{job_key}.json"
 

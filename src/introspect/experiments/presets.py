@@ -9,6 +9,7 @@ from introspect.choreographer import VARIANTS
 from introspect.errors import UsageError
 from introspect.introspection.jobs import MAX_POINTS, MAX_RECORDED_EPISODES, RECORDING_DRIVERS
 from introspect.introspection.vae import MAX_EPOCHS
+from introspect.monitor.jobs import MAX_MONITOR_EPISODES, PredictConfig
 from introspect.options import Config, ConfigError, FieldName, config_from_json, episodes_option, option
 from introspect.protocol import (
     CLONING_EPISODES,
@@ -28,6 +29,7 @@ FE_DRAWS_WHY = "each draw is a whole sweep of behaviours, VAEs and runs"
 
 
 _POINTS_WHY = "the t-SNE of more points would take hours"
+EXP4_MIN_EPISODES = 2 * PredictConfig().folds  # the prediction's folds hold whole episodes, at least two each
 
 
 @dataclass(frozen=True)
@@ -59,6 +61,11 @@ class Preset(Config):
     eval_episodes: int = episodes_option(EVAL_EPISODES, "episodes per evaluation")
     tsne_points: int = option(3000, "points embedded in the t-SNE figure", low=10, high=MAX_POINTS, why=_POINTS_WHY)
     video: bool = option(True, "render a GIF of the best variant into the report")
+    exp4_episodes: int = option(200, "experiment 4 (ours, not in the paper): monitored episodes per controller "
+                                "(the fixed order, experiment 2's seed-0 run, one trained for a tenth of the episodes) "
+                                "and noise level "
+                                "(0: skip)", low=0, high=MAX_MONITOR_EPISODES,
+                                why="each record is held in memory, ~50 kB an episode")
     fe_draws: int = option(1, "feature networks the sweep replicates over: draw d clones the behaviours with seed "
                            "d and has its own VAEs and runs; the statistics pool them and the report shows each "
                            "(more than 1 needs train_behaviours)", low=1, high=MAX_FE_DRAWS, why=FE_DRAWS_WHY)
@@ -100,6 +107,10 @@ class Preset(Config):
                                   "training episodes")
             if "bbrl" not in self.exp2_variants:
                 raise ConfigError("exp2_variants", FieldName("exp2_variants"), " needs the bbrl baseline")
+            if 0 < self.exp4_episodes < EXP4_MIN_EPISODES:
+                raise ConfigError("exp4_episodes", FieldName("exp4_episodes"), f" {self.exp4_episodes} is fewer "
+                                  f"than {EXP4_MIN_EPISODES} (the prediction's {PredictConfig().folds} folds hold "
+                                  "whole episodes); 0 skips experiment 4")
             if self.fe_draws > 1 and not self.train_behaviours:
                 raise ConfigError("fe_draws", FieldName("fe_draws"), f" {self.fe_draws} needs ",
                                   FieldName("train_behaviours"), " (the shipped behaviours are one draw)")
@@ -108,13 +119,24 @@ class Preset(Config):
 
 
 PRESET_FILE = "preset.json"  # a sweep folder's record of its preset (and overrides)
+# Fields added since sweeps were first made, with the value a sweep folder's preset.json that lacks one was
+# made with: one feature-network draw, no experiment 4.
+EARLIER_VALUES: dict[str, Any] = {"fe_draws": 1, "exp4_episodes": 0}
 
 
-def preset_from_dict(d: Any, where: str = PRESET_FILE) -> Preset:
-    """A :class:`Preset` from its JSON (``preset.json``, or a user's preset file), every field's type and
-    bounds checked (UsageError naming ``where`` and the field)."""
+def with_earlier_values(recorded: dict[str, Any]) -> dict[str, Any]:
+    """A sweep folder's ``preset.json`` with the fields it predates (:data:`EARLIER_VALUES`) filled in."""
+    return {**EARLIER_VALUES, **recorded}
+
+
+def preset_from_dict(d: Any, where: str = PRESET_FILE, recorded: bool = False) -> Preset:
+    """A :class:`Preset` from its JSON (a user's preset file, or with ``recorded`` a sweep folder's
+    ``preset.json``, whose missing fields hold what it was made with), every field's type and bounds checked
+    (UsageError naming ``where`` and the field)."""
     if not isinstance(d, dict):
         raise UsageError(f"{where} holds a JSON {type(d).__name__}, not a preset")
+    if recorded:
+        d = with_earlier_values(d)
     try:
         return config_from_json(Preset, d, required=("name",))
     except ConfigError as exc:  # a field of the wrong type
@@ -130,7 +152,7 @@ PRESETS: dict[str, Preset] = {
         name="smoke", train_behaviours=True, behaviour_episodes=(4, 4, 4), activation_episodes=8,
         activation_driver="expert", vae_epochs=3,
         exp2_seeds=1, exp3_seeds=1, exp3_noise=(0.05,), episodes=12, eval_every=6, eval_episodes=2,
-        tsne_points=200, video=True,
+        tsne_points=200, video=True, exp4_episodes=10,
     ),
     # The paper's protocol at fewer seeds: shipped behaviours; experiments 2 and 3 at the paper's 2 000
     # episodes per run (3 seeds x 6 variants, the scaling control included; 2 seeds x 4 variants x 2 noise

@@ -77,6 +77,11 @@ class MonitorResult(JSONRecord):
     files: list[str]
 
 
+def named(path: str | Path, origin: Path | None) -> str:
+    """A file as a record names it: as given, or relative to ``origin``."""
+    return str(path) if origin is None else Path(path).relative_to(origin).as_posix()
+
+
 def claim_folder(out: Path, files: Sequence[str], inputs: dict[str, Path | None]) -> dict[str, Path]:
     """``out`` must be a new or empty folder; its files are claimed before any work (fileio's rules)."""
     if os.path.lexists(out):
@@ -90,12 +95,15 @@ def claim_folder(out: Path, files: Sequence[str], inputs: dict[str, Path | None]
 
 
 def monitor(out: str | Path, vae: str | Path, config: MonitorConfig, behaviours: str | Path | None = None,
-            run: str | Path | None = None, progress: Callable[[int], None] | None = None) -> MonitorResult:
+            run: str | Path | None = None, progress: Callable[[int], None] | None = None,
+            label: str | None = None, origin: Path | None = None) -> MonitorResult:
     """Play ``config.episodes`` monitored episodes into the folder ``out``: the record (``monitor.npz``), a
     figure of a succeeding and a failing episode (``monitor.png``) and ``monitor.json``. The heads are
     picked in the fixed order, or by the greedy actor-critic of the finished choreographer run ``run``
     (played at ``config.noise``, whatever its training noise); ``vae`` (the FE's, with its ``.json``) reads
-    every step's activations."""
+    every step's activations. ``label`` names the controller in the record's provenance and the tables
+    (default: the run folder as given, or "fixed order"); with ``origin``, the record names its input files
+    relative to that folder (a sweep's records are then the same wherever the sweep lies)."""
     config.validate()
     out, vae = Path(out), Path(vae)
     run_dir = None if run is None else Path(run)
@@ -112,9 +120,10 @@ def monitor(out: str | Path, vae: str | Path, config: MonitorConfig, behaviours:
     controller = trained_driver(run_dir, run_config, policy) if run_dir is not None and run_config is not None \
         else HeadsDriver(policy)
     provenance = MonitorProvenance(
-        controller=FIXED_ORDER if run_dir is None else str(run_dir),
+        controller=label or (FIXED_ORDER if run_dir is None else str(run_dir)),
         variant="" if run_config is None else run_config.variant,
-        behaviours=SHIPPED if behaviours is None else str(behaviours), vae=str(vae), vae_sha256=file_sha256(vae),
+        behaviours=SHIPPED if behaviours is None else named(behaviours, origin), vae=named(vae, origin),
+        vae_sha256=file_sha256(vae),
         noise=config.noise, seed=config.seed, episodes=config.episodes, stream=MONITOR_STREAM)
     record = play_monitored(policy, controller, encoder, provenance, progress)
     with protect_inputs(inputs):
@@ -154,19 +163,20 @@ def read_monitor_output(path: str | Path) -> MonitorRecord:
     return load_record(p / RECORD_FILE if p.is_dir() else p)
 
 
-def reread(record: MonitorRecord, vae: VAE, vae_path: Path, sha256: str) -> MonitorRecord:
+def reread(record: MonitorRecord, vae: VAE, vae_name: str, sha256: str) -> MonitorRecord:
     """The record's activations read by another VAE (its provenance says which)."""
     return dataclasses.replace(record, state=internal_state_trace(vae, record.activations),
-                               provenance=dataclasses.replace(record.provenance, vae=str(vae_path),
+                               provenance=dataclasses.replace(record.provenance, vae=vae_name,
                                                               vae_sha256=sha256))
 
 
 def predict_state(monitor_outputs: Sequence[str | Path], out: str | Path, config: PredictConfig,
-                  vae: str | Path | None = None, progress: Callable[[str], None] | None = None) -> StateTables:
+                  vae: str | Path | None = None, progress: Callable[[str], None] | None = None,
+                  origin: Path | None = None) -> StateTables:
     """The tables of the three tasks (:mod:`.tasks`) on the records of ``monitor_outputs``, written to the
     folder ``out`` as ``tables.json`` and ``tables.md``. Failure and phase: per controller and noise level;
     noise: per controller, its levels pooled, only where one VAE read them all (``vae``: read every record's
-    activations with this one)."""
+    activations with this one). ``origin``: as for :func:`monitor`, for the VAE given."""
     config.validate()
     if not monitor_outputs:
         raise UsageError("give at least one monitor output (a folder `introspect monitor` wrote)")
@@ -179,7 +189,7 @@ def predict_state(monitor_outputs: Sequence[str | Path], out: str | Path, config
     if vae is not None:
         torch.set_num_threads(1)
         encoder, sha = load_vae_file(vae), file_sha256(vae)
-        records = [reread(r, encoder, Path(vae), sha) for r in records]
+        records = [reread(r, encoder, named(vae, origin), sha) for r in records]
     say = progress or (lambda _: None)
     # one BLAS thread: on a shared machine more threads oversubscribe the cores (a fit took 12x as long)
     with threadpool_limits(limits=1):

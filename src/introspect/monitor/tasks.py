@@ -130,6 +130,17 @@ def failure_table(pool: Pool, controller: str, noise: float | None, n_splits: in
                      list(POINTS), cells, note)
 
 
+def too_few(y: np.ndarray, groups: np.ndarray, n_splits: int) -> str:
+    """Why a classification of ``y`` cannot be cross-validated on ``n_splits`` folds of whole episodes
+    (``groups``): fewer than two classes, or a class in fewer episodes than there are folds; "" if it can."""
+    classes = np.unique(y)
+    if len(classes) < 2:
+        return f"not scored: every row has the one label {classes[0] if len(classes) else '(none)'}"
+    fewest = min(len(np.unique(groups[y == k])) for k in classes)
+    return f"not scored: a class is in {fewest} episode(s), fewer than the {n_splits} folds" if fewest < n_splits \
+        else ""
+
+
 def noise_table(pool: Pool, controller: str, n_splits: int, seed: int, permuted: bool) -> TaskTable:
     """Balanced accuracy of the noise level (the pool's levels), per input; the detectors' AUROC of each
     noisier level against the lowest."""
@@ -138,6 +149,10 @@ def noise_table(pool: Pool, controller: str, n_splits: int, seed: int, permuted:
     values = sorted(set(levels.tolist()))
     y = np.searchsorted(values, levels)
     column = f"noise level ({len(values)} levels)"
+    why = too_few(y, episode, n_splits)
+    if why:
+        return TaskTable(NOISE, BALANCED_ACCURACY, controller, None, len(np.unique(episode)),
+                         int(pool.failed().sum()), [], [], [], why)
     cells = [Cell(name, column, cross_validated(pool.rows(fn), y, episode, BALANCED_ACCURACY, n_splits, seed,
                                                 permuted)) for name, fn in INPUTS.items()]
     for k in range(1, len(values)):
@@ -156,6 +171,10 @@ def phase_table(pool: Pool, controller: str, noise: float | None, n_splits: int,
     """Balanced accuracy of the current phase (approach, grasp, retract), per input."""
     episode, y = pool.episode(), pool.rows(lambda r: r.phase)
     column = f"phase ({len(np.unique(y))} of {', '.join(BEHAVIOURS)})"
+    why = too_few(y, episode, n_splits)
+    if why:
+        return TaskTable(PHASE, BALANCED_ACCURACY, controller, noise, len(np.unique(episode)),
+                         int(pool.failed().sum()), [], [], [], why)
     cells = [Cell(name, column, cross_validated(pool.rows(fn), y, episode, BALANCED_ACCURACY, n_splits, seed,
                                                 permuted)) for name, fn in INPUTS.items()]
     return TaskTable(PHASE, BALANCED_ACCURACY, controller, noise, len(np.unique(episode)), int(pool.failed().sum()),

@@ -10,23 +10,26 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from introspect.errors import UsageError
+from introspect.errors import MachineFault, UsageError
 from introspect.experiments import layout
 from introspect.experiments.analysis.meta import RunMeta
 from introspect.experiments.analysis.report import REPORT_HTML, REPORT_MD, SUMMARY_JSON, build_report, write_summary
+from introspect.experiments.analysis.report.figures import EXP4_FIGURE
 from introspect.experiments.analysis.summarize import summarize_sweep
-from introspect.experiments.analysis.summary import NoiseBlock, SweepSummary
+from introspect.experiments.analysis.summary import Experiment4, MonitoredRecord, NoiseBlock, SweepSummary
 from introspect.experiments.layout import SweepLayout, noise_key
 from introspect.experiments.presets import PRESET_FILE, Preset, preset_from_dict
 from introspect.experiments.sweep.cost import sweep_cost
 from introspect.experiments.sweep.engine import run_mismatch, unplanned_runs
 from introspect.experiments.sweep.failures import FailedJob
-from introspect.experiments.sweep.plan import Job, plan, runs_by_group
+from introspect.experiments.sweep.plan import Job, Monitored, MonitorSpec, PredictSpec, plan, runs_by_group
 from introspect.fileio import atomic_write_json, check_writable_dir, os_fault
 from introspect.introspection.io import vae_info
 from introspect.introspection.records import TsneResult, VaeHealth
 from introspect.loading import read_json, read_json_dict
 from introspect.machine import machine_info
+from introspect.monitor.jobs import FIGURE_FILE, MonitorResult
+from introspect.monitor.tasks import StateTables
 from introspect.records import scalar_problem
 
 
@@ -54,6 +57,30 @@ def _tsne_result(where: SweepLayout) -> TsneResult | None:
         raise UsageError(f"{path} is not a t-SNE result: {exc}") from None
 
 
+def _record(path: Path, what: str, cls: Any) -> Any:
+    """A record file of the sweep's own (UsageError naming it if it is not one)."""
+    try:
+        return cls.from_json(read_json_dict(path, what))
+    except (ValueError, TypeError) as exc:
+        raise UsageError(f"{path} is not a {what}: {str(exc)[:200]}; remove its folder to make it again") from None
+
+
+def _experiment4(where: SweepLayout, jobs: Sequence[Job]) -> Experiment4 | None:
+    """Experiment 4's finished records and tables (None when none is finished). The report's figure: the
+    trained controller's record at the highest noise level that shows a succeeding and a failing episode,
+    else any record's that does."""
+    records = [MonitoredRecord(j.spec.controller.value, j.spec.config.noise, j.output_dir,
+                               _record(where / j.done_file, "monitor result", MonitorResult))
+               for j in jobs if isinstance(j.spec, MonitorSpec) and j.done(where.root)]
+    tables = [_record(where / j.done_file, "prediction tables", StateTables)
+              for j in jobs if isinstance(j.spec, PredictSpec) and j.done(where.root)]
+    if not records and not tables:
+        return None
+    both = [r for r in records if r.result.figure.succeeded is not None and r.result.figure.failed is not None]
+    shown = sorted(both, key=lambda r: (r.controller == Monitored.TRAINED.value, r.noise))
+    return Experiment4(records, tables, shown[-1].folder if shown else None)
+
+
 def _read_preset(root: Path) -> Preset:
     p = SweepLayout(root).preset
     try:
@@ -64,21 +91,23 @@ def _read_preset(root: Path) -> Preset:
             raise UsageError(f"{root} holds no reproduce run (no {PRESET_FILE})")
     except OSError as exc:
         raise os_fault(exc, "read the run folder", root) from None
-    return preset_from_dict(read_json(p, "preset"), str(p))
+    return preset_from_dict(read_json(p, "preset"), str(p), recorded=True)
+
+
+def _own_file(path: Path) -> Path:
+    """A file of the sweep the report copies and embeds; a symbolic link is refused (its target would be
+    published with the report)."""
+    if path.is_symlink():
+        raise UsageError(f"refusing to read {path}: it is a symbolic link (to {os.readlink(path)}); the "
+                         "report shows the sweep's own files: remove the link")
+    return path
 
 
 def _extra_images(where: SweepLayout) -> dict[str, Path]:
-    """The sweep's own images the report copies and embeds (the t-SNE, the video), where they exist; a
-    symbolic link there is refused (its target would be published with the report)."""
-    out = {}
-    for name, rel in (("fig4_tsne", layout.TSNE_PNG), ("video", layout.VIDEO_GIF)):
-        path = where / rel
-        if path.is_symlink():
-            raise UsageError(f"refusing to read {path}: it is a symbolic link (to {os.readlink(path)}); the "
-                             "report shows the sweep's own files: remove the link")
-        if path.exists():
-            out[name] = path
-    return out
+    """The sweep's own images the report copies and embeds (the t-SNE, the video), where they exist."""
+    paths = {name: _own_file(where / rel) for name, rel in (("fig4_tsne", layout.TSNE_PNG),
+                                                          ("video", layout.VIDEO_GIF))}
+    return {name: path for name, path in paths.items() if path.exists()}
 
 
 @dataclass(frozen=True)
@@ -114,12 +143,15 @@ def build(root: Path, preset: Preset | None = None, wall_time: float | None = No
     summary = summarize_sweep(runs_by_group(jobs), base=root, unusable=unusable)
     try:
         cost = sweep_cost(root, [j.key for j in jobs])
-    except (UsageError, KeyError, TypeError, AttributeError, ValueError):  # a record of time spent, not a result
+    except (UsageError, MachineFault):  # an unreadable cost record: a record of time spent, not a result
         cost = None
     summary = replace(summary, unplanned_runs=unplanned_runs(root, jobs), experiment1=_tsne_result(where),
                       sweep_cost=cost, vae=_vae_health_records(root, preset) or None, machine=machine_info(),
                       failed_jobs=list(failed_jobs) or None,
-                      experiment2_by_draw=_by_draw(root, preset, jobs, unusable) if preset.fe_draws > 1 else None)
+                      experiment2_by_draw=_by_draw(root, preset, jobs, unusable) if preset.fe_draws > 1 else None,
+                      experiment4=_experiment4(where, jobs))
+    if summary.experiment4 is not None and summary.experiment4.figure is not None:
+        extra[EXP4_FIGURE] = _own_file(where / summary.experiment4.figure / FIGURE_FILE)
     write_summary(root, summary)
     meta = _read_meta(where.meta) if where.meta.exists() else RunMeta()
     if cost is not None:  # every session's wall, an interrupted one's too (it never reached this step)
@@ -167,7 +199,7 @@ def best_variant(root: Path, jobs: Sequence[Job]) -> str:
         runs = {k: v for k, v in runs_by_group(jobs).items() if k.exp == 2}
         block = summarize_sweep(runs, base=root, n_resamples=100).experiment2
         return (block.best_variant_by_mean_success if block else None) or "bbrl"
-    except (KeyError, TypeError, ValueError, UsageError):
+    except UsageError:  # no run it can read yet
         return "bbrl"
 
 

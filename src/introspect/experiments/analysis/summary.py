@@ -16,6 +16,8 @@ from introspect.experiments.sweep.cost import SweepCost
 from introspect.experiments.sweep.failures import FailedJob
 from introspect.introspection.health import COLLAPSED_BELOW
 from introspect.introspection.records import TsneResult, VaeHealth
+from introspect.monitor.jobs import MonitorResult
+from introspect.monitor.tasks import StateTables
 from introspect.records import OMIT_NONE, JSONRecord
 
 SCHEMA_VERSION = 1
@@ -194,14 +196,36 @@ class RunCounts(JSONRecord):
 
 
 @dataclass(frozen=True)
+class MonitoredRecord(JSONRecord):
+    """One of experiment 4's records: its controller (a :class:`~.sweep.plan.Monitored` value), its noise
+    level, its folder in the sweep, and what ``monitor`` recorded of it."""
+
+    controller: str
+    noise: float
+    folder: str
+    result: MonitorResult
+
+
+@dataclass(frozen=True)
+class Experiment4(JSONRecord):
+    """Experiment 4 (ours, not in the paper): the monitored records, each task's tables (in the task's order),
+    and the record whose figure the report shows (its folder; None: no figure)."""
+
+    records: list[MonitoredRecord]
+    tables: list[StateTables]
+    figure: str | None = None
+
+
+@dataclass(frozen=True)
 class SweepSummary(JSONRecord):
     """``summary.json``. The blocks come from the runs; ``experiment1`` (the t-SNE), ``vae`` (each
-    noise level's VAE health, by noise key), ``sweep_cost``, ``machine``, ``unplanned_runs`` and
+    noise level's VAE health, by noise key), ``sweep_cost``, ``machine``, ``unplanned_runs``,
     ``failed_jobs`` (each job that failed when the sweep last ran it, with its fault; left out when none
-    did) are the sweep's records. ``machine`` stays a dict: what :func:`introspect.machine.machine_info`
-    finds, whose keys depend on the platform and the libraries installed. ``experiment1`` and ``vae`` are
-    the introspection stage's own records (:mod:`introspect.introspection.records`), open records: an
-    older summary's keys they do not know are kept."""
+    did) and ``experiment4`` (the monitor's records and tables) are the sweep's records. ``machine`` stays
+    a dict: what :func:`introspect.machine.machine_info` finds, whose keys depend on the platform and the
+    libraries installed. ``experiment1`` and ``vae`` are the introspection stage's own records
+    (:mod:`introspect.introspection.records`), open records: an older summary's keys they do not know are
+    kept."""
 
     schema_version: int
     threshold: float
@@ -223,6 +247,7 @@ class SweepSummary(JSONRecord):
     failed_jobs: list[FailedJob] | None = field(default=None, metadata=OMIT_NONE)
     # a sweep over feature-network draws: experiment 2 of each draw alone (``experiment2`` pools them)
     experiment2_by_draw: list[NoiseBlock] | None = field(default=None, metadata=OMIT_NONE)
+    experiment4: Experiment4 | None = field(default=None, metadata=OMIT_NONE)
 
 
 # ----------------------------------------------------------------------------- reading a summary

@@ -157,6 +157,8 @@ def job_seconds(job: Job, rates: Rates) -> float:
         return job.expected_steps / rates.cloning
     if job.kind is JobKind.ACTIVATIONS:
         return job.expected_steps / rates.recording
+    if job.kind is JobKind.MONITOR:  # greedy episodes, as an evaluation's (the VAE's reading is small beside them)
+        return job.expected_steps / rates.evaluation
     return job.expected_steps / STEP_RATE  # step-equivalents of the cost model's seconds
 
 

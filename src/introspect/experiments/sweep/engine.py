@@ -27,12 +27,12 @@ from introspect import signals
 from introspect.choreographer.config import ChoreographerConfig
 from introspect.errors import MachineFault, UsageError
 from introspect.experiments.layout import RUNS_GLOB, RunKey, SweepLayout
-from introspect.experiments.presets import MAX_SEEDS, PRESETS, Preset, preset_from_dict
+from introspect.experiments.presets import MAX_SEEDS, PRESETS, Preset, preset_from_dict, with_earlier_values
 from introspect.experiments.sweep.cost import SweepLog
 from introspect.experiments.sweep.execute import Fault, JobReturn
 from introspect.experiments.sweep.failures import FailedJob
 from introspect.experiments.sweep.launchers import BACKENDS, make_launcher
-from introspect.experiments.sweep.plan import ChoreographerSpec, Job, VideoSpec, plan
+from introspect.experiments.sweep.plan import ChoreographerSpec, Job, MonitorSpec, PredictSpec, VideoSpec, plan
 from introspect.experiments.sweep.schedule import run_graph
 from introspect.fileio import atomic_write_json, check_writable_dir, os_fault
 from introspect.loading import read_json
@@ -73,8 +73,6 @@ class SweepConfig(Config):
 
 
 # ----------------------------------------------------------------------------- is this folder the preset's?
-# Preset fields added since sweeps were first made: a preset.json without one was made with its default.
-ADDED_FIELDS = ("fe_draws",)
 def run_mismatch(root: Path, job: Job) -> str | None:
     """Why the choreographer run folder of ``job`` is not the run the preset asks for there (its
     ``config.json`` differs: the flags named), or None if it is (or holds no config yet)."""
@@ -127,8 +125,7 @@ def _check_sweep_folder(root: Path, preset: Preset, jobs: Sequence[Job]) -> None
             new = json.loads(json.dumps(asdict(preset)))
             if not isinstance(old, dict):
                 raise UsageError(f"{preset_path} holds a JSON {type(old).__name__}, not a preset; choose another --out")
-            # a field added since the folder was made holds its default there (fe_draws: one draw)
-            old = {**{name: getattr(Preset(), name) for name in ADDED_FIELDS}, **old}
+            old = with_earlier_values(old)  # a field added since the folder was made
             if old != new:
                 what = (f"preset {new['name']} with other settings" if old.get("name") == new["name"]
                         else f"a different preset ({old.get('name')})")
@@ -203,6 +200,32 @@ def prepare_video(root: Path, jobs: Sequence[Job], job: Job, analysis: SweepAnal
         return None
     inputs = tuple(x for x in (spec.behaviours, f"{run}/{MODEL_FILE}", f"{run}/{CONFIG_FILE}") if x)
     return replace(job, spec=replace(spec, run=run), inputs=inputs)
+
+
+def prepare_tables(root: Path, jobs: Sequence[Job], job: Job) -> Job | None:
+    """An experiment-4 tables job, once the monitored records are made: it reads those that were (a failed
+    one is left out), or is skipped (None) when none was."""
+    spec = job.spec
+    if not isinstance(spec, PredictSpec):
+        raise TypeError(f"job {job.key} is not a tables job")
+    by_key = {j.key: j for j in jobs}
+    made = tuple(r for r in spec.records if by_key[r].done(root))
+    if not made:
+        return None
+    inputs = tuple(x for x in job.inputs if not any(x.startswith(f"{r}/") for r in spec.records if r not in made))
+    return replace(job, spec=replace(spec, records=made), inputs=inputs)
+
+
+def _prepared(root: Path, jobs: Sequence[Job], job: Job, analysis: SweepAnalysis[Any]) -> Job | None:
+    """A job as it is submitted: the video and the tables are told what to read once it exists; a monitored
+    record of a run that failed is skipped (None)."""
+    if isinstance(job.spec, VideoSpec):
+        return prepare_video(root, jobs, job, analysis)
+    if isinstance(job.spec, PredictSpec):
+        return prepare_tables(root, jobs, job)
+    if isinstance(job.spec, MonitorSpec) and job.spec.run and not (root / job.spec.run / RESULT_FILE).exists():
+        return None  # its controller's run failed: no record of it (the tables read the others)
+    return job
 
 
 # ----------------------------------------------------------------------------- running it
@@ -282,7 +305,7 @@ def reproduce(config: SweepConfig, out: str | Path, analysis: SweepAnalysis[R], 
         def prepare(job: Job) -> Job | None:
             tally.running += 1
             show()
-            return prepare_video(root, jobs, job, analysis) if isinstance(job.spec, VideoSpec) else job
+            return _prepared(root, jobs, job, analysis)
 
         def on_end(job: Job, returned: JobReturn | None) -> None:
             tally.running -= 1
@@ -320,5 +343,5 @@ def reproduce(config: SweepConfig, out: str | Path, analysis: SweepAnalysis[R], 
                         round(wall, 1))
 
 
-__all__ = ["AnalysisOutcome", "SweepAnalysis", "SweepConfig", "SweepOutcome", "failed_jobs", "prepare_video",
-           "reproduce", "run_mismatch", "unplanned_runs"]
+__all__ = ["AnalysisOutcome", "SweepAnalysis", "SweepConfig", "SweepOutcome", "failed_jobs", "prepare_tables",
+           "prepare_video", "reproduce", "run_mismatch", "unplanned_runs"]

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import os
 import platform
+import shutil
 import time
 import traceback
 from dataclasses import dataclass
@@ -29,12 +30,15 @@ from introspect.experiments.sweep.plan import (
     ChoreographerSpec,
     Job,
     JobStatus,
+    MonitorSpec,
+    PredictSpec,
     TsneSpec,
     VAESpec,
     VideoSpec,
 )
 from introspect.experiments.video import render_episode
 from introspect.introspection.jobs import collect_activations, train_vae_job, tsne_job
+from introspect.monitor.jobs import monitor, predict_state
 from introspect.rundir import RunDir
 
 INJECT_NAN = "INTROSPECT_INJECT_NAN"  # fault injection, for the reliability tests: a run key whose weights go NaN
@@ -125,6 +129,31 @@ def _(spec: VideoSpec, root: Path, key: str) -> None:
     if spec.run is None:  # the sweep names the run before the job starts (sweep.py)
         raise ValueError(f"video job {key}: no run to show")
     render_episode(root / spec.out, run_dir=root / spec.run, behaviours=_behaviours_path(root, spec.behaviours))
+
+
+def _start_over(out: Path) -> None:
+    """An unfinished output folder of a job that remakes it whole (no done file in it yet): removed, so the
+    job writes into an empty one."""
+    if out.is_symlink():
+        raise ValueError(f"{out} is a symbolic link; the sweep writes its own folders: remove it")
+    if out.is_dir():
+        shutil.rmtree(out)
+
+
+@run_spec.register
+def _(spec: MonitorSpec, root: Path, key: str) -> None:
+    _start_over(root / spec.out)
+    monitor(root / spec.out, root / spec.vae, spec.config, behaviours=_behaviours_path(root, spec.behaviours),
+            run=root / spec.run if spec.run else None, label=spec.label, origin=root)
+
+
+@run_spec.register
+def _(spec: PredictSpec, root: Path, key: str) -> None:
+    if not spec.records:  # the sweep names the records that exist before the job starts (engine.py)
+        raise ValueError(f"prediction job {key}: no monitored records to read")
+    _start_over(root / spec.out)
+    predict_state([root / r for r in spec.records], root / spec.out, spec.config,
+                  vae=root / spec.vae if spec.vae else None, origin=root)
 
 
 def run_job(job: Job, root: str | Path) -> JobReturn:

@@ -28,7 +28,9 @@ from introspect.experiments.presets import Preset
 from introspect.introspection.io import vae_info_path
 from introspect.introspection.jobs import RecordingConfig, TsneConfig
 from introspect.introspection.vae import VAEConfig
-from introspect.rundir import RESULT_FILE
+from introspect.monitor.jobs import RECORD_FILE, SUMMARY_FILE, TABLES_JSON, MonitorConfig, PredictConfig
+from introspect.monitor.tasks import FAILURE, NOISE, PHASE
+from introspect.rundir import CONFIG_FILE, MODEL_FILE, RESULT_FILE
 
 # ----------------------------------------------------------------------------- cost model
 # A job's expected size, in env steps: what the sweep's progress bar counts and what orders
@@ -40,6 +42,11 @@ ROWS_PER_EPISODE = 40  # activation rows per episode (hold steps are not recorde
 VAE_SECONDS_PER_ROW_EPOCH = 1.1e-4  # measured: batch 128, one thread, validation pass included
 TSNE_SECONDS = (2.0, 4.5e-3)  # fixed, and per embedded point (scikit-learn, one thread; scores included)
 VIDEO_SECONDS = 5.0  # one rendered evaluation episode and its GIF
+# the prediction tables: seconds per recorded row for each task (5 folds and the permuted control, one BLAS
+# thread; measured on a record of 100 episodes at noise 0.10 at ~2 400 raw env steps/s, with 50 % margin)
+PREDICT_SECONDS_PER_ROW = {FAILURE: 6e-4, PHASE: 1.2e-3, NOISE: 1.2e-3}
+BRIEF_SHARE = 10  # experiment 4's brief choreographer trains for 1/BRIEF_SHARE of the preset's episodes
+MONITOR_ROWS_PER_EPISODE = 50  # driven steps of a monitored episode (measured: 49; hold steps are not recorded)
 
 
 def _step_equivalents(seconds: float) -> int:
@@ -58,17 +65,29 @@ class JobKind(str, enum.Enum):
     TSNE = "tsne"
     CHOREOGRAPHER = "choreographer"
     VIDEO = "video"
+    MONITOR = "monitor"
+    PREDICT = "predict"
 
     @property
     def steps_env(self) -> bool:
         """Does a job of this kind step the env (its physics is timed)?"""
-        return self in (JobKind.BEHAVIOURS, JobKind.ACTIVATIONS, JobKind.CHOREOGRAPHER, JobKind.VIDEO)
+        return self in (JobKind.BEHAVIOURS, JobKind.ACTIVATIONS, JobKind.CHOREOGRAPHER, JobKind.VIDEO,
+                        JobKind.MONITOR)
 
     @property
     def optional(self) -> bool:
-        """Can the sweep go on without a failed job of this kind? A run (its group has fewer seeds)
-        or the video; every other kind writes an artifact later jobs read."""
-        return self in (JobKind.CHOREOGRAPHER, JobKind.VIDEO)
+        """Can the sweep go on without a failed job of this kind? A run (its group has fewer seeds), the
+        video, experiment 4's records and tables (the tables read the records that exist); every other kind
+        writes an artifact later jobs cannot do without."""
+        return self in (JobKind.CHOREOGRAPHER, JobKind.VIDEO, JobKind.MONITOR, JobKind.PREDICT)
+
+
+class Monitored(str, enum.Enum):
+    """Experiment 4's controllers: who picks the heads in the monitored episodes."""
+
+    FIXED = "fixed"  # the behaviours in the fixed order 0-1-2
+    TRAINED = "trained"  # experiment 2's seed-0 run of the monitored variant
+    BRIEF = "brief"  # a choreographer trained for a tenth of the preset's episodes: it fails often
 
 
 class JobStatus(str, enum.Enum):
@@ -118,7 +137,7 @@ class TsneSpec:
 
 @dataclass(frozen=True)
 class ChoreographerSpec:
-    run: RunKey
+    run: RunKey | None  # None: a run no experiment's statistics read (experiment 4's brief choreographer)
     config: ChoreographerConfig
     behaviours: str | None
     vae: str | None
@@ -142,7 +161,33 @@ class VideoSpec:
     kind = JobKind.VIDEO
 
 
-JobSpec = BehavioursSpec | ActivationsSpec | VAESpec | TsneSpec | ChoreographerSpec | VideoSpec
+@dataclass(frozen=True)
+class MonitorSpec:
+    """Experiment 4: monitored episodes of one controller at one noise level, read by that level's VAE."""
+
+    config: MonitorConfig
+    controller: Monitored
+    label: str  # how the record and the tables name the controller
+    behaviours: str | None
+    vae: str
+    run: str | None  # the choreographer run that picks the heads (None: the fixed order)
+    out: str
+    kind = JobKind.MONITOR
+
+
+@dataclass(frozen=True)
+class PredictSpec:
+    """Experiment 4: one task's tables on the monitored records (those that exist when it starts)."""
+
+    config: PredictConfig
+    records: tuple[str, ...]  # monitor output folders
+    vae: str | None  # read every record with this VAE (the noise task); None: each record's own
+    out: str
+    kind = JobKind.PREDICT
+
+
+JobSpec = (BehavioursSpec | ActivationsSpec | VAESpec | TsneSpec | ChoreographerSpec | VideoSpec | MonitorSpec
+           | PredictSpec)
 
 
 @dataclass(frozen=True)
@@ -186,6 +231,8 @@ def plan(preset: Preset) -> list[Job]:
         if draw == 0:
             tsne_at = len(jobs) - sum(isinstance(j.spec, ChoreographerSpec) for j in jobs)
             jobs.insert(tsne_at, _tsne_job(preset))
+    if preset.exp4_episodes:
+        jobs += _monitor_jobs(preset)
     if preset.video:
         beh = layout.behaviours_file() if preset.train_behaviours else None
         jobs.append(Job(key="video", spec=VideoSpec(beh, layout.VIDEO_GIF), inputs=(beh,) if beh else (),
@@ -254,11 +301,74 @@ def _draw_jobs(preset: Preset, draw: int, exp2_runs: list[str]) -> list[Job]:
     return jobs
 
 
+def monitored_variant(preset: Preset) -> str:
+    """The variant experiment 4 monitors (its seed-0 run of experiment 2, and the brief run): ``means`` (the
+    paper's 2B), else experiment 2's first variant that reads the VAE, else ``bbrl``."""
+    vae_variants = [v for v in preset.exp2_variants if v in VAE_VARIANTS]
+    return "means" if "means" in vae_variants else (vae_variants[0] if vae_variants else "bbrl")
+
+
+def brief_episodes(preset: Preset) -> int:
+    """Training episodes of experiment 4's brief choreographer: a tenth of the preset's (200 of the paper's
+    2 000: it still fails often), and at least one evaluation interval."""
+    return max(preset.episodes // BRIEF_SHARE, preset.eval_every)
+
+
+def monitor_label(controller: Monitored, variant: str, run: str | None) -> str:
+    """How experiment 4's records and tables name a controller."""
+    return "fixed order 0-1-2" if run is None else f"{controller.value} {variant} ({run})"
+
+
+def _monitor_jobs(preset: Preset) -> list[Job]:
+    """Experiment 4 on draw 0: the brief choreographer; each controller's monitored episodes at each noise
+    level; the tables of each task (failure and phase: each record read by its own level's VAE; the noise
+    level: every record read by the noise-0 VAE, when there are two levels or more)."""
+    beh = layout.behaviours_file() if preset.train_behaviours else None
+    beh_needs = (layout.behaviours_dir(),) if beh else ()
+    variant = monitored_variant(preset)
+    vae0 = layout.vae_file(0.0)
+    uses_vae = variant in VAE_VARIANTS
+    brief = ChoreographerConfig(variant=variant, episodes=brief_episodes(preset), eval_every=preset.eval_every,
+                                eval_episodes=preset.eval_episodes, seed=0, noise=0.0)
+    brief_vae = vae0 if uses_vae else None
+    jobs = [Job(key=layout.BRIEF_RUN, spec=ChoreographerSpec(None, brief, beh, brief_vae, layout.BRIEF_RUN),
+                inputs=tuple(x for x in (beh, brief_vae, brief_vae and _info(brief_vae)) if x),
+                output_dir=layout.BRIEF_RUN, done_file=f"{layout.BRIEF_RUN}/{RESULT_FILE}",
+                needs=beh_needs + ((f"vae/{noise_folder(0.0)}",) if uses_vae else ()),
+                expected_steps=choreographer_steps(brief))]
+    runs = {Monitored.FIXED: None, Monitored.TRAINED: RunKey(2, 0.0, variant, 0).folder,
+            Monitored.BRIEF: layout.BRIEF_RUN}
+    records: list[str] = []
+    for controller, run in runs.items():
+        for noise in preset.noise_levels():
+            out, vae = layout.monitor_dir(controller.value, noise), layout.vae_file(noise)
+            spec = MonitorSpec(MonitorConfig(episodes=preset.exp4_episodes, noise=noise, seed=0), controller,
+                               monitor_label(controller, variant, run), beh, vae, run, out)
+            run_files = (f"{run}/{CONFIG_FILE}", f"{run}/{MODEL_FILE}") if run else ()
+            jobs.append(Job(key=out, spec=spec, inputs=tuple(x for x in (beh, vae, _info(vae), *run_files) if x),
+                            output_dir=out, done_file=f"{out}/{SUMMARY_FILE}",
+                            needs=beh_needs + (f"vae/{noise_folder(noise)}",) + ((run,) if run else ()),
+                            expected_steps=preset.exp4_episodes * STEPS_PER_EPISODE))
+            records.append(out)
+    tasks: list[tuple[str, str, str | None]] = [(FAILURE, layout.MONITOR_FAILURE_TABLES, None),
+                                                (PHASE, layout.MONITOR_PHASE_TABLES, None)]
+    if len(preset.noise_levels()) > 1:
+        tasks.append((NOISE, layout.MONITOR_NOISE_TABLES, vae0))
+    rows = preset.exp4_episodes * MONITOR_ROWS_PER_EPISODE * len(records)
+    record_files = tuple(f"{r}/{RECORD_FILE}" for r in records)
+    for task, tables, reader in tasks:
+        jobs.append(Job(key=tables, spec=PredictSpec(PredictConfig(task=task), tuple(records), reader, tables),
+                        inputs=record_files + ((reader, _info(reader)) if reader else ()), output_dir=tables,
+                        done_file=f"{tables}/{TABLES_JSON}", needs=tuple(records),
+                        expected_steps=_step_equivalents(PREDICT_SECONDS_PER_ROW[task] * rows)))
+    return jobs
+
+
 def runs_by_group(jobs: Sequence[Job], draw: int | None = None) -> dict[GroupKey, list[str]]:
     """The run folders of each (experiment, noise, variant) of a plan's ``jobs``, in plan order: every draw's
     (pooled), or one ``draw``'s."""
     out: dict[GroupKey, list[str]] = {}
     for job in jobs:
-        if isinstance(job.spec, ChoreographerSpec) and draw in (None, job.spec.run.draw):
+        if isinstance(job.spec, ChoreographerSpec) and job.spec.run is not None and draw in (None, job.spec.run.draw):
             out.setdefault(job.spec.run.group, []).append(job.output_dir)
     return out

@@ -23,6 +23,7 @@ from introspect.experiments.analysis.report.blocks import (
     Table,
 )
 from introspect.experiments.analysis.report.draws import draws_items
+from introspect.experiments.analysis.report.experiment4 import experiment4_items
 from introspect.experiments.analysis.report.figures import caption
 from introspect.experiments.analysis.report.numbers import (
     diff_pp,
@@ -325,6 +326,10 @@ def _sections(summary: SweepSummary, figures: Sequence[Path], meta: RunMeta) -> 
         secs.append(Section("Experiment 3: robustness to noise", items))
     else:
         secs.append(Section("Experiment 3: robustness to noise", [Paragraph("Not run in this sweep.")]))
+
+    if summary.experiment4 is not None:
+        secs.append(Section("Experiment 4 (ours, not in the paper): can the robot tell its own condition?",
+                            experiment4_items(summary.experiment4, figures)))
 
     cost = _cost_items(summary)
     if cost:

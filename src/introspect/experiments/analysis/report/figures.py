@@ -21,7 +21,8 @@ from introspect.fileio import atomic_write_bytes
 COLORS = {"bbrl": "#444444", "bbrl_scaled": "#8c564b", "means_fe": "#1f77b4", "means": "#ff7f0e",
           "means_logvar": "#2ca02c", "sample": "#d62728"}
 FIGURE_ORDER = ("fig3_bbrl_success", "fig4_tsne", "vae_kl_per_dim", "fig5_variants_success", "fig6_state_values",
-                "fig7_noise", "final_success_bars", "train_reward", "video")
+                "fig7_noise", "final_success_bars", "train_reward", "exp4_monitor", "video")
+EXP4_FIGURE = "exp4_monitor"  # the monitor's figure of one record, copied from the sweep
 CAPTIONS = {
     "fig3_bbrl_success": "Paper Fig. 3 — original BBRL actor-critic success over training "
                          "(mean ± std over seeds, each seed a thin line; dashed line: 80 %).",
@@ -39,6 +40,8 @@ CAPTIONS = {
     "final_success_bars": "Not in the paper — final success and mean success over training per variant, "
                           "with 95 % bootstrap confidence intervals over seeds.",
     "train_reward": "Not in the paper — training episode reward (mean over seeds of a 50-episode moving average).",
+    EXP4_FIGURE: "Not in the paper — experiment 4: the VAE's reading (reconstruction error, KL, a few latent "
+                 "means) of one succeeding and one failing monitored episode, aligned at the decision points.",
     "video": "Not in the paper — one episode of the trained system.",
 }
 
