@@ -226,7 +226,7 @@ def main(args: Args) -> None:
               "recorded_rows": int(len(data["activations"])), "recording_mean_return": float(data["returns"].mean()),
               "vae_health": {"active_units": health.active_units, "latent": health.latent, "recon_r2": health.recon_r2,
                              "kl_total": health.kl_total, "collapsed": health.collapsed},
-              "vae_best_epoch": min(history, key=lambda h: h["val_loss"])["epoch"], "wall_seconds": round(wall, 1)}
+              "vae_best_epoch": min(history, key=lambda h: h.val_loss).epoch, "wall_seconds": round(wall, 1)}
     table, summary = report(args, steps, curves, header)
     from pathlib import Path
 

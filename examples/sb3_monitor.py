@@ -330,7 +330,7 @@ def main(args: Args) -> dict[str, Any]:
         "teacher_eval_return": teacher_return,
         "recording": {"rows": int(len(clean["activations"])), "episodes": args.record_episodes,
                       "mean_return": float(clean["returns"].mean()), "observation_std": obs_std.tolist()},
-        "vae_health": health.to_json(), "vae_best_epoch": min(history, key=lambda h: h["val_loss"])["epoch"],
+        "vae_health": health.to_json(), "vae_best_epoch": min(history, key=lambda h: h.val_loss).epoch,
         "counts": counts, "lengths": {f"{v:.2f}": m["lengths"][m["episode_level"] == k].tolist()
                                       for k, v in enumerate(levels)},
         "table": {"rows": rows, "columns": columns, "cells": [c.to_json() for c in cells], "notes": notes,

@@ -81,8 +81,8 @@ def carry(sweep: Path, dest: Path) -> tuple[int, list[str]]:
     levels = preset.noise_levels()
     activations = {sweep / layout.activations_file(n) for n in levels}
     vae_files = {f: sweep / layout.vae_file(n) for n in levels
-                 for f in vae_outputs(sweep / layout.vae_file(n)).values()}  # each VAE file -> its VAE
-    checkpoints = {vae_outputs(v)["checkpoint"] for v in vae_files.values()}
+                 for f in vae_outputs(sweep / layout.vae_file(n)).by_role().values()}  # each VAE file -> its VAE
+    checkpoints = {vae_outputs(v).checkpoint for v in vae_files.values()}
     jobs = plan(preset)
     records = {Path(j.output_dir) for j in jobs if isinstance(j.spec, MonitorSpec)}  # large, and remade the same
     brief = Path(layout.BRIEF_RUN)

@@ -2,6 +2,7 @@
 
 import json
 import pickle
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,10 +12,21 @@ from introspect import cli
 from introspect.behaviours.io import load_behaviours
 from introspect.choreographer.config import ChoreographerConfig
 from introspect.choreographer.train import train_choreographer
+from introspect.env import BEHAVIOURS
 from introspect.errors import UsageError
 from introspect.fileio import atomic_write_json
-from introspect.introspection.io import vae_info
-from introspect.introspection.jobs import RecordingConfig, TsneConfig, collect_activations, train_vae_job, tsne_job
+from introspect.introspection.dataset import ActivationDataset, load_dataset
+from introspect.introspection.io import VaeOutputs, vae_info, vae_outputs
+from introspect.introspection.jobs import (
+    RecordingConfig,
+    TsneConfig,
+    TsneOutputs,
+    collect_activations,
+    train_vae_job,
+    tsne_job,
+    tsne_outputs,
+)
+from introspect.introspection.recorder import ENCODER_POINT
 from introspect.introspection.records import TsneResult, VaeHealth, VaeInfo
 from introspect.introspection.vae import N_PARAMETERS, VAEConfig, load_vae
 from introspect.loading import safe_np_load, safe_torch_load
@@ -32,11 +44,17 @@ def artifacts(tmp_path_factory):
 def test_dataset_rows_and_labels(artifacts):
     d, info, _ = artifacts
     data = safe_np_load(d / "acts.npz")
-    assert info["rows"] > 300
-    assert data["activations"].dtype == np.float32 and data["activations"].shape == (info["rows"], 256)
+    assert info.rows > 300 and sum(info.per_label.values()) == info.rows
+    assert data["activations"].dtype == np.float32 and data["activations"].shape == (info.rows, 256)
     assert set(np.unique(data["labels"])) == {0, 1, 2}
     assert len(np.unique(data["episodes"])) == 30
     assert (data["activations"][:, :128] >= -1).all()  # post-ELU
+    dataset = load_dataset(d / "acts.npz")  # the same arrays, by name
+    assert isinstance(dataset, ActivationDataset) and dataset.other == {}
+    for key in ("activations", "labels", "episodes", "steps"):
+        np.testing.assert_array_equal(getattr(dataset, key), data[key])
+    assert dataset.label_names == tuple(BEHAVIOURS) and dataset.meta == json.loads(str(data["meta"]))
+    assert dataset.meta["episodes"] == 30 and dataset.point == "post"
 
 
 def test_vae_checkpoint_shapes_and_falling_loss(artifacts):
@@ -54,8 +72,8 @@ def test_vae_is_informative_and_says_so(artifacts):
     """Standardised inputs (the default): the latent is used; health is in the result and the sidecar."""
     d, _, vae_info = artifacts
     side = json.loads((d / "vae.json").read_text())
-    assert side["health"]["active_units"] == vae_info["active_units"] >= 10
-    assert not vae_info["collapsed"] and vae_info["recon_r2"] > 0.3
+    assert side["health"]["active_units"] == vae_info.active_units >= 10
+    assert not vae_info.collapsed and vae_info.recon_r2 > 0.3
     assert len(side["health"]["kl_per_dim"]) == 50 and side["recording"]["driver"] == "behaviours"
     vae = load_vae(safe_torch_load(d / "vae.pt"))
     assert (vae.input_std != 1).all()  # the statistics travel inside the VAE file
@@ -75,7 +93,8 @@ def test_the_vae_info_file_reads_into_its_record_and_writes_back_identical(artif
     assert info.recorded_point() == "post" and info.recorded_split() == (0, VAEConfig().val_fraction)
     atomic_write_json(tmp_path / "again.json", info.to_json(keep_nan=True))
     assert (tmp_path / "again.json").read_text() == text
-    assert set(result) == TRAIN_VAE_KEYS and result["health"] == info.health.to_json(keep_nan=True)
+    printed = result.to_json(keep_nan=True)
+    assert set(printed) == TRAIN_VAE_KEYS and printed["health"] == info.health.to_json(keep_nan=True)
     # an older info file: no point and no split of its own (its config's), a key this code does not know
     old = {k: v for k, v in json.loads(text).items() if k not in ("point", "split_seed", "val_fraction")}
     older = VaeInfo.from_json({**old, "surprise": [1]})
@@ -89,7 +108,7 @@ def test_the_vae_info_file_reads_into_its_record_and_writes_back_identical(artif
 def test_unscaled_vae_collapses_and_warns(artifacts, tmp_path, capsys):
     d, _, _ = artifacts
     info = train_vae_job(d / "acts.npz", tmp_path / "raw.pt", VAEConfig(epochs=8, seed=0, standardize=False))
-    assert info["active_units"] < 5 and info["collapsed"]
+    assert info.active_units < 5 and info.collapsed
     assert "posterior has collapsed" in capsys.readouterr().err
 
 
@@ -114,7 +133,7 @@ def test_a_vae_that_goes_nan_fails_and_its_rerun_starts_over(artifacts, tmp_path
     assert not out.exists() and not out.with_suffix(".ckpt").exists() and out.with_suffix(".FAILED").exists()
     monkeypatch.setattr(vae_module, "vae_loss", honest)
     info = train_vae_job(d / "acts.npz", out, VAEConfig(epochs=3, seed=0))
-    assert out.exists() and info["epochs"] == 3  # all three epochs run again, from the first
+    assert out.exists() and info.epochs == 3  # all three epochs run again, from the first
     assert not out.with_suffix(".FAILED").exists()
 
 
@@ -122,7 +141,7 @@ def test_expert_or_behaviours_drive_the_recording(tmp_path):
     net = load_behaviours()
     a = collect_activations(net, tmp_path / "e.npz", RecordingConfig(episodes=3, seed=0, driver="expert"))
     b = collect_activations(net, tmp_path / "b.npz", RecordingConfig(episodes=3, seed=0, driver="behaviours"))
-    assert a["driver"] == "expert" and b["driver"] == "behaviours" and a["success"] == 1.0
+    assert a.driver == "expert" and b.driver == "behaviours" and a.success == 1.0
     ea, eb = safe_np_load(tmp_path / "e.npz"), safe_np_load(tmp_path / "b.npz")
     assert not np.array_equal(ea["activations"][5:40], eb["activations"][5:40])  # different trajectories
     assert json.loads(str(eb["meta"]))["driver"] == "behaviours"
@@ -135,14 +154,15 @@ def test_tsne_png_and_scores(artifacts, tmp_path):
     d, _, _ = artifacts
     r = tsne_job(d / "acts.npz", d / "vae.pt", tmp_path / "t.png", TsneConfig(max_points=200))
     assert (tmp_path / "t.png").stat().st_size > 1000
-    assert 0 <= r["latent"]["knn_accuracy"] <= 1 and 0 <= r["raw_activations"]["knn_accuracy"] <= 1
-    assert r["health"]["rows"] == r["rows"] and r["health"]["active_units"] >= 10
+    assert 0 <= r.latent.knn_accuracy <= 1 and 0 <= r.raw_activations.knn_accuracy <= 1
+    assert r.health.rows == r.rows and r.health.active_units >= 10
     record = json.loads((tmp_path / "t.json").read_text())
-    assert record["rows"] == r["rows"] and r["png"] == str(tmp_path / "t.png")
+    assert record["rows"] == r.rows and r.png == str(tmp_path / "t.png")
     assert record["png"] == "t.png"  # beside the record, whatever --out's folder was
     typed = TsneResult.from_json(record)  # the record is TsneResult's JSON, every key typed
     assert typed.to_json(keep_nan=True) == record and typed.other == {} and typed.latent.other == {}
-    assert set(r) == {"png", "rows", "split_seed", "latent", "raw_activations", "health"}  # tsne --json
+    assert set(r.to_json()) == {"png", "rows", "split_seed", "latent", "raw_activations", "health"}  # tsne --json
+    assert {**record, "png": r.png} == r.to_json(keep_nan=True)  # the record, with the figure's path
 
 
 def test_encoder_is_fine_tuned_and_feature_net_is_not(artifacts, tmp_path):
@@ -188,7 +208,33 @@ def test_bad_dataset_is_a_usage_error(tmp_path):
     assert not (tmp_path / "v.pt").exists()
 
 
-def test_train_vae_and_tsne_take_any_recorded_width(tmp_path):
+def test_a_dataset_that_states_only_its_rows_loads_with_the_defaults(tmp_path):
+    """An .npz of the three arrays every dataset has: the behaviours name its labels, its recording is
+    unknown (at the encoder's point), no steps; an array the dataset does not name is kept as it is."""
+    np.savez(tmp_path / "old.npz", activations=np.ones((4, 3), dtype=np.float32), labels=np.array([0, 1, 2, 0]),
+             episodes=np.array([0, 0, 1, 1]), returns=np.array([1.5, 2.5]))
+    dataset = load_dataset(tmp_path / "old.npz")
+    assert dataset.label_names == tuple(BEHAVIOURS) and dataset.meta == {} and dataset.point == ENCODER_POINT
+    assert dataset.steps is None and list(dataset.other) == ["returns"]
+    np.testing.assert_array_equal(dataset.other["returns"], [1.5, 2.5])
+    np.savez(tmp_path / "bad_meta.npz", activations=np.ones((4, 3)), labels=np.zeros(4, dtype=int),
+             episodes=np.array([0, 0, 1, 1]), meta=np.array("[1, 2]"), label_names=np.array(["only"]))
+    dataset = load_dataset(tmp_path / "bad_meta.npz")
+    assert dataset.meta == {} and dataset.label_names == ("only",)
+
+
+def test_the_output_files_keep_their_names():
+    assert vae_outputs("runs/v.pt") == VaeOutputs(model=Path("runs/v.pt"), log=Path("runs/v.csv"),
+                                                  info=Path("runs/v.json"), checkpoint=Path("runs/v.ckpt"),
+                                                  failure_note=Path("runs/v.FAILED"))
+    assert list(vae_outputs("v.pt").by_role()) == ["VAE", "loss log", "info file", "checkpoint", "failure note"]
+    assert tsne_outputs("t.png") == TsneOutputs(figure=Path("t.png"), scores=Path("t.json"))
+    assert tsne_outputs("t.png").by_role() == {"figure": Path("t.png"), "scores file": Path("t.json")}
+    with pytest.raises(UsageError, match="names no file"):
+        vae_outputs("..")
+
+
+def test_train_vae_and_tsne_take_any_recorded_width(tmp_path, capsys):
     """A 64-wide recording of another network with its own label names: the VAE's width comes from the
     file, t-SNE colours its labels by their names, and a VAE of another width is refused."""
     rng = np.random.default_rng(0)
@@ -197,12 +243,17 @@ def test_train_vae_and_tsne_take_any_recorded_width(tmp_path):
     acts = (rng.normal(size=(400, 64)) + 3.0 * labels[:, None]).astype(np.float32)
     data = tmp_path / "other.npz"
     np.savez(data, activations=acts, labels=labels, episodes=episodes, label_names=np.array(["left", "right"]))
-    assert cli.main(["train-vae", "--data", str(data), "--out", str(tmp_path / "v.pt"), "--epochs", "2"]) == 0
+    assert cli.main(["train-vae", "--data", str(data), "--out", str(tmp_path / "v.pt"), "--epochs", "2",
+                     "--json"]) == 0
+    printed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])  # train-vae --json
+    assert set(printed) == TRAIN_VAE_KEYS and printed["epochs"] == 2 and printed["out"] == str(tmp_path / "v.pt")
+    assert printed["health"] == json.loads((tmp_path / "v.json").read_text())["health"]
     vae = load_vae(torch.load(tmp_path / "v.pt", weights_only=True))
     assert vae.input_dim == 64
     png = tmp_path / "t.png"
     assert cli.main(["tsne", "--data", str(data), "--vae", str(tmp_path / "v.pt"), "--out", str(png)]) == 0
     scores = json.loads((tmp_path / "t.json").read_text())
+    assert f"png: {png}" in capsys.readouterr().out.splitlines()  # tsne's text: one line a key
     assert (tmp_path / "t.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and scores["rows"] > 0
     assert scores["raw_activations"]["knn_accuracy"] > 0.9  # the labels are 3 std apart in every dimension
     wide = tmp_path / "wide.npz"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import io
 
 import numpy as np
@@ -14,6 +15,7 @@ from introspect.introspection import (
     N_PARAMETERS,
     VAE,
     ActivationRecorder,
+    EpochLog,
     VAEConfig,
     latent_means,
     load_vae,
@@ -24,6 +26,7 @@ from introspect.introspection import (
     tsne_2d,
     vae_loss,
 )
+from introspect.introspection.checkpoint import HISTORY_KEYS
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -189,9 +192,9 @@ def test_train_vae_loss_decreases_and_is_deterministic():
     x, _, episodes = _clusters()
     cfg = VAEConfig(epochs=15, batch_size=64)
     best, history = train_vae(x, episodes, cfg)
-    assert [h["epoch"] for h in history] == list(range(1, 16))
-    assert history[-1]["train_loss"] < 0.7 * history[0]["train_loss"]
-    assert history[-1]["val_loss"] < history[0]["val_loss"]
+    assert [h.epoch for h in history] == list(range(1, 16))
+    assert history[-1].train_loss < 0.7 * history[0].train_loss
+    assert history[-1].val_loss < history[0].val_loss
     vae = load_vae(best)
     assert latent_means(vae, x[:10]).shape == (10, 50)
     best2, history2 = train_vae(x, episodes, VAEConfig(epochs=2, batch_size=64))
@@ -229,9 +232,9 @@ def test_train_vae_clips_each_step_to_its_max_grad_norm(monkeypatch):
     assert seen and set(seen) == {VAEConfig().max_grad_norm} and max(norms) < VAEConfig().max_grad_norm
     monkeypatch.setattr(torch.nn.utils, "clip_grad_norm_", clip)
     _, unclipped = train_vae(x, episodes, VAEConfig(epochs=2, batch_size=64, max_grad_norm=1e12))
-    assert np.allclose([h["train_loss"] for h in unclipped], [h["train_loss"] for h in history], rtol=1e-6)
+    assert np.allclose([h.train_loss for h in unclipped], [h.train_loss for h in history], rtol=1e-6)
     _, tiny = train_vae(x, episodes, VAEConfig(epochs=2, batch_size=64, max_grad_norm=1e-6))
-    assert not np.allclose([h["train_loss"] for h in tiny], [h["train_loss"] for h in history], rtol=1e-3)
+    assert not np.allclose([h.train_loss for h in tiny], [h.train_loss for h in history], rtol=1e-3)
     with pytest.raises(ValueError, match="max_grad_norm"):
         VAEConfig(max_grad_norm=0.0).validate()
 
@@ -250,6 +253,9 @@ def test_train_vae_resume_is_bit_identical():
     assert len(ckpts) == 4
     ckpt = torch.load(io.BytesIO(ckpts[1]), weights_only=True)  # after epoch 2
     assert ckpt["epoch"] == 2
+    assert ckpt["history"] == [h.to_checkpoint() for h in hist_full[:2]]  # plain dicts of numbers
+    assert all(type(r) is dict and list(r) == list(HISTORY_KEYS) for r in ckpt["history"])
+    assert [f.name for f in dataclasses.fields(EpochLog)] == list(HISTORY_KEYS)
     best_res, hist_res = train_vae(x, episodes, cfg, resume=ckpt)
     assert hist_res == hist_full
     assert best_res.keys() == best_full.keys()

@@ -479,7 +479,7 @@ def test_tsne_uses_the_vaes_split_seed(art, scratch):
 
     train_vae_job(art / "data.npz", scratch / "v3.pt", VAEConfig(epochs=1, seed=3))
     r = tsne_job(art / "data.npz", scratch / "v3.pt", scratch / "t.png", TsneConfig(max_points=100))
-    assert r["split_seed"] == 3
+    assert r.split_seed == 3
     assert json.loads((scratch / "v3.json").read_text())["split_seed"] == 3
 
 

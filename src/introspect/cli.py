@@ -98,7 +98,7 @@ def _args_collect(p: argparse.ArgumentParser) -> None:
 def cmd_collect(a: argparse.Namespace, config) -> None:
     from introspect.introspection.jobs import collect_activations
 
-    emit(collect_activations(a.behaviours, a.out, config, progress=not a.json), a.json)
+    emit(collect_activations(a.behaviours, a.out, config, progress=not a.json).to_json(keep_nan=True), a.json)
 
 
 DATASET_HELP = "activation dataset (.npz from collect-activations, or any network's from save_activations)"
@@ -114,7 +114,7 @@ def _args_train_vae(p: argparse.ArgumentParser) -> None:
 def cmd_train_vae(a: argparse.Namespace, config) -> None:
     from introspect.introspection.jobs import train_vae_job
 
-    emit(train_vae_job(a.data, a.out, config, progress=not a.json), a.json)
+    emit(train_vae_job(a.data, a.out, config, progress=not a.json).to_json(keep_nan=True), a.json)
 
 
 def _args_tsne(p: argparse.ArgumentParser) -> None:
@@ -127,7 +127,7 @@ def _args_tsne(p: argparse.ArgumentParser) -> None:
 def cmd_tsne(a: argparse.Namespace, config) -> None:
     from introspect.introspection.jobs import tsne_job
 
-    emit(tsne_job(a.data, a.vae, a.out, config), a.json)
+    emit(tsne_job(a.data, a.vae, a.out, config).to_json(keep_nan=True), a.json)
 
 
 def _args_reproduce(p: argparse.ArgumentParser) -> None:

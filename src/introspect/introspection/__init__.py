@@ -3,7 +3,14 @@ how well its latent space separates the robot's behaviours (protocol §6)."""
 
 from introspect.introspection.health import vae_health
 from introspect.introspection.recorder import ACTIVATION_TYPES, ActivationRecorder
-from introspect.introspection.records import SeparationScores, TsneResult, VaeHealth, VaeInfo
+from introspect.introspection.records import (
+    RecordingResult,
+    SeparationScores,
+    TsneResult,
+    VaeHealth,
+    VaeInfo,
+    VaeTrainingResult,
+)
 from introspect.introspection.separation import (
     BEHAVIOUR_COLOURS,
     BEHAVIOURS,
@@ -16,6 +23,7 @@ from introspect.introspection.vae import (
     INPUT_DIM,
     N_PARAMETERS,
     VAE,
+    EpochLog,
     VAEConfig,
     load_vae,
     split_by_episode,
@@ -28,14 +36,17 @@ __all__ = [
     "ActivationRecorder",
     "BEHAVIOUR_COLOURS",
     "BEHAVIOURS",
+    "EpochLog",
     "INPUT_DIM",
     "N_PARAMETERS",
+    "RecordingResult",
     "SeparationScores",
     "TsneResult",
     "VAE",
     "VAEConfig",
     "VaeHealth",
     "VaeInfo",
+    "VaeTrainingResult",
     "latent_means",
     "load_vae",
     "plot_tsne",

@@ -1,11 +1,15 @@
 """The activation dataset ``collect-activations`` writes: the driver that records it (the FE run on every
-driven step) and its checked reading back (``load_dataset``), with how it was recorded (``dataset_meta``)."""
+driven step) and its checked reading back (``load_dataset``) as an :class:`ActivationDataset`, with its
+label names and how it was recorded."""
 
 from __future__ import annotations
 
 import json
 import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -67,7 +71,29 @@ def claim_dataset_output(out: str | Path, behaviours: str | Path | None = None) 
     claim_outputs({"dataset": out}, {"behaviours": beh})
 
 
-def load_dataset(path: str | Path) -> dict[str, np.ndarray]:
+@dataclass(frozen=True, eq=False)  # eq=False: arrays do not compare to one bool
+class ActivationDataset:
+    """An activation dataset as :func:`load_dataset` reads it, checked: one row per recorded step."""
+
+    activations: np.ndarray  # N × D numbers, finite (the FE's 256: fc1 ⊕ fc2)
+    labels: np.ndarray  # N ints, each an index into ``label_names``
+    episodes: np.ndarray  # N ints: the episode of each row (at least 2 episodes)
+    steps: np.ndarray | None  # each row's step in its episode, as the file holds it; None if it has none
+    label_names: tuple[str, ...]  # what each label means
+    meta: dict[str, Any]  # how it was recorded (episodes, noise, seed, point, driver...), ``{}`` if unknown
+    other: dict[str, np.ndarray] = field(default_factory=dict)  # the file's other arrays, by key
+
+    @property
+    def point(self) -> str:
+        """Where the activations were recorded (one of ``POINTS``; a dataset that does not say predates the
+        choice: ``ENCODER_POINT``)."""
+        return self.meta.get("point", ENCODER_POINT)
+
+
+DATASET_KEYS = ("activations", "labels", "episodes", "steps", "label_names", "meta")  # the fields' arrays
+
+
+def load_dataset(path: str | Path) -> ActivationDataset:
     """Load an activation dataset and check it (a UsageError says what is wrong with it).
 
     Args:
@@ -77,7 +103,8 @@ def load_dataset(path: str | Path) -> dict[str, np.ndarray]:
             every value finite.
 
     Returns:
-        The dataset's arrays by key (``activations``, ``labels``, ``episodes``, ...).
+        The dataset: its arrays (``activations``, ``labels``, ``episodes``, ``steps``), what its labels
+        mean and how it was recorded.
     """
     data = safe_np_load(path, "activation dataset")
     for key in ("activations", "labels", "episodes"):
@@ -92,36 +119,32 @@ def load_dataset(path: str | Path) -> dict[str, np.ndarray]:
                          f"shapes {labels.shape} and {episodes.shape}")
     if episodes.dtype.kind not in "iu":
         raise UsageError(f"activation dataset {path}: episode ids must be integers, got {episodes.dtype}")
-    if len(np.unique(data["episodes"])) < 2:
+    if len(np.unique(episodes)) < 2:
         raise UsageError(f"activation dataset {path} holds fewer than 2 episodes: cannot split by episode")
     if not np.isfinite(acts).all():
         raise UsageError(f"activation dataset {path} holds NaN or inf")
-    names = label_names(data)
+    names = _label_names(data)
     if labels.dtype.kind not in "iu" or labels.min() < 0 or labels.max() >= len(names):
         raise UsageError(f"activation dataset {path}: labels must be integers from 0 to {len(names) - 1} "
                          f"({', '.join(names)})")
-    return data
+    return ActivationDataset(activations=acts, labels=labels, episodes=episodes, steps=data.get("steps"),
+                             label_names=tuple(names), meta=_recording_meta(data),
+                             other={k: v for k, v in data.items() if k not in DATASET_KEYS})
 
 
-def label_names(data: dict[str, np.ndarray]) -> list[str]:
-    """What each label means: the dataset's ``label_names``, or the behaviours of a recording that does not say
+def _label_names(arrays: Mapping[str, np.ndarray]) -> list[str]:
+    """What each label means: the file's ``label_names``, or the behaviours of a recording that does not say
     (approach, grasp, retract)."""
-    names = data.get("label_names")
+    names = arrays.get("label_names")
     if names is None or np.asarray(names).ndim != 1 or len(names) == 0:
         return list(BEHAVIOURS)
     return [str(n) for n in np.asarray(names)]
 
 
-def dataset_meta(data: dict[str, np.ndarray]) -> dict:
-    """How the dataset was recorded (episodes, noise, seed, point, driver), ``{}`` if unknown."""
+def _recording_meta(arrays: Mapping[str, np.ndarray]) -> dict[str, Any]:
+    """How the dataset was recorded: the file's ``meta`` (a JSON object), ``{}`` if unknown."""
     try:
-        meta = json.loads(str(data["meta"]))
+        meta = json.loads(str(arrays["meta"]))
     except (KeyError, ValueError, AttributeError):
         return {}
     return meta if isinstance(meta, dict) else {}
-
-
-def dataset_point(data: dict[str, np.ndarray]) -> str:
-    """Where the dataset's activations were recorded (one of ``POINTS``; a dataset that does not say predates
-    the choice: ``ENCODER_POINT``)."""
-    return dataset_meta(data).get("point", ENCODER_POINT)

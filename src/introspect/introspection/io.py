@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -16,13 +17,31 @@ from introspect.loading import check_state_dict, read_json_dict, safe_torch_load
 from introspect.rundir import FAILED_FILE
 
 
-def vae_outputs(out: str | Path) -> dict[str, Path]:
-    """The fixed set of files ``train-vae --out OUT`` writes, by role."""
+@dataclass(frozen=True)
+class VaeOutputs:
+    """The fixed set of files ``train-vae --out OUT`` writes: the VAE itself (``OUT``), its loss log
+    (``.csv``), its info file (``.json``), the checkpoint of a run in progress (``.ckpt``) and the note of
+    a run that diverged (``.FAILED``)."""
+
+    model: Path
+    log: Path
+    info: Path
+    checkpoint: Path
+    failure_note: Path
+
+    def by_role(self) -> dict[str, Path]:
+        """The files by the role a message names them by (``claim_outputs``'s ``{role: path}``)."""
+        return {"VAE": self.model, "loss log": self.log, "info file": self.info, "checkpoint": self.checkpoint,
+                "failure note": self.failure_note}
+
+
+def vae_outputs(out: str | Path) -> VaeOutputs:
+    """The files ``train-vae --out OUT`` writes."""
     out = Path(out)
     if out.name in ("", ".", ".."):
         raise UsageError(f"--out {out} names no file")
-    return {"VAE": out, "loss log": out.with_suffix(".csv"), "info file": vae_info_path(out),
-            "checkpoint": out.with_suffix(".ckpt"), "failure note": out.with_suffix("." + FAILED_FILE)}
+    return VaeOutputs(model=out, log=out.with_suffix(".csv"), info=vae_info_path(out),
+                      checkpoint=out.with_suffix(".ckpt"), failure_note=out.with_suffix("." + FAILED_FILE))
 
 
 def vae_info_path(vae_path: str | Path) -> Path:

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import json
 import sys
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import cast
 
@@ -31,20 +31,20 @@ from introspect.fileio import (
     protect_inputs,
 )
 from introspect.introspection.checkpoint import CKPT_KEYS, CheckpointError
-from introspect.introspection.dataset import (
-    RecordingDriver,
-    claim_dataset_output,
-    dataset_meta,
-    dataset_point,
-    label_names,
-    load_dataset,
-)
+from introspect.introspection.dataset import ActivationDataset, RecordingDriver, claim_dataset_output, load_dataset
 from introspect.introspection.health import vae_health
-from introspect.introspection.io import load_any_vae_file, recording_differences, vae_info, vae_info_path, vae_outputs
+from introspect.introspection.io import (
+    VaeOutputs,
+    load_any_vae_file,
+    recording_differences,
+    vae_info,
+    vae_info_path,
+    vae_outputs,
+)
 from introspect.introspection.recorder import ENCODER_POINT, POINTS, ActivationRecorder, Point
-from introspect.introspection.records import TsneResult, VaeHealth, VaeInfo
+from introspect.introspection.records import RecordingResult, TsneResult, VaeHealth, VaeInfo, VaeTrainingResult
 from introspect.introspection.separation import latent_means, plot_tsne, separation_scores, tsne_2d
-from introspect.introspection.vae import VAEConfig, load_vae, split_by_episode, train_vae
+from introspect.introspection.vae import EpochLog, VAEConfig, load_vae, split_by_episode, train_vae
 from introspect.loading import file_sha256, load_checkpoint, read_json
 from introspect.locks import artifact_lock
 from introspect.options import MAX_SEED, Config, episodes_option, noise_option, option, seed_option
@@ -70,7 +70,7 @@ class RecordingConfig(Config):
 
 
 def collect_activations(behaviours: ReactiveNet | str | Path | None, out: str | Path,
-                        config: RecordingConfig, progress: bool = False) -> dict:
+                        config: RecordingConfig, progress: bool = False) -> RecordingResult:
     """Write ``out`` (.npz): activations float32 N×256 (fc1 ⊕ fc2), labels, episodes, steps.
 
     ``behaviours``: the network, or where to load it from (None: the shipped behaviours); ``out`` is
@@ -108,8 +108,9 @@ def collect_activations(behaviours: ReactiveNet | str | Path | None, out: str | 
         steps=np.array(rec_driver.steps, dtype=np.int64),
         meta=np.array(json.dumps(meta)),
     )
-    return {"rows": int(acts.shape[0]), "episodes": episodes, "driver": driver, "success": successes / episodes,
-            "per_label": {BEHAVIOURS[k]: int((labels == k).sum()) for k in range(len(BEHAVIOURS))}, "out": str(out)}
+    return RecordingResult(rows=int(acts.shape[0]), episodes=episodes, driver=driver, success=successes / episodes,
+                           per_label={BEHAVIOURS[k]: int((labels == k).sum()) for k in range(len(BEHAVIOURS))},
+                           out=str(out))
 
 
 def collapse_warning(health: VaeHealth, what: str) -> str | None:
@@ -124,8 +125,9 @@ def collapse_warning(health: VaeHealth, what: str) -> str | None:
 VAE_HEADER = ["epoch", "train_loss", "val_loss"]
 
 
-def _vae_log_rows(history: list[dict]) -> list[list]:
-    return [[h["epoch"], f"{h['train_loss']:.6g}", f"{h['val_loss']:.6g}"] for h in history]
+def _vae_log_rows(history: list[EpochLog]) -> list[list]:
+    """The loss log's rows (:data:`VAE_HEADER`)."""
+    return [[h.epoch, f"{h.train_loss:.6g}", f"{h.val_loss:.6g}"] for h in history]
 
 
 def _check_resume(ckpt_path: Path, ck: dict, config: VAEConfig, data_path: Path, digest: str) -> dict:
@@ -143,7 +145,8 @@ def _check_resume(ckpt_path: Path, ck: dict, config: VAEConfig, data_path: Path,
     return ck
 
 
-def train_vae_job(data_path: str | Path, out: str | Path, config: VAEConfig, progress: bool = False) -> dict:
+def train_vae_job(data_path: str | Path, out: str | Path, config: VAEConfig,
+                  progress: bool = False) -> VaeTrainingResult:
     """Train the VAE on a dataset into ``out`` (a state dict), ``out``.csv (loss per epoch) and
     ``out``.json (what it was trained on: the data's sha256, the split seed, its health).
 
@@ -153,77 +156,77 @@ def train_vae_job(data_path: str | Path, out: str | Path, config: VAEConfig, pro
     """
     data_path, out = Path(data_path), Path(out)
     config.validate()
-    names = vae_outputs(out)
-    claim_outputs(names, {"activation dataset": data_path})
-    ckpt_path = names["checkpoint"]
-    _check_fresh(names)  # before the lock creates anything
+    outputs = vae_outputs(out)
+    claim_outputs(outputs.by_role(), {"activation dataset": data_path})
+    ckpt_path = outputs.checkpoint
+    _check_fresh(outputs)  # before the lock creates anything
     data = load_dataset(data_path)
     with protect_inputs({"activation dataset": data_path}), artifact_lock(out):
         digest = file_sha256(data_path)
-        _check_fresh(names)  # again, under the lock
+        _check_fresh(outputs)  # again, under the lock
         resume = None
         if ckpt_path.exists():
             checkpoint = load_checkpoint(ckpt_path, CKPT_KEYS, "VAE checkpoint")
             resume = _check_resume(ckpt_path, checkpoint, config, data_path, digest)
-        return _train_vae_locked(data, data_path, digest, out, names, config, resume, progress)
+        return _train_vae_locked(data, data_path, digest, outputs, config, resume, progress)
 
 
-def _check_fresh(names: dict[str, Path]) -> None:
+def _check_fresh(outputs: VaeOutputs) -> None:
     """Without a checkpoint (no run in progress), none of the VAE's files may exist: they would belong
     to another artifact (or to a finished VAE)."""
-    if names["checkpoint"].exists():
+    if outputs.checkpoint.exists():
         return
-    if names["VAE"].exists():
-        raise UsageError(f"{names['VAE']} exists; remove it or choose another --out")
-    diverged = names["failure note"].exists()  # a run that went NaN left its loss log: a rerun replaces it
-    for role in ("loss log", "info file"):
-        if names[role].exists() and not (diverged and role == "loss log"):
-            raise UsageError(f"{names[role]} exists and belongs to no VAE run in progress (the {role} of "
-                             f"--out {names['VAE']} would replace it); remove it or choose another --out")
+    if outputs.model.exists():
+        raise UsageError(f"{outputs.model} exists; remove it or choose another --out")
+    diverged = outputs.failure_note.exists()  # a run that went NaN left its loss log: a rerun replaces it
+    for role, path in (("loss log", outputs.log), ("info file", outputs.info)):
+        if path.exists() and not (diverged and path == outputs.log):
+            raise UsageError(f"{path} exists and belongs to no VAE run in progress (the {role} of "
+                             f"--out {outputs.model} would replace it); remove it or choose another --out")
 
 
-def _train_vae_locked(data: dict, data_path: Path, digest: str, out: Path, names: dict[str, Path],
-                      config: VAEConfig, resume: dict | None, progress: bool) -> dict:
-    log_path, ckpt_path, info_path = names["loss log"], names["checkpoint"], names["info file"]
+def _train_vae_locked(data: ActivationDataset, data_path: Path, digest: str, outputs: VaeOutputs,
+                      config: VAEConfig, resume: dict | None, progress: bool) -> VaeTrainingResult:
+    out, log_path, ckpt_path = outputs.model, outputs.log, outputs.checkpoint
     torch.set_num_threads(1)
 
     def checkpoint(ck: dict) -> None:
         atomic_torch_save(ckpt_path, {**ck, "data_sha256": digest, "data": str(data_path)})
-        atomic_write_csv(log_path, VAE_HEADER, _vae_log_rows(ck["history"]))
+        atomic_write_csv(log_path, VAE_HEADER, _vae_log_rows([EpochLog.from_checkpoint(r) for r in ck["history"]]))
 
     try:
-        best, history = train_vae(data["activations"], data["episodes"], config, progress=progress, resume=resume,
+        best, history = train_vae(data.activations, data.episodes, config, progress=progress, resume=resume,
                                   checkpoint_fn=checkpoint)
     except CheckpointError as exc:  # checked before anything was loaded: the checkpoint is not this run's
         raise UsageError(f"cannot resume {ckpt_path}: {_line(exc)}; remove it to start over") from None
     except ValueError as exc:  # what train_vae refuses in the data
         raise UsageError(f"cannot train a VAE on {data_path}: {_line(exc)}") from None
     atomic_write_csv(log_path, VAE_HEADER, _vae_log_rows(history))
-    bad = [h["epoch"] for h in history if not (np.isfinite(h["train_loss"]) and np.isfinite(h["val_loss"]))]
+    bad = [h.epoch for h in history if not (np.isfinite(h.train_loss) and np.isfinite(h.val_loss))]
     if bad or not all(torch.isfinite(v).all() for v in best.values()):
         msg = f"non-finite VAE loss or weights (epochs {bad[:5]})"
-        atomic_write_text(names["failure note"], msg + "\n")
+        atomic_write_text(outputs.failure_note, msg + "\n")
         ckpt_path.unlink(missing_ok=True)  # its weights are NaN: a rerun (another seed, --max-grad-norm) starts over
-        raise NumericalFault(f"{msg}; diagnostic in {names['failure note']}; the checkpoint is removed, so a "
+        raise NumericalFault(f"{msg}; diagnostic in {outputs.failure_note}; the checkpoint is removed, so a "
                              "rerun starts over")
     # Is the latent informative? Measured on the validation split (rows the VAE never trained on).
-    _, val = split_by_episode(data["episodes"], config.val_fraction, config.seed)
-    health = vae_health(load_vae(best), data["activations"][val])
-    info = VaeInfo(point=dataset_point(data), data=str(data_path), data_sha256=digest, split_seed=config.seed,
-                   val_fraction=config.val_fraction, recording=dataset_meta(data), config=asdict(config), health=health)
+    _, val = split_by_episode(data.episodes, config.val_fraction, config.seed)
+    health = vae_health(load_vae(best), data.activations[val])
+    info = VaeInfo(point=data.point, data=str(data_path), data_sha256=digest, split_seed=config.seed,
+                   val_fraction=config.val_fraction, recording=data.meta, config=asdict(config), health=health)
     # the info file first: a VAE file (a sweep's done marker) always has the record every user of it checks
-    atomic_write_json(info_path, info.to_json(keep_nan=True))
+    atomic_write_json(outputs.info, info.to_json(keep_nan=True))
     atomic_torch_save(out, best)
     ckpt_path.unlink(missing_ok=True)
-    names["failure note"].unlink(missing_ok=True)  # an earlier diverged run's note: this rerun went through
+    outputs.failure_note.unlink(missing_ok=True)  # an earlier diverged run's note: this rerun went through
     warning = collapse_warning(health, f"VAE {out}")
     if warning:
         sys.stderr.write(warning + "\n")
-    best_epoch = min(history, key=lambda h: h["val_loss"])
-    return {"out": str(out), "epochs": len(history), "best_epoch": best_epoch["epoch"],
-            "best_val_loss": best_epoch["val_loss"], "first_val_loss": history[0]["val_loss"],
-            "config": asdict(config), "active_units": health.active_units, "recon_r2": health.recon_r2,
-            "collapsed": health.collapsed, "health": health.to_json(keep_nan=True)}
+    best_epoch = min(history, key=lambda h: h.val_loss)
+    return VaeTrainingResult(out=str(out), epochs=len(history), best_epoch=best_epoch.epoch,
+                             best_val_loss=best_epoch.val_loss, first_val_loss=history[0].val_loss,
+                             config=asdict(config), active_units=health.active_units, recon_r2=health.recon_r2,
+                             collapsed=health.collapsed, health=health)
 
 
 def _line(exc: Exception) -> str:
@@ -237,12 +240,24 @@ MIN_TSNE_POINTS = 10  # t-SNE (its perplexity must stay below the number of poin
 MAX_POINTS = 1_000_000
 
 
-def tsne_outputs(out_png: str | Path) -> dict[str, Path]:
-    """The fixed set of files ``tsne --out OUT`` writes, by role."""
+@dataclass(frozen=True)
+class TsneOutputs:
+    """The fixed set of files ``tsne --out OUT`` writes: the figure (``OUT``) and its scores (``.json``)."""
+
+    figure: Path
+    scores: Path
+
+    def by_role(self) -> dict[str, Path]:
+        """The files by the role a message names them by (``claim_outputs``'s ``{role: path}``)."""
+        return {"figure": self.figure, "scores file": self.scores}
+
+
+def tsne_outputs(out_png: str | Path) -> TsneOutputs:
+    """The files ``tsne --out OUT`` writes."""
     out = Path(out_png)
     if out.name in ("", ".", ".."):
         raise UsageError(f"--out {out} names no file")
-    return {"figure": out, "scores file": out.with_suffix(".json")}
+    return TsneOutputs(figure=out, scores=out.with_suffix(".json"))
 
 
 def _vae_split(info: VaeInfo | None, vae_path: Path, seed: int | None,
@@ -266,12 +281,12 @@ def _vae_split(info: VaeInfo | None, vae_path: Path, seed: int | None,
     return split_seed, float(next(v for v in (val_fraction, vae_frac, VAE_DEFAULTS.val_fraction) if v is not None))
 
 
-def _check_pair(info: VaeInfo | None, data: dict, data_path: Path, vae_path: Path) -> None:
+def _check_pair(info: VaeInfo | None, data: ActivationDataset, data_path: Path, vae_path: Path) -> None:
     """Refuse a dataset the VAE was not trained on (sha256, else the recording's settings: the comparison
     :func:`~.io.recording_problem` makes for every user of a VAE)."""
     if info is None:
         return
-    rec, meta = info.recording, dataset_meta(data)
+    rec, meta = info.recording, data.meta
     diff = recording_differences(rec, meta) if rec is not None and meta else []
     if rec is not None and diff:
         what = ", ".join(f"{k} (VAE: {rec.get(k)!r}, data: {meta.get(k)!r})" for k in diff)
@@ -307,22 +322,23 @@ def _is_png(path: Path) -> bool:
         return False
 
 
-def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, config: TsneConfig) -> dict:
+def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, config: TsneConfig) -> TsneResult:
     """Experiment 1: t-SNE of the validation latent means, and separation scores (latent vs raw).
 
     The validation split is the VAE's (seed and fraction from its info file; a different ``seed`` is
     refused), and the dataset must be the one it was trained on. The figure and its scores file are
-    claimed before any work; an existing scores file that is not a t-SNE result is never replaced."""
+    claimed before any work; an existing scores file that is not a t-SNE result is never replaced.
+    Returns the scores file's record, with the figure's path (as given) for its ``png``."""
 
     data_path, vae_path, out_png = Path(data_path), Path(vae_path), Path(out_png)
     if out_png.suffix.lower() != ".png":
         raise UsageError(f"--out must be a .png file, got {out_png}")
     config.validate()
     seed, max_points, val_fraction = config.seed, config.max_points, config.val_fraction
-    names = tsne_outputs(out_png)
+    outputs = tsne_outputs(out_png)
     inputs = {"activation dataset": data_path, "VAE": vae_path, "VAE's info file": vae_info_path(vae_path)}
-    claim_outputs(names, inputs)
-    scores = names["scores file"]
+    claim_outputs(outputs.by_role(), inputs)
+    scores = outputs.scores
     if scores.exists():
         old = read_json(scores, "existing scores file")
         if not (isinstance(old, dict) and all(k in old for k in TSNE_RESULT_KEYS)):
@@ -333,17 +349,17 @@ def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, c
                          "another --out")
     data = load_dataset(data_path)
     vae = load_any_vae_file(vae_path)  # any recorded network's: the pair check below ties it to this dataset
-    if vae.input_dim != data["activations"].shape[1]:
+    if vae.input_dim != data.activations.shape[1]:
         raise UsageError(f"VAE {vae_path} reads {vae.input_dim} activations; dataset {data_path} holds "
-                         f"{data['activations'].shape[1]} per row")
+                         f"{data.activations.shape[1]} per row")
     info = vae_info(vae_path)
     if info is None:  # its split and its dataset are unknown: the t-SNE could show rows the VAE trained on
         raise UsageError(f"VAE {vae_path} has no info file (the .json train-vae writes beside it): nothing says "
                          "which dataset and split it was trained on")
     seed, val_fraction = _vae_split(info, vae_path, seed, val_fraction)
     _check_pair(info, data, data_path, vae_path)
-    _, val = split_by_episode(data["episodes"], val_fraction, seed)
-    acts, labels = data["activations"][val], data["labels"][val]
+    _, val = split_by_episode(data.episodes, val_fraction, seed)
+    acts, labels = data.activations[val], data.labels[val]
     counts = np.unique(labels, return_counts=True)[1]
     if len(acts) < MIN_TSNE_POINTS or len(counts) < 2 or counts.min() < 2:
         raise UsageError(f"activation dataset {data_path}: its validation split has {len(acts)} rows and "
@@ -359,11 +375,11 @@ def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, c
                 latent=separation_scores(mu, labels, seed=seed),
                 raw_activations=separation_scores(acts, labels, seed=seed),
                 health=vae_health(vae, acts),
-            ).to_json(keep_nan=True)
+            )
             emb, idx = tsne_2d(mu, seed=seed, max_points=max_points)
         except ValueError as exc:
             raise UsageError(f"t-SNE of {data_path}: {str(exc).splitlines()[0][:200]}") from None
         plot_tsne(emb, labels[idx], out_png, title="VAE latent means (validation set), t-SNE",
-                  names=label_names(data))
-        atomic_write_json(scores, result)
-    return {**result, "png": str(out_png)}
+                  names=data.label_names)
+        atomic_write_json(scores, result.to_json(keep_nan=True))
+    return replace(result, png=str(out_png))

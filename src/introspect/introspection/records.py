@@ -7,6 +7,9 @@ summary embeds them.
 They are open records: the files they read may come from an earlier version of this code, which lacked
 a key or named one differently, so every field may be missing (None, and then left out of the JSON) and
 keys a record does not know are kept in ``other`` and written back as read.
+
+What ``collect_activations`` and ``train_vae_job`` return (:class:`RecordingResult`,
+:class:`VaeTrainingResult`) is no file: the command line prints it (``to_json(keep_nan=True)``, ``--json``).
 """
 
 from __future__ import annotations
@@ -98,3 +101,34 @@ class VaeInfo(JSONRecord):
         seed = self.split_seed if self.split_seed is not None else cfg.get("seed")
         fraction = self.val_fraction if self.val_fraction is not None else cfg.get("val_fraction")
         return seed, fraction
+
+
+@dataclass(frozen=True)
+class RecordingResult(JSONRecord):
+    """What ``collect_activations`` recorded: its rows, episodes, their driver and success rate, the rows of
+    each behaviour, and the dataset file (``collect-activations --json``)."""
+
+    rows: int
+    episodes: int
+    driver: str
+    success: float  # the share of recorded episodes that succeeded
+    per_label: dict[str, int]  # rows by behaviour
+    out: str
+
+
+@dataclass(frozen=True)
+class VaeTrainingResult(JSONRecord):
+    """What ``train_vae_job`` trained (``train-vae --json``): the VAE file, its epochs, the best one (whose
+    weights it holds) and the first one's validation loss, the config, and its health on the validation
+    rows (its active units, R² and collapse repeated at the top)."""
+
+    out: str
+    epochs: int
+    best_epoch: int
+    best_val_loss: float
+    first_val_loss: float
+    config: dict[str, Any]  # ``asdict(VAEConfig)``
+    active_units: int | None
+    recon_r2: float | None
+    collapsed: bool | None
+    health: VaeHealth

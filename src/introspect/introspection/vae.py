@@ -237,20 +237,38 @@ def _clone_state(state: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     return {k: v.detach().clone() for k, v in state.items()}
 
 
+@dataclass(frozen=True)
+class EpochLog:
+    """One epoch of VAE training (a row of the loss log): its number, from 1, and its mean loss per row."""
+
+    epoch: int
+    train_loss: float
+    val_loss: float
+
+    def to_checkpoint(self) -> dict[str, float]:
+        """The row in a checkpoint's ``history``: plain numbers, for ``torch.load(weights_only=True)``."""
+        return asdict(self)
+
+    @classmethod
+    def from_checkpoint(cls, row: Mapping[str, Any]) -> EpochLog:
+        """A row of a checkpoint's ``history`` (checked by :func:`~.checkpoint.checkpoint_problem`)."""
+        return cls(epoch=int(row["epoch"]), train_loss=float(row["train_loss"]), val_loss=float(row["val_loss"]))
+
+
 def train_vae(
     activations: np.ndarray,
     episodes: np.ndarray,
     config: VAEConfig | None = None,
     progress: bool = False,
-    on_epoch: Callable[[dict[str, float]], None] | None = None,
+    on_epoch: Callable[[EpochLog], None] | None = None,
     resume: Mapping[str, Any] | None = None,
     checkpoint_fn: Callable[[dict[str, Any]], None] | None = None,
-) -> tuple[dict[str, torch.Tensor], list[dict[str, float]]]:
+) -> tuple[dict[str, torch.Tensor], list[EpochLog]]:
     """Train the VAE; return the best-validation-loss state dict and the per-epoch history.
 
-    History rows are ``{"epoch", "train_loss", "val_loss"}`` (epoch counts from 1).
     ``on_epoch(row)`` is called after every epoch; ``checkpoint_fn(ckpt)`` gets a dict of
-    tensors and primitives only (``torch.load(weights_only=True)`` can read it back) and
+    tensors and primitives only (``torch.load(weights_only=True)`` can read it back; its ``history``
+    is :meth:`EpochLog.to_checkpoint`'s dicts) and
     ``train_vae(..., resume=ckpt)`` continues from it bit-identically to an uninterrupted run: of the
     checkpoint's config, or of more epochs (:data:`RESUMABLE_FIELDS`). A checkpoint that cannot resume
     this run (another config, past ``epochs``, contents that do not fit) is a :class:`CheckpointError`
@@ -283,7 +301,7 @@ def train_vae(
     start_epoch = 0
     best_val = math.inf
     best_state = _clone_state(vae.state_dict())
-    history: list[dict[str, float]] = []
+    history: list[EpochLog] = []
 
     if resume is not None:
         problem = checkpoint_problem(resume, config, vae, optimizer, gen)
@@ -295,7 +313,7 @@ def train_vae(
         start_epoch = int(resume["epoch"])
         best_val = float(resume["best_val_loss"])
         best_state = _clone_state(resume["best_state"])
-        history = [dict(r) for r in resume["history"]]
+        history = [EpochLog.from_checkpoint(r) for r in resume["history"]]
 
     epochs = range(start_epoch, config.epochs)
     bar = None
@@ -323,15 +341,15 @@ def train_vae(
         # needs no state in the checkpoint.
         val_gen = torch.Generator().manual_seed(config.seed + 1)
         val_loss = _mean_loss(vae, x_val, config.batch_size, val_gen, config.kl_reduction)
-        row = {"epoch": epoch + 1, "train_loss": total / n, "val_loss": val_loss}
+        row = EpochLog(epoch=epoch + 1, train_loss=total / n, val_loss=val_loss)
         history.append(row)
         if val_loss < best_val:
             best_val = val_loss
             best_state = _clone_state(vae.state_dict())
         if bar is not None:
-            bar.set_postfix(train=f"{row['train_loss']:.4f}", val=f"{val_loss:.4f}")
+            bar.set_postfix(train=f"{row.train_loss:.4f}", val=f"{val_loss:.4f}")
         if on_epoch is not None:
-            on_epoch(dict(row))
+            on_epoch(row)
         if checkpoint_fn is not None:
             checkpoint_fn(
                 {
@@ -340,7 +358,7 @@ def train_vae(
                     "epoch": epoch + 1,
                     "best_state": _clone_state(best_state),
                     "best_val_loss": best_val,
-                    "history": [dict(r) for r in history],
+                    "history": [r.to_checkpoint() for r in history],
                     "rng_state": gen.get_state(),
                     "config": asdict(config),
                 }
