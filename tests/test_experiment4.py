@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict, replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -165,3 +166,13 @@ def test_a_phase_the_records_never_leave_is_not_scored():
     one_phase = replace(record, phase=np.zeros_like(record.phase))
     table = phase_table(Pool([one_phase]), "fixed order", 0.0, 5, 0, False)
     assert table.cells == [] and table.note == "not scored: every row has the one label 0"
+
+
+@pytest.mark.parametrize("name", ["fe-shipped", "fe-approach-10000"])
+def test_a_committed_study_preset_resumes_its_published_sweep(name):
+    """The study presets run experiment 2 only: each is the preset its published sweep folder recorded, so
+    the documented command resumes that folder rather than refusing it."""
+    repo = Path(__file__).resolve().parents[1]
+    mine = preset_from_dict(json.loads((repo / f"scripts/presets/{name}.json").read_text()))
+    recorded = preset_from_dict(json.loads((repo / f"docs/baseline/{name}/{PRESET_FILE}").read_text()), recorded=True)
+    assert mine == recorded and mine.exp4_episodes == 0
