@@ -5,7 +5,8 @@
     python scripts/sweep_identity.py compare BEFORE AFTER
 
 ``compare`` checks that every ``.csv``, ``.npz`` and ``.pt`` file is byte-identical (the same set of
-files on both sides) and that ``summary.json`` is equal apart from its cost and machine records.
+files on both sides) and that ``summary.json`` is equal apart from its cost and machine records (each read
+as this version's record, so a summary of an older schema compares by its numbers, not its spelling).
 Exit status 0 when identical, 1 with one line per difference otherwise.
 """
 
@@ -14,6 +15,8 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
+
+from introspect.experiments.analysis.summary import SweepSummary
 
 ARTIFACTS = (".csv", ".npz", ".pt")
 SUMMARY_VOLATILE = ("sweep_cost", "machine")  # what a rerun may change: time spent, where it ran
@@ -29,7 +32,7 @@ def run(which: str, out: str) -> None:
 
 
 def _summary(root: Path) -> dict:
-    data = json.loads((root / "summary.json").read_text())
+    data = SweepSummary.from_json(json.loads((root / "summary.json").read_text())).to_json()
     return {k: v for k, v in data.items() if k not in SUMMARY_VOLATILE}
 
 

@@ -49,13 +49,15 @@ def _block(noise, variants, final_gain=None):
 
 
 def _summary(exp2=None, exp3=None, vae=None) -> SweepSummary:
-    s = {"schema_version": 1, "threshold": 0.8, "baseline": "bbrl", "variant_order": [], "variant_labels": {},
+    """A summary.json document (schema 2) read back: ``exp3`` experiment 3's blocks, ``vae`` {noise: health}."""
+    s = {"schema_version": 2, "threshold": 0.8, "baseline": "bbrl", "variant_order": [], "variant_labels": {},
          "decision_points": ["approach", "grasp", "retract"], "value_window": 50, "experiment2": exp2,
          "experiment3": None, "failed": [], "n_runs": {"used": 0, "failed": 0}}
     if exp3 is not None:
-        s["experiment3"] = {"noise_levels": sorted(float(k) for k in exp3), "by_noise": exp3}
+        exp3 = sorted(exp3, key=lambda blk: blk["noise"])
+        s["experiment3"] = {"noise_levels": [blk["noise"] for blk in exp3], "by_noise": exp3}
     if vae is not None:
-        s["vae"] = vae
+        s["vae"] = [{"noise": noise, "health": h} for noise, h in sorted(vae.items())]
     return SweepSummary.from_json(s)
 
 
@@ -126,11 +128,11 @@ def test_a_mostly_locked_bbrl_gets_no_agree_on_any_bbrl_row():
                                      for p, x in (("approach", 1.0), ("grasp", 0.5), ("retract", 0.25))}})
     exp2["welch_vs_bbrl"] = {v: {"p": 0.001, "t": 5.0, "n_a": 10, "n_b": 10, "mean_a": 0.8, "mean_b": 0.25}
                              for v in variants if v != "bbrl"}
-    exp3 = {}
+    exp3 = []
     for noise in claims.EXP3_LEVELS:
         vs = {"bbrl": _outcomes(_group(None, curve=[0.2] * 11, final=0.2), 6)}
         vs.update({v: _outcomes(_group(600, curve=curve, final=0.95), 0) for v in claims.EXP3_VARIANTS})
-        exp3[claims.noise_key(noise)] = _block(noise, vs, final_gain={v: 0.7 for v in claims.EXP3_VARIANTS})
+        exp3.append(_block(noise, vs, final_gain={v: 0.7 for v in claims.EXP3_VARIANTS}))
     rows = _rows(_summary(exp2=exp2, exp3=exp3))
     about_bbrl = [c.key for c in claims.CLAIMS if "bbrl" in c.variants]
     assert {c.key for c in claims.CLAIMS if c.vs_bbrl} <= set(about_bbrl)
@@ -144,7 +146,7 @@ def test_a_mostly_locked_bbrl_gets_no_agree_on_any_bbrl_row():
     exp2["variants"]["bbrl"]["episodes_to_threshold_seeds"]["n_reached"] = 4
     assert _rows(_summary(exp2=exp2, exp3=exp3))["welch_means_fe"].agree is True
     # experiment 3's BBRL not locked but never at 80 % in any seed: still no baseline
-    for blk in exp3.values():
+    for blk in exp3:
         blk["variants"]["bbrl"]["seed_outcomes"]["locked"] = 0
     rows = _rows(_summary(exp2=exp2, exp3=exp3))
     assert {k: (rows[k].agree, rows[k].note) for k in rows if k.startswith("exp3_")
@@ -164,20 +166,20 @@ def test_best_variant_and_gain_ignore_the_control():
     assert rows["introspection_success_gain"].agree is True  # |4.0 - 3.6| <= 3
 
 
-def _exp3(noise_key, groups, final_gain=None):
-    return {noise_key: _block(float(noise_key), groups, final_gain)}
+def _exp3(noise, groups, final_gain=None):
+    return [_block(noise, groups, final_gain)]
 
 
 def test_exp3_converges_faster():
     def verdict(e_v, e_b):
         # some bbrl seeds reach 80 % on their own curves (it learns), whether or not its mean curve does
-        s = _summary(exp3=_exp3("0.05", {"bbrl": _group(e_b, reached=2), "means": _group(e_v)}))
+        s = _summary(exp3=_exp3(0.05, {"bbrl": _group(e_b, reached=2), "means": _group(e_v)}))
         return _rows(s)["exp3_0.05_means_faster"]
 
     assert verdict(400, 1200).agree is True
     assert verdict(400, 1200).ours == "400 vs 1200"
     assert verdict(400, None).agree is True  # bbrl's mean curve never reaches 80 %
-    no_seed = _summary(exp3=_exp3("0.05", {"bbrl": _group(None, reached=0), "means": _group(400)}))
+    no_seed = _summary(exp3=_exp3(0.05, {"bbrl": _group(None, reached=0), "means": _group(400)}))
     assert _rows(no_seed)["exp3_0.05_means_faster"].agree is None  # no bbrl seed ever did: no baseline
     assert verdict(1200, 400).agree is False
     assert verdict(400, 400).agree is False  # not faster
@@ -185,7 +187,7 @@ def test_exp3_converges_faster():
     assert verdict(None, None).agree is None  # neither: cannot tell
     assert _rows(_summary())["exp3_0.05_means_faster"].agree is None  # not run
     # the 10 % row reads its own level
-    s = _summary(exp3=_exp3("0.1", {"bbrl": _group(1000), "means": _group(200)}))
+    s = _summary(exp3=_exp3(0.1, {"bbrl": _group(1000), "means": _group(200)}))
     assert _rows(s)["exp3_0.1_means_faster"].agree is True and _rows(s)["exp3_0.05_means_faster"].agree is None
 
 
@@ -193,7 +195,7 @@ def test_exp3_higher_throughout_rule():
     base = [0.3] * 11
 
     def verdict(curve):
-        s = _summary(exp3=_exp3("0.1", {"bbrl": _group(curve=base, reached=1), "means_fe": _group(curve=curve)}))
+        s = _summary(exp3=_exp3(0.1, {"bbrl": _group(curve=base, reached=1), "means_fe": _group(curve=curve)}))
         return _rows(s)["exp3_0.1_means_fe_higher_throughout"]
 
     above_10 = [0.2] + [0.6] * 10  # >= bbrl at 10/11 = 90.9 % of the points
@@ -206,23 +208,23 @@ def test_exp3_higher_throughout_rule():
 
 def test_exp3_final_and_the_2c_exception():
     groups = {"bbrl": _group(reached=3), "means_fe": _group(), "means_logvar": _group()}
-    rows = _rows(_summary(exp3=_exp3("0.05", groups, {"means_fe": 0.10, "means_logvar": 0.10})))
+    rows = _rows(_summary(exp3=_exp3(0.05, groups, {"means_fe": 0.10, "means_logvar": 0.10})))
     assert rows["exp3_0.05_means_fe_final"].agree is True and rows["exp3_0.05_means_fe_final"].ours == 10
     assert rows["exp3_0.05_means_logvar_final"].paper == "not higher"
     assert rows["exp3_0.05_means_logvar_final"].agree is False  # 2C ended higher: disagrees with the paper
-    rows = _rows(_summary(exp3=_exp3("0.05", groups, {"means_fe": -0.02, "means_logvar": -0.02})))
+    rows = _rows(_summary(exp3=_exp3(0.05, groups, {"means_fe": -0.02, "means_logvar": -0.02})))
     assert rows["exp3_0.05_means_fe_final"].agree is False
     assert rows["exp3_0.05_means_logvar_final"].agree is True
 
 
 def test_collapsed_vae_marks_dependent_claims():
     exp2 = _block(0.0, {"bbrl": _group(None), "means_fe": _group(700)})
-    vae = {"0": {"active_units": 2, "latent": 50, "collapsed": False}}  # < 5 active units counts as collapsed
+    vae = {0.0: {"active_units": 2, "latent": 50, "collapsed": False}}  # < 5 active units counts as collapsed
     rows = _rows(_summary(exp2=exp2, vae=vae))
     assert rows["means_fe_episodes_to_80"].vae_collapsed is True
     assert rows["bbrl_episodes_to_80"].vae_collapsed is False  # bbrl reads no VAE
     assert rows["exp3_0.05_means_fe_faster"].vae_collapsed is False  # another level's VAE
-    healthy = _rows(_summary(exp2=exp2, vae={"0": {"active_units": 18, "latent": 50, "collapsed": False}}))
+    healthy = _rows(_summary(exp2=exp2, vae={0.0: {"active_units": 18, "latent": 50, "collapsed": False}}))
     assert not any(r.vae_collapsed for r in healthy.values())
 
 
@@ -264,6 +266,7 @@ def test_the_committed_summary_keeps_its_verdicts():
     rows = claims.evaluate_claims(summary)
     assert [r.key for r in rows] == list(COMMITTED_VERDICTS)
     assert {r.key: r.agree for r in rows} == COMMITTED_VERDICTS
+    assert claims.evaluate_claims(SweepSummary.from_json(summary.to_json())) == rows  # schema 1 read, 2 written
     assert all(isinstance(r, claims.ClaimRow) for r in rows)
     assert [g.variant for g in claims.control_gains(summary)] == ["means_fe", "means", "means_logvar", "sample"]
 
@@ -288,7 +291,7 @@ def test_a_row_that_cannot_be_told_says_what_it_needs_and_which_preset_tells_it(
     welch = _rows(_summary(exp2=exp2))["welch_means_fe"]
     assert (welch.agree, welch.need, welch.told_by) == (None, Need.SEEDS, "quick")
     # a baseline that never learned: a preset with more of it
-    no_seed = _summary(exp3=_exp3("0.05", {"bbrl": _group(None, n=3, reached=0, last=2000), "means": _group(400, n=3)}))
+    no_seed = _summary(exp3=_exp3(0.05, {"bbrl": _group(None, n=3, reached=0, last=2000), "means": _group(400, n=3)}))
     row = _rows(no_seed)["exp3_0.05_means_faster"]
     assert (row.agree, row.need, row.told_by) == (None, Need.BASELINE, "paper")
     assert row.note.startswith("cannot tell at this scale: needs a baseline that learns")

@@ -189,8 +189,8 @@ def test_summarize_sweep(sweep):
     # experiment 3 per noise level
     exp3 = summary["experiment3"]
     assert exp3["noise_levels"] == [0.05, 0.1]
-    assert set(exp3["by_noise"]) == {"0.05", "0.1"}
-    for blk in exp3["by_noise"].values():
+    assert [blk["noise"] for blk in exp3["by_noise"]] == [0.05, 0.1]
+    for blk in exp3["by_noise"]:
         assert list(blk["variants"]) == list(EXP3)
         assert blk["variants"]["means_fe"]["episodes_to_threshold"] == 100
     # failed runs listed and excluded
@@ -319,7 +319,7 @@ def test_summary_has_seed_curves_and_control(sweep):
     assert g.seed_outcomes.reached == 3 and g.seed_outcomes.locked == 0
     assert set(exp2.welch_vs_bbrl_scaled) == set(VARIANTS) - {"bbrl", "bbrl_scaled"}
     assert exp2.differences_vs_bbrl_scaled["means"].mean_success_gain.diff is not None
-    assert summary.experiment3.by_noise["0.05"].welch_vs_bbrl_scaled == {}  # no control there
+    assert summary.experiment3.at(0.05).welch_vs_bbrl_scaled == {}  # no control there
     assert len(g.value_curves.at("grasp")) == len(g.value_curves.episodes) == len(g.train_curves.reward) == 200
 
 
@@ -333,7 +333,7 @@ def _health(active, collapsed=None):
 def test_report_vae_health_cost_and_collapse_warning(sweep, tmp_path):
     _, _, summary = sweep
     doc = summary.to_json()
-    doc["vae"] = {"0": _health(18), "0.05": _health(16), "0.1": _health(20)}
+    doc["vae"] = [{"noise": n, "health": _health(a)} for n, a in ((0.0, 18), (0.05, 16), (0.1, 20))]
     doc["sweep_cost"] = {"workers": 2, "wall_seconds": 1234.0, "busy_core_seconds": 2300.0, "efficiency": 0.93,
                          "physics_seconds": 900.0, "physics_ratio": 0.39,
                          "by_kind": {"choreographer": {"count": 80, "core_seconds": 2000.0, "share": 0.87,
@@ -352,7 +352,7 @@ def test_report_vae_health_cost_and_collapse_warning(sweep, tmp_path):
     assert "Locked seeds:" in md and " locked seeds |" in md and " seeds reaching 80 % |" in md
 
     # the noise-0 VAE collapsed: a warning at the top, every variant but bbrl marked with a footnote
-    doc["vae"]["0"] = _health(2)
+    doc["vae"][0]["health"] = _health(2)
     html_path, md_path = report.write_report(tmp_path / "bad", SweepSummary.from_json(doc), figs, RunMeta())
     md = md_path.read_text()
     assert "WARNING" in md and md.index("WARNING") < md.index("## Run")

@@ -26,11 +26,6 @@ def noise_folder(noise: float) -> str:
     return f"noise_{noise:.2f}"
 
 
-def noise_key(noise: float) -> str:
-    """A noise level as the summary's key: ``0.05 -> "0.05"``, ``0.1 -> "0.1"``, ``0 -> "0"``."""
-    return f"{float(noise):g}"
-
-
 class GroupKey(NamedTuple):
     """One group of the statistics: the seeds of one (experiment, noise level, variant)."""
 

@@ -16,8 +16,14 @@ from introspect.experiments.analysis.meta import RunMeta
 from introspect.experiments.analysis.report import REPORT_HTML, REPORT_MD, SUMMARY_JSON, build_report, write_summary
 from introspect.experiments.analysis.report.figures import EXP4_FIGURE
 from introspect.experiments.analysis.summarize import summarize_sweep
-from introspect.experiments.analysis.summary import Experiment4, MonitoredRecord, NoiseBlock, SweepSummary
-from introspect.experiments.layout import SweepLayout, noise_key
+from introspect.experiments.analysis.summary import (
+    Experiment4,
+    MonitoredRecord,
+    NoiseBlock,
+    NoiseVaeHealth,
+    SweepSummary,
+)
+from introspect.experiments.layout import SweepLayout
 from introspect.experiments.presets import PRESET_FILE, Preset, preset_from_dict
 from introspect.experiments.sweep.cost import sweep_cost
 from introspect.experiments.sweep.engine import run_mismatch, unplanned_runs
@@ -25,7 +31,7 @@ from introspect.experiments.sweep.failures import FailedJob
 from introspect.experiments.sweep.plan import Job, Monitored, MonitorSpec, PredictSpec, plan, runs_by_group
 from introspect.fileio import atomic_write_json, check_writable_dir, os_fault
 from introspect.introspection.io import vae_info
-from introspect.introspection.records import TsneResult, VaeHealth
+from introspect.introspection.records import TsneResult
 from introspect.loading import read_json, read_json_dict
 from introspect.machine import machine_info
 from introspect.monitor.jobs import FIGURE_FILE, MonitorResult
@@ -33,16 +39,16 @@ from introspect.monitor.tasks import StateTables
 from introspect.records import scalar_problem
 
 
-def _vae_health_records(root: Path, preset: Preset) -> dict[str, VaeHealth]:
-    """Each noise level's VAE health, as its training recorded it (an unreadable record is left out)."""
-    out = {}
-    for noise in preset.noise_levels():
+def _vae_health_records(root: Path, preset: Preset) -> list[NoiseVaeHealth]:
+    """Each noise level's VAE health, as its training recorded it, by noise (an unreadable record is left out)."""
+    out = []
+    for noise in sorted(set(preset.noise_levels())):
         try:
             info = vae_info(root / layout.vae_file(noise))
         except UsageError:
             continue
         if info is not None and info.health is not None:
-            out[noise_key(noise)] = info.health
+            out.append(NoiseVaeHealth(noise, info.health))
     return out
 
 

@@ -47,7 +47,6 @@ from introspect.experiments.analysis.summary import (
     SweepSummary,
     vae_collapsed,
 )
-from introspect.experiments.layout import noise_key
 from introspect.records import JSONRecord, to_jsonable
 
 __all__ = ["CLAIMS", "Claim", "ClaimRow", "ControlGain", "Measurement", "Rule", "Undecided", "control_gains",
@@ -123,7 +122,7 @@ def _block(summary: SweepSummary, exp: int, noise: float) -> NoiseBlock:
     if exp == 2:
         blk = summary.experiment2
     else:
-        blk = summary.experiment3.by_noise.get(noise_key(noise)) if summary.experiment3 else None
+        blk = summary.experiment3.at(noise) if summary.experiment3 else None
     if blk is None:
         raise Undecided(f"experiment {exp}" + (f" at noise {noise:g}" if exp != 2 else "") + " not run")
     return blk
@@ -271,7 +270,7 @@ def final_gain(variant: str, noise: float, exp: int = 3) -> Callable[[SweepSumma
 
 
 def _exp3_rows(noise: float) -> list[Claim]:
-    at, k = f"at {100 * noise:g} % noise", noise_key(noise)
+    at, k = f"at {100 * noise:g} % noise", f"{noise:g}"  # k: the level in the rows' keys, "0.05"
     rows = []
     for v in EXP3_VARIANTS:
         n = PAPER_NAMES[v]
@@ -396,5 +395,5 @@ def control_gains(summary: SweepSummary) -> list[ControlGain]:
             v, None if gb is None else 100 * gb, 100 * gc,
             tuple(None if x is None else 100 * x for x in (vs_c.ci or (None, None))),
             gc / gb if gb is not None and gb > _EPS else None, welch_c.p if welch_c else None,
-            vae_collapsed(summary, float(blk.noise or 0.0))))
+            vae_collapsed(summary, blk.noise)))
     return rows

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from introspect.choreographer import PAPER_VARIANTS
 from introspect.experiments.analysis.rules import Need, Verdict
-from introspect.experiments.analysis.summary import NoiseBlock
+from introspect.experiments.analysis.summary import NoiseBlock, same_noise
 from introspect.experiments.presets import PRESETS
 
 __all__ = ["preset_that_tells", "scale_of", "told_by_text"]
@@ -33,7 +33,7 @@ def preset_that_tells(experiment: int, noise: float, variants: tuple[str, ...], 
         if experiment == 2:
             p_seeds, p_episodes, p_variants = p.exp2_seeds, p.episodes, p.exp2_variants
         else:
-            if noise not in p.exp3_noise or p.exp3_seeds <= 0:
+            if not any(same_noise(noise, n) for n in p.exp3_noise) or p.exp3_seeds <= 0:
                 continue
             p_seeds, p_episodes, p_variants = p.exp3_seeds, p.exp3_episodes or p.episodes, p.exp3_variants
         if not set(variants) <= set(p_variants) and variants != PAPER_VARIANTS:

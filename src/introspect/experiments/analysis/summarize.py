@@ -62,7 +62,7 @@ from introspect.experiments.analysis.summary import (
     ValueCurves,
     Welch,
 )
-from introspect.experiments.layout import GroupKey, noise_key
+from introspect.experiments.layout import GroupKey
 from introspect.records import to_jsonable
 
 CURVE_DECIMALS = 6
@@ -271,13 +271,12 @@ def summarize_sweep(
                 failed.append(FailedRun(exp, noise, variant, str(run_dir), problem.reason, problem.incomplete))
                 continue
             grouped.setdefault(exp, {}).setdefault(noise, {}).setdefault(variant, []).append(run)
-    blocks = {exp: {noise_key(nz): _block(nz, grouped[exp][nz], threshold, n_resamples, seed)
-                    for nz in sorted(grouped[exp])} for exp in grouped}
+    blocks = {exp: [_block(nz, grouped[exp][nz], threshold, n_resamples, seed) for nz in sorted(grouped[exp])]
+              for exp in grouped}
     exp2, exp3, extra = None, None, None
     if 2 in blocks:
-        first, *rest = blocks[2]
-        exp2 = blocks[2][first]
-        extra = {k: blocks[2][k] for k in rest} or None
+        exp2, *rest = blocks[2]
+        extra = rest or None
     if 3 in blocks:
         exp3 = NoiseExperiment(sorted(grouped[3]), blocks[3])
     used = sum(len(runs) for levels in grouped.values() for vs in levels.values() for runs in vs.values())

@@ -4,12 +4,18 @@
 ``summary.json`` document (NaN → null), and ``SweepSummary.from_json`` reads one back, so the
 report, the claims and a user's notebook read the same record. Each value is the JSON-ready
 number (None where missing); the numbers come from :mod:`.stats` on arrays.
+
+What is per noise level is a list of records, each carrying its noise level as a number, sorted by it;
+:func:`same_noise` is the one comparison of two levels. Schema 1 keyed them by strings (``"0.05"``, the
+VAE health also ``"noise_0.05"``): ``SweepSummary.from_json`` converts such a document, and only there is
+a noise level read from a string.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol, TypeVar
 
 from introspect.choreographer import VARIANTS
 from introspect.experiments.sweep.cost import SweepCost
@@ -20,7 +26,8 @@ from introspect.monitor.jobs import MonitorResult
 from introspect.monitor.tasks import StateTables
 from introspect.records import OMIT_NONE, JSONRecord
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: noise levels as numbers in lists of records; 1 (still read): as string keys
+NOISE_TOLERANCE = 1e-9  # two noise levels closer than this are the same level
 BASELINE = "bbrl"
 CONTROL = "bbrl_scaled"  # our scaling control (not in the paper): bbrl with fc2 standardised
 VARIANT_ORDER: tuple[str, ...] = VARIANTS  # the report's order
@@ -173,10 +180,44 @@ class NoiseBlock(JSONRecord):
     best_variant_by_mean_success: str | None
 
 
+class NoiseRecord(Protocol):
+    """A record of one noise level (a :class:`NoiseBlock`, a :class:`NoiseVaeHealth`)."""
+
+    @property
+    def noise(self) -> float: ...
+
+
+NoiseRecordT = TypeVar("NoiseRecordT", bound=NoiseRecord)
+
+
+def same_noise(a: float, b: float) -> bool:
+    """Are ``a`` and ``b`` the same noise level (within :data:`NOISE_TOLERANCE`)?"""
+    return abs(float(a) - float(b)) < NOISE_TOLERANCE
+
+
+def at_noise(records: Sequence[NoiseRecordT], noise: float) -> NoiseRecordT | None:
+    """The record of ``records`` at noise level ``noise``, or None."""
+    return next((r for r in records if same_noise(r.noise, noise)), None)
+
+
 @dataclass(frozen=True)
 class NoiseExperiment(JSONRecord):
+    """Experiment 3: its noise levels, and a block per level (sorted by noise)."""
+
     noise_levels: list[float]
-    by_noise: dict[str, NoiseBlock]
+    by_noise: list[NoiseBlock]
+
+    def at(self, noise: float) -> NoiseBlock | None:
+        """The block at noise level ``noise``, or None."""
+        return at_noise(self.by_noise, noise)
+
+
+@dataclass(frozen=True)
+class NoiseVaeHealth(JSONRecord):
+    """The health of the VAE trained at one noise level."""
+
+    noise: float
+    health: VaeHealth
 
 
 @dataclass(frozen=True)
@@ -219,7 +260,7 @@ class Experiment4(JSONRecord):
 @dataclass(frozen=True)
 class SweepSummary(JSONRecord):
     """``summary.json``. The blocks come from the runs; ``experiment1`` (the t-SNE), ``vae`` (each
-    noise level's VAE health, by noise key), ``sweep_cost``, ``machine``, ``unplanned_runs``,
+    noise level's VAE health, sorted by noise), ``sweep_cost``, ``machine``, ``unplanned_runs``,
     ``failed_jobs`` (each job that failed when the sweep last ran it, with its fault; left out when none
     did) and ``experiment4`` (the monitor's records and tables) are the sweep's records. ``machine`` stays
     a dict: what :func:`introspect.machine.machine_info` finds, whose keys depend on the platform and the
@@ -238,10 +279,11 @@ class SweepSummary(JSONRecord):
     experiment3: NoiseExperiment | None
     failed: list[FailedRun]
     n_runs: RunCounts
-    experiment2_extra_noise: dict[str, NoiseBlock] | None = field(default=None, metadata=OMIT_NONE)
+    # experiment 2's runs at other noise levels than its first (sorted by noise)
+    experiment2_extra_noise: list[NoiseBlock] | None = field(default=None, metadata=OMIT_NONE)
     unplanned_runs: list[str] | None = field(default=None, metadata=OMIT_NONE)
     experiment1: TsneResult | None = field(default=None, metadata=OMIT_NONE)
-    vae: dict[str, VaeHealth] | None = field(default=None, metadata=OMIT_NONE)
+    vae: list[NoiseVaeHealth] | None = field(default=None, metadata=OMIT_NONE)
     sweep_cost: SweepCost | None = field(default=None, metadata=OMIT_NONE)
     machine: dict[str, Any] | None = field(default=None, metadata=OMIT_NONE)
     failed_jobs: list[FailedJob] | None = field(default=None, metadata=OMIT_NONE)
@@ -249,39 +291,74 @@ class SweepSummary(JSONRecord):
     experiment2_by_draw: list[NoiseBlock] | None = field(default=None, metadata=OMIT_NONE)
     experiment4: Experiment4 | None = field(default=None, metadata=OMIT_NONE)
 
+    @classmethod
+    def from_json(cls, d: Mapping) -> SweepSummary:
+        """A ``summary.json`` document of this schema or of schema 1 (converted), as this schema's record."""
+        return super().from_json(_upgraded(d))
+
+
+# ----------------------------------------------------------------------------- schema 1
+def _schema1_noise(key: str) -> float:
+    """The noise level of a schema-1 key (``"0.05"``, or the older ``"noise_0.05"``)."""
+    try:
+        return float(str(key).removeprefix("noise_"))
+    except ValueError:
+        raise ValueError(f"SweepSummary: schema-1 key {key!r} names no noise level") from None
+
+
+def _block_noise(block: Any) -> float:
+    """A noise block's own level (parsed JSON), to sort by."""
+    noise = block.get("noise") if isinstance(block, Mapping) else None
+    if isinstance(noise, bool) or not isinstance(noise, (int, float)):
+        raise ValueError(f"SweepSummary: a noise block's noise is {noise!r}, not a number")
+    return float(noise)
+
+
+def _blocks_sorted(blocks: Any) -> Any:
+    """Schema 1's noise blocks by key as schema 2's list, sorted by each block's own level."""
+    return sorted(blocks.values(), key=_block_noise) if isinstance(blocks, Mapping) else blocks
+
+
+def _upgraded(d: Mapping) -> Mapping:
+    """``d`` in this schema: a schema-1 document's string-keyed noise levels as lists of records."""
+    version = d.get("schema_version")
+    if version == SCHEMA_VERSION:
+        return d
+    if version != 1:
+        raise ValueError(f"SweepSummary: schema_version {version!r}; this version reads 1 and {SCHEMA_VERSION}")
+    out = {**d, "schema_version": SCHEMA_VERSION}
+    exp3 = d.get("experiment3")
+    if isinstance(exp3, Mapping):
+        out["experiment3"] = {**exp3, "by_noise": _blocks_sorted(exp3.get("by_noise"))}
+    if "experiment2_extra_noise" in d:
+        out["experiment2_extra_noise"] = _blocks_sorted(d["experiment2_extra_noise"])
+    vae = d.get("vae")
+    if isinstance(vae, Mapping):
+        levels = {k: _schema1_noise(k) for k in vae}
+        out["vae"] = [{"noise": levels[k], "health": vae[k]} for k in sorted(vae, key=lambda k: (levels[k], k))]
+    return out
+
 
 # ----------------------------------------------------------------------------- reading a summary
-def vae_noise_level(key: str) -> float:
-    """The noise level of a ``SweepSummary.vae`` key (``"0.05"``, or the older ``"noise_0.05"``); ValueError
-    if it names none."""
-    return float(str(key).replace("noise_", ""))
-
-
-def _recorded_vae_health(summary: SweepSummary, noise: float) -> VaeHealth | None:
+def vae_health_at(summary: SweepSummary, noise: float) -> VaeHealth | None:
     """The health of the VAE used at ``noise``, or None."""
-    for k, h in (summary.vae or {}).items():
-        try:
-            level = vae_noise_level(k)
-        except ValueError:
-            continue
-        if abs(level - float(noise)) < 1e-9:
-            return h
-    return None
+    found = at_noise(summary.vae or [], noise)
+    return found.health if found is not None else None
 
 
 def collapse_threshold(summary: SweepSummary) -> int:
     """Fewer active units than this and a VAE counts as collapsed: the rule its health records
     (``introspection.health.COLLAPSED_BELOW`` when it was trained; today's for older summaries)."""
-    for h in (summary.vae or {}).values():
-        if isinstance(h.collapsed_below, int):
-            return h.collapsed_below
+    for vae in summary.vae or []:
+        if isinstance(vae.health.collapsed_below, int):
+            return vae.health.collapsed_below
     return COLLAPSED_BELOW
 
 
 def vae_collapsed(summary: SweepSummary, noise: float) -> bool:
     """Is the VAE at ``noise`` collapsed (``collapsed`` set, or fewer active units than the rule's)?
     False when the summary holds no health for it."""
-    h = _recorded_vae_health(summary, noise)
+    h = vae_health_at(summary, noise)
     if h is None:
         return False
     au = h.active_units

@@ -36,13 +36,7 @@ from introspect.experiments.analysis.report.numbers import (
     value_text,
     wall_time,
 )
-from introspect.experiments.analysis.report.reading import (
-    in_report_order,
-    noise_of,
-    noise_text,
-    vae_health_items,
-    variant_label,
-)
+from introspect.experiments.analysis.report.reading import in_report_order, noise_text, variant_label
 from introspect.experiments.analysis.results import DECISION_POINTS
 from introspect.experiments.analysis.stats import LOCK_RULE
 from introspect.experiments.analysis.summary import (
@@ -137,7 +131,7 @@ def _footnote(noises: Sequence[str], below: int) -> Paragraph:
 
 
 def _collapsed_levels(summary: SweepSummary) -> list[str]:
-    return [noise_text(k) for k, _ in vae_health_items(summary) if vae_collapsed(summary, noise_of(k))]
+    return [noise_text(vae.noise) for vae in summary.vae or [] if vae_collapsed(summary, vae.noise)]
 
 
 # --------------------------------------------------------------------------- the sections
@@ -214,19 +208,19 @@ def _exp1_items(summary: SweepSummary, figures: Sequence[Path]) -> list[Block]:
         rows = [_scores_row("VAE latent means (50)", exp1.latent),
                 _scores_row("raw activations (256)", exp1.raw_activations)]
         items.append(Table(["representation", "k-NN accuracy", "chance", "silhouette"], rows))
-    health = vae_health_items(summary)
+    health = summary.vae or []
     if health:
         rows = []
-        for k, h in health:
-            collapsed = vae_collapsed(summary, noise_of(k))
+        for vae in health:
+            h, collapsed = vae.health, vae_collapsed(summary, vae.noise)
             r2 = h.recon_r2
             std = h.standardize if h.standardize is not None else h.standardized
-            rows.append([noise_text(k), f"{_or_dash(h.active_units)} of {_or_dash(h.latent)}",
+            rows.append([noise_text(vae.noise), f"{_or_dash(h.active_units)} of {_or_dash(h.latent)}",
                          "—" if r2 is None else f"{r2:.3f}",
                          "—" if not h.kl_per_dim else f"{sum(x or 0 for x in h.kl_per_dim):.2f}",
                          "YES" if collapsed else "no", "—" if std is None else ("yes" if std else "no"),
                          value_text(h.rows)])
-        active_above = health[0][1].threshold
+        active_above = health[0].health.threshold
         items += [Paragraph("VAE health, one VAE per noise level. Active units: latent dimensions whose variance "
                             f"over the data of E[z|x] exceeds {0.01 if active_above is None else active_above:g} "
                             "(Burda et al. "
@@ -288,7 +282,7 @@ def _sections(summary: SweepSummary, figures: Sequence[Path], meta: RunMeta) -> 
     secs.append(Section("Experiment 1: learning internal states", _exp1_items(summary, figures)))
 
     def noise_collapsed(blk: NoiseBlock) -> bool:
-        return vae_collapsed(summary, float(blk.noise or 0.0))
+        return vae_collapsed(summary, blk.noise)
 
     exp2 = summary.experiment2
     if exp2 is not None:
@@ -313,13 +307,12 @@ def _sections(summary: SweepSummary, figures: Sequence[Path], meta: RunMeta) -> 
         header = ["noise"]
         exp3_rows: list[list[str | Cell]] = []
         any_c = False
-        for k in sorted(exp3.by_noise, key=float):
-            blk = exp3.by_noise[k]
+        for blk in exp3.by_noise:
             c = noise_collapsed(blk)
             any_c = any_c or c
             table = _variant_table(blk, full=False, collapsed=c)
             header = ["noise"] + list(table.header)
-            exp3_rows += [[f"{100 * float(k):g} %", *row] for row in table.rows]
+            exp3_rows += [[noise_text(blk.noise), *row] for row in table.rows]
         items = [Table(header, exp3_rows)]
         if any_c:
             items.append(_footnote(collapsed, collapse_threshold(summary)))

@@ -13,7 +13,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from introspect.experiments.analysis.report.reading import in_report_order, noise_text, vae_health_items, variant_label
+from introspect.experiments.analysis.report.reading import in_report_order, noise_text, variant_label
 from introspect.experiments.analysis.results import DECISION_POINTS
 from introspect.experiments.analysis.summary import BASELINE, CONTROL, GroupSummary, StatBlock, SweepSummary
 from introspect.fileio import atomic_write_bytes
@@ -167,38 +167,37 @@ def _fig6(summary: SweepSummary) -> Figure | None:
 
 
 def _fig7(summary: SweepSummary) -> Figure | None:
-    by_noise = summary.experiment3.by_noise if summary.experiment3 is not None else {}
-    keys = sorted(by_noise, key=float)
-    keys = [k for k in keys if by_noise[k].variants]
-    if not keys:
+    blocks = [b for b in summary.experiment3.by_noise if b.variants] if summary.experiment3 is not None else []
+    if not blocks:
         return None
-    fig = Figure(figsize=(6.0 * len(keys), 4.0))
+    fig = Figure(figsize=(6.0 * len(blocks), 4.0))
     thr = summary.threshold
-    for j, k in enumerate(keys):
-        ax = fig.add_subplot(1, len(keys), j + 1)
-        variants = by_noise[k].variants
+    for j, block in enumerate(blocks):
+        ax = fig.add_subplot(1, len(blocks), j + 1)
+        variants = block.variants
         for i, v in enumerate(in_report_order(variants)):
             if variants[v].eval_episodes:
                 _success_band(ax, variants[v], _color(v, i), variant_label(v))
         _style_success(ax, thr)
-        ax.set_title(f"noise {100 * float(k):g} %")
+        ax.set_title(f"noise {noise_text(block.noise)}")
         ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
     return fig
 
 
 def _vae_kl(summary: SweepSummary) -> Figure | None:
-    items = [(k, h) for k, h in vae_health_items(summary) if h.kl_per_dim]
+    items = [vae for vae in summary.vae or [] if vae.health.kl_per_dim]
     if not items:
         return None
     fig = Figure(figsize=(5.6, 3.4))
     ax = fig.add_subplot(1, 1, 1)
-    for i, (k, h) in enumerate(items):
+    for i, vae in enumerate(items):
+        h = vae.health
         kl = np.sort(_nan(h.kl_per_dim or []))[::-1]
         active = "?" if h.active_units is None else h.active_units
         latent = kl.size if h.latent is None else h.latent
         ax.plot(np.arange(1, kl.size + 1), kl, marker=".", ms=3, lw=1.2, color=f"C{i}",
-                label=f"noise {noise_text(k)}: {active}/{latent} active")
+                label=f"noise {noise_text(vae.noise)}: {active}/{latent} active")
     ax.set_xlabel("latent dimension (sorted by KL)")
     ax.set_ylabel("mean KL per dimension (nats)")
     ax.grid(alpha=0.3)
