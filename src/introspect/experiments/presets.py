@@ -157,9 +157,10 @@ PRESETS: dict[str, Preset] = {
     # The paper's protocol at fewer seeds: shipped behaviours; experiments 2 and 3 at the paper's 2 000
     # episodes per run (3 seeds x 6 variants, the scaling control included; 2 seeds x 4 variants x 2 noise
     # levels), evaluation of 10 episodes every 100; 300 recorded episodes and a 50-epoch VAE per noise
-    # level (the reference's file is its 46-epoch state). Fewer seeds than the paper widen every CI;
-    # a quiet 2-core AMD EPYC ran it in 16 min at ~2 470 raw env steps/s per core, and needs about 59 min at
-    # ~755 (docs/measurements.md).
+    # level (the reference's file is its 46-epoch state); experiment 4 at 200 monitored episodes per record.
+    # Fewer seeds than the paper widen every CI. `--plan` projects about 25 min on a 2-core AMD EPYC at
+    # ~2 070 raw env steps/s per core; without experiment 4 a quiet one ran it in 16 min at ~2 470, and
+    # needs about 59 min at ~755 (docs/measurements.md).
     "quick": Preset(
         name="quick", train_behaviours=False, activation_episodes=300, vae_epochs=50, exp2_seeds=3,
         exp3_seeds=2, episodes=2000, eval_every=100, eval_episodes=10, tsne_points=2000,

@@ -42,9 +42,9 @@ ROWS_PER_EPISODE = 40  # activation rows per episode (hold steps are not recorde
 VAE_SECONDS_PER_ROW_EPOCH = 1.1e-4  # measured: batch 128, one thread, validation pass included
 TSNE_SECONDS = (2.0, 4.5e-3)  # fixed, and per embedded point (scikit-learn, one thread; scores included)
 VIDEO_SECONDS = 5.0  # one rendered evaluation episode and its GIF
-# the prediction tables: seconds per recorded row for each task (5 folds and the permuted control, one BLAS
-# thread; measured on a record of 100 episodes at noise 0.10 at ~2 400 raw env steps/s, with 50 % margin)
-PREDICT_SECONDS_PER_ROW = {FAILURE: 6e-4, PHASE: 1.2e-3, NOISE: 1.2e-3}
+# the prediction tables: CPU seconds per recorded row for each task (5 folds and the permuted control, one BLAS
+# thread), measured on the quick preset's 9 records of 200 episodes at ~2 400 raw env steps/s per core
+PREDICT_SECONDS_PER_ROW = {FAILURE: 4e-4, PHASE: 1.3e-3, NOISE: 3.0e-3}
 BRIEF_SHARE = 10  # experiment 4's brief choreographer trains for 1/BRIEF_SHARE of the preset's episodes
 MONITOR_ROWS_PER_EPISODE = 50  # driven steps of a monitored episode (measured: 49; hold steps are not recorded)
 
