@@ -312,12 +312,14 @@ def test_plan_graph_needs_and_expected_steps():
 
 
 def test_bbrl_run_starts_before_any_vae_finishes(fake, tmp_path):
-    be = fake(tmp_path / "s", workers=2, train_behaviours=False)
+    # experiment 4 off: its tables' long chain behind the noise-0 VAE rightly goes first in a preset this small
+    be = fake(tmp_path / "s", workers=2, train_behaviours=False, exp4_episodes=0)
     first_vae_end = min(t for t, w, k in be.events if w == "end" and k.startswith("vae/"))
     assert _time(be, "start", "runs/exp2/noise_0.00/bbrl/seed_0") < first_vae_end
     for t, w, k in be.events:  # and no job starts before what it needs has ended
         if w == "start":
-            job = {j.key: j for j in plan(PRESETS["smoke"].with_overrides(train_behaviours=False))}[k]
+            job = {j.key: j for j in plan(PRESETS["smoke"].with_overrides(train_behaviours=False,
+                                                                           exp4_episodes=0))}[k]
             assert all(_time(be, "end", n) <= t for n in job.needs)
 
 

@@ -6,10 +6,12 @@ from __future__ import annotations
 
 import numbers
 from collections.abc import Mapping
+from dataclasses import fields
 from typing import TYPE_CHECKING, Any
 
 import torch
 
+from introspect.introspection.records import EpochLog
 from introspect.loading import state_dict_problem
 from introspect.options import flag_of
 
@@ -17,7 +19,7 @@ if TYPE_CHECKING:
     from introspect.introspection.vae import VAE, VAEConfig
 
 CKPT_KEYS = ("model", "optimizer", "epoch", "best_state", "best_val_loss", "history", "rng_state", "config")
-HISTORY_KEYS = ("epoch", "train_loss", "val_loss")
+HISTORY_KEYS = tuple(f.name for f in fields(EpochLog))  # a history row's keys: the record's fields
 
 
 class CheckpointError(ValueError):

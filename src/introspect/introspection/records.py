@@ -8,13 +8,16 @@ They are open records: the files they read may come from an earlier version of t
 a key or named one differently, so every field may be missing (None, and then left out of the JSON) and
 keys a record does not know are kept in ``other`` and written back as read.
 
+:class:`EpochLog` is one epoch of VAE training (a row of the loss log and of a checkpoint's history).
+
 What ``collect_activations`` and ``train_vae_job`` return (:class:`RecordingResult`,
 :class:`VaeTrainingResult`) is no file: the command line prints it (``to_json(keep_nan=True)``, ``--json``).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from introspect.introspection.recorder import ENCODER_POINT
@@ -132,3 +135,21 @@ class VaeTrainingResult(JSONRecord):
     recon_r2: float | None
     collapsed: bool | None
     health: VaeHealth
+
+
+@dataclass(frozen=True)
+class EpochLog:
+    """One epoch of VAE training (a row of the loss log): its number, from 1, and its mean loss per row."""
+
+    epoch: int
+    train_loss: float
+    val_loss: float
+
+    def to_checkpoint(self) -> dict[str, float]:
+        """The row in a checkpoint's ``history``: plain numbers, for ``torch.load(weights_only=True)``."""
+        return asdict(self)
+
+    @classmethod
+    def from_checkpoint(cls, row: Mapping[str, Any]) -> EpochLog:
+        """A row of a checkpoint's ``history`` (checked by :func:`~.checkpoint.checkpoint_problem`)."""
+        return cls(epoch=int(row["epoch"]), train_loss=float(row["train_loss"]), val_loss=float(row["val_loss"]))

@@ -16,6 +16,7 @@ from tqdm import tqdm
 
 from introspect.behaviours.networks import ACTIVATION_DIM
 from introspect.introspection.checkpoint import CheckpointError, checkpoint_problem
+from introspect.introspection.records import EpochLog
 from introspect.loading import state_dict_problem
 from introspect.options import Config, flag_of, lr_option, option, seed_option
 from introspect.protocol import VAE_EPOCHS
@@ -235,24 +236,6 @@ def _mean_loss(
 
 def _clone_state(state: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     return {k: v.detach().clone() for k, v in state.items()}
-
-
-@dataclass(frozen=True)
-class EpochLog:
-    """One epoch of VAE training (a row of the loss log): its number, from 1, and its mean loss per row."""
-
-    epoch: int
-    train_loss: float
-    val_loss: float
-
-    def to_checkpoint(self) -> dict[str, float]:
-        """The row in a checkpoint's ``history``: plain numbers, for ``torch.load(weights_only=True)``."""
-        return asdict(self)
-
-    @classmethod
-    def from_checkpoint(cls, row: Mapping[str, Any]) -> EpochLog:
-        """A row of a checkpoint's ``history`` (checked by :func:`~.checkpoint.checkpoint_problem`)."""
-        return cls(epoch=int(row["epoch"]), train_loss=float(row["train_loss"]), val_loss=float(row["val_loss"]))
 
 
 def train_vae(
