@@ -212,8 +212,8 @@ def prepare_tables(root: Path, jobs: Sequence[Job], job: Job) -> Job | None:
     made = tuple(r for r in spec.records if by_key[r].done(root))
     if not made:
         return None
-    inputs = tuple(x for x in job.inputs if not any(x.startswith(f"{r}/") for r in spec.records if r not in made))
-    return replace(job, spec=replace(spec, records=made), inputs=inputs)
+    ready = replace(spec, records=made)
+    return replace(job, spec=ready, inputs=ready.inputs())
 
 
 def _prepared(root: Path, jobs: Sequence[Job], job: Job, analysis: SweepAnalysis[Any]) -> Job | None:

@@ -185,6 +185,10 @@ class PredictSpec:
     out: str
     kind = JobKind.PREDICT
 
+    def inputs(self) -> tuple[str, ...]:
+        """The files the job reads: each record, and the VAE that reads them all (with its info file)."""
+        return tuple(f"{r}/{RECORD_FILE}" for r in self.records) + ((self.vae, _info(self.vae)) if self.vae else ())
+
 
 JobSpec = (BehavioursSpec | ActivationsSpec | VAESpec | TsneSpec | ChoreographerSpec | VideoSpec | MonitorSpec
            | PredictSpec)
@@ -355,10 +359,9 @@ def _monitor_jobs(preset: Preset) -> list[Job]:
     if len(preset.noise_levels()) > 1:
         tasks.append((NOISE, layout.MONITOR_NOISE_TABLES, vae0))
     rows = preset.exp4_episodes * MONITOR_ROWS_PER_EPISODE * len(records)
-    record_files = tuple(f"{r}/{RECORD_FILE}" for r in records)
     for task, tables, reader in tasks:
-        jobs.append(Job(key=tables, spec=PredictSpec(PredictConfig(task=task), tuple(records), reader, tables),
-                        inputs=record_files + ((reader, _info(reader)) if reader else ()), output_dir=tables,
+        predict = PredictSpec(PredictConfig(task=task), tuple(records), reader, tables)
+        jobs.append(Job(key=tables, spec=predict, inputs=predict.inputs(), output_dir=tables,
                         done_file=f"{tables}/{TABLES_JSON}", needs=tuple(records),
                         expected_steps=_step_equivalents(PREDICT_SECONDS_PER_ROW[task] * rows)))
     return jobs
