@@ -223,7 +223,8 @@ def _prepared(root: Path, jobs: Sequence[Job], job: Job, analysis: SweepAnalysis
         return prepare_video(root, jobs, job, analysis)
     if isinstance(job.spec, PredictSpec):
         return prepare_tables(root, jobs, job)
-    if isinstance(job.spec, MonitorSpec) and job.spec.run and not (root / job.spec.run / RESULT_FILE).exists():
+    if isinstance(job.spec, MonitorSpec) and job.spec.run in job.needs \
+            and not next(j for j in jobs if j.key == job.spec.run).done(root):
         return None  # its controller's run failed: no record of it (the tables read the others)
     return job
 
