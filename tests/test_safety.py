@@ -208,7 +208,12 @@ def test_two_train_choreographer_at_once_end_with_one_whole_run(scratch):
     deadline = time.time() + 300
     while time.time() < deadline and not (out / "checkpoint.pt").exists():
         time.sleep(0.05)
-    second = run_cli(*cmd)
+    # Paused while the second starts, so a fast host cannot finish the first run before it.
+    first.send_signal(signal.SIGSTOP)
+    try:
+        second = run_cli(*cmd)
+    finally:
+        first.send_signal(signal.SIGCONT)
     assert first.wait(600) == 0
     refused(second, 2, "in use by pid")
     train = (out / "train.csv").read_text().splitlines()
