@@ -302,3 +302,22 @@ def test_a_row_that_cannot_be_told_says_what_it_needs_and_which_preset_tells_it(
     # a row that is told needs nothing
     told = bbrl_row(2500)
     assert (told.agree, told.need, told.told_by) == (False, None, None)
+
+
+def test_a_reading_that_fails_for_another_reason_than_missing_data_is_not_hidden(monkeypatch):
+    """Only Undecided (what the summary lacks) becomes "cannot tell"; any other error is a bug and surfaces."""
+    def broken(summary):
+        raise KeyError("a bug in a reading")
+
+    row = claims.CLAIMS[0]
+    monkeypatch.setattr(claims, "CLAIMS", (claims.Claim(**{**vars(row), "ours": broken}), *claims.CLAIMS[1:]))
+    with pytest.raises(KeyError, match="a bug in a reading"):
+        claims.evaluate_claims(_summary())
+
+
+def test_a_welch_test_without_its_statistic_cannot_be_told():
+    bbrl, v = _group(), _group()
+    exp2 = _block(0.0, {"bbrl": bbrl, "means_fe": v})
+    exp2["welch_vs_bbrl"] = {"means_fe": {"t": None, "p": 0.01, "n_a": 5, "n_b": 5, "mean_a": 0.5, "mean_b": 0.4}}
+    r = _rows(_summary(exp2))["welch_means_fe"]
+    assert r.agree is None and "needs" in r.note and r.need == claims.Need.SEEDS

@@ -9,7 +9,8 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import Any, Generic, TypeVar
 
-_EPS = 1e-9
+from introspect.experiments.analysis.stats import EPS
+
 HIGHER_SHARE = 0.90  # "higher throughout training": at >= 90 % of the evaluation points
 # "BBRL learns" (Fig. orig): at most this many locked seeds (of 10; scaled to the seeds run) and this mean final
 # success. A comparison with a baseline most of whose seeds are locked is not judged ("cannot tell").
@@ -124,7 +125,7 @@ def learns(max_locked: int = BBRL_MAX_LOCKED, of: int = BBRL_LOCKED_OF,
            min_final: float = BBRL_MIN_FINAL) -> Rule[BaselineLearning]:
     def check(m: BaselineLearning) -> Verdict:
         allowed = max_locked * m.n / of
-        return Verdict(m.locked <= allowed + _EPS and m.final >= min_final - _EPS,
+        return Verdict(m.locked <= allowed + EPS and m.final >= min_final - EPS,
                        f"at most {allowed:g} locked seeds allowed for {m.n}")
     return Rule(f"agree if at most {max_locked} of {of} seeds are locked (scaled to the seeds run) and the mean "
                 f"final success is ≥ {100 * min_final:g} %", check)
@@ -165,7 +166,7 @@ def converges_faster() -> Rule[EpisodesPair]:
 def higher_at_share(share: float = HIGHER_SHARE) -> Rule[CurveShare]:
     return Rule(f"agree if the variant's mean success curve is ≥ bbrl's at ≥ {100 * share:g} % of the common "
                 "evaluation points and higher on average over them",
-                lambda m: Verdict(m.share >= share - _EPS and m.mean_diff > 0))
+                lambda m: Verdict(m.share >= share - EPS and m.mean_diff > 0))
 
 
 def greater_than(x: float = 0.0) -> Rule[Measurement]:

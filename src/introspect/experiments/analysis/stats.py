@@ -32,7 +32,7 @@ from scipy import stats as sps
 from introspect.env import BEHAVIOURS
 
 VALUE_WINDOW = 50  # episodes of the trailing moving average of the training curves
-_EPS = 1e-9  # tolerance for "mean curve >= threshold" (0.8 stored as 0.7999999...)
+EPS = 1e-9  # tolerance for "mean curve >= threshold" (0.8 stored as 0.7999999...)
 FIXED_ORDER = "-".join(str(i) for i in range(len(BEHAVIOURS)))  # "0-1-2": approach, grasp, retract
 LOCK_TAIL_FRACTION, LOCK_TAIL_MIN, LOCK_SHARE = 0.10, 50, 0.90
 LOCK_RULE = (f"a seed is locked when its evaluation success never reaches the threshold and, in its last "
@@ -46,7 +46,7 @@ def episodes_to_reach(episodes: ArrayLike, mean_curve: ArrayLike, threshold: flo
     curve = np.asarray(mean_curve, dtype=float)
     if ep.shape != curve.shape:
         raise ValueError("episodes and mean_curve must have the same length")
-    hit = np.flatnonzero(np.isfinite(curve) & (curve >= threshold - _EPS))
+    hit = np.flatnonzero(np.isfinite(curve) & (curve >= threshold - EPS))
     return int(ep[hit[0]]) if hit.size else None
 
 
@@ -72,7 +72,7 @@ def is_locked(behaviours: Sequence[str], reached: bool) -> bool | None:
     if len(behaviours) < LOCK_TAIL_MIN:
         return None
     seq, share, _ = dominant_sequence(behaviours)
-    return bool(seq is not None and seq != FIXED_ORDER and share >= LOCK_SHARE - _EPS)
+    return bool(seq is not None and seq != FIXED_ORDER and share >= LOCK_SHARE - EPS)
 
 
 def _finite(samples: Any) -> np.ndarray:
