@@ -15,7 +15,6 @@ from introspect.experiments.analysis.summary import (
     SweepSummary,
     ValueCurves,
     same_noise,
-    vae_health_at,
 )
 from introspect.introspection.records import VaeHealth
 
@@ -161,7 +160,7 @@ def test_the_committed_summary_is_typed_all_the_way_down():
     assert summary.experiment2.variants["bbrl"].n_seeds == 3  # typed all the way down
     assert summary.experiment3.at(0.05).variants["means"].mean_success.n == 2
     assert summary.experiment3.at(0.1).noise == 0.1 and summary.experiment3.at(0.2) is None
-    assert vae_health_at(summary, 0.1).active_units == 13 and summary.experiment1.latent.knn_k == 5
+    assert summary.vae_health_at(0.1).active_units == 13 and summary.experiment1.latent.knn_k == 5
     assert [h.noise for h in summary.vae] == [0.0, 0.05, 0.1]
     assert summary.sweep_cost.by_kind["vae"].count == 3
     assert summary.experiment2.variants["bbrl"].value_curves.window == 50
@@ -190,7 +189,7 @@ def test_noise_levels_compare_within_a_tolerance():
     summary = SweepSummary.from_json(json.loads(COMMITTED_SUMMARY.read_text()))
     assert same_noise(0.1, 0.05 + 0.05) and not same_noise(0.1, 0.1001)
     assert summary.experiment3.at(0.05 + 0.05) is summary.experiment3.at(0.1) is not None
-    assert vae_health_at(summary, 1e-12) is summary.vae[0].health
+    assert summary.vae_health_at(1e-12) is summary.vae[0].health
 
 
 def test_an_open_record_keeps_what_it_does_not_know():

@@ -48,7 +48,7 @@ from introspect.experiments.analysis.rules import (
 )
 from introspect.experiments.analysis.scale import preset_that_tells, scale_of, told_by_text
 from introspect.experiments.analysis.stats import EPS
-from introspect.experiments.analysis.summary import BASELINE, CONTROL, SweepSummary, vae_collapsed
+from introspect.experiments.analysis.summary import BASELINE, CONTROL, SweepSummary
 from introspect.records import JSONRecord, to_jsonable
 
 __all__ = ["CLAIMS", "Claim", "ClaimRow", "ControlGain", "control_gains", "evaluate_claims"]
@@ -199,7 +199,7 @@ def evaluate_claims(summary: SweepSummary) -> list[ClaimRow]:
             note = f"cannot tell at this scale: needs {needs} ({told_by_text(told_by, verdict)}); {note}"
         if c.rule.reads_threshold and thr != 0.8:
             note = f"{note}; threshold here is {thr:g}, not 0.8"
-        collapsed = any(v != BASELINE and vae_collapsed(summary, c.noise) for v in c.variants)
+        collapsed = any(v != BASELINE and summary.vae_collapsed(c.noise) for v in c.variants)
         rows.append(ClaimRow(key=c.key, claim=c.text, paper=to_jsonable(c.paper),
                              ours=to_jsonable(m.value if m else None), ours_text=m.text if m else None,
                              agree=None if verdict.agree is None else bool(verdict.agree), note=note,
@@ -241,5 +241,5 @@ def control_gains(summary: SweepSummary) -> list[ControlGain]:
             variant=v, gain_vs_bbrl_pp=None if gb is None else 100 * gb, gain_vs_control_pp=100 * gc,
             gain_vs_control_ci_pp=tuple(None if x is None else 100 * x for x in (vs_c.ci or (None, None))),
             remaining=gc / gb if gb is not None and gb > EPS else None,
-            welch_p_vs_control=welch_c.p if welch_c else None, vae_collapsed=vae_collapsed(summary, blk.noise)))
+            welch_p_vs_control=welch_c.p if welch_c else None, vae_collapsed=summary.vae_collapsed(blk.noise)))
     return rows

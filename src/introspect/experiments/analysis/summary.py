@@ -296,6 +296,29 @@ class SweepSummary(JSONRecord):
         """A ``summary.json`` document of this schema or of schema 1 (converted), as this schema's record."""
         return super().from_json(_upgraded(d))
 
+    def vae_health_at(self, noise: float) -> VaeHealth | None:
+        """The health of the VAE used at ``noise``, or None."""
+        found = at_noise(self.vae or [], noise)
+        return found.health if found is not None else None
+
+    @property
+    def collapse_threshold(self) -> int:
+        """Fewer active units than this and a VAE counts as collapsed: the rule its health records
+        (``introspection.health.COLLAPSED_BELOW`` when it was trained; today's for older summaries)."""
+        for vae in self.vae or []:
+            if isinstance(vae.health.collapsed_below, int):
+                return vae.health.collapsed_below
+        return COLLAPSED_BELOW
+
+    def vae_collapsed(self, noise: float) -> bool:
+        """Is the VAE at ``noise`` collapsed (``collapsed`` set, or fewer active units than the rule's)?
+        False when the summary holds no health for it."""
+        h = self.vae_health_at(noise)
+        if h is None:
+            return False
+        au = h.active_units
+        return bool(h.collapsed) or (isinstance(au, (int, float)) and au < self.collapse_threshold)
+
 
 # ----------------------------------------------------------------------------- schema 1
 def _schema1_noise(key: str) -> float:
@@ -337,29 +360,3 @@ def _upgraded(d: Mapping) -> Mapping:
         levels = {k: _schema1_noise(k) for k in vae}
         out["vae"] = [{"noise": levels[k], "health": vae[k]} for k in sorted(vae, key=lambda k: (levels[k], k))]
     return out
-
-
-# ----------------------------------------------------------------------------- reading a summary
-def vae_health_at(summary: SweepSummary, noise: float) -> VaeHealth | None:
-    """The health of the VAE used at ``noise``, or None."""
-    found = at_noise(summary.vae or [], noise)
-    return found.health if found is not None else None
-
-
-def collapse_threshold(summary: SweepSummary) -> int:
-    """Fewer active units than this and a VAE counts as collapsed: the rule its health records
-    (``introspection.health.COLLAPSED_BELOW`` when it was trained; today's for older summaries)."""
-    for vae in summary.vae or []:
-        if isinstance(vae.health.collapsed_below, int):
-            return vae.health.collapsed_below
-    return COLLAPSED_BELOW
-
-
-def vae_collapsed(summary: SweepSummary, noise: float) -> bool:
-    """Is the VAE at ``noise`` collapsed (``collapsed`` set, or fewer active units than the rule's)?
-    False when the summary holds no health for it."""
-    h = vae_health_at(summary, noise)
-    if h is None:
-        return False
-    au = h.active_units
-    return bool(h.collapsed) or (isinstance(au, (int, float)) and au < collapse_threshold(summary))

@@ -45,8 +45,6 @@ from introspect.experiments.analysis.summary import (
     GroupSummary,
     NoiseBlock,
     SweepSummary,
-    collapse_threshold,
-    vae_collapsed,
 )
 from introspect.introspection.records import SeparationScores
 
@@ -131,7 +129,7 @@ def _footnote(noises: Sequence[str], below: int) -> Paragraph:
 
 
 def _collapsed_levels(summary: SweepSummary) -> list[str]:
-    return [noise_text(vae.noise) for vae in summary.vae or [] if vae_collapsed(summary, vae.noise)]
+    return [noise_text(vae.noise) for vae in summary.vae or [] if summary.vae_collapsed(vae.noise)]
 
 
 # --------------------------------------------------------------------------- the sections
@@ -165,7 +163,7 @@ def _claims_items(summary: SweepSummary) -> list[Block]:
         else:
             items += [Paragraph(title), Table(header, [row(r) for r in group])]
     if any(r.vae_collapsed for r in cmp_rows):
-        items.append(_footnote(_collapsed_levels(summary), collapse_threshold(summary)))
+        items.append(_footnote(_collapsed_levels(summary), summary.collapse_threshold))
 
     ctl = control_gains(summary)
     if ctl:
@@ -212,7 +210,7 @@ def _exp1_items(summary: SweepSummary, figures: Sequence[Path]) -> list[Block]:
     if health:
         rows = []
         for vae in health:
-            h, collapsed = vae.health, vae_collapsed(summary, vae.noise)
+            h, collapsed = vae.health, summary.vae_collapsed(vae.noise)
             r2 = h.recon_r2
             std = h.standardize if h.standardize is not None else h.standardized
             rows.append([noise_text(vae.noise), f"{_or_dash(h.active_units)} of {_or_dash(h.latent)}",
@@ -226,7 +224,7 @@ def _exp1_items(summary: SweepSummary, figures: Sequence[Path]) -> list[Block]:
                             "(Burda et al. "
                             "2016); reconstruction R²: 1 − SSE/SST of the reconstruction from the mean, against "
                             "predicting each dimension's mean (0: no better); collapsed: fewer than "
-                            f"{collapse_threshold(summary)} active units."),
+                            f"{summary.collapse_threshold} active units."),
                   Table(["noise", "active units", "recon R²", "total KL (nats)", "collapsed",
                          "standardised input", "rows"], rows)]
         kl = [f for f in figures if f.stem == "vae_kl_per_dim"]
@@ -264,7 +262,7 @@ def _sections(summary: SweepSummary, figures: Sequence[Path], meta: RunMeta) -> 
     if collapsed:
         secs.append(Section("⚠ Warning: collapsed VAE", [Paragraph(
             f"WARNING: the VAE at noise {', '.join(collapsed)} is collapsed (fewer than "
-            f"{collapse_threshold(summary)} active latent units): its posterior is (almost) N(0, I) for every "
+            f"{summary.collapse_threshold} active latent units): its posterior is (almost) N(0, I) for every "
             "input, so the internal state carries no information. Every number of a variant that reads it (all "
             f"but bbrl) is marked {DAGGER}.", warning=True)]))
 
@@ -282,7 +280,7 @@ def _sections(summary: SweepSummary, figures: Sequence[Path], meta: RunMeta) -> 
     secs.append(Section("Experiment 1: learning internal states", _exp1_items(summary, figures)))
 
     def noise_collapsed(blk: NoiseBlock) -> bool:
-        return vae_collapsed(summary, blk.noise)
+        return summary.vae_collapsed(blk.noise)
 
     exp2 = summary.experiment2
     if exp2 is not None:
@@ -296,7 +294,7 @@ def _sections(summary: SweepSummary, figures: Sequence[Path], meta: RunMeta) -> 
         if vd:
             items += [Paragraph("Differences from bbrl (final success, mean state values over training):"), vd]
         if c:
-            items.append(_footnote(collapsed, collapse_threshold(summary)))
+            items.append(_footnote(collapsed, summary.collapse_threshold))
         items += draws_items(summary)
         secs.append(Section("Experiment 2: internal-state variants", items))
     else:
@@ -315,7 +313,7 @@ def _sections(summary: SweepSummary, figures: Sequence[Path], meta: RunMeta) -> 
             exp3_rows += [[noise_text(blk.noise), *row] for row in table.rows]
         items = [Table(header, exp3_rows)]
         if any_c:
-            items.append(_footnote(collapsed, collapse_threshold(summary)))
+            items.append(_footnote(collapsed, summary.collapse_threshold))
         secs.append(Section("Experiment 3: robustness to noise", items))
     else:
         secs.append(Section("Experiment 3: robustness to noise", [Paragraph("Not run in this sweep.")]))
