@@ -29,9 +29,9 @@ import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import numpy as np
 
-import numpy as np  # noqa: E402
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 # INTROSPECT_PINS_DIR: record/check a same-machine baseline elsewhere (the committed pins come from one CPU)
 PINS_DIR = Path(os.environ.get("INTROSPECT_PINS_DIR") or Path(__file__).resolve().parents[1] / "tests" / "pins")

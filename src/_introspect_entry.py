@@ -17,7 +17,7 @@ _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 def main() -> int:
     received: list[int] = []
 
-    def defer(signum, frame):  # noqa: ARG001
+    def defer(signum, _frame):
         received.append(signum)
 
     old = {}

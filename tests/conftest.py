@@ -1,11 +1,7 @@
-import os
+import pytest
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-
-import pytest  # noqa: E402
-
-import introspect  # noqa: E402,F401  (registers the env)
-from introspect.env.runner import EpisodeRunner, make_env  # noqa: E402
+import introspect  # noqa: F401 -- imported to register the env (it sets MUJOCO_GL before mujoco loads)
+from introspect.env.runner import EpisodeRunner, make_env
 
 
 @pytest.fixture(scope="session")

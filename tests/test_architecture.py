@@ -5,6 +5,7 @@ import argparse
 import ast
 import dataclasses
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -204,3 +205,13 @@ def test_the_recorded_activation_vector_is_the_policys_fc1_and_fc2():
         torch.testing.assert_close(recorded[i], torch.cat([fc1, fc2]), rtol=1e-6, atol=1e-6)
     with torch.no_grad():
         torch.testing.assert_close(recorded, torch.cat(net.feature_layers(x), dim=-1), rtol=1e-6, atol=1e-6)
+
+
+def test_every_noqa_says_why():
+    """A lint rule silenced on one line says why beside it ("# noqa: E402 -- after ..."): no bare noqa."""
+    repo = SRC.parents[1]
+    bare = re.compile(r"#\s*noqa(:\s*[A-Z0-9, ]+)?\s*$")
+    found = [f"{p.relative_to(repo)}:{i}" for folder in ("src", "tests", "scripts", "examples")
+             for p in sorted((repo / folder).rglob("*.py"))
+             for i, line in enumerate(p.read_text().splitlines(), 1) if bare.search(line)]
+    assert not found, found

@@ -5,8 +5,8 @@ import os
 # Headless by default: offscreen rendering through EGL works on CPU-only machines.
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import contextlib  # noqa: E402
-import io  # noqa: E402
+import contextlib  # noqa: E402 -- MUJOCO_GL is set before any import
+import io  # noqa: E402 -- as above
 
 from introspect.signals import ctrl_c_deferred  # noqa: E402  (stdlib only: before the heavy imports)
 
@@ -14,9 +14,9 @@ with ctrl_c_deferred():
     # Gymnasium loads gymnasium_robotics as a plugin on import, which prints a notice
     # about Adroit envs to stdout; keep stdout clean (``--json`` output is parsed).
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-        import gymnasium  # noqa: F401
+        import gymnasium  # noqa: F401 -- imported for its plugin side effect, with its notice silenced
 
-    from introspect.env import ENV_ID, register_envs  # noqa: E402
+    from introspect.env import ENV_ID, register_envs  # noqa: E402 -- after gymnasium, with Ctrl-C deferred
 
     register_envs()
 

@@ -137,7 +137,9 @@ class FrozenPolicy:
         starts = np.cumsum([0] + [2 * d for d in self.dims])[:-1]
         self._all_w = torch.cat([w for w, _ in self.heads])
         self._all_b = torch.cat([b for _, b in self.heads])
-        pad = lambda cols: cols + [cols[-1]] * (4 - len(cols))  # noqa: E731
+        def pad(cols: list[int]) -> list[int]:
+            return cols + [cols[-1]] * (4 - len(cols))
+
         self._mean_cols = np.array([pad([s + j for j in range(d)]) for s, d in zip(starts, self.dims)])
         self._log_std_cols = np.array([pad([s + d + j for j in range(d)]) for s, d in zip(starts, self.dims)])
         self._rows = np.arange(1024)[:, None]  # row indices for a batch's gather (grown on demand)

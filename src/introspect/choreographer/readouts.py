@@ -13,7 +13,7 @@ import torch
 from torch import nn
 
 from introspect.behaviours.networks import FEATURES, activation_vector
-from introspect.choreographer import INTERNAL_STATE_VARIANTS, PAPER_NAMES, VAE_VARIANTS, VARIANTS  # noqa: F401
+from introspect.choreographer import INTERNAL_STATE_VARIANTS, VAE_VARIANTS, VARIANTS
 from introspect.introspection.vae import VAE
 
 FC2_START = FEATURES  # fc2 is the second half of the activation vector fc1 ⊕ fc2 (the VAE's input)

@@ -14,6 +14,7 @@ part of the physics.
 from __future__ import annotations
 
 import contextlib
+import functools
 import io
 import math
 import os
@@ -111,9 +112,9 @@ class FetchPickAndPlaceRotEnv(MujocoFetchPickAndPlaceEnv):
     # ------------------------------------------------------------------ ids
     def _cache_ids(self) -> None:
         m = self.model
-        site = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, n)  # noqa: E731
-        body = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n)  # noqa: E731
-        joint = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)  # noqa: E731
+        site = functools.partial(mujoco.mj_name2id, m, mujoco.mjtObj.mjOBJ_SITE)
+        body = functools.partial(mujoco.mj_name2id, m, mujoco.mjtObj.mjOBJ_BODY)
+        joint = functools.partial(mujoco.mj_name2id, m, mujoco.mjtObj.mjOBJ_JOINT)
         self._grip_site = site("robot0:grip")
         self._obj_site = site("object0")
         self._grip_body = body("robot0:gripper_link")

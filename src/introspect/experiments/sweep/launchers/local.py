@@ -58,7 +58,7 @@ def _worker_init(parent: int) -> None:
         os._exit(0)
     try:  # tqdm's default lock is a multiprocessing semaphore, which a stopped worker would leak
         tqdm.set_lock(threading.RLock())
-    except Exception:  # noqa: BLE001
+    except Exception:  # noqa: BLE001 -- a tqdm without set_lock: its default lock it is
         pass
 
 
