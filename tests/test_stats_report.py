@@ -13,10 +13,11 @@ from scipy import stats as sps
 
 from introspect.experiments.analysis import claims, report, results, stats, summarize
 from introspect.experiments.analysis.meta import RunMeta
+from introspect.experiments.analysis.report import numbers
 from introspect.experiments.analysis.report.blocks import Cell, Mark, Table
 from introspect.experiments.analysis.report.document import build_document
 from introspect.experiments.analysis.report.render import render_html
-from introspect.experiments.analysis.summary import SweepSummary
+from introspect.experiments.analysis.summary import Difference, StatBlock, SweepSummary
 
 VARIANTS = ("bbrl", "bbrl_scaled", "means_fe", "means", "means_logvar", "sample")
 EXP3 = ("bbrl", "means_fe", "means", "means_logvar")
@@ -380,3 +381,15 @@ def test_the_html_styles_verdicts_and_failed_rows_from_their_cells_not_their_tex
         ["agree", Cell.verdict(True)], ["FAILED: not a run", Cell.failed("2")]])])]))
     assert "<td>agree</td>" in page and '<td class="agree">agree</td>' in page
     assert "<td>FAILED: not a run</td>" in page and '<td class="failed">FAILED: 2</td>' in page
+
+
+def test_the_documents_cells_hold_typed_numbers_that_write_themselves():
+    """A table cell holds the number and its kind; how it reads is the kind's (numbers.py), one place."""
+    stat = StatBlock(mean=0.5, std=0.1, ci=(0.25, 0.75), n=3, per_seed=[0.4, 0.5, 0.6])
+    assert str(numbers.PercentCI(stat)) == "50.0 % [25.0, 75.0]" and str(numbers.PercentCI(None)) == "—"
+    assert str(numbers.PointsCI(Difference(-0.031, (-0.05, 0.01)))) == "-3.1 pp [-5.0, +1.0]"
+    assert str(numbers.ValueCI(Difference(0.5, (None, None)))) == "+0.50"
+    assert [str(numbers.PValue(p)) for p in (0.01234, 3e-6, None)] == ["0.0123", "3.0e-06", "—"]
+    assert [str(numbers.WallTime(x)) for x in (3725.4, 65, None)] == ["1h 02m 05s", "1m 05s", "—"]
+    assert [str(numbers.Plain(x)) for x in (True, 7, 0.123456, None)] == ["True", "7", "0.1235", "—"]
+    assert str(numbers.Plain(0.5, ".3f")) == "0.500" and f"{numbers.Percent(0.256)}" == "25.6 %"

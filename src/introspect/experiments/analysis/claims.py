@@ -11,7 +11,7 @@ of the paper): how much of each internal-state variant's gain over ``bbrl`` rema
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -51,7 +51,7 @@ from introspect.experiments.analysis.stats import EPS
 from introspect.experiments.analysis.summary import BASELINE, CONTROL, SweepSummary
 from introspect.records import JSONRecord, to_jsonable
 
-__all__ = ["CLAIMS", "Claim", "ClaimRow", "ControlGain", "control_gains", "evaluate_claims"]
+__all__ = ["CLAIMS", "Claim", "ClaimRow", "ControlGain", "Judgement", "control_gains", "evaluate_claims", "judge"]
 
 EXP3_VARIANTS = ("means_fe", "means", "means_logvar")  # the paper omits 2D under noise
 EXP3_LEVELS = (0.05, 0.10)
@@ -172,8 +172,43 @@ CLAIMS: tuple[Claim, ...] = (
 )
 
 
+@dataclass(frozen=True, kw_only=True)
+class Judgement:
+    """What the analysis concludes from a summary beyond its numbers: each claim's verdict, the control's
+    gains, and which VAEs collapsed (``collapsed``: keyed by every noise level the summary and the claims
+    name, each as they spell it; ``collapsed_levels``: the summary's collapsed VAEs, by noise)."""
+
+    claims: list[ClaimRow]
+    control_gains: list[ControlGain]
+    collapsed: dict[float, bool]
+    collapsed_levels: tuple[float, ...]
+    collapse_below: int  # fewer active units than this and a VAE counts as collapsed
+
+
+def judge(summary: SweepSummary) -> Judgement:
+    """The summary judged once: what the report says of it beyond its numbers."""
+    levels = [vae.noise for vae in summary.vae or []] + [c.noise for c in CLAIMS]
+    levels += [blk.noise for blk in (summary.experiment2, *(summary.experiment3.by_noise if summary.experiment3
+                                                            else ())) if blk is not None]
+    collapsed = {noise: summary.vae_collapsed(noise) for noise in levels}
+    gains = _control_gains(summary, collapsed)
+    return Judgement(claims=_claim_rows(summary, collapsed), control_gains=gains, collapsed=collapsed,
+                     collapsed_levels=tuple(vae.noise for vae in summary.vae or [] if collapsed[vae.noise]),
+                     collapse_below=summary.collapse_threshold)
+
+
 def evaluate_claims(summary: SweepSummary) -> list[ClaimRow]:
     """Every row of :data:`CLAIMS` evaluated on ``summary``, in order."""
+    return judge(summary).claims
+
+
+def control_gains(summary: SweepSummary) -> list[ControlGain]:
+    """Our scaling control (experiment 2): for each internal-state variant, its gain over ``bbrl`` and over
+    ``bbrl_scaled``. Empty when the control was not run."""
+    return judge(summary).control_gains
+
+
+def _claim_rows(summary: SweepSummary, collapsed: Mapping[float, bool]) -> list[ClaimRow]:
     thr = summary.threshold
     rows = []
     for c in CLAIMS:
@@ -199,12 +234,12 @@ def evaluate_claims(summary: SweepSummary) -> list[ClaimRow]:
             note = f"cannot tell at this scale: needs {needs} ({told_by_text(told_by, verdict)}); {note}"
         if c.rule.reads_threshold and thr != 0.8:
             note = f"{note}; threshold here is {thr:g}, not 0.8"
-        collapsed = any(v != BASELINE and summary.vae_collapsed(c.noise) for v in c.variants)
+        reads_collapsed = collapsed[c.noise] and any(v != BASELINE for v in c.variants)
         rows.append(ClaimRow(key=c.key, claim=c.text, paper=to_jsonable(c.paper),
                              ours=to_jsonable(m.value if m else None), ours_text=m.text if m else None,
                              agree=None if verdict.agree is None else bool(verdict.agree), note=note,
                              rule=c.rule.text, unit=c.unit, experiment=c.experiment, noise=c.noise,
-                             vae_collapsed=collapsed, need=verdict.need, told_by=told_by))
+                             vae_collapsed=reads_collapsed, need=verdict.need, told_by=told_by))
     return rows
 
 
@@ -223,9 +258,7 @@ def _baseline_did_not_learn(summary: SweepSummary, exp: int, noise: float) -> st
     return None
 
 
-def control_gains(summary: SweepSummary) -> list[ControlGain]:
-    """Our scaling control (experiment 2): for each internal-state variant, its gain over ``bbrl`` and over
-    ``bbrl_scaled``. Empty when the control was not run."""
+def _control_gains(summary: SweepSummary, collapsed: Mapping[float, bool]) -> list[ControlGain]:
     blk = summary.experiment2
     if blk is None or CONTROL not in blk.variants:
         return []
@@ -241,5 +274,5 @@ def control_gains(summary: SweepSummary) -> list[ControlGain]:
             variant=v, gain_vs_bbrl_pp=None if gb is None else 100 * gb, gain_vs_control_pp=100 * gc,
             gain_vs_control_ci_pp=tuple(None if x is None else 100 * x for x in (vs_c.ci or (None, None))),
             remaining=gc / gb if gb is not None and gb > EPS else None,
-            welch_p_vs_control=welch_c.p if welch_c else None, vae_collapsed=summary.vae_collapsed(blk.noise)))
+            welch_p_vs_control=welch_c.p if welch_c else None, vae_collapsed=collapsed[blk.noise]))
     return rows

@@ -9,9 +9,11 @@ as base64 data URIs, inline CSS, no external resources). Every file is written
 atomically (temp file in the same folder + ``os.replace``).
 
 The parts: ``figures`` (the matplotlib figures, their order and captions),
-``document`` (what the report says, as sections of typed blocks; ``numbers``
-writes the summary's numbers as text, ``reading`` reads the summary) and
-``render`` (the document as Markdown and HTML, and the files).
+``document`` (what the report says, as sections of typed blocks, from the summary
+and its judgement, :func:`~introspect.experiments.analysis.claims.judge`; the
+cells and sentences hold ``numbers``' typed values, which say how each number
+reads; ``reading`` names variants and noise levels) and ``render`` (the document
+as Markdown and HTML, and the files).
 """
 
 from introspect.experiments.analysis.report.figures import CAPTIONS, FIGURE_ORDER, make_figures

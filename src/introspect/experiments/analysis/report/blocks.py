@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import Enum
@@ -22,6 +23,14 @@ class Mark(str, Enum):
 
 
 VERDICT_MARKS = {True: Mark.AGREE, False: Mark.DISAGREE, None: Mark.CANNOT_TELL}
+
+
+class Written(ABC):
+    """A value the document holds in a cell or a sentence and writes when it is rendered: ``str()`` is its
+    text (:mod:`.numbers` has the report's kinds)."""
+
+    @abstractmethod
+    def __str__(self) -> str: ...
 
 
 @dataclass(frozen=True)
@@ -53,10 +62,10 @@ class Paragraph:
 
 @dataclass(frozen=True)
 class Table:
-    """Rows of text cells under a header; a header of empty cells is no header (the HTML shows none)."""
+    """Rows of cells under a header; a header of empty cells is no header (the HTML shows none)."""
 
     header: Sequence[str]
-    rows: Sequence[Sequence[str | Cell]]
+    rows: Sequence[Sequence[str | Cell | Written]]
 
 
 @dataclass(frozen=True)

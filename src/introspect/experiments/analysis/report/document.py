@@ -8,7 +8,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from introspect.experiments.analysis.claims import ClaimRow, control_gains, evaluate_claims
+from introspect.experiments.analysis.claims import ClaimRow, Judgement, judge
 from introspect.experiments.analysis.meta import RunMeta
 from introspect.experiments.analysis.report.blocks import (
     DAGGER,
@@ -21,20 +21,23 @@ from introspect.experiments.analysis.report.blocks import (
     Paragraph,
     Section,
     Table,
+    Written,
 )
 from introspect.experiments.analysis.report.draws import draws_items
 from introspect.experiments.analysis.report.experiment4 import experiment4_items
 from introspect.experiments.analysis.report.figures import caption
 from introspect.experiments.analysis.report.numbers import (
-    diff_pp,
-    episodes_to_threshold,
-    episodes_to_threshold_seeds,
-    number_ci,
-    p_value,
-    percent,
-    percent_ci,
-    value_text,
-    wall_time,
+    NONE,
+    EpisodesToThreshold,
+    NumberCI,
+    Percent,
+    PercentCI,
+    Plain,
+    PointsCI,
+    PValue,
+    SeedEpisodesToThreshold,
+    ValueCI,
+    WallTime,
 )
 from introspect.experiments.analysis.report.reading import in_report_order, noise_text, variant_label
 from introspect.experiments.analysis.results import DECISION_POINTS
@@ -79,19 +82,20 @@ def _variant_table(block: NoiseBlock, full: bool, collapsed: bool = False) -> Ta
     rows = []
     for v in in_report_order(variants):
         g = variants[v]
-        row = [_mark(v, collapsed), str(g.n_seeds), episodes_to_threshold(g), episodes_to_threshold_seeds(g),
-               *_seed_counts(g), percent_ci(g.final_success), percent_ci(g.mean_success)]
+        row: list[str | Cell | Written] = [
+            _mark(v, collapsed), str(g.n_seeds), EpisodesToThreshold(g), SeedEpisodesToThreshold(g),
+            *_seed_counts(g), PercentCI(g.final_success), PercentCI(g.mean_success)]
         if full:
-            row += [number_ci(g.state_values.get(d)) for d in DECISION_POINTS]
+            row += [NumberCI(g.state_values.get(d)) for d in DECISION_POINTS]
         if v == BASELINE:
             row += ["(baseline)", "(baseline)"]
         else:
-            row += [diff_pp(diffs[v].mean_success_gain if v in diffs else None),
-                    p_value(welch[v].p if v in welch else None)]
+            row += [PointsCI(diffs[v].mean_success_gain if v in diffs else None),
+                    PValue(welch[v].p if v in welch else None)]
         if ctl:
-            row += (["(control)", "(control)"] if v == CONTROL else ["—", "—"] if v == BASELINE else
-                    [diff_pp(diffs_c[v].mean_success_gain if v in diffs_c else None),
-                     p_value(welch_c[v].p if v in welch_c else None)])
+            row += (["(control)", "(control)"] if v == CONTROL else [NONE, NONE] if v == BASELINE else
+                    [PointsCI(diffs_c[v].mean_success_gain if v in diffs_c else None),
+                     PValue(welch_c[v].p if v in welch_c else None)])
         rows.append(row)
     return Table(header, rows)
 
@@ -101,42 +105,35 @@ def _value_diff_table(block: NoiseBlock, collapsed: bool = False) -> Table | Non
     if not diffs:
         return None
     header = ["variant", "final success gain [CI]"] + [f"Δ mean V({d}) [CI]" for d in DECISION_POINTS]
-    rows = []
+    rows: list[list[str | Cell | Written]] = []
     for v in in_report_order(diffs):
         d = diffs[v]
-        row = [_mark(v, collapsed), diff_pp(d.final_success_gain)]
-        for p in DECISION_POINTS:
-            x = d.state_value_diff.get(p)
-            if x is None or x.diff is None:
-                row.append("—")
-            else:
-                lo, hi = x.ci or (None, None)
-                ci = "" if lo is None or hi is None else f" [{lo:+.2f}, {hi:+.2f}]"
-                row.append(f"{x.diff:+.2f}{ci}")
-        rows.append(row)
+        rows.append([_mark(v, collapsed), PointsCI(d.final_success_gain),
+                     *(ValueCI(d.state_value_diff.get(p)) for p in DECISION_POINTS)])
     return Table(header, rows)
 
 
-def _or_dash(x: Any, fmt: str = "") -> str:
-    """A recorded number (formatted with ``fmt``), "—" where the record has none."""
-    return "—" if x is None else f"{x:{fmt}}"
+def _or_dash(x: Any) -> str:
+    """A recorded text, "—" where the record has none."""
+    return NONE if x is None else str(x)
 
 
-def _footnote(noises: Sequence[str], below: int) -> Paragraph:
-    return Paragraph(f"{DAGGER} Reads a collapsed VAE (noise {', '.join(noises)}: fewer than {below} "
+def _footnote(judged: Judgement) -> Paragraph:
+    return Paragraph(f"{DAGGER} Reads a collapsed VAE (noise {_levels(judged)}: fewer than {judged.collapse_below} "
                      "active latent units, see Experiment 1): this number measures a degenerate, (almost) "
                      "information-free input, not the paper's internal state.")
 
 
-def _collapsed_levels(summary: SweepSummary) -> list[str]:
-    return [noise_text(vae.noise) for vae in summary.vae or [] if summary.vae_collapsed(vae.noise)]
+def _levels(judged: Judgement) -> str:
+    """The noise levels whose VAE collapsed, as the report writes them."""
+    return ", ".join(noise_text(n) for n in judged.collapsed_levels)
 
 
 # --------------------------------------------------------------------------- the sections
 
 
-def _claims_items(summary: SweepSummary) -> list[Block]:
-    cmp_rows = evaluate_claims(summary)
+def _claims_items(judged: Judgement) -> list[Block]:
+    cmp_rows = judged.claims
     counts = {v: sum(1 for r in cmp_rows if r.agree is v) for v in (True, False, None)}
     needs = Counter(r.need.value if r.need else "a summary it can read" for r in cmp_rows if r.agree is None)
     why = f" ({', '.join(f'{n} need {need}' for need, n in needs.most_common())})" if needs else ""
@@ -146,9 +143,9 @@ def _claims_items(summary: SweepSummary) -> list[Block]:
                                     "introspect.experiments.analysis.claims.CLAIMS.")]
     header = ["paper's claim", "paper", "ours", "verdict", "note", "rule"]
 
-    def row(r: ClaimRow) -> list[str | Cell]:
-        ours = (r.ours_text or value_text(r.ours)) + (f" {DAGGER}" if r.vae_collapsed else "")
-        return [r.claim, value_text(r.paper), ours, Cell.verdict(r.agree), r.note or "", r.rule or ""]
+    def row(r: ClaimRow) -> list[str | Cell | Written]:
+        ours = f"{r.ours_text or Plain(r.ours)}" + (f" {DAGGER}" if r.vae_collapsed else "")
+        return [r.claim, Plain(r.paper), ours, Cell.verdict(r.agree), r.note or "", r.rule or ""]
 
     for exp, title in ((2, "Experiment 2 (no noise):"), (3, "Experiment 3 (noisy inputs; paper section "
                                                            "\"Experiment 3\", in words):")):
@@ -163,19 +160,18 @@ def _claims_items(summary: SweepSummary) -> list[Block]:
         else:
             items += [Paragraph(title), Table(header, [row(r) for r in group])]
     if any(r.vae_collapsed for r in cmp_rows):
-        items.append(_footnote(_collapsed_levels(summary), summary.collapse_threshold))
+        items.append(_footnote(judged))
 
-    ctl = control_gains(summary)
+    ctl = judged.control_gains
     if ctl:
         def pp(x: float | None) -> str:
-            return "—" if x is None else f"{x:+.1f} pp"
-        lines = []
+            return NONE if x is None else f"{x:+.1f} pp"
+        lines: list[list[str | Cell | Written]] = []
         for c in ctl:
             lo, hi = c.gain_vs_control_ci_pp or (None, None)
             ci = "" if lo is None or hi is None else f" [{lo:+.1f}, {hi:+.1f}]"
-            rem = "—" if c.remaining is None else f"{100 * c.remaining:.0f} %"
             lines.append([_mark(c.variant, c.vae_collapsed), pp(c.gain_vs_bbrl_pp),
-                          pp(c.gain_vs_control_pp) + ci, rem, p_value(c.welch_p_vs_control)])
+                          pp(c.gain_vs_control_pp) + ci, Percent(c.remaining, 0), PValue(c.welch_p_vs_control)])
         items += [Paragraph("Control (ours, not in the paper): bbrl_scaled feeds the actor-critic the FE's fc2 "
                             "standardised with the VAE file's input statistics. Of each internal-state variant's "
                             "gain over bbrl (mean success over training, percentage points), this much remains over "
@@ -185,46 +181,45 @@ def _claims_items(summary: SweepSummary) -> list[Block]:
     return items
 
 
-def _scores_row(name: str, sc: SeparationScores | None) -> list[str]:
+def _scores_row(name: str, sc: SeparationScores | None) -> list[str | Written]:
     if sc is None:
-        return [name, "—", "—", "—"]
+        return [name, NONE, NONE, NONE]
     acc, sd = sc.knn_accuracy, sc.knn_accuracy_std
-    return [name, "—" if acc is None else f"{acc:.3f}" + ("" if sd is None else f" ± {sd:.3f}"),
-            _or_dash(sc.chance, ".3f"), _or_dash(sc.silhouette, ".3f")]
+    return [name, NONE if acc is None else f"{acc:.3f}" + ("" if sd is None else f" ± {sd:.3f}"),
+            Plain(sc.chance, ".3f"), Plain(sc.silhouette, ".3f")]
 
 
-def _exp1_items(summary: SweepSummary, figures: Sequence[Path]) -> list[Block]:
+def _exp1_items(summary: SweepSummary, judged: Judgement, figures: Sequence[Path]) -> list[Block]:
     items: list[Block] = []
     exp1 = summary.experiment1
     if exp1 is not None:
         items.append(Paragraph("The t-SNE of the VAE latent space (paper Fig. 4) is in the figures below. How "
-                               f"well behaviours separate, on the {value_text(exp1.rows)} validation rows "
+                               f"well behaviours separate, on the {Plain(exp1.rows)} validation rows "
                                "(episodes the VAE never trained on): 5-fold cross-validated k-NN accuracy of the "
                                "behaviour label (chance: the largest class's share) and the silhouette score (−1 to "
                                "1; ≈ 0: no clean clusters), for the 50-d latent means and for the raw 256 "
                                "activations."))
-        rows = [_scores_row("VAE latent means (50)", exp1.latent),
-                _scores_row("raw activations (256)", exp1.raw_activations)]
-        items.append(Table(["representation", "k-NN accuracy", "chance", "silhouette"], rows))
+        items.append(Table(["representation", "k-NN accuracy", "chance", "silhouette"],
+                           [_scores_row("VAE latent means (50)", exp1.latent),
+                            _scores_row("raw activations (256)", exp1.raw_activations)]))
     health = summary.vae or []
     if health:
-        rows = []
+        rows: list[list[str | Cell | Written]] = []
         for vae in health:
-            h, collapsed = vae.health, summary.vae_collapsed(vae.noise)
-            r2 = h.recon_r2
+            h, collapsed = vae.health, judged.collapsed[vae.noise]
             std = h.standardize if h.standardize is not None else h.standardized
             rows.append([noise_text(vae.noise), f"{_or_dash(h.active_units)} of {_or_dash(h.latent)}",
-                         "—" if r2 is None else f"{r2:.3f}",
-                         "—" if not h.kl_per_dim else f"{sum(x or 0 for x in h.kl_per_dim):.2f}",
-                         "YES" if collapsed else "no", "—" if std is None else ("yes" if std else "no"),
-                         value_text(h.rows)])
+                         Plain(h.recon_r2, ".3f"),
+                         NONE if not h.kl_per_dim else f"{sum(x or 0 for x in h.kl_per_dim):.2f}",
+                         "YES" if collapsed else "no", NONE if std is None else ("yes" if std else "no"),
+                         Plain(h.rows)])
         active_above = health[0].health.threshold
         items += [Paragraph("VAE health, one VAE per noise level. Active units: latent dimensions whose variance "
                             f"over the data of E[z|x] exceeds {0.01 if active_above is None else active_above:g} "
                             "(Burda et al. "
                             "2016); reconstruction R²: 1 − SSE/SST of the reconstruction from the mean, against "
                             "predicting each dimension's mean (0: no better); collapsed: fewer than "
-                            f"{summary.collapse_threshold} active units."),
+                            f"{judged.collapse_below} active units."),
                   Table(["noise", "active units", "recon R²", "total KL (nats)", "collapsed",
                          "standardised input", "rows"], rows)]
         kl = [f for f in figures if f.stem == "vae_kl_per_dim"]
@@ -237,14 +232,15 @@ def _cost_items(summary: SweepSummary) -> list[Block]:
     items: list[Block] = []
     cost = summary.sweep_cost
     if cost is not None:
-        rows = [[k, value_text(b.count), value_text(b.core_seconds), percent(b.share), value_text(b.env_steps)]
-                for k, b in sorted(cost.by_kind.items(), key=lambda kv: -(kv[1].core_seconds or 0))]
-        items.append(Paragraph(f"Sweep wall time {wall_time(cost.wall_seconds)} on "
-                               f"{value_text(cost.workers)} worker(s); "
-                               f"{value_text(cost.busy_core_seconds)} busy core-seconds (efficiency "
-                               f"{percent(cost.efficiency)}: busy core-seconds / (workers × wall)); "
-                               f"physics (MuJoCo stepping) {value_text(cost.physics_seconds)} s, "
-                               f"{percent(cost.physics_ratio)} of workers × wall. Per kind of job: its "
+        rows: list[list[str | Cell | Written]] = [
+            [k, Plain(b.count), Plain(b.core_seconds), Percent(b.share), Plain(b.env_steps)]
+            for k, b in sorted(cost.by_kind.items(), key=lambda kv: -(kv[1].core_seconds or 0))]
+        items.append(Paragraph(f"Sweep wall time {WallTime(cost.wall_seconds)} on "
+                               f"{Plain(cost.workers)} worker(s); "
+                               f"{Plain(cost.busy_core_seconds)} busy core-seconds (efficiency "
+                               f"{Percent(cost.efficiency)}: busy core-seconds / (workers × wall)); "
+                               f"physics (MuJoCo stepping) {Plain(cost.physics_seconds)} s, "
+                               f"{Percent(cost.physics_ratio)} of workers × wall. Per kind of job: its "
                                "core-seconds (the jobs' wall time) and share of the busy core-seconds."))
         if rows:
             items.append(Table(["job kind", "jobs", "core-seconds", "share", "env steps"], rows))
@@ -255,20 +251,21 @@ def _cost_items(summary: SweepSummary) -> list[Block]:
     return items
 
 
-def _sections(summary: SweepSummary, figures: Sequence[Path], meta: RunMeta) -> list[Section]:
-    """The report's sections, in order; the figures no section shows come in the "Figures" section."""
+def _sections(summary: SweepSummary, judged: Judgement, draws: list[Block], exp4: list[Block] | None,
+              figures: Sequence[Path], meta: RunMeta) -> list[Section]:
+    """The report's sections, in order; the figures no section shows come in the "Figures" section.
+    ``draws`` and ``exp4``: the blocks of the FE draws' table and of experiment 4 (None: not run)."""
     secs: list[Section] = []
-    collapsed = _collapsed_levels(summary)
-    if collapsed:
+    if judged.collapsed_levels:
         secs.append(Section("⚠ Warning: collapsed VAE", [Paragraph(
-            f"WARNING: the VAE at noise {', '.join(collapsed)} is collapsed (fewer than "
-            f"{summary.collapse_threshold} active latent units): its posterior is (almost) N(0, I) for every "
+            f"WARNING: the VAE at noise {_levels(judged)} is collapsed (fewer than "
+            f"{judged.collapse_below} active latent units): its posterior is (almost) N(0, I) for every "
             "input, so the internal state carries no information. Every number of a variant that reads it (all "
             f"but bbrl) is marked {DAGGER}.", warning=True)]))
 
-    rows: list[list[str | Cell]] = [["preset", _or_dash(meta.preset)], ["wall time", wall_time(meta.wall_time)],
-                                    ["command", _or_dash(meta.command)], ["machine", _or_dash(meta.machine)],
-                                    ["date", _or_dash(meta.date)]]
+    rows: list[list[str | Cell | Written]] = [
+        ["preset", _or_dash(meta.preset)], ["wall time", WallTime(meta.wall_time)], ["command", _or_dash(meta.command)],
+        ["machine", _or_dash(meta.machine)], ["date", _or_dash(meta.date)]]
     if meta.sessions is not None:
         rows.append(["sessions (the wall time is their sum)", str(meta.sessions)])
     incomplete = sum(bool(f.incomplete) for f in summary.failed)
@@ -276,15 +273,12 @@ def _sections(summary: SweepSummary, figures: Sequence[Path], meta: RunMeta) -> 
                  + (f" ({incomplete} of them incomplete)" if incomplete else "")])
     secs.append(Section("Run", [Table(["", ""], rows)]))
 
-    secs.append(Section("How close are we to the paper", _claims_items(summary)))
-    secs.append(Section("Experiment 1: learning internal states", _exp1_items(summary, figures)))
-
-    def noise_collapsed(blk: NoiseBlock) -> bool:
-        return summary.vae_collapsed(blk.noise)
+    secs.append(Section("How close are we to the paper", _claims_items(judged)))
+    secs.append(Section("Experiment 1: learning internal states", _exp1_items(summary, judged, figures)))
 
     exp2 = summary.experiment2
     if exp2 is not None:
-        c = noise_collapsed(exp2)
+        c = judged.collapsed[exp2.noise]
         items: list[Block] = [Paragraph(f"Noise {100 * float(exp2.noise):g} %. Success in %, 95 % bootstrap CIs over "
                            "seeds in brackets; gains in percentage points (pp). Welch's t-test compares per-seed "
                            "mean success over training against bbrl (and against the control, bbrl_scaled). Seeds "
@@ -294,8 +288,8 @@ def _sections(summary: SweepSummary, figures: Sequence[Path], meta: RunMeta) -> 
         if vd:
             items += [Paragraph("Differences from bbrl (final success, mean state values over training):"), vd]
         if c:
-            items.append(_footnote(collapsed, summary.collapse_threshold))
-        items += draws_items(summary)
+            items.append(_footnote(judged))
+        items += draws
         secs.append(Section("Experiment 2: internal-state variants", items))
     else:
         secs.append(Section("Experiment 2: internal-state variants", [Paragraph("Not run in this sweep.")]))
@@ -303,24 +297,23 @@ def _sections(summary: SweepSummary, figures: Sequence[Path], meta: RunMeta) -> 
     exp3 = summary.experiment3
     if exp3 is not None and exp3.by_noise:
         header = ["noise"]
-        exp3_rows: list[list[str | Cell]] = []
+        exp3_rows: list[list[str | Cell | Written]] = []
         any_c = False
         for blk in exp3.by_noise:
-            c = noise_collapsed(blk)
+            c = judged.collapsed[blk.noise]
             any_c = any_c or c
             table = _variant_table(blk, full=False, collapsed=c)
             header = ["noise"] + list(table.header)
             exp3_rows += [[noise_text(blk.noise), *row] for row in table.rows]
         items = [Table(header, exp3_rows)]
         if any_c:
-            items.append(_footnote(collapsed, summary.collapse_threshold))
+            items.append(_footnote(judged))
         secs.append(Section("Experiment 3: robustness to noise", items))
     else:
         secs.append(Section("Experiment 3: robustness to noise", [Paragraph("Not run in this sweep.")]))
 
-    if summary.experiment4 is not None:
-        secs.append(Section("Experiment 4 (ours, not in the paper): can the robot tell its own condition?",
-                            experiment4_items(summary.experiment4, figures)))
+    if exp4 is not None:
+        secs.append(Section("Experiment 4 (ours, not in the paper): can the robot tell its own condition?", exp4))
 
     cost = _cost_items(summary)
     if cost:
@@ -336,7 +329,7 @@ def _sections(summary: SweepSummary, figures: Sequence[Path], meta: RunMeta) -> 
     if failed:
         secs.append(Section(f"Failed runs ({len(failed)}, excluded from all statistics)", [Table(
             ["experiment", "noise", "variant", "run directory", "reason"],
-            [[Cell.failed(str(f.experiment)), value_text(f.noise), str(f.variant), str(f.run_dir), reason(f)]
+            [[Cell.failed(str(f.experiment)), Plain(f.noise), str(f.variant), str(f.run_dir), reason(f)]
              for f in failed])]))
     shown = {str(f.run_dir) for f in failed}
     jobs = [j for j in summary.failed_jobs or [] if j.output not in shown]
@@ -373,8 +366,12 @@ def _sections(summary: SweepSummary, figures: Sequence[Path], meta: RunMeta) -> 
 
 def build_document(summary: SweepSummary, figures: Sequence[Path], meta: RunMeta) -> Document:
     """The report of a sweep summary; ``figures`` are image files that exist, ``meta`` as for
-    :func:`~introspect.experiments.analysis.report.write_report`."""
+    :func:`~introspect.experiments.analysis.report.write_report`. The summary is judged once (the claims,
+    the control, the collapsed VAEs); the sections lay out the summary and that judgement."""
+    judged = judge(summary)
+    exp4 = experiment4_items(summary.experiment4, figures) if summary.experiment4 is not None else None
+    draws = draws_items(summary)
     title = "Intrinsic Robotic Introspection — reproduction report"
     if meta.preset:
         title += f" (preset: {meta.preset})"
-    return Document(title, _sections(summary, figures, meta))
+    return Document(title, _sections(summary, judged, draws, exp4, figures, meta))

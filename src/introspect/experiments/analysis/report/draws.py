@@ -3,25 +3,25 @@ sweep with ``fe_draws`` > 1)."""
 
 from __future__ import annotations
 
-from introspect.experiments.analysis.report.blocks import Block, Paragraph, Table
-from introspect.experiments.analysis.report.numbers import diff_pp, p_value, percent_ci
+from introspect.experiments.analysis.report.blocks import Block, Paragraph, Table, Written
+from introspect.experiments.analysis.report.numbers import NONE, PercentCI, PointsCI, PValue
 from introspect.experiments.analysis.report.reading import variant_label
 from introspect.experiments.analysis.summary import BASELINE, CONTROL, NoiseBlock, SweepSummary
 
 
-def _row(name: str, block: NoiseBlock) -> list[str]:
+def _row(name: str, block: NoiseBlock) -> list[str | Written]:
     base = block.variants.get(BASELINE)
     best = block.best_variant_by_mean_success
-    row = [name, str(base.n_seeds) if base else "—",
-           f"{base.seed_outcomes.reached}/{base.seed_outcomes.n}" if base else "—",
-           percent_ci(base.mean_success) if base else "—", variant_label(best) if best else "—"]
+    row: list[str | Written] = [name, str(base.n_seeds) if base else NONE,
+                                f"{base.seed_outcomes.reached}/{base.seed_outcomes.n}" if base else NONE,
+                                PercentCI(base.mean_success if base else None), variant_label(best) if best else NONE]
     if best is None or best == BASELINE:
-        return row + ["—"] * 4
+        return row + [NONE] * 4
     over_b, over_c = block.differences_vs_bbrl.get(best), block.differences_vs_bbrl_scaled.get(best)
     welch_b, welch_c = block.welch_vs_bbrl.get(best), block.welch_vs_bbrl_scaled.get(best)
-    return row + [diff_pp(over_b.mean_success_gain if over_b else None), p_value(welch_b.p if welch_b else None),
-                  diff_pp(over_c.mean_success_gain if over_c and best != CONTROL else None),
-                  p_value(welch_c.p if welch_c and best != CONTROL else None)]
+    return row + [PointsCI(over_b.mean_success_gain if over_b else None), PValue(welch_b.p if welch_b else None),
+                  PointsCI(over_c.mean_success_gain if over_c and best != CONTROL else None),
+                  PValue(welch_c.p if welch_c and best != CONTROL else None)]
 
 
 def draws_items(summary: SweepSummary) -> list[Block]:

@@ -1,85 +1,153 @@
-"""The summary's numbers as the report writes them ("—" where there is none)."""
+"""The summary's numbers as the report writes them ("—" where there is none). Each kind is a small record
+of the value; its ``str()`` is the text. A table cell or a sentence holds the value, written when the
+document is rendered, so the document says which number goes where and this module alone how it reads."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
+from introspect.experiments.analysis.report.blocks import Written
 from introspect.experiments.analysis.summary import Difference, GroupSummary, StatBlock
 
-
-def percent(x: Any, digits: int = 1) -> str:
-    return "—" if x is None else f"{100 * x:.{digits}f} %"
+NONE = "—"
 
 
-def percent_ci(block: StatBlock | None) -> str:
+@dataclass(frozen=True)
+class Percent(Written):
+    """A fraction as a percentage."""
+
+    x: float | None
+    digits: int = 1
+
+    def __str__(self) -> str:
+        return NONE if self.x is None else f"{100 * self.x:.{self.digits}f} %"
+
+
+@dataclass(frozen=True)
+class PercentCI(Written):
     """A statistic of fractions as a percentage with its CI."""
-    if block is None or block.mean is None:
-        return "—"
-    lo, hi = block.ci or (None, None)
-    ci = "" if lo is None or hi is None else f" [{100 * lo:.1f}, {100 * hi:.1f}]"
-    return f"{100 * block.mean:.1f} %{ci}"
+
+    stat: StatBlock | None
+
+    def __str__(self) -> str:
+        if self.stat is None or self.stat.mean is None:
+            return NONE
+        lo, hi = self.stat.ci or (None, None)
+        ci = "" if lo is None or hi is None else f" [{100 * lo:.1f}, {100 * hi:.1f}]"
+        return f"{100 * self.stat.mean:.1f} %{ci}"
 
 
-def number_ci(block: StatBlock | None, digits: int = 2) -> str:
+@dataclass(frozen=True)
+class NumberCI(Written):
     """A statistic as a number with its CI."""
-    if block is None or block.mean is None:
-        return "—"
-    lo, hi = block.ci or (None, None)
-    ci = "" if lo is None or hi is None else f" [{lo:.{digits}f}, {hi:.{digits}f}]"
-    return f"{block.mean:.{digits}f}{ci}"
+
+    stat: StatBlock | None
+    digits: int = 2
+
+    def __str__(self) -> str:
+        if self.stat is None or self.stat.mean is None:
+            return NONE
+        lo, hi = self.stat.ci or (None, None)
+        ci = "" if lo is None or hi is None else f" [{lo:.{self.digits}f}, {hi:.{self.digits}f}]"
+        return f"{self.stat.mean:.{self.digits}f}{ci}"
 
 
-def diff_pp(d: Difference | None) -> str:
+@dataclass(frozen=True)
+class PointsCI(Written):
     """A difference of fractions in signed percentage points with its CI."""
-    if d is None or d.diff is None:
-        return "—"
-    lo, hi = d.ci or (None, None)
-    ci = "" if lo is None or hi is None else f" [{100 * lo:+.1f}, {100 * hi:+.1f}]"
-    return f"{100 * d.diff:+.1f} pp{ci}"
+
+    d: Difference | None
+
+    def __str__(self) -> str:
+        if self.d is None or self.d.diff is None:
+            return NONE
+        lo, hi = self.d.ci or (None, None)
+        ci = "" if lo is None or hi is None else f" [{100 * lo:+.1f}, {100 * hi:+.1f}]"
+        return f"{100 * self.d.diff:+.1f} pp{ci}"
 
 
-def p_value(p: float | None) -> str:
+@dataclass(frozen=True)
+class ValueCI(Written):
+    """A difference of values, signed, with its CI (two decimals)."""
+
+    d: Difference | None
+
+    def __str__(self) -> str:
+        if self.d is None or self.d.diff is None:
+            return NONE
+        lo, hi = self.d.ci or (None, None)
+        ci = "" if lo is None or hi is None else f" [{lo:+.2f}, {hi:+.2f}]"
+        return f"{self.d.diff:+.2f}{ci}"
+
+
+@dataclass(frozen=True)
+class PValue(Written):
     """A test's p."""
-    if p is None:
-        return "—"
-    return f"{p:.4f}" if p >= 1e-4 else f"{p:.1e}"
+
+    p: float | None
+
+    def __str__(self) -> str:
+        if self.p is None:
+            return NONE
+        return f"{self.p:.4f}" if self.p >= 1e-4 else f"{self.p:.1e}"
 
 
-def episodes_to_threshold(g: GroupSummary) -> str:
+@dataclass(frozen=True)
+class EpisodesToThreshold(Written):
     """A group's episodes to the threshold on its mean curve."""
-    e = g.episodes_to_threshold
-    return f"{e}" if e is not None else f"never (≤ {g.last_eval_episode})"
+
+    group: GroupSummary
+
+    def __str__(self) -> str:
+        e = self.group.episodes_to_threshold
+        return f"{e}" if e is not None else f"never (≤ {self.group.last_eval_episode})"
 
 
-def episodes_to_threshold_seeds(g: GroupSummary) -> str:
+@dataclass(frozen=True)
+class SeedEpisodesToThreshold(Written):
     """A group's per-seed episodes to the threshold, over the seeds that reached it."""
-    s = g.episodes_to_threshold_seeds
-    n = g.n_seeds
-    k = s.n_reached
-    if not k:
-        return f"— (0/{n} reached)"
-    lo, hi = s.ci or (None, None)
-    ci = "" if lo is None else f" [{lo:.0f}, {hi:.0f}]"
-    return f"{s.mean:.0f}{ci} ({k}/{n} reached)"
+
+    group: GroupSummary
+
+    def __str__(self) -> str:
+        s, n = self.group.episodes_to_threshold_seeds, self.group.n_seeds
+        k = s.n_reached
+        if not k:
+            return f"{NONE} (0/{n} reached)"
+        lo, hi = s.ci or (None, None)
+        ci = "" if lo is None else f" [{lo:.0f}, {hi:.0f}]"
+        return f"{s.mean:.0f}{ci} ({k}/{n} reached)"
 
 
-def value_text(x: Any) -> str:
-    if x is None:
-        return "—"
-    if isinstance(x, bool):
+@dataclass(frozen=True)
+class Plain(Written):
+    """A recorded value as it is (a float to 4 significant digits)."""
+
+    x: Any
+    fmt: str = ""  # a format of its own, for a number ("" : as above)
+
+    def __str__(self) -> str:
+        x = self.x
+        if x is None:
+            return NONE
+        if self.fmt and isinstance(x, (int, float)) and not isinstance(x, bool):
+            return f"{x:{self.fmt}}"
+        if isinstance(x, float):
+            return f"{x:.4g}"
         return str(x)
-    if isinstance(x, int):
-        return str(x)
-    if isinstance(x, float):
-        return f"{x:.4g}"
-    return str(x)
 
 
-def wall_time(x: Any) -> str:
+@dataclass(frozen=True)
+class WallTime(Written):
     """Seconds as ``1h 02m 03s`` (anything else as is)."""
-    if isinstance(x, (int, float)) and not isinstance(x, bool):
-        s = int(round(x))
-        h, r = divmod(s, 3600)
-        m, s = divmod(r, 60)
-        return f"{h}h {m:02d}m {s:02d}s" if h else f"{m}m {s:02d}s"
-    return "—" if x is None else str(x)
+
+    x: Any
+
+    def __str__(self) -> str:
+        if isinstance(self.x, (int, float)) and not isinstance(self.x, bool):
+            s = int(round(self.x))
+            h, r = divmod(s, 3600)
+            m, s = divmod(r, 60)
+            return f"{h}h {m:02d}m {s:02d}s" if h else f"{m}m {s:02d}s"
+        return NONE if self.x is None else str(self.x)

@@ -18,6 +18,7 @@ from introspect.experiments.analysis.report.blocks import (
     Figure,
     Paragraph,
     Table,
+    Written,
 )
 from introspect.experiments.analysis.report.document import build_document
 from introspect.experiments.analysis.report.figures import make_figures
@@ -40,7 +41,7 @@ def _rel(path: Path, run_dir: Path) -> str:
         return f"figures/{path.name}"
 
 
-def _md_cell(x: str | Cell) -> str:
+def _md_cell(x: str | Cell | Written) -> str:
     return str(x).replace("|", "\\|").replace("\n", " ")
 
 
@@ -90,7 +91,7 @@ def _data_uri(path: Path) -> str:
     return f"data:{mime};base64," + base64.b64encode(path.read_bytes()).decode("ascii")
 
 
-def _html_cell(c: str | Cell) -> str:
+def _html_cell(c: str | Cell | Written) -> str:
     attr = f' class="{c.mark.value}"' if isinstance(c, Cell) else ""  # the mark is the CSS class
     return f"<td{attr}>{html.escape(str(c))}</td>"
 
