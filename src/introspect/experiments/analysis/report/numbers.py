@@ -4,6 +4,7 @@ document is rendered, so the document says which number goes where and this modu
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -24,6 +25,16 @@ class Percent(Written):
         return NONE if self.x is None else f"{100 * self.x:.{self.digits}f} %"
 
 
+def _with_ci(x: float | None, ci: Sequence[float | None] | None, fmt: str, scale: float = 1.0,
+             unit: str = "") -> str:
+    """``x`` (times ``scale``) written with ``fmt`` and its unit, then its CI where it has both ends."""
+    if x is None:
+        return NONE
+    lo, hi = ci or (None, None)
+    bracket = "" if lo is None or hi is None else f" [{scale * lo:{fmt}}, {scale * hi:{fmt}}]"
+    return f"{scale * x:{fmt}}{unit}{bracket}"
+
+
 @dataclass(frozen=True)
 class PercentCI(Written):
     """A statistic of fractions as a percentage with its CI."""
@@ -31,11 +42,7 @@ class PercentCI(Written):
     stat: StatBlock | None
 
     def __str__(self) -> str:
-        if self.stat is None or self.stat.mean is None:
-            return NONE
-        lo, hi = self.stat.ci or (None, None)
-        ci = "" if lo is None or hi is None else f" [{100 * lo:.1f}, {100 * hi:.1f}]"
-        return f"{100 * self.stat.mean:.1f} %{ci}"
+        return NONE if self.stat is None else _with_ci(self.stat.mean, self.stat.ci, ".1f", 100, " %")
 
 
 @dataclass(frozen=True)
@@ -46,11 +53,7 @@ class NumberCI(Written):
     digits: int = 2
 
     def __str__(self) -> str:
-        if self.stat is None or self.stat.mean is None:
-            return NONE
-        lo, hi = self.stat.ci or (None, None)
-        ci = "" if lo is None or hi is None else f" [{lo:.{self.digits}f}, {hi:.{self.digits}f}]"
-        return f"{self.stat.mean:.{self.digits}f}{ci}"
+        return NONE if self.stat is None else _with_ci(self.stat.mean, self.stat.ci, f".{self.digits}f")
 
 
 @dataclass(frozen=True)
@@ -60,11 +63,7 @@ class PointsCI(Written):
     d: Difference | None
 
     def __str__(self) -> str:
-        if self.d is None or self.d.diff is None:
-            return NONE
-        lo, hi = self.d.ci or (None, None)
-        ci = "" if lo is None or hi is None else f" [{100 * lo:+.1f}, {100 * hi:+.1f}]"
-        return f"{100 * self.d.diff:+.1f} pp{ci}"
+        return NONE if self.d is None else _with_ci(self.d.diff, self.d.ci, "+.1f", 100, " pp")
 
 
 @dataclass(frozen=True)
@@ -74,11 +73,7 @@ class ValueCI(Written):
     d: Difference | None
 
     def __str__(self) -> str:
-        if self.d is None or self.d.diff is None:
-            return NONE
-        lo, hi = self.d.ci or (None, None)
-        ci = "" if lo is None or hi is None else f" [{lo:+.2f}, {hi:+.2f}]"
-        return f"{self.d.diff:+.2f}{ci}"
+        return NONE if self.d is None else _with_ci(self.d.diff, self.d.ci, "+.2f")
 
 
 @dataclass(frozen=True)
