@@ -46,7 +46,7 @@ def test_the_plan_monitors_three_controllers_at_each_noise_level_then_makes_the_
         {(c, n) for c in Monitored for n in SMOKE.noise_levels()}
     for j in monitors:  # each read by its own level's VAE, on a stream no training episode is on
         assert j.spec.vae == layout.vae_file(j.spec.config.noise) and j.spec.config.episodes == SMOKE.exp4_episodes
-        assert f"vae/noise_{j.spec.config.noise:.2f}" in j.needs
+        assert layout.vae_key(j.spec.config.noise) in j.needs
     trained = next(j for j in monitors if j.spec.controller is Monitored.TRAINED)
     assert trained.spec.run == "runs/exp2/noise_0.00/means/seed_0" and trained.spec.run in trained.needs
     brief = jobs[layout.BRIEF_RUN]

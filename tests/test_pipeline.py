@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from introspect.errors import UsageError
+from introspect.experiments import layout
 from introspect.experiments.analysis import build
 from introspect.experiments.jobs import SweepConfig, reproduce
 from introspect.experiments.layout import SweepLayout
@@ -308,6 +309,9 @@ def test_plan_graph_needs_and_expected_steps():
     assert jobs["activations/noise_0.05"].spec.config.driver in ("behaviours", "expert")
     assert jobs["behaviours/noise_0.00"].expected_steps == 12 * 50
     assert set(jobs["video"].needs) == {k for k in jobs if k.startswith("runs/exp2/")}
+    assert (layout.activations_key(0.05), layout.vae_key(0.05)) == ("activations/noise_0.05", "vae/noise_0.05")
+    assert (layout.activations_key(0.0, 1), layout.vae_key(0.0, 1)) == ("fe_1/activations/noise_0.00",
+                                                                        "fe_1/vae/noise_0.00")
     assert all(n in jobs for j in jobs.values() for n in j.needs)
 
 

@@ -87,6 +87,18 @@ def vae_file(noise: float, draw: int = 0) -> str:
     return f"{introspection_dir(noise, draw)}/vae.pt"
 
 
+# The job keys that are no output folder (a behaviours job, a run or a monitored record is keyed by its folder).
+# Keys name the jobs' cost records (costs/<key>.json): a sweep resumed by newer code must find the same ones.
+def activations_key(noise: float, draw: int = 0) -> str:
+    """The job key of a noise level's activation recording (of a draw's FE): ``[fe_<d>/]activations/noise_0.05``."""
+    return f"{draw_prefix(draw)}activations/{noise_folder(noise)}"
+
+
+def vae_key(noise: float, draw: int = 0) -> str:
+    """The job key of a noise level's VAE (of a draw's FE): ``[fe_<d>/]vae/noise_0.05``."""
+    return f"{draw_prefix(draw)}vae/{noise_folder(noise)}"
+
+
 # Experiment 4 (ours): the monitored controllers' records, the briefly trained choreographer, the tables.
 MONITOR_DIR = "monitor"
 BRIEF_RUN = f"{MONITOR_DIR}/brief-choreographer"

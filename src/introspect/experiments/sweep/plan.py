@@ -23,7 +23,7 @@ from introspect.choreographer.config import ChoreographerConfig
 from introspect.choreographer.records import SHIPPED, Provenance, run_identity
 from introspect.env.runner import EPISODE_STEPS
 from introspect.experiments import layout
-from introspect.experiments.layout import GroupKey, RunKey, noise_folder
+from introspect.experiments.layout import GroupKey, RunKey
 from introspect.experiments.presets import Preset
 from introspect.introspection.io import vae_info_path
 from introspect.introspection.jobs import RecordingConfig, TsneConfig
@@ -245,17 +245,12 @@ def plan(preset: Preset) -> list[Job]:
     return jobs
 
 
-def _key(draw: int, key: str) -> str:
-    """A job key of a draw: draw 0's as in a sweep of one draw, draw d's under ``fe_<d>/``."""
-    return layout.draw_prefix(draw) + key
-
-
 def _tsne_job(preset: Preset) -> Job:
-    nk0, data0, vae0 = noise_folder(0.0), layout.activations_file(0.0), layout.vae_file(0.0)
+    data0, vae0 = layout.activations_file(0.0), layout.vae_file(0.0)
     rows = preset.activation_episodes * ROWS_PER_EPISODE
     return Job(key="tsne", spec=TsneSpec(TsneConfig(0, preset.tsne_points), data0, vae0, layout.TSNE_PNG),
                inputs=(data0, vae0, _info(vae0)), output_dir=layout.FIGURES_DIR, done_file=layout.TSNE_JSON,
-               needs=(f"activations/{nk0}", f"vae/{nk0}"),
+               needs=(layout.activations_key(0.0), layout.vae_key(0.0)),
                expected_steps=_step_equivalents(TSNE_SECONDS[0] + TSNE_SECONDS[1] * min(preset.tsne_points, rows)))
 
 
@@ -276,17 +271,17 @@ def _draw_jobs(preset: Preset, draw: int, exp2_runs: list[str]) -> list[Job]:
     rows = preset.activation_episodes * ROWS_PER_EPISODE
     vae: dict[float, str] = {}
     for noise in preset.noise_levels():
-        nk, data = noise_folder(noise), layout.activations_file(noise, draw)
+        data = layout.activations_file(noise, draw)
         recording = RecordingConfig(episodes=preset.activation_episodes, noise=noise, seed=0,
                                     driver=preset.activation_driver)
-        jobs.append(Job(key=_key(draw, f"activations/{nk}"), spec=ActivationsSpec(recording, beh, data),
+        jobs.append(Job(key=layout.activations_key(noise, draw), spec=ActivationsSpec(recording, beh, data),
                         inputs=binputs, output_dir=data, done_file=data, needs=beh_needs,
                         expected_steps=preset.activation_episodes * STEPS_PER_EPISODE))
         vae[noise] = layout.vae_file(noise, draw)
-        jobs.append(Job(key=_key(draw, f"vae/{nk}"),
+        jobs.append(Job(key=layout.vae_key(noise, draw),
                         spec=VAESpec(VAEConfig(epochs=preset.vae_epochs, seed=0), data, vae[noise]),
                         inputs=(data,), output_dir=layout.introspection_dir(noise, draw), done_file=vae[noise],
-                        needs=(_key(draw, f"activations/{nk}"),),
+                        needs=(layout.activations_key(noise, draw),),
                         expected_steps=_step_equivalents(preset.vae_epochs * rows * VAE_SECONDS_PER_ROW_EPOCH)))
     for exp, noise, variants, seeds, episodes in _experiments(preset):
         for variant in variants:
@@ -295,7 +290,7 @@ def _draw_jobs(preset: Preset, draw: int, exp2_runs: list[str]) -> list[Job]:
                 config = ChoreographerConfig(variant=variant, episodes=episodes, eval_every=preset.eval_every,
                                              eval_episodes=preset.eval_episodes, seed=seed, noise=noise)
                 v = vae[noise] if variant in VAE_VARIANTS else None  # the bbrl_scaled control too
-                needs = beh_needs + ((_key(draw, f"vae/{noise_folder(noise)}"),) if v else ())
+                needs = beh_needs + ((layout.vae_key(noise, draw),) if v else ())
                 jobs.append(Job(key=key.folder, spec=ChoreographerSpec(key, config, beh, v, key.folder),
                                 inputs=tuple(x for x in (beh, v, v and _info(v)) if x), output_dir=key.folder,
                                 done_file=f"{key.folder}/{RESULT_FILE}", needs=needs,
@@ -338,7 +333,7 @@ def _monitor_jobs(preset: Preset) -> list[Job]:
     jobs = [Job(key=layout.BRIEF_RUN, spec=ChoreographerSpec(None, brief, beh, brief_vae, layout.BRIEF_RUN),
                 inputs=tuple(x for x in (beh, brief_vae, brief_vae and _info(brief_vae)) if x),
                 output_dir=layout.BRIEF_RUN, done_file=f"{layout.BRIEF_RUN}/{RESULT_FILE}",
-                needs=beh_needs + ((f"vae/{noise_folder(0.0)}",) if uses_vae else ()),
+                needs=beh_needs + ((layout.vae_key(0.0),) if uses_vae else ()),
                 expected_steps=choreographer_steps(brief))]
     runs = {Monitored.FIXED: None, Monitored.TRAINED: RunKey(2, 0.0, variant, 0).folder,
             Monitored.BRIEF: layout.BRIEF_RUN}
@@ -351,7 +346,7 @@ def _monitor_jobs(preset: Preset) -> list[Job]:
             run_files = (f"{run}/{CONFIG_FILE}", f"{run}/{MODEL_FILE}") if run else ()
             jobs.append(Job(key=out, spec=spec, inputs=tuple(x for x in (beh, vae, _info(vae), *run_files) if x),
                             output_dir=out, done_file=f"{out}/{SUMMARY_FILE}",
-                            needs=beh_needs + (f"vae/{noise_folder(noise)}",) + ((run,) if run else ()),
+                            needs=beh_needs + (layout.vae_key(noise),) + ((run,) if run else ()),
                             expected_steps=preset.exp4_episodes * STEPS_PER_EPISODE))
             records.append(out)
     tasks: list[tuple[str, str, str | None]] = [(FAILURE, layout.MONITOR_FAILURE_TABLES, None),
