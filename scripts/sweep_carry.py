@@ -83,7 +83,7 @@ def carry(sweep: Path, dest: Path) -> tuple[int, list[str]]:
     vae_files = {f: sweep / layout.vae_file(n) for n in levels
                  for f in vae_outputs(sweep / layout.vae_file(n)).by_role().values()}  # each VAE file -> its VAE
     checkpoints = {vae_outputs(v).checkpoint for v in vae_files.values()}
-    jobs = plan(preset)
+    jobs = plan(preset).jobs
     records = {Path(j.output_dir) for j in jobs if isinstance(j.spec, MonitorSpec)}  # large, and remade the same
     brief = Path(layout.BRIEF_RUN)
     kept, left = 0, []

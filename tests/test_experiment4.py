@@ -27,7 +27,6 @@ from introspect.experiments.sweep.plan import (
     PredictSpec,
     brief_episodes,
     plan,
-    runs_by_group,
 )
 from introspect.introspection.jobs import RecordingConfig, collect_activations, train_vae_job
 from introspect.introspection.vae import VAEConfig
@@ -40,7 +39,8 @@ SMOKE = PRESETS["smoke"]
 
 
 def test_the_plan_monitors_three_controllers_at_each_noise_level_then_makes_the_tables():
-    jobs = {j.key: j for j in plan(SMOKE)}
+    planned = plan(SMOKE)
+    jobs = {j.key: j for j in planned.jobs}
     monitors = [j for j in jobs.values() if isinstance(j.spec, MonitorSpec)]
     assert {(j.spec.controller, j.spec.config.noise) for j in monitors} == \
         {(c, n) for c in Monitored for n in SMOKE.noise_levels()}
@@ -53,7 +53,7 @@ def test_the_plan_monitors_three_controllers_at_each_noise_level_then_makes_the_
     assert isinstance(brief.spec, ChoreographerSpec) and brief.spec.run is None
     assert brief.spec.config.episodes == SMOKE.eval_every and brief.spec.config.variant == "means"  # >= 1 interval
     assert brief_episodes(PRESETS["paper"]) == 200
-    assert layout.BRIEF_RUN not in {r for runs in runs_by_group(list(jobs.values())).values() for r in runs}
+    assert layout.BRIEF_RUN not in {r for runs in planned.runs.values() for r in runs}
     tables = [j for j in jobs.values() if isinstance(j.spec, PredictSpec)]
     assert {j.spec.config.task: j.spec.vae for j in tables} == \
         {"failure": None, "phase": None, "noise": layout.vae_file(0.0)}  # one VAE reads every level's records
@@ -62,8 +62,8 @@ def test_the_plan_monitors_three_controllers_at_each_noise_level_then_makes_the_
 
 
 def test_no_experiment_4_and_one_without_a_vae_variant():
-    assert not [j for j in plan(SMOKE.with_overrides(exp4_episodes=0)) if j.key.startswith(layout.MONITOR_DIR)]
-    one_level = plan(SMOKE.with_overrides(exp3_seeds=0, exp2_variants=("bbrl",)))
+    assert not [j for j in plan(SMOKE.with_overrides(exp4_episodes=0)).jobs if j.key.startswith(layout.MONITOR_DIR)]
+    one_level = plan(SMOKE.with_overrides(exp3_seeds=0, exp2_variants=("bbrl",))).jobs
     brief = next(j for j in one_level if j.key == layout.BRIEF_RUN)
     assert brief.spec.config.variant == "bbrl" and brief.spec.vae is None and "vae/noise_0.00" not in brief.needs
     assert not [j for j in one_level if isinstance(j.spec, PredictSpec) and j.spec.config.task == "noise"]
@@ -82,13 +82,13 @@ def test_an_older_sweep_folder_is_one_without_experiment_4(tmp_path):
     assert preset_from_dict(old).exp4_episodes == Preset().exp4_episodes  # a user's file: the defaults
     (tmp_path / PRESET_FILE).write_text(json.dumps(old))
     off = SMOKE.with_overrides(exp4_episodes=0)
-    engine._check_sweep_folder(tmp_path, off, plan(off))
+    engine._check_sweep_folder(tmp_path, off, plan(off).jobs)
     with pytest.raises(UsageError, match="exp4_episodes 0 \\(this command: 10\\)"):
-        engine._check_sweep_folder(tmp_path, SMOKE, plan(SMOKE))
+        engine._check_sweep_folder(tmp_path, SMOKE, plan(SMOKE).jobs)
 
 
 def test_the_tables_read_only_the_records_that_were_made(tmp_path):
-    jobs = plan(SMOKE)
+    jobs = plan(SMOKE).jobs
     tables = next(j for j in jobs if isinstance(j.spec, PredictSpec) and j.spec.config.task == "failure")
     assert engine.prepare_tables(tmp_path, jobs, tables) is None  # no record yet: skipped
     made = [j for j in jobs if isinstance(j.spec, MonitorSpec)][:2]
@@ -113,7 +113,7 @@ def shipped_sweep(tmp_path_factory):
 
 def test_an_unfinished_record_is_started_over(shipped_sweep):
     preset = SMOKE.with_overrides(train_behaviours=False)
-    job = next(j for j in plan(preset) if isinstance(j.spec, MonitorSpec) and j.spec.controller is Monitored.FIXED
+    job = next(j for j in plan(preset).jobs if isinstance(j.spec, MonitorSpec) and j.spec.controller is Monitored.FIXED
                and j.spec.config.noise == 0.0)
     out = shipped_sweep / job.output_dir
     out.mkdir(parents=True)

@@ -105,7 +105,7 @@ def smoke_sweep(root: Path, edit=None) -> dict[str, Path]:
 
     root.mkdir(parents=True, exist_ok=True)
     (root / "preset.json").write_text(json.dumps(asdict(SMOKE)))
-    jobs = {j.output_dir: j for j in plan(SMOKE)}
+    jobs = {j.output_dir: j for j in plan(SMOKE).jobs}
     runs = {}
     for variant in ("bbrl", "bbrl_scaled"):
         rel = RunKey(2, 0.0, variant, 0).folder

@@ -19,10 +19,10 @@ from introspect.experiments.sweep import engine as sweep
 from introspect.experiments.sweep import schedule
 from introspect.experiments.sweep.cost import JobCost
 from introspect.experiments.sweep.execute import Fault, JobReturn, JobStatus, run_job
-from introspect.experiments.sweep.plan import STEPS_PER_EPISODE, plan
+from introspect.experiments.sweep.plan import STEPS_PER_EPISODE, ChoreographerSpec, plan
 from introspect.locks import DirectoryLock
 
-N_SMOKE_RUNS = sum(j.kind == "choreographer" for j in plan(PRESETS["smoke"]))
+N_SMOKE_RUNS = sum(j.kind == "choreographer" for j in plan(PRESETS["smoke"]).jobs)
 COST_FIELDS = {"kind", "status", "wall_seconds", "cpu_seconds", "env_steps", "physics_seconds", "expected_steps"}
 
 
@@ -95,23 +95,40 @@ def test_a_sweep_over_two_fe_draws_clones_each_pools_them_and_reports_each(tmp_p
     report = (out / "report.md").read_text()
     assert "Feature-network draws" in report and "all 2, pooled" in report and "1 (cloning seed 1)" in report
     for preset in PRESETS.values():
-        assert not any("fe_" in job.key or "fe_" in job.output_dir for job in plan(preset))
+        assert not any("fe_" in job.key or "fe_" in job.output_dir for job in plan(preset).jobs)
     with pytest.raises(UsageError, match="fe_draws 2 needs train_behaviours"):
         PRESETS["quick"].with_overrides(fe_draws=2)
+
+
+def test_the_plan_holds_each_groups_run_folders_pooled_and_by_draw():
+    """What the analysis reads of a plan, made while planning: each group's run folders in plan order, every
+    draw's pooled and each draw's alone (experiment 4's brief run is in no group), and draw 0's VAE of each
+    noise level; a draw's job keys sit under fe_<d>/, draw 0's at the top."""
+    planned = plan(PRESETS["smoke"].with_overrides(fe_draws=2))
+    runs = [j.spec.run for j in planned.jobs if isinstance(j.spec, ChoreographerSpec) and j.spec.run is not None]
+    for draw in (None, 0, 1):
+        want: dict = {}
+        for key in runs:
+            if draw in (None, key.draw):
+                want.setdefault(key.group, []).append(key.folder)
+        got = planned.runs if draw is None else planned.runs_by_draw[draw]
+        assert {group: list(folders) for group, folders in got.items()} == want
+    assert planned.vaes == {0.0: "introspection/noise_0.00/vae.pt", 0.05: "introspection/noise_0.05/vae.pt"}
+    assert {layout.vae_key(0.05, 1), layout.activations_key(0.05, 1)} <= {j.key for j in planned.jobs}
 
 
 def test_second_run_skips_everything(smoke_dir):
     out, _ = smoke_dir
     stamps = {p: p.stat().st_mtime_ns for p in out.rglob("result.json")}
     assert len(stamps) == N_SMOKE_RUNS
-    assert all(job.done(out) for job in plan(PRESETS["smoke"]))
+    assert all(job.done(out) for job in plan(PRESETS["smoke"]).jobs)
     reproduce(SweepConfig("smoke", workers=1), out, progress=False)
     assert {p: p.stat().st_mtime_ns for p in out.rglob("result.json")} == stamps
 
 
 def test_smoke_costs_and_sweep_cost(smoke_dir):
     out, _ = smoke_dir
-    for job in plan(PRESETS["smoke"]):
+    for job in plan(PRESETS["smoke"]).jobs:
         cost = json.loads(SweepLayout(out).cost(job.key).read_text())
         assert COST_FIELDS <= set(cost) and cost["status"] == "done" and cost["wall_seconds"] > 0
         if job.kind in ("behaviours", "activations", "choreographer"):  # counted where MuJoCo steps
@@ -270,8 +287,8 @@ class FakeBar:
 def fake(monkeypatch):
     """reproduce() with the fake backend: everything but the jobs and the report. Returns the backend."""
     monkeypatch.setattr(sweep, "_progress", FakeBar)
-    monkeypatch.setattr(build, "build", lambda root, preset, **kw: {"failed": []})
-    monkeypatch.setattr(sweep, "prepare_video", lambda root, preset, job, analysis: job)
+    monkeypatch.setattr(build, "build", lambda root, **kw: {"failed": []})
+    monkeypatch.setattr(sweep, "prepare_video", lambda root, planned, job, analysis: job)
 
     def run(out, workers=2, kill_after=None, **overrides):
         be = FakeBackend(workers, kill_after)
@@ -295,7 +312,7 @@ def test_episode_steps_constant_matches_the_runner():
 
 def test_plan_graph_needs_and_expected_steps():
     preset = PRESETS["smoke"]
-    jobs = {j.key: j for j in plan(preset)}
+    jobs = {j.key: j for j in plan(preset).jobs}
     assert [k for k in jobs if k.startswith("behaviours/")] == ["behaviours/noise_0.00"]  # once, noise-free
     run = jobs["runs/exp2/noise_0.00/bbrl/seed_0"]
     assert run.needs == ("behaviours/noise_0.00",) and run.spec.vae is None
@@ -323,13 +340,13 @@ def test_bbrl_run_starts_before_any_vae_finishes(fake, tmp_path):
     for t, w, k in be.events:  # and no job starts before what it needs has ended
         if w == "start":
             job = {j.key: j for j in plan(PRESETS["smoke"].with_overrides(train_behaviours=False,
-                                                                           exp4_episodes=0))}[k]
+                                                                           exp4_episodes=0)).jobs}[k]
             assert all(_time(be, "end", n) <= t for n in job.needs)
 
 
 def test_longest_ready_job_first(fake, tmp_path):
     be = fake(tmp_path / "s", workers=1)
-    jobs = {j.key: j for j in plan(PRESETS["smoke"])}
+    jobs = {j.key: j for j in plan(PRESETS["smoke"]).jobs}
     rank = schedule.critical_path(list(jobs.values()))
     needed = {n for j in jobs.values() for n in j.needs}
     done: set[str] = set()
@@ -354,7 +371,7 @@ def test_quick_preset_schedule_keeps_both_cores_busy(tmp_path):
     """Simulated with expected steps as durations: plain longest-first left one core idle for a late VAE."""
     be = FakeBackend(2)
     be.root = tmp_path
-    jobs = plan(PRESETS["quick"])
+    jobs = plan(PRESETS["quick"]).jobs
     schedule.run_graph(jobs, tmp_path, be, prepare=lambda j: j)
     total, longest = sum(j.expected_steps for j in jobs), max(j.expected_steps for j in jobs)
     assert be.now - total / 2 < longest / 2  # the cores end less than half a job apart
@@ -366,7 +383,7 @@ def test_killed_sweep_resumes_without_redoing_finished_jobs(fake, tmp_path):
         fake(out, workers=2, kill_after=5)
     finished = {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()}
     be = fake(out, workers=2)
-    jobs = plan(PRESETS["smoke"])
+    jobs = plan(PRESETS["smoke"]).jobs
     redone = [k for k in be.submitted if next(j for j in jobs if j.key == k).done_file in finished]
     assert redone == [] and len(be.submitted) == len(jobs) - 5
     assert FakeBar.last.n == FakeBar.last.total  # it ends full, having started at the finished jobs' steps
@@ -377,7 +394,7 @@ def test_killed_sweep_resumes_without_redoing_finished_jobs(fake, tmp_path):
 
 def test_bar_total_is_env_steps(fake, tmp_path):
     fake(tmp_path / "s", workers=2)
-    jobs = plan(PRESETS["smoke"])
+    jobs = plan(PRESETS["smoke"]).jobs
     assert FakeBar.last.total == sum(j.expected_steps for j in jobs) and FakeBar.last.n == FakeBar.last.total
     assert FakeBar.last.most_running == 2  # the postfix counts the jobs under way, up to the workers
 
@@ -393,7 +410,7 @@ def test_failed_upstream_job_skips_its_dependants_and_ends_with_usage_error(tmp_
 
     be = Failing(2)
     be.root = tmp_path
-    jobs = plan(PRESETS["smoke"])
+    jobs = plan(PRESETS["smoke"]).jobs
     results = schedule.run_graph(jobs, tmp_path, be)
     assert [r.key for r in results if r.failed] == ["vae/noise_0.05"]
     assert not [k for k in be.submitted if k.startswith("runs/exp3/") and "bbrl" not in k]  # they need that VAE
@@ -404,7 +421,7 @@ def test_failed_upstream_job_skips_its_dependants_and_ends_with_usage_error(tmp_
 
 def test_execute_records_cost_of_a_real_run(tmp_path):
     job = next(j for j in plan(PRESETS["smoke"].with_overrides(train_behaviours=False, episodes=2, eval_every=2,
-                                                              eval_episodes=1))
+                                                              eval_episodes=1)).jobs
                if j.key == "runs/exp2/noise_0.00/bbrl/seed_0")
     returned = run_job(job, tmp_path)
     assert returned.status is JobStatus.DONE, returned

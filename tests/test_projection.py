@@ -73,7 +73,7 @@ def test_simulation_follows_the_sweeps_scheduler():
 
 def test_a_choreographer_job_is_its_training_plus_its_evaluations_at_their_rates():
     preset = PRESETS["smoke"]
-    runs = [j for j in plan(preset) if j.kind == "choreographer"]
+    runs = [j for j in plan(preset).jobs if j.kind == "choreographer"]
     cfg = runs[0].spec.config
     evaluations = -(-cfg.episodes // cfg.eval_every)  # every eval_every episodes and after the last
     train, evaluation = cfg.episodes * STEPS_PER_EPISODE, evaluations * cfg.eval_episodes * STEPS_PER_EPISODE
@@ -86,8 +86,8 @@ def test_a_choreographer_job_is_its_training_plus_its_evaluations_at_their_rates
 def test_projection_of_a_preset_counts_every_job_and_scales_with_the_rates():
     preset = PRESETS["quick"]
     p = project(preset, 2, RATES)
-    assert p.jobs == len(plan(preset)) and sum(k.jobs for k in p.by_kind.values()) == p.jobs
-    assert p.by_kind["choreographer"].env_steps == sum(j.expected_steps for j in plan(preset)
+    assert p.jobs == len(plan(preset).jobs) and sum(k.jobs for k in p.by_kind.values()) == p.jobs
+    assert p.by_kind["choreographer"].env_steps == sum(j.expected_steps for j in plan(preset).jobs
                                                        if j.kind == "choreographer")
     one = project(preset, 1, RATES)
     assert p.critical_path_seconds <= p.wall_seconds < one.wall_seconds  # two workers beat one, not the chain
@@ -164,7 +164,7 @@ def test_cli_plan_runs_nothing_and_writes_nothing(tmp_path):
                 tmp_path / "sweep", "--json", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert out["jobs"] == len(plan(PRESETS["paper"])) and out["workers"] == 2 and out["wall_seconds"] > 0
+    assert out["jobs"] == len(plan(PRESETS["paper"]).jobs) and out["workers"] == 2 and out["wall_seconds"] > 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bench.json"]  # no sweep folder, no runs/
     refused(run_cli("reproduce", "--preset", "smoke", "--rates", bench, "--out", tmp_path / "x"), 2, "--plan")
     refused(run_cli("reproduce", "--plan", "--rates", tmp_path / "nope.json"), 2, "cannot read")
@@ -181,7 +181,7 @@ def test_a_preset_file_plans_its_own_sizes_and_a_bad_one_is_refused(tmp_path):
                 "--json", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert out["preset"] == "mine" and out["jobs"] == len(plan(mine)) != len(plan(PRESETS["smoke"]))
+    assert out["preset"] == "mine" and out["jobs"] == len(plan(mine).jobs) != len(plan(PRESETS["smoke"]).jobs)
     assert out["by_kind"]["choreographer"]["jobs"] == 4 * len(mine.exp2_variants)
     (tmp_path / "bad.json").write_text(json.dumps({**asdict(mine), "exp2_seeds": 0}))
     (tmp_path / "odd.json").write_text(json.dumps({**asdict(mine), "colour": "red"}))

@@ -372,7 +372,7 @@ def test_report_lists_a_truncated_run_as_incomplete(art, scratch):
     root.mkdir()
     smoke = PRESETS["smoke"]
     (root / "preset.json").write_text(json.dumps(asdict(smoke)))
-    jobs = {j.output_dir: j for j in plan(smoke)}
+    jobs = {j.output_dir: j for j in plan(smoke).jobs}
     for variant in ("bbrl", "bbrl_scaled"):  # two finished runs of the preset's size (12 episodes, eval every 6)
         out = copy_run(art, root / run_dir(2, 0.0, variant, 0))
         # the identity the plan gives that place: the runs are the preset's, only one is cut short

@@ -283,3 +283,27 @@ def summarize_sweep(
     return SweepSummary(SCHEMA_VERSION, threshold, BASELINE, list(VARIANT_ORDER), dict(VARIANT_LABELS),
                         list(DECISION_POINTS), VALUE_WINDOW, exp2, exp3, failed, RunCounts(used, len(failed)),
                         experiment2_extra_noise=extra)
+
+
+def summarize_experiment2(runs_by_group: Mapping[GroupKey, Sequence[str | Path]], n_resamples: int = 10000,
+                          base: str | Path | None = None,
+                          unusable: Mapping[str, str] | None = None) -> NoiseBlock | None:
+    """Experiment 2 alone (its noise-free block) of ``runs_by_group`` (as :func:`summarize_sweep` reads it); None
+    when none of its runs is usable."""
+    runs = {group: folders for group, folders in runs_by_group.items() if group.exp == 2}
+    return summarize_sweep(runs, n_resamples=n_resamples, base=base, unusable=unusable).experiment2
+
+
+def summarize_draws(runs_by_draw: Sequence[Mapping[GroupKey, Sequence[str | Path]]], base: str | Path | None = None,
+                    unusable: Mapping[str, str] | None = None) -> list[NoiseBlock] | None:
+    """Experiment 2 of each feature-network draw alone, by draw: None for a sweep of one draw (the pooled block is
+    that draw's), or while a draw has no usable run."""
+    if len(runs_by_draw) < 2:
+        return None
+    blocks = []
+    for runs in runs_by_draw:
+        block = summarize_experiment2(runs, base=base, unusable=unusable)
+        if block is None:
+            return None
+        blocks.append(block)
+    return blocks

@@ -14,6 +14,7 @@ do not step the env (VAE, t-SNE, video) take their cost model's seconds.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
@@ -162,7 +163,7 @@ def job_seconds(job: Job, rates: Rates) -> float:
     return job.expected_steps / STEP_RATE  # step-equivalents of the cost model's seconds
 
 
-def simulate(jobs: list[Job], seconds: dict[str, float], workers: int) -> float:
+def simulate(jobs: Sequence[Job], seconds: dict[str, float], workers: int) -> float:
     """The wall time of the sweep's own scheduler (:func:`~.schedule.run_graph`) on these durations
     and ``workers`` slots, in simulated time: nothing runs."""
     clock = SimulatedLauncher(workers, lambda job: seconds[job.key])
@@ -172,7 +173,7 @@ def simulate(jobs: list[Job], seconds: dict[str, float], workers: int) -> float:
 
 def project(preset: Preset, workers: int, rates: Rates) -> Projection:
     """The projection of ``preset`` on ``workers`` workers at ``rates``."""
-    jobs = plan(preset)
+    jobs = plan(preset).jobs
     seconds = {j.key: job_seconds(j, rates) for j in jobs}
     p = Projection(preset.name, workers, len(jobs), rates)
     for j in jobs:

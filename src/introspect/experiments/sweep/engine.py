@@ -32,7 +32,15 @@ from introspect.experiments.sweep.cost import SweepLog
 from introspect.experiments.sweep.execute import Fault, JobReturn
 from introspect.experiments.sweep.failures import FailedJob
 from introspect.experiments.sweep.launchers import BACKENDS, make_launcher
-from introspect.experiments.sweep.plan import ChoreographerSpec, Job, MonitorSpec, PredictSpec, VideoSpec, plan
+from introspect.experiments.sweep.plan import (
+    ChoreographerSpec,
+    Job,
+    MonitorSpec,
+    PredictSpec,
+    SweepPlan,
+    VideoSpec,
+    plan,
+)
 from introspect.experiments.sweep.schedule import run_graph
 from introspect.fileio import atomic_write_json, check_writable_dir, os_fault
 from introspect.loading import read_json
@@ -158,11 +166,11 @@ R_co = TypeVar("R_co", bound=AnalysisOutcome, covariant=True)
 class SweepAnalysis(Protocol[R_co]):
     """The statistics a sweep needs and cannot make itself: the variant its video shows, and the report."""
 
-    def best_variant(self, root: Path, jobs: Sequence[Job]) -> str:
+    def best_variant(self, root: Path, planned: SweepPlan) -> str:
         """Experiment 2's best variant by mean success among the finished runs (``bbrl`` if none)."""
         ...
 
-    def report(self, root: Path, preset: Preset, jobs: Sequence[Job], *, wall_time: float, command: str,
+    def report(self, root: Path, planned: SweepPlan, *, wall_time: float, command: str,
                failed_jobs: Sequence[FailedJob]) -> R_co:
         """Summary and report of the finished runs."""
         ...
@@ -189,13 +197,13 @@ class SweepOutcome(Generic[R]):
                 "wall_seconds": self.wall_seconds}
 
 
-def prepare_video(root: Path, jobs: Sequence[Job], job: Job, analysis: SweepAnalysis[Any]) -> Job | None:
+def prepare_video(root: Path, planned: SweepPlan, job: Job, analysis: SweepAnalysis[Any]) -> Job | None:
     """The video job, once the experiment-2 runs are done: a GIF of one evaluation episode of the
     best variant (by mean success), or None when that variant's seed-0 run did not finish."""
     spec = job.spec
     if not isinstance(spec, VideoSpec):
         raise TypeError(f"job {job.key} is not the video job")
-    run = RunKey(2, 0.0, analysis.best_variant(root, jobs), 0).folder
+    run = RunKey(2, 0.0, analysis.best_variant(root, planned), 0).folder
     if not (root / run / RESULT_FILE).exists():
         return None
     inputs = tuple(x for x in (spec.behaviours, f"{run}/{MODEL_FILE}", f"{run}/{CONFIG_FILE}") if x)
@@ -216,15 +224,15 @@ def prepare_tables(root: Path, jobs: Sequence[Job], job: Job) -> Job | None:
     return replace(job, spec=ready, inputs=ready.inputs())
 
 
-def _prepared(root: Path, jobs: Sequence[Job], job: Job, analysis: SweepAnalysis[Any]) -> Job | None:
+def _prepared(root: Path, planned: SweepPlan, job: Job, analysis: SweepAnalysis[Any]) -> Job | None:
     """A job as it is submitted: the video and the tables are told what to read once it exists; a monitored
     record of a run that failed is skipped (None)."""
     if isinstance(job.spec, VideoSpec):
-        return prepare_video(root, jobs, job, analysis)
+        return prepare_video(root, planned, job, analysis)
     if isinstance(job.spec, PredictSpec):
-        return prepare_tables(root, jobs, job)
+        return prepare_tables(root, planned.jobs, job)
     if isinstance(job.spec, MonitorSpec) and job.spec.run in job.needs \
-            and not next(j for j in jobs if j.key == job.spec.run).done(root):
+            and not next(j for j in planned.jobs if j.key == job.spec.run).done(root):
         return None  # its controller's run failed: no record of it (the tables read the others)
     return job
 
@@ -244,7 +252,7 @@ class _Tally:
     failed: int = 0
 
 
-def _raise_fatal(jobs: list[Job], returns: list[JobReturn]) -> None:
+def _raise_fatal(jobs: Sequence[Job], returns: list[JobReturn]) -> None:
     """A failed job later stages cannot do without (a broken upstream artifact): the sweep ends with it,
     a MachineFault when the machine is to blame, else a UsageError."""
     kinds = {j.key: j.kind for j in jobs}
@@ -255,7 +263,7 @@ def _raise_fatal(jobs: list[Job], returns: list[JobReturn]) -> None:
         raise (MachineFault if fault.machine else UsageError)(f"job {first.key} failed: {fault.error}")
 
 
-def failed_jobs(jobs: list[Job], returns: list[JobReturn]) -> list[FailedJob]:
+def failed_jobs(jobs: Sequence[Job], returns: list[JobReturn]) -> list[FailedJob]:
     """The jobs that failed among ``returns``, each with its fault, in the plan's order."""
     by_key = {j.key: j for j in jobs}
     order = {j.key: i for i, j in enumerate(jobs)}
@@ -283,7 +291,8 @@ def reproduce(config: SweepConfig, out: str | Path, analysis: SweepAnalysis[R], 
     preset = config.settings()
     workers = config.workers or os.cpu_count() or 1
     root = Path(out)
-    jobs = plan(preset)  # the sweep's one plan: every step below reads it
+    planned = plan(preset)  # the sweep's one plan: every step below reads it
+    jobs = planned.jobs
     _check_sweep_folder(root, preset, jobs)
     check_writable_dir(root, "run folder")
 
@@ -306,7 +315,7 @@ def reproduce(config: SweepConfig, out: str | Path, analysis: SweepAnalysis[R], 
         def prepare(job: Job) -> Job | None:
             tally.running += 1
             show()
-            return _prepared(root, jobs, job, analysis)
+            return _prepared(root, planned, job, analysis)
 
         def on_end(job: Job, returned: JobReturn | None) -> None:
             tally.running -= 1
@@ -339,7 +348,7 @@ def reproduce(config: SweepConfig, out: str | Path, analysis: SweepAnalysis[R], 
         failed = failed_jobs(jobs, returns)
         _say_failed(failed)
         wall = time.time() - start
-        report = analysis.report(root, preset, jobs, wall_time=wall, command=command, failed_jobs=failed)
+        report = analysis.report(root, planned, wall_time=wall, command=command, failed_jobs=failed)
     return SweepOutcome(report, [r.key for r in returns if r.failed], {f.key: f.error for f in failed},
                         round(wall, 1))
 

@@ -7,12 +7,14 @@ video follows the experiment-2 runs (it shows the best variant).
 Each job holds a spec of its kind, which holds the stage's own config dataclass, and the
 paths (relative to the sweep folder, :mod:`~introspect.experiments.layout`) it reads and
 writes. A job writes one artifact; its ``done_file`` exists only when that is complete.
+:func:`plan` makes a :class:`SweepPlan`, once per sweep: the jobs, and what reading the sweep's
+results needs of them (each group's run folders, the VAEs), so no reader re-derives them.
 """
 
 from __future__ import annotations
 
 import enum
-from collections.abc import Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import cast
@@ -224,14 +226,30 @@ def _experiments(preset: Preset) -> list[tuple[int, float, tuple[str, ...], int,
     return out
 
 
-def plan(preset: Preset) -> list[Job]:
-    """The jobs of a preset, in a fixed order; each names the jobs it ``needs``. Each feature-network draw
-    (``preset.fe_draws``) has its own behaviours, recordings, VAEs and runs; draw 0's keys and paths are those
-    of a sweep of one draw, and only draw 0 has the t-SNE and the video."""
+RunFolders = Mapping[GroupKey, tuple[str, ...]]  # the run folders of each group of the statistics, in plan order
+
+
+@dataclass(frozen=True)
+class SweepPlan:
+    """A preset's sweep, planned once: its jobs, and what reading the sweep's results needs of them."""
+
+    preset: Preset
+    jobs: tuple[Job, ...]  # in a fixed order; each names the jobs it ``needs``
+    runs: RunFolders  # every feature-network draw's runs, pooled
+    runs_by_draw: tuple[RunFolders, ...]  # each draw's runs alone, by draw
+    vaes: Mapping[float, str]  # draw 0's VAE of each noise level, by noise (the summary keeps their health)
+
+
+def plan(preset: Preset) -> SweepPlan:
+    """The plan of a preset: its jobs in a fixed order, each naming the jobs it ``needs``. Each feature-network
+    draw (``preset.fe_draws``) has its own behaviours, recordings, VAEs and runs; draw 0's keys and paths are
+    those of a sweep of one draw, and only draw 0 has the t-SNE and the video."""
     jobs: list[Job] = []
-    exp2_runs: list[str] = []
+    by_draw: list[RunFolders] = []
     for draw in range(preset.fe_draws):
-        jobs += _draw_jobs(preset, draw, exp2_runs)
+        draw_jobs, runs = _draw_jobs(preset, draw)
+        jobs += draw_jobs
+        by_draw.append(runs)
         if draw == 0:
             tsne_at = len(jobs) - sum(isinstance(j.spec, ChoreographerSpec) for j in jobs)
             jobs.insert(tsne_at, _tsne_job(preset))
@@ -239,10 +257,16 @@ def plan(preset: Preset) -> list[Job]:
         jobs += _monitor_jobs(preset)
     if preset.video:
         beh = layout.behaviours_file() if preset.train_behaviours else None
+        exp2_runs = tuple(run for group, runs in by_draw[0].items() if group.exp == 2 for run in runs)
         jobs.append(Job(key="video", spec=VideoSpec(beh, layout.VIDEO_GIF), inputs=(beh,) if beh else (),
-                        output_dir=layout.VIDEO_GIF, done_file=layout.VIDEO_GIF, needs=tuple(exp2_runs),
+                        output_dir=layout.VIDEO_GIF, done_file=layout.VIDEO_GIF, needs=exp2_runs,
                         expected_steps=_step_equivalents(VIDEO_SECONDS)))
-    return jobs
+    pooled: dict[GroupKey, tuple[str, ...]] = {}
+    for runs in by_draw:  # draw by draw, as the jobs are
+        for group, folders in runs.items():
+            pooled[group] = pooled.get(group, ()) + folders
+    return SweepPlan(preset, tuple(jobs), pooled, tuple(by_draw),
+                     {noise: layout.vae_file(noise) for noise in sorted(set(preset.noise_levels()))})
 
 
 def _tsne_job(preset: Preset) -> Job:
@@ -254,10 +278,11 @@ def _tsne_job(preset: Preset) -> Job:
                expected_steps=_step_equivalents(TSNE_SECONDS[0] + TSNE_SECONDS[1] * min(preset.tsne_points, rows)))
 
 
-def _draw_jobs(preset: Preset, draw: int, exp2_runs: list[str]) -> list[Job]:
+def _draw_jobs(preset: Preset, draw: int) -> tuple[list[Job], RunFolders]:
     """One draw's jobs: behaviours (cloned with seed ``draw``, when trained) -> activations and VAE per noise
-    level -> the choreographer runs; its experiment-2 run folders are added to ``exp2_runs``."""
+    level -> the choreographer runs; and the run folders of each group, in plan order."""
     jobs: list[Job] = []
+    runs: dict[GroupKey, tuple[str, ...]] = {}
     beh: str | None = None  # trained once, noise-free; every noise level uses them (None: the shipped ones)
     beh_needs: tuple[str, ...] = ()
     if preset.train_behaviours:
@@ -295,9 +320,8 @@ def _draw_jobs(preset: Preset, draw: int, exp2_runs: list[str]) -> list[Job]:
                                 inputs=tuple(x for x in (beh, v, v and _info(v)) if x), output_dir=key.folder,
                                 done_file=f"{key.folder}/{RESULT_FILE}", needs=needs,
                                 expected_steps=choreographer_steps(config)))
-                if exp == 2 and draw == 0:
-                    exp2_runs.append(key.folder)
-    return jobs
+                runs[key.group] = runs.get(key.group, ()) + (key.folder,)
+    return jobs, runs
 
 
 def monitored_variant(preset: Preset) -> str:
@@ -360,13 +384,3 @@ def _monitor_jobs(preset: Preset) -> list[Job]:
                         done_file=f"{tables}/{TABLES_JSON}", needs=tuple(records),
                         expected_steps=_step_equivalents(PREDICT_SECONDS_PER_ROW[task] * rows)))
     return jobs
-
-
-def runs_by_group(jobs: Sequence[Job], draw: int | None = None) -> dict[GroupKey, list[str]]:
-    """The run folders of each (experiment, noise, variant) of a plan's ``jobs``, in plan order: every draw's
-    (pooled), or one ``draw``'s."""
-    out: dict[GroupKey, list[str]] = {}
-    for job in jobs:
-        if isinstance(job.spec, ChoreographerSpec) and job.spec.run is not None and draw in (None, job.spec.run.draw):
-            out.setdefault(job.spec.run.group, []).append(job.output_dir)
-    return out

@@ -11,7 +11,7 @@ it, with one core idle.
 from __future__ import annotations
 
 import heapq
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from graphlib import TopologicalSorter
 from pathlib import Path
 
@@ -19,7 +19,7 @@ from introspect.experiments.sweep.execute import JobReturn, JobStatus
 from introspect.experiments.sweep.plan import Job
 
 
-def critical_path(jobs: list[Job]) -> dict[str, int]:
+def critical_path(jobs: Sequence[Job]) -> dict[str, int]:
     """Per job, the expected steps of the longest chain of jobs that starts with it: its own plus
     the largest of its dependants'. For a job nothing needs, its own expected steps."""
     children: dict[str, list[str]] = {j.key: [] for j in jobs}
@@ -35,7 +35,7 @@ def critical_path(jobs: list[Job]) -> dict[str, int]:
     return rank
 
 
-def run_graph(jobs: list[Job], root: Path, launcher, is_done: Callable[[Job], bool] | None = None,
+def run_graph(jobs: Sequence[Job], root: Path, launcher, is_done: Callable[[Job], bool] | None = None,
               prepare: Callable[[Job], Job | None] | None = None,
               on_end: Callable[[Job, JobReturn | None], None] | None = None) -> list[JobReturn]:
     """Run the jobs not yet done (``is_done``: its done-file exists under ``root``); the return of
