@@ -280,8 +280,10 @@ def summarize_sweep(
     if 3 in blocks:
         exp3 = NoiseExperiment(sorted(grouped[3]), blocks[3])
     used = sum(len(runs) for levels in grouped.values() for vs in levels.values() for runs in vs.values())
-    return SweepSummary(SCHEMA_VERSION, threshold, BASELINE, list(VARIANT_ORDER), dict(VARIANT_LABELS),
-                        list(DECISION_POINTS), VALUE_WINDOW, exp2, exp3, failed, RunCounts(used, len(failed)),
+    return SweepSummary(schema_version=SCHEMA_VERSION, threshold=threshold, baseline=BASELINE,
+                        variant_order=list(VARIANT_ORDER), variant_labels=dict(VARIANT_LABELS),
+                        decision_points=list(DECISION_POINTS), value_window=VALUE_WINDOW, experiment2=exp2,
+                        experiment3=exp3, failed=failed, n_runs=RunCounts(used, len(failed)),
                         experiment2_extra_noise=extra)
 
 

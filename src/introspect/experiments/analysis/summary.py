@@ -257,7 +257,7 @@ class Experiment4(JSONRecord):
     figure: str | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SweepSummary(JSONRecord):
     """``summary.json``. The blocks come from the runs; ``experiment1`` (the t-SNE), ``vae`` (each
     noise level's VAE health, sorted by noise), ``sweep_cost``, ``machine``, ``unplanned_runs``,
