@@ -21,6 +21,7 @@ from introspect.experiments.sweep import engine
 from introspect.experiments.sweep.execute import JobStatus, run_job
 from introspect.experiments.sweep.plan import (
     ChoreographerSpec,
+    Job,
     JobKind,
     Monitored,
     MonitorSpec,
@@ -33,6 +34,7 @@ from introspect.introspection.vae import VAEConfig
 from introspect.monitor.figure import FigureEpisodes
 from introspect.monitor.jobs import SUMMARY_FILE, MonitorResult, read_monitor_output
 from introspect.monitor.predict import AUROC, Score
+from introspect.monitor.records import MonitorProvenance
 from introspect.monitor.tasks import Cell, Pool, StateTables, TaskTable, phase_table
 
 SMOKE = PRESETS["smoke"]
@@ -98,6 +100,35 @@ def test_the_tables_read_only_the_records_that_were_made(tmp_path):
     ready = engine.prepare_tables(tmp_path, jobs, tables)
     assert ready is not None and ready.spec.records == tuple(j.output_dir for j in made)
     assert ready.inputs == tuple(f"{j.output_dir}/monitor.npz" for j in made)
+
+
+def _tables_of(root: Path, tables: Job, records: list[Job]) -> None:
+    """The tables job's finished tables, as if made from ``records``."""
+    read = [MonitorProvenance(controller=r.spec.label, variant="", behaviours="shipped", vae=r.spec.vae,
+                              vae_sha256="0" * 64, noise=r.spec.config.noise, seed=0, episodes=10, stream=0)
+            for r in records]
+    out = root / tables.done_file
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(StateTables(tables=[], records=read, folds=5, seed=0, permuted=True,
+                                          classifier="logistic", ci="t").to_json()))
+
+
+def test_tables_made_while_a_record_was_missing_are_made_again_once_it_is(tmp_path):
+    """A resumed sweep: a record failed before the tables ran; when it is made later, so are the tables."""
+    jobs = plan(SMOKE).jobs
+    tables = next(j for j in jobs if isinstance(j.spec, PredictSpec) and j.spec.config.task == "failure")
+    monitors = [j for j in jobs if j.key in tables.spec.records]
+    for j in monitors:
+        (tmp_path / j.done_file).parent.mkdir(parents=True)
+        (tmp_path / j.done_file).write_text("{}")
+    _tables_of(tmp_path, tables, monitors[:-1])  # the last record had failed when they were made
+    assert not engine.complete(tmp_path, jobs, tables)  # the sweep does not take them as finished
+    ready = engine.prepare_tables(tmp_path, jobs, tables)  # the record exists now: they are made again
+    assert ready is not None and ready.spec.records == tuple(j.output_dir for j in monitors)
+    (tmp_path / monitors[-1].done_file).unlink()  # it failed again: the tables of the others stand
+    assert engine.prepare_tables(tmp_path, jobs, tables) is None
+    _tables_of(tmp_path, tables, monitors)
+    assert engine.complete(tmp_path, jobs, tables)
 
 
 @pytest.fixture(scope="module")

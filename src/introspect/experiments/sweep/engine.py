@@ -43,8 +43,9 @@ from introspect.experiments.sweep.plan import (
 )
 from introspect.experiments.sweep.schedule import run_graph
 from introspect.fileio import atomic_write_json, check_writable_dir, os_fault
-from introspect.loading import read_json
+from introspect.loading import read_json, read_json_dict
 from introspect.locks import DirectoryLock
+from introspect.monitor.tasks import StateTables
 from introspect.options import MAX_WORKERS, WORKERS_WHY, Config, episodes_option, flag_of, option
 from introspect.rundir import CONFIG_FILE, MACHINE_KEY, MODEL_FILE, RESULT_FILE
 
@@ -210,15 +211,43 @@ def prepare_video(root: Path, planned: SweepPlan, job: Job, analysis: SweepAnaly
     return replace(job, spec=replace(spec, run=run), inputs=inputs)
 
 
+def _record_id(job: Job) -> tuple[str, float]:
+    """A monitored record as the tables name it: its controller's label and its noise level."""
+    assert isinstance(job.spec, MonitorSpec)
+    return job.spec.label, job.spec.config.noise
+
+
+def _records_read(root: Path, job: Job) -> set[tuple[str, float]] | None:
+    """The records a tables job's finished tables read; None when there are none (or none it can read:
+    they are made again)."""
+    path = root / job.done_file
+    if not path.exists():
+        return None
+    try:
+        tables = StateTables.from_json(read_json_dict(path, "prediction tables"))
+    except (UsageError, ValueError, TypeError):  # not JSON, or not a tables record
+        return None
+    return {(r.controller, r.noise) for r in tables.records}
+
+
+def complete(root: Path, jobs: Sequence[Job], job: Job) -> bool:
+    """Is the job's artifact complete? A tables job's is when its tables read every record it plans: tables
+    made while a record was missing (it failed) are made again once that record is."""
+    if not isinstance(job.spec, PredictSpec):
+        return job.done(root)
+    by_key = {j.key: j for j in jobs}
+    return _records_read(root, job) == {_record_id(by_key[r]) for r in job.spec.records}
+
+
 def prepare_tables(root: Path, jobs: Sequence[Job], job: Job) -> Job | None:
     """An experiment-4 tables job, once the monitored records are made: it reads those that were (a failed
-    one is left out), or is skipped (None) when none was."""
+    one is left out), or is skipped (None) when none was or when its tables of these records exist."""
     spec = job.spec
     if not isinstance(spec, PredictSpec):
         raise TypeError(f"job {job.key} is not a tables job")
     by_key = {j.key: j for j in jobs}
     made = tuple(r for r in spec.records if by_key[r].done(root))
-    if not made:
+    if not made or _records_read(root, job) == {_record_id(by_key[r]) for r in made}:
         return None
     ready = replace(spec, records=made)
     return replace(job, spec=ready, inputs=ready.inputs())
@@ -300,7 +329,7 @@ def reproduce(config: SweepConfig, out: str | Path, analysis: SweepAnalysis[R], 
     with signals.sigterm_as_interrupt(), DirectoryLock(root):
         _check_sweep_folder(root, preset, jobs)  # again, under the lock
         atomic_write_json(SweepLayout(root).preset, asdict(preset))
-        done_before = [j for j in jobs if j.done(root)]
+        done_before = [j for j in jobs if complete(root, jobs, j)]
         launcher = make_launcher(config.backend, workers, config.ray_address)
         log = SweepLog(root, launcher.slots, start)
         bar = (_progress(sum(j.expected_steps for j in jobs), sum(j.expected_steps for j in done_before))
@@ -329,7 +358,8 @@ def reproduce(config: SweepConfig, out: str | Path, analysis: SweepAnalysis[R], 
 
         finished = False
         try:
-            returns = run_graph(jobs, root, launcher, prepare=prepare, on_end=on_end)
+            returns = run_graph(jobs, root, launcher, is_done=lambda j: complete(root, jobs, j), prepare=prepare,
+                                on_end=on_end)
             finished = True
         finally:
             # Interrupted (Ctrl-C, SIGTERM) or failed: the workers are stopped and waited for while the
@@ -353,5 +383,5 @@ def reproduce(config: SweepConfig, out: str | Path, analysis: SweepAnalysis[R], 
                         round(wall, 1))
 
 
-__all__ = ["AnalysisOutcome", "SweepAnalysis", "SweepConfig", "SweepOutcome", "failed_jobs", "prepare_tables",
-           "prepare_video", "reproduce", "run_mismatch", "unplanned_runs"]
+__all__ = ["AnalysisOutcome", "SweepAnalysis", "SweepConfig", "SweepOutcome", "complete", "failed_jobs",
+           "prepare_tables", "prepare_video", "reproduce", "run_mismatch", "unplanned_runs"]
