@@ -3,6 +3,9 @@ fake, the local process pool, and Ray on a real local Ray instance started here.
 jobs: a run, a failure, a dependency whose file must reach the next job, an abort."""
 
 import contextlib
+import subprocess
+import sys
+import textwrap
 import time
 from pathlib import Path
 
@@ -189,3 +192,35 @@ def test_a_dead_worker_fails_its_job_as_the_machine_s_fault_and_the_pool_goes_on
         assert r.status is JobStatus.DONE and ok.done(tmp_path)
     finally:
         launcher.close()
+
+
+def test_a_sigterm_that_lands_in_a_weakref_callback_still_stops_the_job_quietly(tmp_path):
+    """Python cannot raise from a weakref callback: it prints the exception and goes on. A worker's stop
+    that lands there is sent again, so it unwinds the job after the callback, with no traceback."""
+    script = tmp_path / "worker.py"
+    script.write_text(textwrap.dedent("""
+        import os, signal, weakref
+        from introspect.experiments.sweep.launchers import local
+        local._worker_init(os.getppid())
+        local._IN_JOB = True  # as in a job
+
+        class Thing:
+            pass
+
+        def callback(_):
+            os.kill(os.getpid(), signal.SIGTERM)
+            for _ in range(10000):  # the handler runs here, inside the callback
+                pass
+
+        thing = Thing()
+        ref = weakref.ref(thing, callback)
+        try:
+            del thing
+            for _ in range(10 ** 7):
+                pass
+            print("went on")
+        except local._StopWorker:
+            print("stopped")
+    """))
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert r.stdout.strip() == "stopped" and "Traceback" not in r.stderr, (r.stdout, r.stderr)

@@ -1,6 +1,6 @@
 """``introspect reproduce --plan``: how long a preset will take here, before it starts.
 
-The preset's job graph (:func:`~introspect.experiments.plan.plan`), each job's expected env
+The preset's job graph (:func:`~introspect.experiments.sweep.plan.plan`), each job's expected env
 steps split by the kind of work that makes them, this machine's rate for each kind (a few
 seconds of calibration, or an ``introspect bench --json`` output), and a simulation of the
 sweep's own scheduler (the longest chain first, ``workers`` slots) on those durations. It runs

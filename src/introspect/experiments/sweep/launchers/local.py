@@ -10,6 +10,7 @@ import contextlib
 import ctypes
 import os
 import signal
+import sys
 import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -44,12 +45,27 @@ def _worker_sigterm(signum, frame) -> None:
     raise _StopWorker
 
 
+RESEND_SECONDS = 0.05  # a stop that landed in a callback is sent again this much later, after the callback
+
+
+def _stop_unraisable(unraisable) -> None:
+    """A SIGTERM whose :class:`_StopWorker` was raised where Python cannot raise it (a weakref callback, a
+    finalizer: it would print the traceback and go on with the job): not printed, and the signal is sent
+    again a moment later (from a timer thread: sent from here, it would land in this hook), to unwind the
+    job once the callback has returned. Any other unraisable exception is printed as Python does."""
+    if isinstance(unraisable.exc_value, _StopWorker):
+        threading.Timer(RESEND_SECONDS, os.kill, (os.getpid(), signal.SIGTERM)).start()
+    else:
+        sys.__unraisablehook__(unraisable)
+
+
 def _worker_init(parent: int) -> None:
     """In each pool worker: Ctrl-C is the driver's to handle (it stops the workers); SIGTERM stops
     the worker quietly; the worker also stops if the driver dies (Linux), so no orphan writes on."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # blocked since the driver spawned us
     signal.signal(signal.SIGTERM, _worker_sigterm)
+    sys.unraisablehook = _stop_unraisable
     try:
         ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG
     except Exception:  # noqa: BLE001 -- not Linux: the driver's signal handling still stops us
