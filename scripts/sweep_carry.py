@@ -30,7 +30,7 @@ from pathlib import Path
 from introspect.errors import InUseError, UsageError
 from introspect.experiments import layout
 from introspect.experiments.presets import PRESET_FILE, Preset, preset_from_dict
-from introspect.experiments.sweep.plan import MonitorSpec, plan
+from introspect.experiments.sweep.plan import ActivationsSpec, MonitorSpec, VAESpec, plan
 from introspect.fileio import os_fault
 from introspect.introspection.io import vae_outputs
 from introspect.locks import LOCK_NAME
@@ -77,13 +77,11 @@ def sweep_not_running(sweep: Path) -> Iterator[None]:
 def carry(sweep: Path, dest: Path) -> tuple[int, list[str]]:
     """Copy the finished work of ``sweep`` into the new folder ``dest``; how many files were kept, and
     what was left out."""
-    preset = read_preset(sweep)
-    levels = preset.noise_levels()
-    activations = {sweep / layout.activations_file(n) for n in levels}
-    vae_files = {f: sweep / layout.vae_file(n) for n in levels
-                 for f in vae_outputs(sweep / layout.vae_file(n)).by_role().values()}  # each VAE file -> its VAE
-    checkpoints = {vae_outputs(v).checkpoint for v in vae_files.values()}
-    jobs = plan(preset).jobs
+    jobs = plan(read_preset(sweep)).jobs  # every FE draw's recordings and VAEs
+    activations = {sweep / j.spec.out for j in jobs if isinstance(j.spec, ActivationsSpec)}
+    vaes = [sweep / j.spec.out for j in jobs if isinstance(j.spec, VAESpec)]
+    vae_files = {f: v for v in vaes for f in vae_outputs(v).by_role().values()}  # each VAE file -> its VAE
+    checkpoints = {vae_outputs(v).checkpoint for v in vaes}
     records = {Path(j.output_dir) for j in jobs if isinstance(j.spec, MonitorSpec)}  # large, and remade the same
     brief = Path(layout.BRIEF_RUN)
     kept, left = 0, []

@@ -255,6 +255,23 @@ def test_carry_onto_a_failing_disk_is_one_line_leaves_nothing_and_a_retry_works(
     assert r.returncode == 0 and "kept 7 files" in r.stdout, r.stderr
 
 
+def test_carry_leaves_out_every_fe_draw_s_recordings_and_unfinished_vaes(repo, tmp_path):
+    """A sweep over two feature-network draws: draw 1's activations (remade) and its VAE checkpoint, an
+    unfinished VAE, stay out as draw 0's do; its finished files are kept."""
+    sweep = _carry_sweep(tmp_path / "s")
+    (sweep / "preset.json").write_text(json.dumps(asdict(PRESETS["smoke"].with_overrides(fe_draws=2))))
+    vae1 = Path("fe_1/introspection/noise_0.00")
+    for rel in (vae1 / "activations.npz", vae1 / "vae.ckpt", Path("fe_1/behaviours/noise_0.00/behaviours.pt")):
+        (sweep / rel).parent.mkdir(parents=True, exist_ok=True)
+        (sweep / rel).write_text("x")
+    dest = tmp_path / "dest"
+    r = _script(repo, "sweep_carry.py", sweep, dest)
+    assert r.returncode == 0, r.stderr
+    assert f"{vae1}/activations.npz" in r.stdout and not (dest / vae1 / "activations.npz").exists()
+    assert not (dest / vae1 / "vae.ckpt").exists()
+    assert (dest / "fe_1/behaviours/noise_0.00/behaviours.pt").exists()
+
+
 # ----------------------------------------------------------------------------- which folders may be carried
 def test_carry_refuses_a_dest_inside_the_sweep_and_a_sweep_inside_dest(repo, tmp_path):
     sweep = _carry_sweep(tmp_path / "s")
