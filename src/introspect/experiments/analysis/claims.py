@@ -187,9 +187,9 @@ class Judgement:
 
 def judge(summary: SweepSummary) -> Judgement:
     """The summary judged once: what the report says of it beyond its numbers."""
-    levels = [vae.noise for vae in summary.vae or []] + [c.noise for c in CLAIMS]
-    levels += [blk.noise for blk in (summary.experiment2, *(summary.experiment3.by_noise if summary.experiment3
-                                                            else ())) if blk is not None]
+    blocks = (summary.experiment2, *(summary.experiment3.by_noise if summary.experiment3 else ()))
+    levels = {*(vae.noise for vae in summary.vae or []), *(c.noise for c in CLAIMS),
+              *(blk.noise for blk in blocks if blk is not None)}
     collapsed = {noise: summary.vae_collapsed(noise) for noise in levels}
     gains = _control_gains(summary, collapsed)
     return Judgement(claims=_claim_rows(summary, collapsed), control_gains=gains, collapsed=collapsed,

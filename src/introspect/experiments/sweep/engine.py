@@ -211,10 +211,10 @@ def prepare_video(root: Path, planned: SweepPlan, job: Job, analysis: SweepAnaly
     return replace(job, spec=replace(spec, run=run), inputs=inputs)
 
 
-def _record_id(job: Job) -> tuple[str, float]:
-    """A monitored record as the tables name it: its controller's label and its noise level."""
-    assert isinstance(job.spec, MonitorSpec)
-    return job.spec.label, job.spec.config.noise
+def _record_ids(jobs: Sequence[Job], records: Sequence[str]) -> set[tuple[str, float]]:
+    """Monitored records (their jobs' keys) as the tables name them: each controller's label and noise level."""
+    specs = {j.key: j.spec for j in jobs if isinstance(j.spec, MonitorSpec)}
+    return {(specs[r].label, specs[r].config.noise) for r in records}
 
 
 def _records_read(root: Path, job: Job) -> set[tuple[str, float]] | None:
@@ -235,8 +235,7 @@ def complete(root: Path, jobs: Sequence[Job], job: Job) -> bool:
     made while a record was missing (it failed) are made again once that record is."""
     if not isinstance(job.spec, PredictSpec):
         return job.done(root)
-    by_key = {j.key: j for j in jobs}
-    return _records_read(root, job) == {_record_id(by_key[r]) for r in job.spec.records}
+    return _records_read(root, job) == _record_ids(jobs, job.spec.records)
 
 
 def prepare_tables(root: Path, jobs: Sequence[Job], job: Job) -> Job | None:
@@ -247,7 +246,7 @@ def prepare_tables(root: Path, jobs: Sequence[Job], job: Job) -> Job | None:
         raise TypeError(f"job {job.key} is not a tables job")
     by_key = {j.key: j for j in jobs}
     made = tuple(r for r in spec.records if by_key[r].done(root))
-    if not made or _records_read(root, job) == {_record_id(by_key[r]) for r in made}:
+    if not made or _records_read(root, job) == _record_ids(jobs, made):
         return None
     ready = replace(spec, records=made)
     return replace(job, spec=ready, inputs=ready.inputs())
