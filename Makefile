@@ -8,7 +8,8 @@ DEV_STAMP  = $(VENV)/.installed-dev
 
 export MUJOCO_GL ?= egl
 
-.PHONY: test reproduce install clean bench pins pins-record docs lint type
+.PHONY: test reproduce install clean bench pins pins-record docs lint type \
+	test-mujoco3 pins-mujoco3 pins-record-mujoco3
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -61,5 +62,28 @@ pins: $(STAMP)
 pins-record: $(STAMP)
 	$(PY) scripts/pins.py record
 
+# The last MuJoCo 3 release in a venv of its own: the physics moved at 3.12, so each line has its
+# own pins (tests/pins/mujoco-<version>/); these targets check and record the 3.x ones.
+MUJOCO3    ?= 3.11.0
+VENV3      ?= .venv-mujoco3
+PY3         = $(VENV3)/bin/python
+STAMP3      = $(VENV3)/.installed
+
+$(STAMP3): pyproject.toml
+	test -x $(PY3) || $(PYTHON) -m venv $(VENV3)
+	$(PY3) -m pip install -q --upgrade pip
+	$(PY3) -m pip install -q torch==2.13.0
+	$(PY3) -m pip install -q -e '.[test]' 'mujoco==$(MUJOCO3)'
+	touch $(STAMP3)
+
+test-mujoco3: $(STAMP3)
+	$(PY3) -m pytest
+
+pins-mujoco3: $(STAMP3)
+	$(PY3) scripts/pins.py check
+
+pins-record-mujoco3: $(STAMP3)
+	$(PY3) scripts/pins.py record
+
 clean:
-	rm -rf $(VENV) build site *.egg-info src/*.egg-info
+	rm -rf $(VENV) $(VENV3) build site *.egg-info src/*.egg-info

@@ -1,4 +1,4 @@
-"""Pinned traces of short runs, stored in tests/pins/*.npz.
+"""Pinned traces of short runs, stored per MuJoCo version in tests/pins/mujoco-<version>/*.npz.
 
     python scripts/pins.py record [PIN ...]   # make pins-record: recompute every pin and store it
     python scripts/pins.py check  [PIN ...]   # make pins: recompute and compare BIT FOR BIT
@@ -9,7 +9,13 @@ tests/test_pinned.py is the portable guard that holds on any CPU: it recomputes 
 traces and compares them with :func:`compare`: every discrete array (success, phase
 lengths, phases, chosen behaviours, rewards) exactly, every float array within ``ATOL``.
 
-An intended change of behaviour moves the pins: run ``make pins-record`` in the same commit.
+An intended change of behaviour moves the pins: run ``make pins-record`` in the same commit, under
+every MuJoCo version that has pins (``make pins-record`` and ``make pins-record-mujoco3``).
+
+MuJoCo's physics moves between releases (3.11 -> 3.12 changes the expert's commands by up to 0.04),
+so a pin holds for the MuJoCo version that made it: each version's pins live in their own folder
+(:func:`pins_dir`), and ``recorded_on`` names the version too. A MuJoCo without pins is told so
+(:func:`missing_pins`), never compared against another version's floats.
 
 Pins (PIN names):
   expert         one episode driven by the scripted expert (seed 11, noise 0.05): obs, command, net input
@@ -34,7 +40,7 @@ import numpy as np
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 # INTROSPECT_PINS_DIR: record/check a same-machine baseline elsewhere (the committed pins come from one CPU)
-PINS_DIR = Path(os.environ.get("INTROSPECT_PINS_DIR") or Path(__file__).resolve().parents[1] / "tests" / "pins")
+PINS_ROOT = Path(os.environ.get("INTROSPECT_PINS_DIR") or Path(__file__).resolve().parents[1] / "tests" / "pins")
 
 # Absolute tolerance of the portable comparison of float arrays (all are O(1): positions in m,
 # commands in [-1, 1], state values). Measured on the heads episode: a one-ulp change of every
@@ -144,23 +150,55 @@ PINS: dict[str, Callable[..., dict[str, np.ndarray]]] = {
 }
 
 
-def pin_path(name: str) -> Path:
-    return PINS_DIR / f"{name}.npz"
+def mujoco_version() -> str:
+    """The running MuJoCo's version (the key of its pins)."""
+    from importlib.metadata import version
+
+    return version("mujoco")
 
 
-def load(name: str) -> dict[str, np.ndarray]:
-    path = pin_path(name)
+def pins_dir(mujoco: str | None = None) -> Path:
+    """The folder of the pins made under MuJoCo ``mujoco`` (default: the running one)."""
+    return PINS_ROOT / f"mujoco-{mujoco or mujoco_version()}"
+
+
+def pinned_versions() -> list[str]:
+    """The MuJoCo versions that have pins, in folder order."""
+    return sorted(p.name.removeprefix("mujoco-") for p in PINS_ROOT.glob("mujoco-*") if p.is_dir())
+
+
+def missing_pins(mujoco: str | None = None) -> str | None:
+    """Why the running (or the given) MuJoCo has no pins to compare against, or None if it has them."""
+    version = mujoco or mujoco_version()
+    if all(pin_path(name, version).exists() for name in PINS):
+        return None
+    have = ", ".join(pinned_versions()) or "none"
+    return (f"no pins recorded under MuJoCo {version} (pinned versions: {have}); "
+            f"record them with `make pins-record` in a venv with that MuJoCo")
+
+
+def pin_path(name: str, mujoco: str | None = None) -> Path:
+    return pins_dir(mujoco) / f"{name}.npz"
+
+
+def load(name: str, mujoco: str | None = None) -> dict[str, np.ndarray]:
+    path = pin_path(name, mujoco)
     if not path.exists():
-        raise FileNotFoundError(f"{path} is missing: run `make pins-record` (python scripts/pins.py record)")
+        raise FileNotFoundError(f"{path} is missing: {missing_pins(mujoco)}")
     with np.load(path, allow_pickle=False) as f:
         return {k: f[k] for k in f.files}
+
+
+def recorded_mujoco(pin: dict[str, np.ndarray]) -> str:
+    """The MuJoCo version a stored pin says it was made under."""
+    return str(json.loads(str(pin["recorded_on"])).get("mujoco", "?"))
 
 
 def save(name: str, pin: dict[str, np.ndarray]) -> Path:
     from introspect.machine import machine_info
 
-    PINS_DIR.mkdir(parents=True, exist_ok=True)
     path = pin_path(name)
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as f:
         np.savez(f, recorded_on=np.array(json.dumps(machine_info(), sort_keys=True)), **pin)
@@ -246,6 +284,10 @@ def main(argv: list[str] | None = None) -> int:
         fresh = PINS[name](env)
         if args.action == "record":
             print(f"{name}: recorded {save(name, fresh).resolve()}")
+            continue
+        if not pin_path(name).exists():
+            print(f"{name}: {missing_pins()}")
+            failed += 1
             continue
         stored = load(name)
         where = json.loads(str(stored["recorded_on"])) if "recorded_on" in stored else {}

@@ -51,7 +51,7 @@ def ray_instance():
 
     ray = pytest.importorskip("ray")
     before = _watcher.children_of(os.getpid())
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
     roots = _watcher.children_of(os.getpid()) - before
     yield ray
     procs = _watcher.descendants(roots)

@@ -6,6 +6,11 @@ rewards) exactly, float traces within ``pins.ATOL`` (2e-5, see scripts/pins.py f
 measurement), so another CPU's last bits pass and a real change of behaviour fails (the last
 two tests show both). The bit-for-bit check on one machine is ``make pins``.
 
+Pins hold per MuJoCo version (tests/pins/mujoco-<version>/): the running MuJoCo's own pins are
+compared; a MuJoCo without pins skips the float comparison and says so, and the discrete outcomes
+that every version must keep (the expert and the heads succeed, in the same phase lengths) are still
+checked against every stored version.
+
 If an intended change of behaviour moves a pin, re-record (``make pins-record``) in the same commit.
 """
 
@@ -44,21 +49,41 @@ def _changed(pin_problems: list[str]) -> set[str]:
     return {p.split(":")[0] for p in pin_problems}
 
 
-def test_expert_and_heads_episodes_match_their_pins(env):
-    for name, phase_steps in (("expert", [11, 11, 19]), ("heads", [12, 14, 24])):
-        stored, fresh = pins.load(name), pins.PINS[name](env)
-        assert bool(fresh["success"]) and fresh["phase_steps"].tolist() == phase_steps, name
-        assert pins.compare(stored, fresh) == [], name
+def _own_pin(name: str) -> dict[str, np.ndarray]:
+    """The running MuJoCo's stored pin, or a skip that says none was recorded under it."""
+    missing = pins.missing_pins()
+    if missing is not None:
+        pytest.skip(missing)
+    return pins.load(name)
+
+
+DISCRETE = ("success", "completed", "phase_steps", "phase")
+
+
+@pytest.mark.parametrize("name", ["expert", "heads"])
+def test_episode_outcomes_are_those_of_every_pinned_mujoco(env, name):
+    """Success and phase lengths do not depend on the MuJoCo version (3.11 and 4.2 both give them)."""
+    fresh = pins.PINS[name](env)
+    assert bool(fresh["success"])
+    for version in pins.pinned_versions():
+        stored = pins.load(name, version)
+        assert {k: stored[k].tolist() for k in DISCRETE} == {k: fresh[k].tolist() for k in DISCRETE}, version
+
+
+@pytest.mark.parametrize("name", ["expert", "heads"])
+def test_expert_and_heads_episodes_match_their_pins(env, name):
+    stored, fresh = _own_pin(name), pins.PINS[name](env)
+    assert pins.compare(stored, fresh) == [], name
 
 
 def test_choreographer_run_matches_its_pin(env):
-    stored, fresh = pins.load("choreographer"), pins.choreographer_pin(env)
+    stored, fresh = _own_pin("choreographer"), pins.choreographer_pin(env)
     assert len(fresh["episode"]) == pins.CHOREOGRAPHER_RUN["episodes"]
     assert pins.compare(stored, fresh) == []
 
 
 def test_last_bit_differences_pass(env):
-    stored = pins.load("heads")
+    stored = _own_pin("heads")
     # A one-ulp change of every stored float passes the portable check but not the bit check.
     ulp_copy = {k: _ulp(v) if v.dtype.kind == "f" else v for k, v in stored.items()}
     assert pins.compare(stored, ulp_copy) == []
@@ -72,7 +97,7 @@ def test_last_bit_differences_pass(env):
 
 
 def test_a_real_behaviour_change_fails(env, monkeypatch):
-    stored = pins.load("heads")
+    stored = _own_pin("heads")
     # In the stored copy: one command component off by 1e-3; one phase a step longer.
     copy = {k: v.copy() for k, v in stored.items()}
     copy["command"][5, 2] += 1e-3
@@ -92,14 +117,27 @@ def test_a_real_behaviour_change_fails(env, monkeypatch):
     monkeypatch.setattr(runner_module.DriverBase, "gripper", tuple(gripper))  # every driver's default
     assert "obs" in _changed(pins.compare(stored, pins.heads_pin(env)))
     # The choreographer pin: another chosen behaviour, a value off by 1e-3.
-    run = pins.load("choreographer")
+    run = _own_pin("choreographer")
     copy = {k: v.copy() for k, v in run.items()}
     copy["behaviours"][0] = "2" if run["behaviours"][0] != "2" else "0"
     copy["values"][-1, 0] += 1e-3
     assert _changed(pins.compare(run, copy)) == {"behaviours", "values"}
 
 
+@pytest.mark.parametrize("version", pins.pinned_versions())
 @pytest.mark.parametrize("name", list(pins.PINS))
-def test_every_pin_is_stored(name):
-    stored = pins.load(name)
+def test_every_pin_is_stored_and_names_its_mujoco(name, version):
+    stored = pins.load(name, version)
     assert "recorded_on" in stored and set(stored) - set(pins.META)
+    assert pins.recorded_mujoco(stored) == version
+
+
+def test_both_supported_mujoco_lines_have_pins():
+    """The oldest line the package asks for is pinned as well as the newest (pyproject: mujoco>=3.1,<5)."""
+    majors = {v.split(".")[0] for v in pins.pinned_versions()}
+    assert {"3", "4"} <= majors, pins.pinned_versions()
+
+
+def test_a_mujoco_without_pins_is_told_so():
+    message = pins.missing_pins("0.0.1")
+    assert message is not None and "0.0.1" in message and "3.11.0" in message

@@ -29,6 +29,10 @@ from gymnasium import spaces
 with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
     from gymnasium_robotics.envs.fetch.pick_and_place import MujocoFetchPickAndPlaceEnv
 
+    from introspect.env.compat import patch_joint_type_checks
+
+patch_joint_type_checks()  # MuJoCo >= 3.12 with gymnasium-robotics 1.4.2 (see compat.py)
+
 OBS_DIM = 26  # 25 Fetch entries + relative yaw
 GOAL_DIM = 3
 NET_INPUT_DIM = OBS_DIM + GOAL_DIM  # what the networks see: observation ⊕ desired goal

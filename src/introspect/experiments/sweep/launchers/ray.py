@@ -95,7 +95,8 @@ class RayLauncher:
         self.ray = ray
         self.watcher = None
         if not ray.is_initialized():
-            kw = {"address": address} if address else {"num_cpus": workers}
+            # "local": a new instance even where a cluster runs on this machine (Ray would join it)
+            kw = {"address": address} if address else {"address": "local", "num_cpus": workers}
             before = _watcher.children_of(os.getpid())
             ray.init(include_dashboard=False, log_to_driver=False, **kw)
             if not address:  # a local instance: its processes are this one's new children, and below
