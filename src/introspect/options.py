@@ -99,7 +99,7 @@ def check_fields(config: Any) -> None:
     for f in dataclasses.fields(config):
         value, meta = getattr(config, f.name), f.metadata
         for v in value if isinstance(value, tuple) and meta.get("choices") is not None else (value,):
-            if meta.get("choices") is not None and v not in meta["choices"]:
+            if meta.get("choices") is not None and v is not None and v not in meta["choices"]:
                 raise ConfigError(f.name, f"unknown {meta.get('label') or f.name.replace('_', ' ')} {v!r}; choose "
                                           f"from {', '.join(map(str, meta['choices']))}")
         low, high, above = meta.get("low"), meta.get("high"), meta.get("above")

@@ -19,6 +19,7 @@ from introspect.behaviours.io import BEHAVIOURS_FILE, load_behaviours, save_beha
 from introspect.behaviours.networks import APPROACH_INPUTS, FE_INITS, ReactiveNet
 from introspect.env import BEHAVIOURS
 from introspect.env.expert import XYZ_GAIN, expert_command
+from introspect.env.options import EnvOptions, block_yaw_option, goal_option
 from introspect.env.runner import (
     CLONING_STREAMS,
     RETRACT,
@@ -71,6 +72,8 @@ class CloningConfig(Config):
     approach_input: str = option("true", "what the FE reads in the approach phase: the true observation, or one "
                                  "whose relative z carries the +0.03 hover offset (reference); stored with the "
                                  "behaviours, every later stage feeds them the same", choices=tuple(APPROACH_INPUTS))
+    goal: str = goal_option()
+    block_yaw: str = block_yaw_option()
     retract_steps: str = option("per_dimension", "retract stage: one Adam step per action dimension, three per env "
                                 "step (reference), or one step on the summed loss", choices=RETRACT_STEPS)
 
@@ -197,9 +200,10 @@ CKPT_KEYS = ("model", "optimizer", "stage", "episode", "log")
 def _train_behaviours_locked(config: CloningConfig, run: RunDir, progress: bool) -> dict:
     out = run.path
     torch.manual_seed(config.seed)
-    net = ReactiveNet(config.fe_init, config.approach_input)
+    net = ReactiveNet(config.fe_init, config.approach_input, EnvOptions.of(config))
     if config.init:
         net.load_state_dict(load_behaviours(config.init).state_dict())
+        net.set_env(EnvOptions.of(config))  # cloning goes on in this run's environment
         net.train()
     stage, episode, log_rows = 0, 0, []
     while stage < len(BEHAVIOURS) and config.episodes[stage] == 0:
@@ -224,7 +228,7 @@ def _train_behaviours_locked(config: CloningConfig, run: RunDir, progress: bool)
         run.start(config.identity(), machine_info())
 
     # the FE's approach input is the network's (from --init, when continuing from trained behaviours)
-    runner = EpisodeRunner(make_env(), config.noise, float(net.approach_input_offset))
+    runner = EpisodeRunner(make_env(net.env_options()), config.noise, float(net.approach_input_offset))
     torch.set_num_threads(1)
 
     def checkpoint(next_stage: int, next_episode: int) -> None:

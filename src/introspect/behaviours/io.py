@@ -7,6 +7,7 @@ from pathlib import Path
 import torch
 
 from introspect.behaviours.networks import ReactiveNet
+from introspect.env.options import BLOCK_YAWS, GOALS
 from introspect.errors import UsageError
 from introspect.fileio import atomic_torch_save, atomic_write_json
 from introspect.loading import check_state_dict, safe_torch_load
@@ -45,10 +46,16 @@ def load_behaviours(path: str | Path | None = None) -> ReactiveNet:
     if not p.exists():
         raise UsageError(f"behaviours not found: {p}")
     state = safe_torch_load(p, "behaviours")
-    if isinstance(state, dict) and "approach_input_offset" not in state:
-        state["approach_input_offset"] = torch.tensor(0.0)  # cloned before the FE's input convention was stored
+    if isinstance(state, dict):  # cloned before these were stored: the true input, Gymnasium's env
+        state.setdefault("approach_input_offset", torch.tensor(0.0))
+        state.setdefault("env_goal", torch.tensor(0))
+        state.setdefault("env_block_yaw", torch.tensor(0))
     net = ReactiveNet()
     check_state_dict(net, state, f"behaviours {p}")
+    for key, names in (("env_goal", GOALS), ("env_block_yaw", BLOCK_YAWS)):
+        if state[key].dtype != torch.int64 or not 0 <= int(state[key]) < len(names):
+            raise UsageError(f"behaviours {p}: {key} must be an int64 index into {', '.join(names)}, "
+                             f"got {state[key].tolist()!r}")
     net.load_state_dict(state)
     net.eval()
     return net

@@ -16,6 +16,7 @@ from introspect.behaviours.driver import HeadsDriver, HeadsLanes
 from introspect.behaviours.io import load_behaviours
 from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
 from introspect.env.jobs import EvaluationConfig
+from introspect.env.options import EnvOptions, check_env, cross_env_option
 from introspect.env.runner import (
     BEHAVIOUR_EVAL_STREAM,
     LOCKSTEP_LANES,
@@ -37,6 +38,7 @@ class BehaviourEvaluationConfig(EvaluationConfig):
     """The learned heads in the fixed order: the options of ``introspect evaluate-behaviours``."""
 
     seed: int = seed_option(123, "evaluation seed")
+    cross_env: bool = cross_env_option()
     sequential: bool = option(False, f"play the episodes one at a time (default: {LOCKSTEP_LANES} at a time in "
                               "lockstep, one batched forward per step; the two may differ in the last bits, "
                               "see docs/reproducibility.md)")
@@ -45,7 +47,8 @@ class BehaviourEvaluationConfig(EvaluationConfig):
 def play_lockstep(policy: FrozenPolicy, config: BehaviourEvaluationConfig) -> list[EpisodeResult]:
     """The evaluation's episodes, in lockstep on ``LOCKSTEP_LANES`` environments."""
     lanes = min(LOCKSTEP_LANES, config.episodes)
-    runners = [EpisodeRunner(make_env(), config.noise, policy.approach_input_offset) for _ in range(lanes)]
+    runners = [EpisodeRunner(make_env(EnvOptions.of(config)), config.noise, policy.approach_input_offset)
+               for _ in range(lanes)]
     seeds = [EpisodeSeed.derive(config.seed, i, BEHAVIOUR_EVAL_STREAM) for i in range(config.episodes)]
     return run_lockstep(runners, HeadsLanes(policy, lanes), seeds)
 
@@ -57,12 +60,14 @@ def evaluate_behaviours(behaviours: ReactiveNet | str | Path | None, config: Beh
     ``behaviours``: the network, or where to load it from (None: the shipped behaviours)."""
     config.validate()
     net = behaviours if isinstance(behaviours, ReactiveNet) else load_behaviours(behaviours)
+    check_env("behaviours", net.env_options(), EnvOptions.of(config), config.cross_env)
     torch.set_num_threads(1)
     policy = FrozenPolicy(net)
     if config.sequential:
-        runner = EpisodeRunner(make_env(), config.noise, policy.approach_input_offset)
+        runner = EpisodeRunner(make_env(EnvOptions.of(config)), config.noise, policy.approach_input_offset)
         results = run_episodes(runner, HeadsDriver(policy), config.episodes, config.seed,
                                BEHAVIOUR_EVAL_STREAM, progress=progress, desc="behaviours")
     else:
         results = play_lockstep(policy, config)
-    return {**summarize(results), "seed": config.seed, "noise": config.noise}
+    return {**summarize(results), "seed": config.seed, "noise": config.noise, "goal": config.goal,
+            "block_yaw": config.block_yaw}

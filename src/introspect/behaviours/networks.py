@@ -15,6 +15,7 @@ from torch import nn
 
 from introspect.env import BEHAVIOURS
 from introspect.env.fetch_rot import NET_INPUT_DIM
+from introspect.env.options import BLOCK_YAWS, GOALS, GYMNASIUM, EnvOptions
 
 FEATURES = 128
 # The activation vector introspection reads (protocol §6): the feature extractor's layers after their ELU,
@@ -66,14 +67,22 @@ APPROACH_INPUTS = {"true": 0.0, "hover": 0.03}
 class ReactiveNet(nn.Module):
     """FE ``fc1 = Linear(29, 128)`` -> ELU -> ``fc2 = Linear(128, 128)`` -> ELU, and three heads."""
 
-    approach_input_offset: torch.Tensor  # a buffer (register_buffer)
+    approach_input_offset: torch.Tensor  # buffers (register_buffer)
+    env_goal: torch.Tensor
+    env_block_yaw: torch.Tensor
 
-    def __init__(self, fe_init: str = "xavier_normal", approach_input: str = "true") -> None:
+    def __init__(self, fe_init: str = "xavier_normal", approach_input: str = "true",
+                 env: EnvOptions = GYMNASIUM) -> None:
         super().__init__()
         if fe_init not in FE_INITS:
             raise ValueError(f"unknown FE init {fe_init!r}; choose from {', '.join(FE_INITS)}")
         # added to the relative-z input in the approach phase (EpisodeRunner): see APPROACH_INPUTS
         self.register_buffer("approach_input_offset", torch.tensor(APPROACH_INPUTS[approach_input]))
+        # the environment the behaviours were cloned on, as indices into GOALS and BLOCK_YAWS: it travels
+        # with the weights, and every later stage plays (or is refused) on it
+        self.register_buffer("env_goal", torch.tensor(0))
+        self.register_buffer("env_block_yaw", torch.tensor(0))
+        self.set_env(env)
         self.fc1 = nn.Linear(NET_INPUT_DIM, FEATURES)
         self.fc2 = nn.Linear(FEATURES, FEATURES)
         if fe_init == "xavier_normal":
@@ -103,6 +112,15 @@ class ReactiveNet(nn.Module):
         feats = self.features(x)
         return {name: self.head(i)(feats) for i, name in enumerate(BEHAVIOURS)}
 
+    def set_env(self, env: EnvOptions) -> None:
+        """Record ``env`` as the environment these behaviours were cloned on."""
+        self.env_goal.fill_(GOALS.index(env.goal))
+        self.env_block_yaw.fill_(BLOCK_YAWS.index(env.block_yaw))
+
+    def env_options(self) -> EnvOptions:
+        """The environment these behaviours were cloned on."""
+        return EnvOptions(GOALS[int(self.env_goal)], BLOCK_YAWS[int(self.env_block_yaw)])
+
     def feature_parameters(self) -> list[nn.Parameter]:
         return [*self.fc1.parameters(), *self.fc2.parameters()]
 
@@ -124,6 +142,7 @@ class FrozenPolicy:
             self.heads = [net.head(i).fused() for i in range(len(BEHAVIOURS))]
             self.dims = [len(net.head(i).dims) for i in range(len(BEHAVIOURS))]
             self.approach_input_offset = float(net.approach_input_offset)  # what the runner must feed it
+            self.env = net.env_options()  # where the behaviours were cloned
         self._input_array: np.ndarray | None = None  # the array self._x views
         self._x = torch.empty(NET_INPUT_DIM)
         self._h1, self._h2 = torch.empty(FEATURES), torch.empty(FEATURES)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from introspect.choreographer import VAE_VARIANTS, VARIANTS
 from introspect.choreographer.actor_critic import INITS
+from introspect.env.options import block_yaw_option, cross_env_option, goal_option
 from introspect.errors import UsageError
 from introspect.options import (
     Config,
@@ -55,6 +56,9 @@ class ChoreographerConfig(Config):
     phase_commands: str = option("reference", "reference: gripper -0.01 in the grasp phase and the wrist's yaw only "
                                  "from the grasp head in the grasp phase; ours: the cloning expert's -0.02 and the "
                                  "grasp head's yaw wherever it is chosen", choices=PHASE_COMMANDS)
+    goal: str = goal_option()
+    block_yaw: str = block_yaw_option()
+    cross_env: bool = cross_env_option()
     fc2_gain: float = option(1.0, "diagnostic, bbrl only: the actor-critic reads fc2 times this (not a variant of "
                              "the paper)", low=1e-6, high=1e6)
     fc2_centre: bool = option(False, "diagnostic, bbrl only: the actor-critic reads fc2 minus the VAE file's fc2 "

@@ -187,7 +187,7 @@ def fe_diagnostics(behaviours: ReactiveNet | str | Path | None, config: FEDiagno
         fixed = float(evaluate_behaviours(net, BehaviourEvaluationConfig(
             episodes=config.fixed_order_episodes, seed=config.seed))["success"])
     say("fc2 on expert episodes")
-    runner = EpisodeRunner(make_env(), 0.0, policy.approach_input_offset)
+    runner = EpisodeRunner(make_env(policy.env), 0.0, policy.approach_input_offset)  # where they were cloned
     observer = _Observer(policy)
     for i in range(config.episodes):
         runner.run(observer, EpisodeSeed.derive(config.seed, i, FE_DIAGNOSTICS_STREAM))

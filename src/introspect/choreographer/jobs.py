@@ -10,8 +10,9 @@ from introspect.choreographer.config import ChoreographerConfig
 from introspect.choreographer.diagnostics import FEDiagnostics, FEDiagnosticsConfig, fe_diagnostics
 from introspect.choreographer.records import SHIPPED, Provenance, RunResult
 from introspect.choreographer.train import train_choreographer
+from introspect.env.options import GYMNASIUM, EnvOptions, check_env
 from introspect.errors import UsageError
-from introspect.introspection.io import load_vae_file
+from introspect.introspection.io import load_vae_file, vae_info
 
 __all__ = ["ChoreographerConfig", "FEDiagnostics", "FEDiagnosticsConfig", "fe_diagnostics", "run_choreographer"]
 
@@ -39,7 +40,12 @@ def run_choreographer(
         raise UsageError("an in-memory network needs a Provenance(behaviours=..., vae=...): where it came "
                          "from is part of the run's identity (a resumed run must use the same one)")
     net = behaviours if isinstance(behaviours, ReactiveNet) else load_behaviours(behaviours)
+    env = EnvOptions.of(config)
+    check_env("behaviours", net.env_options(), env, config.cross_env)
     encoder = load_vae_file(vae) if vae is not None else None
+    if vae is not None:  # an internal state is the VAE's reading of its own environment: no crossing
+        info = vae_info(vae)
+        check_env(f"VAE {vae}", info.recorded_env() if info is not None else GYMNASIUM, env)
     if provenance is None:
         provenance = Provenance(str(behaviours) if behaviours else SHIPPED, str(vae) if vae else None)
     return train_choreographer(config, out, net, encoder, progress=progress, provenance=provenance)

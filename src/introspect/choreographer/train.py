@@ -13,6 +13,7 @@ same numbers.
 
 from __future__ import annotations
 
+import functools
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -38,6 +39,7 @@ from introspect.choreographer.records import (
 )
 from introspect.env import BEHAVIOURS
 from introspect.env.fetch_rot import FetchPickAndPlaceRotEnv
+from introspect.env.options import EnvOptions
 from introspect.env.runner import (
     CHOREOGRAPHER_TRAIN_STREAM,
     EVAL_SEED,
@@ -213,13 +215,13 @@ def train_choreographer(
     encoder: VAE | None = None,
     progress: bool = True,
     provenance: Provenance | None = None,
-    env_factory: Callable[[], FetchPickAndPlaceRotEnv] = make_env,
+    env_factory: Callable[[], FetchPickAndPlaceRotEnv] | None = None,
     tensorboard: bool = True,
 ) -> RunResult:
     """Train (or resume, or return the finished result of) one run into ``out_dir`` (a
     :class:`~introspect.rundir.RunDir`: refused if it holds another run, locked while it runs).
 
-    ``env_factory``: makes the environments (training's and the evaluation lanes').
+    ``env_factory``: makes the environments (training's and the evaluation lanes'; default: the config's).
     ``tensorboard``: also write event files to ``out_dir/tb`` if TensorBoard is installed.
     """
     config.validate()
@@ -227,7 +229,8 @@ def train_choreographer(
         raise UsageError(f"variant {config.variant} needs a trained VAE: pass its encoder")
     run = RunDir(out_dir, "choreographer run", config_cls=ChoreographerConfig)
     identity = run_identity(config, provenance)
-    result = run.run(identity, lambda: _train(config, run, identity, behaviours, encoder, progress, env_factory,
+    factory = env_factory or functools.partial(make_env, EnvOptions.of(config))
+    result = run.run(identity, lambda: _train(config, run, identity, behaviours, encoder, progress, factory,
                                               tensorboard))
     return read_run_result(run.path) if result is None else result
 

@@ -6,6 +6,9 @@ whose initial yaw is drawn in ``[-yaw_range, yaw_range]``, and a 26th
 observation entry, the block's yaw relative to the gripper's, wrapped to
 (-pi/4, pi/4] because a cube looks the same every quarter turn.
 
+Two options give the authors' lineage environment instead (protocol §2, ``EnvOptions``): a goal
+fixed for every episode (``goal="fixed"``) and a one-sided block yaw (``block_yaw="one_sided"``).
+
 The observation is computed from cached MuJoCo ids, once per step: the parent
 class looks every name up again on every call, which costs as much as a good
 part of the physics.
@@ -30,6 +33,7 @@ with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.St
     from gymnasium_robotics.envs.fetch.pick_and_place import MujocoFetchPickAndPlaceEnv
 
     from introspect.env.compat import patch_joint_type_checks
+    from introspect.env.options import EnvOptions
 
 patch_joint_type_checks()  # MuJoCo >= 3.12 with gymnasium-robotics 1.4.2 (see compat.py)
 
@@ -39,6 +43,13 @@ NET_INPUT_DIM = OBS_DIM + GOAL_DIM  # what the networks see: observation ⊕ des
 MAX_DYAW = 0.1  # rad per step at |dyaw| = 1
 MAX_GRIP_YAW = math.pi / 2  # the commanded wrist yaw stays within this
 QUARTER = math.pi / 2
+
+# The lineage env (cvas-ug/simple-reactive-nn, robotics/fetch_env.py, reference): the goal is the initial
+# gripper position plus this offset, at 0.25 m above the block's rest height; the block's yaw adds
+# U(0, ONE_SIDED_QUAT_Z) to the z part of its (1, 0, 0, 0) quaternion, a yaw of 2 atan(u) once normalised.
+FIXED_GOAL_OFFSET = np.array([0.05816532, 0.00287504, 0.04996897])
+FIXED_GOAL_HEIGHT = 0.25
+ONE_SIDED_QUAT_Z = 0.15
 
 # The gripper's rest orientation in Fetch: quaternion (1, 0, 1, 0) normalised.
 _BASE_QUAT = np.array([1.0, 0.0, 1.0, 0.0]) / math.sqrt(2.0)
@@ -98,7 +109,9 @@ class FetchPickAndPlaceRotEnv(MujocoFetchPickAndPlaceEnv):
         "render_modes": (["human"] if os.environ.get("DISPLAY") else []) + ["rgb_array", "depth_array"],
     }
 
-    def __init__(self, block_yaw_range: float = 0.3, reward_type: str = "sparse", **kwargs: Any):
+    def __init__(self, block_yaw_range: float = 0.3, reward_type: str = "sparse", goal: str = "random",
+                 block_yaw: str = "symmetric", **kwargs: Any):
+        self.options = EnvOptions(goal, block_yaw)  # ValueError naming an unknown one
         self.block_yaw_range = float(block_yaw_range)
         self._grip_yaw_cmd = 0.0
         self._ids_ready = False
@@ -247,10 +260,20 @@ class FetchPickAndPlaceRotEnv(MujocoFetchPickAndPlaceEnv):
     def _reset_sim(self) -> bool:
         ok = super()._reset_sim()
         self._grip_yaw_cmd = 0.0
-        yaw = self.np_random.uniform(-self.block_yaw_range, self.block_yaw_range)
+        if self.options.block_yaw == "one_sided":
+            yaw = 2.0 * math.atan(self.np_random.uniform(0.0, ONE_SIDED_QUAT_Z))
+        else:
+            yaw = self.np_random.uniform(-self.block_yaw_range, self.block_yaw_range)
         self.data.qpos[self._obj_qadr + 3 : self._obj_qadr + 7] = yaw_quat(yaw)
         mujoco.mj_forward(self.model, self.data)
         return ok
+
+    def _sample_goal(self) -> np.ndarray:
+        if self.options.goal == "random":
+            return super()._sample_goal()
+        goal = self.initial_gripper_xpos[:3] + FIXED_GOAL_OFFSET + self.target_offset
+        goal[2] = self.height_offset + FIXED_GOAL_HEIGHT
+        return goal.copy()
 
     def _env_setup(self, initial_qpos: dict) -> None:
         super()._env_setup(initial_qpos)

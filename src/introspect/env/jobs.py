@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from introspect.env.expert import ExpertDriver
+from introspect.env.options import EnvOptions, block_yaw_option, goal_option
 from introspect.env.runner import EXPERT_STREAM, EpisodeRunner, make_env, run_episodes, summarize
 from introspect.options import Config, episodes_option, noise_option, seed_option
 
@@ -16,12 +17,15 @@ class EvaluationConfig(Config):
     episodes: int = episodes_option(100, "episodes to run")
     seed: int = seed_option(0, "run seed")
     noise: float = noise_option("observation noise level in [0, 1]")
+    goal: str = goal_option()
+    block_yaw: str = block_yaw_option()
 
 
 def evaluate_expert(config: EvaluationConfig, progress: bool = False) -> dict:
     """Run the expert for ``config.episodes`` episodes: success and where episodes timed out."""
     config.validate()
-    runner = EpisodeRunner(make_env(), config.noise)
+    runner = EpisodeRunner(make_env(EnvOptions.of(config)), config.noise)
     results = run_episodes(runner, ExpertDriver(), config.episodes, config.seed, EXPERT_STREAM, progress=progress,
                            desc="expert")
-    return {**summarize(results), "seed": config.seed, "noise": config.noise}
+    return {**summarize(results), "seed": config.seed, "noise": config.noise, "goal": config.goal,
+            "block_yaw": config.block_yaw}

@@ -23,6 +23,7 @@ from tqdm import tqdm
 
 from introspect.env import BEHAVIOURS, PHASES
 from introspect.env.fetch_rot import GOAL_DIM, NET_INPUT_DIM, OBS_DIM, FetchPickAndPlaceRotEnv
+from introspect.env.options import GYMNASIUM, EnvOptions
 
 APPROACH, GRASP, RETRACT, HOLD = range(len(PHASES))
 EPISODE_STEPS = 50
@@ -300,9 +301,9 @@ class EpisodeRunner:
 _HOLD_COMMAND = np.zeros(4, dtype=np.float32)
 
 
-def make_env(**kwargs) -> FetchPickAndPlaceRotEnv:
+def make_env(options: EnvOptions = GYMNASIUM, **kwargs) -> FetchPickAndPlaceRotEnv:
     """The bare environment (no Gymnasium wrappers: the runner enforces the 50-step limit)."""
-    return FetchPickAndPlaceRotEnv(**kwargs)
+    return FetchPickAndPlaceRotEnv(goal=options.goal, block_yaw=options.block_yaw, **kwargs)
 
 
 def run_episodes(

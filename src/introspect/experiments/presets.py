@@ -6,6 +6,7 @@ from dataclasses import dataclass, fields, replace
 from typing import Any
 
 from introspect.choreographer import VARIANTS
+from introspect.env.options import GYMNASIUM, EnvOptions, block_yaw_option, goal_option
 from introspect.errors import UsageError
 from introspect.introspection.jobs import MAX_POINTS, MAX_RECORDED_EPISODES, RECORDING_DRIVERS
 from introspect.introspection.vae import MAX_EPOCHS
@@ -66,6 +67,8 @@ class Preset(Config):
                                 "and noise level "
                                 "(0: skip)", low=0, high=MAX_MONITOR_EPISODES,
                                 why="each record is held in memory, ~50 kB an episode")
+    goal: str = goal_option()
+    block_yaw: str = block_yaw_option()
     fe_draws: int = option(1, "feature networks the sweep replicates over: draw d clones the behaviours with seed "
                            "d and has its own VAEs and runs; the statistics pool them and the report shows each "
                            "(more than 1 needs train_behaviours)", low=1, high=MAX_FE_DRAWS, why=FE_DRAWS_WHY)
@@ -111,6 +114,10 @@ class Preset(Config):
                 raise ConfigError("exp4_episodes", FieldName("exp4_episodes"), f" {self.exp4_episodes} is fewer "
                                   f"than {EXP4_MIN_EPISODES} (the prediction's {PredictConfig().folds} folds hold "
                                   "whole episodes); 0 skips experiment 4")
+            if EnvOptions.of(self) != GYMNASIUM and not self.train_behaviours:
+                raise ConfigError("goal", FieldName("goal"), f" {self.goal} / ", FieldName("block_yaw"),
+                                  f" {self.block_yaw} needs ", FieldName("train_behaviours"),
+                                  " (the shipped behaviours were cloned on Gymnasium's environment)")
             if self.fe_draws > 1 and not self.train_behaviours:
                 raise ConfigError("fe_draws", FieldName("fe_draws"), f" {self.fe_draws} needs ",
                                   FieldName("train_behaviours"), " (the shipped behaviours are one draw)")

@@ -85,7 +85,8 @@ def collect_activations(behaviours: ReactiveNet | str | Path | None, out: str | 
     claim_dataset_output(out, None if isinstance(behaviours, ReactiveNet) else behaviours)
     net = behaviours if isinstance(behaviours, ReactiveNet) else load_behaviours(behaviours)
     torch.set_num_threads(1)
-    runner = EpisodeRunner(make_env(), noise, float(net.approach_input_offset))
+    env = net.env_options()  # the behaviours' own environment: the recording is of their activations there
+    runner = EpisodeRunner(make_env(env), noise, float(net.approach_input_offset))
     inner = HeadsDriver(FrozenPolicy(net)) if driver == "behaviours" else ExpertDriver()
     rec_driver = RecordingDriver(inner, net)
     successes = 0
@@ -97,7 +98,7 @@ def collect_activations(behaviours: ReactiveNet | str | Path | None, out: str | 
     labels = np.array(rec_driver.labels, dtype=np.int64)
     assert acts.shape[0] == labels.shape[0]
     meta = {"episodes": episodes, "noise": noise, "seed": seed, "point": point, "driver": driver,
-            "success": successes / episodes}
+            "success": successes / episodes, "goal": env.goal, "block_yaw": env.block_yaw}
     atomic_savez(
         out,
         exclusive=True,  # another process may have taken the name meanwhile: refuse, do not replace

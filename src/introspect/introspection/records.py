@@ -20,6 +20,8 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from introspect.env.options import GYMNASIUM, EnvOptions
+from introspect.errors import UsageError
 from introspect.introspection.recorder import ENCODER_POINT
 from introspect.records import REST, JSONRecord, optional_field
 
@@ -96,6 +98,15 @@ class VaeInfo(JSONRecord):
         """Where the VAE's training activations were recorded; an info file that does not say predates the
         choice, when every recording was made at :data:`~.recorder.ENCODER_POINT`."""
         return self.point if self.point is not None else ENCODER_POINT
+
+    def recorded_env(self) -> EnvOptions:
+        """The environment its training activations were recorded in; a recording that does not say
+        predates the choice, when every recording was made in Gymnasium's."""
+        rec = self.recording or {}
+        try:
+            return EnvOptions(rec.get("goal", GYMNASIUM.goal), rec.get("block_yaw", GYMNASIUM.block_yaw))
+        except ValueError as exc:
+            raise UsageError(f"VAE info: its recording's environment: {exc}") from None
 
     def recorded_split(self) -> tuple[Any, Any]:
         """The validation split as recorded, ``(seed, fraction)``: the info file's own keys, else its

@@ -19,10 +19,11 @@ from introspect.choreographer.config import read_run_config
 from introspect.choreographer.records import SHIPPED
 from introspect.choreographer.trained import trained_driver
 from introspect.env import BEHAVIOURS
+from introspect.env.options import GYMNASIUM, EnvOptions, check_env
 from introspect.env.runner import MONITOR_STREAM
 from introspect.errors import UsageError
 from introspect.fileio import atomic_write_json, atomic_write_text, check_target, claim_outputs, protect_inputs
-from introspect.introspection.io import load_vae_file, vae_info_path
+from introspect.introspection.io import load_vae_file, vae_info, vae_info_path
 from introspect.introspection.vae import VAE
 from introspect.loading import file_sha256
 from introspect.monitor.figure import FigureEpisodes, plot_traces
@@ -119,12 +120,19 @@ def monitor(out: str | Path, vae: str | Path, config: MonitorConfig, behaviours:
     policy = FrozenPolicy(load_behaviours(behaviours))
     controller = trained_driver(run_dir, run_config, policy) if run_dir is not None and run_config is not None \
         else HeadsDriver(policy)
+    # a run plays where it was trained, the heads alone where they were cloned; the VAE read its own env
+    env = policy.env if run_config is None else EnvOptions.of(run_config)
+    if run_config is not None:
+        check_env("behaviours", policy.env, env, run_config.cross_env)
+    info = vae_info(vae)
+    check_env(f"VAE {vae}", info.recorded_env() if info is not None else GYMNASIUM, env)
     provenance = MonitorProvenance(
         controller=label or (FIXED_ORDER if run_dir is None else str(run_dir)),
         variant="" if run_config is None else run_config.variant,
         behaviours=SHIPPED if behaviours is None else named(behaviours, origin), vae=named(vae, origin),
         vae_sha256=file_sha256(vae),
-        noise=config.noise, seed=config.seed, episodes=config.episodes, stream=MONITOR_STREAM)
+        noise=config.noise, seed=config.seed, episodes=config.episodes, stream=MONITOR_STREAM,
+        goal=env.goal, block_yaw=env.block_yaw)
     record = play_monitored(policy, controller, encoder, provenance, progress)
     with protect_inputs(inputs):
         save_record(names[RECORD_FILE], record)

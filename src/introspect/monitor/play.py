@@ -69,7 +69,7 @@ def play_monitored(policy: FrozenPolicy, controller: HeadsDriver, vae: VAE, prov
     its stream, ``controller`` picking the heads; return every driven step's input, activations and the VAE's
     reading of them. Deterministic: the same arguments give the same record."""
     torch.set_num_threads(1)
-    runner = EpisodeRunner(make_env(), provenance.noise, policy.approach_input_offset)
+    runner = EpisodeRunner(make_env(provenance.env()), provenance.noise, policy.approach_input_offset)
     driver = MonitorDriver(controller, policy)
     play: Driver = driver
     for i in range(provenance.episodes):

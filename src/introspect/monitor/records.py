@@ -10,11 +10,12 @@ from pathlib import Path
 import numpy as np
 
 from introspect.env.fetch_rot import NET_INPUT_DIM
+from introspect.env.options import GYMNASIUM, EnvOptions
 from introspect.env.runner import HOLD
 from introspect.errors import UsageError
 from introspect.fileio import atomic_savez
 from introspect.loading import safe_np_load
-from introspect.records import JSONRecord
+from introspect.records import JSONRecord, optional_field
 
 DECISIONS = HOLD  # decision points per episode: the starts of approach, grasp and retract
 NOT_REACHED = -1  # a decision step of a phase the episode never ran (a time-out came first)
@@ -52,6 +53,16 @@ class MonitorProvenance(JSONRecord):
     seed: int
     episodes: int
     stream: int  # EpisodeSeed stream of the episodes
+    # the environment the episodes ran in (introspect.env.options); None: not recorded, Gymnasium's
+    goal: str | None = optional_field()
+    block_yaw: str | None = optional_field()
+
+    def env(self) -> EnvOptions:
+        """The environment of the episodes (UsageError for a name no environment has)."""
+        try:
+            return EnvOptions(self.goal or GYMNASIUM.goal, self.block_yaw or GYMNASIUM.block_yaw)
+        except ValueError as exc:
+            raise UsageError(f"monitor provenance: {exc}") from None
 
 
 @dataclass(frozen=True)

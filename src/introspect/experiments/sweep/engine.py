@@ -25,6 +25,7 @@ from tqdm import tqdm
 
 from introspect import signals
 from introspect.choreographer.config import ChoreographerConfig
+from introspect.env.options import BLOCK_YAWS, GOALS
 from introspect.errors import MachineFault, UsageError
 from introspect.experiments.layout import RUNS_GLOB, RunKey, SweepLayout
 from introspect.experiments.presets import MAX_SEEDS, PRESETS, Preset, preset_from_dict, with_earlier_values
@@ -66,6 +67,9 @@ class SweepConfig(Config):
                                why="one run per seed and variant")
     episodes: int | None = episodes_option(None, "override: choreographer training episodes")
     eval_episodes: int | None = episodes_option(None, "override: episodes per evaluation")
+    goal: str | None = option(None, "override: the environment's goals (default: the preset's)", choices=GOALS)
+    block_yaw: str | None = option(None, "override: the block's initial yaw (default: the preset's)",
+                                   choices=BLOCK_YAWS)
     overrides: dict = option(None, "any other preset field: {name: value}", cli=False, default_factory=dict)
     plan: bool = option(False, "print the job graph, the expected env steps per kind of job and a projected wall "
                         "time on --workers (a few seconds of calibration); runs nothing, writes nothing")
@@ -78,7 +82,7 @@ class SweepConfig(Config):
             else PRESETS[self.preset]
         return base.with_overrides(
             **{"exp2_seeds": self.seeds, "episodes": self.episodes, "eval_episodes": self.eval_episodes,
-               **self.overrides})
+               "goal": self.goal, "block_yaw": self.block_yaw, **self.overrides})
 
 
 # ----------------------------------------------------------------------------- is this folder the preset's?

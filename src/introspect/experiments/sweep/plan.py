@@ -289,7 +289,7 @@ def _draw_jobs(preset: Preset, draw: int) -> tuple[list[Job], RunFolders]:
         out = layout.behaviours_dir(draw)
         beh, beh_needs = layout.behaviours_file(draw), (out,)
         cloning = CloningConfig(episodes=cast(tuple[int, int, int], tuple(preset.behaviour_episodes)), noise=0.0,
-                                seed=draw)  # a preset's three stages (Preset.validate)
+                                seed=draw, goal=preset.goal, block_yaw=preset.block_yaw)  # three stages
         jobs.append(Job(key=out, spec=BehavioursSpec(cloning, out), output_dir=out, done_file=beh,
                         expected_steps=sum(preset.behaviour_episodes) * STEPS_PER_EPISODE))
     binputs = (beh,) if beh else ()
@@ -313,7 +313,8 @@ def _draw_jobs(preset: Preset, draw: int) -> tuple[list[Job], RunFolders]:
             for seed in range(seeds):
                 key = RunKey(exp, noise, variant, seed, draw)
                 config = ChoreographerConfig(variant=variant, episodes=episodes, eval_every=preset.eval_every,
-                                             eval_episodes=preset.eval_episodes, seed=seed, noise=noise)
+                                             eval_episodes=preset.eval_episodes, seed=seed, noise=noise,
+                                             goal=preset.goal, block_yaw=preset.block_yaw)
                 v = vae[noise] if variant in VAE_VARIANTS else None  # the bbrl_scaled control too
                 needs = beh_needs + ((layout.vae_key(noise, draw),) if v else ())
                 jobs.append(Job(key=key.folder, spec=ChoreographerSpec(key, config, beh, v, key.folder),
@@ -352,7 +353,8 @@ def _monitor_jobs(preset: Preset) -> list[Job]:
     vae0 = layout.vae_file(0.0)
     uses_vae = variant in VAE_VARIANTS
     brief = ChoreographerConfig(variant=variant, episodes=brief_episodes(preset), eval_every=preset.eval_every,
-                                eval_episodes=preset.eval_episodes, seed=0, noise=0.0)
+                                eval_episodes=preset.eval_episodes, seed=0, noise=0.0, goal=preset.goal,
+                                block_yaw=preset.block_yaw)
     brief_vae = vae0 if uses_vae else None
     jobs = [Job(key=layout.BRIEF_RUN, spec=ChoreographerSpec(None, brief, beh, brief_vae, layout.BRIEF_RUN),
                 inputs=tuple(x for x in (beh, brief_vae, brief_vae and _info(brief_vae)) if x),

@@ -1,0 +1,328 @@
+"""BBRL on the authors' lineage environment (a fixed goal, a one-sided block yaw; protocol §2), measured the
+way the authors measured it: the fraction of runs that have learned by episode x (docs/baseline.md).
+
+    python scripts/lineage_study.py run g a          # rows g and a (20 seeds each), seed-major, 2 workers
+    python scripts/lineage_study.py clone 0 1 2      # lineage FE draws: cloned on that env, evaluated, diagnosed
+    python scripts/lineage_study.py run b c          # rows on the lineage draws (picked from their evaluations)
+    python scripts/lineage_study.py table --commit C # docs/baseline.md's section, its figure and rows.json
+
+Rows, each 20 seeds x 2 000 episodes with a greedy evaluation of 20 episodes every 100 (as the FE study):
+
+- ``g``: the shipped FE in Gymnasium's environment (the reference point, on the same MuJoCo);
+- ``a``: the shipped FE in the lineage environment, not re-cloned (``--cross-env``): what the actor-critic
+  reads changes, the heads stay the same;
+- ``b``: the lineage draw with the highest fixed-order success;
+- ``c``: the lineage draw whose fixed-order success is nearest the authors' ~0.85.
+
+Every command is the real CLI. Runs go to ``runs/lineage/<row>/seed_<s>`` and draws to
+``runs/lineage-draws/seed_<d>``; both resume with the same command, and finished ones are skipped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import mujoco
+import numpy as np
+from scipy import stats
+
+from introspect.experiments.analysis.results import load_run
+from introspect.experiments.analysis.stats import block_means, first_at_or_above, fraction_learned
+
+ROOT = Path(__file__).resolve().parents[1]
+RUNS = ROOT / "runs" / "lineage"
+DRAWS = ROOT / "runs" / "lineage-draws"
+SHIPPED = ROOT / "src" / "introspect" / "behaviours" / "weights" / "noise_0.00"
+SEEDS = range(20)
+EPISODES, EVAL_EVERY, EVAL_EPISODES = 2000, 100, 20
+LINEAGE = ("--goal", "fixed", "--block-yaw", "one_sided")
+FIXED_ORDER_EPISODES = 200  # the draws' fixed-order evaluation (evaluate-behaviours, seed 123)
+AUTHORS_CEILING = 0.85  # the fixed-order success the authors' behaviours had, about (issue text; their figures)
+EVALUATION = "evaluation.json"  # a draw's fixed-order success on its env, beside its behaviours
+FIXED_ORDER = "fixed_order.json"  # a row's behaviours' fixed-order success on the row's env, in the row's folder
+THRESHOLD = 0.8
+DOC = ROOT / "docs" / "baseline.md"
+CARRY = ROOT / "docs" / "baseline" / "lineage"
+START, END = "<!-- lineage_study.py table: start -->", "<!-- lineage_study.py table: end -->"
+# The authors' BBRL, read off their figures (values read by eye, so approximate):
+# A: images/bbrl_success.png, 10 runs x 2 000 episodes: ~0.57 at 1 000, ~0.83 +- 0.05 at 2 000: all 10 learned;
+# B: images/bbrl.png, 10 runs x 5 000 episodes on longer-trained behaviours: ~0.60 / 0.72 at 1 000 / 2 000,
+#    0.82 +- 0.29 at 5 000: about 9 of 10 learned, by 5 000.
+AUTHORS = (("A", "10 runs × 2 000 episodes (`images/bbrl_success.png`)", 10, 10, 0.57, 0.83),
+           ("B", "10 runs × 5 000 episodes (`images/bbrl.png`), learned by 5 000", 9, 10, 0.60, 0.72))
+
+
+def _rel(path: Path) -> str:
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
+
+
+@dataclass(frozen=True)
+class Row:
+    name: str
+    what: str
+    env: tuple[str, ...]  # the train-choreographer flags of its environment
+
+    def behaviours(self) -> Path | None:
+        """The behaviours folder, or None while the draws that pick it are not evaluated."""
+        if self.name in ("g", "a"):
+            return SHIPPED
+        scores = draw_scores()
+        if not scores:
+            return None
+        if self.name == "b":
+            return DRAWS / max(scores, key=lambda d: (scores[d], d))
+        return DRAWS / min(scores, key=lambda d: (abs(scores[d] - AUTHORS_CEILING), d))
+
+    def command(self, seed: int) -> list[str]:
+        beh = self.behaviours()
+        assert beh is not None, f"row {self.name} needs the evaluated lineage draws"
+        return ["introspect", "train-choreographer", "--variant", "bbrl", "--episodes", str(EPISODES),
+                "--eval-every", str(EVAL_EVERY), "--eval-episodes", str(EVAL_EPISODES), "--seed", str(seed),
+                "--behaviours", _rel(beh), *self.env, "--out", _rel(RUNS / self.name / f"seed_{seed}")]
+
+
+ROWS = {r.name: r for r in [
+    Row("g", "shipped FE, Gymnasium's environment (random goals, yaw ±0.3)", ()),
+    Row("a", "shipped FE, lineage environment, not re-cloned", (*LINEAGE, "--cross-env")),
+    Row("b", "the lineage draw with the highest fixed-order success", LINEAGE),
+    Row("c", f"the lineage draw nearest {AUTHORS_CEILING} fixed-order success", LINEAGE),
+]}
+
+
+def draw_scores() -> dict[str, float]:
+    """Fixed-order success of each evaluated lineage draw, by folder name."""
+    out = {}
+    for path in sorted(DRAWS.glob(f"seed_*/{EVALUATION}")):
+        out[path.parent.name] = float(json.loads(path.read_text())["success"])
+    return out
+
+
+def _exe() -> str:
+    return str(Path(sys.executable).parent / "introspect")
+
+
+def _call(cmd: list[str], log: Path) -> int:
+    log.parent.mkdir(parents=True, exist_ok=True)
+    with open(log, "w") as fh:
+        return subprocess.call([_exe(), *cmd[1:]], cwd=ROOT, stdout=fh, stderr=subprocess.STDOUT)
+
+
+def fixed_order(row: Row) -> None:
+    """The row's behaviours in the fixed order on the row's env (``FIXED_ORDER``): what a run can reach."""
+    done = RUNS / row.name / FIXED_ORDER
+    if done.exists():
+        return
+    log = RUNS / row.name / "fixed_order.log"
+    cmd = ["introspect", "evaluate-behaviours", "--behaviours", _rel(row.behaviours() or SHIPPED), *row.env,
+           "--episodes", str(FIXED_ORDER_EPISODES), "--json"]
+    if _call(cmd, log) != 0:
+        sys.exit(f"row {row.name}: evaluate-behaviours failed ({_rel(log)})")
+    done.write_text(log.read_text().strip().splitlines()[-1] + "\n")
+
+
+def run(names: list[str], workers: int) -> None:
+    for n in names:
+        fixed_order(ROWS[n])
+    jobs = [ROWS[n].command(s) for s in SEEDS for n in names]  # seed-major: a cut-short study stays balanced
+
+    def one(cmd: list[str]) -> int:
+        out = ROOT / cmd[cmd.index("--out") + 1]
+        if (out / "result.json").exists():
+            return 0
+        rc = _call(cmd + ["--json"], out.parent / f"{out.name}.log")
+        print(f"{_rel(out)}: exit {rc}", flush=True)
+        return rc
+
+    with ThreadPoolExecutor(workers) as pool:
+        failed = [cmd for cmd, rc in zip(jobs, pool.map(one, jobs)) if rc != 0]
+    if failed:
+        sys.exit(f"{len(failed)} runs failed (their .log beside each run folder)")
+
+
+def clone(draws: list[int], workers: int) -> None:
+    """Each draw: cloned on the lineage env (the reference schedule, cloning seed d), its fixed-order success
+    there (``evaluation.json``) and its fe-diagnostics row (``diagnostics.json``)."""
+
+    def one(d: int) -> int:
+        out = DRAWS / f"seed_{d}"
+        steps = [
+            (out / "behaviours.pt", ["introspect", "train-behaviours", "--seed", str(d), *LINEAGE, "--out", _rel(out)]),
+            (out / EVALUATION, ["introspect", "evaluate-behaviours", "--behaviours", _rel(out), *LINEAGE,
+                                "--episodes", str(FIXED_ORDER_EPISODES), "--json"]),
+            (out / "diagnostics.json", ["introspect", "fe-diagnostics", "--behaviours", _rel(out), "--json"]),
+        ]
+        for done, cmd in steps:
+            if done.exists():
+                continue
+            log = DRAWS / f"seed_{d}.{cmd[1]}.log"
+            rc = _call(cmd, log)
+            print(f"draw {d} {cmd[1]}: exit {rc}", flush=True)
+            if rc != 0:
+                return rc
+            if cmd[-1] == "--json":  # its last line is the record
+                done.write_text(log.read_text().strip().splitlines()[-1] + "\n")
+        return 0
+
+    with ThreadPoolExecutor(workers) as pool:
+        failed = [d for d, rc in zip(draws, pool.map(one, draws)) if rc != 0]
+    if failed:
+        sys.exit(f"draws failed: {failed} (their .log files in {_rel(DRAWS)})")
+
+
+# ----------------------------------------------------------------------------- the table
+@dataclass(frozen=True)
+class RowData:
+    """One finished row, as docs/baseline/lineage/rows.json keeps it (the runs themselves are not committed)."""
+
+    name: str
+    what: str
+    behaviours: str
+    ceiling: float  # the behaviours' fixed-order success on the row's env
+    seeds: list[int]
+    first: list[int | None]  # per seed: first evaluation at >= THRESHOLD
+    first_relative: list[int | None]  # per seed: first evaluation at >= THRESHOLD x ceiling
+    blocks: list[float]  # greedy training success per 100-episode block, mean over seeds
+    final: list[float]  # per seed: the last evaluation's success
+
+
+def row_data(row: Row) -> RowData | None:
+    dirs = [RUNS / row.name / f"seed_{s}" for s in SEEDS]
+    if not all((d / "result.json").exists() for d in dirs) or not (RUNS / row.name / FIXED_ORDER).exists():
+        return None
+    ceiling = float(json.loads((RUNS / row.name / FIXED_ORDER).read_text())["success"])
+    runs = [load_run(d) for d in dirs]
+    return RowData(row.name, row.what, _rel(row.behaviours() or SHIPPED), ceiling, list(SEEDS),
+                   [first_at_or_above(r.eval_episodes, r.eval_success, THRESHOLD) for r in runs],
+                   [first_at_or_above(r.eval_episodes, r.eval_success, THRESHOLD * ceiling) for r in runs],
+                   [round(float(x), 4) for x in np.mean([block_means(r.train_success) for r in runs], axis=0)],
+                   [float(r.eval_success[-1]) for r in runs])
+
+
+def _p(p: float) -> str:
+    return f"{p:.3f}" if p >= 0.001 else f"{p:.1e}"
+
+
+def _learned(first: list[int | None], by: int) -> int:
+    return sum(f is not None and f <= by for f in first)
+
+
+def fisher_lines(rows: list[RowData]) -> list[str]:
+    """Each row against each of the authors' batches, its sentence built from its own numbers."""
+    lines = []
+    g = next((r for r in rows if r.name == "g"), None)
+    for r in rows:
+        k, n = _learned(r.first, EPISODES), len(r.seeds)
+        if g is not None and r is not g:
+            gk, gn = _learned(g.first, EPISODES), len(g.seeds)
+            p = float(stats.fisher_exact([[k, n - k], [gk, gn - gk]]).pvalue)
+            verdict = f"they differ (p = {_p(p)})" if p < 0.05 else f"cannot tell apart at these sizes (p = {_p(p)})"
+            lines.append(f"- **{r.name}** against **g** (Gymnasium's env, the same MuJoCo): {k} of {n} against "
+                         f"{gk} of {gn} learned by {EPISODES}; Fisher's exact test: {verdict}.")
+        for name, what, ak, an, _, _ in AUTHORS:
+            p = float(stats.fisher_exact([[k, n - k], [ak, an - ak]]).pvalue)
+            verdict = (f"fewer of ours learned (p = {_p(p)})" if p < 0.05 and k / n < ak / an else
+                       f"more of ours learned (p = {_p(p)})" if p < 0.05 else
+                       f"cannot tell apart at these sizes (p = {_p(p)})")
+            lines.append(f"- **{r.name}** against batch {name} ({what}: {ak} of {an} learned): {k} of {n} learned by "
+                         f"{EPISODES}; Fisher's exact test: {verdict}.")
+    return lines
+
+
+def figure(rows: list[RowData], path: Path) -> None:
+    points = np.arange(EVAL_EVERY, EPISODES + 1, EVAL_EVERY)
+    fig, ax = plt.subplots(figsize=(6.4, 3.8))
+    for r in rows:
+        frac, lo, hi = fraction_learned(r.first, points)
+        (line,) = ax.step(points, frac, where="post", label=f"{r.name}: {r.what}")
+        ax.fill_between(points, lo, hi, step="post", alpha=0.15, color=line.get_color())
+    ax.errorbar([EPISODES], [1.0], yerr=[[1.0 - float(stats.binomtest(10, 10).proportion_ci().low)], [0.0]],
+                fmt="k*", capsize=3, label="authors' batch A (10 of 10, read off their figure)")
+    ax.set(xlabel="training episode", ylabel=f"runs learned (first evaluation ≥ {THRESHOLD:.0%})", ylim=(0, 1.05))
+    ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def table(commit: str) -> None:
+    if subprocess.run(["git", "-C", str(ROOT), "cat-file", "-e", f"{commit}^{{commit}}"],
+                      capture_output=True).returncode != 0:
+        print(f"--commit {commit} is not a commit of this repository", file=sys.stderr)
+        sys.exit(2)
+    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", commit], capture_output=True,
+                            text=True, check=True).stdout.strip()
+    rows = [d for d in (row_data(r) for r in ROWS.values()) if d is not None]
+    old = DOC.read_text()
+    section = old.split(START, 1)[1].split(END, 1)[0] if START in old and END in old else ""
+    before = len(re.findall(r"^\| [gabc] \|", section, flags=re.M))
+    if len(rows) < before or not rows:
+        print(f"{len(rows)} finished rows, fewer than the {before} already in {_rel(DOC)} (or none): "
+              "nothing written", file=sys.stderr)
+        sys.exit(2)
+    CARRY.mkdir(parents=True, exist_ok=True)
+    figure(rows, CARRY / "fraction-learned.png")
+    (CARRY / "rows.json").write_text(json.dumps([asdict(r) for r in rows], indent=1) + "\n")
+    lines = [START, "## BBRL on the authors' environment", "",
+             f"The lineage environment (protocol §2: `--goal fixed --block-yaw one_sided`). Each row: "
+             f"{len(SEEDS)} seeds × {EPISODES} training episodes, a greedy evaluation of {EVAL_EPISODES} "
+             f"episodes every {EVAL_EVERY}. Made by `python scripts/lineage_study.py run ROW` and `... table` "
+             f"at commit {commit} on a 2-core AMD EPYC VM, MuJoCo {mujoco.__version__}. \"Learned\": the run's first "
+             f"evaluation at ≥ {THRESHOLD:.0%}, or at ≥ {THRESHOLD:.0%} of its behaviours' own fixed-order "
+             "success on the row's env (the ceiling). The authors' statistic: the greedy training success "
+             "in 100-episode blocks, mean over the runs (their test process plays blocks of greedy episodes).",
+             "", "| row | what | behaviours (fixed-order success) | learned by 1 000 / 2 000 (≥ 80 %) | "
+             "learned by 2 000 (≥ 80 % of the ceiling) | block success at 1 000 / 2 000 | final success (mean) |",
+             "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        n = len(r.seeds)
+        lines.append(f"| {r.name} | {r.what} | `{r.behaviours}` ({r.ceiling:.3f}) | {_learned(r.first, 1000)}/{n} / "
+                     f"{_learned(r.first, EPISODES)}/{n} | {_learned(r.first_relative, EPISODES)}/{n} | "
+                     f"{r.blocks[9]:.2f} / {r.blocks[-1]:.2f} | {np.mean(r.final):.2f} |")
+    for name, what, ak, an, b1, b2 in AUTHORS:
+        lines.append(f"| authors {name} | {what}; values read off their figure | about 0.85 | — / {ak}/{an} | — | "
+                     f"{b1:.2f} / {b2:.2f} | — |")
+    lines += ["", "![The fraction of runs learned by each episode, with exact 95 % bands]"
+              "(baseline/lineage/fraction-learned.png)", "", *fisher_lines(rows), "", "The commands:", ""]
+    lines += [f"- **{r.name}**: `{' '.join(ROWS[r.name].command(0))}` (seeds 0-{SEEDS[-1]})" for r in rows]
+    generated = "\n".join([*lines, END])
+    if section:
+        head, rest = old.split(START, 1)
+        new = head + generated + rest.split(END, 1)[1]
+    else:
+        new = old.rstrip("\n") + "\n\n" + generated + "\n"
+    tmp = DOC.with_suffix(".md.tmp")
+    tmp.write_text(new)
+    tmp.replace(DOC)
+    print(DOC)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run", help="train the rows' runs")
+    r.add_argument("rows", nargs="+", choices=tuple(ROWS))
+    r.add_argument("--workers", type=int, default=2)
+    c = sub.add_parser("clone", help="clone, evaluate and diagnose lineage FE draws")
+    c.add_argument("draws", nargs="+", type=int)
+    c.add_argument("--workers", type=int, default=2)
+    t = sub.add_parser("table", help="docs/baseline.md's section, its figure and rows.json")
+    t.add_argument("--commit", required=True)
+    a = ap.parse_args()
+    if a.cmd == "run":
+        run(a.rows, a.workers)
+    elif a.cmd == "clone":
+        clone(a.draws, a.workers)
+    else:
+        table(a.commit)
+
+
+if __name__ == "__main__":
+    main()
