@@ -18,6 +18,8 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from doc_section import write_section  # scripts/doc_section.py, beside this script
+
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = ROOT / "runs" / "baseline"
 DOC = ROOT / "docs" / "baseline.md"
@@ -103,7 +105,7 @@ def table() -> None:
              f"{EVAL_EPISODES} episodes every {EVAL_EVERY} (the fixed evaluation seeds). Made by "
              "`python scripts/baseline_study.py run ROW` and `... table` on a 2-core Intel Xeon VM.", "",
              f"Locked: {LOCK_RULE}.", "",
-             "| row | what | seeds reaching 80 % (first evaluation ≥ 80 %) | locked seeds (sequence) | "
+             TABLE_HEADER + " locked seeds (sequence) | "
              "mean curve reaches 80 % at | mean success over training | final success | "
              "mean state values (approach / grasp / retract) |",
              "|---|---|---|---|---|---|---|---|"]
@@ -129,13 +131,7 @@ def table() -> None:
                         "(seeds 0-9)")
     lines += ["", "Brackets: 95 % bootstrap confidence intervals over the seeds.", "", *contrast_table(), "",
               "## Commands", "", "The inputs:", "", *SETUP, "", "The rows:", "", *commands]
-    generated = "\n".join([START, *lines, END])
-    old = DOC.read_text() if DOC.exists() else ""
-    if START in old and END in old:  # keep the hand-written text around the generated part
-        head, rest = old.split(START, 1)
-        generated = head + generated + rest.split(END, 1)[1]
-    DOC.parent.mkdir(parents=True, exist_ok=True)
-    DOC.write_text(generated if generated.endswith("\n") else generated + "\n")
+    write_section(DOC, START, END, lines, TABLE_HEADER)  # keeps the hand-written text around it
     print(DOC)
 
 
@@ -152,6 +148,7 @@ SETUP = [
     f"{V_REF} --epochs 50` (quick's sizes; 12 of 50 active units, R² 0.99)",
 ]
 START, END = "<!-- baseline_study.py table: start -->", "<!-- baseline_study.py table: end -->"
+TABLE_HEADER = "| row | what | seeds reaching 80 % (first evaluation ≥ 80 %) |"  # never rewritten with fewer rows
 CONTRASTS = {"a": "contrast-old.json", "b, c, d, f": "contrast-ref.json", "e": "contrast-hover.json"}
 
 

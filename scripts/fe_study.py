@@ -43,6 +43,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
+from doc_section import check_commit, write_section
 from fe_draws import DIAGNOSTICS, ROOT, SHIPPED, VALID_SUCCESS
 from fe_draws import RUNS as DRAWS
 from fe_draws import table as draws_table
@@ -65,6 +66,7 @@ CANDIDATES = tuple(f"seed_{s}" for s in range(1, 7)) + ("converged",)
 # about 0.60 at 1 000 and a plateau near 0.80 over 5 000 episodes).
 AUTHORS_LEARNED, AUTHORS_RUNS = 10, 10
 START, END = "<!-- fe_study.py table: start -->", "<!-- fe_study.py table: end -->"
+TABLE_HEADER = "| row | FE | fixed-order success |"  # the FE rows' table: never rewritten with fewer rows
 
 
 @dataclass(frozen=True)
@@ -276,6 +278,7 @@ def _row_line(r: RowResult, episodes: tuple[int, ...]) -> str:
 
 
 def table(commit: str) -> None:
+    commit = check_commit(ROOT, commit)
     rows, missing = plan()
     at = (1000, 2000)
     results = [r for r in (row_result(row, row.name, SEEDS, at) for row in rows) if r is not None]
@@ -286,7 +289,7 @@ def table(commit: str) -> None:
              f"`python scripts/fe_study.py run` then `... table` on a 2-core AMD EPYC VM, at commit {commit}.", "",
              "The draws, and what each FE gives the actor-critic to read (`introspect fe-diagnostics --behaviours B "
              "--sequence-episodes 20`; valid: fixed-order success ≥ 0.95):", "", draws_table().rstrip(), "",
-             "| row | FE | fixed-order success | greedy variability raw / centred / standardised | seeds | "
+             TABLE_HEADER + " greedy variability raw / centred / standardised | seeds | "
              "learned (reached 80 %) [Clopper–Pearson 95 %] | locked | mean curve at 1 000 / 2 000 | "
              "mean success over training [bootstrap 95 %] | mean state values (approach / grasp / retract) |",
              "|" + "---|" * 10, *(_row_line(r, at) for r in results), ""]
@@ -309,16 +312,7 @@ def table(commit: str) -> None:
     if shipped:
         lines.append(f"- **long**: `{' '.join(shipped.command(0, eps, every, n_eval, folder=name))}` "
                      f"(seeds 0-{lseeds[-1]})")
-    section = "\n".join([START, *lines, END])
-    old = DOC.read_text()
-    if START in old and END in old:
-        head, rest = old.split(START, 1)
-        new = head + section + rest.split(END, 1)[1]
-    else:
-        new = old.rstrip("\n") + "\n\n" + section + "\n"
-    tmp = DOC.with_suffix(".md.tmp")
-    tmp.write_text(new)
-    os.replace(tmp, DOC)
+    write_section(DOC, START, END, lines, TABLE_HEADER)
     print(_rel(DOC))
 
 

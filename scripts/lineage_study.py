@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
@@ -34,6 +33,7 @@ import mujoco
 import numpy as np
 from scipy import stats
 
+from doc_section import check_commit, write_section
 from introspect.experiments.analysis.results import load_run
 from introspect.experiments.analysis.stats import block_means, first_at_or_above, fraction_learned
 
@@ -52,6 +52,7 @@ THRESHOLD = 0.8
 DOC = ROOT / "docs" / "baseline.md"
 CARRY = ROOT / "docs" / "baseline" / "lineage"
 START, END = "<!-- lineage_study.py table: start -->", "<!-- lineage_study.py table: end -->"
+TABLE_HEADER = "| row | what | behaviours (fixed-order success) |"  # never rewritten with fewer rows
 # The authors' BBRL, read off their figures (values read by eye, so approximate):
 # A: images/bbrl_success.png, 10 runs x 2 000 episodes: ~0.57 at 1 000, ~0.83 +- 0.05 at 2 000: all 10 learned;
 # B: images/bbrl.png, 10 runs x 5 000 episodes on longer-trained behaviours: ~0.60 / 0.72 at 1 000 / 2 000,
@@ -253,24 +254,15 @@ def figure(rows: list[RowData], path: Path) -> None:
 
 
 def table(commit: str) -> None:
-    if subprocess.run(["git", "-C", str(ROOT), "cat-file", "-e", f"{commit}^{{commit}}"],
-                      capture_output=True).returncode != 0:
-        print(f"--commit {commit} is not a commit of this repository", file=sys.stderr)
-        sys.exit(2)
-    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", commit], capture_output=True,
-                            text=True, check=True).stdout.strip()
+    commit = check_commit(ROOT, commit)
     rows = [d for d in (row_data(r) for r in ROWS.values()) if d is not None]
-    old = DOC.read_text()
-    section = old.split(START, 1)[1].split(END, 1)[0] if START in old and END in old else ""
-    before = len(re.findall(r"^\| [gabc] \|", section, flags=re.M))
-    if len(rows) < before or not rows:
-        print(f"{len(rows)} finished rows, fewer than the {before} already in {_rel(DOC)} (or none): "
-              "nothing written", file=sys.stderr)
+    if not rows:
+        print(f"no finished row under {_rel(RUNS)}: nothing written", file=sys.stderr)
         sys.exit(2)
     CARRY.mkdir(parents=True, exist_ok=True)
     figure(rows, CARRY / "fraction-learned.png")
     (CARRY / "rows.json").write_text(json.dumps([asdict(r) for r in rows], indent=1) + "\n")
-    lines = [START, "## BBRL on the authors' environment", "",
+    lines = ["## BBRL on the authors' environment", "",
              f"The lineage environment (protocol §2: `--goal fixed --block-yaw one_sided`). Each row: "
              f"{len(SEEDS)} seeds × {EPISODES} training episodes, a greedy evaluation of {EVAL_EPISODES} "
              f"episodes every {EVAL_EVERY}. Made by `python scripts/lineage_study.py run ROW` and `... table` "
@@ -278,8 +270,8 @@ def table(commit: str) -> None:
              f"evaluation at ≥ {THRESHOLD:.0%}, or at ≥ {THRESHOLD:.0%} of its behaviours' own fixed-order "
              "success on the row's env (the ceiling). The authors' statistic: the greedy training success "
              "in 100-episode blocks, mean over the runs (their test process plays blocks of greedy episodes).",
-             "", "| row | what | behaviours (fixed-order success) | learned by 1 000 / 2 000 (≥ 80 %) | "
-             "learned by 2 000 (≥ 80 % of the ceiling) | block success at 1 000 / 2 000 | final success (mean) |",
+             "", TABLE_HEADER + " learned by 1 000 / 2 000 (≥ 80 %) | learned by 2 000 (≥ 80 % of the ceiling) | "
+             "block success at 1 000 / 2 000 | final success (mean) |",
              "|---|---|---|---|---|---|---|"]
     for r in rows:
         n = len(r.seeds)
@@ -292,15 +284,7 @@ def table(commit: str) -> None:
     lines += ["", "![The fraction of runs learned by each episode, with exact 95 % bands]"
               "(baseline/lineage/fraction-learned.png)", "", *fisher_lines(rows), "", "The commands:", ""]
     lines += [f"- **{r.name}**: `{' '.join(ROWS[r.name].command(0))}` (seeds 0-{SEEDS[-1]})" for r in rows]
-    generated = "\n".join([*lines, END])
-    if section:
-        head, rest = old.split(START, 1)
-        new = head + generated + rest.split(END, 1)[1]
-    else:
-        new = old.rstrip("\n") + "\n\n" + generated + "\n"
-    tmp = DOC.with_suffix(".md.tmp")
-    tmp.write_text(new)
-    tmp.replace(DOC)
+    write_section(DOC, START, END, lines, TABLE_HEADER)
     print(DOC)
 
 

@@ -5,7 +5,9 @@
 Writes ``docs/NAME.md`` (the sweep's report.md, its figure paths pointing into ``docs/NAME/``, under an
 HTML comment holding ``--header``: the command, the CPU model, the commit, the wall time, any interruption)
 and copies the report's figures (PNG, GIF) and ``summary.json`` into ``docs/NAME/``. Refuses to replace an
-earlier publication unless ``--replace``, and a header that tells how the work was done instead of what ran
+earlier publication unless ``--replace``, and ``--replace`` anything but an earlier publication (a folder of
+a summary.json and figures beside a page that opens with the header: never the docs' own pages), and a
+header that tells how the work was done instead of what ran
 (a work session by its number, a helper, an issue number: scripts/making_of.py). ``docs/NAME/`` is made
 whole beside the old one and then takes its place, so a republication keeps no file of the earlier one and
 a failure leaves the earlier one as it was. A symbolic link in the sweep folder is refused, and no copy is
@@ -49,6 +51,29 @@ def _figures(sweep: Path) -> list[Path]:
     return [p for p in walk(folder) if p.parent == folder and p.suffix in FIGURE_SUFFIXES]
 
 
+def publication_problem(out_dir: Path, md: Path) -> str | None:
+    """Why ``docs/NAME/`` and ``docs/NAME.md`` are not an earlier publication, which alone ``--replace`` may
+    replace (None if they are, or do not exist): the folder holds only a summary.json and figures, and the
+    page opens with the publication header. The docs' own pages and folders are never one."""
+    if not os.path.lexists(out_dir) and not os.path.lexists(md):
+        return None
+    what = f"{out_dir.parent.name}/{out_dir.name}"
+    if not out_dir.is_dir() or not (out_dir / SUMMARY_JSON).is_file():
+        return f"{what}/ is not an earlier publication (no {SUMMARY_JSON}): --replace replaces only those"
+    others = [p.name for p in out_dir.iterdir()
+              if p.is_symlink() or not p.is_file() or (p.name != SUMMARY_JSON and p.suffix not in FIGURE_SUFFIXES)]
+    if others:
+        return f"{what}/ holds {sorted(others)[0]}, which no publication writes: --replace replaces only publications"
+    try:
+        with open(md, "rb") as fh:
+            first = fh.readline()
+    except OSError:
+        return f"{what}.md is missing or unreadable: {what}/ is not a whole publication"
+    if not (first.startswith(b"<!-- ") and first.rstrip(b"\n").endswith(b" -->")):
+        return f"{what}.md does not open with a publication's header: --replace replaces only publications"
+    return None
+
+
 def publish(sweep: Path, name: str, header: str, docs: Path = DOCS, replace: bool = False) -> list[Path]:
     """Copy the report of ``sweep`` to ``docs/NAME.md`` and its figures and summary to ``docs/NAME/``
     (made beside it, then swapped in); the paths written."""
@@ -67,7 +92,7 @@ def publish(sweep: Path, name: str, header: str, docs: Path = DOCS, replace: boo
                          f"(run `introspect report {sweep}` again)")
     out_dir, md = docs / name, docs / f"{name}.md"
     check_target(md)
-    problem = dest_problem(out_dir, replace=replace)
+    problem = dest_problem(out_dir, replace=replace) or (publication_problem(out_dir, md) if replace else None)
     if problem is not None:
         raise UsageError(problem)
     # the report names its figures relative to the sweep folder ("figures/x.png")

@@ -80,3 +80,34 @@ def test_the_across_fe_tests_report_what_their_numbers_say(fe_study):
     assert "19/20 against 3/20 learned" in text
     same = [_result(fe_study, n, d, 20) for n, d in (("shipped", "shipped"), ("lowest", "seed_1"))]
     assert "no spread to test" in "\n".join(fe_study.tests(same))
+
+
+def test_the_table_without_runs_leaves_the_measured_tables_and_exits_2(fe_study, tmp_path, monkeypatch, capsys):
+    """A clone has no runs/: the table must not replace the page's finished rows with "not run yet"."""
+    doc = tmp_path / "baseline.md"
+    doc.write_text((SCRIPTS.parent / "docs" / "baseline.md").read_text())
+    before = doc.read_bytes()
+    monkeypatch.setattr(fe_study, "DOC", doc)
+    with pytest.raises(SystemExit) as stop:
+        fe_study.table("HEAD")
+    assert stop.value.code == 2 and "nothing written" in capsys.readouterr().err
+    assert doc.read_bytes() == before
+    with pytest.raises(SystemExit) as stop:
+        fe_study.table("not-a-commit")
+    assert stop.value.code == 2 and "is not a commit" in capsys.readouterr().err
+
+
+def test_a_section_is_replaced_only_by_one_with_as_many_rows(tmp_path):
+    sys.path.insert(0, str(SCRIPTS))
+    from doc_section import table_rows, write_section
+
+    doc, header = tmp_path / "page.md", "| row | what |"
+    write_section(doc, "<!-- s -->", "<!-- e -->", ["# T", header + " n |", "|---|---|---|", "| a | x | 1 |",
+                                                   "| b | y | 2 |", "", "after"], header)
+    assert table_rows(doc.read_text(), header) == 2
+    with pytest.raises(SystemExit):
+        write_section(doc, "<!-- s -->", "<!-- e -->", [header + " n |", "|---|---|---|", "| a | x | 1 |"], header)
+    assert table_rows(doc.read_text(), header) == 2
+    write_section(doc, "<!-- s -->", "<!-- e -->", [header + " n |", "|---|---|---|", "| a | x | 3 |",
+                                                   "| b | y | 4 |", "| c | z | 5 |"], header)
+    assert table_rows(doc.read_text(), header) == 3 and doc.read_text().count("<!-- s -->") == 1

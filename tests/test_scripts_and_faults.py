@@ -118,6 +118,27 @@ def test_republishing_without_a_video_keeps_no_file_of_the_earlier_publication(r
     assert sorted(p.name for p in (repo / "docs").iterdir()) == ["results-x", "results-x.md"]  # no temp left
 
 
+@pytest.mark.parametrize("name", ["howto", "index", "baseline"])
+def test_replace_refuses_what_is_not_an_earlier_publication(repo, tmp_path, name):
+    """--replace over the docs' own sources (a guides folder, the front page, a folder of measured tables)
+    is refused, naming it, and they stay as they were."""
+    sweep = _report_sweep(tmp_path / "s", {"fig3.png": b"png"})
+    docs = repo / "docs"
+    if name == "howto":
+        (docs / "howto").mkdir()
+        (docs / "howto/run-on-ray.md").write_text("# a guide\n")
+    elif name == "index":
+        (docs / "index.md").write_text("# the front page\n")
+    else:  # a page opening with a comment, beside a folder of data that is no publication
+        (docs / "baseline.md").write_text("<!-- table: start -->\n# tables\n")
+        (docs / "baseline/fe-shipped").mkdir(parents=True)
+        (docs / "baseline/summary.json").write_text("{}")
+    before = {p: p.read_bytes() for p in docs.rglob("*") if p.is_file()}
+    r = _script(repo, "publish_report.py", sweep, name, "--header", HEADER, "--replace")
+    _one_line(r, 2, name, "--replace replaces only")
+    assert {p: p.read_bytes() for p in docs.rglob("*") if p.is_file()} == before
+
+
 # ----------------------------------------------------------------------------- links and permissions
 def _secret(tmp_path: Path) -> Path:
     secret = tmp_path / "secret"
