@@ -121,3 +121,19 @@ def test_a_preset_on_the_lineage_env_needs_cloned_behaviours():
         PRESETS["quick"].with_overrides(goal="fixed", block_yaw="one_sided", train_behaviours=False)
     smoke = PRESETS["smoke"].with_overrides(goal="fixed", block_yaw="one_sided")
     assert EnvOptions.of(smoke) == LINEAGE
+
+
+def test_a_run_recorded_before_the_options_is_the_same_run_on_gymnasium(tmp_path):
+    """A config.json without goal / block_yaw / cross_env (a run made before they existed) is the same run as
+    one in Gymnasium's env: a finished one is skipped as done, not refused as another run."""
+    config = ChoreographerConfig(episodes=1, eval_every=1, eval_episodes=1)
+    first = run_choreographer(config, tmp_path / "run")
+    path = tmp_path / "run" / "config.json"
+    recorded = json.loads(path.read_text())
+    for key in ("goal", "block_yaw", "cross_env"):
+        del recorded[key]
+    path.write_text(json.dumps(recorded))
+    assert run_choreographer(config, tmp_path / "run") == first
+    with pytest.raises(UsageError, match="holds a different run"):
+        run_choreographer(ChoreographerConfig(episodes=1, eval_every=1, eval_episodes=1, goal="fixed",
+                                              cross_env=True), tmp_path / "run")

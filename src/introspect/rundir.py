@@ -70,6 +70,7 @@ class RunDir:
                 raise UsageError(f"{self.config} holds a JSON {type(old).__name__}, not a run config; "
                                  "choose another --out")
             old = {k: v for k, v in old.items() if k != MACHINE_KEY}  # a record, not identity
+            old = {**getattr(self.config_cls, "EARLIER_VALUES", {}), **old}  # fields it predates
             if old != identity:
                 diff = sorted(self._flag(k) for k in set(old) | set(identity) if old.get(k) != identity.get(k))
                 raise UsageError(f"{self.path} holds a different run (differs in {', '.join(diff)}); "

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -53,6 +54,9 @@ RETRACT_STEPS = ("per_dimension", "joint")
 @dataclass
 class CloningConfig(Config):
     """Staged behaviour cloning: the options of ``introspect train-behaviours``, one field each."""
+
+    # fields added since cloning runs were first recorded, and the value every earlier one had
+    EARLIER_VALUES: ClassVar[dict[str, Any]] = {"goal": "random", "block_yaw": "symmetric"}
 
     episodes: tuple[int, int, int] = option(
         CLONING_EPISODES, "episodes of the approach, grasp and retract stages (reference schedule); with "

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import Any, ClassVar
 
 from introspect.choreographer import VAE_VARIANTS, VARIANTS
 from introspect.choreographer.actor_critic import INITS
@@ -32,6 +33,10 @@ PHASE_COMMANDS = ("reference", "ours")
 @dataclass
 class ChoreographerConfig(Config):
     """One actor-critic run: the options of ``introspect train-choreographer``, one field each."""
+
+    # fields added since runs were first recorded, and the value every earlier run had: a config.json
+    # without them is the same run as one with these values (resumed, skipped as done)
+    EARLIER_VALUES: ClassVar[dict[str, Any]] = {"goal": "random", "block_yaw": "symmetric", "cross_env": False}
 
     variant: str = option("bbrl", "actor-critic input (protocol §6)", choices=VARIANTS)
     episodes: int = episodes_option(TRAINING_EPISODES, "training episodes")

@@ -128,7 +128,7 @@ class Preset(Config):
 PRESET_FILE = "preset.json"  # a sweep folder's record of its preset (and overrides)
 # Fields added since sweeps were first made, with the value a sweep folder's preset.json that lacks one was
 # made with: one feature-network draw, no experiment 4.
-EARLIER_VALUES: dict[str, Any] = {"fe_draws": 1, "exp4_episodes": 0}
+EARLIER_VALUES: dict[str, Any] = {"fe_draws": 1, "exp4_episodes": 0, "goal": "random", "block_yaw": "symmetric"}
 
 
 def with_earlier_values(recorded: dict[str, Any]) -> dict[str, Any]:

@@ -103,7 +103,7 @@ def run_mismatch(root: Path, job: Job) -> str | None:
     if not isinstance(old, dict):
         return f"its {CONFIG_FILE} holds a JSON {type(old).__name__}, not a run config"
     want = job.spec.identity()
-    old = {k: v for k, v in old.items() if k != MACHINE_KEY}
+    old = {**ChoreographerConfig.EARLIER_VALUES, **{k: v for k, v in old.items() if k != MACHINE_KEY}}
     diff = sorted(k for k in set(old) | set(want) if old.get(k) != want.get(k))
     if not diff:
         return None
