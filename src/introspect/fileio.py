@@ -159,10 +159,15 @@ def atomic_write_csv(path: str | os.PathLike, header: list[str], rows: Iterable[
     atomic_write_text(path, buf.getvalue())
 
 
-def atomic_torch_save(path: str | os.PathLike, obj: Any) -> None:
+def torch_bytes(obj: Any) -> bytes:
+    """What ``torch.save`` writes of ``obj``: the bytes :func:`atomic_torch_save` puts in its file."""
     buf = io.BytesIO()
     torch.save(obj, buf)
-    atomic_write_bytes(path, buf.getvalue())
+    return buf.getvalue()
+
+
+def atomic_torch_save(path: str | os.PathLike, obj: Any) -> None:
+    atomic_write_bytes(path, torch_bytes(obj))
 
 
 def atomic_savez(path: str | os.PathLike, exclusive: bool = False, **arrays: np.ndarray) -> None:

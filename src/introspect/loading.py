@@ -1,6 +1,6 @@
 """Safe loads: reads of regular files under a size bound (JSON documents), weights-only torch loads and
-checkpoints, ``.npz`` datasets without pickles, a file's sha256, and the check of a state dict against its
-model. A bad file is one :class:`UsageError` naming it and what is wrong."""
+checkpoints, ``.npz`` datasets without pickles, the sha256 of a file and of a module's state dict, and the
+check of a state dict against its model. A bad file is one :class:`UsageError` naming it and what is wrong."""
 
 from __future__ import annotations
 
@@ -29,6 +29,17 @@ def file_sha256(path: str | os.PathLike) -> str:
                 h.update(chunk)
     except OSError as exc:
         raise os_fault(exc, "read", path) from None
+    return h.hexdigest()
+
+
+def module_sha256(module: torch.nn.Module) -> str:
+    """sha256 of a module's state dict (names, dtypes, shapes and bytes): which network a recording is of. The
+    same for a network read from its file and for one in memory, however its file was saved."""
+    h = hashlib.sha256()
+    for name, t in module.state_dict().items():
+        t = t.detach().cpu().contiguous()
+        h.update(f"{name}:{t.dtype}:{tuple(t.shape)};".encode())
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
     return h.hexdigest()
 
 

@@ -4,7 +4,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 import numbers
 import os
@@ -21,6 +20,7 @@ from introspect.errors import UsageError
 from introspect.fileio import atomic_savez
 from introspect.introspection.recorder import POINTS, ActivationRecorder, Point
 from introspect.introspection.records import VaeInfo
+from introspect.loading import module_sha256
 
 NO_LABEL = "none"  # label name when the env gives no label: every row gets label 0
 SB3_SOURCE = "stable-baselines3"  # a recording's "source"
@@ -96,16 +96,6 @@ def _label(value: Any, where: str) -> int:
     if not 0 <= label <= MAX_LABEL:
         raise ValueError(f"{where} is {label}: a label must be a non-negative int (at most {MAX_LABEL})")
     return label
-
-
-def module_sha256(module: nn.Module) -> str:
-    """sha256 of a module's state dict (names, dtypes, shapes and bytes): which network a recording is of."""
-    h = hashlib.sha256()
-    for name, t in module.state_dict().items():
-        t = t.detach().cpu().contiguous()
-        h.update(f"{name}:{t.dtype}:{tuple(t.shape)};".encode())
-        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
-    return h.hexdigest()
 
 
 def _rng_devices(policy: nn.Module) -> list[int]:
