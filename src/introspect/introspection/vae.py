@@ -366,8 +366,9 @@ def load_vae(state_dict: Mapping[str, torch.Tensor]) -> VAE:
 
     Raises:
         TypeError: ``state_dict`` is not a mapping of names to tensors.
-        ValueError: it is not a VAE's (a missing or unexpected key, a shape that does not fit), a value is
-            NaN or inf, or an ``input_std`` is not positive (the encoder divides by it).
+        ValueError: it is not a VAE's (a missing or unexpected key, a shape that does not fit), a tensor is
+            not float32 values on the CPU, a value is NaN or inf, an ``input_std`` is not positive (the encoder
+            divides by it), or the weights read an input of ones as NaN or inf (:func:`unit_input_problem`).
     """
     if not isinstance(state_dict, Mapping):
         raise TypeError(f"state_dict must be a VAE's state dict (a mapping of names to tensors), got "
@@ -377,6 +378,12 @@ def load_vae(state_dict: Mapping[str, torch.Tensor]) -> VAE:
         raise TypeError(f"state_dict[{bad[0]!r}] is a {type(state_dict[bad[0]]).__name__}, expected a torch.Tensor "
                         "(torch.from_numpy converts an array)")
     state_dict = dict(state_dict)
+    kind = next(((k, v) for k, v in state_dict.items() if v.dtype != torch.float32 or v.device.type != "cpu"), None)
+    if kind is not None:  # float16, bool or complex weights read as NaN or not at all; a meta tensor holds no values
+        k, v = kind
+        what = (f"a {str(v.dtype).removeprefix('torch.')} tensor" if v.device.type == "cpu" else
+                f"a tensor on device {v.device.type}, which holds no values here")
+        raise ValueError(f"VAE state dict: {k} is {what}; expected float32 values (what train-vae saves)")
     vae = VAE(*_state_dict_sizes(state_dict))
     expected = vae.state_dict()
     if not any(k in state_dict for k in SCALER_KEYS):
@@ -393,4 +400,25 @@ def load_vae(state_dict: Mapping[str, torch.Tensor]) -> VAE:
                          f"it), got {float(std.min()):g} at dimension {int(std.argmin())}")
     vae.load_state_dict(state_dict)
     vae.eval()
+    problem = unit_input_problem(vae)
+    if problem is not None:
+        raise ValueError(f"VAE state dict: {problem}")
     return vae
+
+
+def unit_input_problem(vae: VAE) -> str | None:
+    """Do the weights read an input of ones (every activation 1) as finite numbers: its latent mean and
+    log-variance, their KL to the prior and the reconstruction error of the mean? One line naming what is not
+    finite, or None. Finite weights can still overflow (a huge weight or input mean, a tiny ``input_std``):
+    every reading would then be NaN or inf."""
+    with torch.no_grad():
+        x = torch.ones(1, vae.input_dim)
+        mu, logvar = vae.encode(x)
+        readings = {"latent mean": mu, "log-variance": logvar,
+                    "KL": (-0.5 * (1 + logvar - mu.pow(2) - logvar.exp())).sum(dim=-1),
+                    "reconstruction error": (vae.decode(mu) - vae.scale(x)).pow(2).sum(dim=-1)}
+    bad = [name for name, value in readings.items() if not bool(torch.isfinite(value).all())]
+    if not bad:
+        return None
+    return (f"its weights read an input of ones as NaN or inf (its {', '.join(bad)}): a weight, input_mean or "
+            "input_std out of range overflows float32")

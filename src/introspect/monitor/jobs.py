@@ -134,6 +134,10 @@ def monitor(out: str | Path, vae: str | Path, config: MonitorConfig, behaviours:
         noise=config.noise, seed=config.seed, episodes=config.episodes, stream=MONITOR_STREAM,
         goal=env.goal, block_yaw=env.block_yaw)
     record = play_monitored(policy, controller, encoder, provenance, progress)
+    bad = record.state.non_finite()
+    if bad:  # a record of NaN would feed the tables NaN: nothing is written
+        raise UsageError(f"VAE {vae} reads these episodes' activations as NaN or inf (its {', '.join(bad)}): its "
+                         "weights overflow on them; nothing was written")
     with protect_inputs(inputs):
         save_record(names[RECORD_FILE], record)
         where = FIXED_ORDER if run_dir is None or run_config is None else \

@@ -39,6 +39,12 @@ class InternalStateTrace:
                              f"{self.latent_mean.shape}, log-variances {self.latent_logvar.shape}, "
                              f"{n} reconstruction errors, {len(self.kl)} KLs")
 
+    def non_finite(self) -> list[str]:
+        """The readings that hold NaN or inf (a VAE whose weights overflow on these activations), by name."""
+        return [name for name, values in (("latent means", self.latent_mean), ("log-variances", self.latent_logvar),
+                                          ("reconstruction errors", self.recon_error), ("KLs", self.kl))
+                if not np.isfinite(values).all()]
+
 
 @dataclass(frozen=True)
 class MonitorProvenance(JSONRecord):
