@@ -18,13 +18,14 @@ from torch import nn
 from introspect import cli
 from introspect.errors import UsageError
 from introspect.introspection import VAE, ActivationRecorder, VAEConfig, load_vae, train_vae, vae_health
-from introspect.introspection.io import load_vae_file
+from introspect.introspection.io import BehavioursUsed, load_vae_file
 from introspect.introspection.jobs import train_vae_job
 from introspect.loading import safe_torch_load
 
 ENV_ID = "CartPole-v1"
 LAYERS = ["mlp_extractor.policy_net.0", "mlp_extractor.policy_net.2"]
 FE_META = {"episodes": 6, "noise": 0.0, "seed": 0, "point": "post", "driver": "expert", "success": 1.0}
+SHIPPED = BehavioursUsed("the shipped behaviours", None)  # these tests' recordings say no behaviours: none compared
 SB3_META = {"source": "stable-baselines3", "policy": "ActorCriticPolicy", "layers": ["a.0", "a.2"], "point": "post",
             "episodes": 6, "seed": 3, "deterministic": True, "mean_return": 10.0}
 
@@ -92,7 +93,7 @@ def test_train_choreographer_refuses_a_vae_without_its_info_file(vaes, tmp_path)
     torch.save(safe_torch_load(vaes / "v_fe.pt"), bare)
     refused(_choreographer(bare, tmp_path / "run"), "no info file")
     assert not (tmp_path / "run").exists()
-    assert isinstance(load_vae_file(vaes / "v_fe.pt"), VAE)  # the feature network's own VAE loads
+    assert isinstance(load_vae_file(vaes / "v_fe.pt", SHIPPED), VAE)  # the feature network's own VAE loads
 
 
 def test_one_check_decides_for_every_user_of_a_vae(vaes):
@@ -100,10 +101,10 @@ def test_one_check_decides_for_every_user_of_a_vae(vaes):
 
     fe, sb3 = vae_info(vaes / "v_fe.pt"), vae_info(vaes / "v_sb3.pt")
     vae = load_vae(safe_torch_load(vaes / "v_fe.pt"))
-    assert fe_vae_problem(fe, vae) is None
-    assert "source" in fe_vae_problem(sb3, vae) and "layers" in fe_vae_problem(sb3, vae)
-    assert "no info file" in fe_vae_problem(None, vae)
-    assert "reads 32 activations" in fe_vae_problem(fe, VAE(32))
+    assert fe_vae_problem(fe, vae, SHIPPED, None) is None
+    assert "source" in fe_vae_problem(sb3, vae, SHIPPED, None) and "layers" in fe_vae_problem(sb3, vae, SHIPPED, None)
+    assert "no info file" in fe_vae_problem(None, vae, SHIPPED, None)
+    assert "reads 32 activations" in fe_vae_problem(fe, VAE(32), SHIPPED, None)
     assert "pre-activation" in recording_problem({**FE_META, "point": "pre"}, FE_RECORDING, "the FE")
 
 

@@ -17,7 +17,7 @@ from introspect.choreographer.config import ChoreographerConfig
 from introspect.choreographer.records import Provenance
 from introspect.choreographer.train import train_choreographer
 from introspect.env.fetch_rot import NET_INPUT_DIM
-from introspect.introspection.io import load_vae_file
+from introspect.introspection.io import behaviours_used, load_vae_file
 from introspect.introspection.jobs import RecordingConfig, collect_activations, train_vae_job
 from introspect.introspection.vae import VAEConfig
 from introspect.monitor.jobs import RECORD_FILE, PredictConfig, predict_state, read_monitor_output
@@ -80,7 +80,7 @@ def test_monitor_writes_the_record_the_figure_and_its_summary(vae_file, tmp_path
         h1 = torch.nn.functional.elu(net.fc1(torch.from_numpy(r.net_input)))
         h2 = torch.nn.functional.elu(net.fc2(h1))
     np.testing.assert_allclose(r.activations, torch.cat([h1, h2], 1).numpy(), atol=1e-5)
-    again = internal_state_trace(load_vae_file(vae_file), r.activations)
+    again = internal_state_trace(load_vae_file(vae_file, behaviours_used(net)), r.activations)
     np.testing.assert_allclose(again.recon_error, r.state.recon_error, rtol=1e-5)
     assert r.provenance.noise == 0.1 and r.provenance.controller == "fixed order"
 
@@ -100,7 +100,7 @@ def test_monitor_is_deterministic(vae_file, tmp_path):
 def test_monitor_plays_a_choreographer_run(vae_file, tmp_path):
     config = ChoreographerConfig(variant="means", episodes=2, eval_every=2, eval_episodes=1)
     net = load_behaviours(None)
-    train_choreographer(config, tmp_path / "run", net, load_vae_file(vae_file), progress=False,
+    train_choreographer(config, tmp_path / "run", net, load_vae_file(vae_file, behaviours_used(net)), progress=False,
                         provenance=Provenance(vae=str(vae_file)), tensorboard=False)
     assert _monitor(vae_file, tmp_path / "m", "--run", str(tmp_path / "run")) == 0
     r = read_monitor_output(tmp_path / "m")

@@ -1,9 +1,13 @@
-"""VAE weights that read NaN do not load, and monitor writes no record its VAE reads as NaN."""
+"""Every user of a VAE checks it against the behaviours it runs and against its own info file, and VAE weights
+that read NaN do not load: recordings name the behaviours that made them, ``vae.json`` its ``.pt`` and those
+behaviours, and the one check (``fe_vae_problem``) compares both."""
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import io
+import json
 import shutil
 from pathlib import Path
 
@@ -12,12 +16,17 @@ import pytest
 import torch
 
 from introspect import cli
-from introspect.behaviours.io import load_behaviours, save_behaviours
+from introspect.behaviours.io import BEHAVIOURS_FILE, behaviours_file, load_behaviours, save_behaviours
+from introspect.choreographer.config import ChoreographerConfig
+from introspect.choreographer.jobs import run_choreographer
+from introspect.choreographer.records import Provenance
+from introspect.errors import UsageError
+from introspect.fileio import atomic_write_json
 from introspect.introspection.dataset import load_dataset
-from introspect.introspection.io import vae_info_path
+from introspect.introspection.io import behaviours_sha256, behaviours_used, load_vae_file, vae_info, vae_info_path
 from introspect.introspection.jobs import RecordingConfig, collect_activations, train_vae_job
 from introspect.introspection.vae import VAE, VAEConfig, load_vae
-from introspect.loading import safe_torch_load
+from introspect.loading import file_sha256, safe_torch_load
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -72,6 +81,82 @@ def _monitor(vae: Path, out: Path, *extra) -> tuple[int, str]:
     return main("monitor", "--vae", vae, "--episodes", "2", "--out", out, "--json", *extra)
 
 
+# ----------------------------------------------------------------------------- what is recorded
+def test_recordings_and_vae_info_files_name_their_behaviours_and_their_file(made):
+    shipped, other = load_behaviours(), load_behaviours(made / "other")
+    own, foreign = load_dataset(made / "own.npz").meta, load_dataset(made / "foreign.npz").meta
+    assert own["behaviours_sha256"] == behaviours_sha256(shipped) != foreign["behaviours_sha256"]
+    assert foreign["behaviours_sha256"] == behaviours_sha256(other)
+    # the same digest for the network in memory as for its file: a recording of either is the same recording
+    collect_activations(other, made / "in_memory.npz", RecordingConfig(episodes=2, seed=0))
+    assert load_dataset(made / "in_memory.npz").meta["behaviours_sha256"] == foreign["behaviours_sha256"]
+    # ... and unchanged by saving the behaviours again (another file's bytes, the same network)
+    save_behaviours(other, made / "resaved")
+    assert behaviours_sha256(load_behaviours(made / "resaved")) == foreign["behaviours_sha256"]
+    for name, meta in (("own", own), ("foreign", foreign)):
+        info = vae_info(made / f"{name}.pt")
+        assert info is not None and info.vae_sha256 == file_sha256(made / f"{name}.pt")
+        assert info.behaviours_sha256 == meta["behaviours_sha256"]
+
+
+# ----------------------------------------------------------------------------- a VAE of other behaviours
+def test_train_choreographer_refuses_a_vae_of_other_behaviours_naming_both_files(made, tmp_path):
+    line = refused(_choreographer(made / "foreign.pt", tmp_path / "run"), made / "foreign.pt",
+                   behaviours_file(None), "other behaviours")
+    assert "Traceback" not in line and not (tmp_path / "run").exists()
+    # the other way round: the shipped behaviours' VAE with the other behaviours
+    refused(_choreographer(made / "own.pt", tmp_path / "run", "--behaviours", made / "other"), made / "own.pt",
+            made / "other" / BEHAVIOURS_FILE, "other behaviours")
+    assert not (tmp_path / "run").exists()
+    # each VAE with its own behaviours loads, from their file or in memory
+    assert isinstance(load_vae_file(made / "foreign.pt", behaviours_used(load_behaviours(made / "other"))), VAE)
+    assert isinstance(load_vae_file(made / "own.pt", behaviours_used(load_behaviours())), VAE)
+
+
+def test_a_sweeps_run_with_behaviours_in_memory_refuses_a_vae_of_other_behaviours(made, tmp_path):
+    """reproduce's runs get the behaviours it loaded, in memory, and their path as provenance."""
+    config = ChoreographerConfig("means", episodes=2, eval_every=2, eval_episodes=1)
+    with pytest.raises(UsageError, match="other behaviours than behaviours/noise_0.00"):
+        run_choreographer(config, tmp_path / "run", load_behaviours(), made / "foreign.pt",
+                          provenance=Provenance("behaviours/noise_0.00", "introspection/vae.pt"))
+    assert not (tmp_path / "run").exists()
+
+
+def test_monitor_refuses_a_vae_of_other_behaviours(made, tmp_path):
+    refused(_monitor(made / "foreign.pt", tmp_path / "m"), made / "foreign.pt", behaviours_file(None),
+            "other behaviours")
+    refused(_monitor(made / "own.pt", tmp_path / "m", "--behaviours", made / "other"), made / "own.pt",
+            made / "other" / BEHAVIOURS_FILE)
+    assert not (tmp_path / "m").exists()
+
+
+# ----------------------------------------------------------------------------- a VAE beside another's info file
+def _swapped(made: Path, where: Path) -> Path:
+    """``own_seed1.pt`` (a VAE of the same recording) placed beside a copy of ``own.pt``'s info file."""
+    shutil.copy(made / "own_seed1.pt", where / "vae.pt")
+    shutil.copy(made / "own.json", where / "vae.json")
+    return where / "vae.pt"
+
+
+def test_a_vae_beside_another_vaes_info_file_is_refused_by_every_command(made, tmp_path):
+    vae = _swapped(made, tmp_path)
+    refused(_choreographer(vae, tmp_path / "run"), vae, "not the VAE its info file")
+    refused(_monitor(vae, tmp_path / "m"), vae, "not the VAE its info file")
+    refused(main("tsne", "--data", made / "own.npz", "--vae", vae, "--out", tmp_path / "t.png"), vae,
+            "not the VAE its info file")
+    assert not any((tmp_path / name).exists() for name in ("run", "m", "t.png", "t.json"))
+    # an info file made before it recorded the sha256s (and a recording before it named its behaviours): not
+    # recorded, so accepted, with any behaviours
+    old = {k: v for k, v in json.loads((made / "own_seed1.json").read_text()).items()
+           if k not in ("vae_sha256", "behaviours_sha256")}
+    old["recording"].pop("behaviours_sha256")
+    (tmp_path / "vae.json").write_text(json.dumps(old))
+    for net in (load_behaviours(), load_behaviours(made / "other")):
+        assert isinstance(load_vae_file(vae, behaviours_used(net)), VAE)
+
+
+
+
 # ----------------------------------------------------------------------------- weights that read NaN
 def _fill(key: str, value: float):
     def change(state: dict) -> dict:
@@ -100,7 +185,8 @@ def test_vae_weights_that_read_nan_or_are_not_float32_do_not_load(case, made, tm
     # as a file with its info file (rewritten for it): one line, exit 2, nothing written
     vae = tmp_path / "vae.pt"
     torch.save(change(safe_torch_load(made / "own.pt")), vae)
-    shutil.copy(made / "own.json", vae_info_path(vae))
+    info = dataclasses.replace(vae_info(made / "own.pt"), vae_sha256=file_sha256(vae))
+    atomic_write_json(vae_info_path(vae), info.to_json(keep_nan=True))
     refused(_monitor(vae, tmp_path / "m"), vae, words)
     refused(_choreographer(vae, tmp_path / "run"), vae, words)
     assert not (tmp_path / "m").exists() and not (tmp_path / "run").exists()
@@ -114,7 +200,8 @@ def test_monitor_refuses_to_write_a_record_its_vae_reads_as_nan(made, tmp_path):
     load_vae(state)  # loads: an input of ones reads finite
     vae = tmp_path / "vae.pt"
     torch.save(state, vae)
-    shutil.copy(made / "own.json", vae_info_path(vae))
+    info = dataclasses.replace(vae_info(made / "own.pt"), vae_sha256=file_sha256(vae))
+    atomic_write_json(vae_info_path(vae), info.to_json(keep_nan=True))
     assert np.isfinite(load_dataset(made / "own.npz").activations).all()
     refused(_monitor(vae, tmp_path / "m"), vae, "NaN or inf", "nothing was written")
     assert not (tmp_path / "m").exists()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from introspect.behaviours.io import load_behaviours
+from introspect.behaviours.io import behaviours_file, load_behaviours
 from introspect.behaviours.networks import ReactiveNet
 from introspect.choreographer.config import ChoreographerConfig
 from introspect.choreographer.diagnostics import FEDiagnostics, FEDiagnosticsConfig, fe_diagnostics
@@ -12,7 +12,7 @@ from introspect.choreographer.records import SHIPPED, Provenance, RunResult
 from introspect.choreographer.train import train_choreographer
 from introspect.env.options import GYMNASIUM, EnvOptions, check_env
 from introspect.errors import UsageError
-from introspect.introspection.io import load_vae_file, vae_info
+from introspect.introspection.io import behaviours_used, load_vae_file, vae_info
 
 __all__ = ["ChoreographerConfig", "FEDiagnostics", "FEDiagnosticsConfig", "fe_diagnostics", "run_choreographer"]
 
@@ -42,7 +42,10 @@ def run_choreographer(
     net = behaviours if isinstance(behaviours, ReactiveNet) else load_behaviours(behaviours)
     env = EnvOptions.of(config)
     check_env("behaviours", net.env_options(), env, config.cross_env)
-    encoder = load_vae_file(vae) if vae is not None else None
+    # the VAE must be of these behaviours: named by their file, or an in-memory network's by its provenance
+    name = behaviours_file(behaviours) if not isinstance(behaviours, ReactiveNet) else \
+        provenance.behaviours if provenance is not None and provenance.behaviours != SHIPPED else None
+    encoder = load_vae_file(vae, behaviours_used(net, name)) if vae is not None else None
     if vae is not None:  # an internal state is the VAE's reading of its own environment: no crossing
         info = vae_info(vae)
         check_env(f"VAE {vae}", info.recorded_env() if info is not None else GYMNASIUM, env)

@@ -12,7 +12,7 @@ from introspect.choreographer.config import ChoreographerConfig
 from introspect.choreographer.readouts import make_readout
 from introspect.choreographer.train import ChoreographerDriver
 from introspect.errors import UsageError
-from introspect.introspection.io import fe_vae_problem
+from introspect.introspection.io import BehavioursUsed, fe_vae_problem
 from introspect.introspection.records import VaeInfo
 from introspect.introspection.vae import VAE, load_vae
 from introspect.loading import safe_torch_load
@@ -34,7 +34,8 @@ def trained_driver(run_dir: Path, run: ChoreographerConfig, policy: FrozenPolicy
             encoder = load_vae(enc_state)
         except (ValueError, TypeError) as exc:
             raise UsageError(f"{run_dir / MODEL_FILE}: {exc}") from None
-        problem = fe_vae_problem(VaeInfo(), encoder)
+        # a run's encoder carries no info file: nothing recorded says whose activations it learned on
+        problem = fe_vae_problem(VaeInfo(), encoder, BehavioursUsed("the behaviours", None), None)
         if problem is not None:
             raise UsageError(f"{run_dir / MODEL_FILE}: its encoder {problem}")
     readout = make_readout(run.variant, encoder, fc2_gain=run.fc2_gain, fc2_centre=run.fc2_centre)

@@ -5,6 +5,7 @@ Each writes one artifact atomically; the VAE job checkpoints every epoch and res
 
 from __future__ import annotations
 
+import hashlib
 import json
 import sys
 from dataclasses import asdict, dataclass, replace
@@ -24,18 +25,24 @@ from introspect.errors import NumericalFault, UsageError
 from introspect.fileio import (
     atomic_savez,
     atomic_torch_save,
+    atomic_write_bytes,
     atomic_write_csv,
     atomic_write_json,
     atomic_write_text,
     claim_outputs,
     protect_inputs,
+    torch_bytes,
 )
 from introspect.introspection.checkpoint import CKPT_KEYS, CheckpointError
 from introspect.introspection.dataset import ActivationDataset, RecordingDriver, claim_dataset_output, load_dataset
 from introspect.introspection.health import vae_health
 from introspect.introspection.io import (
+    BehavioursUsed,
     VaeOutputs,
+    behaviours_sha256,
+    info_file_problem,
     load_any_vae_file,
+    load_vae_file,
     recording_differences,
     vae_info,
     vae_info_path,
@@ -98,7 +105,8 @@ def collect_activations(behaviours: ReactiveNet | str | Path | None, out: str | 
     labels = np.array(rec_driver.labels, dtype=np.int64)
     assert acts.shape[0] == labels.shape[0]
     meta = {"episodes": episodes, "noise": noise, "seed": seed, "point": point, "driver": driver,
-            "success": successes / episodes, "goal": env.goal, "block_yaw": env.block_yaw}
+            "success": successes / episodes, "goal": env.goal, "block_yaw": env.block_yaw,
+            "behaviours_sha256": behaviours_sha256(net)}  # whose activations: every user of its VAE compares
     atomic_savez(
         out,
         exclusive=True,  # another process may have taken the name meanwhile: refuse, do not replace
@@ -213,11 +221,15 @@ def _train_vae_locked(data: ActivationDataset, data_path: Path, digest: str, out
     # Is the latent informative? Measured on the validation split (rows the VAE never trained on).
     _, val = split_by_episode(data.episodes, config.val_fraction, config.seed)
     health = vae_health(load_vae(best), data.activations[val])
-    info = VaeInfo(point=data.point, data=str(data_path), data_sha256=digest, split_seed=config.seed,
+    model = torch_bytes(best)  # the VAE file's bytes: its info file records their sha256
+    recorded = data.meta.get("behaviours_sha256")
+    info = VaeInfo(point=data.point, data=str(data_path), data_sha256=digest,
+                   vae_sha256=hashlib.sha256(model).hexdigest(),
+                   behaviours_sha256=recorded if isinstance(recorded, str) else None, split_seed=config.seed,
                    val_fraction=config.val_fraction, recording=data.meta, config=asdict(config), health=health)
     # the info file first: a VAE file (a sweep's done marker) always has the record every user of it checks
     atomic_write_json(outputs.info, info.to_json(keep_nan=True))
-    atomic_torch_save(out, best)
+    atomic_write_bytes(out, model)
     ckpt_path.unlink(missing_ok=True)
     outputs.failure_note.unlink(missing_ok=True)  # an earlier diverged run's note: this rerun went through
     warning = collapse_warning(health, f"VAE {out}")
@@ -349,7 +361,12 @@ def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, c
         raise UsageError(f"--out {out_png} exists and is not a PNG: it would be replaced; remove it or choose "
                          "another --out")
     data = load_dataset(data_path)
-    vae = load_any_vae_file(vae_path)  # any recorded network's: the pair check below ties it to this dataset
+    # a recording of the behaviours' feature network, naming them: the check of every user of its VAE; any
+    # other recorded network's VAE (or one of a recording made before it named them): the pair check below
+    # ties it to this dataset
+    fe = "behaviours_sha256" in data.meta
+    vae = load_vae_file(vae_path, BehavioursUsed(f"those that recorded {data_path}", data.meta[
+        "behaviours_sha256"])) if fe else load_any_vae_file(vae_path)
     if vae.input_dim != data.activations.shape[1]:
         raise UsageError(f"VAE {vae_path} reads {vae.input_dim} activations; dataset {data_path} holds "
                          f"{data.activations.shape[1]} per row")
@@ -358,6 +375,9 @@ def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, c
         raise UsageError(f"VAE {vae_path} has no info file (the .json train-vae writes beside it): nothing says "
                          "which dataset and split it was trained on")
     seed, val_fraction = _vae_split(info, vae_path, seed, val_fraction)
+    problem = None if fe else info_file_problem(info, file_sha256(vae_path))
+    if problem is not None:
+        raise UsageError(f"VAE {vae_path} {problem}")
     _check_pair(info, data, data_path, vae_path)
     _, val = split_by_episode(data.episodes, val_fraction, seed)
     acts, labels = data.activations[val], data.labels[val]

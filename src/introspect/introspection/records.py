@@ -82,11 +82,15 @@ class VaeInfo(JSONRecord):
     recorded (``point``), which file exactly (``data``, ``data_sha256``), its validation split
     (``split_seed``, ``val_fraction``), the recording's settings as the dataset states them (``{}`` if it
     states none), the training config (``asdict(VAEConfig)``: a dict, since a config written by another
-    version may hold other fields) and the health on the validation rows."""
+    version may hold other fields) and the health on the validation rows. ``vae_sha256``: the sha256 of the
+    VAE file it describes; ``behaviours_sha256``: the recording's, of the behaviours whose activations it
+    holds (:func:`~.io.behaviours_sha256`). None in an info file written before they were recorded."""
 
     point: str | None = optional_field()
     data: str | None = optional_field()
     data_sha256: str | None = optional_field()
+    vae_sha256: str | None = optional_field()
+    behaviours_sha256: str | None = optional_field()
     split_seed: int | None = optional_field()
     val_fraction: float | None = optional_field()
     recording: dict[str, Any] | None = optional_field()

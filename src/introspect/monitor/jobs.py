@@ -23,7 +23,7 @@ from introspect.env.options import GYMNASIUM, EnvOptions, check_env
 from introspect.env.runner import MONITOR_STREAM
 from introspect.errors import UsageError
 from introspect.fileio import atomic_write_json, atomic_write_text, check_target, claim_outputs, protect_inputs
-from introspect.introspection.io import load_vae_file, vae_info, vae_info_path
+from introspect.introspection.io import BehavioursUsed, behaviours_used, load_vae_file, vae_info, vae_info_path
 from introspect.introspection.vae import VAE
 from introspect.loading import file_sha256
 from introspect.monitor.figure import FigureEpisodes, plot_traces
@@ -116,8 +116,9 @@ def monitor(out: str | Path, vae: str | Path, config: MonitorConfig, behaviours:
         inputs.update({"run config": run_dir / CONFIG_FILE, "run model": run_dir / MODEL_FILE})
     names = claim_folder(out, (RECORD_FILE, FIGURE_FILE, SUMMARY_FILE), inputs)
     run_config = read_run_config(run_dir) if run_dir is not None else None  # before any network loads
-    encoder = load_vae_file(vae)
-    policy = FrozenPolicy(load_behaviours(behaviours))
+    net = load_behaviours(behaviours)
+    encoder = load_vae_file(vae, behaviours_used(net, behaviours_file(behaviours)))  # the VAE of these behaviours
+    policy = FrozenPolicy(net)
     controller = trained_driver(run_dir, run_config, policy) if run_dir is not None and run_config is not None \
         else HeadsDriver(policy)
     # a run plays where it was trained, the heads alone where they were cloned; the VAE read its own env
@@ -200,7 +201,8 @@ def predict_state(monitor_outputs: Sequence[str | Path], out: str | Path, config
     records = [read_monitor_output(p) for p in monitor_outputs]
     if vae is not None:
         torch.set_num_threads(1)
-        encoder, sha = load_vae_file(vae), file_sha256(vae)
+        # a record does not say which behaviours played it: the VAE's are not compared
+        encoder, sha = load_vae_file(vae, BehavioursUsed("the records' behaviours", None)), file_sha256(vae)
         records = [reread(r, encoder, named(vae, origin), sha) for r in records]
     say = progress or (lambda _: None)
     # one BLAS thread: on a shared machine more threads oversubscribe the cores (a fit took 12x as long)
