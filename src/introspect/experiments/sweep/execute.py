@@ -21,6 +21,7 @@ import torch
 
 from introspect.behaviours.io import load_behaviours
 from introspect.behaviours.jobs import train_behaviours
+from introspect.behaviours.networks import ReactiveNet
 from introspect.choreographer.jobs import run_choreographer
 from introspect.errors import InUseError, MachineFault
 from introspect.experiments.sweep.cost import JobCost, PhysicsMeter
@@ -118,10 +119,24 @@ def _(spec: TsneSpec, root: Path, key: str) -> None:
 def _(spec: ChoreographerSpec, root: Path, key: str) -> None:
     net = load_behaviours(_behaviours_path(root, spec.behaviours))
     if os.environ.get(INJECT_NAN) == key:
-        with __import__("torch").no_grad():
-            net.fc1.weight[0, 0] = float("nan")
+        _poison(net)
     run_choreographer(spec.config, root / spec.out, net, root / spec.vae if spec.vae else None, progress=False,
                       provenance=spec.provenance())
+
+
+def _poison(net: ReactiveNet) -> None:
+    """The fault injection: the run's network reads NaN (fc1's first weight) as it trains, while its state dict,
+    which names the behaviours to the check of the run's VAE, keeps the recorded weight: the run fails in
+    training, as a diverging one does, not as a run given other behaviours."""
+    weight = net.fc1.weight
+    recorded = weight.detach().clone()
+    with torch.no_grad():
+        weight[0, 0] = float("nan")
+
+    def as_recorded(module: ReactiveNet, state: dict, prefix: str, local_metadata: dict) -> None:
+        state[prefix + "fc1.weight"] = recorded
+
+    net.register_state_dict_post_hook(as_recorded)
 
 
 @run_spec.register
