@@ -321,3 +321,70 @@ def test_a_welch_test_without_its_statistic_cannot_be_told():
     exp2["welch_vs_bbrl"] = {"means_fe": {"t": None, "p": 0.01, "n_a": 5, "n_b": 5, "mean_a": 0.5, "mean_b": 0.4}}
     r = _rows(_summary(exp2))["welch_means_fe"]
     assert r.agree is None and "needs" in r.note and r.need == claims.Need.SEEDS
+
+
+def _smoke_scale_group():
+    """One seed trained 12 episodes that never succeeded: the lock rule cannot tell it (under 50 episodes)."""
+    g = _group(None, curve=[0.0, 0.0, 0.0], final=0.0, mean=0.0, n=1, reached=0, last=12)
+    g["eval_episodes"] = [0, 6, 12]
+    g["seed_outcomes"]["undecided"] = 1
+    return g
+
+
+def test_a_summary_at_the_smoke_scale_tells_no_claim():
+    """1 seed, 12 episodes, every variant at 0 %: no verdict is supported, every row is cannot tell."""
+    from introspect.choreographer import VARIANTS
+
+    exp2 = _block(0.0, {v: _smoke_scale_group() for v in VARIANTS},
+                  final_gain={v: 0.0 for v in VARIANTS if v != "bbrl"})
+    exp3 = _block(0.05, {v: _smoke_scale_group() for v in ("bbrl", *claims.EXP3_VARIANTS)},
+                  final_gain={v: 0.0 for v in claims.EXP3_VARIANTS})
+    rows = _rows(_summary(exp2=exp2, exp3=[exp3]))
+    assert {k: r.agree for k, r in rows.items() if r.agree is not None} == {}
+    learns = rows["bbrl_learns"]
+    assert (learns.need, learns.told_by) == (claims.Need.EPISODES, "quick")
+    assert "after only 12 evaluated episodes" in learns.note
+    best = rows["means_logvar_best"]
+    assert best.ours is None and best.need == claims.Need.EPISODES and "no variant learned" in best.note
+
+
+def test_bbrl_learns_cannot_tell_before_its_scale_but_can_disagree_after():
+    def row(final, last, locked=0, undecided=0, n=10):
+        g = _outcomes(_group(final=final, last=last), locked, n)
+        g["seed_outcomes"]["undecided"] = undecided
+        return _rows(_summary(exp2=_block(0.0, {"bbrl": g})))["bbrl_learns"]
+
+    assert row(0.3, 1000).agree is None and row(0.3, 1000).need == claims.Need.EPISODES
+    assert row(0.3, 2000).agree is False  # trained as long as the paper's BBRL: a real disagreement
+    assert row(0.9, 12).agree is True  # learning early is learning
+    assert row(0.9, 2000, locked=3).agree is False  # 3 locked of 10 is too many, however short
+    # seeds the lock rule could not tell may be locked: 1 locked + 2 untold could make 3 of 10
+    tipping = row(0.9, 2000, locked=1, undecided=2)
+    assert tipping.agree is None and "too short for the lock rule" in tipping.note
+    assert row(0.9, 2000, locked=1, undecided=1).agree is True  # 2 of 10 at worst: still agree
+    assert "cannot tell if" in claims.learns().text and "2000" in claims.learns().text
+
+
+def test_the_best_variant_is_named_only_when_there_is_one():
+    def row(means, reached=1):
+        variants = {v: _group(mean=m, reached=reached) for v, m in means.items()}
+        return _rows(_summary(exp2=_block(0.0, variants)))["means_logvar_best"]
+
+    tie = row({"bbrl": 0.5, "means": 0.7, "means_logvar": 0.7})
+    assert (tie.agree, tie.ours, tie.need) == (None, None, claims.Need.SEEDS)
+    assert tie.ours_text == "tie: means = means_logvar" and "a tie" in tie.note
+    nobody = row({"bbrl": 0.1, "means_logvar": 0.05}, reached=0)
+    assert nobody.agree is None and "no variant learned" in nobody.note
+    assert row({"bbrl": 0.5, "means_logvar": 0.7}).agree is True
+    assert row({"bbrl": 0.7, "means_logvar": 0.5}).agree is False
+    assert "tie" not in str(row({"bbrl": 0.7, "means_logvar": 0.5}).ours_text)
+
+
+def test_an_episodes_range_is_not_disagreed_with_before_its_upper_end():
+    """2A at ~700 (400-1000): a curve evaluated to 600 that has not reached 80 % may still reach it by 1000."""
+    def row(last):
+        return _rows(_summary(exp2=_block(0.0, {"means_fe": _group(None, last=last)})))["means_fe_episodes_to_80"]
+
+    assert row(600).agree is None and row(600).need == claims.Need.EPISODES
+    assert row(1000).agree is False
+    assert "< 1000 evaluated episodes" in row(600).rule

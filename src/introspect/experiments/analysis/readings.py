@@ -15,6 +15,7 @@ from introspect.experiments.analysis.rules import (
     EpisodesTo,
     Measurement,
     Need,
+    Ranking,
     Verdict,
     WelchReading,
 )
@@ -87,11 +88,12 @@ def bbrl_learns(s: SweepSummary) -> BaselineLearning:
     if not n or final is None:
         raise Undecided("bbrl's seed outcomes or final success were not recorded", Need.SEEDS, 1)
     return BaselineLearning(f"{locked}/{n} locked, final {100 * final:.0f} %", note=_seeds(g), locked=locked, n=n,
-                            final=final)
+                            final=final, undecided=g.seed_outcomes.undecided, last=g.last_eval_episode or 0)
 
 
-def best_paper_variant(s: SweepSummary) -> Measurement:
-    """Experiment 2: the paper's variant (BBRL, 2A-2D; not our control) with the highest mean success."""
+def best_paper_variant(s: SweepSummary) -> Ranking:
+    """Experiment 2: the paper's variant (BBRL, 2A-2D; not our control) with the highest mean success (None
+    when two or more share it)."""
     exp2 = s.experiment2
     variants = {v: g for v, g in (exp2.variants if exp2 else {}).items() if v in PAPER_VARIANTS}
     if "means_logvar" not in variants or len(variants) < 2:
@@ -99,8 +101,12 @@ def best_paper_variant(s: SweepSummary) -> Measurement:
     ms = {v: g.mean_success.mean for v, g in variants.items() if g.mean_success.mean is not None}
     if not ms:
         raise Undecided("no mean success")
-    return Measurement(max(ms, key=lambda v: ms[v]),
-                       note="mean success over training: " + ", ".join(f"{v} {100 * m:.1f}%" for v, m in ms.items()))
+    high = max(ms.values())
+    top = tuple(v for v, m in ms.items() if m >= high - EPS)
+    learned = sum(variants[v].episodes_to_threshold_seeds.n_reached > 0 for v in ms)
+    return Ranking(top[0] if len(top) == 1 else None, None if len(top) == 1 else "tie: " + " = ".join(top),
+                   note="mean success over training: " + ", ".join(f"{v} {100 * m:.1f}%" for v, m in ms.items()),
+                   means=ms, top=top, learned=learned)
 
 
 def best_introspection_gain(s: SweepSummary) -> Measurement:

@@ -9,12 +9,15 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import Any, Generic, TypeVar
 
-from introspect.experiments.analysis.stats import EPS
+from introspect.experiments.analysis.stats import EPS, LOCK_TAIL_MIN
+from introspect.protocol import TRAINING_EPISODES
 
 HIGHER_SHARE = 0.90  # "higher throughout training": at >= 90 % of the evaluation points
 # "BBRL learns" (Fig. orig): at most this many locked seeds (of 10; scaled to the seeds run) and this mean final
 # success. A comparison with a baseline most of whose seeds are locked is not judged ("cannot tell").
 BBRL_MAX_LOCKED, BBRL_LOCKED_OF, BBRL_MIN_FINAL = 2, 10, 0.60
+# The paper's BBRL climbs over its 2000 training episodes: a lower final success after fewer is no disagreement.
+BBRL_MIN_EPISODES = TRAINING_EPISODES
 
 
 # --------------------------------------------------------------------------- what the rules check
@@ -39,11 +42,24 @@ class EpisodesTo(Measurement):
 
 @dataclass(frozen=True, kw_only=True)
 class BaselineLearning(Measurement):
-    """BBRL's locked seeds of ``n`` and its mean final success."""
+    """BBRL's locked seeds of ``n`` (``undecided``: those too short for the lock rule), its mean final
+    success, and the last episode evaluated."""
 
     locked: int
     n: int
     final: float
+    undecided: int = 0
+    last: int = 0
+
+
+@dataclass(frozen=True, kw_only=True)
+class Ranking(Measurement):
+    """The variants' mean success over training (``value``: the best, None when the highest is shared), the
+    variants sharing the highest, and how many variants had a seed reach 80 % on its own curve."""
+
+    means: dict[str, float]
+    top: tuple[str, ...]
+    learned: int
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -105,8 +121,9 @@ class Rule(Generic[M]):
 
 def within(lo: float, hi: float, undecided_below: float | None = None) -> Rule[EpisodesTo]:
     """``undecided_below``: a curve that never reached 80 % is "cannot tell" unless evaluated for at least this
-    many episodes (default ``lo``), and "disagree" after."""
-    short = lo if undecided_below is None else undecided_below
+    many episodes (default ``hi``: before it, the curve may still reach 80 % within the range), and
+    "disagree" after."""
+    short = hi if undecided_below is None else undecided_below
 
     def check(m: EpisodesTo) -> Verdict:
         if m.value is None:
@@ -121,18 +138,44 @@ def within(lo: float, hi: float, undecided_below: float | None = None) -> Rule[E
                 reads_threshold=True)
 
 
-def learns(max_locked: int = BBRL_MAX_LOCKED, of: int = BBRL_LOCKED_OF,
-           min_final: float = BBRL_MIN_FINAL) -> Rule[BaselineLearning]:
+def learns(max_locked: int = BBRL_MAX_LOCKED, of: int = BBRL_LOCKED_OF, min_final: float = BBRL_MIN_FINAL,
+           min_episodes: int = BBRL_MIN_EPISODES) -> Rule[BaselineLearning]:
+    """Seeds the lock rule cannot tell (fewer than its tail of training episodes) count as possibly locked;
+    a final success below ``min_final`` is a disagreement only after ``min_episodes`` evaluated episodes."""
     def check(m: BaselineLearning) -> Verdict:
         allowed = max_locked * m.n / of
-        return Verdict(m.locked <= allowed + EPS and m.final >= min_final - EPS,
-                       f"at most {allowed:g} locked seeds allowed for {m.n}")
+        why = f"at most {allowed:g} locked seeds allowed for {m.n}"
+        if m.locked > allowed + EPS:
+            return Verdict(False, why)
+        short, at_least = [], 0  # why it cannot tell yet, and the episodes that would tell it
+        if m.locked + m.undecided > allowed + EPS:
+            short.append(f"{m.undecided} seed(s) too short for the lock rule (< {LOCK_TAIL_MIN} training episodes)")
+            at_least = LOCK_TAIL_MIN
+        if m.final < min_final - EPS and m.last < min_episodes:
+            short.append(f"final success {100 * m.final:.0f} % after only {m.last} evaluated episodes")
+            at_least = max(at_least, min_episodes)
+        if short:
+            return Verdict(None, "; ".join([why, *short]), Need.EPISODES, at_least)
+        return Verdict(m.final >= min_final - EPS, why)
     return Rule(f"agree if at most {max_locked} of {of} seeds are locked (scaled to the seeds run) and the mean "
-                f"final success is ≥ {100 * min_final:g} %", check)
+                f"final success is ≥ {100 * min_final:g} %; cannot tell if seeds too short for the lock rule "
+                f"could be locked, or the final success is lower after < {min_episodes} evaluated episodes", check)
 
 
 def equals(expected: Any) -> Rule[Measurement]:
     return Rule(f"agree if ours is {expected}", lambda m: Verdict(m.value == expected))
+
+
+def is_best(expected: str) -> Rule[Ranking]:
+    """A winner only if there is one: no variant that learned, or a shared highest mean, is "cannot tell"."""
+    def check(m: Ranking) -> Verdict:
+        if not m.learned:
+            return Verdict(None, "no variant learned: no seed of any reached 80 %", Need.EPISODES)
+        if len(m.top) > 1:
+            return Verdict(None, f"a tie: {', '.join(m.top)} share the highest mean success", Need.SEEDS)
+        return Verdict(m.value == expected)
+    return Rule(f"agree if ours is {expected}; cannot tell if no seed of any variant reached 80 %, or if two or more "
+                "share the highest mean success", check)
 
 
 def positive_within(paper: float, tol: float) -> Rule[Measurement]:
