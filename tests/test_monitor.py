@@ -9,6 +9,7 @@ import shutil
 import numpy as np
 import pytest
 import torch
+from scipy import stats
 
 from introspect import cli
 from introspect.behaviours.io import load_behaviours
@@ -24,6 +25,9 @@ from introspect.monitor.jobs import RECORD_FILE, PredictConfig, predict_state, r
 from introspect.monitor.predict import (
     AUROC,
     BALANCED_ACCURACY,
+    INTERVAL,
+    T_INTERVAL,
+    Score,
     cross_validated,
     detector,
     grouped_folds,
@@ -186,6 +190,44 @@ def test_a_separable_label_scores_near_one():
     assert detector(-x[:, 0], y, groups, 5, seed=0).mean < 0.01  # read as it is: higher means class 1
 
 
+def _t_interval(folds: list[float]) -> tuple[float, float]:
+    """The 95 % t-interval over the folds, as the scores made before the bootstrap held."""
+    v = np.asarray(folds)
+    half = stats.t.ppf(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v))
+    return v.mean() - half, v.mean() + half
+
+
+def test_an_interval_from_few_episodes_stays_within_the_metrics_bounds():
+    """10 episodes of each class, 2 rows each, in 5 folds: a t-interval over the 5 folds leaves [0, 1] (as a
+    balanced accuracy of 0.10 [-0.04, 0.24] did); the bootstrap over the test episodes cannot."""
+    outside = 0
+    for seed in range(12):
+        rng = np.random.default_rng(seed)
+        groups = episodes_of(20, 2)
+        y = np.r_[np.zeros(10), np.ones(10)].astype(int)[groups]
+        x = rng.normal(size=(20, 3))[groups] + (0.6 * y)[:, None]
+        for score in (cross_validated(x, y, groups, AUROC, 5, seed=seed, permuted=False),
+                      cross_validated(x, y, groups, BALANCED_ACCURACY, 5, seed=seed, permuted=False),
+                      detector(-x[:, 0], y, groups, 5, seed=seed)):
+            assert 0.0 <= score.ci_low <= score.ci_high <= 1.0, score
+            assert score.interval == INTERVAL
+            lo, hi = _t_interval(score.folds)
+            outside += lo < 0 or hi > 1
+    assert outside > 0  # the case the bootstrap is there for did occur
+    rng = np.random.default_rng(0)
+    groups = episodes_of(30, 4)
+    y = rng.integers(0, 2, 30)[groups]
+    perfect = detector(y + 0.1 * rng.random(len(y)), y, groups, 5, seed=0)
+    assert (perfect.mean, perfect.ci_low, perfect.ci_high) == (1.0, 1.0, 1.0)
+
+
+def test_a_score_made_before_the_bootstrap_says_it_holds_a_t_interval():
+    old = {"metric": AUROC, "mean": 0.6, "ci_low": 0.5, "ci_high": 0.7, "folds": [0.6] * 5, "chance": 0.5,
+           "permuted": None, "rows": 100, "episodes": 20}
+    assert Score.from_json(old).interval_text == T_INTERVAL
+    assert "interval" not in Score.from_json(old).to_json()  # it reads back and writes as it was
+
+
 def test_permuted_labels_keep_an_episode_label_per_episode():
     groups = episodes_of(20, 4)
     y = np.arange(20)[groups] % 2
@@ -230,7 +272,9 @@ def test_predict_state_writes_the_tables(tmp_path):
     kl = {(c.row, c.column): c.score for c in noise.cells}[("KL, as a score", "0.10 vs 0.00 (AUROC)")]
     assert kl.mean > 0.99
     assert json.loads((tmp_path / "t" / "tables.json").read_text())["folds"] == 3
-    assert "| latent means (50) |" in (tmp_path / "t" / "tables.md").read_text()
+    markdown = (tmp_path / "t" / "tables.md").read_text()
+    assert "| latent means (50) |" in markdown
+    assert "interval: 95% bootstrap interval over the test episodes." in markdown and "t-interval" not in markdown
 
 
 def test_predict_state_compares_noise_levels_only_under_one_vae(tmp_path, capsys):

@@ -37,7 +37,7 @@ def table_markdown(table: TaskTable) -> str:
         lines.append(f"| {r} | " + " | ".join(cell_text(cells.get((r, c))) for c in table.columns) + " |")
     scored = [s for s in cells.values() if s is not None]
     chance = sorted({f"{s.chance:.2f}" for s in scored if s.metric == table.metric})
-    lines += ["", f"{METRIC_NAMES[table.metric]}: mean over the test folds [95 % t-interval over the folds] "
+    lines += ["", f"{METRIC_NAMES[table.metric]}: mean over the test folds [{table.interval()}] "
               f"(perm.: the same classifier on labels permuted across episodes); chance {', '.join(chance) or '—'}."]
     if any(s.metric != table.metric for s in scored):
         lines[-1] += " Columns marked AUROC: the score read as it is (chance 0.50)."
@@ -51,7 +51,7 @@ def table_markdown(table: TaskTable) -> str:
 def tables_markdown(tables: StateTables) -> str:
     """Every table, after a line saying what was read and how it was cross-validated."""
     head = [f"Cross-validation: {tables.folds} folds grouped by episode (StratifiedGroupKFold, seed "
-            f"{tables.seed}); classifier: {tables.classifier}; interval: {tables.ci}.", "",
+            f"{tables.seed}); classifier: {tables.classifier}; interval: {tables.interval()}.", "",
             "Records: " + "; ".join(f"{p.controller} at noise {p.noise:.2f} ({p.episodes} episodes, seed {p.seed}, "
                                     f"VAE {p.vae})" for p in tables.records) + ".", ""]
     return "\n".join(head) + "\n" + "\n".join(table_markdown(t) for t in tables.tables)

@@ -5,7 +5,7 @@ detectors, with no fitting."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -79,6 +79,10 @@ class TaskTable(JSONRecord):
     columns: list[str]
     cells: list[Cell]
     note: str = ""
+
+    def interval(self) -> str:
+        """How its cells' intervals were made, as their scores say ("" when no cell is scored)."""
+        return _intervals(c.score for c in self.cells)
 
 
 @dataclass(frozen=True)
@@ -206,3 +210,11 @@ class StateTables(JSONRecord):
     permuted: bool
     classifier: str
     ci: str
+
+    def interval(self) -> str:
+        """How the cells' intervals were made, as their scores say (``ci`` when no cell is scored)."""
+        return _intervals(c.score for t in self.tables for c in t.cells) or self.ci
+
+
+def _intervals(scores: Iterable[Score | None]) -> str:
+    return "; ".join(dict.fromkeys(s.interval_text for s in scores if s is not None))

@@ -111,7 +111,7 @@ def _settings(tables: Sequence[StateTables]) -> str:
     if not tables:
         return ""
     t = tables[0]
-    return (f"{t.folds} folds grouped by episode (seed {t.seed}); {t.classifier}; interval: {t.ci}"
+    return (f"{t.folds} folds grouped by episode (seed {t.seed}); {t.classifier}; interval: {t.interval()}"
             + ("; perm.: the same classifier on labels permuted across episodes" if t.permuted else ""))
 
 
@@ -163,7 +163,7 @@ def experiment4_items(exp4: Experiment4 | None, figures: Sequence[Path]) -> list
     if notes:
         items.append(Paragraph("Not scored: " + "; ".join(notes) + "."))
     if settings:
-        items.append(Paragraph(f"Cells: mean over the test folds [95 % t-interval over the folds] (perm.). "
+        items.append(Paragraph(f"Cells: mean over the test folds [{exp4.tables[0].interval()}] (perm.). "
                                f"Cross-validation: {settings}. Each task's full tables: "
                                "monitor/tables-*/tables.md in the sweep folder."))
     items += [Figure(f, caption(f)) for f in figures if f.stem == EXP4_FIGURE]
