@@ -18,6 +18,8 @@ from introspect.experiments.analysis.report.blocks import Cell, Mark, Table
 from introspect.experiments.analysis.report.document import build_document
 from introspect.experiments.analysis.report.render import render_html
 from introspect.experiments.analysis.summary import Difference, StatBlock, SweepSummary
+from introspect.introspection.health import reconstructs_worse_than_mean
+from introspect.introspection.records import VaeHealth
 
 VARIANTS = ("bbrl", "bbrl_scaled", "means_fe", "means", "means_logvar", "sample")
 EXP3 = ("bbrl", "means_fe", "means", "means_logvar")
@@ -393,3 +395,53 @@ def test_the_documents_cells_hold_typed_numbers_that_write_themselves():
     assert [str(numbers.WallTime(x)) for x in (3725.4, 65, None)] == ["1h 02m 05s", "1m 05s", "—"]
     assert [str(numbers.Plain(x)) for x in (True, 7, 0.123456, None)] == ["True", "7", "0.1235", "—"]
     assert str(numbers.Plain(0.5, ".3f")) == "0.500" and f"{numbers.Percent(0.256)}" == "25.6 %"
+
+
+def test_a_vae_that_reconstructs_worse_than_the_mean_is_flagged(sweep, tmp_path):
+    """R² below 0 with 18 active units: not collapsed, but flagged by the health check and in the report."""
+    assert reconstructs_worse_than_mean(VaeHealth(recon_r2=-1.846))
+    assert not any(reconstructs_worse_than_mean(VaeHealth(recon_r2=r)) for r in (0.0, 0.4, None, float("nan")))
+    _, _, summary = sweep
+    doc = summary.to_json()
+    doc["vae"] = [{"noise": n, "health": {**_health(18), "recon_r2": r}} for n, r in ((0.0, -1.846), (0.05, 0.4))]
+    s = SweepSummary.from_json(doc)
+    assert s.vae_worse_than_mean(0.0) and not s.vae_worse_than_mean(0.05) and not s.vae_collapsed(0.0)
+    md = report.write_report(tmp_path / "r", s, [], RunMeta())[1].read_text()
+    top = md[:md.index("## Run")]
+    assert "reconstructs its data worse than predicting each dimension's mean" in top and "-1.846" in top
+    assert "noise 0 %" in top and "5 %" not in top
+    assert "| -1.846 (worse than the mean) |" in md and "| 0.400 |" in md
+    assert "†" not in md  # the variants read the encoder, which is not collapsed: no number is marked
+    healthy = {**doc, "vae": [{"noise": 0.0, "health": _health(18)}]}
+    assert "worse than" not in report.write_report(tmp_path / "h", SweepSummary.from_json(healthy), [],
+                                                   RunMeta())[1].read_text()
+
+
+def _at_scale(summary: SweepSummary, episodes: int, seeds: int, success: float) -> SweepSummary:
+    """The summary with every group's scale and success replaced: what a sweep that small would hold."""
+    doc = summary.to_json()
+    for blk in [doc["experiment2"], *doc["experiment3"]["by_noise"]]:
+        for g in blk["variants"].values():
+            g.update(n_seeds=seeds, last_eval_episode=episodes, episodes_to_threshold=None)
+            g["episodes_to_threshold_seeds"]["n_reached"] = 0
+            g["seed_outcomes"].update(n=seeds, locked=0, undecided=seeds if episodes < 50 else 0, reached=0)
+            for key in ("final_success", "mean_success"):
+                g[key].update(mean=success, ci=[success, success])
+            g["success_mean"] = [success] * len(g["success_mean"])
+        blk["welch_vs_bbrl"] = {}
+    return SweepSummary.from_json(doc)
+
+
+def test_a_report_below_the_scale_of_the_claims_opens_with_a_wiring_check_banner(sweep, tmp_path):
+    _, _, summary = sweep
+    smoke = _at_scale(summary, episodes=12, seeds=1, success=0.0)
+    md = report.write_report(tmp_path / "s", smoke, [], RunMeta(preset="smoke"))[1].read_text()
+    first = md[:md.index("## Run")]
+    assert first.index("## ⚠ A wiring check, not a result") < first.index("WARNING")
+    assert "preset smoke" in first and "its numbers mean nothing" in first and "1 seed(s) of 12" in first
+    assert "The quick preset is the smallest that tells them." in first
+    # longer runs that still tell no claim (no baseline that learns) are below the scale too
+    flat = _at_scale(summary, episodes=200, seeds=3, success=0.0)
+    assert "wiring check" in report.write_report(tmp_path / "f", flat, [], RunMeta())[1].read_text()
+    # the synthetic sweep itself tells some claims: no banner
+    assert "wiring check" not in report.write_report(tmp_path / "o", summary, [], RunMeta())[1].read_text()

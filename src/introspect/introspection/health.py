@@ -1,7 +1,11 @@
 """Is a trained VAE's latent informative? Its active units, KL per dimension and reconstruction on a
-dataset (:class:`~.records.VaeHealth`), measured without sampling."""
+dataset (:class:`~.records.VaeHealth`), measured without sampling; and the two faults read from that
+record: a collapsed posterior (too few active units) and a reconstruction worse than the data's mean
+(R² below 0)."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import torch
@@ -11,6 +15,15 @@ from introspect.introspection.vae import VAE
 
 ACTIVE_UNIT_THRESHOLD = 0.01  # Burda et al. 2016: a latent dim is active if Var_x E[z|x] exceeds this
 COLLAPSED_BELOW = 5  # fewer active units than this: the latent carries (almost) nothing
+MIN_RECON_R2 = 0.0  # a reconstruction R² below this does worse than predicting each dimension's mean
+
+
+def reconstructs_worse_than_mean(health: VaeHealth) -> bool:
+    """Does the VAE reconstruct its data (decoded from the mean) worse than predicting each dimension's data
+    mean, R² < :data:`MIN_RECON_R2`? Its decoder then says nothing about the data, and its reconstruction
+    error measures the decoder's fault. False when the record holds no R²."""
+    r2 = health.recon_r2
+    return isinstance(r2, (int, float)) and not isinstance(r2, bool) and math.isfinite(r2) and r2 < MIN_RECON_R2
 
 
 def vae_health(vae: VAE, activations: np.ndarray, batch_size: int = 4096) -> VaeHealth:

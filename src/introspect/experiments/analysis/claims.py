@@ -176,13 +176,15 @@ CLAIMS: tuple[Claim, ...] = (
 class Judgement:
     """What the analysis concludes from a summary beyond its numbers: each claim's verdict, the control's
     gains, and which VAEs collapsed (``collapsed``: keyed by every noise level the summary and the claims
-    name, each as they spell it; ``collapsed_levels``: the summary's collapsed VAEs, by noise)."""
+    name, each as they spell it; ``collapsed_levels``: the summary's collapsed VAEs, by noise) or reconstruct
+    worse than their data's mean (``worse_than_mean_levels``: R² < 0, by noise)."""
 
     claims: list[ClaimRow]
     control_gains: list[ControlGain]
     collapsed: dict[float, bool]
     collapsed_levels: tuple[float, ...]
     collapse_below: int  # fewer active units than this and a VAE counts as collapsed
+    worse_than_mean_levels: tuple[float, ...] = ()
 
 
 def judge(summary: SweepSummary) -> Judgement:
@@ -194,7 +196,9 @@ def judge(summary: SweepSummary) -> Judgement:
     gains = _control_gains(summary, collapsed)
     return Judgement(claims=_claim_rows(summary, collapsed), control_gains=gains, collapsed=collapsed,
                      collapsed_levels=tuple(vae.noise for vae in summary.vae or [] if collapsed[vae.noise]),
-                     collapse_below=summary.collapse_threshold)
+                     collapse_below=summary.collapse_threshold,
+                     worse_than_mean_levels=tuple(vae.noise for vae in summary.vae or []
+                                                  if summary.vae_worse_than_mean(vae.noise)))
 
 
 def evaluate_claims(summary: SweepSummary) -> list[ClaimRow]:

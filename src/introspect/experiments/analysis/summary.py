@@ -20,7 +20,7 @@ from typing import Any, Protocol, TypeVar
 from introspect.choreographer import VARIANTS
 from introspect.experiments.sweep.cost import SweepCost
 from introspect.experiments.sweep.failures import FailedJob
-from introspect.introspection.health import COLLAPSED_BELOW
+from introspect.introspection.health import COLLAPSED_BELOW, reconstructs_worse_than_mean
 from introspect.introspection.records import TsneResult, VaeHealth
 from introspect.monitor.jobs import MonitorResult
 from introspect.monitor.tasks import StateTables
@@ -318,6 +318,12 @@ class SweepSummary(JSONRecord):
             return False
         au = h.active_units
         return bool(h.collapsed) or (isinstance(au, (int, float)) and au < self.collapse_threshold)
+
+    def vae_worse_than_mean(self, noise: float) -> bool:
+        """Does the VAE at ``noise`` reconstruct worse than the data's mean (R² < 0)? False when the summary
+        holds no health for it."""
+        h = self.vae_health_at(noise)
+        return h is not None and reconstructs_worse_than_mean(h)
 
 
 # ----------------------------------------------------------------------------- schema 1

@@ -40,6 +40,7 @@ from introspect.experiments.analysis.report.numbers import (
     WallTime,
 )
 from introspect.experiments.analysis.report.reading import in_report_order, noise_text, variant_label
+from introspect.experiments.analysis.report.warnings import collapsed_levels, warning_sections
 from introspect.experiments.analysis.results import DECISION_POINTS
 from introspect.experiments.analysis.stats import LOCK_RULE
 from introspect.experiments.analysis.summary import (
@@ -49,6 +50,7 @@ from introspect.experiments.analysis.summary import (
     NoiseBlock,
     SweepSummary,
 )
+from introspect.introspection.health import MIN_RECON_R2
 from introspect.introspection.records import SeparationScores
 
 __all__ = ["DAGGER", "FAILED_LABEL", "VERDICTS", "Block", "Document", "Figure", "Paragraph", "Section", "Table",
@@ -119,14 +121,9 @@ def _or_dash(x: Any) -> str:
 
 
 def _footnote(judged: Judgement) -> Paragraph:
-    return Paragraph(f"{DAGGER} Reads a collapsed VAE (noise {_levels(judged)}: fewer than {judged.collapse_below} "
-                     "active latent units, see Experiment 1): this number measures a degenerate, (almost) "
-                     "information-free input, not the paper's internal state.")
-
-
-def _levels(judged: Judgement) -> str:
-    """The noise levels whose VAE collapsed, as the report writes them."""
-    return ", ".join(noise_text(n) for n in judged.collapsed_levels)
+    return Paragraph(f"{DAGGER} Reads a collapsed VAE (noise {collapsed_levels(judged)}: fewer than "
+                     f"{judged.collapse_below} active latent units, see Experiment 1): this number measures a "
+                     "degenerate, (almost) information-free input, not the paper's internal state.")
 
 
 # --------------------------------------------------------------------------- the sections
@@ -208,8 +205,9 @@ def _exp1_items(summary: SweepSummary, judged: Judgement, figures: Sequence[Path
         for vae in health:
             h, collapsed = vae.health, judged.collapsed[vae.noise]
             std = h.standardize if h.standardize is not None else h.standardized
+            worse = " (worse than the mean)" if vae.noise in judged.worse_than_mean_levels else ""
             rows.append([noise_text(vae.noise), f"{_or_dash(h.active_units)} of {_or_dash(h.latent)}",
-                         Plain(h.recon_r2, ".3f"),
+                         f"{Plain(h.recon_r2, '.3f')}{worse}",
                          NONE if not h.kl_per_dim else f"{sum(x or 0 for x in h.kl_per_dim):.2f}",
                          "YES" if collapsed else "no", NONE if std is None else ("yes" if std else "no"),
                          Plain(h.rows)])
@@ -218,7 +216,8 @@ def _exp1_items(summary: SweepSummary, judged: Judgement, figures: Sequence[Path
                             f"over the data of E[z|x] exceeds {0.01 if active_above is None else active_above:g} "
                             "(Burda et al. "
                             "2016); reconstruction R²: 1 − SSE/SST of the reconstruction from the mean, against "
-                            "predicting each dimension's mean (0: no better); collapsed: fewer than "
+                            f"predicting each dimension's mean (0: no better; below {MIN_RECON_R2:g}: worse, "
+                            "flagged); collapsed: fewer than "
                             f"{judged.collapse_below} active units."),
                   Table(["noise", "active units", "recon R²", "total KL (nats)", "collapsed",
                          "standardised input", "rows"], rows)]
@@ -255,13 +254,7 @@ def _sections(summary: SweepSummary, judged: Judgement, draws: list[Block], exp4
               figures: Sequence[Path], meta: RunMeta) -> list[Section]:
     """The report's sections, in order; the figures no section shows come in the "Figures" section.
     ``draws`` and ``exp4``: the blocks of the FE draws' table and of experiment 4 (None: not run)."""
-    secs: list[Section] = []
-    if judged.collapsed_levels:
-        secs.append(Section("⚠ Warning: collapsed VAE", [Paragraph(
-            f"WARNING: the VAE at noise {_levels(judged)} is collapsed (fewer than "
-            f"{judged.collapse_below} active latent units): its posterior is (almost) N(0, I) for every "
-            "input, so the internal state carries no information. Every number of a variant that reads it (all "
-            f"but bbrl) is marked {DAGGER}.", warning=True)]))
+    secs: list[Section] = warning_sections(summary, judged, meta.preset)
 
     rows: list[list[str | Cell | Written]] = [
         ["preset", _or_dash(meta.preset)], ["wall time", WallTime(meta.wall_time)], ["command", _or_dash(meta.command)],
