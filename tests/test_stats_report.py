@@ -20,6 +20,7 @@ from introspect.experiments.analysis.report.render import render_html
 from introspect.experiments.analysis.summary import Difference, StatBlock, SweepSummary
 from introspect.introspection.health import reconstructs_worse_than_mean
 from introspect.introspection.records import VaeHealth
+from introspect.machine import NOT_A_CHECKOUT, Software
 
 VARIANTS = ("bbrl", "bbrl_scaled", "means_fe", "means", "means_logvar", "sample")
 EXP3 = ("bbrl", "means_fe", "means", "means_logvar")
@@ -445,3 +446,21 @@ def test_a_report_below_the_scale_of_the_claims_opens_with_a_wiring_check_banner
     assert "wiring check" in report.write_report(tmp_path / "f", flat, [], RunMeta())[1].read_text()
     # the synthetic sweep itself tells some claims: no banner
     assert "wiring check" not in report.write_report(tmp_path / "o", summary, [], RunMeta())[1].read_text()
+
+
+def test_the_summary_and_the_run_section_record_the_version_and_the_commit(sweep, tmp_path):
+    _, _, summary = sweep
+    made = dataclasses.replace(summary, software=Software(version="9.9.9", commit="ab" * 20))
+    doc = json.loads(json.dumps(made.to_json()))
+    assert doc["software"] == {"version": "9.9.9", "commit": "ab" * 20}
+    assert SweepSummary.from_json(doc) == made
+    md = report.write_report(tmp_path / "r", made, [], RunMeta())[1].read_text()
+    run = md[md.index("## Run"):md.index("## How close")]
+    assert "| introspect version | 9.9.9 |" in run and f"| git commit | {'ab' * 20} |" in run
+    installed = dataclasses.replace(summary, software=Software(version="9.9.9", commit=NOT_A_CHECKOUT))
+    assert "| git commit | not a git checkout |" in report.write_report(tmp_path / "i", installed, [],
+                                                                       RunMeta())[1].read_text()
+    # a summary made before the field: it reads, writes back without it, and its report has no such rows
+    old = summary.to_json()
+    assert "software" not in old and SweepSummary.from_json(old).software is None
+    assert "introspect version" not in report.write_report(tmp_path / "o", summary, [], RunMeta())[1].read_text()

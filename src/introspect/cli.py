@@ -18,6 +18,7 @@ from introspect.cli_arguments import (
     Command,
     ConfigRef,
     OneLineParser,
+    VersionAction,
     behaviours_flag,
     emit,
     existing_dir,
@@ -294,6 +295,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         prog="introspect",
         description="Robot introspection: learn internal states of a BBRL controller from its neuron activations.",
     )
+    parser.add_argument("--version", action=VersionAction)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=OneLineParser)
     for name, cmd in COMMANDS.items():
         p = sub.add_parser(name, help=cmd.help, description=cmd.help)

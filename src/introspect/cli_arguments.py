@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NoReturn
 
+from introspect.machine import software
 from introspect.options import add_options, config_from_args
 
 
@@ -23,6 +24,18 @@ class OneLineParser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:
         sys.stderr.write(f"{self.prog}: error: {message}\n")
         raise SystemExit(2)
+
+
+class VersionAction(argparse.Action):
+    """``--version``: the package's version and git commit (:func:`~introspect.machine.software`), looked up
+    only when asked for, then exit 0."""
+
+    def __init__(self, option_strings, dest, **kw):
+        super().__init__(option_strings, dest, nargs=0, help="print the version and the git commit, and exit", **kw)
+
+    def __call__(self, parser, namespace, values, option_string=None) -> NoReturn:
+        print(software())
+        raise SystemExit(0)
 
 
 # ---------------------------------------------------------------- paths (every other option is a config field)

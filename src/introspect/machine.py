@@ -1,4 +1,5 @@
-"""Where a result was made: CPU, torch's CPU kernels, library versions.
+"""Where a result was made: CPU, torch's CPU kernels, library versions, and this package's own version and
+git commit (:func:`software`).
 
 Floating-point results are bit-identical on one machine; on another CPU (or another
 ``ATEN_CPU_CAPABILITY``) their last bits may differ (docs/reproducibility.md). Runs and
@@ -10,7 +11,28 @@ from __future__ import annotations
 import os
 import platform
 import subprocess
+from dataclasses import dataclass
 from importlib import metadata
+from pathlib import Path
+
+from introspect.records import JSONRecord
+
+NOT_A_CHECKOUT = "not a git checkout"
+LOCAL_CHANGES = " with local changes"
+_PACKAGE = Path(__file__).resolve().parent  # src/introspect in a checkout
+
+
+@dataclass(frozen=True)
+class Software(JSONRecord):
+    """This package's version and the git commit its code came from: the commit's hash (with
+    :data:`LOCAL_CHANGES` when tracked files differ from it), or :data:`NOT_A_CHECKOUT` when it runs from
+    an installed copy (or git cannot say)."""
+
+    version: str
+    commit: str
+
+    def __str__(self) -> str:
+        return f"introspect {self.version} ({'commit ' if self.commit != NOT_A_CHECKOUT else ''}{self.commit})"
 
 
 def _version(dist: str) -> str | None:
@@ -52,6 +74,30 @@ def cpu_model(cpuinfo_path: str = "/proc/cpuinfo") -> str:
         except (OSError, subprocess.SubprocessError):
             pass
     return platform.processor() or platform.machine() or "unknown"
+
+
+def git_commit(package: Path = _PACKAGE) -> str:
+    """The commit of the checkout ``package`` (the ``introspect`` folder) is in: only when that folder is
+    ``src/introspect`` of a git work tree, never a repository that merely holds an installed copy (a venv
+    inside a project)."""
+    root = package.parent.parent
+    if package.parent.name != "src" or not (root / ".git").exists():
+        return NOT_A_CHECKOUT
+    try:
+        out = subprocess.run(["git", "-C", str(root), "status", "--porcelain=v2", "--branch", "--untracked-files=no"],
+                             capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return NOT_A_CHECKOUT
+    lines = out.stdout.splitlines()
+    oid = next((line.split()[-1] for line in lines if line.startswith("# branch.oid ")), "")
+    if out.returncode != 0 or len(oid) < 7 or not all(c in "0123456789abcdef" for c in oid):
+        return NOT_A_CHECKOUT  # not a repository git can read, or one with no commit yet
+    return oid + (LOCAL_CHANGES if any(not line.startswith("#") for line in lines) else "")
+
+
+def software() -> Software:
+    """This package's version (its installed metadata) and :func:`git_commit`."""
+    return Software(version=_version("introspect") or "unknown", commit=git_commit())
 
 
 def machine_info() -> dict:

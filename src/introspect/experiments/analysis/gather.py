@@ -21,7 +21,7 @@ from introspect.experiments.sweep.plan import Job, Monitored, MonitorSpec, Predi
 from introspect.introspection.io import vae_info
 from introspect.introspection.records import TsneResult
 from introspect.loading import read_json_dict
-from introspect.machine import machine_info
+from introspect.machine import machine_info, software
 from introspect.monitor.jobs import MonitorResult
 from introspect.monitor.tasks import StateTables
 
@@ -40,7 +40,7 @@ def gather_summary(root: Path, planned: SweepPlan, failed_jobs: Sequence[FailedJ
     return replace(summary, unplanned_runs=unplanned_runs(root, planned.jobs), experiment1=_tsne_result(where),
                    sweep_cost=cost, vae=_vae_health_records(root, planned.vaes) or None, machine=machine_info(),
                    failed_jobs=list(failed_jobs) or None, experiment2_by_draw=by_draw,
-                   experiment4=_experiment4(where, planned.jobs))
+                   experiment4=_experiment4(where, planned.jobs), software=software())
 
 
 def _vae_health_records(root: Path, vaes: Mapping[float, str]) -> list[NoiseVaeHealth]:

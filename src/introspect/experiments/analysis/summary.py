@@ -22,6 +22,7 @@ from introspect.experiments.sweep.cost import SweepCost
 from introspect.experiments.sweep.failures import FailedJob
 from introspect.introspection.health import COLLAPSED_BELOW, reconstructs_worse_than_mean
 from introspect.introspection.records import TsneResult, VaeHealth
+from introspect.machine import Software
 from introspect.monitor.jobs import MonitorResult
 from introspect.monitor.tasks import StateTables
 from introspect.records import OMIT_NONE, JSONRecord
@@ -262,7 +263,8 @@ class SweepSummary(JSONRecord):
     """``summary.json``. The blocks come from the runs; ``experiment1`` (the t-SNE), ``vae`` (each
     noise level's VAE health, sorted by noise), ``sweep_cost``, ``machine``, ``unplanned_runs``,
     ``failed_jobs`` (each job that failed when the sweep last ran it, with its fault; left out when none
-    did) and ``experiment4`` (the monitor's records and tables) are the sweep's records. ``machine`` stays
+    did), ``experiment4`` (the monitor's records and tables) and ``software`` (the version and commit of the
+    code that made the summary) are the sweep's records. ``machine`` stays
     a dict: what :func:`introspect.machine.machine_info` finds, whose keys depend on the platform and the
     libraries installed. ``experiment1`` and ``vae`` are the introspection stage's own records
     (:mod:`introspect.introspection.records`), open records: an older summary's keys they do not know are
@@ -290,6 +292,8 @@ class SweepSummary(JSONRecord):
     # a sweep over feature-network draws: experiment 2 of each draw alone (``experiment2`` pools them)
     experiment2_by_draw: list[NoiseBlock] | None = field(default=None, metadata=OMIT_NONE)
     experiment4: Experiment4 | None = field(default=None, metadata=OMIT_NONE)
+    # the package's version and git commit that made this summary (None: a summary made before it was recorded)
+    software: Software | None = field(default=None, metadata=OMIT_NONE)
 
     @classmethod
     def from_json(cls, d: Mapping) -> SweepSummary:

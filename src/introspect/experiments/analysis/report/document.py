@@ -261,6 +261,8 @@ def _sections(summary: SweepSummary, judged: Judgement, draws: list[Block], exp4
         ["machine", _or_dash(meta.machine)], ["date", _or_dash(meta.date)]]
     if meta.sessions is not None:
         rows.append(["sessions (the wall time is their sum)", str(meta.sessions)])
+    if summary.software is not None:  # a summary made before it was recorded has none
+        rows += [["introspect version", summary.software.version], ["git commit", summary.software.commit]]
     incomplete = sum(bool(f.incomplete) for f in summary.failed)
     rows.append(["runs used / failed", f"{summary.n_runs.used} / {summary.n_runs.failed}"
                  + (f" ({incomplete} of them incomplete)" if incomplete else "")])
