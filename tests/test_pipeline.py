@@ -5,6 +5,7 @@ import json
 import shutil
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -12,7 +13,7 @@ import pytest
 from introspect.errors import UsageError
 from introspect.experiments import layout
 from introspect.experiments.analysis import build
-from introspect.experiments.jobs import SweepConfig, reproduce
+from introspect.experiments.jobs import SweepConfig, ending_line, reproduce
 from introspect.experiments.layout import SweepLayout
 from introspect.experiments.presets import PRESETS
 from introspect.experiments.sweep import engine as sweep
@@ -21,6 +22,7 @@ from introspect.experiments.sweep.cost import JobCost
 from introspect.experiments.sweep.execute import Fault, JobReturn, JobStatus, run_job
 from introspect.experiments.sweep.plan import STEPS_PER_EPISODE, ChoreographerSpec, plan
 from introspect.locks import DirectoryLock
+from introspect.machine import software
 
 N_SMOKE_RUNS = sum(j.kind == "choreographer" for j in plan(PRESETS["smoke"]).jobs)
 COST_FIELDS = {"kind", "status", "wall_seconds", "cpu_seconds", "env_steps", "physics_seconds", "expected_steps"}
@@ -47,6 +49,9 @@ def test_smoke_writes_report_summary_and_figures(smoke_dir):
     assert len(exp4["records"]) == 6 and [t["tables"][0]["task"] for t in exp4["tables"]] == ["failure", "phase",
                                                                                               "noise"]
     assert "## Experiment 4 (ours, not in the paper)" in (out / "report.md").read_text()
+    assert summary["software"] == software().to_json()  # the version and commit of the code that made it
+    md = (out / "report.md").read_text()
+    assert md.index("## ⚠ A wiring check, not a result") < md.index("## Run") < md.index("| git commit |")
     html = (out / "report.html").read_text()
     assert "data:image/png;base64" in html and 'src="http' not in html
 
@@ -428,3 +433,18 @@ def test_execute_records_cost_of_a_real_run(tmp_path):
     cost = returned.cost.to_json()
     assert COST_FIELDS <= set(cost) and cost["env_steps"] == job.expected_steps == 150
     assert 0 < cost["physics_seconds"] < cost["wall_seconds"] and cost["cpu_seconds"] > 0
+
+
+def test_reproduce_ends_with_a_sentence_and_keeps_its_json(smoke_dir):
+    """The end of a sweep in words (wall time, jobs done and failed, where the report is); --json unchanged."""
+    out, result = smoke_dir
+    config = SweepConfig("smoke", workers=2)
+    n = len(plan(PRESETS["smoke"]).jobs)
+    line = ending_line(config, result)
+    assert line.startswith("Finished in ") and "\n" not in line
+    assert f"{n} of {n} jobs done, none failed." in line and f"The report is {out / 'report.html'} " in line
+    assert "failures" not in line and "[]" not in line and "{}" not in line
+    failed = replace(result, failed_jobs=["exp2/noise_0.00/means/seed_0"],
+                     failures={"exp2/noise_0.00/means/seed_0": "RuntimeError: boom"})
+    assert "1 failed (their faults are above and in the report)" in ending_line(config, failed)
+    assert set(result.to_json()) == {"report", "markdown", "summary", "failed", "failures", "wall_seconds"}

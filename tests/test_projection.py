@@ -6,16 +6,22 @@ from dataclasses import asdict, replace
 import pytest
 from tests.test_safety import refused, run_cli
 
+from introspect import cli
 from introspect.errors import UsageError
+from introspect.experiments import jobs as experiment_jobs
 from introspect.experiments.bench.projection import (
+    CALIBRATION_EPISODES,
     Rates,
     at_task_physics,
+    duration_text,
     job_seconds,
     project,
     rates_from_bench,
+    remaining_seconds,
     simulate,
 )
 from introspect.experiments.bench.result import BenchResult, SweepFailure, SweepMeasure
+from introspect.experiments.jobs import SweepConfig
 from introspect.experiments.presets import PRESETS
 from introspect.experiments.sweep.plan import STEPS_PER_EPISODE, Job, VAESpec, plan
 from introspect.introspection.vae import VAEConfig
@@ -196,3 +202,63 @@ def test_a_fresh_learners_rate_is_modelled_at_the_experts_physics():
     # 1/800 s per step, of which 1/1600 physics: 0.625 ms overhead; at the expert's 1/1000 s physics: 1.625 ms
     assert at_task_physics(1000.0, 800.0, 1600.0) == pytest.approx(1 / 1.625e-3)
     assert at_task_physics(500.0, 800.0, 1600.0) < at_task_physics(1000.0, 800.0, 1600.0)
+
+
+# ----------------------------------------------------------------------------- what reproduce says as it starts
+@pytest.fixture()
+def calibrated(monkeypatch):
+    """The start line's calibration, replaced by fixed rates (counted: a refused sweep calibrates nothing)."""
+    calls = []
+
+    def measure(episodes):
+        calls.append(episodes)
+        return RATES
+
+    monkeypatch.setattr(experiment_jobs, "measure_rates", measure)
+    return calls
+
+
+def test_reproduce_says_the_preset_its_jobs_and_the_plans_projection_before_it_starts(calibrated, tmp_path):
+    line = experiment_jobs.starting_line(SweepConfig("quick", workers=2), tmp_path / "q")
+    quick, smoke = project(PRESETS["quick"], 2, RATES), project(PRESETS["smoke"], 2, RATES)
+    assert "\n" not in line and "the quick preset" in line and f"{quick.jobs} jobs on 2 workers" in line
+    assert f"projected {duration_text(quick.wall_seconds)} here" in line  # --plan's projection, at the same rates
+    assert f"--preset smoke, a wiring check, would take {duration_text(smoke.wall_seconds)}" in line
+    assert calibrated == [CALIBRATION_EPISODES]
+    line = experiment_jobs.starting_line(SweepConfig("smoke", workers=1), tmp_path / "s")
+    assert f"the smoke preset into {tmp_path / 's'}: {smoke.jobs} jobs on 1 worker," in line
+    assert "would take" not in line
+
+
+def test_a_resumed_sweep_is_projected_on_the_jobs_it_has_left():
+    jobs = plan(PRESETS["smoke"]).jobs
+    done = {j.key for j in jobs if j.kind.value in ("behaviours", "activations", "vae")}
+    full, left = remaining_seconds(PRESETS["smoke"], 2, RATES, set()), remaining_seconds(PRESETS["smoke"], 2, RATES,
+                                                                                          done)
+    assert full == project(PRESETS["smoke"], 2, RATES).wall_seconds and 0 < left < full
+    assert remaining_seconds(PRESETS["smoke"], 2, RATES, {j.key for j in jobs}) == 0
+
+
+def test_a_sweep_refused_is_refused_before_its_start_line_or_a_calibration(calibrated, tmp_path):
+    (tmp_path / "preset.json").write_text(json.dumps(asdict(PRESETS["smoke"])))
+    with pytest.raises(UsageError, match="holds a run of a different preset"):
+        experiment_jobs.starting_line(SweepConfig("quick", workers=2), tmp_path)
+    (tmp_path / "f").write_text("a file\n")
+    with pytest.raises(UsageError, match="not a folder"):
+        experiment_jobs.starting_line(SweepConfig("smoke", workers=2), tmp_path / "f")
+    assert calibrated == []
+
+
+def test_a_bare_reproduce_prints_its_start_line_on_stderr_before_it_starts(calibrated, monkeypatch, tmp_path, capsys):
+    """No preset given: the quick preset, said in one line before the sweep starts (here it is stopped at once)."""
+    def stopped(*args, **kw):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(experiment_jobs, "reproduce", stopped)
+    assert cli.main(["reproduce", "--out", str(tmp_path / "q"), "--workers", "2"]) == 130
+    out, err = capsys.readouterr()
+    first, *rest = err.splitlines()
+    assert out == "" and first.startswith(f"introspect reproduce: the quick preset into {tmp_path / 'q'}: ")
+    assert "projected" in first and len(rest) == 1 and "interrupted" in rest[0]
+    assert cli.main(["reproduce", "--out", str(tmp_path / "j"), "--workers", "2", "--json"]) == 130
+    assert "introspect reproduce: the" not in capsys.readouterr().err  # --json: nothing but the JSON

@@ -138,7 +138,7 @@ def _args_reproduce(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_reproduce(a: argparse.Namespace, config) -> None:
-    from introspect.experiments.jobs import format_projection, plan_sweep, reproduce
+    from introspect.experiments.jobs import ending_line, format_projection, plan_sweep, reproduce, starting_line
 
     if config.plan:
         projection = plan_sweep(config)
@@ -147,8 +147,10 @@ def cmd_reproduce(a: argparse.Namespace, config) -> None:
     if config.rates:
         raise UsageError("--rates is read only with --plan")
     out = a.out or Path("runs") / config.settings().name
-    emit(reproduce(config, out, progress=not a.json, command="introspect " + " ".join(sys.argv[1:])).to_json(),
-         a.json)
+    if not a.json:  # the preset, its jobs and their projection here: a user who wanted another can stop it now
+        print(starting_line(config, out), file=sys.stderr, flush=True)
+    outcome = reproduce(config, out, progress=not a.json, command="introspect " + " ".join(sys.argv[1:]))
+    print(json.dumps(outcome.to_json(), sort_keys=True) if a.json else ending_line(config, outcome))
 
 
 def _args_report(p: argparse.ArgumentParser) -> None:

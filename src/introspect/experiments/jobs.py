@@ -10,19 +10,26 @@ from pathlib import Path
 
 from introspect.errors import InUseError, UsageError
 from introspect.experiments.analysis.build import REPORTING, BuiltReport, build
+from introspect.experiments.analysis.report import REPORT_HTML, REPORT_MD, SUMMARY_JSON
+from introspect.experiments.analysis.report.numbers import WallTime
 from introspect.experiments.bench.measure import BenchConfig, measure_rates, run_bench
 from introspect.experiments.bench.projection import (
     CALIBRATION_EPISODES,
     Projection,
+    duration_text,
     format_projection,
     project,
     rates_from_bench,
+    remaining_seconds,
 )
 from introspect.experiments.bench.result import format_bench
-from introspect.experiments.presets import PRESET_FILE
-from introspect.experiments.sweep.engine import SweepConfig, SweepOutcome
+from introspect.experiments.presets import PRESET_FILE, PRESETS
+from introspect.experiments.sweep.engine import SweepConfig, SweepOutcome, complete
+from introspect.experiments.sweep.engine import _check_sweep_folder as check_sweep_folder  # the engine's own check
 from introspect.experiments.sweep.engine import reproduce as run_sweep
+from introspect.experiments.sweep.plan import plan
 from introspect.experiments.video import RenderConfig, render_episode
+from introspect.fileio import check_writable_dir
 from introspect.locks import DirectoryLock
 
 
@@ -37,6 +44,50 @@ def plan_sweep(config: SweepConfig) -> Projection:
     if not config.rates:
         p.rates = replace(rates, source=f"calibration, {time.perf_counter() - t:.0f} s")
     return p
+
+
+def starting_line(config: SweepConfig, out: str | Path) -> str:
+    """What ``introspect reproduce`` says before it starts: the preset, its jobs (those left, when resuming)
+    and ``--plan``'s projection of them on this machine (its calibration, a few seconds). The sweep's own
+    checks of its options and folder run first, so bad input is refused before a word or a calibration."""
+    config.validate()
+    preset = config.settings()
+    workers = config.workers or os.cpu_count() or 1
+    root = Path(out)
+    jobs = plan(preset).jobs
+    check_sweep_folder(root, preset, jobs)
+    check_writable_dir(root, "run folder")
+    with DirectoryLock(root):  # a sweep running there is refused now, not after this line
+        done = {j.key for j in jobs if complete(root, jobs, j)}
+    where = f"the {preset.name} preset into {root}"
+    if len(done) == len(jobs):
+        return f"introspect reproduce: {where}: all {len(jobs)} jobs are done; rebuilding the report"
+    rates = measure_rates(CALIBRATION_EPISODES)
+    left = f"{len(jobs) - len(done)} of {len(jobs)} jobs left" if done else f"{len(jobs)} jobs"
+    smoke = ""
+    if preset.name != "smoke" and not config.preset_file:
+        wiring = project(PRESETS["smoke"], workers, rates).wall_seconds
+        smoke = f"; --preset smoke, a wiring check, would take {duration_text(wiring)}"
+    return (f"introspect reproduce: {where}: {left} on {workers} worker{'s' * (workers != 1)}, projected "
+            f"{duration_text(remaining_seconds(preset, workers, rates, done))} here (reproduce --plan's estimate)"
+            f"{smoke}; Ctrl-C stops it, the same command resumes")
+
+
+def ending_line(config: SweepConfig, outcome: SweepOutcome[BuiltReport]) -> str:
+    """What ``introspect reproduce`` says when it has ended: its wall time, the plan's jobs done, failed and
+    skipped (what they needed failed), the runs the report left out, and where the report is."""
+    root = outcome.analysis.root
+    jobs = plan(config.settings()).jobs
+    done = sum(complete(root, jobs, j) for j in jobs)
+    failed, runs = len(outcome.failed_jobs), len(outcome.analysis.failed)
+    parts = [f"{done} of {len(jobs)} jobs done", f"{failed} failed (their faults are above and in the report)"
+             if failed else "none failed"]
+    if len(jobs) - done - failed > 0:
+        parts.append(f"{len(jobs) - done - failed} not run (what they needed failed)")
+    if runs:
+        parts.append(f"{runs} run{'s' * (runs != 1)} left out of the statistics")
+    return (f"Finished in {WallTime(outcome.wall_seconds)}: {', '.join(parts)}. The report is {root / REPORT_HTML} "
+            f"({REPORT_MD} and {SUMMARY_JSON}, its numbers, beside it).")
 
 
 def reproduce(config: SweepConfig, out: str | Path, progress: bool = True,
@@ -59,5 +110,5 @@ def report(root: str | Path, **kw) -> BuiltReport:
         raise UsageError(f"a sweep is running in {root}: report it when it has ended (its unfinished runs "
                          "are not failures)") from None
 
-__all__ = ["BenchConfig", "BuiltReport", "RenderConfig", "SweepConfig", "SweepOutcome", "format_bench",
-           "format_projection", "plan_sweep", "render_episode", "report", "reproduce", "run_bench"]
+__all__ = ["BenchConfig", "BuiltReport", "RenderConfig", "SweepConfig", "SweepOutcome", "ending_line", "format_bench",
+           "format_projection", "plan_sweep", "render_episode", "report", "reproduce", "run_bench", "starting_line"]

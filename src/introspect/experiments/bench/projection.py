@@ -14,7 +14,7 @@ do not step the env (VAE, t-SNE, video) take their cost model's seconds.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
@@ -163,11 +163,13 @@ def job_seconds(job: Job, rates: Rates) -> float:
     return job.expected_steps / STEP_RATE  # step-equivalents of the cost model's seconds
 
 
-def simulate(jobs: Sequence[Job], seconds: dict[str, float], workers: int) -> float:
+def simulate(jobs: Sequence[Job], seconds: dict[str, float], workers: int,
+             done: Collection[str] = frozenset()) -> float:
     """The wall time of the sweep's own scheduler (:func:`~.schedule.run_graph`) on these durations
-    and ``workers`` slots, in simulated time: nothing runs."""
+    and ``workers`` slots, in simulated time: nothing runs. ``done``: the keys of jobs already finished
+    (skipped, as the sweep skips them)."""
     clock = SimulatedLauncher(workers, lambda job: seconds[job.key])
-    run_graph(jobs, Path(), clock, is_done=lambda job: False)
+    run_graph(jobs, Path(), clock, is_done=lambda job: job.key in done)
     return clock.now
 
 
@@ -186,7 +188,15 @@ def project(preset: Preset, workers: int, rates: Rates) -> Projection:
     return p
 
 
-def _hms(seconds: float) -> str:
+def remaining_seconds(preset: Preset, workers: int, rates: Rates, done: Collection[str]) -> float:
+    """The projected wall time of the jobs of ``preset`` not in ``done`` (job keys) on ``workers`` workers:
+    what a sweep resumed with those finished has left."""
+    jobs = plan(preset).jobs
+    return simulate(jobs, {j.key: job_seconds(j, rates) for j in jobs}, workers, done)
+
+
+def duration_text(seconds: float) -> str:
+    """A projected time as ``--plan`` writes it: ``12.5 min``, ``1 h 05 min``."""
     m = round(seconds / 60)
     return f"{m // 60} h {m % 60:02d} min" if m >= 60 else f"{seconds / 60:.1f} min"
 
@@ -205,14 +215,15 @@ def format_projection(p: Projection) -> str:
              f"{'kind':14s} {'jobs':>5s} {'env steps':>12s} {'core time':>12s}"]
     for kind, t in p.by_kind.items():
         steps = f"{t.env_steps:,}" if t.env_steps else "-"
-        lines.append(f"{kind:14s} {t.jobs:5d} {steps:>12s} {_hms(t.core_seconds):>12s}")
+        lines.append(f"{kind:14s} {t.jobs:5d} {steps:>12s} {duration_text(t.core_seconds):>12s}")
     total = sum(t.core_seconds for t in p.by_kind.values())
-    lines.append(f"{'all':14s} {p.jobs:5d} {sum(t.env_steps for t in p.by_kind.values()):>12,} {_hms(total):>12s}")
+    steps_all = sum(t.env_steps for t in p.by_kind.values())
+    lines.append(f"{'all':14s} {p.jobs:5d} {steps_all:>12,} {duration_text(total):>12s}")
     lines.append(f"rates here, env steps/s on one core ({r.source}): physics {r.physics:.0f}, cloning {r.cloning:.0f}, "
                  f"recording {r.recording:.0f}, training {r.training_bbrl:.0f} (bbrl) / {r.training_vae:.0f} (VAE "
                  f"variants), evaluation {r.evaluation:.0f}")
-    lines.append(f"projected wall time on {p.workers} worker{'s' * (p.workers != 1)}: {_hms(p.wall_seconds)} "
-                 f"(its longest chain alone: {_hms(p.critical_path_seconds)}); assumes each worker has a core of "
-                 "its own at these rates")
+    lines.append(f"projected wall time on {p.workers} worker{'s' * (p.workers != 1)}: "
+                 f"{duration_text(p.wall_seconds)} (its longest chain alone: "
+                 f"{duration_text(p.critical_path_seconds)}); assumes each worker has a core of its own at these rates")
     return "\n".join(lines)
 
