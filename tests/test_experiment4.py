@@ -84,9 +84,9 @@ def test_an_older_sweep_folder_is_one_without_experiment_4(tmp_path):
     assert preset_from_dict(old).exp4_episodes == Preset().exp4_episodes  # a user's file: the defaults
     (tmp_path / PRESET_FILE).write_text(json.dumps(old))
     off = SMOKE.with_overrides(exp4_episodes=0)
-    engine._check_sweep_folder(tmp_path, off, plan(off).jobs)
+    engine.check_sweep_folder(tmp_path, off, plan(off).jobs)
     with pytest.raises(UsageError, match="exp4_episodes 0 \\(this command: 10\\)"):
-        engine._check_sweep_folder(tmp_path, SMOKE, plan(SMOKE).jobs)
+        engine.check_sweep_folder(tmp_path, SMOKE, plan(SMOKE).jobs)
 
 
 def test_the_tables_read_only_the_records_that_were_made(tmp_path):

@@ -24,8 +24,7 @@ from introspect.experiments.bench.projection import (
 )
 from introspect.experiments.bench.result import format_bench
 from introspect.experiments.presets import PRESET_FILE, PRESETS
-from introspect.experiments.sweep.engine import SweepConfig, SweepOutcome, complete
-from introspect.experiments.sweep.engine import _check_sweep_folder as check_sweep_folder  # the engine's own check
+from introspect.experiments.sweep.engine import SweepConfig, SweepOutcome, check_sweep_folder, complete
 from introspect.experiments.sweep.engine import reproduce as run_sweep
 from introspect.experiments.sweep.plan import plan
 from introspect.experiments.video import RenderConfig, render_episode

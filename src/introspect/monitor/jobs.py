@@ -28,7 +28,7 @@ from introspect.introspection.vae import VAE
 from introspect.loading import file_sha256
 from introspect.monitor.figure import FigureEpisodes, plot_traces
 from introspect.monitor.play import play_monitored
-from introspect.monitor.predict import CI_LEVEL, MAX_ITER
+from introspect.monitor.predict import INTERVAL, MAX_ITER
 from introspect.monitor.records import FIXED_ORDER, MonitorProvenance, MonitorRecord, load_record, save_record
 from introspect.monitor.tables import tables_markdown
 from introspect.monitor.tasks import (
@@ -209,7 +209,7 @@ def predict_state(monitor_outputs: Sequence[str | Path], out: str | Path, config
     with threadpool_limits(limits=1):
         tables = _tables(records, config, say)
     result = StateTables(tables=tables, records=[r.provenance for r in records], folds=config.folds,
-                         seed=config.seed, permuted=config.permuted, ci=f"{CI_LEVEL:.0%} t-interval over the folds",
+                         seed=config.seed, permuted=config.permuted, ci=INTERVAL,
                          classifier=f"StandardScaler + LogisticRegression(class_weight='balanced', "
                                     f"max_iter={MAX_ITER}, random_state={config.seed})")
     with protect_inputs(inputs):

@@ -127,7 +127,7 @@ def _preset_difference(old: dict, new: dict) -> str:
         (f" and {len(diff) - 6} more" if len(diff) > 6 else "")
 
 
-def _check_sweep_folder(root: Path, preset: Preset, jobs: Sequence[Job]) -> None:
+def check_sweep_folder(root: Path, preset: Preset, jobs: Sequence[Job]) -> None:
     """``root`` is absent, empty, or holds a sweep of exactly this preset (and its overrides)."""
     try:
         if root.exists() and not root.is_dir():
@@ -325,12 +325,12 @@ def reproduce(config: SweepConfig, out: str | Path, analysis: SweepAnalysis[R], 
     root = Path(out)
     planned = plan(preset)  # the sweep's one plan: every step below reads it
     jobs = planned.jobs
-    _check_sweep_folder(root, preset, jobs)
+    check_sweep_folder(root, preset, jobs)
     check_writable_dir(root, "run folder")
 
     start = time.time()
     with signals.sigterm_as_interrupt(), DirectoryLock(root):
-        _check_sweep_folder(root, preset, jobs)  # again, under the lock
+        check_sweep_folder(root, preset, jobs)  # again, under the lock
         atomic_write_json(SweepLayout(root).preset, asdict(preset))
         done_before = [j for j in jobs if complete(root, jobs, j)]
         launcher = make_launcher(config.backend, workers, config.ray_address)
