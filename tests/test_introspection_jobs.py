@@ -21,6 +21,7 @@ from introspect.introspection.jobs import (
     RecordingConfig,
     TsneConfig,
     TsneOutputs,
+    collapse_warning,
     collect_activations,
     train_vae_job,
     tsne_job,
@@ -260,3 +261,18 @@ def test_train_vae_and_tsne_take_any_recorded_width(tmp_path, capsys):
     np.savez(wide, activations=np.concatenate([acts, acts], axis=1), labels=labels, episodes=episodes)
     with pytest.raises(UsageError, match="reads 64 activations"):
         tsne_job(wide, tmp_path / "v.pt", tmp_path / "t2.png", TsneConfig())
+
+
+def test_the_collapse_warning_reads_the_reconstruction_too():
+    """Few active units that reconstruct the data well are a small latent, not an empty one; a VAE worse than
+    the mean is said to be, collapsed or not."""
+    few = dict(latent=50, active_units=4, threshold=0.01, collapsed=True)
+    good = collapse_warning(VaeHealth(**few, recon_r2=0.994), "VAE v.pt")
+    assert good.startswith("note:") and "R² 0.994" in good and "no information" not in good
+    empty = collapse_warning(VaeHealth(**few, recon_r2=0.2), "VAE v.pt")
+    assert empty.startswith("warning:") and "posterior has collapsed" in empty and "R² 0.200" in empty
+    worse = collapse_warning(VaeHealth(latent=50, active_units=30, threshold=0.01, collapsed=False,
+                                       recon_r2=-1.8), "VAE v.pt")
+    assert worse.startswith("warning:") and "worse than predicting the mean" in worse
+    assert collapse_warning(VaeHealth(latent=50, active_units=30, threshold=0.01, collapsed=False,
+                                      recon_r2=0.5), "VAE v.pt") is None

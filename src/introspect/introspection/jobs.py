@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import sys
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -35,7 +36,7 @@ from introspect.fileio import (
 )
 from introspect.introspection.checkpoint import CKPT_KEYS, CheckpointError
 from introspect.introspection.dataset import ActivationDataset, RecordingDriver, claim_dataset_output, load_dataset
-from introspect.introspection.health import vae_health
+from introspect.introspection.health import reconstructs_worse_than_mean, vae_health
 from introspect.introspection.io import (
     BehavioursUsed,
     VaeOutputs,
@@ -122,13 +123,25 @@ def collect_activations(behaviours: ReactiveNet | str | Path | None, out: str | 
                            out=str(out))
 
 
+RECONSTRUCTS_WELL_R2 = 0.9  # few active units that still reconstruct this much of the data do carry it
+
+
 def collapse_warning(health: VaeHealth, what: str) -> str | None:
-    """One line saying a VAE's latent is (nearly) empty, or None."""
+    """One line saying a VAE's latent is (nearly) empty, read together with its reconstruction R² (few active
+    units that reconstruct the data well still carry it), or that it reconstructs worse than the mean; None
+    if neither."""
+    r2 = health.recon_r2
+    r2_text = f"reconstruction R² {r2:.3f}" if isinstance(r2, float) and math.isfinite(r2) else "no R² recorded"
+    worse = (f"it reconstructs its data worse than predicting the mean ({r2_text})"
+             if reconstructs_worse_than_mean(health) else "")
     if not health.collapsed:
-        return None
-    return (f"warning: {what} has {health.active_units} of {health.latent} active latent units "
-            f"(Var E[z|x] > {health.threshold}): its posterior has collapsed and the internal state "
-            "carries (almost) no information")
+        return f"warning: {what}: {worse}" if worse else None
+    units = (f"{what} has {health.active_units} of {health.latent} active latent units "
+             f"(Var E[z|x] > {health.threshold})")
+    if isinstance(r2, float) and r2 >= RECONSTRUCTS_WELL_R2:
+        return f"note: {units}, but they reconstruct the data ({r2_text}): a small latent, not an empty one"
+    return (f"warning: {units}: its posterior has collapsed and the internal state carries (almost) no "
+            f"information ({worse or r2_text})")
 
 
 VAE_HEADER = ["epoch", "train_loss", "val_loss"]
