@@ -16,7 +16,7 @@ from introspect.behaviours.driver import HeadsDriver, HeadsLanes
 from introspect.behaviours.io import load_behaviours
 from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
 from introspect.env.jobs import EvaluationConfig
-from introspect.env.options import EnvOptions, check_env, cross_env_option
+from introspect.env.options import EnvOptions, check_behaviours_env, cross_env_option
 from introspect.env.runner import (
     BEHAVIOUR_EVAL_STREAM,
     LOCKSTEP_LANES,
@@ -60,7 +60,7 @@ def evaluate_behaviours(behaviours: ReactiveNet | str | Path | None, config: Beh
     ``behaviours``: the network, or where to load it from (None: the shipped behaviours)."""
     config.validate()
     net = behaviours if isinstance(behaviours, ReactiveNet) else load_behaviours(behaviours)
-    check_env("behaviours", net.env_options(), EnvOptions.of(config), config.cross_env)
+    check_behaviours_env(net.env_options(), EnvOptions.of(config), config.cross_env)
     torch.set_num_threads(1)
     policy = FrozenPolicy(net)
     if config.sequential:

@@ -10,7 +10,7 @@ from introspect.choreographer.config import ChoreographerConfig
 from introspect.choreographer.diagnostics import FEDiagnostics, FEDiagnosticsConfig, fe_diagnostics
 from introspect.choreographer.records import SHIPPED, Provenance, RunResult
 from introspect.choreographer.train import train_choreographer
-from introspect.env.options import GYMNASIUM, EnvOptions, check_env
+from introspect.env.options import GYMNASIUM, EnvOptions, check_behaviours_env, check_vae_env
 from introspect.errors import UsageError
 from introspect.introspection.io import behaviours_used, load_vae_file, vae_info
 
@@ -41,14 +41,14 @@ def run_choreographer(
                          "from is part of the run's identity (a resumed run must use the same one)")
     net = behaviours if isinstance(behaviours, ReactiveNet) else load_behaviours(behaviours)
     env = EnvOptions.of(config)
-    check_env("behaviours", net.env_options(), env, config.cross_env)
+    check_behaviours_env(net.env_options(), env, config.cross_env)
     # the VAE must be of these behaviours: named by their file, or an in-memory network's by its provenance
     name = behaviours_file(behaviours) if not isinstance(behaviours, ReactiveNet) else \
         provenance.behaviours if provenance is not None and provenance.behaviours != SHIPPED else None
     encoder = load_vae_file(vae, behaviours_used(net, name)) if vae is not None else None
     if vae is not None:  # an internal state is the VAE's reading of its own environment: no crossing
         info = vae_info(vae)
-        check_env(f"VAE {vae}", info.recorded_env() if info is not None else GYMNASIUM, env)
+        check_vae_env(str(vae), info.recorded_env() if info is not None else GYMNASIUM, env)
     if provenance is None:
         provenance = Provenance(str(behaviours) if behaviours else SHIPPED, str(vae) if vae else None)
     return train_choreographer(config, out, net, encoder, progress=progress, provenance=provenance)

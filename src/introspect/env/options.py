@@ -68,17 +68,24 @@ def env_mismatch(what: str, made_on: EnvOptions, used_on: EnvOptions) -> str | N
     """One line naming the difference if ``what`` (made on ``made_on``) is used on another environment."""
     if made_on == used_on:
         return None
-    return (f"{what} {'were' if what.endswith('s') else 'was'} made on another environment "
-            f"({made_on.describe()}) than this one ({used_on.describe()}): pass --goal {made_on.goal} "
-            f"--block-yaw {made_on.block_yaw}")
+    return (f"{what}: made on another environment ({made_on.describe()}) than this one "
+            f"({used_on.describe()}): pass --goal {made_on.goal} --block-yaw {made_on.block_yaw}")
 
 
-def check_env(what: str, made_on: EnvOptions, used_on: EnvOptions, cross_env: bool = False) -> None:
-    """UsageError (exit 2, one line) if ``what`` is used on another environment than it was made on, unless
-    ``cross_env`` (a diagnostic that asks for exactly that; only behaviours allow it)."""
-    problem = None if cross_env else env_mismatch(what, made_on, used_on)
+def check_behaviours_env(made_on: EnvOptions, used_on: EnvOptions, cross_env: bool) -> None:
+    """UsageError (exit 2, one line) if behaviours cloned on ``made_on`` are played on ``used_on``, unless
+    ``cross_env``: the diagnostic that asks for exactly that."""
+    problem = None if cross_env else env_mismatch("behaviours", made_on, used_on)
     if problem is not None:
-        raise UsageError(problem + (" (or --cross-env, to play them there on purpose)" if what == "behaviours" else ""))
+        raise UsageError(problem + " (or --cross-env, to play them there on purpose)")
+
+
+def check_vae_env(vae: str, made_on: EnvOptions, used_on: EnvOptions) -> None:
+    """UsageError (exit 2, one line) if the VAE ``vae``, recorded on ``made_on``, is read on ``used_on``: an
+    internal state is the VAE's reading of its own environment, so there is no crossing."""
+    problem = env_mismatch(f"VAE {vae}", made_on, used_on)
+    if problem is not None:
+        raise UsageError(problem)
 
 
 def cross_env_option() -> Any:

@@ -20,7 +20,7 @@ from introspect.behaviours.networks import FrozenPolicy
 from introspect.choreographer.config import read_run_config
 from introspect.choreographer.train import ChoreographerDriver
 from introspect.choreographer.trained import trained_driver
-from introspect.env.options import EnvOptions, check_env
+from introspect.env.options import EnvOptions, check_behaviours_env
 from introspect.env.runner import BEHAVIOURS, EVAL_SEED, EVAL_STREAM, HOLD, PHASES, EpisodeRunner, EpisodeSeed, make_env
 from introspect.errors import UsageError
 from introspect.fileio import atomic_write_bytes, claim_outputs, protect_inputs
@@ -65,7 +65,7 @@ def render_episode(out: str | Path, run_dir: str | Path | None = None, behaviour
     env_options = policy.env  # a run plays where it was trained; the heads alone, where they were cloned
     if run is not None:
         env_options = EnvOptions.of(run)
-        check_env("behaviours", policy.env, env_options, run.cross_env)
+        check_behaviours_env(policy.env, env_options, run.cross_env)
     env = make_env(env_options, render_mode="rgb_array", width=size[0], height=size[1])
     runner = EpisodeRunner(env, run.noise if run is not None else 0.0, policy.approach_input_offset)
     frames: list[Image.Image] = []

@@ -19,7 +19,7 @@ from introspect.choreographer.config import read_run_config
 from introspect.choreographer.records import SHIPPED
 from introspect.choreographer.trained import trained_driver
 from introspect.env import BEHAVIOURS
-from introspect.env.options import GYMNASIUM, EnvOptions, check_env
+from introspect.env.options import GYMNASIUM, EnvOptions, check_behaviours_env, check_vae_env
 from introspect.env.runner import MONITOR_STREAM
 from introspect.errors import UsageError
 from introspect.fileio import atomic_write_json, atomic_write_text, check_target, claim_outputs, protect_inputs
@@ -124,9 +124,9 @@ def monitor(out: str | Path, vae: str | Path, config: MonitorConfig, behaviours:
     # a run plays where it was trained, the heads alone where they were cloned; the VAE read its own env
     env = policy.env if run_config is None else EnvOptions.of(run_config)
     if run_config is not None:
-        check_env("behaviours", policy.env, env, run_config.cross_env)
+        check_behaviours_env(policy.env, env, run_config.cross_env)
     info = vae_info(vae)
-    check_env(f"VAE {vae}", info.recorded_env() if info is not None else GYMNASIUM, env)
+    check_vae_env(str(vae), info.recorded_env() if info is not None else GYMNASIUM, env)
     provenance = MonitorProvenance(
         controller=label or (FIXED_ORDER if run_dir is None else str(run_dir)),
         variant="" if run_config is None else run_config.variant,
