@@ -24,14 +24,14 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
-from introspect.behaviours.io import load_behaviours  # noqa: E402 -- after the path to src
-from introspect.behaviours.networks import FrozenPolicy  # noqa: E402 -- after the path to src
-from introspect.choreographer.actor_critic import ActorCritic  # noqa: E402 -- after the path to src
-from introspect.choreographer.readouts import FeatureReadout  # noqa: E402 -- after the path to src
-from introspect.choreographer.train import ChoreographerDriver  # noqa: E402 -- after the path to src
-from introspect.env import BEHAVIOURS  # noqa: E402 -- after the path to src
-from introspect.env.expert import ExpertDriver  # noqa: E402 -- after the path to src
-from introspect.env.runner import EpisodeRunner, EpisodeSeed, make_env  # noqa: E402 -- after the path to src
+from introspect.behaviours.io import load_behaviours
+from introspect.behaviours.networks import FrozenPolicy
+from introspect.choreographer.actor_critic import ActorCritic
+from introspect.choreographer.readouts import FeatureReadout
+from introspect.choreographer.train import ChoreographerDriver
+from introspect.env import BEHAVIOURS
+from introspect.env.expert import ExpertDriver
+from introspect.env.runner import EpisodeRunner, EpisodeSeed, make_env
 
 SEED = 123
 

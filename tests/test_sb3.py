@@ -9,12 +9,12 @@ import torch
 
 pytest.importorskip("stable_baselines3")
 
-from gymnasium.utils.env_checker import check_env  # noqa: E402 -- after the importorskip
-from stable_baselines3 import PPO  # noqa: E402 -- after the importorskip
+from gymnasium.utils.env_checker import check_env
+from stable_baselines3 import PPO
 
-from introspect.errors import UsageError  # noqa: E402 -- after the importorskip
-from introspect.introspection import VAEConfig, load_vae, train_vae, vae_health  # noqa: E402 -- after the importorskip
-from introspect.introspection.sb3 import (  # noqa: E402 -- after the importorskip
+from introspect.errors import UsageError
+from introspect.introspection import VAEConfig, load_vae, train_vae, vae_health
+from introspect.introspection.sb3 import (
     SB3_VARIANTS,
     InternalStateObservation,
     policy_layers,

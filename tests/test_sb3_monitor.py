@@ -13,7 +13,7 @@ import torch
 
 pytest.importorskip("stable_baselines3")
 
-from introspect.monitor.predict import AUROC, BALANCED_ACCURACY, cross_validated, grouped_folds  # noqa: E402 -- after the importorskip
+from introspect.monitor.predict import AUROC, BALANCED_ACCURACY, cross_validated, grouped_folds
 
 ROOT = Path(__file__).resolve().parents[1]
 FOLDS = 2

@@ -5,10 +5,10 @@ import os
 # Headless by default: offscreen rendering through EGL works on CPU-only machines.
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import contextlib  # noqa: E402 -- MUJOCO_GL is set before any import
-import io  # noqa: E402 -- as above
+import contextlib  # MUJOCO_GL is set before any import
+import io
 
-from introspect.signals import ctrl_c_deferred  # noqa: E402  (stdlib only: before the heavy imports)
+from introspect.signals import ctrl_c_deferred  # stdlib only: before the heavy imports
 
 with ctrl_c_deferred():
     # Gymnasium loads gymnasium_robotics as a plugin on import, which prints a notice
@@ -16,7 +16,7 @@ with ctrl_c_deferred():
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
         import gymnasium  # noqa: F401 -- imported for its plugin side effect, with its notice silenced
 
-    from introspect.env import ENV_ID, register_envs  # noqa: E402 -- after gymnasium, with Ctrl-C deferred
+    from introspect.env import ENV_ID, register_envs  # after gymnasium, with Ctrl-C deferred
 
     register_envs()
 

@@ -381,7 +381,7 @@ def _run(argv: list[str] | None) -> int:
     except OSError as exc:
         status, line = os_error_line(exc)
         return _fail(command, "failed" if status == 1 else "error", line, status)
-    except Exception as exc:  # noqa: BLE001 -- a bug: one line (INTROSPECT_TRACEBACK=1 shows the traceback)
+    except Exception as exc:  # a bug: one line (INTROSPECT_TRACEBACK=1 shows the traceback)
         if signals.RECEIVED:  # an interrupt surfaced as another error (e.g. during an import)
             signum = signals.RECEIVED[-1]
             return _fail(command, "interrupted", "run the same command again to resume", 128 + signum)

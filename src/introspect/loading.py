@@ -68,7 +68,7 @@ def safe_torch_load(path: str | os.PathLike, what: str = "checkpoint") -> Any:
         if exc.errno in MACHINE_ERRNOS:
             raise os_fault(exc, f"read the {what}", path) from None
         raise UsageError(f"{what} {path} is not a valid weights-only torch file ({exc})") from None
-    except Exception as exc:  # unpickling refused, truncated zip, not a torch file...
+    except Exception as exc:  # noqa: BLE001 -- unpickling refused, truncated zip, not a torch file...
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise UsageError(f"{what} {path} is not a valid weights-only torch file ({msg[:160]})") from None
 

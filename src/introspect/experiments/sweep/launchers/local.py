@@ -141,7 +141,7 @@ class LocalLauncher:
             job = self.running.pop(f)
             try:
                 out.append((job, f.result()))
-            except Exception as exc:  # a worker died (OOM, a crash in native code): that job failed
+            except Exception as exc:  # noqa: BLE001 -- a worker died (OOM, a crash in native code): that job failed
                 out.append((job, worker_died(job, exc)))
         return out
 

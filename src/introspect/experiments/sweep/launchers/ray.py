@@ -116,7 +116,7 @@ class RayLauncher:
             job, root = self.running.pop(ref)
             try:
                 returned, files = self.ray.get(ref)
-            except Exception as exc:  # the task's worker died
+            except Exception as exc:  # noqa: BLE001 -- the task's worker died
                 returned, files = worker_died(job, exc), {}
             # the done-file last: a kill in between leaves a run that is redone, never a half one
             for rel in sorted(files, key=lambda r: r == job.done_file):
