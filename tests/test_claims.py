@@ -129,7 +129,7 @@ def test_a_mostly_locked_bbrl_gets_no_agree_on_any_bbrl_row():
     exp2["welch_vs_bbrl"] = {v: {"p": 0.001, "t": 5.0, "n_a": 10, "n_b": 10, "mean_a": 0.8, "mean_b": 0.25}
                              for v in variants if v != "bbrl"}
     exp3 = []
-    for noise in claims.EXP3_LEVELS:
+    for noise in claims.EXP3_NOISE:
         vs = {"bbrl": _outcomes(_group(None, curve=[0.2] * 11, final=0.2), 6)}
         vs.update({v: _outcomes(_group(600, curve=curve, final=0.95), 0) for v in claims.EXP3_VARIANTS})
         exp3.append(_block(noise, vs, final_gain={v: 0.7 for v in claims.EXP3_VARIANTS}))

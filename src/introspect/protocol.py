@@ -7,3 +7,5 @@ VAE_EPOCHS = 100  # VAE training epochs
 TRAINING_EPISODES = 2000  # choreographer training episodes per run
 EVAL_EVERY = 100  # choreographer training episodes between evaluations
 EVAL_EPISODES = 100  # episodes per evaluation
+LATENT = 50  # the VAE's latent size: the internal state's dimension
+EXP3_NOISE = (0.05, 0.10)  # experiment 3's sensor-noise levels

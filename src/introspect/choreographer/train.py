@@ -37,6 +37,7 @@ from introspect.choreographer.records import (
     read_run_result,
     run_identity,
 )
+from introspect.choreographer.reward import outcome_reward, phase_reward
 from introspect.env import BEHAVIOURS
 from introspect.env.fetch_rot import FetchPickAndPlaceRotEnv
 from introspect.env.options import EnvOptions
@@ -123,12 +124,12 @@ class ChoreographerDriver(HeadsDriver):
 
     def end_phase(self, phase: int, completed: bool) -> None:
         if phase < RETRACT:  # approach and grasp: did the phase finish before the step limit?
-            self.rewards.append(1.0 if completed else -1.0)
+            self.rewards.append(phase_reward(completed))
 
     def end_episode(self, result: EpisodeResult) -> None:
         # the retract decision was made (always, by the reference rule): the outcome
         if len(self.choices) == len(BEHAVIOURS):
-            self.rewards.append(1.0 if result.success else -1.0)
+            self.rewards.append(outcome_reward(result.success))
 
 
 def _fmt(x: float) -> str:

@@ -16,6 +16,7 @@ from introspect.protocol import (
     CLONING_EPISODES,
     EVAL_EPISODES,
     EVAL_EVERY,
+    EXP3_NOISE,
     RECORDED_EPISODES,
     TRAINING_EPISODES,
     VAE_EPOCHS,
@@ -52,7 +53,7 @@ class Preset(Config):
     exp2_variants: tuple[str, ...] = option(VARIANTS, "experiment 2: variants", choices=VARIANTS, label="variant")
     exp3_seeds: int = option(5, "experiment 3: seeds per variant and noise level (0: skip)", low=0, high=MAX_SEEDS,
                              why=SEEDS_WHY)
-    exp3_noise: tuple[float, ...] = option((0.05, 0.10), "experiment 3: noise levels", low=0.0, high=1.0)
+    exp3_noise: tuple[float, ...] = option(EXP3_NOISE, "experiment 3: noise levels", low=0.0, high=1.0)
     exp3_variants: tuple[str, ...] = option(("bbrl", "means_fe", "means", "means_logvar"),
                                             "experiment 3: variants (the paper drops 2D)", choices=VARIANTS,
                                             label="variant")
@@ -165,9 +166,8 @@ PRESETS: dict[str, Preset] = {
     # episodes per run (3 seeds x 6 variants, the scaling control included; 2 seeds x 4 variants x 2 noise
     # levels), evaluation of 10 episodes every 100; 300 recorded episodes and a 50-epoch VAE per noise
     # level (the reference's file is its 46-epoch state); experiment 4 at 200 monitored episodes per record.
-    # Fewer seeds than the paper widen every CI. `--plan` projects about 25 min on a 2-core AMD EPYC at
-    # ~2 070 raw env steps/s per core; without experiment 4 a quiet one ran it in 16 min at ~2 470, and
-    # needs about 59 min at ~755 (docs/measurements.md).
+    # Fewer seeds than the paper widen every CI. `--plan` projects its wall time on this machine; measured
+    # times are in docs/measurements.md.
     "quick": Preset(
         name="quick", train_behaviours=False, activation_episodes=300, vae_epochs=50, exp2_seeds=3,
         exp3_seeds=2, episodes=2000, eval_every=100, eval_episodes=10, tsne_points=2000,

@@ -19,7 +19,7 @@ from introspect.introspection.checkpoint import CheckpointError, checkpoint_prob
 from introspect.introspection.records import EpochLog
 from introspect.loading import state_dict_problem
 from introspect.options import Config, flag_of, lr_option, option, seed_option
-from introspect.protocol import VAE_EPOCHS
+from introspect.protocol import LATENT, VAE_EPOCHS
 
 KL_REDUCTIONS = ("sum", "mean", "batchmean")
 MAX_EPOCHS = 1_000_000
@@ -40,7 +40,7 @@ class VAEConfig(Config):
     val_fraction: float = option(0.2, "share of *episodes* held out for validation (paper: 80/20)", low=0.01,
                                  high=0.99)
     seed: int = seed_option(0, "seed of init (torch.manual_seed), episode split, shuffling and sampling")
-    latent: int = option(50, "latent size (paper); the architecture check expects 50", cli=False)
+    latent: int = option(LATENT, f"latent size (paper); the architecture check expects {LATENT}", cli=False)
     kl_reduction: str = option("sum", "sum: MSE and KL summed per row, batch-averaged (the reference's ELBO)",
                                choices=KL_REDUCTIONS)
     standardize: bool = option(True, "train on raw activations (an ablation: the posterior collapses, 0 active "
@@ -79,7 +79,7 @@ class VAE(nn.Module):
     cannot reach standardised values below -1).
     """
 
-    def __init__(self, input_dim: int = INPUT_DIM, latent: int = 50) -> None:
+    def __init__(self, input_dim: int = INPUT_DIM, latent: int = LATENT) -> None:
         super().__init__()
         self.input_dim = input_dim
         self.latent = latent
@@ -353,7 +353,7 @@ def _state_dict_sizes(state_dict: Mapping[str, Any]) -> tuple[int, int]:
     """(input_dim, latent) of the VAE a state dict holds; the defaults where it does not say."""
     enc1, mean = state_dict.get("enc1.weight"), state_dict.get("mean.weight")
     input_dim = enc1.shape[1] if isinstance(enc1, torch.Tensor) and enc1.ndim == 2 and enc1.shape[1] > 0 else INPUT_DIM
-    latent = mean.shape[0] if isinstance(mean, torch.Tensor) and mean.ndim == 2 and mean.shape[0] > 0 else 50
+    latent = mean.shape[0] if isinstance(mean, torch.Tensor) and mean.ndim == 2 and mean.shape[0] > 0 else LATENT
     return int(input_dim), int(latent)
 
 

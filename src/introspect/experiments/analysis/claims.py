@@ -49,12 +49,12 @@ from introspect.experiments.analysis.rules import (
 from introspect.experiments.analysis.scale import preset_that_tells, scale_of, told_by_text
 from introspect.experiments.analysis.stats import EPS
 from introspect.experiments.analysis.summary import BASELINE, CONTROL, SweepSummary
+from introspect.protocol import EXP3_NOISE
 from introspect.records import JSONRecord, to_jsonable
 
 __all__ = ["CLAIMS", "Claim", "ClaimRow", "ControlGain", "Judgement", "control_gains", "evaluate_claims", "judge"]
 
 EXP3_VARIANTS = ("means_fe", "means", "means_logvar")  # the paper omits 2D under noise
-EXP3_LEVELS = (0.05, 0.10)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -168,7 +168,7 @@ CLAIMS: tuple[Claim, ...] = (
             ours=welch_p(v), rule=significant_and_higher(0.05), variants=(v, "bbrl"), vs_bbrl=True)
       for v, p in (("means_fe", 0.0259), ("means_logvar", 0.0119))),
     # experiment 3 (section "Experiment 3"), per noise level and variant: faster, higher throughout, final
-    *(c for noise in EXP3_LEVELS for c in _exp3_rows(noise)),
+    *(c for noise in EXP3_NOISE for c in _exp3_rows(noise)),
 )
 
 
