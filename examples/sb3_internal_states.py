@@ -183,7 +183,7 @@ def main(args: Args) -> None:
     )
     from introspect.introspection import VAEConfig, load_vae, train_vae, vae_health
     from introspect.introspection.sb3 import record_sb3_activations
-    from introspect.introspection.vae import split_by_episode
+    from introspect.introspection.vae_training import split_by_episode
 
     start = time.perf_counter()
     torch.set_num_threads(args.threads)

@@ -31,7 +31,8 @@ from introspect.choreographer.readouts import FeatureReadout
 from introspect.choreographer.train import ChoreographerDriver
 from introspect.env import BEHAVIOURS
 from introspect.env.expert import ExpertDriver
-from introspect.env.runner import EpisodeRunner, EpisodeSeed, make_env
+from introspect.env.runner import EpisodeRunner, make_env
+from introspect.env.seeds import EpisodeSeed
 
 SEED = 123
 

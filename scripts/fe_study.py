@@ -20,7 +20,7 @@ The FEs (``scripts/fe_draws.py`` clones and diagnoses them):
 - ``converged``: the draw stopped by the stated convergence criterion (the reference's "until converged"),
   when it is valid and neither of those two.
 
-``python scripts/fe_study.py headline A B`` compares two ``reproduce`` sweeps of experiment 2 on two FEs
+``python scripts/fe_headline.py A B --commit C`` compares two ``reproduce`` sweeps of experiment 2 on two FEs
 (``scripts/presets/``): each variant's gain over BBRL and over the scaling control.
 
 Runs go to ``runs/fe-study/<fe>/seed_<s>``, seed-major (seed 0 on every FE, then seed 1, ...), so a
@@ -47,12 +47,8 @@ from doc_section import check_commit, write_section
 from fe_draws import DIAGNOSTICS, ROOT, SHIPPED, VALID_SUCCESS
 from fe_draws import RUNS as DRAWS
 from fe_draws import table as draws_table
-from introspect.experiments.analysis.report import SUMMARY_JSON
 from introspect.experiments.analysis.results import load_run
 from introspect.experiments.analysis.summarize import summarize_group
-from introspect.experiments.analysis.summary import Difference, GroupSummary, SweepSummary, Welch
-from introspect.experiments.presets import PRESET_FILE
-from introspect.loading import read_json
 
 RUNS = ROOT / "runs" / "fe-study"
 DOC = ROOT / "docs" / "baseline.md"
@@ -317,74 +313,6 @@ def table(commit: str) -> None:
 
 
 # ----------------------------------------------------------------------------- does the headline survive?
-HEAD_START, HEAD_END = "<!-- fe_study.py headline: start -->", "<!-- fe_study.py headline: end -->"
-
-
-def _ci_pp(d: Difference) -> str:
-    lo, hi = d.ci if len(d.ci) == 2 else (None, None)
-    if d.diff is None or lo is None or hi is None:
-        return "-"
-    return f"{100 * d.diff:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}]"
-
-
-def _p(w: Welch | None) -> str:
-    return "-" if w is None or w.p is None else _fmt_p(w.p)
-
-
-def headline(sweeps: list[Path], commit: str) -> None:
-    """Experiment 2 of each sweep (one FE each): every variant's mean success, its gain over BBRL and over
-    the scaling control (percentage points, bootstrap 95 % CI, Welch's p), into docs/baseline.md."""
-    lines = ["## Does the headline survive another FE?", "",
-             "Experiment 2 on each FE, its VAE recorded and trained on that FE's own activations, with the real "
-             f"CLI (`introspect reproduce --preset-file scripts/presets/NAME.json --out runs/NAME`, commit {commit}). "
-             "Gains are in percentage points of mean success over training, with their bootstrap 95 % CI and "
-             "Welch's p.", ""]
-    for root in sweeps:
-        summary = SweepSummary.from_json(read_json(root / SUMMARY_JSON, "summary"))
-        preset = read_json(root / PRESET_FILE, "preset")
-        e2 = summary.experiment2
-        if e2 is None:
-            sys.exit(f"fe_study.py: {root} has no experiment 2")
-        bbrl = e2.variants["bbrl"]
-        lo, hi = clopper_pearson(bbrl.seed_outcomes.reached, bbrl.n_seeds)
-        cloned = (f"behaviours cloned for {' / '.join(map(str, preset['behaviour_episodes']))} episodes"
-                  if preset["train_behaviours"] else "the shipped behaviours")
-        sizes = (f"{preset['exp2_seeds']} seeds × {preset['episodes']} episodes, evaluation of "
-                 f"{preset['eval_episodes']} episodes every {preset['eval_every']}, VAE on "
-                 f"{preset['activation_episodes']} recorded episodes × {preset['vae_epochs']} epochs")
-        lines += [f"**{preset['name']}** ({cloned}; {sizes}): BBRL learned in {bbrl.seed_outcomes.reached} of "
-                  f"{bbrl.n_seeds} seeds [{lo:.2f}, {hi:.2f}], {bbrl.seed_outcomes.locked} locked; its mean curve "
-                  f"at 1 000 / 2 000: {_curve_at(bbrl, 1000)} / {_curve_at(bbrl, 2000)}.", "",
-                  "| variant | mean success | learned | gain over BBRL | Welch p | gain over the control | Welch p |",
-                  "|---|---|---|---|---|---|---|"]
-        for v, g in e2.variants.items():
-            ms = g.mean_success
-            over_b = e2.differences_vs_bbrl.get(v)
-            over_c = e2.differences_vs_bbrl_scaled.get(v)
-            lines.append(f"| {v} | {100 * (ms.mean or 0):.1f} % | {g.seed_outcomes.reached}/{g.n_seeds} | "
-                         f"{_ci_pp(over_b.mean_success_gain) if over_b else '-'} | {_p(e2.welch_vs_bbrl.get(v))} | "
-                         f"{_ci_pp(over_c.mean_success_gain) if over_c else '-'} | "
-                         f"{_p(e2.welch_vs_bbrl_scaled.get(v))} |")
-        lines.append("")
-    section = "\n".join([HEAD_START, *lines, HEAD_END])
-    old = DOC.read_text()
-    if HEAD_START in old and HEAD_END in old:
-        head, rest = old.split(HEAD_START, 1)
-        new = head + section + rest.split(HEAD_END, 1)[1]
-    else:
-        new = old.rstrip("\n") + "\n\n" + section + "\n"
-    tmp = DOC.with_suffix(".md.tmp")
-    tmp.write_text(new)
-    os.replace(tmp, DOC)
-    print(_rel(DOC))
-
-
-def _curve_at(g: GroupSummary, episode: int) -> str:
-    eps = list(g.eval_episodes)
-    v = g.success_mean[eps.index(episode)] if episode in eps else None
-    return "-" if v is None else f"{v:.2f}"
-
-
 # ----------------------------------------------------------------------------- carrying across a stop
 KEEP_RUN = ("config.json", "eval.csv", "train.csv", "result.json")  # what the table reads; no model, no TensorBoard
 
@@ -429,9 +357,6 @@ def main() -> None:
     r.add_argument("--workers", type=int, default=2)
     t = sub.add_parser("table")
     t.add_argument("--commit", required=True, help="the commit whose code made the runs")
-    h = sub.add_parser("headline")
-    h.add_argument("sweeps", type=Path, nargs="+", help="reproduce folders, one FE each")
-    h.add_argument("--commit", required=True, help="the commit whose code made the sweeps")
     c = sub.add_parser("carry")
     c.add_argument("dest", type=Path)
     a = p.parse_args()
@@ -447,8 +372,6 @@ def main() -> None:
         run(a.rows, a.seeds, not a.no_long, a.workers)
     elif a.cmd == "table":
         table(a.commit)
-    elif a.cmd == "headline":
-        headline(a.sweeps, a.commit)
     else:
         carry(a.dest)
 

@@ -18,7 +18,8 @@ from introspect.behaviours.driver import HeadsDriver
 from introspect.behaviours.io import load_behaviours
 from introspect.behaviours.jobs import BehaviourEvaluationConfig, play_lockstep
 from introspect.behaviours.networks import FrozenPolicy
-from introspect.env.runner import BEHAVIOUR_EVAL_STREAM, EpisodeRunner, make_env, run_episodes
+from introspect.env.runner import EpisodeRunner, make_env, run_episodes
+from introspect.env.seeds import BEHAVIOUR_EVAL_STREAM
 
 
 def main() -> None:

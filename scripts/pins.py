@@ -64,7 +64,8 @@ def _torch_one_thread():
 
 def episode_trace(env, driver, seed: int = 11, noise: float = 0.05) -> dict[str, np.ndarray]:
     """One episode's per-step obs, command and network input, its phases and outcome."""
-    from introspect.env.runner import EpisodeRunner, EpisodeSeed
+    from introspect.env.runner import EpisodeRunner
+    from introspect.env.seeds import EpisodeSeed
 
     _torch_one_thread()
     obs, command, net_input, phase = [], [], [], []

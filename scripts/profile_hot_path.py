@@ -22,7 +22,8 @@ from introspect.behaviours.io import load_behaviours
 from introspect.behaviours.networks import FrozenPolicy
 from introspect.choreographer.config import ChoreographerConfig
 from introspect.choreographer.train import ChoreographerDriver, a2c_update, make_learner
-from introspect.env.runner import EPISODE_STEPS, EpisodeRunner, EpisodeSeed, make_env
+from introspect.env.runner import EPISODE_STEPS, EpisodeRunner, make_env
+from introspect.env.seeds import EpisodeSeed
 from introspect.introspection.vae import VAE
 
 

@@ -23,6 +23,23 @@ SHARED = {"errors", "fileio", "loading", "locks", "options", "protocol", "record
           "tblog"}
 
 
+ROOT = SRC.parent.parent
+MAX_MODULE_LINES = 400  # a module that grows past this does more than one thing: split it by concept
+MAX_TEST_LINES = 500  # a test file pins one contract: split it by the contract, not by history
+CODE_FILES = sorted([*SRC.rglob("*.py"), *(ROOT / "scripts").glob("*.py")])
+TEST_FILES = sorted((ROOT / "tests").glob("*.py"))
+
+
+@pytest.mark.parametrize("path", CODE_FILES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_no_module_is_over_400_lines(path):
+    assert len(path.read_text().splitlines()) <= MAX_MODULE_LINES
+
+
+@pytest.mark.parametrize("path", TEST_FILES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_no_test_file_is_over_500_lines(path):
+    assert len(path.read_text().splitlines()) <= MAX_TEST_LINES
+
+
 def _imports(path: Path) -> set[str]:
     """The ``introspect.<name>`` packages/modules a file imports (at any depth of the file)."""
     names = set()

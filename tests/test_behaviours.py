@@ -9,7 +9,7 @@ from introspect.behaviours.driver import HeadsDriver
 from introspect.behaviours.io import load_behaviours, save_behaviours
 from introspect.behaviours.jobs import BehaviourEvaluationConfig, evaluate_behaviours
 from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
-from introspect.env.runner import EpisodeSeed
+from introspect.env.seeds import EpisodeSeed
 from introspect.errors import UsageError
 
 

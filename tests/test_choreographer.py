@@ -14,7 +14,8 @@ from introspect.choreographer.actor_critic import ActorCritic, a2c_losses
 from introspect.choreographer.config import ChoreographerConfig
 from introspect.choreographer.readouts import make_readout
 from introspect.choreographer.train import ChoreographerDriver, a2c_update, make_learner, train_choreographer
-from introspect.env.runner import GRIPPER, EpisodeSeed
+from introspect.env.runner import GRIPPER
+from introspect.env.seeds import EpisodeSeed
 from introspect.errors import UsageError
 
 

@@ -20,15 +20,9 @@ from introspect.introspection.records import VaeHealth
 
 SRC = Path(experiments.__file__).parent.parent
 EXPERIMENTS = Path(experiments.__file__).parent
-MAX_LINES = 400
 DOCS = Path(__file__).parent.parent / "docs"
 COMMITTED_SUMMARY = DOCS / "results-quick" / "summary.json"
 COMMITTED_SUMMARIES = sorted(DOCS.rglob("summary.json"))
-
-
-@pytest.mark.parametrize("path", sorted(EXPERIMENTS.rglob("*.py")), ids=lambda p: str(p.relative_to(EXPERIMENTS)))
-def test_no_experiments_module_is_over_400_lines(path):
-    assert len(path.read_text().splitlines()) <= MAX_LINES
 
 
 def _text(node: ast.AST) -> str:

@@ -16,17 +16,9 @@ from introspect.env import BEHAVIOURS
 from introspect.errors import UsageError
 from introspect.fileio import atomic_write_json
 from introspect.introspection.dataset import ActivationDataset, load_dataset
+from introspect.introspection.experiment1 import TsneConfig, TsneOutputs, tsne_job, tsne_outputs
 from introspect.introspection.io import VaeOutputs, vae_info, vae_outputs
-from introspect.introspection.jobs import (
-    RecordingConfig,
-    TsneConfig,
-    TsneOutputs,
-    collapse_warning,
-    collect_activations,
-    train_vae_job,
-    tsne_job,
-    tsne_outputs,
-)
+from introspect.introspection.jobs import RecordingConfig, collapse_warning, collect_activations, train_vae_job
 from introspect.introspection.recorder import ENCODER_POINT
 from introspect.introspection.records import TsneResult, VaeHealth, VaeInfo
 from introspect.introspection.vae import N_PARAMETERS, VAEConfig, load_vae

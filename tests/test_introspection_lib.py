@@ -360,7 +360,8 @@ def test_tsne_png_written(tmp_path):
 
 
 def test_vae_standardises_with_training_split_statistics_and_stores_them():
-    from introspect.introspection.vae import input_statistics, split_by_episode
+    from introspect.introspection.vae import input_statistics
+    from introspect.introspection.vae_training import split_by_episode
 
     rng = np.random.default_rng(0)
     x = (rng.normal(size=(400, 256)) * np.linspace(0.01, 0.1, 256) + 0.3).astype(np.float32)

@@ -11,7 +11,9 @@ from introspect.choreographer.actor_critic import ActorCritic
 from introspect.choreographer.readouts import make_readout
 from introspect.choreographer.train import ChoreographerDriver, ChoreographerLanes, evaluate
 from introspect.env.expert import ExpertDriver
-from introspect.env.runner import CommandRequest, EpisodeRunner, EpisodeSeed, make_env, run_lockstep
+from introspect.env.lockstep import run_lockstep
+from introspect.env.runner import CommandRequest, EpisodeRunner, make_env
+from introspect.env.seeds import EpisodeSeed
 
 
 class ExpertLanes:

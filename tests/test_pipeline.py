@@ -57,21 +57,21 @@ def test_smoke_writes_report_summary_and_figures(smoke_dir):
 
 
 def test_the_fe_headline_section_reads_a_sweeps_experiment_2(smoke_dir, tmp_path, monkeypatch):
-    """scripts/fe_study.py headline: one row per experiment-2 variant, BBRL's learned seeds as the summary says,
+    """scripts/fe_headline.py: one row per experiment-2 variant, BBRL's learned seeds as the summary says,
     and a second call replaces its section instead of adding one."""
     out, _ = smoke_dir
     monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "scripts"))
-    for name in ("fe_study", "fe_draws"):
+    for name in ("fe_headline", "fe_study", "fe_draws"):
         sys.modules.pop(name, None)
-    import fe_study
+    import fe_headline
 
     doc = tmp_path / "baseline.md"
     doc.write_text("# BBRL\n\nkept\n")
-    monkeypatch.setattr(fe_study, "DOC", doc)
-    fe_study.headline([out], "abc1234")
-    fe_study.headline([out], "abc1234")
+    monkeypatch.setattr(fe_headline, "DOC", doc)
+    fe_headline.headline([out], "abc1234")
+    fe_headline.headline([out], "abc1234")
     text = doc.read_text()
-    assert text.startswith("# BBRL\n\nkept\n") and text.count(fe_study.HEAD_START) == 1
+    assert text.startswith("# BBRL\n\nkept\n") and text.count(fe_headline.HEAD_START) == 1
     summary = json.loads((out / "summary.json").read_text())["experiment2"]
     rows = [line for line in text.splitlines() if line.startswith("| ") and not line.startswith("| variant")]
     assert [r.split(" | ")[0][2:] for r in rows] == list(summary["variants"])

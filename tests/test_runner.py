@@ -3,15 +3,8 @@
 import numpy as np
 
 from introspect.env.expert import ExpertDriver, expert_command
-from introspect.env.runner import (
-    EPISODE_STEPS,
-    GRASP,
-    REL_Z,
-    DriverBase,
-    EpisodeRunner,
-    EpisodeSeed,
-    run_episodes,
-)
+from introspect.env.runner import EPISODE_STEPS, GRASP, REL_Z, DriverBase, EpisodeRunner, run_episodes
+from introspect.env.seeds import EpisodeSeed
 
 
 class Frozen(DriverBase):

@@ -21,15 +21,8 @@ from introspect.behaviours.networks import APPROACH_INPUTS, FE_INITS, ReactiveNe
 from introspect.env import BEHAVIOURS
 from introspect.env.expert import XYZ_GAIN, expert_command
 from introspect.env.options import EnvOptions, block_yaw_option, goal_option
-from introspect.env.runner import (
-    CLONING_STREAMS,
-    RETRACT,
-    DriverBase,
-    EpisodeRunner,
-    EpisodeSeed,
-    make_env,
-    phase_target,
-)
+from introspect.env.runner import RETRACT, DriverBase, EpisodeRunner, make_env, phase_target
+from introspect.env.seeds import CLONING_STREAMS, EpisodeSeed
 from introspect.errors import NumericalFault
 from introspect.fileio import atomic_write_csv
 from introspect.machine import machine_info

@@ -7,7 +7,8 @@ import torch
 
 from introspect.behaviours.networks import FrozenPolicy
 from introspect.env.fetch_rot import NET_INPUT_DIM
-from introspect.env.runner import CommandRequest, Decision, DriverBase, EpisodeSeed
+from introspect.env.runner import CommandRequest, Decision, DriverBase
+from introspect.env.seeds import EpisodeSeed
 
 
 class HeadsDriver(DriverBase):

@@ -16,18 +16,10 @@ from introspect.behaviours.driver import HeadsDriver, HeadsLanes
 from introspect.behaviours.io import load_behaviours
 from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
 from introspect.env.jobs import EvaluationConfig
+from introspect.env.lockstep import LOCKSTEP_LANES, run_lockstep
 from introspect.env.options import EnvOptions, check_behaviours_env, cross_env_option
-from introspect.env.runner import (
-    BEHAVIOUR_EVAL_STREAM,
-    LOCKSTEP_LANES,
-    EpisodeResult,
-    EpisodeRunner,
-    EpisodeSeed,
-    make_env,
-    run_episodes,
-    run_lockstep,
-    summarize,
-)
+from introspect.env.runner import EpisodeResult, EpisodeRunner, make_env, run_episodes, summarize
+from introspect.env.seeds import BEHAVIOUR_EVAL_STREAM, EpisodeSeed
 from introspect.options import option, seed_option
 
 __all__ = ["BehaviourEvaluationConfig", "CloningConfig", "evaluate_behaviours", "train_behaviours"]

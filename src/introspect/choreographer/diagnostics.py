@@ -36,13 +36,8 @@ from introspect.choreographer.readouts import FeatureReadout
 from introspect.choreographer.train import ChoreographerDriver
 from introspect.env import BEHAVIOURS
 from introspect.env.expert import ExpertDriver
-from introspect.env.runner import (
-    FE_DIAGNOSTICS_STREAM,
-    FE_SEQUENCE_STREAM,
-    EpisodeRunner,
-    EpisodeSeed,
-    make_env,
-)
+from introspect.env.runner import EpisodeRunner, make_env
+from introspect.env.seeds import FE_DIAGNOSTICS_STREAM, FE_SEQUENCE_STREAM, EpisodeSeed
 from introspect.options import Config, episodes_option, option, seed_option
 from introspect.records import JSONRecord
 

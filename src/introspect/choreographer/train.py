@@ -40,22 +40,18 @@ from introspect.choreographer.records import (
 from introspect.choreographer.reward import outcome_reward, phase_reward
 from introspect.env import BEHAVIOURS
 from introspect.env.fetch_rot import FetchPickAndPlaceRotEnv
+from introspect.env.lockstep import LOCKSTEP_LANES, run_lockstep
 from introspect.env.options import EnvOptions
 from introspect.env.runner import (
-    CHOREOGRAPHER_TRAIN_STREAM,
-    EVAL_SEED,
-    EVAL_STREAM,
     GRASP,
-    LOCKSTEP_LANES,
     REFERENCE_CHOREOGRAPHER_GRIPPER,
     RETRACT,
     Decision,
     EpisodeResult,
     EpisodeRunner,
-    EpisodeSeed,
     make_env,
-    run_lockstep,
 )
+from introspect.env.seeds import CHOREOGRAPHER_TRAIN_STREAM, EVAL_SEED, EVAL_STREAM, EpisodeSeed
 from introspect.errors import NumericalFault, UsageError
 from introspect.fileio import atomic_torch_save, atomic_write_csv
 from introspect.introspection.vae import VAE

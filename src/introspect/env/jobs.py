@@ -6,7 +6,8 @@ from dataclasses import dataclass
 
 from introspect.env.expert import ExpertDriver
 from introspect.env.options import EnvOptions, block_yaw_option, goal_option
-from introspect.env.runner import EXPERT_STREAM, EpisodeRunner, make_env, run_episodes, summarize
+from introspect.env.runner import EpisodeRunner, make_env, run_episodes, summarize
+from introspect.env.seeds import EXPERT_STREAM
 from introspect.options import Config, episodes_option, noise_option, seed_option
 
 

@@ -14,7 +14,7 @@ in the driver they pass (and in the ``on_step`` observer).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Generator, Sequence
+from collections.abc import Callable, Generator
 from dataclasses import dataclass, field
 from typing import NamedTuple, Protocol, cast
 
@@ -24,6 +24,7 @@ from tqdm import tqdm
 from introspect.env import BEHAVIOURS, PHASES
 from introspect.env.fetch_rot import GOAL_DIM, NET_INPUT_DIM, OBS_DIM, FetchPickAndPlaceRotEnv
 from introspect.env.options import GYMNASIUM, EnvOptions
+from introspect.env.seeds import EpisodeSeed
 
 APPROACH, GRASP, RETRACT, HOLD = range(len(PHASES))
 EPISODE_STEPS = 50
@@ -111,45 +112,6 @@ class DriverBase:
 
     def end_episode(self, result: EpisodeResult) -> None:
         pass
-
-
-# The streams of EpisodeSeed.derive: within one run, episodes of different purposes never share seeds (runs
-# of different kinds may reuse a number: they never mix). Part of every recorded result: never renumber.
-CLONING_STREAMS = (0, 1, 2)  # behaviour cloning: stage k's episodes (approach, grasp, retract)
-CHOREOGRAPHER_TRAIN_STREAM = 0  # the choreographer's training episodes
-EVAL_STREAM = 1  # the choreographer's greedy evaluations (always with EVAL_SEED) and the video
-RECORDING_STREAM = 3  # the episodes whose activations are recorded
-EXPERT_STREAM = 0  # ``introspect expert``
-BEHAVIOUR_EVAL_STREAM = 7  # ``introspect evaluate-behaviours``
-BENCH_STREAM = 9  # ``introspect bench``: the physics and env-step episodes
-BENCH_TRAINING_STREAM = 0  # ``introspect bench``: the cloning and choreographer-training episodes
-FE_DIAGNOSTICS_STREAM = 11  # ``introspect fe-diagnostics``: the expert episodes whose fc2 it reads
-FE_SEQUENCE_STREAM = 12  # ``introspect fe-diagnostics``: the fixed behaviour sequences' episodes
-MONITOR_STREAM = 13  # ``introspect monitor``: never an episode anything was trained or evaluated on
-# Lanes of a lockstep evaluation (run_lockstep): the episodes batched in one forward. Part of what a run
-# computes (the batch size can move a matmul's last bits); beyond ~25 the batch saves no more overhead.
-LOCKSTEP_LANES = 25
-EVAL_SEED = 2021  # the evaluation episodes are the same for every run, seed and variant
-
-
-@dataclass(frozen=True)
-class EpisodeSeed:
-    """Every random stream of one episode, derived from (run seed, episode index, stream).
-
-    Deriving rather than carrying RNG state makes any episode reproducible on its
-    own: a resumed run replays exactly what an uninterrupted one would have.
-    """
-
-    env: int  # Gymnasium reset seed: block position, yaw and goal
-    noise: int  # observation noise on the network input
-    policy: int  # sampling in the learned heads and the choreographer
-
-    @staticmethod
-    def derive(seed: int, episode: int, stream: int = 0) -> EpisodeSeed:
-        """``stream`` separates episodes of different purposes (the ``*_STREAM`` constants above)."""
-        ss = np.random.SeedSequence([int(seed), int(stream), int(episode)])
-        env, noise, policy = ss.generate_state(3, dtype=np.uint32)
-        return EpisodeSeed(int(env), int(noise), int(policy))
 
 
 @dataclass
@@ -324,72 +286,6 @@ def run_episodes(
         if progress and (i % 10 == 9 or i == episodes - 1):
             bar.set_postfix(success=f"{sum(r.success for r in results) / len(results):.2f}")
     return results
-
-
-class LockstepDriver(Protocol):
-    """Drives many episodes at once (:func:`run_lockstep`): one call answers every episode that waits
-    for a decision, one call every episode that waits for a command, so a policy runs one batched
-    forward where a :class:`Driver` would run one per episode."""
-
-    def lane(self, index: int) -> Driver:
-        """The driver of lane ``index``: the episode on that lane calls its ``start_episode``,
-        ``end_phase`` and ``end_episode`` (and reads its ``gripper``, ``decides_after_timeout``)."""
-        ...
-
-    def decide(self, lanes: list[int], requests: list[Decision]) -> None:
-        """Each ``lanes[k]`` is at a decision point: ``requests[k]`` is a :class:`Decision`."""
-        ...
-
-    def commands(self, lanes: list[int], requests: list[CommandRequest]) -> np.ndarray:
-        """Row ``k``: the command of ``lanes[k]`` for ``requests[k]``, a :class:`CommandRequest`."""
-        ...
-
-
-def run_lockstep(runners: Sequence[EpisodeRunner], driver: LockstepDriver,
-                 seeds: Sequence[EpisodeSeed]) -> list[EpisodeResult]:
-    """Play the episodes of ``seeds`` on the runners' environments in lockstep (lane ``i`` is
-    ``runners[i]``; a lane that finishes takes the next episode). Every episode keeps its own seeds,
-    phases and time-out; results come in the order of ``seeds``. Deterministic: the same inputs give
-    the same batches in the same order."""
-    results: list[EpisodeResult | None] = [None] * len(seeds)
-    waiting = iter(range(len(seeds)))
-    plays: dict[int, tuple[int, Play]] = {}  # lane -> (episode, its play)
-    pending: dict[int, Request] = {}  # lane -> what its episode waits for
-
-    def start(lane: int) -> None:
-        episode = next(waiting, None)
-        if episode is None:
-            return
-        play = runners[lane].play(driver.lane(lane), seeds[episode])
-        plays[lane] = (episode, play)
-        advance(lane, None)
-
-    def advance(lane: int, answer: np.ndarray | None) -> None:
-        episode, play = plays[lane]
-        try:
-            pending[lane] = play.send(answer)
-        except StopIteration as end:
-            results[episode] = end.value
-            del plays[lane]
-            pending.pop(lane, None)
-            start(lane)
-
-    for lane in range(min(len(runners), len(seeds))):
-        start(lane)
-    while pending:
-        lanes = sorted(pending)
-        requests = [pending[lane] for lane in lanes]
-        deciding = [(lane, r) for lane, r in zip(lanes, requests) if type(r) is Decision]
-        if deciding:  # decisions first: a lane's next request after one may be another decision
-            lanes = [lane for lane, _ in deciding]
-            driver.decide(lanes, [r for _, r in deciding])
-            for lane in lanes:
-                advance(lane, None)
-            continue
-        commands = driver.commands(lanes, cast(list[CommandRequest], requests))  # no decision is left
-        for k, lane in enumerate(lanes):
-            advance(lane, commands[k])
-    return results  # type: ignore[return-value]
 
 
 def summarize(results: list[EpisodeResult]) -> dict[str, float | int]:

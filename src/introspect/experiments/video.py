@@ -21,7 +21,8 @@ from introspect.choreographer.config import read_run_config
 from introspect.choreographer.train import ChoreographerDriver
 from introspect.choreographer.trained import trained_driver
 from introspect.env.options import EnvOptions, check_behaviours_env
-from introspect.env.runner import BEHAVIOURS, EVAL_SEED, EVAL_STREAM, HOLD, PHASES, EpisodeRunner, EpisodeSeed, make_env
+from introspect.env.runner import BEHAVIOURS, HOLD, PHASES, EpisodeRunner, make_env
+from introspect.env.seeds import EVAL_SEED, EVAL_STREAM, EpisodeSeed
 from introspect.errors import UsageError
 from introspect.fileio import atomic_write_bytes, claim_outputs, protect_inputs
 from introspect.options import Config, option

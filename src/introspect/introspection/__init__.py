@@ -4,6 +4,7 @@ how well its latent space separates the robot's behaviours (protocol §6)."""
 from introspect.introspection.health import vae_health
 from introspect.introspection.recorder import ACTIVATION_TYPES, ActivationRecorder
 from introspect.introspection.records import (
+    EpochLog,
     RecordingResult,
     SeparationScores,
     TsneResult,
@@ -23,13 +24,11 @@ from introspect.introspection.vae import (
     INPUT_DIM,
     N_PARAMETERS,
     VAE,
-    EpochLog,
     VAEConfig,
     load_vae,
-    split_by_episode,
-    train_vae,
     vae_loss,
 )
+from introspect.introspection.vae_training import split_by_episode, train_vae
 
 __all__ = [
     "ACTIVATION_TYPES",

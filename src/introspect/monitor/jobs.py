@@ -20,7 +20,7 @@ from introspect.choreographer.records import SHIPPED
 from introspect.choreographer.trained import trained_driver
 from introspect.env import BEHAVIOURS
 from introspect.env.options import GYMNASIUM, EnvOptions, check_behaviours_env, check_vae_env
-from introspect.env.runner import MONITOR_STREAM
+from introspect.env.seeds import MONITOR_STREAM
 from introspect.errors import UsageError
 from introspect.fileio import atomic_write_json, atomic_write_text, check_target, claim_outputs, protect_inputs
 from introspect.introspection.io import BehavioursUsed, behaviours_used, load_vae_file, vae_info, vae_info_path

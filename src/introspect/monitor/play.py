@@ -12,7 +12,8 @@ from introspect.behaviours.driver import HeadsDriver
 from introspect.behaviours.networks import ACTIVATION_DIM, FrozenPolicy, activation_vector
 from introspect.env import BEHAVIOURS
 from introspect.env.fetch_rot import NET_INPUT_DIM
-from introspect.env.runner import Driver, EpisodeResult, EpisodeRunner, EpisodeSeed, make_env
+from introspect.env.runner import Driver, EpisodeResult, EpisodeRunner, make_env
+from introspect.env.seeds import EpisodeSeed
 from introspect.introspection.vae import VAE
 from introspect.monitor.records import DECISIONS, NOT_REACHED, InternalStateTrace, MonitorProvenance, MonitorRecord
 from introspect.monitor.trace import internal_state_trace

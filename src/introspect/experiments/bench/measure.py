@@ -41,15 +41,9 @@ from introspect.choreographer.config import ChoreographerConfig
 from introspect.choreographer.records import Provenance
 from introspect.choreographer.train import ChoreographerDriver, a2c_update, evaluate, make_learner, train_choreographer
 from introspect.env.expert import ExpertDriver
-from introspect.env.runner import (
-    BENCH_STREAM,
-    BENCH_TRAINING_STREAM,
-    EPISODE_STEPS,
-    LOCKSTEP_LANES,
-    EpisodeRunner,
-    EpisodeSeed,
-    make_env,
-)
+from introspect.env.lockstep import LOCKSTEP_LANES
+from introspect.env.runner import EPISODE_STEPS, EpisodeRunner, make_env
+from introspect.env.seeds import BENCH_STREAM, BENCH_TRAINING_STREAM, EpisodeSeed
 from introspect.errors import UsageError
 from introspect.experiments.analysis.build import REPORTING
 from introspect.experiments.bench.projection import ENCODER_VARIANT, FE_VARIANT, Rates, at_task_physics, project

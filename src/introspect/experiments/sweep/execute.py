@@ -38,7 +38,8 @@ from introspect.experiments.sweep.plan import (
     VideoSpec,
 )
 from introspect.experiments.video import render_episode
-from introspect.introspection.jobs import collect_activations, train_vae_job, tsne_job
+from introspect.introspection.experiment1 import tsne_job
+from introspect.introspection.jobs import collect_activations, train_vae_job
 from introspect.monitor.jobs import monitor, predict_state
 from introspect.rundir import RunDir
 
