@@ -7,6 +7,7 @@ import fcntl
 import os
 import platform
 from pathlib import Path
+from typing import IO
 
 from introspect.errors import InUseError, UsageError
 from introspect.fileio import check_target, os_fault
@@ -19,9 +20,9 @@ class PathLock:
     def __init__(self, lock_file: str | os.PathLike, what: str):
         self.path = Path(lock_file)
         self.what = what
-        self.fh = None
+        self.fh: IO[str] | None = None  # open while held
 
-    def __enter__(self):
+    def __enter__(self) -> PathLock:
         check_target(self.path)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -31,25 +32,28 @@ class PathLock:
         except OSError as exc:
             raise os_fault(exc, "create", self.path.parent) from None
         try:
-            self.fh = open(self.path, "a+")
+            fh = open(self.path, "a+")
         except OSError as exc:
             raise os_fault(exc, "lock", self.what) from None
         try:
-            fcntl.flock(self.fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            self.fh.seek(0)
-            holder = self.fh.read().strip() or "another process"
-            self.fh.close()
+            fh.seek(0)
+            holder = fh.read().strip() or "another process"
+            fh.close()
             raise InUseError(f"{self.what} is in use by {holder}; wait for it or choose another --out") from None
-        self.fh.seek(0)
-        self.fh.truncate()
-        self.fh.write(f"pid {os.getpid()} on {platform.node()}\n")
-        self.fh.flush()
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"pid {os.getpid()} on {platform.node()}\n")
+        fh.flush()
+        self.fh = fh
         return self
 
-    def __exit__(self, *exc):
-        fcntl.flock(self.fh, fcntl.LOCK_UN)
-        self.fh.close()
+    def __exit__(self, *exc: object) -> None:
+        if self.fh is not None:
+            fcntl.flock(self.fh, fcntl.LOCK_UN)
+            self.fh.close()
+            self.fh = None
 
 
 class DirectoryLock(PathLock):
