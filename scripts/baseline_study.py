@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from doc_section import write_section  # scripts/doc_section.py, beside this script
+from script_main import Failed, Parser, run_main  # scripts/script_main.py, beside this script
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = ROOT / "runs" / "baseline"
@@ -91,7 +92,7 @@ def run_rows(names: list[str], workers: int) -> None:
         results = list(pool.map(one, jobs))
     failed = [r for r in results if r[2] != 0]
     if failed:
-        sys.exit(f"failed: {failed}")
+        raise Failed(f"{failed}")
 
 
 def table() -> None:
@@ -177,7 +178,7 @@ def contrast_table() -> list[str]:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run")
     r.add_argument("rows", nargs="+", choices=list(ROWS))
@@ -191,4 +192,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_main(main))

@@ -33,6 +33,7 @@ from introspect.env import BEHAVIOURS
 from introspect.env.expert import ExpertDriver
 from introspect.env.runner import EpisodeRunner, make_env
 from introspect.env.seeds import EpisodeSeed
+from script_main import Parser, positive_int, run_main, seed_int  # scripts/script_main.py, beside this script
 
 SEED = 123
 
@@ -100,10 +101,10 @@ def sequences(behaviours: str, episodes: int, phase_commands: str) -> dict[str, 
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("behaviours")
-    p.add_argument("--episodes", type=int, default=20)
-    p.add_argument("--sequence-episodes", type=int, default=20)
+    p.add_argument("--episodes", type=positive_int, default=20)
+    p.add_argument("--sequence-episodes", type=seed_int, default=20, help="0 skips the sequences")
     p.add_argument("--phase-commands", default="reference", choices=("reference", "ours"))
     p.add_argument("--json", action="store_true")
     a = p.parse_args()
@@ -123,4 +124,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_main(main))

@@ -36,6 +36,8 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
+from script_main import Parser, run_main  # scripts/script_main.py, beside this script
+
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = ROOT / "runs" / "fe-draws"
 SHIPPED = ROOT / "src" / "introspect" / "behaviours" / "weights" / "noise_0.00"
@@ -61,6 +63,8 @@ class Draw:
     def clone_command(self) -> list[str]:
         return ["introspect", "train-behaviours", "--out", str(self.folder), "--seed", str(self.seed),
                 "--episodes", *map(str, self.episodes), "--json"]
+
+
 
 
 def converged_at(log_csv: Path) -> int | None:
@@ -173,7 +177,7 @@ def table() -> str:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run")
     r.add_argument("--workers", type=int, default=2)
@@ -188,4 +192,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_main(main))

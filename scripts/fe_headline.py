@@ -15,10 +15,12 @@ import sys
 from pathlib import Path
 
 from fe_study import DOC, _fmt_p, _rel, clopper_pearson  # scripts/fe_study.py, beside this script
+from introspect.errors import UsageError
 from introspect.experiments.analysis.report import SUMMARY_JSON
 from introspect.experiments.analysis.summary import Difference, GroupSummary, SweepSummary, Welch
 from introspect.experiments.presets import PRESET_FILE
 from introspect.loading import read_json
+from script_main import Parser, run_main  # scripts/script_main.py, beside this script
 
 HEAD_START, HEAD_END = "<!-- fe_headline.py: start -->", "<!-- fe_headline.py: end -->"
 
@@ -47,7 +49,7 @@ def headline(sweeps: list[Path], commit: str) -> None:
         preset = read_json(root / PRESET_FILE, "preset")
         e2 = summary.experiment2
         if e2 is None:
-            sys.exit(f"fe_headline.py: {root} has no experiment 2")
+            raise UsageError(f"{root} has no experiment 2")
         bbrl = e2.variants["bbrl"]
         lo, hi = clopper_pearson(bbrl.seed_outcomes.reached, bbrl.n_seeds)
         cloned = (f"behaviours cloned for {' / '.join(map(str, preset['behaviour_episodes']))} episodes"
@@ -89,7 +91,7 @@ def _curve_at(g: GroupSummary, episode: int) -> str:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("sweeps", type=Path, nargs="+", help="reproduce folders, one FE each")
     p.add_argument("--commit", required=True, help="the commit whose code made the sweeps")
     a = p.parse_args()
@@ -97,4 +99,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_main(main))

@@ -47,8 +47,10 @@ from doc_section import check_commit, write_section
 from fe_draws import DIAGNOSTICS, ROOT, SHIPPED, VALID_SUCCESS
 from fe_draws import RUNS as DRAWS
 from fe_draws import table as draws_table
+from introspect.errors import UsageError
 from introspect.experiments.analysis.results import load_run
 from introspect.experiments.analysis.summarize import summarize_group
+from script_main import Failed, Parser, run_main  # scripts/script_main.py, beside this script
 
 RUNS = ROOT / "runs" / "fe-study"
 DOC = ROOT / "docs" / "baseline.md"
@@ -161,7 +163,7 @@ def run(names: list[str] | None, seeds: range, long: bool, workers: int) -> None
     with ThreadPoolExecutor(workers) as pool:
         failed = [cmd for cmd, rc in zip(jobs, pool.map(one, jobs)) if rc != 0]
     if failed:
-        sys.exit(f"{len(failed)} runs failed (their .log beside each run folder)")
+        raise Failed(f"{len(failed)} runs failed (their .log beside each run folder)")
 
 
 # ----------------------------------------------------------------------------- the table
@@ -321,8 +323,7 @@ def carry(dest: Path) -> None:
     """Copy the finished runs (their CSVs and records) and every draw folder (finished or with its
     checkpoint) into DEST, built beside it and renamed at the end. Unfinished runs start over."""
     if dest.exists() and any(dest.iterdir()):
-        print(f"fe_study.py: {dest} is not empty", file=sys.stderr)
-        sys.exit(2)
+        raise UsageError(f"{dest} is not empty")
     tmp = dest.with_name(dest.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     kept = 0
@@ -347,7 +348,7 @@ def carry(dest: Path) -> None:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="cmd", required=True)
     sub.add_parser("plan")
     r = sub.add_parser("run")
@@ -377,4 +378,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_main(main))

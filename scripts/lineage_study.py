@@ -20,7 +20,6 @@ Every command is the real CLI. Runs go to ``runs/lineage/<row>/seed_<s>`` and dr
 
 from __future__ import annotations
 
-import argparse
 import json
 import subprocess
 import sys
@@ -34,8 +33,10 @@ import numpy as np
 from scipy import stats
 
 from doc_section import check_commit, write_section
+from introspect.errors import UsageError
 from introspect.experiments.analysis.results import load_run
 from introspect.experiments.analysis.stats import block_means, first_at_or_above, fraction_learned
+from script_main import Failed, Parser, run_main  # scripts/script_main.py, beside this script
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = ROOT / "runs" / "lineage"
@@ -125,7 +126,7 @@ def fixed_order(row: Row) -> None:
     cmd = ["introspect", "evaluate-behaviours", "--behaviours", _rel(row.behaviours() or SHIPPED), *row.env,
            "--episodes", str(FIXED_ORDER_EPISODES), "--json"]
     if _call(cmd, log) != 0:
-        sys.exit(f"row {row.name}: evaluate-behaviours failed ({_rel(log)})")
+        raise Failed(f"row {row.name}: evaluate-behaviours failed ({_rel(log)})")
     done.write_text(log.read_text().strip().splitlines()[-1] + "\n")
 
 
@@ -145,7 +146,7 @@ def run(names: list[str], workers: int) -> None:
     with ThreadPoolExecutor(workers) as pool:
         failed = [cmd for cmd, rc in zip(jobs, pool.map(one, jobs)) if rc != 0]
     if failed:
-        sys.exit(f"{len(failed)} runs failed (their .log beside each run folder)")
+        raise Failed(f"{len(failed)} runs failed (their .log beside each run folder)")
 
 
 def clone(draws: list[int], workers: int) -> None:
@@ -175,7 +176,7 @@ def clone(draws: list[int], workers: int) -> None:
     with ThreadPoolExecutor(workers) as pool:
         failed = [d for d, rc in zip(draws, pool.map(one, draws)) if rc != 0]
     if failed:
-        sys.exit(f"draws failed: {failed} (their .log files in {_rel(DRAWS)})")
+        raise Failed(f"draws failed: {failed} (their .log files in {_rel(DRAWS)})")
 
 
 # ----------------------------------------------------------------------------- the table
@@ -257,8 +258,7 @@ def table(commit: str) -> None:
     commit = check_commit(ROOT, commit)
     rows = [d for d in (row_data(r) for r in ROWS.values()) if d is not None]
     if not rows:
-        print(f"no finished row under {_rel(RUNS)}: nothing written", file=sys.stderr)
-        sys.exit(2)
+        raise UsageError(f"no finished row under {_rel(RUNS)}: nothing written")
     CARRY.mkdir(parents=True, exist_ok=True)
     figure(rows, CARRY / "fraction-learned.png")
     (CARRY / "rows.json").write_text(json.dumps([asdict(r) for r in rows], indent=1) + "\n")
@@ -289,7 +289,7 @@ def table(commit: str) -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = Parser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="train the rows' runs")
     r.add_argument("rows", nargs="+", choices=tuple(ROWS))
@@ -309,4 +309,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_main(main))

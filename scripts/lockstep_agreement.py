@@ -9,8 +9,8 @@ contacts can amplify that: the share of episodes with the same outcome, and the 
 
 from __future__ import annotations
 
-import argparse
 import json
+import sys
 
 import torch
 
@@ -20,13 +20,20 @@ from introspect.behaviours.jobs import BehaviourEvaluationConfig, play_lockstep
 from introspect.behaviours.networks import FrozenPolicy
 from introspect.env.runner import EpisodeRunner, make_env, run_episodes
 from introspect.env.seeds import BEHAVIOUR_EVAL_STREAM
+from script_main import (  # scripts/script_main.py, beside this script
+    Parser,
+    positive_int,
+    run_main,
+    seed_int,
+    unit_float,
+)
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--episodes", type=int, default=200)
-    ap.add_argument("--seed", type=int, default=123)
-    ap.add_argument("--noise", type=float, nargs="+", default=[0.0, 0.05, 0.1])
+    ap = Parser(description=__doc__.splitlines()[0])
+    ap.add_argument("--episodes", type=positive_int, default=200)
+    ap.add_argument("--seed", type=seed_int, default=123)
+    ap.add_argument("--noise", type=unit_float, nargs="+", default=[0.0, 0.05, 0.1])
     a = ap.parse_args()
     torch.set_num_threads(1)
     policy = FrozenPolicy(load_behaviours())
@@ -48,4 +55,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_main(main))

@@ -37,6 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
+from script_main import Parser, run_main  # scripts/script_main.py, beside this script
+
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 # INTROSPECT_PINS_DIR: record/check a same-machine baseline elsewhere (the committed pins come from one CPU)
@@ -53,6 +55,8 @@ RTOL = 0.0
 
 BIT_ONLY = ("text.", "weight.")  # arrays compared only by `check` (bit for bit), not by the portable test
 META = ("recorded_on",)  # not compared at all
+
+
 
 
 def _torch_one_thread():
@@ -265,7 +269,7 @@ def _first_diff(a: np.ndarray, b: np.ndarray) -> str:
 def main(argv: list[str] | None = None) -> int:
     import argparse
 
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("action", choices=["record", "check"])
     ap.add_argument("pins", nargs="*", metavar="PIN", help=f"default: all ({', '.join(PINS)})")
     args = ap.parse_args(argv)
@@ -307,4 +311,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_main(main))

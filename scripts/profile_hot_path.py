@@ -11,7 +11,7 @@ load: compare sections within one run.
 
 from __future__ import annotations
 
-import argparse
+import sys
 import time
 from collections import defaultdict
 
@@ -20,17 +20,19 @@ import torch
 
 from introspect.behaviours.io import load_behaviours
 from introspect.behaviours.networks import FrozenPolicy
+from introspect.choreographer import VARIANTS
 from introspect.choreographer.config import ChoreographerConfig
 from introspect.choreographer.train import ChoreographerDriver, a2c_update, make_learner
 from introspect.env.runner import EPISODE_STEPS, EpisodeRunner, make_env
 from introspect.env.seeds import EpisodeSeed
 from introspect.introspection.vae import VAE
+from script_main import Parser, positive_int, run_main  # scripts/script_main.py, beside this script
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--variant", default="bbrl")
-    ap.add_argument("--episodes", type=int, default=60)
+    ap = Parser(description=__doc__.splitlines()[0])
+    ap.add_argument("--variant", default="bbrl", choices=VARIANTS)
+    ap.add_argument("--episodes", type=positive_int, default=60)
     a = ap.parse_args()
 
     seconds: dict[str, float] = defaultdict(float)
@@ -93,4 +95,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_main(main))

@@ -17,7 +17,6 @@ machine.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import os
 import re
@@ -29,17 +28,12 @@ from introspect.experiments.analysis.report import REPORT_MD, SUMMARY_JSON
 from introspect.experiments.layout import FIGURES_DIR
 from introspect.fileio import check_target, os_fault
 from making_of import find_making_of  # scripts/making_of.py, beside this script
-from safe_copy import check_no_link, copy_file, dest_problem, new_folder, read_source, run, temp_file, walk
+from safe_copy import check_no_link, copy_file, dest_problem, new_folder, read_source, temp_file, walk
+from script_main import Parser, run_main
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 FIGURE_SUFFIXES = (".png", ".gif")
 PROG = "publish_report.py"
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2 (argparse prints the whole usage)
-        sys.stderr.write(f"{PROG}: error: {message}\n")
-        raise SystemExit(2)
 
 
 def _figures(sweep: Path) -> list[Path]:
@@ -114,7 +108,7 @@ def publish(sweep: Path, name: str, header: str, docs: Path = DOCS, replace: boo
 
 
 def main() -> int:
-    ap = _Parser(prog=PROG, description=__doc__.splitlines()[0])
+    ap = Parser(prog=PROG, description=__doc__.splitlines()[0])
     ap.add_argument("sweep", type=Path)
     ap.add_argument("name", help="docs/NAME.md and docs/NAME/, e.g. results-paper")
     ap.add_argument("--header", required=True,
@@ -139,4 +133,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(run(PROG, main))
+    sys.exit(run_main(main, PROG, "interrupted: nothing was written"))

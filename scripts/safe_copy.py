@@ -16,12 +16,11 @@ import errno
 import os
 import shutil
 import stat
-import sys
 import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-from introspect.errors import MachineFault, UsageError, os_error_line
+from introspect.errors import MachineFault, UsageError
 from introspect.fileio import current_umask, file_kind, os_fault
 
 CHUNK = 1 << 20
@@ -237,24 +236,3 @@ def new_folder(dest: Path, replace: bool = False) -> Iterator[Path]:
         if isinstance(exc, (UsageError, MachineFault)) and str(tmp) in str(exc):  # named as the user knows it
             raise type(exc)(str(exc).replace(str(tmp), str(dest))) from None
         raise
-
-
-# ----------------------------------------------------------------------------- the scripts' errors
-def run(prog: str, main: Callable[[], int]) -> int:
-    """``main()``, with every failure as one line on stderr: exit 2 for bad input (UsageError), 1 for the
-    machine (MachineFault, a full disk, no permission), 130 for Ctrl-C. No traceback."""
-    try:
-        return main()
-    except UsageError as exc:
-        status, line = 2, f"error: {exc}"
-    except MachineFault as exc:
-        status, line = 1, f"failed: {exc}"
-    except MemoryError:
-        status, line = 1, "failed: out of memory"
-    except OSError as exc:
-        status, why = os_error_line(exc)
-        line = f"{'failed' if status == 1 else 'error'}: {why}"
-    except KeyboardInterrupt:
-        status, line = 130, "interrupted: nothing was written"
-    sys.stderr.write(f"{prog}: {' '.join(line.split())}\n")
-    return status

@@ -35,7 +35,8 @@ from introspect.fileio import os_fault
 from introspect.introspection.io import vae_outputs
 from introspect.locks import LOCK_NAME
 from introspect.rundir import RESULT_FILE, TB_DIR
-from safe_copy import copy_file, dest_problem, new_folder, read_source, run, walk
+from safe_copy import copy_file, dest_problem, new_folder, read_source, walk
+from script_main import run_main
 
 RUN_DEPTH = len(Path(layout.RUNS_GLOB).parts)  # a run folder's depth below the sweep folder
 PROG = "sweep_carry.py"
@@ -144,4 +145,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(run(PROG, main))
+    sys.exit(run_main(main, PROG, "interrupted: nothing was written"))

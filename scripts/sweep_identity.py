@@ -16,7 +16,9 @@ import json
 import sys
 from pathlib import Path
 
+from introspect.errors import UsageError
 from introspect.experiments.analysis.summary import SweepSummary
+from script_main import run_main  # scripts/script_main.py, beside this script
 
 ARTIFACTS = (".csv", ".npz", ".pt")
 SUMMARY_VOLATILE = ("sweep_cost", "machine")  # what a rerun may change: time spent, where it ran
@@ -60,9 +62,8 @@ def main() -> int:
         print("\n".join(problems) or "identical: every .csv, .npz and .pt byte for byte; summary.json apart from "
               + " and ".join(SUMMARY_VOLATILE))
         return 1 if problems else 0
-    print(__doc__, file=sys.stderr)
-    return 2
+    raise UsageError("usage: sweep_identity.py run smoke|reduced OUT, or compare BEFORE AFTER (see its docstring)")
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_main(main))

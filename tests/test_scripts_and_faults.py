@@ -25,7 +25,7 @@ import pytest
 from introspect.experiments.presets import PRESETS
 
 ROOT = Path(__file__).resolve().parents[1]
-SCRIPTS = ("publish_report.py", "sweep_carry.py", "making_of.py", "safe_copy.py")
+SCRIPTS = ("publish_report.py", "sweep_carry.py", "making_of.py", "safe_copy.py", "script_main.py")
 CLI = [sys.executable, "-m", "introspect.cli"]
 HEADER = "introspect reproduce --preset smoke on a 2-core test machine, commit abc1234, 20 s"
 
