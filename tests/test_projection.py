@@ -4,7 +4,7 @@ import json
 from dataclasses import asdict, replace
 
 import pytest
-from tests.test_safety import refused, run_cli
+from conftest import refused, run_cli
 
 from introspect import cli
 from introspect.errors import UsageError
