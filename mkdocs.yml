@@ -37,6 +37,7 @@ hooks:
 exclude_docs: |
   hooks/
 not_in_nav: |
+  /baseline/fe-draws/README.md
   /sb3-example/results.md
   /monitor/tables.md
   /monitor/tables-noise.md

@@ -53,6 +53,7 @@ from introspect.experiments.analysis.summarize import summarize_group
 from script_main import Failed, Parser, run_main  # scripts/script_main.py, beside this script
 
 RUNS = ROOT / "runs" / "fe-study"
+COMMITTED_DRAWS = ROOT / "docs" / "baseline" / "fe-draws"  # the draws the docs' commands name, as committed
 DOC = ROOT / "docs" / "baseline.md"
 SEEDS = range(20)
 EPISODES, EVAL_EVERY, EVAL_EPISODES = 2000, 100, 20
@@ -77,7 +78,7 @@ class FeRow:
 
     @property
     def behaviours(self) -> Path:
-        return SHIPPED if self.draw == "shipped" else DRAWS / self.draw
+        return SHIPPED if self.draw == "shipped" else draw_folder(self.draw)
 
     def command(self, seed: int, episodes: int = EPISODES, every: int = EVAL_EVERY,
                 eval_episodes: int = EVAL_EPISODES, folder: str | None = None) -> list[str]:
@@ -91,8 +92,14 @@ def _rel(path: Path) -> str:
     return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
 
 
+def draw_folder(draw: str) -> Path:
+    """A draw's folder: cloned on this machine (runs/fe-draws), else the committed copy (docs/baseline/fe-draws)."""
+    here = DRAWS / draw
+    return here if (here / DIAGNOSTICS).exists() or not (COMMITTED_DRAWS / draw).is_dir() else COMMITTED_DRAWS / draw
+
+
 def diagnostics(draw: str) -> dict | None:
-    f = DRAWS / draw / DIAGNOSTICS
+    f = draw_folder(draw) / DIAGNOSTICS
     return json.loads(f.read_text()) if f.exists() else None
 
 

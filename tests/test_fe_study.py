@@ -17,6 +17,7 @@ def fe_study(tmp_path, monkeypatch):
         sys.modules.pop(name, None)
     module = importlib.import_module("fe_study")
     monkeypatch.setattr(module, "DRAWS", tmp_path / "fe-draws")
+    monkeypatch.setattr(module, "COMMITTED_DRAWS", tmp_path / "committed-draws")
     monkeypatch.setattr(module, "RUNS", tmp_path / "fe-study")
     return module
 
