@@ -17,7 +17,7 @@ _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 def main() -> int:
     received: list[int] = []
 
-    def defer(signum, _frame):
+    def defer(signum: int, _frame: object) -> None:  # object: unused; FrameType needs an import
         received.append(signum)
 
     old = {}

@@ -11,7 +11,7 @@ import os
 import signal
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from introspect import signals
 from introspect.cli_arguments import (
@@ -30,9 +30,17 @@ from introspect.errors import Interrupted, MachineFault, NumericalFault, UsageEr
 from introspect.machine import mujoco_gl_problem
 from introspect.options import ConfigError, flag_of
 
+if TYPE_CHECKING:  # the configs, for the annotations only: at run time a command imports its own stage
+    from introspect.behaviours.jobs import BehaviourEvaluationConfig, CloningConfig
+    from introspect.choreographer.jobs import ChoreographerConfig, FEDiagnosticsConfig
+    from introspect.env.jobs import EvaluationConfig
+    from introspect.experiments.jobs import BenchConfig, RenderConfig, SweepConfig
+    from introspect.introspection.jobs import RecordingConfig, TsneConfig, VAEConfig
+    from introspect.monitor.jobs import MonitorConfig, PredictConfig
+
 
 # ---------------------------------------------------------------- commands
-def cmd_expert(a: argparse.Namespace, config) -> None:
+def cmd_expert(a: argparse.Namespace, config: EvaluationConfig) -> None:
     from introspect.env.jobs import evaluate_expert
 
     emit(evaluate_expert(config, progress=not a.json), a.json)
@@ -43,7 +51,7 @@ def _args_train_behaviours(p: argparse.ArgumentParser) -> None:
     json_flag(p)
 
 
-def cmd_train_behaviours(a: argparse.Namespace, config) -> None:
+def cmd_train_behaviours(a: argparse.Namespace, config: CloningConfig) -> None:
     from introspect.behaviours.jobs import train_behaviours
 
     emit(train_behaviours(config, a.out, progress=not a.json), a.json)
@@ -54,7 +62,7 @@ def _args_evaluate_behaviours(p: argparse.ArgumentParser) -> None:
     json_flag(p)
 
 
-def cmd_evaluate_behaviours(a: argparse.Namespace, config) -> None:
+def cmd_evaluate_behaviours(a: argparse.Namespace, config: BehaviourEvaluationConfig) -> None:
     from introspect.behaviours.jobs import evaluate_behaviours
 
     emit(evaluate_behaviours(a.behaviours, config, progress=not a.json), a.json)
@@ -69,7 +77,7 @@ def _args_train_choreographer(p: argparse.ArgumentParser) -> None:
     json_flag(p)
 
 
-def cmd_train_choreographer(a: argparse.Namespace, config) -> None:
+def cmd_train_choreographer(a: argparse.Namespace, config: ChoreographerConfig) -> None:
     from introspect.choreographer.jobs import run_choreographer
 
     emit(run_choreographer(config, a.out, a.behaviours, a.vae, progress=not a.json).to_json(), a.json)
@@ -80,7 +88,7 @@ def _args_fe_diagnostics(p: argparse.ArgumentParser) -> None:
     json_flag(p)
 
 
-def cmd_fe_diagnostics(a: argparse.Namespace, config) -> None:
+def cmd_fe_diagnostics(a: argparse.Namespace, config: FEDiagnosticsConfig) -> None:
     from introspect.choreographer.jobs import fe_diagnostics
 
     def say(step: str) -> None:
@@ -96,7 +104,7 @@ def _args_collect(p: argparse.ArgumentParser) -> None:
     json_flag(p)
 
 
-def cmd_collect(a: argparse.Namespace, config) -> None:
+def cmd_collect(a: argparse.Namespace, config: RecordingConfig) -> None:
     from introspect.introspection.jobs import collect_activations
 
     emit(collect_activations(a.behaviours, a.out, config, progress=not a.json).to_json(keep_nan=True), a.json)
@@ -112,7 +120,7 @@ def _args_train_vae(p: argparse.ArgumentParser) -> None:
     json_flag(p)
 
 
-def cmd_train_vae(a: argparse.Namespace, config) -> None:
+def cmd_train_vae(a: argparse.Namespace, config: VAEConfig) -> None:
     from introspect.introspection.jobs import train_vae_job
 
     emit(train_vae_job(a.data, a.out, config, progress=not a.json).to_json(keep_nan=True), a.json)
@@ -125,7 +133,7 @@ def _args_tsne(p: argparse.ArgumentParser) -> None:
     json_flag(p)
 
 
-def cmd_tsne(a: argparse.Namespace, config) -> None:
+def cmd_tsne(a: argparse.Namespace, config: TsneConfig) -> None:
     from introspect.introspection.jobs import tsne_job
 
     emit(tsne_job(a.data, a.vae, a.out, config).to_json(keep_nan=True), a.json)
@@ -137,7 +145,7 @@ def _args_reproduce(p: argparse.ArgumentParser) -> None:
     json_flag(p)
 
 
-def cmd_reproduce(a: argparse.Namespace, config) -> None:
+def cmd_reproduce(a: argparse.Namespace, config: SweepConfig) -> None:
     from introspect.experiments.jobs import ending_line, format_projection, plan_sweep, reproduce, starting_line
 
     if config.plan:
@@ -158,7 +166,7 @@ def _args_report(p: argparse.ArgumentParser) -> None:
     json_flag(p)
 
 
-def cmd_report(a: argparse.Namespace, config) -> None:
+def cmd_report(a: argparse.Namespace, config: None) -> None:
     from introspect.experiments.jobs import report
 
     emit(report(a.dir).to_json(), a.json)
@@ -172,13 +180,13 @@ def _args_render(p: argparse.ArgumentParser) -> None:
     json_flag(p)
 
 
-def cmd_render(a: argparse.Namespace, config) -> None:
+def cmd_render(a: argparse.Namespace, config: RenderConfig) -> None:
     from introspect.experiments.jobs import render_episode
 
     emit(render_episode(a.out, a.run, a.behaviours, config), a.json)
 
 
-def cmd_bench(a: argparse.Namespace, config) -> None:
+def cmd_bench(a: argparse.Namespace, config: BenchConfig) -> None:
     from introspect.experiments.jobs import format_bench, run_bench
 
     result = run_bench(config)
@@ -198,7 +206,7 @@ def _args_monitor(p: argparse.ArgumentParser) -> None:
     json_flag(p)
 
 
-def cmd_monitor(a: argparse.Namespace, config) -> None:
+def cmd_monitor(a: argparse.Namespace, config: MonitorConfig) -> None:
     from introspect.monitor.jobs import monitor
 
     bars: list[Any] = []  # made at the first episode: bad input is refused before any bar is drawn
@@ -229,7 +237,7 @@ def _args_predict_state(p: argparse.ArgumentParser) -> None:
     json_flag(p)
 
 
-def cmd_predict_state(a: argparse.Namespace, config) -> None:
+def cmd_predict_state(a: argparse.Namespace, config: PredictConfig) -> None:
     from introspect.monitor.jobs import predict_state
 
     def say(step: str) -> None:
@@ -256,9 +264,8 @@ COMMANDS: dict[str, Command] = {
     "collect-activations": Command(
         "record the feature network's activations on driven episodes",
         ConfigRef("introspect.introspection.jobs", "RecordingConfig"), _args_collect, cmd_collect),
-    "train-vae": Command(
-        "train the VAE on an activation dataset",
-        ConfigRef("introspect.introspection.jobs", "VAEConfig"), _args_train_vae, cmd_train_vae),
+    "train-vae": Command("train the VAE on an activation dataset",
+                         ConfigRef("introspect.introspection.jobs", "VAEConfig"), _args_train_vae, cmd_train_vae),
     "tsne": Command(
         "experiment 1: t-SNE of the latent and how well it separates the dataset's labels (behaviours)",
         ConfigRef("introspect.introspection.jobs", "TsneConfig"), _args_tsne, cmd_tsne),
@@ -278,15 +285,12 @@ COMMANDS: dict[str, Command] = {
     "reproduce": Command(
         "the whole pipeline, resumable: figures, numbers and report",
         ConfigRef("introspect.experiments.jobs", "SweepConfig"), _args_reproduce, cmd_reproduce),
-    "report": Command(
-        "rebuild summary.json and the report from finished runs",
-        None, _args_report, cmd_report),
+    "report": Command("rebuild summary.json and the report from finished runs", None, _args_report, cmd_report),
     "render": Command(
         "a GIF of one evaluation episode",
         ConfigRef("introspect.experiments.jobs", "RenderConfig"), _args_render, cmd_render),
-    "bench": Command(
-        "throughput against the physics bound",
-        ConfigRef("introspect.experiments.jobs", "BenchConfig"), json_flag, cmd_bench),
+    "bench": Command("throughput against the physics bound",
+                     ConfigRef("introspect.experiments.jobs", "BenchConfig"), json_flag, cmd_bench),
 }
 
 

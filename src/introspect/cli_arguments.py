@@ -9,7 +9,7 @@ import argparse
 import importlib
 import json
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NoReturn
@@ -30,10 +30,11 @@ class VersionAction(argparse.Action):
     """``--version``: the package's version and git commit (:func:`~introspect.machine.software`), looked up
     only when asked for, then exit 0."""
 
-    def __init__(self, option_strings, dest, **kw):
+    def __init__(self, option_strings: Sequence[str], dest: str, **kw: Any) -> None:  # kw: argparse's own
         super().__init__(option_strings, dest, nargs=0, help="print the version and the git commit, and exit", **kw)
 
-    def __call__(self, parser, namespace, values, option_string=None) -> NoReturn:
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: str | Sequence[Any] | None, option_string: str | None = None) -> NoReturn:
         print(software())
         raise SystemExit(0)
 

@@ -28,7 +28,7 @@ import torch
 from introspect.errors import MACHINE_ERRNOS, MachineFault, UsageError
 
 
-def os_fault(exc: OSError, action: str, path: str | os.PathLike) -> Exception:
+def os_fault(exc: OSError, action: str, path: str | os.PathLike[str]) -> Exception:
     """The one-line error for an OSError while doing ``action`` on ``path``: a MachineFault (full
     disk, read-only filesystem, no permission...) or a UsageError (not a folder, not found...)."""
     why = exc.strerror or str(exc) or type(exc).__name__
@@ -55,7 +55,7 @@ _PROTECTED: dict[tuple[int, int], str] = {}
 
 
 @contextlib.contextmanager
-def protect_inputs(inputs: Mapping[str, str | os.PathLike | None]) -> Iterator[None]:
+def protect_inputs(inputs: Mapping[str, str | os.PathLike[str] | None]) -> Iterator[None]:
     """While active, :func:`atomic_write_bytes` refuses to replace any of these files
     (``{role: path}``; missing paths and None are ignored)."""
     added = []
@@ -86,7 +86,7 @@ def file_kind(mode: int) -> str:
     return "not a regular file"
 
 
-def check_target(path: str | os.PathLike) -> None:
+def check_target(path: str | os.PathLike[str]) -> None:
     """Refuse (UsageError) to write ``path`` if it exists and is not a regular file, or is an input."""
     try:
         st = os.lstat(path)
@@ -103,7 +103,7 @@ def check_target(path: str | os.PathLike) -> None:
         raise UsageError(f"refusing to write {path}: it is the {owner} this command reads; choose another --out")
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes, exclusive: bool = False) -> None:
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes, exclusive: bool = False) -> None:
     """Write ``data`` to ``path`` through a temp file in the same folder and a rename.
 
     ``exclusive``: fail (UsageError) if ``path`` exists by then, instead of replacing it."""
@@ -143,15 +143,15 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes, exclusive: bool = F
         raise
 
 
-def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
     atomic_write_bytes(path, text.encode())
 
 
-def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
+def atomic_write_json(path: str | os.PathLike[str], obj: Any) -> None:
     atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
 
 
-def atomic_write_csv(path: str | os.PathLike, header: list[str], rows: Iterable[Iterable[Any]]) -> None:
+def atomic_write_csv(path: str | os.PathLike[str], header: list[str], rows: Iterable[Iterable[Any]]) -> None:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(header)
@@ -166,11 +166,11 @@ def torch_bytes(obj: Any) -> bytes:
     return buf.getvalue()
 
 
-def atomic_torch_save(path: str | os.PathLike, obj: Any) -> None:
+def atomic_torch_save(path: str | os.PathLike[str], obj: Any) -> None:
     atomic_write_bytes(path, torch_bytes(obj))
 
 
-def atomic_savez(path: str | os.PathLike, exclusive: bool = False, **arrays: np.ndarray) -> None:
+def atomic_savez(path: str | os.PathLike[str], exclusive: bool = False, **arrays: np.ndarray) -> None:
     buf = io.BytesIO()
     np.savez_compressed(buf, **cast(dict[str, Any], arrays))  # (numpy's stubs type **kwds as its own flags)
     atomic_write_bytes(path, buf.getvalue(), exclusive=exclusive)
@@ -205,7 +205,7 @@ def _inside_package(folder: Path) -> Path | None:
     return PACKAGE_DIR if resolved == PACKAGE_DIR or PACKAGE_DIR in resolved.parents else None
 
 
-def check_writable_dir(folder: str | os.PathLike, what: str = "output folder") -> None:
+def check_writable_dir(folder: str | os.PathLike[str], what: str = "output folder") -> None:
     """Can files be created in ``folder`` (made if missing)? Checked by creating and removing a temp
     file in it, or in its nearest existing ancestor: UsageError if a part of it is not a folder,
     MachineFault if the filesystem is read-only or the permission is missing. Writes nothing."""
@@ -240,8 +240,8 @@ def _same(a: Path, b: Path) -> bool:
     return a.parent.resolve() / a.name == b.parent.resolve() / b.name
 
 
-def claim_outputs(outputs: Mapping[str, str | os.PathLike], inputs: Mapping[str, str | os.PathLike | None] = {},
-                  option: str = "--out") -> None:
+def claim_outputs(outputs: Mapping[str, str | os.PathLike[str]],
+                  inputs: Mapping[str, str | os.PathLike[str] | None] = {}, option: str = "--out") -> None:
     """Before any work, for the fixed set of files a command will write (``{role: path}``): no two
     are the same file, none is one of the command's ``inputs`` (``{role: path}``), each is absent or
     a regular file, and each folder is writable. UsageError / MachineFault otherwise."""

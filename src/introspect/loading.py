@@ -21,7 +21,7 @@ from introspect.errors import MACHINE_ERRNOS, MachineFault, UsageError
 from introspect.fileio import file_kind, os_fault
 
 
-def file_sha256(path: str | os.PathLike) -> str:
+def file_sha256(path: str | os.PathLike[str]) -> str:
     h = hashlib.sha256()
     try:
         with open(path, "rb") as f:
@@ -56,7 +56,7 @@ def _readable_file(path: Path, what: str) -> None:
         raise MachineFault(f"cannot read the {what} {path}: Permission denied")
 
 
-def safe_torch_load(path: str | os.PathLike, what: str = "checkpoint") -> Any:
+def safe_torch_load(path: str | os.PathLike[str], what: str = "checkpoint") -> Any:
     """``torch.load(weights_only=True)``: a crafted pickle runs no code; any failure is a UsageError."""
     path = Path(path)
     _readable_file(path, what)
@@ -73,7 +73,7 @@ def safe_torch_load(path: str | os.PathLike, what: str = "checkpoint") -> Any:
         raise UsageError(f"{what} {path} is not a valid weights-only torch file ({msg[:160]})") from None
 
 
-def load_checkpoint(path: str | os.PathLike, keys: Iterable[str], what: str = "checkpoint") -> dict:
+def load_checkpoint(path: str | os.PathLike[str], keys: Iterable[str], what: str = "checkpoint") -> dict[str, Any]:
     """A resumable job's checkpoint (:func:`safe_torch_load`), checked to be a dict holding ``keys``."""
     ck = safe_torch_load(path, what)
     if not isinstance(ck, dict):
@@ -112,7 +112,7 @@ def check_state_dict(model: torch.nn.Module, state: object, what: str) -> None:
         raise UsageError(f"{what}{'' if problem.startswith(('is ', 'does ')) else ':'} {problem}")
 
 
-def safe_np_load(path: str | os.PathLike, what: str = "dataset") -> dict[str, np.ndarray]:
+def safe_np_load(path: str | os.PathLike[str], what: str = "dataset") -> dict[str, np.ndarray]:
     """``np.load(allow_pickle=False)`` into a dict; any failure is a UsageError."""
     path = Path(path)
     _readable_file(path, what)
@@ -139,7 +139,7 @@ class InputError(UsageError):
         self.path, self.reason = path, reason
 
 
-def read_bounded_bytes(path: str | os.PathLike, what: str = "file", limit: int = MAX_JSON_BYTES) -> bytes:
+def read_bounded_bytes(path: str | os.PathLike[str], what: str = "file", limit: int = MAX_JSON_BYTES) -> bytes:
     """The bytes of ``path``, which must be a regular file of at most ``limit`` bytes, checked before it is
     read and again on the open file: a folder, a device (``/dev/zero``), a FIFO (never waited on) or a
     larger file is an :class:`InputError`; no permission, a :class:`MachineFault`."""
@@ -180,7 +180,7 @@ def read_bounded_bytes(path: str | os.PathLike, what: str = "file", limit: int =
     return data
 
 
-def read_json(path: str | os.PathLike, what: str = "file", limit: int = MAX_JSON_BYTES) -> Any:
+def read_json(path: str | os.PathLike[str], what: str = "file", limit: int = MAX_JSON_BYTES) -> Any:
     """The JSON document in ``path``, a regular file of at most ``limit`` bytes (:func:`read_bounded_bytes`);
     UsageError if it is not one, or not JSON."""
     path = Path(path)
@@ -192,7 +192,7 @@ def read_json(path: str | os.PathLike, what: str = "file", limit: int = MAX_JSON
         raise UsageError(f"{what} {path} is not valid JSON ({why[:160]})") from None
 
 
-def read_json_dict(path: str | os.PathLike, what: str = "file") -> dict:
+def read_json_dict(path: str | os.PathLike[str], what: str = "file") -> dict[str, Any]:
     """:func:`read_json` that must hold a JSON object."""
     obj = read_json(path, what)
     if not isinstance(obj, dict):

@@ -17,7 +17,7 @@ class PathLock:
     """An exclusive ``flock`` on ``lock_file`` (kept: removing it would race), held by this process
     until exit; a second holder gets one line naming the first (pid and host)."""
 
-    def __init__(self, lock_file: str | os.PathLike, what: str):
+    def __init__(self, lock_file: str | os.PathLike[str], what: str):
         self.path = Path(lock_file)
         self.what = what
         self.fh: IO[str] | None = None  # open while held
@@ -60,14 +60,14 @@ class DirectoryLock(PathLock):
     """An exclusive lock on a run folder (``<folder>/.lock``): two processes on one folder cannot
     corrupt it (``reproduce``, ``train-choreographer``, ``train-behaviours``)."""
 
-    def __init__(self, root: str | os.PathLike):
+    def __init__(self, root: str | os.PathLike[str]):
         super().__init__(Path(root) / ".lock", str(root))
 
 
 LOCK_NAME = ".lock"
 
 
-def artifact_lock(path: str | os.PathLike) -> PathLock:
+def artifact_lock(path: str | os.PathLike[str]) -> PathLock:
     """The lock of a single-file artifact (a VAE): ``.<name>.lock`` beside it."""
     path = Path(path)
     return PathLock(path.parent / f".{path.name}.lock", str(path))

@@ -100,7 +100,7 @@ def software() -> Software:
     return Software(version=_version("introspect") or "unknown", commit=git_commit())
 
 
-def machine_info() -> dict:
+def machine_info() -> dict[str, str | int | None]:
     """JSON-serialisable facts about this machine and the numeric libraries (torch imported here)."""
     import torch  # lazily: importing this module stays cheap
 

@@ -22,7 +22,7 @@ import reprlib
 import types
 import typing
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar, overload
 
 from introspect.errors import UsageError
 
@@ -31,6 +31,19 @@ MAX_EPISODES = 10_000_000  # ~110 core-hours of one run's physics (50 steps of ~
 EPISODES_WHY = "about 110 core-hours of physics per run already"
 MAX_WORKERS = 1024
 WORKERS_WHY = "one process each"
+
+_T = TypeVar("_T")  # a field's value: ``option`` is typed as what its default (or default_factory) makes
+
+if TYPE_CHECKING:  # _typeshed exists for the type checker only
+    from _typeshed import DataclassInstance
+
+    class _DataclassConfig(DataclassInstance, Protocol):
+        """A :class:`Config` dataclass (what ``config_from_json`` reads a file into)."""
+
+        def validate(self) -> None: ...
+
+
+_C = TypeVar("_C", bound="_DataclassConfig")  # config_from_json returns the config class it is given
 
 
 @dataclasses.dataclass(frozen=True)
@@ -59,9 +72,22 @@ class ConfigError(UsageError, ValueError):
         return words if any(isinstance(m, FieldName) for m in self.message) else f"{name(self.field)}: {words}"
 
 
+@overload
+def option(default: _T, help: str, *, low: float | None = None, high: float | None = None, why: str = "",
+           choices: Sequence[Any] | None = None, flag: str | None = None, cli: bool = True,
+           metavar: Any = None, label: str = "", default_factory: None = None, above: float | None = None) -> _T: ...
+
+
+@overload
+def option(default: None, help: str, *, low: float | None = None, high: float | None = None, why: str = "",
+           choices: Sequence[Any] | None = None, flag: str | None = None, cli: bool = True, metavar: Any = None,
+           label: str = "", default_factory: Callable[[], _T], above: float | None = None) -> _T: ...
+
+
 def option(default: Any, help: str, *, low: float | None = None, high: float | None = None, why: str = "",
            choices: Sequence[Any] | None = None, flag: str | None = None, cli: bool = True,
-           metavar: Any = None, label: str = "", default_factory: Any = None, above: float | None = None) -> Any:
+           metavar: Any = None, label: str = "", default_factory: Callable[[], Any] | None = None,
+           above: float | None = None) -> Any:  # Any: a dataclasses.Field, which the fields' types stand for
     """A config field: ``default``, a one-line ``help``, and what it may hold (``low``/``high``,
     inclusive; ``above``: strictly more than this, for values that cannot train at 0, like a learning
     rate; ``why`` says why ``high`` is there; ``choices``). ``flag``: the CLI name when it is not
@@ -79,11 +105,11 @@ def seed_option(default: int | None = 0, help: str = "run seed") -> Any:
                   why="2**32 - 1, what every random generator used here accepts")
 
 
-def noise_option(help: str = "observation noise level in [0, 1]") -> Any:
+def noise_option(help: str = "observation noise level in [0, 1]") -> float:
     return option(0.0, help, low=0.0, high=1.0)
 
 
-def lr_option(default: float, help: str = "Adam learning rate") -> Any:
+def lr_option(default: float, help: str = "Adam learning rate") -> float:
     """A learning rate: more than 0 (nothing trains at 0) and at most 10."""
     return option(default, help, above=0.0, high=10.0, why="Adam's steps would be as large as the weights")
 
@@ -190,7 +216,7 @@ def field_type(config_cls: type, name: str) -> FieldType | None:
     return FieldType(tp, optional) if tp in SCALAR_KINDS else None
 
 
-def config_from_json(config_cls: type, values: Any, required: Sequence[str] = ()) -> Any:
+def config_from_json(config_cls: type[_C], values: Any, required: Sequence[str] = ()) -> _C:
     """The config ``values`` (parsed JSON: a file's object) holds, every field's type checked (a list becomes a
     tuple; a field left out keeps its default, unless it is ``required``), then validated. UsageError naming
     an unknown or missing field; ConfigError naming a field of the wrong type, or out of bounds."""
@@ -231,7 +257,7 @@ def _ascii_number(kind: type) -> Any:
 _PARSERS: dict[type, Any] = {int: _ascii_number(int), float: _ascii_number(float), str: str}
 
 
-def _parse(config_cls: type, field: dataclasses.Field) -> Any:
+def _parse(config_cls: type, field: dataclasses.Field[Any]) -> Any:
     kind = field_type(config_cls, field.name)
     if kind is None or kind.scalar not in _PARSERS:
         raise TypeError(f"option {field.name}: its type {field.type!r} has no command-line parser")

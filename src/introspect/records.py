@@ -17,7 +17,7 @@ from collections.abc import Mapping
 from dataclasses import field
 from enum import Enum
 from pathlib import Path
-from typing import Any, Union
+from typing import Any, TypeVar, Union
 
 import numpy as np
 
@@ -67,7 +67,7 @@ def _to_json(value: Any, keep_nan: bool) -> Any:
     return to_jsonable(value, keep_nan)
 
 
-def _dataclass_from_json(tp: Any, value: Mapping) -> Any:
+def _dataclass_from_json(tp: Any, value: Mapping[str, Any]) -> Any:
     hints = typing.get_type_hints(tp)
     fields = dataclasses.fields(tp)
     rest = next((f.name for f in fields if f.metadata.get("rest")), None)
@@ -113,16 +113,19 @@ def _from_json(tp: Any, value: Any) -> Any:
     return value
 
 
+_R = TypeVar("_R", bound="JSONRecord")  # from_json makes the record class it is called on
+
+
 class JSONRecord:
     """A dataclass that is a JSON document: ``to_json`` (NaN → null, unless ``keep_nan``: a file that has
     always held ``NaN`` keeps it), ``from_json`` (refuses unknown keys unless the record keeps them in a
     ``REST`` field)."""
 
-    def to_json(self, *, keep_nan: bool = False) -> dict:
+    def to_json(self, *, keep_nan: bool = False) -> dict[str, Any]:
         return _to_json(self, keep_nan)
 
     @classmethod
-    def from_json(cls, d: Mapping):
+    def from_json(cls: type[_R], d: Mapping[str, Any]) -> _R:
         return _from_json(cls, d)
 
 

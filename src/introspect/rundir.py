@@ -61,7 +61,7 @@ class RunDir:
         return flag_of(self.config_cls, key) if self.config_cls is not None else key
 
     # ------------------------------------------------------------------ state
-    def is_complete(self, identity: dict) -> bool:
+    def is_complete(self, identity: dict[str, Any]) -> bool:
         """True if the folder holds this run, finished; False if it is to be started or resumed.
         UsageError if it holds anything else (another run, foreign files, a file instead)."""
         if self.config.exists():
@@ -87,7 +87,7 @@ class RunDir:
                 raise UsageError(f"{self.path} is not an empty folder and holds no {self.kind}")
         return False
 
-    def run(self, identity: dict, body: Callable[[], T]) -> T | None:
+    def run(self, identity: dict[str, Any], body: Callable[[], T]) -> T | None:
         """``body()`` under the folder's lock, unless the run is complete (then None). Checked
         before the lock creates anything (bad input writes nothing), and again under it."""
         if self.is_complete(identity):
@@ -99,7 +99,7 @@ class RunDir:
             return body()
 
     # ------------------------------------------------------------------ writes (under the lock)
-    def start(self, identity: dict, machine: dict) -> None:
+    def start(self, identity: dict[str, Any], machine: dict[str, Any]) -> None:
         """A fresh start: the folder, its ``config.json``; an earlier failure's note goes."""
         self.path.mkdir(parents=True, exist_ok=True)
         self.clear_failure()
@@ -114,21 +114,21 @@ class RunDir:
         atomic_write_text(self.failed, message.rstrip("\n") + "\n")
         return self.failed
 
-    def save_checkpoint(self, state: dict) -> None:
+    def save_checkpoint(self, state: dict[str, Any]) -> None:
         atomic_torch_save(self.checkpoint, state)
 
-    def load_checkpoint(self, keys: Iterable[str]) -> dict | None:
+    def load_checkpoint(self, keys: Iterable[str]) -> dict[str, Any] | None:
         """The checkpoint (weights-only, holding ``keys``), or None if there is none."""
         return load_checkpoint(self.checkpoint, keys) if self.checkpoint.exists() else None
 
-    def finish(self, result: dict | None = None) -> None:
+    def finish(self, result: dict[str, Any] | None = None) -> None:
         """The done marker (``result`` as ``result.json``, if given; else the caller has written it),
         then the checkpoint goes."""
         if result is not None:
             atomic_write_json(self.done, result)
         self.checkpoint.unlink(missing_ok=True)
 
-    def read_result(self) -> dict:
+    def read_result(self) -> dict[str, Any]:
         """A finished choreographer run's ``result.json``."""
         result = read_json(self.path / RESULT_FILE, "run result")
         if not isinstance(result, dict):
@@ -136,7 +136,7 @@ class RunDir:
         return result
 
 
-def read_config(run_dir: str | Path) -> dict:
+def read_config(run_dir: str | Path) -> dict[str, Any]:
     """A run folder's ``config.json`` (UsageError if it is missing or not an object)."""
     path = Path(run_dir) / CONFIG_FILE
     cfg: Any = read_json(path, "run config")

@@ -16,7 +16,12 @@ value/retract, loss/policy, loss/value, eval/success.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING, SupportsFloat
+
+if TYPE_CHECKING:  # for the annotations only: tensorboard is an optional extra
+    from torch.utils.tensorboard import SummaryWriter
 
 HINT = "TensorBoard curves: tensorboard --logdir {logdir}"
 INSTALL_HINT = "for TensorBoard curves: pip install 'introspect[tensorboard]'"
@@ -25,7 +30,7 @@ CHOREOGRAPHER_TAGS = ("train/success", "train/reward", "value/approach", "value/
                       "loss/policy", "loss/value", "eval/success")
 
 
-def _summary_writer():
+def _summary_writer() -> type[SummaryWriter] | None:
     """torch's SummaryWriter class, or None when tensorboard is not installed."""
     try:
         from torch.utils.tensorboard import SummaryWriter
@@ -43,9 +48,9 @@ class TensorBoardLog:
     """
 
     def __init__(self, log_dir: str | Path, enabled: bool = True, purge_step: int | None = None,
-                 flush_secs: int = 30):
+                 flush_secs: int = 30) -> None:
         self.log_dir = Path(log_dir)
-        self._writer = None
+        self._writer: SummaryWriter | None = None
         if enabled:
             writer_cls = _summary_writer()
             if writer_cls is not None:
@@ -56,7 +61,7 @@ class TensorBoardLog:
         """True if scalars are being written (TensorBoard installed, enabled, not closed)."""
         return self._writer is not None
 
-    def scalar(self, tag: str, value, step: int) -> None:
+    def scalar(self, tag: str, value: SupportsFloat | None, step: int) -> None:
         """One point of curve ``tag``; ``value`` None (e.g. a value that was not computed) is skipped."""
         if self._writer is None or value is None:
             return
@@ -65,7 +70,7 @@ class TensorBoardLog:
             return
         self._writer.add_scalar(tag, value, int(step))
 
-    def scalars(self, values: dict, step: int) -> None:
+    def scalars(self, values: Mapping[str, SupportsFloat | None], step: int) -> None:
         """Several curves at one step: ``{tag: value}``."""
         for tag, value in values.items():
             self.scalar(tag, value, step)
@@ -86,5 +91,5 @@ class TensorBoardLog:
     def __enter__(self) -> TensorBoardLog:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()

@@ -90,7 +90,7 @@ class CloningConfig(Config):
                               f" needs three {what} counts (approach grasp retract), "
                               f"got {self.episodes}")
 
-    def identity(self) -> dict:
+    def identity(self) -> dict[str, Any]:
         """What must match for a directory to be resumed (checkpoint cadence may differ)."""
         d = asdict(self)
         d.pop("checkpoint_every")
@@ -123,7 +123,7 @@ class CloningDriver(DriverBase):
         self.gen.manual_seed(seed.policy)
         self.losses = []
 
-    def command(self, phase, net_input, obs, goal):
+    def command(self, phase: int, net_input: np.ndarray, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
         expert = expert_command(phase, obs, goal, self._out)
         if phase != self.stage:
             return expert
@@ -174,7 +174,7 @@ LOG_CSV = "log.csv"  # one row per cloning episode
 LOG_HEADER = ["stage", "episode", "loss", "success"]
 
 
-def train_behaviours(config: CloningConfig, out_dir: str | Path, progress: bool = True) -> dict:
+def train_behaviours(config: CloningConfig, out_dir: str | Path, progress: bool = True) -> dict[str, str]:
     """Run (or resume) staged cloning into ``out_dir``; returns a summary dict.
 
     ``out_dir`` is a :class:`~introspect.rundir.RunDir` whose done marker is ``behaviours.pt``
@@ -194,7 +194,7 @@ def train_behaviours(config: CloningConfig, out_dir: str | Path, progress: bool 
 CKPT_KEYS = ("model", "optimizer", "stage", "episode", "log")
 
 
-def _train_behaviours_locked(config: CloningConfig, run: RunDir, progress: bool) -> dict:
+def _train_behaviours_locked(config: CloningConfig, run: RunDir, progress: bool) -> dict[str, str]:
     out = run.path
     torch.manual_seed(config.seed)
     net = ReactiveNet(config.fe_init, config.approach_input, EnvOptions.of(config))

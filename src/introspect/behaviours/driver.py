@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
+
 import numpy as np
 import torch
 
@@ -31,7 +33,7 @@ class HeadsDriver(DriverBase):
     def start_phase(self, phase: int, net_input: np.ndarray) -> None:
         self.behaviour = phase
 
-    def command(self, phase, net_input, obs, goal):
+    def command(self, phase: int, net_input: np.ndarray, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
         action = self.policy.action(self.behaviour, net_input, self.gen)
         if action.shape[0] == 4 and self.turns:  # the grasp head: xyz and the wrist's yaw
             return action
@@ -45,9 +47,11 @@ class HeadsLanes:
     generator, behaviour and yaw rule; one batched forward of the frozen FE and all heads answers
     every lane's command. ``lane_driver`` builds a lane's driver (default :class:`HeadsDriver`)."""
 
-    def __init__(self, policy: FrozenPolicy, lanes: int, lane_driver=HeadsDriver):
+    def __init__(self, policy: FrozenPolicy, lanes: int,
+                 lane_driver: Callable[[FrozenPolicy], HeadsDriver] = HeadsDriver):
         self.policy = policy
-        self.lanes = [lane_driver(policy) for _ in range(lanes)]
+        # Sequence: a subclass's lane_driver builds a subclass of HeadsDriver, and says so (covariant)
+        self.lanes: Sequence[HeadsDriver] = [lane_driver(policy) for _ in range(lanes)]
         self._eps = torch.zeros(lanes, 4)  # row i: lane i's draws (its own generator, as HeadsDriver draws)
         self._eps_views = [[self._eps[i, :d] for d in range(5)] for i in range(lanes)]  # views made once
         self._inputs = np.zeros((lanes, NET_INPUT_DIM), dtype=np.float32)

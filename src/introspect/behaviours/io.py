@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import torch
 
@@ -18,7 +19,7 @@ BEHAVIOURS_FILE = "behaviours.pt"
 SHIPPED_DIR = Path(__file__).parent / "weights" / "noise_0.00"
 
 
-def save_behaviours(net: ReactiveNet, out_dir: str | Path, meta: dict | None = None) -> Path:
+def save_behaviours(net: ReactiveNet, out_dir: str | Path, meta: dict[str, Any] | None = None) -> Path:
     """``behaviours.pt`` (a plain state dict), after its ``behaviours.json`` (``meta``): the state dict
     is written last, so a folder holding it holds everything."""
     out = Path(out_dir)

@@ -46,7 +46,7 @@ def play_lockstep(policy: FrozenPolicy, config: BehaviourEvaluationConfig) -> li
 
 
 def evaluate_behaviours(behaviours: ReactiveNet | str | Path | None, config: BehaviourEvaluationConfig,
-                        progress: bool = False) -> dict:
+                        progress: bool = False) -> dict[str, float | int | str]:
     """The learned heads drive all phases in the fixed order; success and time-outs.
 
     ``behaviours``: the network, or where to load it from (None: the shipped behaviours)."""

@@ -101,7 +101,7 @@ class _Observer(ExpertDriver):
     def start_phase(self, phase: int, net_input: np.ndarray) -> None:
         self.decisions[-1].append(self._fc2(net_input))
 
-    def command(self, phase, net_input, obs, goal):
+    def command(self, phase: int, net_input: np.ndarray, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
         self.states.append(self._fc2(net_input))
         return super().command(phase, net_input, obs, goal)
 

@@ -36,7 +36,8 @@ class FeatureReadout(Readout):
 
     d_in = FEATURES
 
-    def forward(self, fc1, fc2, gen=None):
+    def forward(self, fc1: torch.Tensor, fc2: torch.Tensor,
+                gen: torch.Generator | list[torch.Generator] | None = None) -> torch.Tensor:
         return fc2
 
 
@@ -55,7 +56,8 @@ class DiagnosticFeatureReadout(Readout):
         self.register_buffer("gain", torch.tensor(float(gain)))
         self.register_buffer("mean", torch.zeros(FEATURES) if mean is None else mean.detach().clone())
 
-    def forward(self, fc1, fc2, gen=None):
+    def forward(self, fc1: torch.Tensor, fc2: torch.Tensor,
+                gen: torch.Generator | list[torch.Generator] | None = None) -> torch.Tensor:
         return (fc2 - self.mean) * self.gain
 
 
@@ -74,7 +76,8 @@ class ScaledFeatureReadout(Readout):
         self.register_buffer("mean", encoder.input_mean[FC2_START:].detach().clone())
         self.register_buffer("std", encoder.input_std[FC2_START:].detach().clone())
 
-    def forward(self, fc1, fc2, gen=None):
+    def forward(self, fc1: torch.Tensor, fc2: torch.Tensor,
+                gen: torch.Generator | list[torch.Generator] | None = None) -> torch.Tensor:
         return (fc2 - self.mean) / self.std
 
 
@@ -91,7 +94,8 @@ class InternalStateReadout(Readout):
         widths = {"means_fe": FEATURES + latent, "means": latent, "means_logvar": 2 * latent, "sample": latent}
         self.d_in = widths[variant]
 
-    def forward(self, fc1, fc2, gen=None):
+    def forward(self, fc1: torch.Tensor, fc2: torch.Tensor,
+                gen: torch.Generator | list[torch.Generator] | None = None) -> torch.Tensor:
         # encode() without its argument checks: the FE's activations fit by construction, and a NaN in them
         # is the training's to report (a non-finite loss), not a bad argument
         encoder = self.encoder

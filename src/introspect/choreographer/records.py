@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 from introspect.choreographer.config import ChoreographerConfig
 from introspect.env import BEHAVIOURS
@@ -32,7 +33,7 @@ class Provenance:
     vae: str | None = None
 
 
-def run_identity(config: ChoreographerConfig, provenance: Provenance | None) -> dict:
+def run_identity(config: ChoreographerConfig, provenance: Provenance | None) -> dict[str, Any]:
     """What a run folder's ``config.json`` holds, apart from the machine record: the config's fields and, if
     given, the provenance of its inputs."""
     return {**asdict(config), **(asdict(provenance) if provenance is not None else {})}

@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import functools
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -175,6 +175,8 @@ class ChoreographerLanes(HeadsLanes):
     is a :class:`ChoreographerDriver` (its generators, LSTM state, yaw rule and rewards), and one batched
     FE + readout + LSTM forward answers every lane at a decision point. No learning."""
 
+    lanes: Sequence[ChoreographerDriver]  # what its lane_driver builds
+
     def __init__(self, template: ChoreographerDriver, lanes: int):
         def lane_driver(policy: FrozenPolicy) -> ChoreographerDriver:
             return ChoreographerDriver(policy, template.readout, template.model, "greedy", learn=False,
@@ -232,7 +234,8 @@ def train_choreographer(
     return read_run_result(run.path) if result is None else result
 
 
-def _restore(ck: dict, run: RunDir, model: ActorCritic, readout: Readout, opt: torch.optim.Optimizer) -> tuple:
+def _restore(ck: dict[str, Any], run: RunDir, model: ActorCritic, readout: Readout,
+             opt: torch.optim.Optimizer) -> tuple[int, list[list[Any]], list[list[Any]]]:
     """Load a checkpoint (already checked for its keys) into the learner; UsageError naming what is wrong."""
     try:
         model.load_state_dict(ck["model"])
@@ -251,7 +254,7 @@ def _restore(ck: dict, run: RunDir, model: ActorCritic, readout: Readout, opt: t
     return start, train_rows, eval_rows
 
 
-def _train(config: ChoreographerConfig, run: RunDir, identity: dict, behaviours: ReactiveNet,
+def _train(config: ChoreographerConfig, run: RunDir, identity: dict[str, Any], behaviours: ReactiveNet,
            encoder: VAE | None, progress: bool,
            env_factory: Callable[[], FetchPickAndPlaceRotEnv],
            tensorboard: bool) -> RunResult:
@@ -260,7 +263,9 @@ def _train(config: ChoreographerConfig, run: RunDir, identity: dict, behaviours:
     torch.set_num_threads(1)
     torch.manual_seed(config.seed)
     readout, model, params, opt = make_learner(config, encoder)
-    start, train_rows, eval_rows = 0, [], []
+    start = 0
+    train_rows: list[list[Any]] = []  # the CSVs' rows (Any: counts, formatted numbers, the choices)
+    eval_rows: list[list[Any]] = []
     ck = run.load_checkpoint(CKPT_KEYS)
     if ck is not None:
         run.clear_failure()

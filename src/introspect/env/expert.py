@@ -25,5 +25,5 @@ class ExpertDriver(DriverBase):
     def __init__(self) -> None:
         self._out = np.empty(4, dtype=np.float32)
 
-    def command(self, phase, net_input, obs, goal):
+    def command(self, phase: int, net_input: np.ndarray, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
         return expert_command(phase, obs, goal, self._out)

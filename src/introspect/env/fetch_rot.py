@@ -275,6 +275,6 @@ class FetchPickAndPlaceRotEnv(MujocoFetchPickAndPlaceEnv):
         goal[2] = self.height_offset + FIXED_GOAL_HEIGHT
         return goal.copy()
 
-    def _env_setup(self, initial_qpos: dict) -> None:
+    def _env_setup(self, initial_qpos: dict[str, float | list[float]]) -> None:  # joint name -> qpos
         super()._env_setup(initial_qpos)
         self._cache_ids()

@@ -22,7 +22,7 @@ class EvaluationConfig(Config):
     block_yaw: str = block_yaw_option()
 
 
-def evaluate_expert(config: EvaluationConfig, progress: bool = False) -> dict:
+def evaluate_expert(config: EvaluationConfig, progress: bool = False) -> dict[str, float | int | str]:
     """Run the expert for ``config.episodes`` episodes: success and where episodes timed out."""
     config.validate()
     runner = EpisodeRunner(make_env(EnvOptions.of(config)), config.noise)

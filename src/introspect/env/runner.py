@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Generator
 from dataclasses import dataclass, field
-from typing import NamedTuple, Protocol, cast
+from typing import Any, NamedTuple, Protocol, cast
 
 import numpy as np
 from tqdm import tqdm
@@ -263,7 +263,7 @@ class EpisodeRunner:
 _HOLD_COMMAND = np.zeros(4, dtype=np.float32)
 
 
-def make_env(options: EnvOptions = GYMNASIUM, **kwargs) -> FetchPickAndPlaceRotEnv:
+def make_env(options: EnvOptions = GYMNASIUM, **kwargs: Any) -> FetchPickAndPlaceRotEnv:  # kwargs: the env's
     """The bare environment (no Gymnasium wrappers: the runner enforces the 50-step limit)."""
     return FetchPickAndPlaceRotEnv(goal=options.goal, block_yaw=options.block_yaw, **kwargs)
 

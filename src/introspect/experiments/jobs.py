@@ -7,6 +7,7 @@ import os
 import time
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 from introspect.errors import InUseError, UsageError
 from introspect.experiments.analysis.build import REPORTING, BuiltReport, build
@@ -96,7 +97,7 @@ def reproduce(config: SweepConfig, out: str | Path, progress: bool = True,
     return run_sweep(config, out, REPORTING, progress=progress, command=command)
 
 
-def report(root: str | Path, **kw) -> BuiltReport:
+def report(root: str | Path, **kw: Any) -> BuiltReport:  # kw: build's keyword arguments
     """``introspect report DIR``: statistics and report from the finished runs, under the sweep's lock, so a
     sweep that is still running (its runs unfinished, not failed) is refused rather than misreported."""
     root = Path(root)

@@ -83,7 +83,7 @@ class Preset(Config):
         """
         return (0.0,) + (self.exp3_noise if self.exp3_seeds > 0 else ())
 
-    def with_overrides(self, **kw) -> Preset:
+    def with_overrides(self, **kw: Any) -> Preset:  # Any: a value of any field, which validate() checks
         """This preset with some fields replaced (a UsageError for an unknown field or a bad size).
 
         Args:

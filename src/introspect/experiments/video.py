@@ -21,7 +21,7 @@ from introspect.choreographer.config import read_run_config
 from introspect.choreographer.train import ChoreographerDriver
 from introspect.choreographer.trained import trained_driver
 from introspect.env.options import EnvOptions, check_behaviours_env
-from introspect.env.runner import BEHAVIOURS, HOLD, PHASES, EpisodeRunner, make_env
+from introspect.env.runner import BEHAVIOURS, HOLD, PHASES, EpisodeRunner, StepRecord, make_env
 from introspect.env.seeds import EVAL_SEED, EVAL_STREAM, EpisodeSeed
 from introspect.errors import UsageError
 from introspect.fileio import atomic_write_bytes, claim_outputs, protect_inputs
@@ -39,7 +39,7 @@ class RenderConfig(Config):
 
 
 def render_episode(out: str | Path, run_dir: str | Path | None = None, behaviours: str | Path | None = None,
-                   config: RenderConfig | None = None) -> dict:
+                   config: RenderConfig | None = None) -> dict[str, str | int | bool]:
     """Render one evaluation episode; the choreographer of ``run_dir`` picks behaviours if given."""
     config = config or RenderConfig()
     config.validate()
@@ -71,7 +71,7 @@ def render_episode(out: str | Path, run_dir: str | Path | None = None, behaviour
     runner = EpisodeRunner(env, run.noise if run is not None else 0.0, policy.approach_input_offset)
     frames: list[Image.Image] = []
 
-    def grab(rec) -> None:
+    def grab(rec: StepRecord) -> None:
         img = Image.fromarray(np.asarray(env.render()))
         draw = ImageDraw.Draw(img)
         behaviour = BEHAVIOURS[driver.behaviour] if rec.phase < HOLD else "-"

@@ -17,7 +17,8 @@ import torch
 from introspect.behaviours.io import behaviours_file
 from introspect.behaviours.networks import ReactiveNet
 from introspect.env import BEHAVIOURS
-from introspect.env.runner import Driver
+from introspect.env.runner import Driver, EpisodeResult
+from introspect.env.seeds import EpisodeSeed
 from introspect.errors import UsageError
 from introspect.fileio import claim_outputs
 from introspect.introspection.recorder import ENCODER_POINT
@@ -36,15 +37,15 @@ class RecordingDriver:
         self.steps: list[int] = []
         self.episode = -1
 
-    def start_episode(self, seed):
+    def start_episode(self, seed: EpisodeSeed) -> None:
         self.episode += 1
         self.step = 0
         self.inner.start_episode(seed)
 
-    def start_phase(self, phase, net_input):
+    def start_phase(self, phase: int, net_input: np.ndarray) -> None:
         self.inner.start_phase(phase, net_input)
 
-    def command(self, phase, net_input, obs, goal):
+    def command(self, phase: int, net_input: np.ndarray, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
         with torch.no_grad():
             self.net.features(torch.from_numpy(net_input).unsqueeze(0))  # the recorder keeps fc1, fc2 (1 row)
         self.labels.append(phase)
@@ -53,10 +54,10 @@ class RecordingDriver:
         self.step += 1
         return self.inner.command(phase, net_input, obs, goal)
 
-    def end_phase(self, phase, completed):
+    def end_phase(self, phase: int, completed: bool) -> None:
         self.inner.end_phase(phase, completed)
 
-    def end_episode(self, result):
+    def end_episode(self, result: EpisodeResult) -> None:
         self.inner.end_episode(result)
 
 

@@ -12,7 +12,7 @@ import math
 import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import cast
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -144,12 +144,13 @@ def collapse_warning(health: VaeHealth, what: str) -> str | None:
 VAE_HEADER = ["epoch", "train_loss", "val_loss"]
 
 
-def _vae_log_rows(history: list[EpochLog]) -> list[list]:
+def _vae_log_rows(history: list[EpochLog]) -> list[list[int | str]]:
     """The loss log's rows (:data:`VAE_HEADER`)."""
     return [[h.epoch, f"{h.train_loss:.6g}", f"{h.val_loss:.6g}"] for h in history]
 
 
-def _check_resume(ckpt_path: Path, ck: dict, config: VAEConfig, data_path: Path, digest: str) -> dict:
+def _check_resume(ckpt_path: Path, ck: dict[str, Any], config: VAEConfig, data_path: Path,
+                  digest: str) -> dict[str, Any]:
     """The checkpoint (already checked for its keys), if it is this run's: same data file (sha256), same
     config (seed, split...: :meth:`VAEConfig.resume_mismatch`, so more epochs continue it). Its contents are
     ``train_vae``'s to check."""
@@ -205,11 +206,11 @@ def _check_fresh(outputs: VaeOutputs) -> None:
 
 
 def _train_vae_locked(data: ActivationDataset, data_path: Path, digest: str, outputs: VaeOutputs,
-                      config: VAEConfig, resume: dict | None, progress: bool) -> VaeTrainingResult:
+                      config: VAEConfig, resume: dict[str, Any] | None, progress: bool) -> VaeTrainingResult:
     out, log_path, ckpt_path = outputs.model, outputs.log, outputs.checkpoint
     torch.set_num_threads(1)
 
-    def checkpoint(ck: dict) -> None:
+    def checkpoint(ck: dict[str, Any]) -> None:
         atomic_torch_save(ckpt_path, {**ck, "data_sha256": digest, "data": str(data_path)})
         atomic_write_csv(log_path, VAE_HEADER, _vae_log_rows([EpochLog.from_checkpoint(r) for r in ck["history"]]))
 

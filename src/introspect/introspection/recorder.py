@@ -149,7 +149,7 @@ class ActivationRecorder:
             self._records[name] = [value]
 
     def _module_hook(self, name: str) -> Callable[..., None]:
-        def hook(module: nn.Module, inputs: tuple, output: object) -> None:
+        def hook(module: nn.Module, inputs: tuple[object, ...], output: object) -> None:
             if not isinstance(output, torch.Tensor):
                 raise TypeError(f"module {name!r} returned {type(output).__name__}, not a Tensor")
             if self.point == "pre":
@@ -166,7 +166,7 @@ class ActivationRecorder:
         return hook
 
     def _activation_hook(self, name: str) -> Callable[..., None]:
-        def hook(module: nn.Module, inputs: tuple, output: object) -> None:
+        def hook(module: nn.Module, inputs: tuple[object, ...], output: object) -> None:
             pending = self._pending[name]
             if pending is not None and inputs and inputs[0] is pending:
                 self._pending[name] = None

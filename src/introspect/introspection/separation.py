@@ -116,7 +116,7 @@ def tsne_2d(
 
 
 def plot_tsne(
-    embedding: np.ndarray, labels: np.ndarray, path: str | os.PathLike, title: str,
+    embedding: np.ndarray, labels: np.ndarray, path: str | os.PathLike[str], title: str,
     names: Sequence[str] = BEHAVIOURS,
 ) -> None:
     """Scatter the 2-D embedding coloured by label to a PNG: label k is ``names[k]`` (by default the behaviours,

@@ -66,7 +66,7 @@ class Claim:
     paper: Any  # the paper's value
     unit: str
     ours: Callable[[SweepSummary], Measurement]  # raises Undecided; a measurement of the kind ``rule`` checks
-    rule: Rule
+    rule: Rule[Any]  # Any: the kind of measurement ``ours`` reads, which differs claim by claim
     experiment: int = 2
     noise: float = 0.0
     variants: tuple[str, ...] = ()  # what the verdict depends on (marks claims read off a collapsed VAE)
@@ -114,7 +114,7 @@ class ControlGain(JSONRecord):
 
 
 def _vs_bbrl_at(noise: float, v: str, key: str, text: str, paper: str, unit: str,
-                ours: Callable[[SweepSummary], Measurement], rule: Rule) -> Claim:
+                ours: Callable[[SweepSummary], Measurement], rule: Rule[Any]) -> Claim:
     """An experiment-3 row: variant ``v`` against bbrl at one noise level."""
     return Claim(key=f"exp3_{noise:g}_{v}_{key}", text=f"at {100 * noise:g} % noise, {PAPER_NAMES[v]} {text}",
                  paper=paper, unit=unit, ours=ours, rule=rule, experiment=3, noise=noise, variants=(v, BASELINE),

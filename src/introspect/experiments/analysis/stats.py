@@ -82,7 +82,7 @@ def _finite(samples: Any) -> np.ndarray:
 
 def bootstrap_ci(
     samples: Any,
-    stat: Callable = np.mean,
+    stat: Callable[..., Any] = np.mean,  # scipy calls it as stat(sample, axis=...): a number or an array
     n_resamples: int = 10000,
     confidence: float = 0.95,
     seed: int = 0,
@@ -129,7 +129,7 @@ def bootstrap_diff_ci(
     if np.all(x == x[0]) and np.all(y == y[0]):
         return (d, d)
 
-    def diff(u, v, axis=-1):
+    def diff(u: np.ndarray, v: np.ndarray, axis: int = -1) -> np.ndarray | float:  # per resample, or one
         return np.mean(u, axis=axis) - np.mean(v, axis=axis)
 
     with warnings.catch_warnings():

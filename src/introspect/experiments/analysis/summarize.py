@@ -73,7 +73,7 @@ def _rounded(x: np.ndarray) -> np.ndarray:
     return np.round(np.asarray(x, dtype=float), CURVE_DECIMALS)
 
 
-def _json_list(x: Any) -> list:
+def _json_list(x: Any) -> list[Any]:  # Any: JSON numbers, nulls or nested lists, as the array holds
     return to_jsonable(np.asarray(x))
 
 
@@ -108,16 +108,16 @@ class GroupSamples:
 
 def _training_curves(runs: list[RunCurves], window: int) -> tuple[ValueCurves, TrainCurves, int]:
     n_train = min(r.train_episodes.size for r in runs)
-    eps: list = []
-    values: dict[str, list] = {d: [] for d in DECISION_POINTS}
-    reward: list = []
-    success: list = []
+    eps: list[int] = []
+    values: dict[str, list[float | None]] = {d: [] for d in DECISION_POINTS}
+    reward: list[float | None] = []
+    success: list[float | None] = []
     if n_train > 0:
         # every `stride`-th episode of the (already smoothed) curves, always keeping the last one
         stride = max(1, math.ceil(n_train / MAX_CURVE_POINTS))
         keep = np.unique(np.append(np.arange(0, n_train, stride), n_train - 1))
 
-        def avg(rows: list[np.ndarray]) -> list:
+        def avg(rows: list[np.ndarray]) -> list[float | None]:
             m = np.stack([moving_average(x[:n_train], window) for x in rows])
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)

@@ -296,7 +296,7 @@ class SweepSummary(JSONRecord):
     software: Software | None = field(default=None, metadata=OMIT_NONE)
 
     @classmethod
-    def from_json(cls, d: Mapping) -> SweepSummary:
+    def from_json(cls, d: Mapping[str, Any]) -> SweepSummary:
         """A ``summary.json`` document of this schema or of schema 1 (converted), as this schema's record."""
         return super().from_json(_upgraded(d))
 
@@ -352,7 +352,7 @@ def _blocks_sorted(blocks: Any) -> Any:
     return sorted(blocks.values(), key=_block_noise) if isinstance(blocks, Mapping) else blocks
 
 
-def _upgraded(d: Mapping) -> Mapping:
+def _upgraded(d: Mapping[str, Any]) -> Mapping[str, Any]:
     """``d`` in this schema: a schema-1 document's string-keyed noise levels as lists of records."""
     version = d.get("schema_version")
     if version == SCHEMA_VERSION:

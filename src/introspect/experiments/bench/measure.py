@@ -31,6 +31,7 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from introspect.behaviours.cloning import CloningDriver, _stage_optimizer
@@ -103,7 +104,7 @@ def _physics_and_env(episodes: int) -> tuple[float, float]:
     step_time = [0.0]
     inner_step = env.fast_step
 
-    def timed_step(action):  # the bare env step: what the runner calls, physics included
+    def timed_step(action: np.ndarray) -> np.ndarray:  # the bare env step: what the runner calls, physics included
         t = time.perf_counter()
         out = inner_step(action)
         step_time[0] += time.perf_counter() - t
@@ -130,7 +131,9 @@ def _recording(episodes: int) -> tuple[float, float]:
                                                               RecordingConfig(episodes=episodes)))
 
 
-def _choreographer_learner(variant: str):
+def _choreographer_learner(
+    variant: str,
+) -> tuple[ChoreographerConfig, list[torch.nn.Parameter], torch.optim.Optimizer, ChoreographerDriver]:
     """A fresh learner of ``variant`` (a fresh VAE for the variants that read one) on the shipped behaviours."""
 
     torch.set_num_threads(1)

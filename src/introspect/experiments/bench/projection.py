@@ -17,6 +17,7 @@ import math
 from collections.abc import Collection, Sequence
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
+from typing import Any
 
 from introspect.choreographer import INTERNAL_STATE_VARIANTS
 from introspect.errors import UsageError
@@ -24,6 +25,7 @@ from introspect.experiments.bench.result import (
     MAX_RATE,
     MIN_RATE,
     BenchResult,
+    Measure,
     bench_problem,
     evaluation_key,
     training_key,
@@ -58,7 +60,7 @@ class Rates:
     evaluation: float  # greedy evaluation in lockstep
     source: str  # "calibration" or the bench file it came from
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for f in fields(self):
             if f.name == "source":
                 if not isinstance(self.source, str):
@@ -81,7 +83,7 @@ class Rates:
         is out of bounds."""
         physics = float(result.physics_steps_per_s)
 
-        def task(m) -> float:
+        def task(m: Measure) -> float:
             if not m.ratio_to_own_physics:
                 return float(m.steps_per_s)
             return at_task_physics(physics, float(m.steps_per_s), float(m.steps_per_s) / m.ratio_to_own_physics)
@@ -143,7 +145,7 @@ class Projection:
     wall_seconds: float = 0.0
     critical_path_seconds: float = 0.0  # the longest chain: no number of workers is faster
 
-    def to_json(self) -> dict:
+    def to_json(self) -> dict[str, Any]:
         return asdict(self)
 
 

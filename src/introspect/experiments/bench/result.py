@@ -135,7 +135,7 @@ class BenchResult:
                 rows[evaluation_key(v)] = self.evaluation[v]
         return rows
 
-    def to_json(self) -> dict:
+    def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {"episodes_per_measure": self.episodes_per_measure,
                                "physics_steps_per_s": self.physics_steps_per_s}
         out |= {k: m.to_json() for k, m in self.measures().items()}
@@ -146,7 +146,7 @@ class BenchResult:
         return out
 
     @classmethod
-    def from_json(cls, doc: Mapping) -> BenchResult:
+    def from_json(cls, doc: Mapping[str, Any]) -> BenchResult:
         """A ``--json`` document; ValueError naming the field if it is not one (:func:`bench_problem`)."""
         if (problem := bench_problem(doc)) is not None:
             raise ValueError(f"BenchResult: {problem}")

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import mujoco
+import numpy as np
 
 from introspect.env.fetch_rot import FetchPickAndPlaceRotEnv
 from introspect.errors import UsageError
@@ -40,7 +41,8 @@ class PhysicsMeter:
     def __enter__(self) -> PhysicsMeter:
         mj_step, clock, meter = mujoco.mj_step, time.perf_counter, self
 
-        def _mujoco_step(env, action):  # what gymnasium-robotics' MujocoRobotEnv._mujoco_step does, timed
+        # what gymnasium-robotics' MujocoRobotEnv._mujoco_step does, timed
+        def _mujoco_step(env: FetchPickAndPlaceRotEnv, action: np.ndarray) -> None:
             t = clock()
             mj_step(env.model, env.data, nstep=env.n_substeps)
             meter.seconds += clock() - t
@@ -51,7 +53,7 @@ class PhysicsMeter:
         env_class._mujoco_step = _mujoco_step
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         if self._saved is None:
             del self._class._mujoco_step
         else:
@@ -75,7 +77,7 @@ class JobCost:
     pid: int = 0
     host: str = ""
 
-    def to_json(self) -> dict:
+    def to_json(self) -> dict[str, Any]:
         return {**asdict(self), "kind": self.kind.value, "status": self.status.value}
 
     @classmethod

@@ -70,7 +70,7 @@ class SweepConfig(Config):
     goal: str | None = option(None, "override: the environment's goals (default: the preset's)", choices=GOALS)
     block_yaw: str | None = option(None, "override: the block's initial yaw (default: the preset's)",
                                    choices=BLOCK_YAWS)
-    overrides: dict = option(None, "any other preset field: {name: value}", cli=False, default_factory=dict)
+    overrides: dict[str, Any] = option(None, "any other preset field: {name: value}", cli=False, default_factory=dict)
     plan: bool = option(False, "print the job graph, the expected env steps per kind of job and a projected wall "
                         "time on --workers (a few seconds of calibration); runs nothing, writes nothing")
     rates: str | None = option(None, "with --plan: this machine's rates from an `introspect bench --json` output "
@@ -121,7 +121,7 @@ def unplanned_runs(root: Path, jobs: Sequence[Job]) -> list[str]:
     return sorted(found - planned)
 
 
-def _preset_difference(old: dict, new: dict) -> str:
+def _preset_difference(old: dict[str, Any], new: dict[str, Any]) -> str:
     diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
     return ", ".join(f"{k} {old.get(k)!r} (this command: {new.get(k)!r})" for k in diff[:6]) + \
         (f" and {len(diff) - 6} more" if len(diff) > 6 else "")
@@ -270,7 +270,7 @@ def _prepared(root: Path, planned: SweepPlan, job: Job, analysis: SweepAnalysis[
 
 
 # ----------------------------------------------------------------------------- running it
-def _progress(total: int, initial: int):
+def _progress(total: int, initial: int) -> tqdm:
     return tqdm(total=total, initial=initial, desc="sweep", unit="step", unit_scale=True, dynamic_ncols=True,
                 file=sys.stderr)
 

@@ -16,6 +16,7 @@ import traceback
 from dataclasses import dataclass
 from functools import singledispatch
 from pathlib import Path
+from typing import Any
 
 import torch
 
@@ -30,6 +31,7 @@ from introspect.experiments.sweep.plan import (
     BehavioursSpec,
     ChoreographerSpec,
     Job,
+    JobSpec,
     JobStatus,
     MonitorSpec,
     PredictSpec,
@@ -92,7 +94,7 @@ def _behaviours_path(root: Path, rel: str | None) -> Path | None:
 
 
 @singledispatch
-def run_spec(spec, root: Path, key: str) -> None:
+def run_spec(spec: JobSpec, root: Path, key: str) -> None:
     raise TypeError(f"no job body for {type(spec).__name__}")
 
 
@@ -134,7 +136,8 @@ def _poison(net: ReactiveNet) -> None:
     with torch.no_grad():
         weight[0, 0] = float("nan")
 
-    def as_recorded(module: ReactiveNet, state: dict, prefix: str, local_metadata: dict) -> None:
+    def as_recorded(module: ReactiveNet, state: dict[str, torch.Tensor], prefix: str,
+                    local_metadata: dict[str, Any]) -> None:
         state[prefix + "fc1.weight"] = recorded
 
     net.register_state_dict_post_hook(as_recorded)

@@ -17,7 +17,7 @@ import enum
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import cast
+from typing import Any, cast
 
 from introspect.behaviours.cloning import CloningConfig
 from introspect.choreographer import VAE_VARIANTS
@@ -151,7 +151,7 @@ class ChoreographerSpec:
         """The inputs as paths relative to the sweep folder: a run's identity does not depend on where it ran."""
         return Provenance(self.behaviours or SHIPPED, self.vae)
 
-    def identity(self) -> dict:
+    def identity(self) -> dict[str, Any]:
         """What the run folder's ``config.json`` must hold (apart from the machine record)."""
         return run_identity(self.config, self.provenance())
 
@@ -213,7 +213,7 @@ class Job:
     def kind(self) -> JobKind:
         return self.spec.kind
 
-    def done(self, root) -> bool:
+    def done(self, root: str | Path) -> bool:
         """Is its artifact complete in the sweep folder ``root``?"""
         return (Path(root) / self.done_file).exists()
 

@@ -14,9 +14,13 @@ import heapq
 from collections.abc import Callable, Sequence
 from graphlib import TopologicalSorter
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from introspect.experiments.sweep.execute import JobReturn, JobStatus
 from introspect.experiments.sweep.plan import Job
+
+if TYPE_CHECKING:  # for the annotation only: the launchers are the caller's to import
+    from introspect.experiments.sweep.launchers import Launcher
 
 
 def critical_path(jobs: Sequence[Job]) -> dict[str, int]:
@@ -35,7 +39,7 @@ def critical_path(jobs: Sequence[Job]) -> dict[str, int]:
     return rank
 
 
-def run_graph(jobs: Sequence[Job], root: Path, launcher, is_done: Callable[[Job], bool] | None = None,
+def run_graph(jobs: Sequence[Job], root: Path, launcher: Launcher, is_done: Callable[[Job], bool] | None = None,
               prepare: Callable[[Job], Job | None] | None = None,
               on_end: Callable[[Job, JobReturn | None], None] | None = None) -> list[JobReturn]:
     """Run the jobs not yet done (``is_done``: its done-file exists under ``root``); the return of

@@ -105,7 +105,8 @@ class InternalStateObservation(gym.ObservationWrapper, gym.utils.RecordConstruct
     def observation(self, observation: np.ndarray) -> np.ndarray:
         return np.concatenate([np.asarray(observation, dtype=np.float32), self.internal_state(observation)])
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+    def reset(self, *, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         if seed is not None:  # the same seed, the same samples: reset(seed) is reproducible
             self._gen.manual_seed(int(seed))
         return super().reset(seed=seed, options=options)

@@ -27,7 +27,7 @@ SB3_SOURCE = "stable-baselines3"  # a recording's "source"
 MAX_EPISODE_STEPS = 100_000  # record_sb3_activations' default bound on an episode's steps
 MAX_LABEL = 2**62  # a label is an int64
 
-LabelFn = Callable[[np.ndarray, dict], int]
+LabelFn = Callable[[np.ndarray, dict[str, Any]], int]  # (observation, the env's info) -> label
 
 
 def policy_of(model_or_policy: Any) -> Any:  # an SB3 BasePolicy (SB3 is an optional extra)
@@ -200,7 +200,7 @@ def _play(policy: Any, venv: Any, names: list[str], point: Point, deterministic:
     activations and labels), their returns, and whether any row had a label."""
     n_envs = venv.num_envs
     obs = venv.reset()
-    infos: list[dict] = [dict(i) for i in getattr(venv, "reset_infos", [{}] * n_envs)]
+    infos: list[dict[str, Any]] = [dict(i) for i in getattr(venv, "reset_infos", [{}] * n_envs)]
     if len(infos) != n_envs:
         infos = [{} for _ in range(n_envs)]
     labelled = label_fn is not None or any(label_key in i for i in infos)

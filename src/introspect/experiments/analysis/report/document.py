@@ -46,6 +46,7 @@ from introspect.experiments.analysis.stats import LOCK_RULE
 from introspect.experiments.analysis.summary import (
     BASELINE,
     CONTROL,
+    FailedRun,
     GroupSummary,
     NoiseBlock,
     SweepSummary,
@@ -317,7 +318,7 @@ def _sections(summary: SweepSummary, judged: Judgement, draws: list[Block], exp4
     failed = summary.failed
     faults = {j.output: j for j in summary.failed_jobs or []}
 
-    def reason(f) -> str:  # the run's own diagnostic, and its job's fault where that says more
+    def reason(f: FailedRun) -> str:  # the run's own diagnostic, and its job's fault where that says more
         job = faults.get(str(f.run_dir))
         return str(f.reason) if job is None or job.message in str(f.reason) else f"{f.reason} (job: {job.error})"
 

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
@@ -78,7 +79,7 @@ def _save(fig: Figure, path: Path) -> Path:
     return path
 
 
-def _success_band(ax, g: GroupSummary, color: str, label: str, seeds: bool = True, band: bool = True) -> None:
+def _success_band(ax: Axes, g: GroupSummary, color: str, label: str, seeds: bool = True, band: bool = True) -> None:
     """Mean ± std over seeds, and (``seeds``) each seed's own curve as a thin line under it."""
     x = np.asarray(g.eval_episodes, dtype=float)
     m, s = 100 * _nan(g.success_mean), 100 * _nan(g.success_std)
@@ -92,7 +93,7 @@ def _success_band(ax, g: GroupSummary, color: str, label: str, seeds: bool = Tru
         ax.fill_between(x, np.clip(m - s, 0, 100), np.clip(m + s, 0, 100), color=color, alpha=0.15, lw=0, zorder=2)
 
 
-def _style_success(ax, threshold: float = 0.8) -> None:
+def _style_success(ax: Axes, threshold: float = 0.8) -> None:
     ax.axhline(100 * threshold, color="k", ls="--", lw=0.8, alpha=0.6)
     ax.set_ylim(-2, 102)
     ax.set_xlabel("training episodes")

@@ -13,10 +13,12 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from multiprocessing import get_context
 from pathlib import Path
+from types import FrameType
 
 from tqdm import tqdm
 
@@ -39,7 +41,7 @@ class _StopWorker(BaseException):
     Not an Exception: ``run_job`` must not report it as the job's failure."""
 
 
-def _worker_sigterm(signum, frame) -> None:
+def _worker_sigterm(signum: int, frame: FrameType | None) -> None:
     if not _IN_JOB:
         os._exit(0)
     raise _StopWorker
@@ -48,7 +50,7 @@ def _worker_sigterm(signum, frame) -> None:
 RESEND_SECONDS = 0.05  # a stop that landed in a callback is sent again this much later, after the callback
 
 
-def _stop_unraisable(unraisable) -> None:
+def _stop_unraisable(unraisable: sys.UnraisableHookArgs) -> None:
     """A SIGTERM whose :class:`_StopWorker` was raised where Python cannot raise it (a weakref callback, a
     finalizer: it would print the traceback and go on with the job): not printed, and the signal is sent
     again a moment later (from a timer thread: sent from here, it would land in this hook), to unwind the
@@ -91,7 +93,7 @@ def _run_in_worker(job: Job, root: str) -> JobReturn:
 
 
 @contextlib.contextmanager
-def _sigint_blocked():
+def _sigint_blocked() -> Iterator[None]:
     """SIGINT blocked in this thread meanwhile: a process started now inherits the block (through
     exec), so a Ctrl-C during its start-up stays pending until it ignores SIGINT; here it is
     delivered when the block ends (not lost)."""
@@ -109,9 +111,9 @@ def _sigint_blocked():
 class LocalLauncher:
     """A process pool of ``workers`` processes on this machine."""
 
-    def __init__(self, workers: int):
+    def __init__(self, workers: int) -> None:
         self.slots = workers
-        self.running: dict[Future, Job] = {}
+        self.running: dict[Future[JobReturn], Job] = {}
         self.pool = self._start_pool()
 
     def _start_pool(self) -> ProcessPoolExecutor:
