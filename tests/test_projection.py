@@ -14,6 +14,7 @@ from introspect.experiments.bench.projection import (
     Rates,
     at_task_physics,
     duration_text,
+    format_projection,
     job_seconds,
     project,
     rates_from_bench,
@@ -25,6 +26,7 @@ from introspect.experiments.jobs import SweepConfig
 from introspect.experiments.presets import PRESETS
 from introspect.experiments.sweep.plan import STEPS_PER_EPISODE, Job, VAESpec, plan
 from introspect.introspection.vae import VAEConfig
+from introspect.machine import Load
 
 RATES = Rates(physics=1000.0, cloning=500.0, recording=800.0, training_bbrl=900.0, training_vae=600.0,
               evaluation=950.0, source="test")
@@ -228,6 +230,18 @@ def test_reproduce_says_the_preset_its_jobs_and_the_plans_projection_before_it_s
     line = experiment_jobs.starting_line(SweepConfig("smoke", workers=1), tmp_path / "s")
     assert f"the smoke preset into {tmp_path / 's'}: {smoke.jobs} jobs on 1 worker," in line
     assert "would take" not in line
+
+
+@pytest.mark.parametrize(("average", "busy"), [(1.0, False), (1.9, False), (2.1, True), (8.0, True)])
+def test_a_busy_machine_is_said_beside_the_projection(calibrated, monkeypatch, tmp_path, average, busy):
+    """Other work on more than half of the cores (beyond the calibrating process): --plan and the start line
+    say so, with the load, since the rates just measured are then lower than on quiet cores."""
+    monkeypatch.setattr(experiment_jobs, "current_load", lambda: Load(average, 2))
+    plan_text = format_projection(experiment_jobs.plan_sweep(SweepConfig("smoke", workers=2)))
+    line = experiment_jobs.starting_line(SweepConfig("smoke", workers=2), tmp_path / "s")
+    for text in (plan_text, line):
+        assert ("the machine is busy" in text) is busy
+        assert (f"load average {average:.1f} on 2 cores" in text) is busy
 
 
 def test_a_resumed_sweep_is_projected_on_the_jobs_it_has_left():

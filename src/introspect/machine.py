@@ -18,6 +18,9 @@ from pathlib import Path
 from introspect.records import JSONRecord
 
 NOT_A_CHECKOUT = "not a git checkout"
+# Other work on more than this share of the cores (beyond the measuring process itself) makes a rate measured
+# now a lower bound, and a projection from it an upper bound.
+BUSY_SHARE = 0.5
 LOCAL_CHANGES = " with local changes"
 _PACKAGE = Path(__file__).resolve().parent  # src/introspect in a checkout
 
@@ -100,6 +103,38 @@ def software() -> Software:
     return Software(version=_version("introspect") or "unknown", commit=git_commit())
 
 
+@dataclass(frozen=True)
+class Load:
+    """The 1-minute load average (runnable processes, this one included) against the usable cores."""
+
+    average: float
+    cores: int
+
+    @property
+    def busy(self) -> bool:
+        """Is other work on more than :data:`BUSY_SHARE` of the cores (beyond this process)?"""
+        return self.average - 1.0 > BUSY_SHARE * self.cores
+
+    def text(self) -> str:
+        return f"load average {self.average:.1f} on {self.cores} core{'s' * (self.cores != 1)}"
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (its affinity), else the machine's."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def current_load() -> Load | None:
+    """The machine's load now (None where the system does not report one)."""
+    try:
+        return Load(average=os.getloadavg()[0], cores=usable_cores())
+    except (AttributeError, OSError):
+        return None
+
+
 def machine_info() -> dict[str, str | int | None]:
     """JSON-serialisable facts about this machine and the numeric libraries (torch imported here)."""
     import torch  # lazily: importing this module stays cheap
@@ -108,10 +143,6 @@ def machine_info() -> dict[str, str | int | None]:
         capability = str(torch.backends.cpu.get_cpu_capability())
     except (AttributeError, RuntimeError):  # torch < 2.1 has no get_cpu_capability
         capability = None
-    try:
-        usable: int | None = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        usable = os.cpu_count()
     return {
         "cpu": cpu_model(),
         "cpu_capability": capability,  # the kernels torch dispatches to: DEFAULT, AVX2, AVX512, ...
@@ -119,7 +150,7 @@ def machine_info() -> dict[str, str | int | None]:
         "machine": platform.machine(),
         "system": platform.system(),
         "cores": os.cpu_count(),
-        "usable_cores": usable,
+        "usable_cores": usable_cores(),
         "python": platform.python_version(),
         "torch": torch.__version__,
         "mujoco": _version("mujoco"),

@@ -17,6 +17,7 @@ from introspect.experiments.bench.measure import BenchConfig, measure_rates, run
 from introspect.experiments.bench.projection import (
     CALIBRATION_EPISODES,
     Projection,
+    busy_note,
     duration_text,
     format_projection,
     project,
@@ -31,6 +32,7 @@ from introspect.experiments.sweep.plan import plan
 from introspect.experiments.video import RenderConfig, render_episode
 from introspect.fileio import check_writable_dir
 from introspect.locks import DirectoryLock
+from introspect.machine import current_load
 
 
 def plan_sweep(config: SweepConfig) -> Projection:
@@ -41,8 +43,11 @@ def plan_sweep(config: SweepConfig) -> Projection:
     t = time.perf_counter()
     rates = rates_from_bench(config.rates) if config.rates else measure_rates(CALIBRATION_EPISODES)
     p = project(config.settings(), config.workers or os.cpu_count() or 1, rates)
-    if not config.rates:
+    if not config.rates:  # rates measured here and now: how loaded the cores were says what they are worth
         p.rates = replace(rates, source=f"calibration, {time.perf_counter() - t:.0f} s")
+        load = current_load()
+        if load is not None:
+            p.load_average, p.cores = load.average, load.cores
     return p
 
 
@@ -68,9 +73,10 @@ def starting_line(config: SweepConfig, out: str | Path) -> str:
     if preset.name != "smoke" and not config.preset_file:
         wiring = project(PRESETS["smoke"], workers, rates).wall_seconds
         smoke = f"; --preset smoke, a wiring check, would take {duration_text(wiring)}"
+    busy = busy_note(current_load())
     return (f"introspect reproduce: {where}: {left} on {workers} worker{'s' * (workers != 1)}, projected "
             f"{duration_text(remaining_seconds(preset, workers, rates, done))} here (reproduce --plan's estimate)"
-            f"{smoke}; Ctrl-C stops it, the same command resumes")
+            f"{smoke}; {busy + '; ' if busy else ''}Ctrl-C stops it, the same command resumes")
 
 
 def ending_line(config: SweepConfig, outcome: SweepOutcome[BuiltReport]) -> str:

@@ -34,6 +34,7 @@ from introspect.experiments.presets import Preset
 from introspect.experiments.sweep.plan import STEP_RATE, STEPS_PER_EPISODE, ChoreographerSpec, Job, JobKind, plan
 from introspect.experiments.sweep.schedule import SimulatedLauncher, run_graph
 from introspect.loading import InputError, read_json
+from introspect.machine import Load
 
 CALIBRATION_EPISODES = 8  # per measured kind: a few seconds in all
 MAX_BENCH_BYTES = 1 << 20  # an `introspect bench --json` document is about 4 kB
@@ -144,6 +145,11 @@ class Projection:
     by_kind: dict[str, KindTotal] = field(default_factory=dict)
     wall_seconds: float = 0.0
     critical_path_seconds: float = 0.0  # the longest chain: no number of workers is faster
+    load_average: float | None = None  # the machine's 1-minute load as the rates were measured (None: not read)
+    cores: int | None = None  # ... and its usable cores
+
+    def load(self) -> Load | None:
+        return None if self.load_average is None or self.cores is None else Load(self.load_average, self.cores)
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -227,5 +233,16 @@ def format_projection(p: Projection) -> str:
     lines.append(f"projected wall time on {p.workers} worker{'s' * (p.workers != 1)}: "
                  f"{duration_text(p.wall_seconds)} (its longest chain alone: "
                  f"{duration_text(p.critical_path_seconds)}); assumes each worker has a core of its own at these rates")
+    note = busy_note(p.load())
+    if note:
+        lines.append(note)
     return "\n".join(lines)
+
+
+def busy_note(load: Load | None) -> str | None:
+    """A sentence when other work shares the cores: what that does to a projection (None on quiet cores)."""
+    if load is None or not load.busy:
+        return None
+    return (f"the machine is busy ({load.text()}): rates measured now are lower than on quiet cores, so this "
+            "projection is longer, and the sweep runs slower for as long as the other work lasts")
 
