@@ -355,6 +355,17 @@ def test_an_old_runs_config_renders_with_our_phase_commands(tmp_path, finished_r
     assert seen == ["ours"] and out["frames"] > 0 and (tmp_path / "x.gif").stat().st_size > 0
 
 
+def test_render_given_a_variants_folder_names_the_runs_inside(tmp_path, finished_run):
+    from introspect.experiments import video as render
+
+    variant = tmp_path / "bbrl"
+    for seed in (0, 1):
+        shutil.copytree(finished_run, variant / f"seed_{seed}")
+    with pytest.raises(UsageError, match=r"not a run folder but holds runs: seed_0, seed_1; give one of them") as err:
+        render.render_episode(tmp_path / "x.gif", run_dir=variant)
+    assert str(variant / "seed_0") in str(err.value) and not (tmp_path / "x.gif").exists()
+
+
 def test_a_nan_final_success_makes_the_run_incomplete(tmp_path, finished_run):
     from introspect.experiments.analysis.results import RunLoadError, load_run
 

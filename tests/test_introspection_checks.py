@@ -312,3 +312,15 @@ def test_the_wrapper_refuses_a_vae_of_another_teacher(teacher):
         InternalStateObservation(gym.make(ENV_ID), other, vae, recording=data)
     with pytest.raises(ValueError, match="layers"):
         InternalStateObservation(gym.make(ENV_ID), teacher, vae, layers=LAYERS[::-1], recording=data)
+
+
+def test_a_vae_healths_text_is_one_short_line():
+    """print(vae_health(...)) shows what a reader checks first, not the per-dimension lists."""
+    from introspect.introspection.records import VaeHealth
+
+    health = VaeHealth(rows=400, latent=50, active_units=3, kl_total=12.5, recon_r2=0.25, collapsed=True,
+                       kl_per_dim=[0.25] * 50, var_mu_per_dim=[0.5] * 50)
+    text = str(health)
+    assert text == "VaeHealth(3/50 active units, KL 12.5 nats, reconstruction R² 0.250, on 400 validation rows, " \
+                   "collapsed)"
+    assert "\n" not in text and len(text) < 120 and repr(health) != text  # the repr keeps every field

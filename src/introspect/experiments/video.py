@@ -56,6 +56,7 @@ def render_episode(out: str | Path, run_dir: str | Path | None = None, behaviour
     if run_dir is not None:
         if not Path(run_dir).is_dir():
             raise UsageError(f"--run {run_dir} is not a folder")
+        _check_is_a_run(Path(run_dir))
         run = read_run_config(run_dir)  # before the behaviours load: a bad config is refused first
     policy = FrozenPolicy(load_behaviours(behaviours))
     driver: ChoreographerDriver | HeadsDriver
@@ -87,3 +88,14 @@ def render_episode(out: str | Path, run_dir: str | Path | None = None, behaviour
     with protect_inputs(inputs):
         atomic_write_bytes(out, buf.getvalue())
     return {"out": str(out), "frames": len(frames), "success": bool(result.success)}
+
+
+def _check_is_a_run(folder: Path) -> None:
+    """A folder without a run's config.json, but with run folders inside (a variant's ``seed_*``): name them."""
+    if (folder / CONFIG_FILE).exists():
+        return
+    runs = sorted(p.name for p in folder.iterdir() if p.is_dir() and (p / CONFIG_FILE).is_file())
+    if runs:
+        shown = ", ".join(runs[:5]) + (f", ... ({len(runs)} in all)" if len(runs) > 5 else "")
+        raise UsageError(f"--run {folder} is not a run folder but holds runs: {shown}; give one of them, e.g. "
+                         f"--run {folder / runs[0]}")

@@ -46,6 +46,15 @@ class VaeHealth(JSONRecord):
     standardize: bool | None = optional_field()  # an older record's name of ``standardized``
     other: dict[str, Any] = field(default_factory=dict, metadata=REST)
 
+    def __str__(self) -> str:
+        """One short line: what a reader checks first (the per-dimension lists are in the record)."""
+        parts = [f"{self.active_units}/{self.latent} active units" if self.active_units is not None else None,
+                 f"KL {self.kl_total:.3g} nats" if self.kl_total is not None else None,
+                 f"reconstruction R² {self.recon_r2:.3f}" if self.recon_r2 is not None else None,
+                 f"on {self.rows} validation rows" if self.rows is not None else None,
+                 "collapsed" if self.collapsed else None]
+        return "VaeHealth(" + ", ".join(p for p in parts if p) + ")"
+
 
 @dataclass(frozen=True)
 class SeparationScores(JSONRecord):
