@@ -20,41 +20,49 @@ import dataclasses
 import io
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch
 
 
+def arg(default: Any, help: str) -> Any:
+    """An ``Args`` field: its default and the help its flag shows."""
+    return dataclasses.field(default=default, metadata={"help": help})
+
+
 @dataclass
 class Args:
-    seed: int = 0  # the one seed: teacher, recording, VAE, learners and evaluation seeds all derive from it
-    env_id: str = "CartPole-v1"  # a stock task that needs no extra install (LunarLander needs box2d)
-    out: str = "runs/sb3-example"  # output folder: curves.png, results.md, results.json, activations.npz, vae.pt
-    threads: int = 1  # torch threads (1, as in the measured run of docs/sb3-example.md)
-    teacher_steps: int = 50_000  # PPO teacher's env steps
-    record_episodes: int = 50  # teacher episodes recorded for the VAE
-    # recorded layers (post-Tanh), comma-separated
-    layers: str = "mlp_extractor.policy_net.0,mlp_extractor.policy_net.2"
-    vae_epochs: int = 30  # VAE passes over its training split (80/20 split by episode, best validation kept)
-    vae_batch_size: int = 128  # VAE minibatch
-    # learners: none = plain obs; means = obs ⊕ VAE means; scaled = obs ⊕ standardised activations
-    variants: str = "none,means,scaled"
-    learner_seeds: int = 5  # learners per variant
-    learner_steps: int = 25_000  # env steps per learner
-    n_steps: int = 512  # PPO rollout length (teacher and learners)
-    batch_size: int = 64  # PPO minibatch
-    n_epochs: int = 10  # PPO epochs per rollout
-    learning_rate: float = 3e-4  # PPO Adam learning rate
-    eval_every: int = 2_500  # env steps between evaluations of a learner (and one before training)
-    eval_episodes: int = 5  # greedy evaluation episodes, on fixed seeds shared by every learner
-    bootstrap_resamples: int = 10_000  # resamples of every bootstrap CI
+    seed: int = arg(0, 'the one seed: teacher, recording, VAE, learners and evaluation seeds all derive from it')
+    env_id: str = arg("CartPole-v1", 'a stock task that needs no extra install (LunarLander needs box2d)')
+    out: str = arg("runs/sb3-example", 'output folder: curves.png, results.md, results.json, activations.npz, vae.pt')
+    threads: int = arg(1, 'torch threads (1, as in the measured run of docs/sb3-example.md)')
+    teacher_steps: int = arg(50_000, "PPO teacher's env steps")
+    record_episodes: int = arg(50, 'teacher episodes recorded for the VAE')
+    layers: str = arg("mlp_extractor.policy_net.0,mlp_extractor.policy_net.2",
+                      "recorded layers (post-Tanh), comma-separated")
+    vae_epochs: int = arg(30, 'VAE passes over its training split (80/20 split by episode, best validation kept)')
+    vae_batch_size: int = arg(128, 'VAE minibatch')
+    variants: str = arg("none,means,scaled", "learners: none = plain obs; means = obs ⊕ VAE means; scaled = obs ⊕ "
+                        "standardised activations")
+    learner_seeds: int = arg(5, 'learners per variant')
+    learner_steps: int = arg(25_000, 'env steps per learner')
+    n_steps: int = arg(512, 'PPO rollout length (teacher and learners)')
+    batch_size: int = arg(64, 'PPO minibatch')
+    n_epochs: int = arg(10, 'PPO epochs per rollout')
+    learning_rate: float = arg(3e-4, 'PPO Adam learning rate')
+    eval_every: int = arg(2_500, 'env steps between evaluations of a learner (and one before training)')
+    eval_episodes: int = arg(5, 'greedy evaluation episodes, on fixed seeds shared by every learner')
+    bootstrap_resamples: int = arg(10_000, 'resamples of every bootstrap CI')
 
 
 def parse_args() -> Args:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     for f in dataclasses.fields(Args):
-        parser.add_argument("--" + f.name.replace("_", "-"), type=type(f.default), default=f.default)
+        parser.add_argument("--" + f.name.replace("_", "-"), type=type(f.default), default=f.default,
+                            help=f.metadata["help"])
     return Args(**vars(parser.parse_args()))
 
 

@@ -32,43 +32,50 @@ import numpy as np
 import torch
 
 
+def arg(default: Any, help: str) -> Any:
+    """An ``Args`` field: its default and the help its flag shows."""
+    return dataclasses.field(default=default, metadata={"help": help})
+
+
 @dataclass
 class Args:
-    seed: int = 0  # the one seed: teacher, recording, VAE, monitored episodes, noise and folds derive from it
-    env_id: str = "CartPole-v1"  # a stock task that needs no extra install
-    out: str = "runs/sb3-monitor"  # output folder: table.md, results.json
-    threads: int = 1  # torch threads
+    seed: int = arg(0, 'the one seed: teacher, recording, VAE, monitored episodes, noise and folds derive from it')
+    env_id: str = arg("CartPole-v1", 'a stock task that needs no extra install')
+    out: str = arg("runs/sb3-monitor", 'output folder: table.md, results.json')
+    threads: int = arg(1, 'torch threads')
     # the teacher, its recording and its VAE: examples/sb3_internal_states.py's defaults (the same teacher)
-    teacher_steps: int = 50_000  # PPO teacher's env steps
-    n_steps: int = 512  # PPO rollout length
-    batch_size: int = 64  # PPO minibatch
-    n_epochs: int = 10  # PPO epochs per rollout
-    learning_rate: float = 3e-4  # PPO Adam learning rate
-    eval_episodes: int = 5  # greedy evaluation episodes of the teacher, on sb3_internal_states.py's seeds
-    record_episodes: int = 50  # clean teacher episodes recorded for the VAE (and the observations' std)
-    # recorded layers (post-Tanh), comma-separated
-    layers: str = "mlp_extractor.policy_net.0,mlp_extractor.policy_net.2"
-    vae_epochs: int = 30  # VAE passes over its training split (80/20 split by episode, best validation kept)
-    vae_batch_size: int = 128  # VAE minibatch
+    teacher_steps: int = arg(50_000, "PPO teacher's env steps")
+    n_steps: int = arg(512, 'PPO rollout length')
+    batch_size: int = arg(64, 'PPO minibatch')
+    n_epochs: int = arg(10, 'PPO epochs per rollout')
+    learning_rate: float = arg(3e-4, 'PPO Adam learning rate')
+    eval_episodes: int = arg(5, "greedy evaluation episodes of the teacher, on sb3_internal_states.py's seeds")
+    record_episodes: int = arg(50, "clean teacher episodes recorded for the VAE (and the observations' std)")
+    layers: str = arg("mlp_extractor.policy_net.0,mlp_extractor.policy_net.2",
+                      "recorded layers (post-Tanh), comma-separated")
+    vae_epochs: int = arg(30, 'VAE passes over its training split (80/20 split by episode, best validation kept)')
+    vae_batch_size: int = arg(128, 'VAE minibatch')
     # the monitored episodes
-    noise_levels: str = "0,0.05,0.1"  # observation-noise levels, × each observation dimension's clean std
-    episodes: int = 100  # greedy monitored episodes per noise level
-    # the step limit of a monitored episode; one that ends before it failed. CartPole-v0's 200, not v1's 500:
-    # this teacher (greedy return 200) lets the cart leave the track after 166-237 steps in every episode
-    max_episode_steps: int = 200
+    noise_levels: str = arg("0,0.05,0.1", "observation-noise levels, × each observation dimension's clean std")
+    episodes: int = arg(100, 'greedy monitored episodes per noise level')
+    # CartPole-v0's 200, not v1's 500: this teacher (greedy return 200) lets the cart leave the track after
+    # 166-237 steps in every episode
+    max_episode_steps: int = arg(200, "the step limit of a monitored episode; one that ends before it failed")
     # the table
-    folds: int = 5  # cross-validation folds, grouped by episode (StratifiedGroupKFold)
-    permuted: bool = True  # also score each classifier on labels permuted across episodes (--no-permuted: skip)
+    folds: int = arg(5, "cross-validation folds, grouped by episode (StratifiedGroupKFold)")
+    permuted: bool = arg(True, 'also score each classifier on labels permuted across episodes (--no-permuted: skip)')
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     for f in dataclasses.fields(Args):
         flag = "--" + f.name.replace("_", "-")
         if isinstance(f.default, bool):
-            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default)
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default,
+                                help=f.metadata["help"])
         else:
-            parser.add_argument(flag, type=type(f.default), default=f.default)
+            parser.add_argument(flag, type=type(f.default), default=f.default, help=f.metadata["help"])
     return Args(**vars(parser.parse_args(argv)))
 
 

@@ -63,6 +63,7 @@ def test_every_field_is_a_flag():
                                "--learning-rate", "1e-3"])
     assert (args.episodes, args.noise_levels, args.permuted, args.learning_rate) == (7, "0,0.2", False, 1e-3)
     assert dataclasses.asdict(monitor.parse_args([])) == dataclasses.asdict(monitor.Args())
+    assert all(f.metadata.get("help") for f in dataclasses.fields(monitor.Args))  # --help describes each
 
 
 def test_the_noise_is_added_to_what_the_policy_sees():
