@@ -1,6 +1,7 @@
 """reproduce: the smoke preset end to end, stage skipping, the Ray backend, locking; the job graph's
 scheduling with a fake backend (simulated time, no training), job costs, the progress bar."""
 
+import io
 import json
 import shutil
 import subprocess
@@ -17,10 +18,11 @@ from introspect.experiments.jobs import SweepConfig, ending_line, reproduce
 from introspect.experiments.layout import SweepLayout
 from introspect.experiments.presets import PRESETS
 from introspect.experiments.sweep import engine as sweep
-from introspect.experiments.sweep import schedule
+from introspect.experiments.sweep import progress, schedule
 from introspect.experiments.sweep.cost import JobCost
 from introspect.experiments.sweep.execute import Fault, JobReturn, JobStatus, run_job
 from introspect.experiments.sweep.plan import STEPS_PER_EPISODE, ChoreographerSpec, plan
+from introspect.experiments.sweep.progress import SweepProgress
 from introspect.locks import DirectoryLock
 from introspect.machine import software
 
@@ -272,26 +274,25 @@ class FakeBackend(schedule.SimulatedLauncher):
         return JobReturn(job.key, JobStatus.DONE, cost=cost)
 
 
-class FakeBar:
-    def __init__(self, total, initial):
-        self.total, self.n = total, initial
-        FakeBar.last = self
+class RecordedProgress(SweepProgress):
+    """The sweep's progress, kept for the asserts (on a stream that is not a terminal: plain lines)."""
 
-    def update(self, n):
-        self.n += n
+    last: "RecordedProgress"
 
-    def set_postfix(self, **kw):
-        self.postfix = kw
-        self.most_running = max(getattr(self, "most_running", 0), kw["running"])
+    def __init__(self, jobs, done_before, stream=None):
+        super().__init__(jobs, done_before, io.StringIO())
+        RecordedProgress.last = self
+        self.initial, self.most_running = self.steps, 0
 
-    def close(self):
-        pass
+    def started(self, job):
+        super().started(job)
+        self.most_running = max(self.most_running, sum(self.running.values()))
 
 
 @pytest.fixture()
 def fake(monkeypatch):
     """reproduce() with the fake backend: everything but the jobs and the report. Returns the backend."""
-    monkeypatch.setattr(sweep, "_progress", FakeBar)
+    monkeypatch.setattr(sweep, "SweepProgress", RecordedProgress)
     monkeypatch.setattr(build, "build", lambda root, **kw: {"failed": []})
     monkeypatch.setattr(sweep, "prepare_video", lambda root, planned, job, analysis: job)
 
@@ -391,8 +392,10 @@ def test_killed_sweep_resumes_without_redoing_finished_jobs(fake, tmp_path):
     jobs = plan(PRESETS["smoke"]).jobs
     redone = [k for k in be.submitted if next(j for j in jobs if j.key == k).done_file in finished]
     assert redone == [] and len(be.submitted) == len(jobs) - 5
-    assert FakeBar.last.n == FakeBar.last.total  # it ends full, having started at the finished jobs' steps
-    assert FakeBar.last.postfix == {"jobs": f"{len(jobs)}/{len(jobs)}", "running": 0, "failed": 0}
+    shown = RecordedProgress.last
+    assert shown.initial == sum(j.expected_steps for j in jobs if j.done_file in finished)  # it starts there
+    assert shown.steps == shown.total and (shown.done, shown.failed, sum(shown.running.values())) == (len(jobs), 0, 0)
+    assert shown.line().startswith(f"sweep: {len(jobs)}/{len(jobs)} jobs, 0 failed, 100% of the env steps")
     sessions = json.loads((out / "costs" / "sweep.json").read_text())["sessions"]
     assert len(sessions) == 2 and all(s["workers"] == 2 for s in sessions)
 
@@ -400,8 +403,26 @@ def test_killed_sweep_resumes_without_redoing_finished_jobs(fake, tmp_path):
 def test_bar_total_is_env_steps(fake, tmp_path):
     fake(tmp_path / "s", workers=2)
     jobs = plan(PRESETS["smoke"]).jobs
-    assert FakeBar.last.total == sum(j.expected_steps for j in jobs) and FakeBar.last.n == FakeBar.last.total
-    assert FakeBar.last.most_running == 2  # the postfix counts the jobs under way, up to the workers
+    shown = RecordedProgress.last
+    assert shown.total == sum(j.expected_steps for j in jobs) and shown.steps == shown.total
+    assert shown.most_running == 2  # it counts the jobs under way, up to the workers
+
+
+def test_progress_off_a_terminal_is_plain_lines_naming_the_stage(monkeypatch):
+    """CI or a log file: whole lines now and then (never a \\r frame), each saying which stage is under way
+    and how many of its jobs are done; the last line at the end."""
+    monkeypatch.setattr(progress, "PLAIN_EVERY", 0.0)  # a line at every event
+    jobs = plan(PRESETS["smoke"]).jobs
+    runs = [j for j in jobs if j.kind.value == "choreographer"]
+    out = io.StringIO()
+    view = progress.SweepProgress(jobs, jobs[:1], out)
+    view.started(runs[0])
+    view.ended(runs[0], failed=True)
+    view.close()
+    lines = out.getvalue().splitlines()
+    assert "\r" not in out.getvalue() and len(lines) == 3
+    assert lines[0].endswith(f"now training actor-critics 0/{len(runs)}")
+    assert lines[1].startswith(f"sweep: 2/{len(jobs)} jobs, 1 failed,") and "now" not in lines[1]
 
 
 def test_failed_upstream_job_skips_its_dependants_and_ends_with_usage_error(tmp_path):

@@ -21,8 +21,6 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Generic, Protocol, TypeVar
 
-from tqdm import tqdm
-
 from introspect import signals
 from introspect.choreographer.config import ChoreographerConfig
 from introspect.env.options import BLOCK_YAWS, GOALS
@@ -42,6 +40,7 @@ from introspect.experiments.sweep.plan import (
     VideoSpec,
     plan,
 )
+from introspect.experiments.sweep.progress import SweepProgress
 from introspect.experiments.sweep.schedule import run_graph
 from introspect.fileio import atomic_write_json, check_writable_dir, os_fault
 from introspect.loading import read_json, read_json_dict
@@ -270,20 +269,6 @@ def _prepared(root: Path, planned: SweepPlan, job: Job, analysis: SweepAnalysis[
 
 
 # ----------------------------------------------------------------------------- running it
-def _progress(total: int, initial: int) -> tqdm:
-    return tqdm(total=total, initial=initial, desc="sweep", unit="step", unit_scale=True, dynamic_ncols=True,
-                file=sys.stderr)
-
-
-@dataclass
-class _Tally:
-    """The jobs of this sweep so far, for the progress bar's postfix."""
-
-    done: int  # ended (finished before this session included), failed or not
-    running: int = 0
-    failed: int = 0
-
-
 def _raise_fatal(jobs: Sequence[Job], returns: list[JobReturn]) -> None:
     """A failed job later stages cannot do without (a broken upstream artifact): the sweep ends with it,
     a MachineFault when the machine is to blame, else a UsageError."""
@@ -335,29 +320,18 @@ def reproduce(config: SweepConfig, out: str | Path, analysis: SweepAnalysis[R], 
         done_before = [j for j in jobs if complete(root, jobs, j)]
         launcher = make_launcher(config.backend, workers, config.ray_address)
         log = SweepLog(root, launcher.slots, start)
-        bar = (_progress(sum(j.expected_steps for j in jobs), sum(j.expected_steps for j in done_before))
-               if progress else None)
-        # the bar moves as jobs end; its postfix says what is under way meanwhile
-        tally = _Tally(done=len(done_before))
-
-        def show() -> None:
-            if bar is not None:
-                bar.set_postfix(jobs=f"{tally.done}/{len(jobs)}", running=tally.running, failed=tally.failed)
+        view = SweepProgress(jobs, done_before) if progress else None
 
         def prepare(job: Job) -> Job | None:
-            tally.running += 1
-            show()
+            if view is not None:
+                view.started(job)
             return _prepared(root, planned, job, analysis)
 
         def on_end(job: Job, returned: JobReturn | None) -> None:
-            tally.running -= 1
-            tally.done += 1
             if returned is not None:
-                tally.failed += returned.failed
                 log.job_finished(returned.cost)
-            if bar is not None:
-                bar.update(job.expected_steps)
-            show()
+            if view is not None:
+                view.ended(job, returned is not None and returned.failed)
 
         finished = False
         try:
@@ -375,8 +349,8 @@ def reproduce(config: SweepConfig, out: str | Path, analysis: SweepAnalysis[R], 
                     launcher.abort()
                 with contextlib.suppress(Exception):
                     log.save()  # the session's wall: from the start to the last job's result (not the pool's exit)
-                if bar is not None:
-                    bar.close()
+                if view is not None:
+                    view.close()
         _raise_fatal(jobs, returns)
         failed = failed_jobs(jobs, returns)
         _say_failed(failed)
