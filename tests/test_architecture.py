@@ -232,3 +232,10 @@ def test_every_noqa_says_why():
              for p in sorted((repo / folder).rglob("*.py"))
              for i, line in enumerate(p.read_text().splitlines(), 1) if bare.search(line)]
     assert not found, found
+
+
+def test_the_report_lays_out_a_judgement_and_computes_none():
+    """summary -> judgement (analysis/claims.py) -> document: no module of the report imports the claims."""
+    for path in sorted((SRC / "experiments" / "analysis" / "report").glob("*.py")):
+        modules = {n.module for n in ast.walk(ast.parse(path.read_text())) if isinstance(n, ast.ImportFrom)}
+        assert "introspect.experiments.analysis.claims" not in modules, path.name

@@ -12,6 +12,7 @@ import pytest
 from scipy import stats as sps
 
 from introspect.experiments.analysis import claims, report, results, stats, summarize
+from introspect.experiments.analysis.claims import judge
 from introspect.experiments.analysis.meta import RunMeta
 from introspect.experiments.analysis.report import numbers
 from introspect.experiments.analysis.report.blocks import Cell, Mark, Table
@@ -21,6 +22,15 @@ from introspect.experiments.analysis.summary import Difference, StatBlock, Sweep
 from introspect.introspection.health import reconstructs_worse_than_mean
 from introspect.introspection.records import VaeHealth
 from introspect.machine import NOT_A_CHECKOUT, Software
+
+
+def _write_report(out, summary, figures, meta=None):
+    """The report of ``summary`` as the sweep writes it: judged once, then laid out."""
+    return report.write_report(out, summary, judge(summary), figures, meta)
+
+
+def _build_report(out, summary, meta=None):
+    return report.build_report(out, summary, judge(summary), meta)
 
 VARIANTS = ("bbrl", "bbrl_scaled", "means_fe", "means", "means_logvar", "sample")
 EXP3 = ("bbrl", "means_fe", "means", "means_logvar")
@@ -251,7 +261,7 @@ def test_report(sweep, tmp_path):
     assert all(p.is_file() and p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in figures)
     meta = RunMeta(preset="test", wall_time=3723.4, command="introspect reproduce --preset test",
                    machine="2 cores", date="2024-01-01")
-    html_path, md_path = report.write_report(out, summary, figures, meta)
+    html_path, md_path = _write_report(out, summary, figures, meta)
     html_text, md = html_path.read_text(), md_path.read_text()
     assert 'src="http' not in html_text and 'href="http' not in html_text and "http://" not in html_text
     assert not re.search(r"<(script|link)\b", html_text)
@@ -262,7 +272,7 @@ def test_report(sweep, tmp_path):
     assert "FAILED" in md and "RuntimeError: boom" in html_text
     assert "Experiment 3" in md and "10 %" in md
     # deterministic: the same summary, or its summary.json read back, gives the same report
-    html_path2, md_path2 = report.write_report(out, SweepSummary.from_json(json.loads(json.dumps(summary.to_json()))),
+    html_path2, md_path2 = _write_report(out, SweepSummary.from_json(json.loads(json.dumps(summary.to_json()))),
                                                figures, meta)
     assert md_path2.read_text() == md and html_path2.read_text() == html_text
     assert not list(out.glob(".*tmp"))
@@ -273,10 +283,10 @@ def test_report_without_experiment3_or_data(sweep, tmp_path):
     s = dataclasses.replace(summary, experiment3=None)
     figs = report.make_figures(s, tmp_path / "a" / "figures")
     assert "fig7_noise.png" not in [p.name for p in figs] and len(figs) >= 4
-    report.write_report(tmp_path / "a", s, figs, RunMeta())
+    _write_report(tmp_path / "a", s, figs, RunMeta())
     empty = summarize.summarize_sweep({})
     assert report.make_figures(empty, tmp_path / "b" / "figures") == []
-    h, m = report.build_report(tmp_path / "b", empty, RunMeta(preset="smoke"))
+    h, m = _build_report(tmp_path / "b", empty, RunMeta(preset="smoke"))
     assert "Not run in this sweep" in m.read_text()
     assert report.write_summary(tmp_path / "b", empty).is_file()
 
@@ -347,7 +357,7 @@ def test_report_vae_health_cost_and_collapse_warning(sweep, tmp_path):
     s = SweepSummary.from_json(doc)
     figs = report.make_figures(s, tmp_path / "ok" / "figures")
     assert "vae_kl_per_dim.png" in [p.name for p in figs]
-    _, md_path = report.write_report(tmp_path / "ok", s, figs, RunMeta())
+    _, md_path = _write_report(tmp_path / "ok", s, figs, RunMeta())
     md = md_path.read_text()
     assert "WARNING" not in md and "†" not in md
     assert "## Experiment 1" in md and "18 of 50" in md and "figures/vae_kl_per_dim.png" in md
@@ -357,7 +367,7 @@ def test_report_vae_health_cost_and_collapse_warning(sweep, tmp_path):
 
     # the noise-0 VAE collapsed: a warning at the top, every variant but bbrl marked with a footnote
     doc["vae"][0]["health"] = _health(2)
-    html_path, md_path = report.write_report(tmp_path / "bad", SweepSummary.from_json(doc), figs, RunMeta())
+    html_path, md_path = _write_report(tmp_path / "bad", SweepSummary.from_json(doc), figs, RunMeta())
     md = md_path.read_text()
     assert "WARNING" in md and md.index("WARNING") < md.index("## Run")
     assert "noise 0 %" in md[:md.index("## Run")]
@@ -371,11 +381,27 @@ def test_report_vae_health_cost_and_collapse_warning(sweep, tmp_path):
     assert 'class="warning"' in html_path.read_text()
 
 
+def test_the_document_lays_out_the_judgement_it_is_given(sweep):
+    """The report computes no verdict: a hand-made judgement's one claim row is what its claims table shows."""
+    from introspect.experiments.analysis.judgement import ClaimRow, Judgement
+
+    _, _, summary = sweep
+    row = ClaimRow(key="made_up", claim="a claim made for this test", paper="yes", ours=0.5, ours_text="half",
+                   agree=True, note="", rule="a rule made for this test", unit="", experiment=2, noise=0.0,
+                   vae_collapsed=False)
+    made = dataclasses.replace(judge(summary), claims=[row])  # the summary's own VAE marks, one made-up claim
+    assert isinstance(made, Judgement)
+    doc = build_document(summary, made, [], RunMeta())
+    tables = [b for sec in doc.sections if sec.title == "How close are we to the paper" for b in sec.blocks
+              if isinstance(b, Table)]
+    assert len(tables[0].rows) == 1 and "a claim made for this test" in str(tables[0].rows[0])
+
+
 def test_the_html_styles_verdicts_and_failed_rows_from_their_cells_not_their_text(sweep):
     """A verdict cell and a failed run's first cell carry their mark as data; a cell that merely reads
     "agree" or starts with "FAILED: " (a note, a run folder's name) is not styled."""
     _, _, summary = sweep
-    doc = build_document(summary, [], RunMeta())
+    doc = build_document(summary, judge(summary), [], RunMeta())
     cells = [c for s in doc.sections for b in s.blocks if isinstance(b, Table) for row in b.rows for c in row]
     marks = [c.mark for c in cells if isinstance(c, Cell)]
     assert marks.count(Mark.FAILED) == len(summary.failed) == 2
@@ -407,14 +433,14 @@ def test_a_vae_that_reconstructs_worse_than_the_mean_is_flagged(sweep, tmp_path)
     doc["vae"] = [{"noise": n, "health": {**_health(18), "recon_r2": r}} for n, r in ((0.0, -1.846), (0.05, 0.4))]
     s = SweepSummary.from_json(doc)
     assert s.vae_worse_than_mean(0.0) and not s.vae_worse_than_mean(0.05) and not s.vae_collapsed(0.0)
-    md = report.write_report(tmp_path / "r", s, [], RunMeta())[1].read_text()
+    md = _write_report(tmp_path / "r", s, [], RunMeta())[1].read_text()
     top = md[:md.index("## Run")]
     assert "reconstructs its data worse than predicting each dimension's mean" in top and "-1.846" in top
     assert "noise 0 %" in top and "5 %" not in top
     assert "| -1.846 (worse than the mean) |" in md and "| 0.400 |" in md
     assert "†" not in md  # the variants read the encoder, which is not collapsed: no number is marked
     healthy = {**doc, "vae": [{"noise": 0.0, "health": _health(18)}]}
-    assert "worse than" not in report.write_report(tmp_path / "h", SweepSummary.from_json(healthy), [],
+    assert "worse than" not in _write_report(tmp_path / "h", SweepSummary.from_json(healthy), [],
                                                    RunMeta())[1].read_text()
 
 
@@ -436,16 +462,16 @@ def _at_scale(summary: SweepSummary, episodes: int, seeds: int, success: float) 
 def test_a_report_below_the_scale_of_the_claims_opens_with_a_wiring_check_banner(sweep, tmp_path):
     _, _, summary = sweep
     smoke = _at_scale(summary, episodes=12, seeds=1, success=0.0)
-    md = report.write_report(tmp_path / "s", smoke, [], RunMeta(preset="smoke"))[1].read_text()
+    md = _write_report(tmp_path / "s", smoke, [], RunMeta(preset="smoke"))[1].read_text()
     first = md[:md.index("## Run")]
     assert first.index("## ⚠ A wiring check, not a result") < first.index("WARNING")
     assert "preset smoke" in first and "its numbers mean nothing" in first and "1 seed(s) of 12" in first
     assert "The quick preset is the smallest that tells them." in first
     # longer runs that still tell no claim (no baseline that learns) are below the scale too
     flat = _at_scale(summary, episodes=200, seeds=3, success=0.0)
-    assert "wiring check" in report.write_report(tmp_path / "f", flat, [], RunMeta())[1].read_text()
+    assert "wiring check" in _write_report(tmp_path / "f", flat, [], RunMeta())[1].read_text()
     # the synthetic sweep itself tells some claims: no banner
-    assert "wiring check" not in report.write_report(tmp_path / "o", summary, [], RunMeta())[1].read_text()
+    assert "wiring check" not in _write_report(tmp_path / "o", summary, [], RunMeta())[1].read_text()
 
 
 def test_the_summary_and_the_run_section_record_the_version_and_the_commit(sweep, tmp_path):
@@ -454,13 +480,13 @@ def test_the_summary_and_the_run_section_record_the_version_and_the_commit(sweep
     doc = json.loads(json.dumps(made.to_json()))
     assert doc["software"] == {"version": "9.9.9", "commit": "ab" * 20}
     assert SweepSummary.from_json(doc) == made
-    md = report.write_report(tmp_path / "r", made, [], RunMeta())[1].read_text()
+    md = _write_report(tmp_path / "r", made, [], RunMeta())[1].read_text()
     run = md[md.index("## Run"):md.index("## How close")]
     assert "| introspect version | 9.9.9 |" in run and f"| git commit | {'ab' * 20} |" in run
     installed = dataclasses.replace(summary, software=Software(version="9.9.9", commit=NOT_A_CHECKOUT))
-    assert "| git commit | not a git checkout |" in report.write_report(tmp_path / "i", installed, [],
+    assert "| git commit | not a git checkout |" in _write_report(tmp_path / "i", installed, [],
                                                                        RunMeta())[1].read_text()
     # a summary made before the field: it reads, writes back without it, and its report has no such rows
     old = summary.to_json()
     assert "software" not in old and SweepSummary.from_json(old).software is None
-    assert "introspect version" not in report.write_report(tmp_path / "o", summary, [], RunMeta())[1].read_text()
+    assert "introspect version" not in _write_report(tmp_path / "o", summary, [], RunMeta())[1].read_text()

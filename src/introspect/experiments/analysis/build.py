@@ -12,6 +12,7 @@ from typing import Any
 
 from introspect.errors import UsageError
 from introspect.experiments import layout
+from introspect.experiments.analysis.claims import judge
 from introspect.experiments.analysis.gather import gather_summary
 from introspect.experiments.analysis.meta import RunMeta
 from introspect.experiments.analysis.report import REPORT_HTML, REPORT_MD, SUMMARY_JSON, build_report, write_summary
@@ -103,7 +104,7 @@ def build(root: Path, preset: Preset | None = None, wall_time: float | None = No
                    f"{platform.system()} {platform.release()}, Python {platform.python_version()}",
                    date=datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"))
     atomic_write_json(where.meta, meta.to_json())
-    build_report(root, summary, meta, extra)
+    build_report(root, summary, judge(summary), meta, extra)
     return BuiltReport(root, summary)
 
 

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from introspect.choreographer import INTERNAL_STATE_VARIANTS, PAPER_NAMES, PAPER_VARIANTS
+from introspect.experiments.analysis.judgement import ClaimRow, ControlGain, Judgement
 from introspect.experiments.analysis.readings import (
     Undecided,
     bbrl_learns,
@@ -50,7 +51,7 @@ from introspect.experiments.analysis.scale import preset_that_tells, scale_of, t
 from introspect.experiments.analysis.stats import EPS
 from introspect.experiments.analysis.summary import BASELINE, CONTROL, SweepSummary
 from introspect.protocol import EXP3_NOISE
-from introspect.records import JSONRecord, to_jsonable
+from introspect.records import to_jsonable
 
 __all__ = ["CLAIMS", "Claim", "ClaimRow", "ControlGain", "Judgement", "control_gains", "evaluate_claims", "judge"]
 
@@ -71,43 +72,6 @@ class Claim:
     noise: float = 0.0
     variants: tuple[str, ...] = ()  # what the verdict depends on (marks claims read off a collapsed VAE)
     vs_bbrl: bool = False  # a comparison with BBRL: not judged when BBRL did not learn at that level
-
-
-@dataclass(frozen=True, kw_only=True)
-class ClaimRow(JSONRecord):
-    """A claim evaluated on a summary: ``agree`` None when we cannot tell, and then ``need`` what this
-    scale lacks and ``told_by`` the smallest preset that runs what it needs (None: none does);
-    ``ours_text`` (or None) how the report prints ``ours``; ``vae_collapsed``: the verdict reads a variant
-    whose VAE (at that noise) has collapsed."""
-
-    key: str
-    claim: str
-    paper: Any
-    ours: Any
-    ours_text: str | None
-    agree: bool | None
-    note: str
-    rule: str
-    unit: str
-    experiment: int
-    noise: float
-    vae_collapsed: bool
-    need: Need | None = None
-    told_by: str | None = None
-
-
-@dataclass(frozen=True, kw_only=True)
-class ControlGain(JSONRecord):
-    """An internal-state variant's gain in mean success over training vs bbrl and vs the control (pp), and
-    the share of the first that remains (None unless the gain over bbrl is positive)."""
-
-    variant: str
-    gain_vs_bbrl_pp: float | None
-    gain_vs_control_pp: float
-    gain_vs_control_ci_pp: tuple[float | None, ...]
-    remaining: float | None
-    welch_p_vs_control: float | None
-    vae_collapsed: bool
 
 
 # --------------------------------------------------------------------------- the table
@@ -170,21 +134,6 @@ CLAIMS: tuple[Claim, ...] = (
     # experiment 3 (section "Experiment 3"), per noise level and variant: faster, higher throughout, final
     *(c for noise in EXP3_NOISE for c in _exp3_rows(noise)),
 )
-
-
-@dataclass(frozen=True, kw_only=True)
-class Judgement:
-    """What the analysis concludes from a summary beyond its numbers: each claim's verdict, the control's
-    gains, and which VAEs collapsed (``collapsed``: keyed by every noise level the summary and the claims
-    name, each as they spell it; ``collapsed_levels``: the summary's collapsed VAEs, by noise) or reconstruct
-    worse than their data's mean (``worse_than_mean_levels``: R² < 0, by noise)."""
-
-    claims: list[ClaimRow]
-    control_gains: list[ControlGain]
-    collapsed: dict[float, bool]
-    collapsed_levels: tuple[float, ...]
-    collapse_below: int  # fewer active units than this and a VAE counts as collapsed
-    worse_than_mean_levels: tuple[float, ...] = ()
 
 
 def judge(summary: SweepSummary) -> Judgement:

@@ -8,7 +8,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from introspect.experiments.analysis.claims import ClaimRow, Judgement, judge
+from introspect.experiments.analysis.judgement import ClaimRow, Judgement
 from introspect.experiments.analysis.meta import RunMeta
 from introspect.experiments.analysis.report.blocks import (
     DAGGER,
@@ -360,11 +360,10 @@ def _sections(summary: SweepSummary, judged: Judgement, draws: list[Block], exp4
     return secs
 
 
-def build_document(summary: SweepSummary, figures: Sequence[Path], meta: RunMeta) -> Document:
-    """The report of a sweep summary; ``figures`` are image files that exist, ``meta`` as for
-    :func:`~introspect.experiments.analysis.report.write_report`. The summary is judged once (the claims,
-    the control, the collapsed VAEs); the sections lay out the summary and that judgement."""
-    judged = judge(summary)
+def build_document(summary: SweepSummary, judged: Judgement, figures: Sequence[Path], meta: RunMeta) -> Document:
+    """The report of a sweep summary and its judgement (:func:`~introspect.experiments.analysis.claims.judge`:
+    the claims, the control, the collapsed VAEs); ``figures`` are image files that exist, ``meta`` as for
+    :func:`~introspect.experiments.analysis.report.write_report`. It lays them out and computes nothing."""
     exp4 = experiment4_items(summary.experiment4, figures) if summary.experiment4 is not None else None
     draws = draws_items(summary)
     title = "Intrinsic Robotic Introspection — reproduction report"

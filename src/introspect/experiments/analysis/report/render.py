@@ -10,6 +10,7 @@ import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+from introspect.experiments.analysis.judgement import Judgement
 from introspect.experiments.analysis.meta import RunMeta
 from introspect.experiments.analysis.report.blocks import (
     Block,
@@ -128,15 +129,15 @@ def render_html(document: Document) -> str:
 # --------------------------------------------------------------------------- the files
 
 
-def write_report(run_dir: str | Path, summary: SweepSummary, figures: Sequence[str | Path],
+def write_report(run_dir: str | Path, summary: SweepSummary, judged: Judgement, figures: Sequence[str | Path],
                  meta: RunMeta | None = None) -> tuple[Path, Path]:
-    """Write ``run_dir/report.html`` (self-contained) and ``run_dir/report.md``
-    (figures referenced as ``figures/NAME.png``), with ``meta`` as the run's record. Missing figure files are
-    left out. Deterministic for a given summary, meta and figure files."""
+    """Write ``run_dir/report.html`` (self-contained) and ``run_dir/report.md`` of ``summary`` and its
+    judgement (figures referenced as ``figures/NAME.png``), with ``meta`` as the run's record. Missing figure
+    files are left out. Deterministic for a given summary, judgement, meta and figure files."""
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     figs = [Path(f) for f in figures if Path(f).is_file()]
-    document = build_document(summary, figs, meta or RunMeta())
+    document = build_document(summary, judged, figs, meta or RunMeta())
     html_path, md_path = run_dir / REPORT_HTML, run_dir / REPORT_MD
     atomic_write_text(md_path, render_markdown(document, run_dir))
     atomic_write_text(html_path, render_html(document))
@@ -150,8 +151,8 @@ def write_summary(run_dir: str | Path, summary: SweepSummary) -> Path:
     return path
 
 
-def build_report(run_dir: str | Path, summary: SweepSummary, meta: RunMeta | None = None,
+def build_report(run_dir: str | Path, summary: SweepSummary, judged: Judgement, meta: RunMeta | None = None,
                  extra_images: Mapping[str, str | Path | None] | None = None) -> tuple[Path, Path]:
     """``make_figures`` into ``run_dir/figures`` then ``write_report``."""
     figures = make_figures(summary, Path(run_dir) / "figures", extra_images)
-    return write_report(run_dir, summary, figures, meta)
+    return write_report(run_dir, summary, judged, figures, meta)

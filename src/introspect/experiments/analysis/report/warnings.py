@@ -4,7 +4,7 @@ reconstructs worse than its data's mean. Each is a section of one boxed paragrap
 
 from __future__ import annotations
 
-from introspect.experiments.analysis.claims import Judgement
+from introspect.experiments.analysis.judgement import Judgement
 from introspect.experiments.analysis.readings import Undecided, block_at
 from introspect.experiments.analysis.report.blocks import DAGGER, Paragraph, Section
 from introspect.experiments.analysis.report.reading import noise_text
