@@ -111,3 +111,17 @@ def test_every_metric_is_deterministic():
     assert agg.probability_of_improvement(x, y) == agg.probability_of_improvement(x, y)
     a, b = agg.performance_profile(x), agg.performance_profile(x)
     assert np.array_equal(a.low, b.low) and np.array_equal(a.high, b.high)
+
+
+def test_point_estimates_equal_rliables_on_random_data():
+    """rliable's metrics (one task: a runs x 1 matrix); skipped where rliable is not installed (it is not a
+    dependency). Its median is the median over tasks of each task's mean, so with one task it is the mean."""
+    metrics = pytest.importorskip("rliable.metrics")
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        x, y = rng.uniform(0, 1.2, rng.integers(3, 30)), rng.uniform(0, 1, rng.integers(3, 30))
+        assert agg.iqm(x) == pytest.approx(metrics.aggregate_iqm(x[:, None]))
+        assert agg.optimality_gap(x) == pytest.approx(metrics.aggregate_optimality_gap(x[:, None]))
+        assert agg.aggregates(x).mean.value == pytest.approx(metrics.aggregate_mean(x[:, None]))
+        assert agg.probability_of_improvement(x, y).value == pytest.approx(
+            metrics.probability_of_improvement(x[:, None], y[:, None]))
