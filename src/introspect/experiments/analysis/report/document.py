@@ -233,17 +233,17 @@ def _cost_items(summary: SweepSummary) -> list[Block]:
     cost = summary.sweep_cost
     if cost is not None:
         rows: list[list[str | Cell | Written]] = [
-            [k, Plain(b.count), Plain(b.core_seconds), Percent(b.share), Plain(b.env_steps)]
+            [k, Plain(b.count), WallTime(b.core_seconds), Percent(b.share), Plain(b.env_steps)]
             for k, b in sorted(cost.by_kind.items(), key=lambda kv: -(kv[1].core_seconds or 0))]
         items.append(Paragraph(f"Sweep wall time {WallTime(cost.wall_seconds)} on "
                                f"{Plain(cost.workers)} worker(s); "
-                               f"{Plain(cost.busy_core_seconds)} busy core-seconds (efficiency "
-                               f"{Percent(cost.efficiency)}: busy core-seconds / (workers × wall)); "
-                               f"physics (MuJoCo stepping) {Plain(cost.physics_seconds)} s, "
+                               f"{WallTime(cost.busy_core_seconds)} of busy core time (efficiency "
+                               f"{Percent(cost.efficiency)}: busy core time / (workers × wall)); "
+                               f"physics (MuJoCo stepping) {WallTime(cost.physics_seconds)}, "
                                f"{Percent(cost.physics_ratio)} of workers × wall. Per kind of job: its "
-                               "core-seconds (the jobs' wall time) and share of the busy core-seconds."))
+                               "core time (the jobs' wall time) and share of the busy core time."))
         if rows:
-            items.append(Table(["job kind", "jobs", "core-seconds", "share", "env steps"], rows))
+            items.append(Table(["job kind", "jobs", "core time", "share", "env steps"], rows))
     machine = summary.machine or {}
     if machine:
         text = "; ".join(f"{k}: {v}" for k, v in machine.items()) if isinstance(machine, Mapping) else str(machine)
@@ -267,7 +267,7 @@ def _sections(summary: SweepSummary, judged: Judgement, draws: list[Block], exp4
     incomplete = sum(bool(f.incomplete) for f in summary.failed)
     rows.append(["runs used / failed", f"{summary.n_runs.used} / {summary.n_runs.failed}"
                  + (f" ({incomplete} of them incomplete)" if incomplete else "")])
-    secs.append(Section("Run", [Table(["", ""], rows)]))
+    secs.append(Section("Run", [Table(["", "this run"], rows)]))
 
     secs.append(Section("How close are we to the paper", _claims_items(judged)))
     secs.append(Section("Experiment 1: learning internal states", _exp1_items(summary, judged, figures)))
