@@ -64,8 +64,10 @@ def _fe_draws():
     import importlib.util
     from pathlib import Path
 
-    spec = importlib.util.spec_from_file_location("fe_draws", Path(__file__).resolve().parents[1] / "scripts" /
-                                                  "fe_draws.py")
+    scripts = Path(__file__).resolve().parents[1] / "scripts"
+    if str(scripts) not in sys.path:  # the script imports its neighbour script_main.py, as when run
+        sys.path.insert(0, str(scripts))
+    spec = importlib.util.spec_from_file_location("fe_draws", scripts / "fe_draws.py")
     module = importlib.util.module_from_spec(spec)
     sys.modules["fe_draws"] = module  # its dataclasses look their module up
     spec.loader.exec_module(module)

@@ -15,6 +15,7 @@ If an intended change of behaviour moves a pin, re-record (``make pins-record``)
 """
 
 import importlib.util
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +24,10 @@ import pytest
 import introspect.env.runner as runner_module
 from introspect.behaviours.driver import HeadsDriver
 
-_spec = importlib.util.spec_from_file_location("pins", Path(__file__).resolve().parents[1] / "scripts" / "pins.py")
+SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
+if str(SCRIPTS) not in sys.path:  # pins.py imports its neighbour script_main.py, as when it runs as a script
+    sys.path.insert(0, str(SCRIPTS))
+_spec = importlib.util.spec_from_file_location("pins", SCRIPTS / "pins.py")
 pins = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(pins)
 
