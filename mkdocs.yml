@@ -97,6 +97,7 @@ nav:
       - Move an unfinished sweep: howto/move-an-unfinished-sweep.md
       - Introspect your own network: howto/introspect-your-own-network.md
       - Introspect a Stable-Baselines3 policy: howto/introspect-an-sb3-policy.md
+      - Use a finished run: howto/use-a-finished-run.md
   - Reference:
       - Command line: reference/cli.md
       - Python API:
@@ -116,4 +117,5 @@ nav:
       - "Results: the quick preset": results-quick.md
       - "Results: a Stable-Baselines3 learner": sb3-example.md
       - "Experiment 4: the monitor": monitor.md
+  - Glossary: glossary.md
   - Changelog: changelog.md
