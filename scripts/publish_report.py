@@ -120,8 +120,14 @@ def main() -> int:
         raise UsageError(f"{a.sweep} holds no report (run `introspect report {a.sweep}` first)")
     if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", a.name):
         raise UsageError(f"NAME must be a plain file name, got {a.name!r}")
-    if "-->" in a.header:
-        raise UsageError("--header must not contain '-->' (it closes the comment)")
+    if not a.header.strip():
+        raise UsageError("--header is empty: state the command, the CPU model, the commit and the wall time")
+    # what HTML forbids inside a comment: what closes it ("-->", "--!>"), opens another, or ends it early
+    closing = next((t for t in ("-->", "--!>", "<!--") if t in a.header), None) or \
+        ("<!-" if a.header.rstrip().endswith("<!-") else None)
+    if closing:
+        raise UsageError(f"--header must not contain {closing!r} (the header is written in an HTML comment, "
+                         "which it would end)")
     if making_of := find_making_of(a.header):
         raise UsageError(f"--header says how the work was done ({making_of[0][1]!r}); state the command, the CPU "
                          "model, the commit and the wall time")

@@ -21,7 +21,7 @@ from introspect.experiments.analysis.summary import SweepSummary
 from script_main import run_main  # scripts/script_main.py, beside this script
 
 ARTIFACTS = (".csv", ".npz", ".pt")
-SUMMARY_VOLATILE = ("sweep_cost", "machine", "software")  # what a rerun may change: time spent, where it ran, the commit
+SUMMARY_VOLATILE = ("sweep_cost", "machine", "software")  # what a rerun may change: time, machine, commit
 # quick, cut down to minutes: 2 seeds x 200 episodes in experiment 2, 1 seed x 200 per noise level in experiment 3
 REDUCED = {"preset": "quick", "seeds": 2, "episodes": 200, "overrides": {"exp3_seeds": 1, "exp3_episodes": 200}}
 

@@ -155,6 +155,18 @@ def test_publish_refuses_a_figure_that_is_a_symbolic_link(repo, tmp_path):
     assert list((repo / "docs").iterdir()) == []
 
 
+@pytest.mark.parametrize(("header", "needle"), [("", "empty"), ("   ", "empty"),
+                                                ("made --!><script>alert(1)</script>", "--!>"),
+                                                ("a --> b", "-->"), ("<!-- nested", "<!--"), ("ends <!-", "<!-")])
+def test_publish_refuses_a_header_that_would_end_its_html_comment(repo, tmp_path, header, needle):
+    """The header goes into an HTML comment: what would close it (so that what follows goes live on the docs
+    site), or an empty header, is refused; a command's flags ("--preset quick") are not."""
+    sweep = _report_sweep(tmp_path / "s", {"fig3.png": b"png"})
+    r = _script(repo, "publish_report.py", sweep, "results-x", "--header", header)
+    _one_line(r, 2, needle if needle == "empty" else repr(needle))
+    assert list((repo / "docs").iterdir()) == []
+
+
 def test_publish_keeps_a_file_s_permissions_and_never_widens_them(repo, tmp_path):
     sweep = _report_sweep(tmp_path / "s", {"fig3.png": b"png"})
     (sweep / "summary.json").chmod(0o600)
