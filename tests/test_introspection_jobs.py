@@ -255,6 +255,23 @@ def test_train_vae_and_tsne_take_any_recorded_width(tmp_path, capsys):
         tsne_job(wide, tmp_path / "v.pt", tmp_path / "t2.png", TsneConfig())
 
 
+def test_an_unlabelled_recording_trains_a_vae_and_only_tsne_asks_for_labels(tmp_path, capsys):
+    """save_activations takes a dataset without labels; train-vae trains on it (a VAE needs none), and tsne,
+    which colours by the labels, refuses it in one line."""
+    from introspect.introspection.sb3.recording import save_activations
+
+    rng = np.random.default_rng(1)
+    data = tmp_path / "unlabelled.npz"
+    save_activations(data, {"activations": rng.normal(size=(200, 16)).astype(np.float32),
+                            "episodes": np.repeat(np.arange(20), 10)})
+    assert load_dataset(data).labels is None
+    assert cli.main(["train-vae", "--data", str(data), "--out", str(tmp_path / "v.pt"), "--epochs", "1"]) == 0
+    png = tmp_path / "t.png"
+    assert cli.main(["tsne", "--data", str(data), "--vae", str(tmp_path / "v.pt"), "--out", str(png)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "has no 'labels' array: t-SNE colours" in err[-1] and not png.exists()
+
+
 def test_the_collapse_warning_reads_the_reconstruction_too():
     """Few active units that reconstruct the data well are a small latent, not an empty one; a VAE worse than
     the mean is said to be, collapsed or not."""

@@ -77,7 +77,7 @@ class ActivationDataset:
     """An activation dataset as :func:`load_dataset` reads it, checked: one row per recorded step."""
 
     activations: np.ndarray  # N × D numbers, finite (the FE's 256: fc1 ⊕ fc2)
-    labels: np.ndarray  # N ints, each an index into ``label_names``
+    labels: np.ndarray | None  # N ints, each an index into ``label_names`` (None: unlabelled, as a VAE needs none)
     episodes: np.ndarray  # N ints: the episode of each row (at least 2 episodes)
     steps: np.ndarray | None  # each row's step in its episode, as the file holds it; None if it has none
     label_names: tuple[str, ...]  # what each label means
@@ -99,25 +99,28 @@ def load_dataset(path: str | Path) -> ActivationDataset:
 
     Args:
         path: an ``.npz`` written by ``collect-activations`` (the FE's N × 256 activations, a behaviour
-            label 0, 1, 2 per row) or by ``save_activations`` (any network's N × D activations, the labels
-            its ``label_names`` name): an integer label and an episode id per row, at least 2 episodes,
-            every value finite.
+            label 0, 1, 2 per row) or by ``save_activations`` (any network's N × D activations, with or
+            without the labels its ``label_names`` name): an episode id per row (and an integer label, if
+            any), at least 2 episodes, every value finite.
 
     Returns:
         The dataset: its arrays (``activations``, ``labels``, ``episodes``, ``steps``), what its labels
         mean and how it was recorded.
     """
     data = safe_np_load(path, "activation dataset")
-    for key in ("activations", "labels", "episodes"):
+    for key in ("activations", "episodes"):
         if key not in data:
             raise UsageError(f"activation dataset {path} has no '{key}' array")
-    acts, labels, episodes = data["activations"], data["labels"], data["episodes"]
+    acts, episodes = data["activations"], data["episodes"]
+    labels = data.get("labels")  # what t-SNE colours by; a VAE needs none
     if acts.ndim != 2 or acts.shape[1] < 1 or acts.dtype.kind not in "fiu":
         raise UsageError(f"activation dataset {path}: expected numeric activations N×D, got {acts.shape} "
                          f"{acts.dtype}")
-    if labels.ndim != 1 or episodes.ndim != 1 or len(labels) != len(acts) or len(episodes) != len(acts):
-        raise UsageError(f"activation dataset {path}: expected {len(acts)} labels and episode ids (1-D), got "
-                         f"shapes {labels.shape} and {episodes.shape}")
+    if episodes.ndim != 1 or len(episodes) != len(acts):
+        raise UsageError(f"activation dataset {path}: expected {len(acts)} episode ids (1-D), got shape "
+                         f"{episodes.shape}")
+    if labels is not None and (labels.ndim != 1 or len(labels) != len(acts)):
+        raise UsageError(f"activation dataset {path}: expected {len(acts)} labels (1-D), got shape {labels.shape}")
     if episodes.dtype.kind not in "iu":
         raise UsageError(f"activation dataset {path}: episode ids must be integers, got {episodes.dtype}")
     if len(np.unique(episodes)) < 2:
@@ -125,7 +128,7 @@ def load_dataset(path: str | Path) -> ActivationDataset:
     if not np.isfinite(acts).all():
         raise UsageError(f"activation dataset {path} holds NaN or inf")
     names = _label_names(data)
-    if labels.dtype.kind not in "iu" or labels.min() < 0 or labels.max() >= len(names):
+    if labels is not None and (labels.dtype.kind not in "iu" or labels.min() < 0 or labels.max() >= len(names)):
         raise UsageError(f"activation dataset {path}: labels must be integers from 0 to {len(names) - 1} "
                          f"({', '.join(names)})")
     return ActivationDataset(activations=acts, labels=labels, episodes=episodes, steps=data.get("steps"),

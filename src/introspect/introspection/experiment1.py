@@ -148,6 +148,10 @@ def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, c
         raise UsageError(f"--out {out_png} exists and is not a PNG: it would be replaced; remove it or choose "
                          "another --out")
     data = load_dataset(data_path)
+    if data.labels is None:
+        raise UsageError(f"activation dataset {data_path} has no 'labels' array: t-SNE colours and scores the "
+                         "points by their labels (a VAE trains without them)")
+    labelled = data.labels
     # a recording of the behaviours' feature network, naming them: the check of every user of its VAE; any
     # other recorded network's VAE (or one of a recording made before it named them): the pair check below
     # ties it to this dataset
@@ -167,7 +171,7 @@ def tsne_job(data_path: str | Path, vae_path: str | Path, out_png: str | Path, c
         raise UsageError(f"VAE {vae_path} {problem}")
     _check_pair(info, data, data_path, vae_path)
     _, val = split_by_episode(data.episodes, val_fraction, seed)
-    acts, labels = data.activations[val], data.labels[val]
+    acts, labels = data.activations[val], labelled[val]
     counts = np.unique(labels, return_counts=True)[1]
     if len(acts) < MIN_TSNE_POINTS or len(counts) < 2 or counts.min() < 2:
         raise UsageError(f"activation dataset {data_path}: its validation split has {len(acts)} rows and "
