@@ -107,7 +107,7 @@ def test_unscaled_vae_collapses_and_warns(artifacts, tmp_path, capsys):
 
 def test_a_vae_that_goes_nan_fails_and_its_rerun_starts_over(artifacts, tmp_path, monkeypatch):
     """A diverged VAE is refused (no vae.pt, a FAILED note) and leaves no NaN checkpoint to resume from."""
-    import introspect.introspection.vae as vae_module
+    import introspect.introspection.vae_training as vae_module  # where train_vae looks vae_loss up
     from introspect.errors import NumericalFault
 
     d, _, _ = artifacts
