@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import gzip
 import json
 from pathlib import Path
 
@@ -12,7 +13,9 @@ from introspect.experiments.analysis import claims
 from introspect.experiments.analysis.summary import SweepSummary
 
 EPISODES = list(range(0, 2001, 200))  # 11 evaluation points
-COMMITTED_SUMMARY = Path(__file__).parent.parent / "docs" / "results-quick" / "summary.json"
+# a quick-preset sweep's summary as the schema-1 code wrote it (MuJoCo 3.11.0, commit 25434fc): the verdicts
+# and values below are pinned on it
+COMMITTED_SUMMARY = Path(__file__).parent / "data" / "quick-summary-schema1.json.gz"
 
 
 def _stat(mean):
@@ -243,8 +246,8 @@ def test_control_gains():
     assert claims.control_gains(_summary(exp2=exp2)) == []
 
 
-# the verdicts on docs/results-quick/summary.json, pinned: a change to a rule, or to how the summary is read, shows here
-COMMITTED_VERDICTS = {  # the quick preset's report (docs/results-quick): 21 agree, 9 disagree, none untold
+# the verdicts on that summary, pinned: a change to a rule, or to how the summary is read, shows here
+COMMITTED_VERDICTS = {  # its report: 21 agree, 9 disagree, none untold
     "bbrl_learns": True, "bbrl_episodes_to_80": False, "means_fe_episodes_to_80": True,
     "means_episodes_to_80": False, "means_logvar_episodes_to_80": True, "means_logvar_best": True,
     "introspection_success_gain": False, "means_logvar_value_gain_approach": False,
@@ -262,7 +265,7 @@ COMMITTED_VERDICTS = {  # the quick preset's report (docs/results-quick): 21 agr
 
 
 def test_the_committed_summary_keeps_its_verdicts():
-    summary = SweepSummary.from_json(json.loads(COMMITTED_SUMMARY.read_text()))
+    summary = SweepSummary.from_json(json.loads(gzip.decompress(COMMITTED_SUMMARY.read_bytes())))
     rows = claims.evaluate_claims(summary)
     assert [r.key for r in rows] == list(COMMITTED_VERDICTS)
     assert {r.key: r.agree for r in rows} == COMMITTED_VERDICTS

@@ -2,6 +2,7 @@
 schedule, a summary that reads back as itself."""
 
 import ast
+import gzip
 import json
 from pathlib import Path
 
@@ -21,7 +22,9 @@ from introspect.introspection.records import VaeHealth
 SRC = Path(experiments.__file__).parent.parent
 EXPERIMENTS = Path(experiments.__file__).parent
 DOCS = Path(__file__).parent.parent / "docs"
-COMMITTED_SUMMARY = DOCS / "results-quick" / "summary.json"
+# a quick-preset sweep's summary as the schema-1 code wrote it (MuJoCo 3.11.0, commit 25434fc): the verdicts
+# and values below are pinned on it
+COMMITTED_SUMMARY = Path(__file__).parent / "data" / "quick-summary-schema1.json.gz"
 COMMITTED_SUMMARIES = sorted(DOCS.rglob("summary.json"))
 
 
@@ -150,7 +153,7 @@ def test_every_committed_summary_reads_as_schema_2_with_its_numbers(path):
 
 
 def test_the_committed_summary_is_typed_all_the_way_down():
-    summary = SweepSummary.from_json(json.loads(COMMITTED_SUMMARY.read_text()))
+    summary = SweepSummary.from_json(json.loads(gzip.decompress(COMMITTED_SUMMARY.read_bytes())))
     assert summary.experiment2.variants["bbrl"].n_seeds == 3  # typed all the way down
     assert summary.experiment3.at(0.05).variants["means"].mean_success.n == 2
     assert summary.experiment3.at(0.1).noise == 0.1 and summary.experiment3.at(0.2) is None
@@ -163,7 +166,7 @@ def test_the_committed_summary_is_typed_all_the_way_down():
 
 
 def test_a_schema_1_summary_reads_either_key_spelling_and_its_extra_noise_blocks():
-    doc = json.loads(COMMITTED_SUMMARY.read_text())
+    doc = json.loads(gzip.decompress(COMMITTED_SUMMARY.read_bytes()))
     blocks = doc["experiment3"]["by_noise"]
     older = {**doc, "vae": {f"noise_{k}": h for k, h in doc["vae"].items()},
              "experiment2_extra_noise": {"0.1": blocks["0.1"], "0.05": blocks["0.05"]}}
@@ -180,7 +183,7 @@ def test_a_schema_1_summary_reads_either_key_spelling_and_its_extra_noise_blocks
 
 
 def test_noise_levels_compare_within_a_tolerance():
-    summary = SweepSummary.from_json(json.loads(COMMITTED_SUMMARY.read_text()))
+    summary = SweepSummary.from_json(json.loads(gzip.decompress(COMMITTED_SUMMARY.read_bytes())))
     assert same_noise(0.1, 0.05 + 0.05) and not same_noise(0.1, 0.1001)
     assert summary.experiment3.at(0.05 + 0.05) is summary.experiment3.at(0.1) is not None
     assert summary.vae_health_at(1e-12) is summary.vae[0].health
@@ -201,7 +204,7 @@ def test_value_curves_hold_every_decision_point():
 
 
 def test_a_summary_with_an_unknown_field_is_refused():
-    doc = json.loads(COMMITTED_SUMMARY.read_text())
+    doc = json.loads(gzip.decompress(COMMITTED_SUMMARY.read_bytes()))
     doc["experiment2"]["variants"]["bbrl"]["surprise"] = 1
     with pytest.raises(ValueError, match="GroupSummary: unknown field"):
         SweepSummary.from_json(doc)
