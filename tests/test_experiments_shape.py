@@ -129,16 +129,21 @@ def _schema1_keyed(records: list[dict], value: str | None = None) -> dict:
     return {f"{r['noise']:g}": (r[value] if value else r) for r in records}
 
 
-@pytest.mark.parametrize("path", COMMITTED_SUMMARIES, ids=lambda p: str(p.parent.relative_to(DOCS)))
+@pytest.mark.parametrize("path", [*COMMITTED_SUMMARIES, COMMITTED_SUMMARY],
+                         ids=lambda p: str(p.relative_to(p.parents[1])))
 def test_every_committed_summary_reads_as_schema_2_with_its_numbers(path):
-    """A committed summary.json is schema 1 (noise levels as keys): it reads as schema 2's record, whose
-    document reads back as itself and holds the same numbers, each noise level now a number in its record."""
-    doc = json.loads(path.read_text())
-    assert doc["schema_version"] == 1
+    """A committed summary.json of schema 1 (noise levels as keys) reads as schema 2's record, whose document
+    reads back as itself and holds the same numbers, each noise level now a number in its record; one of
+    schema 2 reads back as itself."""
+    raw = path.read_bytes()
+    doc = json.loads(gzip.decompress(raw) if path.suffix == ".gz" else raw)
+    assert doc["schema_version"] in (1, SCHEMA_VERSION)
     summary = SweepSummary.from_json(doc)
     new = summary.to_json()
     assert new["schema_version"] == SCHEMA_VERSION == 2
     assert SweepSummary.from_json(new) == summary and SweepSummary.from_json(json.loads(json.dumps(new))) == summary
+    if doc["schema_version"] == SCHEMA_VERSION:
+        return
     if doc.get("experiment3") is not None:
         blocks = new["experiment3"]["by_noise"]
         assert [b["noise"] for b in blocks] == sorted(b["noise"] for b in blocks) == new["experiment3"]["noise_levels"]
