@@ -74,8 +74,9 @@ class SweepProgress:
 
     def _show(self) -> None:
         if self.bar is not None:
-            self.bar.set_postfix_str(f"jobs {self.done}/{self.jobs}, failed {self.failed}"
-                                     + (f", {self.stage()}" if self.stage() else ""))
+            stage = self.stage()
+            tail = f", {stage}" if stage else ""
+            self.bar.set_postfix_str(f"jobs {self.done}/{self.jobs}, failed {self.failed}{tail}")
         elif time.monotonic() - self.last_line >= PLAIN_EVERY:
             self._write_line()
 
