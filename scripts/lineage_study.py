@@ -5,6 +5,7 @@ way the authors measured it: the fraction of runs that have learned by episode x
     python scripts/lineage_study.py clone 0 1 2      # lineage FE draws: cloned on that env, evaluated, diagnosed
     python scripts/lineage_study.py run b c          # rows on the lineage draws (picked from their evaluations)
     python scripts/lineage_study.py table --commit C # docs/baseline.md's section, its figure and rows.json
+    python scripts/lineage_study.py carry            # finished runs into carry/lineage, to go on elsewhere
 
 Rows, each 20 seeds x 2 000 episodes with a greedy evaluation of 20 episodes every 100 (as the FE study):
 
@@ -16,11 +17,16 @@ Rows, each 20 seeds x 2 000 episodes with a greedy evaluation of 20 episodes eve
 
 Every command is the real CLI. Runs go to ``runs/lineage/<row>/seed_<s>`` and draws to
 ``runs/lineage-draws/seed_<d>``; both resume with the same command, and finished ones are skipped.
+A study too long for one machine's session goes on elsewhere: ``carry`` copies each finished run's record
+(its config, curves and result; not its checkpoint or TensorBoard folder) and each row's fixed-order
+evaluation into ``carry/lineage``, small enough to commit, and ``run`` starts by copying back whatever
+``carry/lineage`` holds that ``runs/lineage`` does not. A run folder already there is never overwritten.
 """
 
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
@@ -34,12 +40,15 @@ from scipy import stats
 
 from doc_section import check_commit, write_section
 from introspect.errors import UsageError
+from introspect.experiments.analysis.aggregate import logrank_p, time_to_learn
 from introspect.experiments.analysis.results import load_run
-from introspect.experiments.analysis.stats import block_means, first_at_or_above, fraction_learned
+from introspect.experiments.analysis.stats import block_means, episodes_to_reach
 from script_main import Failed, Parser, run_main  # scripts/script_main.py, beside this script
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = ROOT / "runs" / "lineage"
+CARRIED = ROOT / "carry" / "lineage"
+RUN_RECORD = ("config.json", "eval.csv", "train.csv", "result.json")  # what the table reads of a finished run
 DRAWS = ROOT / "runs" / "lineage-draws"
 SHIPPED = ROOT / "src" / "introspect" / "behaviours" / "weights" / "noise_0.00"
 SEEDS = range(20)
@@ -130,7 +139,54 @@ def fixed_order(row: Row) -> None:
     done.write_text(log.read_text().strip().splitlines()[-1] + "\n")
 
 
+def _finished(rows: Path) -> list[Path]:
+    """The finished runs under ``rows`` (a runs or carry folder), as paths relative to it."""
+    return sorted(p.parent.relative_to(rows) for p in rows.glob("*/seed_*/result.json"))
+
+
+def _copy_record(src: Path, dest: Path) -> None:
+    """A finished run's record, from ``src`` into a new folder ``dest`` (made whole beside it, then renamed)."""
+    part = dest.with_name(dest.name + ".part")
+    if part.exists():
+        shutil.rmtree(part)  # our own leftover from a copy cut short
+    part.mkdir(parents=True)
+    for name in RUN_RECORD:
+        shutil.copy2(src / name, part / name)
+    part.rename(dest)
+
+
+def carry() -> None:
+    """Each finished run's record and each row's fixed-order evaluation, into ``CARRIED``."""
+    runs = _finished(RUNS)
+    if not runs:
+        raise UsageError(f"no finished run under {_rel(RUNS)}: nothing to carry")
+    new = [r for r in runs if not (CARRIED / r).exists()]
+    for r in new:
+        _copy_record(RUNS / r, CARRIED / r)
+    for done in RUNS.glob(f"*/{FIXED_ORDER}"):
+        dest = CARRIED / done.parent.name / FIXED_ORDER
+        if not dest.exists():
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(done, dest)
+    print(f"{_rel(CARRIED)}: {len(new)} runs added, {len(runs) - len(new)} already there")
+
+
+def restore() -> None:
+    """What ``CARRIED`` holds that ``RUNS`` does not, copied back (so ``run`` goes on where a carry stopped)."""
+    back = [r for r in _finished(CARRIED) if not (RUNS / r).exists()]
+    for r in back:
+        _copy_record(CARRIED / r, RUNS / r)
+    for done in CARRIED.glob(f"*/{FIXED_ORDER}"):
+        dest = RUNS / done.parent.name / FIXED_ORDER
+        if not dest.exists():
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(done, dest)
+    if back:
+        print(f"{len(back)} finished runs copied back from {_rel(CARRIED)}", flush=True)
+
+
 def run(names: list[str], workers: int) -> None:
+    restore()
     for n in names:
         fixed_order(ROWS[n])
     jobs = [ROWS[n].command(s) for s in SEEDS for n in names]  # seed-major: a cut-short study stays balanced
@@ -189,8 +245,9 @@ class RowData:
     behaviours: str
     ceiling: float  # the behaviours' fixed-order success on the row's env
     seeds: list[int]
-    first: list[int | None]  # per seed: first evaluation at >= THRESHOLD
+    first: list[int | None]  # per seed: first evaluation at >= THRESHOLD (None: censored at ``last``)
     first_relative: list[int | None]  # per seed: first evaluation at >= THRESHOLD x ceiling
+    last: list[int]  # per seed: its last evaluation episode
     blocks: list[float]  # greedy training success per 100-episode block, mean over seeds
     final: list[float]  # per seed: the last evaluation's success
 
@@ -202,8 +259,9 @@ def row_data(row: Row) -> RowData | None:
     ceiling = float(json.loads((RUNS / row.name / FIXED_ORDER).read_text())["success"])
     runs = [load_run(d) for d in dirs]
     return RowData(row.name, row.what, _rel(row.behaviours() or SHIPPED), ceiling, list(SEEDS),
-                   [first_at_or_above(r.eval_episodes, r.eval_success, THRESHOLD) for r in runs],
-                   [first_at_or_above(r.eval_episodes, r.eval_success, THRESHOLD * ceiling) for r in runs],
+                   [episodes_to_reach(r.eval_episodes, r.eval_success, THRESHOLD) for r in runs],
+                   [episodes_to_reach(r.eval_episodes, r.eval_success, THRESHOLD * ceiling) for r in runs],
+                   [int(r.eval_episodes[-1]) for r in runs],
                    [round(float(x), 4) for x in np.mean([block_means(r.train_success) for r in runs], axis=0)],
                    [float(r.eval_success[-1]) for r in runs])
 
@@ -226,8 +284,11 @@ def fisher_lines(rows: list[RowData]) -> list[str]:
             gk, gn = _learned(g.first, EPISODES), len(g.seeds)
             p = float(stats.fisher_exact([[k, n - k], [gk, gn - gk]]).pvalue)
             verdict = f"they differ (p = {_p(p)})" if p < 0.05 else f"cannot tell apart at these sizes (p = {_p(p)})"
+            lr = logrank_p(r.first, r.last, g.first, g.last)
+            timing = ("no run of either learned" if lr is None else
+                      f"the log-rank test of their times to learn: p = {_p(lr)}")
             lines.append(f"- **{r.name}** against **g** (Gymnasium's env, the same MuJoCo): {k} of {n} against "
-                         f"{gk} of {gn} learned by {EPISODES}; Fisher's exact test: {verdict}.")
+                         f"{gk} of {gn} learned by {EPISODES}; Fisher's exact test: {verdict}; {timing}.")
         for name, what, ak, an, _, _ in AUTHORS:
             p = float(stats.fisher_exact([[k, n - k], [ak, an - ak]]).pvalue)
             verdict = (f"fewer of ours learned (p = {_p(p)})" if p < 0.05 and k / n < ak / an else
@@ -238,16 +299,27 @@ def fisher_lines(rows: list[RowData]) -> list[str]:
     return lines
 
 
+def _median(first: list[int | None], last: list[int]) -> str:
+    """The median time to learn with its 95 % interval, as the table prints it."""
+    t = time_to_learn(first, last)
+    if t.median is None:
+        return "not reached"
+    low, high = t.median_ci
+    return f"{t.median:.0f} ({'—' if low is None else f'{low:.0f}'}–{'—' if high is None else f'{high:.0f}'})"
+
+
 def figure(rows: list[RowData], path: Path) -> None:
-    points = np.arange(EVAL_EVERY, EPISODES + 1, EVAL_EVERY)
     fig, ax = plt.subplots(figsize=(6.4, 3.8))
     for r in rows:
-        frac, lo, hi = fraction_learned(r.first, points)
-        (line,) = ax.step(points, frac, where="post", label=f"{r.name}: {r.what}")
-        ax.fill_between(points, lo, hi, step="post", alpha=0.15, color=line.get_color())
+        t = time_to_learn(r.first, r.last)  # Kaplan-Meier: with one training length, the plain fraction
+        x = np.r_[t.x, EPISODES]
+        (line,) = ax.step(x, np.r_[t.fraction, t.fraction[-1]], where="post", label=f"{r.name}: {r.what}")
+        ax.fill_between(x, np.r_[t.low, t.low[-1]], np.r_[t.high, t.high[-1]], step="post", alpha=0.15,
+                        color=line.get_color())
     ax.errorbar([EPISODES], [1.0], yerr=[[1.0 - float(stats.binomtest(10, 10).proportion_ci().low)], [0.0]],
                 fmt="k*", capsize=3, label="authors' batch A (10 of 10, read off their figure)")
-    ax.set(xlabel="training episode", ylabel=f"runs learned (first evaluation ≥ {THRESHOLD:.0%})", ylim=(0, 1.05))
+    ax.set(xlabel="training episode", ylabel=f"runs learned (first evaluation ≥ {THRESHOLD:.0%})", ylim=(0, 1.05),
+           xlim=(0, EPISODES))
     ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -256,6 +328,7 @@ def figure(rows: list[RowData], path: Path) -> None:
 
 def table(commit: str) -> None:
     commit = check_commit(ROOT, commit)
+    restore()
     rows = [d for d in (row_data(r) for r in ROWS.values()) if d is not None]
     if not rows:
         raise UsageError(f"no finished row under {_rel(RUNS)}: nothing written")
@@ -269,19 +342,21 @@ def table(commit: str) -> None:
              f"at commit {commit} on a 2-core AMD EPYC VM, MuJoCo {mujoco.__version__}. \"Learned\": the run's first "
              f"evaluation at ≥ {THRESHOLD:.0%}, or at ≥ {THRESHOLD:.0%} of its behaviours' own fixed-order "
              "success on the row's env (the ceiling). The authors' statistic: the greedy training success "
-             "in 100-episode blocks, mean over the runs (their test process plays blocks of greedy episodes).",
+             "in 100-episode blocks, mean over the runs (their test process plays blocks of greedy episodes). "
+             "The median time to learn is the Kaplan-Meier median (a run that never learns is censored at its last "
+             "evaluation; `analysis/aggregate.py`).",
              "", TABLE_HEADER + " learned by 1 000 / 2 000 (≥ 80 %) | learned by 2 000 (≥ 80 % of the ceiling) | "
-             "block success at 1 000 / 2 000 | final success (mean) |",
-             "|---|---|---|---|---|---|---|"]
+             "median time to learn (95 % CI) | block success at 1 000 / 2 000 | final success (mean) |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         n = len(r.seeds)
         lines.append(f"| {r.name} | {r.what} | `{r.behaviours}` ({r.ceiling:.3f}) | {_learned(r.first, 1000)}/{n} / "
                      f"{_learned(r.first, EPISODES)}/{n} | {_learned(r.first_relative, EPISODES)}/{n} | "
-                     f"{r.blocks[9]:.2f} / {r.blocks[-1]:.2f} | {np.mean(r.final):.2f} |")
+                     f"{_median(r.first, r.last)} | {r.blocks[9]:.2f} / {r.blocks[-1]:.2f} | {np.mean(r.final):.2f} |")
     for name, what, ak, an, b1, b2 in AUTHORS:
-        lines.append(f"| authors {name} | {what}; values read off their figure | about 0.85 | — / {ak}/{an} | — | "
+        lines.append(f"| authors {name} | {what}; values read off their figure | about 0.85 | — / {ak}/{an} | — | — | "
                      f"{b1:.2f} / {b2:.2f} | — |")
-    lines += ["", "![The fraction of runs learned by each episode, with exact 95 % bands]"
+    lines += ["", "![The fraction of runs learned by each episode (Kaplan-Meier), with Greenwood's 95 % bands]"
               "(baseline/lineage/fraction-learned.png)", "", *fisher_lines(rows), "", "The commands:", ""]
     lines += [f"- **{r.name}**: `{' '.join(ROWS[r.name].command(0))}` (seeds 0-{SEEDS[-1]})" for r in rows]
     write_section(DOC, START, END, lines, TABLE_HEADER)
@@ -299,8 +374,11 @@ def main() -> None:
     c.add_argument("--workers", type=int, default=2)
     t = sub.add_parser("table", help="docs/baseline.md's section, its figure and rows.json")
     t.add_argument("--commit", required=True)
+    sub.add_parser("carry", help="copy the finished runs' records into carry/lineage")
     a = ap.parse_args()
-    if a.cmd == "run":
+    if a.cmd == "carry":
+        carry()
+    elif a.cmd == "run":
         run(a.rows, a.workers)
     elif a.cmd == "clone":
         clone(a.draws, a.workers)

@@ -190,32 +190,6 @@ def moving_average(x: Any, window: int = VALUE_WINDOW) -> np.ndarray:
         return np.where(k > 0, s / np.maximum(k, 1), np.nan)
 
 
-def first_at_or_above(episodes: ArrayLike, success: ArrayLike, threshold: float) -> int | None:
-    """The first evaluation episode of one run whose success is at or above ``threshold`` (None: never, so
-    the run is censored at its last evaluation)."""
-    ep, su = np.asarray(episodes), np.asarray(success, dtype=float)
-    hit = np.flatnonzero(su >= threshold - 1e-12)
-    return int(ep[hit[0]]) if hit.size else None
-
-
-def fraction_learned(first: Sequence[int | None], points: ArrayLike,
-                     confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The fraction of runs that have learned by each episode of ``points`` (``first[i]``: run i's first
-    episode at the threshold, None if never), with exact Clopper-Pearson bounds. Every run must span all of
-    ``points`` (the same training length: then no run is censored before the last point, and the
-    Kaplan-Meier estimate is this plain fraction). Returns (fraction, low, high), one entry per point."""
-    n = len(first)
-    if n == 0:
-        raise ValueError("no runs")
-    pts = np.asarray(points)
-    learned = np.array([sum(f is not None and f <= x for f in first) for x in pts])
-    low, high = np.empty(len(pts)), np.empty(len(pts))
-    for i, k in enumerate(learned):
-        ci = sps.binomtest(int(k), n).proportion_ci(confidence_level=confidence, method="exact")
-        low[i], high[i] = ci.low, ci.high
-    return learned / n, low, high
-
-
 def block_means(success: ArrayLike, block: int = 100) -> np.ndarray:
     """A run's success in consecutive blocks of ``block`` training episodes (the last, partial block is
     dropped): the authors' curve, whose test process plays a block of greedy episodes per point."""

@@ -1,0 +1,78 @@
+"""scripts/lineage_study.py: carrying finished runs to another machine, and the table's sentences, on
+synthetic runs (the study itself is hours of training)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+import lineage_study as ls
+from introspect.errors import UsageError
+
+
+def _finished_run(folder: Path, tag: str) -> None:
+    folder.mkdir(parents=True)
+    for name in ls.RUN_RECORD:
+        (folder / name).write_text(f"{tag} {name}\n")
+    (folder / "checkpoint.pt").write_bytes(b"weights")
+
+
+@pytest.fixture
+def study(tmp_path, monkeypatch):
+    monkeypatch.setattr(ls, "RUNS", tmp_path / "runs" / "lineage")
+    monkeypatch.setattr(ls, "CARRIED", tmp_path / "carry" / "lineage")
+    monkeypatch.setattr(ls, "ROOT", tmp_path)
+    return tmp_path
+
+
+def test_carry_keeps_the_finished_runs_records_and_run_copies_them_back(study):
+    _finished_run(ls.RUNS / "a" / "seed_0", "a0")
+    _finished_run(ls.RUNS / "g" / "seed_0", "g0")
+    (ls.RUNS / "a" / "seed_1").mkdir()  # unfinished: no result.json
+    (ls.RUNS / "a" / "seed_1" / "train.csv").write_text("half\n")
+    (ls.RUNS / "a" / ls.FIXED_ORDER).write_text('{"success": 1.0}\n')
+    ls.carry()
+    assert sorted(p.relative_to(ls.CARRIED).as_posix() for p in ls.CARRIED.rglob("*") if p.is_file()) == [
+        "a/fixed_order.json", *(f"a/seed_0/{n}" for n in sorted(ls.RUN_RECORD)),
+        *(f"g/seed_0/{n}" for n in sorted(ls.RUN_RECORD))]  # no checkpoint, nothing unfinished
+
+    elsewhere = ls.RUNS.parent / "elsewhere"
+    ls.RUNS.rename(elsewhere)
+    _finished_run(ls.RUNS / "g" / "seed_0", "ours")  # a run already here is never overwritten
+    ls.restore()
+    assert (ls.RUNS / "a" / "seed_0" / "result.json").read_text() == "a0 result.json\n"
+    assert (ls.RUNS / "g" / "seed_0" / "result.json").read_text() == "ours result.json\n"
+    assert (ls.RUNS / "a" / ls.FIXED_ORDER).read_text() == '{"success": 1.0}\n'
+    assert not list(ls.RUNS.rglob("*.part"))
+
+
+def test_carry_with_nothing_finished_is_refused(study):
+    with pytest.raises(UsageError, match="no finished run"):
+        ls.carry()
+    assert not ls.CARRIED.exists()
+
+
+def _row(name: str, first: list[int | None]) -> ls.RowData:
+    n = len(first)
+    return ls.RowData(name, name, "beh", 1.0, list(range(n)), first, first, [2000] * n, [0.5] * 20, [0.5] * n)
+
+
+def test_the_fisher_sentences_follow_their_numbers():
+    g = _row("g", [500] * 20)
+    a = _row("a", [None] * 18 + [1500, 1900])
+    lines = ls.fisher_lines([g, a])
+    against_g = next(line for line in lines if line.startswith("- **a** against **g**"))
+    assert "2 of 20 against 20 of 20 learned" in against_g and "they differ" in against_g
+    assert "log-rank" in against_g
+    same = next(line for line in lines if line.startswith("- **g** against batch A"))
+    assert "20 of 20 learned" in same and "cannot tell apart" in same
+    fewer = next(line for line in lines if line.startswith("- **a** against batch A"))
+    assert "fewer of ours learned" in fewer
+
+
+def test_the_median_time_to_learn_or_not_reached():
+    assert ls._median([100, 200, 300, None, None], [2000] * 5).startswith("300")
+    assert ls._median([None, None, 300], [2000] * 3) == "not reached"
