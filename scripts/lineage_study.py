@@ -54,6 +54,7 @@ SHIPPED = ROOT / "src" / "introspect" / "behaviours" / "weights" / "noise_0.00"
 SEEDS = range(20)
 EPISODES, EVAL_EVERY, EVAL_EPISODES = 2000, 100, 20
 LINEAGE = ("--goal", "fixed", "--block-yaw", "one_sided")
+CLONING = ("--grasp-gripper", "reference")  # the draws: the reference schedule with its per-stage gripper commands
 FIXED_ORDER_EPISODES = 200  # the draws' fixed-order evaluation (evaluate-behaviours, seed 123)
 AUTHORS_CEILING = 0.85  # the fixed-order success the authors' behaviours had, about (issue text; their figures)
 EVALUATION = "evaluation.json"  # a draw's fixed-order success on its env, beside its behaviours
@@ -206,13 +207,14 @@ def run(names: list[str], workers: int) -> None:
 
 
 def clone(draws: list[int], workers: int) -> None:
-    """Each draw: cloned on the lineage env (the reference schedule, cloning seed d), its fixed-order success
-    there (``evaluation.json``) and its fe-diagnostics row (``diagnostics.json``)."""
+    """Each draw: cloned on the lineage env (the reference schedule and gripper commands, cloning seed d), its
+    fixed-order success there (``evaluation.json``) and its fe-diagnostics row (``diagnostics.json``)."""
 
     def one(d: int) -> int:
         out = DRAWS / f"seed_{d}"
         steps = [
-            (out / "behaviours.pt", ["introspect", "train-behaviours", "--seed", str(d), *LINEAGE, "--out", _rel(out)]),
+            (out / "behaviours.pt", ["introspect", "train-behaviours", "--seed", str(d), *LINEAGE, *CLONING,
+                                     "--out", _rel(out)]),
             (out / EVALUATION, ["introspect", "evaluate-behaviours", "--behaviours", _rel(out), *LINEAGE,
                                 "--episodes", str(FIXED_ORDER_EPISODES), "--json"]),
             (out / "diagnostics.json", ["introspect", "fe-diagnostics", "--behaviours", _rel(out), "--json"]),

@@ -168,3 +168,26 @@ def test_unclipped_targets_are_six_times_the_target_vector():
         target = 6 * phase_target(0, obs, goal) if unclipped else np.clip(6 * phase_target(0, obs, goal), -1, 1)
         assert losses[unclipped] == pytest.approx(float(((action - target) ** 2).sum()), rel=1e-5)
     assert losses[True] > losses[False]
+
+
+@pytest.mark.parametrize("grasp_gripper", ["ours", "reference"])
+def test_the_grasp_phase_closes_as_each_stage_of_the_chosen_cloning_did(runner, monkeypatch, grasp_gripper):
+    """The reference closes at -0.02 in its approach stage's grasp phase, at -0.01 in its grasp and retract
+    stages'; ours at the expert's -0.02 in all three. The runner sends the driver's command to the env (the
+    grasp and retract stages' episodes reach the grasp phase: the expert approaches)."""
+    torch.manual_seed(0)
+    net = ReactiveNet()
+    sent: list[float] = []
+    step = runner.env.fast_step
+    monkeypatch.setattr(runner.env, "fast_step", lambda action: (sent.append(float(action[3])), step(action))[1])
+    for stage in range(3):
+        driver = CloningDriver(net, stage, _stage_optimizer(net, stage, 0.0),
+                               reference_gripper=grasp_gripper == "reference")
+        want = -0.01 if grasp_gripper == "reference" and stage > 0 else -0.02
+        assert driver.gripper[1] == want and driver.gripper[0] == 0.05 and driver.gripper[2:] == (-0.01, -0.01)
+        if stage > 0:
+            sent.clear()
+            runner.run(driver, EpisodeSeed(0, 0, 0))
+            closing = [g for g in sent if g < 0]  # the grasp phase's command, then the retract's and hold's -0.01
+            assert closing[0] == pytest.approx(want), (stage, closing[:3])  # float32
+    assert CloningConfig().grasp_gripper == "ours"

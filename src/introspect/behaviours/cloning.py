@@ -21,7 +21,15 @@ from introspect.behaviours.networks import APPROACH_INPUTS, FE_INITS, ReactiveNe
 from introspect.env import BEHAVIOURS
 from introspect.env.expert import XYZ_GAIN, expert_command
 from introspect.env.options import EnvOptions, block_yaw_option, goal_option
-from introspect.env.runner import RETRACT, DriverBase, EpisodeRunner, make_env, phase_target
+from introspect.env.runner import (
+    APPROACH,
+    REFERENCE_GRIPPER,
+    RETRACT,
+    DriverBase,
+    EpisodeRunner,
+    make_env,
+    phase_target,
+)
 from introspect.env.seeds import CLONING_STREAMS, EpisodeSeed
 from introspect.errors import NumericalFault
 from introspect.fileio import atomic_write_csv
@@ -42,6 +50,7 @@ from introspect.rundir import CHECKPOINT_ERRORS, RunDir, checkpoint_mismatch
 
 TARGETS = ("unclipped", "clipped")
 RETRACT_STEPS = ("per_dimension", "joint")
+GRASP_GRIPPERS = ("ours", "reference")
 
 
 @dataclass
@@ -49,7 +58,7 @@ class CloningConfig(Config):
     """Staged behaviour cloning: the options of ``introspect train-behaviours``, one field each."""
 
     # fields added since cloning runs were first recorded, and the value every earlier one had
-    EARLIER_VALUES: ClassVar[dict[str, Any]] = {"goal": "random", "block_yaw": "symmetric"}
+    EARLIER_VALUES: ClassVar[dict[str, Any]] = {"goal": "random", "block_yaw": "symmetric", "grasp_gripper": "ours"}
 
     episodes: tuple[int, int, int] = option(
         CLONING_EPISODES, "episodes of the approach, grasp and retract stages (reference schedule); with "
@@ -73,6 +82,9 @@ class CloningConfig(Config):
     block_yaw: str = block_yaw_option()
     retract_steps: str = option("per_dimension", "retract stage: one Adam step per action dimension, three per env "
                                 "step (reference), or one step on the summed loss", choices=RETRACT_STEPS)
+    grasp_gripper: str = option("ours", "the grasp phase's gripper command: the expert's -0.02 in every stage, or "
+                                "the reference's: -0.02 in the approach stage's episodes, -0.01 in the grasp and "
+                                "retract stages'", choices=GRASP_GRIPPERS)
 
     def __post_init__(self) -> None:
         if self.init is not None:  # one spelling of a path: part of the run's identity
@@ -105,11 +117,15 @@ class CloningDriver(DriverBase):
     reference: a tanh action chases targets it cannot reach). ``per_dimension``: in the retract stage one
     Adam step per action dimension's squared error, as the reference's loop; its ``zero_grad`` (torch 1.3)
     zeroed the gradients rather than dropping them, so every step also moves the other dimensions' layers
-    by their Adam momentum, and so does ours. Otherwise one step on the summed error."""
+    by their Adam momentum, and so does ours. Otherwise one step on the summed error. ``reference_gripper``:
+    the grasp phase closes at the reference's -0.01 in the grasp and retract stages (its approach stage's
+    -0.02 is the expert's)."""
 
     def __init__(self, net: ReactiveNet, stage: int, optimizer: torch.optim.Optimizer,
-                 unclipped: bool = False, per_dimension: bool = False):
+                 unclipped: bool = False, per_dimension: bool = False, reference_gripper: bool = False):
         self.net, self.stage, self.opt = net, stage, optimizer
+        if reference_gripper and stage != APPROACH:
+            self.gripper = REFERENCE_GRIPPER
         self.unclipped = unclipped
         self.per_dimension = per_dimension and stage == RETRACT
         self.params = [p for group in optimizer.param_groups for p in group["params"]]
@@ -235,7 +251,8 @@ def _train_behaviours_locked(config: CloningConfig, run: RunDir, progress: bool)
 
     while stage < len(BEHAVIOURS):
         driver = CloningDriver(net, stage, opt, unclipped=config.targets == "unclipped",
-                               per_dimension=config.retract_steps == "per_dimension")
+                               per_dimension=config.retract_steps == "per_dimension",
+                               reference_gripper=config.grasp_gripper == "reference")
         n = config.episodes[stage]
         bar = tqdm(total=n, initial=episode, desc=f"clone {BEHAVIOURS[stage]}", disable=not progress,
                    dynamic_ncols=True)

@@ -44,7 +44,7 @@ from introspect.env.lockstep import LOCKSTEP_LANES, run_lockstep
 from introspect.env.options import EnvOptions
 from introspect.env.runner import (
     GRASP,
-    REFERENCE_CHOREOGRAPHER_GRIPPER,
+    REFERENCE_GRIPPER,
     RETRACT,
     Decision,
     EpisodeResult,
@@ -79,7 +79,7 @@ class ChoreographerDriver(HeadsDriver):
         self.decides_after_timeout = decides_after_timeout  # the runner then visits the phases left unrun
         self.reference_commands = phase_commands == "reference"
         if self.reference_commands:  # the runner reads it: the gripper command of each phase
-            self.gripper = REFERENCE_CHOREOGRAPHER_GRIPPER
+            self.gripper = REFERENCE_GRIPPER
         self.readout, self.model = readout, model
         self.selection, self.learn = selection, learn
         self.keep_entropy = entropy  # only an entropy bonus needs each decision's entropy (and its graph)

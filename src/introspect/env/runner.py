@@ -29,9 +29,10 @@ from introspect.env.seeds import EpisodeSeed
 APPROACH, GRASP, RETRACT, HOLD = range(len(PHASES))
 EPISODE_STEPS = 50
 GRIPPER = (0.05, -0.02, -0.01, -0.01)  # open while approaching, then close and keep closed (the expert's)
-# The reference's choreographer closes at -0.01 in the grasp phase (its cloning expert at -0.02): a
-# driver's ``gripper`` (4 commands, one per phase) sets the phases' gripper commands.
-REFERENCE_CHOREOGRAPHER_GRIPPER = (0.05, -0.01, -0.01, -0.01)
+# The reference closes at -0.01 in the grasp phase of its choreographer's episodes and of its grasp and
+# retract cloning stages' (at -0.02 only in its approach stage's): a driver's ``gripper`` (4 commands, one
+# per phase) sets the phases' gripper commands.
+REFERENCE_GRIPPER = (0.05, -0.01, -0.01, -0.01)
 TOLERANCE = (0.015, 0.005, 0.01)  # a phase ends when its target's norm falls below this
 APPROACH_HOVER = np.array([0.0, 0.0, 0.03])  # approach aims 3 cm above the block
 REL_Z = 8  # the observation's relative z (block - gripper), the entry the hover offset moves
