@@ -131,18 +131,19 @@ def _schema1_keyed(records: list[dict], value: str | None = None) -> dict:
 
 @pytest.mark.parametrize("path", [*COMMITTED_SUMMARIES, COMMITTED_SUMMARY],
                          ids=lambda p: str(p.relative_to(p.parents[1])))
-def test_every_committed_summary_reads_as_schema_2_with_its_numbers(path):
-    """A committed summary.json of schema 1 (noise levels as keys) reads as schema 2's record, whose document
+def test_every_committed_summary_reads_as_this_schema_with_its_numbers(path):
+    """A committed summary.json of schema 1 (noise levels as keys) reads as this schema's record, whose document
     reads back as itself and holds the same numbers, each noise level now a number in its record; one of
-    schema 2 reads back as itself."""
+    schema 2 (no aggregate metrics) or 3 reads back as itself."""
     raw = path.read_bytes()
     doc = json.loads(gzip.decompress(raw) if path.suffix == ".gz" else raw)
-    assert doc["schema_version"] in (1, SCHEMA_VERSION)
+    assert doc["schema_version"] in (1, 2, SCHEMA_VERSION)
     summary = SweepSummary.from_json(doc)
     new = summary.to_json()
-    assert new["schema_version"] == SCHEMA_VERSION == 2
+    assert new["schema_version"] == SCHEMA_VERSION == 3
     assert SweepSummary.from_json(new) == summary and SweepSummary.from_json(json.loads(json.dumps(new))) == summary
-    if doc["schema_version"] == SCHEMA_VERSION:
+    if doc["schema_version"] != 1:
+        assert new == {**doc, "schema_version": SCHEMA_VERSION}
         return
     if doc.get("experiment3") is not None:
         blocks = new["experiment3"]["by_noise"]
@@ -181,8 +182,8 @@ def test_a_schema_1_summary_reads_either_key_spelling_and_its_extra_noise_blocks
     assert SweepSummary.from_json(summary.to_json()) == summary
     with pytest.raises(ValueError, match="names no noise level"):
         SweepSummary.from_json({**doc, "vae": {"latest": doc["vae"]["0"]}})
-    with pytest.raises(ValueError, match="schema_version 3"):
-        SweepSummary.from_json({**doc, "schema_version": 3})
+    with pytest.raises(ValueError, match="schema_version 4"):
+        SweepSummary.from_json({**doc, "schema_version": 4})
     with pytest.raises(ValueError, match="expected a list"):  # schema 2 holds no noise keys
         SweepSummary.from_json({**doc, "schema_version": 2})
 

@@ -22,9 +22,13 @@ def test_with_one_training_length_the_fraction_learned_is_the_plain_fraction():
     np.testing.assert_allclose(t.x, [0, 100, 300, 2000])  # the censored runs' end is a step of zero height
     np.testing.assert_allclose(t.fraction, [0.0, 0.2, 0.6, 0.6])
     assert (t.low <= t.fraction + 1e-12).all() and (t.fraction <= t.high + 1e-12).all()
+    # a plain proportion, so its exact Clopper-Pearson band: 1 of 5, then 3 of 5
+    assert t.low[1] == pytest.approx(0.00505, abs=1e-4) and t.high[1] == pytest.approx(0.7164, abs=1e-3)
+    assert t.high[-1] == pytest.approx(0.9473, abs=1e-3)
     assert t.learned == 3 and t.median == 300
     everyone = time_to_learn([100] * 10, [2000] * 10)
     assert everyone.fraction[-1] == 1.0 and everyone.median == 100
+    assert everyone.high[-1] == 1.0 and everyone.low[-1] == pytest.approx(0.6915, abs=1e-3)  # 10 of 10
 
 
 def test_block_means_are_the_authors_100_episode_blocks():

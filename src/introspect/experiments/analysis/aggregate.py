@@ -12,8 +12,9 @@ own statistics in :mod:`.stats`.
   mean, which with one task is the mean.
 * Time to learn, a time-to-event question: a run has learned at its first evaluation at or above a threshold,
   and a run that never gets there is censored at its last evaluation. The Kaplan-Meier estimate of the
-  fraction learned by episode x (``scipy.stats.ecdf`` on censored data, Greenwood's interval), the median time
-  to learn, and the log-rank test between two arms (``scipy.stats.logrank``).
+  fraction learned by episode x (``scipy.stats.ecdf`` on censored data, Greenwood's interval; the exact
+  Clopper-Pearson interval where no run is censored before the last one learned, when the estimate is a plain
+  proportion), the median time to learn, and the log-rank test between two arms (``scipy.stats.logrank``).
 
 The conventions of :mod:`.stats` hold: non-finite samples are dropped, one sample or constant samples give
 an interval of zero width, no sample gives NaN, and every bootstrap has a fixed seed (deterministic).
@@ -76,18 +77,19 @@ class Aggregates:
     optimality_gap: Estimate
 
 
-def _estimate(x: np.ndarray, stat: Callable[..., float | np.ndarray], seed: int) -> Estimate:
+def _estimate(x: np.ndarray, stat: Callable[..., float | np.ndarray], seed: int, n_resamples: int) -> Estimate:
     if x.size == 0:
         return Estimate(math.nan, (math.nan, math.nan))
-    return Estimate(float(stat(x)), bootstrap_ci(x, stat, n_resamples=RESAMPLES, seed=seed))
+    return Estimate(float(stat(x)), bootstrap_ci(x, stat, n_resamples=n_resamples, seed=seed))
 
 
-def aggregates(scores: ArrayLike, seed: int = 0) -> Aggregates:
+def aggregates(scores: ArrayLike, seed: int = 0, n_resamples: int = RESAMPLES) -> Aggregates:
     """IQM, mean, median and optimality gap of one arm's scores (e.g. each run's final success), each with
     its 95 % bootstrap interval over runs."""
     x = _finite(scores)
-    return Aggregates(runs=int(x.size), iqm=_estimate(x, iqm, seed), mean=_estimate(x, _mean, seed),
-                      median=_estimate(x, _median, seed), optimality_gap=_estimate(x, optimality_gap, seed))
+    return Aggregates(runs=int(x.size), iqm=_estimate(x, iqm, seed, n_resamples),
+                      mean=_estimate(x, _mean, seed, n_resamples), median=_estimate(x, _median, seed, n_resamples),
+                      optimality_gap=_estimate(x, optimality_gap, seed, n_resamples))
 
 
 # ----------------------------------------------------------------------------- comparing two arms
@@ -99,7 +101,7 @@ def _p_greater(x: np.ndarray, y: np.ndarray, axis: int = -1) -> float | np.ndarr
     return greater + 0.5 * ties
 
 
-def probability_of_improvement(x: ArrayLike, y: ArrayLike, seed: int = 0) -> Estimate:
+def probability_of_improvement(x: ArrayLike, y: ArrayLike, seed: int = 0, n_resamples: int = RESAMPLES) -> Estimate:
     """P(X > Y): the chance that a run of arm X scores above a run of arm Y (ties count half), with the
     percentile bootstrap interval resampling each arm's runs on its own."""
     a, b = _finite(x), _finite(y)
@@ -110,7 +112,7 @@ def probability_of_improvement(x: ArrayLike, y: ArrayLike, seed: int = 0) -> Est
         return Estimate(value, (value, value))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = sps.bootstrap((a, b), _p_greater, n_resamples=RESAMPLES, method="percentile", paired=False,
+        res = sps.bootstrap((a, b), _p_greater, n_resamples=n_resamples, method="percentile", paired=False,
                             vectorized=True, rng=np.random.default_rng(seed))
     return Estimate(value, (float(res.confidence_interval.low), float(res.confidence_interval.high)))
 
@@ -126,20 +128,22 @@ class Band:
     high: np.ndarray
 
 
-def _resampled(mat: np.ndarray, stat: Callable[[np.ndarray], np.ndarray], seed: int) -> tuple[np.ndarray,
-                                                                                               np.ndarray]:
-    """Pointwise percentile band of ``stat`` (rows: runs; one value per column) over resampled rows."""
+def _resampled(mat: np.ndarray, stat: Callable[[np.ndarray, int], np.ndarray], seed: int,
+               n_resamples: int) -> tuple[np.ndarray, np.ndarray]:
+    """Pointwise percentile band of ``stat(runs, axis)`` (rows: runs) over resampled rows, all resamples
+    at once (``stat`` reduces the runs' axis it is given)."""
     rng = np.random.default_rng(seed)
     n = mat.shape[0]
     if n < 2:
-        point = stat(mat)
+        point = stat(mat, 0)
         return point, point
-    idx = rng.integers(0, n, size=(RESAMPLES, n))
-    values = np.stack([stat(mat[i]) for i in idx])
+    idx = rng.integers(0, n, size=(n_resamples, n))
+    values = stat(mat[idx], 1)
     return np.percentile(values, 2.5, axis=0), np.percentile(values, 97.5, axis=0)
 
 
-def performance_profile(scores: ArrayLike, taus: ArrayLike | None = None, seed: int = 0) -> Band:
+def performance_profile(scores: ArrayLike, taus: ArrayLike | None = None, seed: int = 0,
+                        n_resamples: int = RESAMPLES) -> Band:
     """The fraction of runs whose score exceeds τ, for each τ (default: 101 points of [0, 1]), with its band."""
     x = _finite(scores)
     t = np.linspace(0.0, 1.0, 101) if taus is None else np.asarray(taus, dtype=float)
@@ -147,14 +151,14 @@ def performance_profile(scores: ArrayLike, taus: ArrayLike | None = None, seed: 
         nan = np.full(len(t), math.nan)
         return Band(t, nan, nan, nan)
 
-    def above(runs: np.ndarray) -> np.ndarray:
-        return (runs[:, None] > t[None, :]).mean(axis=0)
+    def above(runs: np.ndarray, axis: int) -> np.ndarray:
+        return (runs[..., None] > t).mean(axis=axis)
 
-    low, high = _resampled(x, above, seed)
-    return Band(t, above(x), low, high)
+    low, high = _resampled(x, above, seed, n_resamples)
+    return Band(t, above(x, 0), low, high)
 
 
-def iqm_curve(points: ArrayLike, curves: ArrayLike, seed: int = 0) -> Band:
+def iqm_curve(points: ArrayLike, curves: ArrayLike, seed: int = 0, n_resamples: int = RESAMPLES) -> Band:
     """The sample-efficiency curve: the IQM over runs at each evaluation point (``curves``: one row per run,
     one column per point of ``points``), with its pointwise band."""
     mat = np.asarray(curves, dtype=float)
@@ -166,11 +170,11 @@ def iqm_curve(points: ArrayLike, curves: ArrayLike, seed: int = 0) -> Band:
         nan = np.full(len(x), math.nan)
         return Band(x, nan, nan, nan)
 
-    def stat(runs: np.ndarray) -> np.ndarray:
-        return np.asarray(iqm(runs, axis=0))
+    def stat(runs: np.ndarray, axis: int) -> np.ndarray:
+        return np.asarray(iqm(runs, axis=axis))
 
-    low, high = _resampled(mat, stat, seed)
-    return Band(x, stat(mat), low, high)
+    low, high = _resampled(mat, stat, seed, n_resamples)
+    return Band(x, stat(mat, 0), low, high)
 
 
 # ----------------------------------------------------------------------------- time to learn
@@ -189,9 +193,10 @@ def learning_threshold(threshold: float, ceiling: float | None = None) -> float:
 
 @dataclass(frozen=True)
 class TimeToLearn:
-    """The Kaplan-Meier estimate of the fraction of runs learned by episode ``x`` (its steps, with
-    Greenwood's 95 % band), and the median time to learn (None: the fraction never reaches one half), with
-    its interval (a None bound: not reached within the training)."""
+    """The Kaplan-Meier estimate of the fraction of runs learned by episode ``x`` (its steps), its 95 % band
+    (exact where no run is censored before the last one learned, Greenwood's otherwise), and the median time
+    to learn (None: the fraction never reaches one half) with its interval (a None bound: not reached within
+    the training)."""
 
     runs: int
     learned: int  # runs that learned within their training (the others are censored)
@@ -231,11 +236,21 @@ def time_to_learn(first: Sequence[int | None], last: Sequence[int]) -> TimeToLea
     res = sps.ecdf(data)
     x = np.concatenate([[0.0], res.cdf.quantiles])
     fraction = np.concatenate([[0.0], res.cdf.probabilities])
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # a band at 0 or 1 has no Greenwood variance: its bound is the point
-        band = res.cdf.confidence_interval(confidence_level=0.95)
-    low = np.concatenate([[0.0], np.nan_to_num(band.low.probabilities, nan=0.0)])
-    high = np.concatenate([[0.0], np.nan_to_num(band.high.probabilities, nan=1.0)])
+    ends = [end for f, end in zip(first, last) if f is None]
+    if not ends or min(ends) >= max(f for f in first if f is not None):
+        # no run is censored before the last run learned (one training length, the sweeps' case): at every x
+        # the estimate is the plain fraction k/n, and the exact Clopper-Pearson interval holds (Greenwood's
+        # has no variance at 0 or 1, which a few seeds reach)
+        n = len(first)
+        bounds = [sps.binomtest(int(round(p * n)), n).proportion_ci(0.95, method="exact") for p in fraction[1:]]
+        low = np.concatenate([[0.0], [b.low for b in bounds]])
+        high = np.concatenate([[0.0], [b.high for b in bounds]])
+    else:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # a band at 0 or 1 has no Greenwood variance: nothing is bounded
+            band = res.cdf.confidence_interval(confidence_level=0.95)
+        low = np.concatenate([[0.0], np.nan_to_num(band.low.probabilities, nan=0.0)])
+        high = np.concatenate([[0.0], np.nan_to_num(band.high.probabilities, nan=1.0)])
     median = _crossing(x, fraction)
     return TimeToLearn(len(first), learned, x, fraction, np.clip(low, 0.0, 1.0), np.clip(high, 0.0, 1.0), median,
                        (_crossing(x, high), _crossing(x, low)))

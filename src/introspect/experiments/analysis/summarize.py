@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import reduce
 from pathlib import Path
 from typing import Any
@@ -62,6 +62,7 @@ from introspect.experiments.analysis.summary import (
     ValueCurves,
     Welch,
 )
+from introspect.experiments.analysis.summary_aggregates import Improvement, group_aggregates, improvement
 from introspect.experiments.layout import GroupKey
 from introspect.records import to_jsonable
 
@@ -280,11 +281,56 @@ def summarize_sweep(
     if 3 in blocks:
         exp3 = NoiseExperiment(sorted(grouped[3]), blocks[3])
     used = sum(len(runs) for levels in grouped.values() for vs in levels.values() for runs in vs.values())
-    return SweepSummary(schema_version=SCHEMA_VERSION, threshold=threshold, baseline=BASELINE,
+    return with_aggregates(SweepSummary(schema_version=SCHEMA_VERSION, threshold=threshold, baseline=BASELINE,
                         variant_order=list(VARIANT_ORDER), variant_labels=dict(VARIANT_LABELS),
                         decision_points=list(DECISION_POINTS), value_window=VALUE_WINDOW, experiment2=exp2,
                         experiment3=exp3, failed=failed, n_runs=RunCounts(used, len(failed)),
-                        experiment2_extra_noise=extra)
+                        experiment2_extra_noise=extra), n_resamples, seed)
+
+
+# ----------------------------------------------------------------------------- aggregate metrics
+def _nan(values: Sequence[float | None]) -> np.ndarray:
+    return np.array([math.nan if v is None else v for v in values], dtype=float)
+
+
+def _group_with_aggregates(g: GroupSummary, n_resamples: int, seed: int) -> GroupSummary:
+    if g.aggregates is not None:
+        return g
+    curves = np.array([_nan(row) for row in g.success_per_seed], dtype=float).reshape(g.n_seeds, -1)
+    return replace(g, aggregates=group_aggregates(
+        _nan(g.final_success.per_seed), _nan(g.mean_success.per_seed), g.eval_episodes, curves,
+        g.episodes_to_threshold_seeds.per_seed, g.threshold, seed, n_resamples))
+
+
+def _block_with_aggregates(b: NoiseBlock, n_resamples: int, seed: int) -> NoiseBlock:
+    groups = {v: _group_with_aggregates(g, n_resamples, seed) for v, g in b.variants.items()}
+
+    def against(ref: str, skip: tuple[str, ...]) -> dict[str, Improvement] | None:
+        if ref not in groups:
+            return None
+        r = groups[ref]
+        return {v: improvement(_nan(g.final_success.per_seed), _nan(g.mean_success.per_seed),
+                               _nan(r.final_success.per_seed), _nan(r.mean_success.per_seed), seed, n_resamples)
+                for v, g in groups.items() if v not in skip}
+
+    return replace(b, variants=groups,
+                   improvement_vs_bbrl=b.improvement_vs_bbrl or against(BASELINE, (BASELINE,)),
+                   improvement_vs_bbrl_scaled=b.improvement_vs_bbrl_scaled or against(CONTROL, (BASELINE, CONTROL)))
+
+
+def with_aggregates(summary: SweepSummary, n_resamples: int = 10000, seed: int = 0) -> SweepSummary:
+    """``summary`` with every group's aggregate metrics and every comparison's P(improvement), made from its
+    own per-seed numbers where it lacks them (a summary of schema 1 or 2)."""
+
+    def blocks(bs: Sequence[NoiseBlock] | None) -> list[NoiseBlock] | None:
+        return None if bs is None else [_block_with_aggregates(b, n_resamples, seed) for b in bs]
+
+    exp2, exp3 = summary.experiment2, summary.experiment3
+    return replace(
+        summary, experiment2=None if exp2 is None else _block_with_aggregates(exp2, n_resamples, seed),
+        experiment3=None if exp3 is None else replace(exp3, by_noise=blocks(exp3.by_noise) or []),
+        experiment2_extra_noise=blocks(summary.experiment2_extra_noise),
+        experiment2_by_draw=blocks(summary.experiment2_by_draw))
 
 
 def summarize_experiment2(runs_by_group: Mapping[GroupKey, Sequence[str | Path]], n_resamples: int = 10000,

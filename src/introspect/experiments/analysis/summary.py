@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol, TypeVar
 
 from introspect.choreographer import VARIANTS
+from introspect.experiments.analysis.summary_aggregates import GroupAggregates, Improvement
 from introspect.experiments.sweep.cost import SweepCost
 from introspect.experiments.sweep.failures import FailedJob
 from introspect.introspection.health import COLLAPSED_BELOW, reconstructs_worse_than_mean
@@ -27,7 +28,9 @@ from introspect.monitor.jobs import MonitorResult
 from introspect.monitor.tasks import StateTables
 from introspect.records import OMIT_NONE, JSONRecord
 
-SCHEMA_VERSION = 2  # 2: noise levels as numbers in lists of records; 1 (still read): as string keys
+# 3: each group's aggregate metrics and each comparison's P(improvement) (2, still read, has neither: they are
+# made from its own numbers); 2: noise levels as numbers in lists of records; 1 (still read): as string keys
+SCHEMA_VERSION = 3
 NOISE_TOLERANCE = 1e-9  # two noise levels closer than this are the same level
 BASELINE = "bbrl"
 CONTROL = "bbrl_scaled"  # our scaling control (not in the paper): bbrl with fc2 standardised
@@ -134,6 +137,7 @@ class GroupSummary(JSONRecord):
     train_curves: TrainCurves
     n_train_episodes: int
     last_eval_episode: int
+    aggregates: GroupAggregates | None = field(default=None, metadata=OMIT_NONE)  # None: not yet made
 
 
 @dataclass(frozen=True)
@@ -179,6 +183,9 @@ class NoiseBlock(JSONRecord):
     welch_vs_bbrl_scaled: dict[str, Welch]
     differences_vs_bbrl_scaled: dict[str, Comparison]
     best_variant_by_mean_success: str | None
+    # P(variant > bbrl) and P(variant > control), by variant (None: not yet made)
+    improvement_vs_bbrl: dict[str, Improvement] | None = field(default=None, metadata=OMIT_NONE)
+    improvement_vs_bbrl_scaled: dict[str, Improvement] | None = field(default=None, metadata=OMIT_NONE)
 
 
 class NoiseRecord(Protocol):
@@ -297,7 +304,8 @@ class SweepSummary(JSONRecord):
 
     @classmethod
     def from_json(cls, d: Mapping[str, Any]) -> SweepSummary:
-        """A ``summary.json`` document of this schema or of schema 1 (converted), as this schema's record."""
+        """A ``summary.json`` document of this schema or of schema 1 or 2 (converted), as this schema's record
+        (an older one's aggregate metrics are None: :func:`~.summarize.with_aggregates` makes them)."""
         return super().from_json(_upgraded(d))
 
     def vae_health_at(self, noise: float) -> VaeHealth | None:
@@ -357,8 +365,10 @@ def _upgraded(d: Mapping[str, Any]) -> Mapping[str, Any]:
     version = d.get("schema_version")
     if version == SCHEMA_VERSION:
         return d
+    if version == 2:  # what schema 3 adds is optional: made from the summary's own numbers by with_aggregates
+        return {**d, "schema_version": SCHEMA_VERSION}
     if version != 1:
-        raise ValueError(f"SweepSummary: schema_version {version!r}; this version reads 1 and {SCHEMA_VERSION}")
+        raise ValueError(f"SweepSummary: schema_version {version!r}; this version reads 1 to {SCHEMA_VERSION}")
     out = {**d, "schema_version": SCHEMA_VERSION}
     exp3 = d.get("experiment3")
     if isinstance(exp3, Mapping):

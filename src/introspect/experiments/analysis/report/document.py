@@ -10,6 +10,7 @@ from typing import Any
 
 from introspect.experiments.analysis.judgement import ClaimRow, Judgement
 from introspect.experiments.analysis.meta import RunMeta
+from introspect.experiments.analysis.report.aggregates import aggregate_sections
 from introspect.experiments.analysis.report.blocks import (
     DAGGER,
     FAILED_LABEL,
@@ -308,6 +309,8 @@ def _sections(summary: SweepSummary, judged: Judgement, draws: list[Block], exp4
     else:
         secs.append(Section("Experiment 3: robustness to noise", [Paragraph("Not run in this sweep.")]))
 
+    secs += aggregate_sections(summary, figures)
+
     if exp4 is not None:
         secs.append(Section("Experiment 4 (ours, not in the paper): can the robot tell its own condition?", exp4))
 
@@ -354,6 +357,14 @@ def _sections(summary: SweepSummary, judged: Judgement, draws: list[Block], exp4
         "seeds that reached 80 % (seeds that never reached it count as missing). Final success is the "
         "last evaluation point; mean success is each seed's mean over its evaluation curve. State values "
         "are each seed's mean critic value at a decision point over the training episodes that reached it."),
+        Paragraph("Aggregate metrics follow Agarwal et al., Deep Reinforcement Learning at the Edge of the "
+                  "Statistical Precipice (NeurIPS 2021), with the definitions of their library rliable, written "
+                  "over scipy: the IQM is the 25 % trimmed mean over seeds; the optimality gap is the mean of "
+                  "max(0, 1 − success); P(X > Y) is the Mann-Whitney U over n_X·n_Y; the performance profile is "
+                  "the fraction of seeds above each τ; each with a percentile bootstrap interval (10 000 "
+                  "resamples, fixed seed). Time to learn is a time-to-event measure: the Kaplan-Meier estimate "
+                  "(scipy.stats.ecdf, Greenwood's interval) of the fraction of seeds learned by each episode, "
+                  "a seed that never learns censored at its last evaluation, and its median."),
         Paragraph(f"Locked seeds: {LOCK_RULE.replace('the threshold', '80 %')} (behaviour indices: 0 approach, "
                   "1 grasp, 2 retract; the train.csv \"behaviours\" column). Such a seed settled on a wrong order "
                   "of behaviours and stopped exploring.")]))

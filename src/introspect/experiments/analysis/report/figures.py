@@ -14,15 +14,15 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from introspect.experiments.analysis.report.reading import in_report_order, noise_text, variant_label
+from introspect.experiments.analysis.report import aggregate_figures as agg
+from introspect.experiments.analysis.report.reading import in_report_order, noise_text, variant_color, variant_label
 from introspect.experiments.analysis.results import DECISION_POINTS
 from introspect.experiments.analysis.summary import BASELINE, CONTROL, GroupSummary, StatBlock, SweepSummary
 from introspect.fileio import atomic_write_bytes
 
-COLORS = {"bbrl": "#444444", "bbrl_scaled": "#8c564b", "means_fe": "#1f77b4", "means": "#ff7f0e",
-          "means_logvar": "#2ca02c", "sample": "#d62728"}
 FIGURE_ORDER = ("fig3_bbrl_success", "fig4_tsne", "vae_kl_per_dim", "fig5_variants_success", "fig6_state_values",
-                "fig7_noise", "final_success_bars", "train_reward", "exp4_monitor", "video")
+                "fig7_noise", "final_success_bars", "train_reward", agg.PROFILE, agg.IQM_CURVE, agg.TIME_TO_LEARN,
+                "exp4_monitor", "video")
 EXP4_FIGURE = "exp4_monitor"  # the monitor's figure of one record, copied from the sweep
 CAPTIONS = {
     "fig3_bbrl_success": "Paper Fig. 3 — original BBRL actor-critic success over training "
@@ -44,6 +44,7 @@ CAPTIONS = {
     EXP4_FIGURE: "Not in the paper — experiment 4: the VAE's reading (reconstruction error, KL, a few latent "
                  "means) of one succeeding and one failing monitored episode, aligned at the decision points.",
     "video": "Not in the paper — one episode of the trained system.",
+    **agg.CAPTIONS,
 }
 
 
@@ -53,10 +54,6 @@ def caption(path: Path) -> str:
 
 
 # --------------------------------------------------------------------------- helpers
-
-
-def _color(v: str, i: int = 0) -> str:
-    return COLORS.get(v, f"C{(i + 5) % 10}")
 
 
 def _nan(values: Sequence[Any]) -> np.ndarray:
@@ -110,7 +107,7 @@ def _fig3(summary: SweepSummary) -> Figure | None:
         return None
     fig = Figure(figsize=(6.4, 4.0))
     ax = fig.add_subplot(1, 1, 1)
-    _success_band(ax, g, _color(BASELINE), variant_label(BASELINE))
+    _success_band(ax, g, variant_color(BASELINE), variant_label(BASELINE))
     thr = summary.threshold
     if g.episodes_to_threshold is not None:
         ax.axvline(g.episodes_to_threshold, color="k", ls=":", lw=0.8)
@@ -134,10 +131,10 @@ def _fig5(summary: SweepSummary) -> Figure | None:
     for i, v in enumerate(others):
         ax = fig.add_subplot(nrows, ncols, i + 1)
         if base is not None and base.eval_episodes:
-            _success_band(ax, base, _color(BASELINE), variant_label(BASELINE), seeds=False)
+            _success_band(ax, base, variant_color(BASELINE), variant_label(BASELINE), seeds=False)
         if v != CONTROL and ctl is not None and ctl.eval_episodes:
-            _success_band(ax, ctl, _color(CONTROL), variant_label(CONTROL), seeds=False, band=False)
-        _success_band(ax, variants[v], _color(v, i), variant_label(v))
+            _success_band(ax, ctl, variant_color(CONTROL), variant_label(CONTROL), seeds=False, band=False)
+        _success_band(ax, variants[v], variant_color(v, i), variant_label(v))
         _style_success(ax, thr)
         ax.set_title(variant_label(v))
         ax.legend(loc="lower right", fontsize=8)
@@ -155,7 +152,7 @@ def _fig6(summary: SweepSummary) -> Figure | None:
         ax = fig.add_subplot(1, 3, k + 1)
         for i, v in enumerate(have):
             vc = variants[v].value_curves
-            ax.plot(np.asarray(vc.episodes, float), _nan(vc.at(d)), color=_color(v, i), lw=1.3,
+            ax.plot(np.asarray(vc.episodes, float), _nan(vc.at(d)), color=variant_color(v, i), lw=1.3,
                     label=variant_label(v))
         ax.set_title(f"V({d})")
         ax.set_xlabel("training episodes")
@@ -178,7 +175,7 @@ def _fig7(summary: SweepSummary) -> Figure | None:
         variants = block.variants
         for i, v in enumerate(in_report_order(variants)):
             if variants[v].eval_episodes:
-                _success_band(ax, variants[v], _color(v, i), variant_label(v))
+                _success_band(ax, variants[v], variant_color(v, i), variant_label(v))
         _style_success(ax, thr)
         ax.set_title(f"noise {noise_text(block.noise)}")
         ax.legend(loc="lower right", fontsize=8)
@@ -226,7 +223,7 @@ def _bars(summary: SweepSummary) -> Figure | None:
         hi = np.array([_percent(b.ci[1] if b.ci[1] is not None else b.mean) for b in blocks])
         err = np.vstack([np.maximum(means - lo, 0), np.maximum(hi - means, 0)])
         ax.bar(x + off, means, w, yerr=err, capsize=4, alpha=alpha, label=title,
-               color=[_color(v, i) for i, v in enumerate(names)], edgecolor="k", lw=0.5)
+               color=[variant_color(v, i) for i, v in enumerate(names)], edgecolor="k", lw=0.5)
     ax.set_xticks(x)
     ax.set_xticklabels([variant_label(v) for v in names], rotation=15, fontsize=8)
     ax.set_ylabel("success (%)  — 95 % bootstrap CI")
@@ -247,7 +244,7 @@ def _reward(summary: SweepSummary) -> Figure | None:
     ax = fig.add_subplot(1, 1, 1)
     for i, v in enumerate(have):
         tc = variants[v].train_curves
-        ax.plot(np.asarray(tc.episodes, float), _nan(tc.reward), color=_color(v, i), lw=1.3,
+        ax.plot(np.asarray(tc.episodes, float), _nan(tc.reward), color=variant_color(v, i), lw=1.3,
                 label=variant_label(v))
     ax.set_xlabel("training episodes")
     ax.set_ylabel("episode reward (moving average)")
@@ -268,7 +265,8 @@ def make_figures(summary: SweepSummary, figures_dir: str | Path,
     made: dict[str, Path] = {}
     for name, fn in (("fig3_bbrl_success", _fig3), ("vae_kl_per_dim", _vae_kl), ("fig5_variants_success", _fig5),
                      ("fig6_state_values", _fig6), ("fig7_noise", _fig7),
-                     ("final_success_bars", _bars), ("train_reward", _reward)):
+                     ("final_success_bars", _bars), ("train_reward", _reward), (agg.PROFILE, agg.profile_figure),
+                     (agg.IQM_CURVE, agg.iqm_curve_figure), (agg.TIME_TO_LEARN, agg.time_to_learn_figure)):
         fig = fn(summary)
         if fig is not None:
             made[name] = _save(fig, out / f"{name}.png")

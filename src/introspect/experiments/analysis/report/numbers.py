@@ -10,6 +10,7 @@ from typing import Any
 
 from introspect.experiments.analysis.report.blocks import Written
 from introspect.experiments.analysis.summary import Difference, GroupSummary, StatBlock
+from introspect.experiments.analysis.summary_aggregates import Improvement, Interval, TimeToLearnRecord
 
 NONE = "—"
 
@@ -113,6 +114,54 @@ class SeedEpisodesToThreshold(Written):
         lo, hi = s.ci or (None, None)
         ci = "" if lo is None else f" [{lo:.0f}, {hi:.0f}]"
         return f"{s.mean:.0f}{ci} ({k}/{n} reached)"
+
+
+@dataclass(frozen=True)
+class IntervalPercent(Written):
+    """An aggregate of fractions (IQM, optimality gap) as a percentage with its CI."""
+
+    x: Interval | None
+
+    def __str__(self) -> str:
+        return NONE if self.x is None else _with_ci(self.x.value, self.x.ci, ".1f", 100, " %")
+
+
+@dataclass(frozen=True)
+class Probability(Written):
+    """A probability (of improvement) with its CI, two decimals."""
+
+    x: Interval | None
+
+    def __str__(self) -> str:
+        return NONE if self.x is None else _with_ci(self.x.value, self.x.ci, ".2f")
+
+
+@dataclass(frozen=True)
+class Improvements(Written):
+    """P(improvement) on final and on mean success, as ``final / mean``."""
+
+    p: Improvement | None
+
+    def __str__(self) -> str:
+        return NONE if self.p is None else f"{Probability(self.p.final)} / {Probability(self.p.mean)}"
+
+
+@dataclass(frozen=True)
+class MedianTimeToLearn(Written):
+    """The median time to learn with its CI, and how many seeds learned."""
+
+    t: TimeToLearnRecord | None
+
+    def __str__(self) -> str:
+        t = self.t
+        if t is None:
+            return NONE
+        learned = f"{t.learned}/{t.runs} learned"
+        if t.median is None:
+            return f"not reached ({learned})"
+        lo, hi = t.median_ci
+        ci = f" [{'not reached' if lo is None else f'{lo:.0f}'}, {'not reached' if hi is None else f'{hi:.0f}'}]"
+        return f"{t.median:.0f}{ci} ({learned})"
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,5 @@
-"""How the figures and the document read a sweep summary: variants in report order and their labels, noise
-levels as text."""
+"""How the figures and the document read a sweep summary: variants in report order, their labels and
+colours, noise levels as text."""
 
 from __future__ import annotations
 
@@ -7,6 +7,14 @@ from collections.abc import Mapping
 from typing import Any
 
 from introspect.experiments.analysis.summary import VARIANT_LABELS, VARIANT_ORDER
+
+COLORS = {"bbrl": "#444444", "bbrl_scaled": "#8c564b", "means_fe": "#1f77b4", "means": "#ff7f0e",
+          "means_logvar": "#2ca02c", "sample": "#d62728"}
+
+
+def variant_color(v: str, i: int = 0) -> str:
+    """A variant's colour in every figure (an unknown one: the ``i``-th of matplotlib's others)."""
+    return COLORS.get(v, f"C{(i + 5) % 10}")
 
 
 def variant_label(v: str) -> str:
