@@ -50,7 +50,8 @@ from fe_draws import table as draws_table
 from introspect.errors import UsageError
 from introspect.experiments.analysis.results import load_run
 from introspect.experiments.analysis.summarize import summarize_group
-from script_main import Failed, Parser, run_main  # scripts/script_main.py, beside this script
+from run_record import copy_record, finished_runs  # scripts/run_record.py, beside this script
+from script_main import Failed, Parser, run_main
 
 RUNS = ROOT / "runs" / "fe-study"
 COMMITTED_DRAWS = ROOT / "docs" / "baseline" / "fe-draws"  # the draws the docs' commands name, as committed
@@ -323,9 +324,6 @@ def table(commit: str) -> None:
 
 # ----------------------------------------------------------------------------- does the headline survive?
 # ----------------------------------------------------------------------------- carrying across a stop
-KEEP_RUN = ("config.json", "eval.csv", "train.csv", "result.json")  # what the table reads; no model, no TensorBoard
-
-
 def carry(dest: Path) -> None:
     """Copy the finished runs (their CSVs and records) and every draw folder (finished or with its
     checkpoint) into DEST, built beside it and renamed at the end. Unfinished runs start over."""
@@ -334,13 +332,8 @@ def carry(dest: Path) -> None:
     tmp = dest.with_name(dest.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     kept = 0
-    for result in sorted(RUNS.glob("*/seed_*/result.json")):
-        run_dir = result.parent
-        target = tmp / "fe-study" / run_dir.relative_to(RUNS)
-        target.mkdir(parents=True)
-        for name in KEEP_RUN:
-            if (run_dir / name).exists():
-                shutil.copy2(run_dir / name, target / name)
+    for run_dir in finished_runs(RUNS):
+        copy_record(RUNS / run_dir, tmp / "fe-study" / run_dir)
         kept += 1
     draws = 0
     for folder in sorted(p for p in DRAWS.iterdir() if p.is_dir() and p.name != "logs") if DRAWS.exists() else []:

@@ -43,12 +43,12 @@ from introspect.errors import UsageError
 from introspect.experiments.analysis.aggregate import logrank_p, time_to_learn
 from introspect.experiments.analysis.results import load_run
 from introspect.experiments.analysis.stats import block_means, episodes_to_reach
-from script_main import Failed, Parser, run_main  # scripts/script_main.py, beside this script
+from run_record import copy_record, finished_runs  # scripts/run_record.py, beside this script
+from script_main import Failed, Parser, run_main
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = ROOT / "runs" / "lineage"
 CARRIED = ROOT / "carry" / "lineage"
-RUN_RECORD = ("config.json", "eval.csv", "train.csv", "result.json")  # what the table reads of a finished run
 DRAWS = ROOT / "runs" / "lineage-draws"
 SHIPPED = ROOT / "src" / "introspect" / "behaviours" / "weights" / "noise_0.00"
 SEEDS = range(20)
@@ -140,30 +140,14 @@ def fixed_order(row: Row) -> None:
     done.write_text(log.read_text().strip().splitlines()[-1] + "\n")
 
 
-def _finished(rows: Path) -> list[Path]:
-    """The finished runs under ``rows`` (a runs or carry folder), as paths relative to it."""
-    return sorted(p.parent.relative_to(rows) for p in rows.glob("*/seed_*/result.json"))
-
-
-def _copy_record(src: Path, dest: Path) -> None:
-    """A finished run's record, from ``src`` into a new folder ``dest`` (made whole beside it, then renamed)."""
-    part = dest.with_name(dest.name + ".part")
-    if part.exists():
-        shutil.rmtree(part)  # our own leftover from a copy cut short
-    part.mkdir(parents=True)
-    for name in RUN_RECORD:
-        shutil.copy2(src / name, part / name)
-    part.rename(dest)
-
-
 def carry() -> None:
     """Each finished run's record and each row's fixed-order evaluation, into ``CARRIED``."""
-    runs = _finished(RUNS)
+    runs = finished_runs(RUNS)
     if not runs:
         raise UsageError(f"no finished run under {_rel(RUNS)}: nothing to carry")
     new = [r for r in runs if not (CARRIED / r).exists()]
     for r in new:
-        _copy_record(RUNS / r, CARRIED / r)
+        copy_record(RUNS / r, CARRIED / r)
     for done in RUNS.glob(f"*/{FIXED_ORDER}"):
         dest = CARRIED / done.parent.name / FIXED_ORDER
         if not dest.exists():
@@ -174,9 +158,9 @@ def carry() -> None:
 
 def restore() -> None:
     """What ``CARRIED`` holds that ``RUNS`` does not, copied back (so ``run`` goes on where a carry stopped)."""
-    back = [r for r in _finished(CARRIED) if not (RUNS / r).exists()]
+    back = [r for r in finished_runs(CARRIED) if not (RUNS / r).exists()]
     for r in back:
-        _copy_record(CARRIED / r, RUNS / r)
+        copy_record(CARRIED / r, RUNS / r)
     for done in CARRIED.glob(f"*/{FIXED_ORDER}"):
         dest = RUNS / done.parent.name / FIXED_ORDER
         if not dest.exists():

@@ -11,11 +11,12 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
 import lineage_study as ls
 from introspect.errors import UsageError
+from run_record import RUN_RECORD
 
 
 def _finished_run(folder: Path, tag: str) -> None:
     folder.mkdir(parents=True)
-    for name in ls.RUN_RECORD:
+    for name in RUN_RECORD:
         (folder / name).write_text(f"{tag} {name}\n")
     (folder / "checkpoint.pt").write_bytes(b"weights")
 
@@ -36,8 +37,8 @@ def test_carry_keeps_the_finished_runs_records_and_run_copies_them_back(study):
     (ls.RUNS / "a" / ls.FIXED_ORDER).write_text('{"success": 1.0}\n')
     ls.carry()
     assert sorted(p.relative_to(ls.CARRIED).as_posix() for p in ls.CARRIED.rglob("*") if p.is_file()) == [
-        "a/fixed_order.json", *(f"a/seed_0/{n}" for n in sorted(ls.RUN_RECORD)),
-        *(f"g/seed_0/{n}" for n in sorted(ls.RUN_RECORD))]  # no checkpoint, nothing unfinished
+        "a/fixed_order.json", *(f"a/seed_0/{n}" for n in sorted(RUN_RECORD)),
+        *(f"g/seed_0/{n}" for n in sorted(RUN_RECORD))]  # no checkpoint, nothing unfinished
 
     elsewhere = ls.RUNS.parent / "elsewhere"
     ls.RUNS.rename(elsewhere)

@@ -148,9 +148,15 @@ def welch_p(variant: str) -> Callable[[SweepSummary], WelchReading]:
         if w.p is None or w.t is None:
             raise Undecided(f"needs ≥ 2 seeds each (have {w.n_a} and {w.n_b})", Need.SEEDS, 2)
         higher = (w.mean_a or 0) > (w.mean_b or 0)
+        better = (exp2.improvement_vs_bbrl or {}).get(variant) if exp2 else None
+        beside = ""  # the probability of improvement on the same samples, beside the test (not part of the rule)
+        if better is not None and better.mean.value is not None:
+            lo, hi = better.mean.ci
+            ci = "" if lo is None or hi is None else f" [{lo:.2f}, {hi:.2f}]"
+            beside = f"; P({variant} > bbrl) = {better.mean.value:.2f}{ci}"
         return WelchReading(w.p, higher=higher,
                             note=f"{variant} mean success {'higher' if higher else 'not higher'} than bbrl; "
-                                 f"t = {w.t:.2f}, n = {w.n_a} vs {w.n_b}")
+                                 f"t = {w.t:.2f}, n = {w.n_a} vs {w.n_b}{beside}")
     return ours
 
 
