@@ -2,7 +2,8 @@
 lost: a section is replaced only by one with at least as many finished rows in its table, atomically, and a
 ``--commit`` is checked against the repository first. Errors are one line and exit 2.
 
-Used by scripts/baseline_study.py, scripts/fe_study.py and scripts/lineage_study.py (``... table``).
+Used by scripts/baseline_study.py, scripts/fe_study.py and scripts/lineage_study.py (``... table``), which
+also write a row's median time to learn the same way (:func:`median_time_to_learn`).
 """
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+
+from introspect.experiments.analysis.aggregate import time_to_learn
 
 
 def _refuse(message: str) -> None:
@@ -55,3 +58,13 @@ def write_section(doc: Path, start: str, end: str, lines: list[str], header: str
     tmp = doc.with_name(f".{doc.name}.tmp")
     tmp.write_text(new)
     os.replace(tmp, doc)
+
+
+def median_time_to_learn(first: list[int | None], last: int) -> str:
+    """The Kaplan-Meier median of the seeds' first evaluation at the threshold (``first``; None: never, censored
+    at ``last``, every seed's last evaluation), with its 95 % interval, as the study tables write it."""
+    t = time_to_learn(first, [last] * len(first))
+    if t.median is None:
+        return f"not reached by {last}"
+    lo, hi = (f"{x:.0f}" if x is not None else f"> {last}" for x in t.median_ci)
+    return f"{t.median:.0f} [{lo}, {hi}]"

@@ -7,7 +7,7 @@ and once for 5 000 episodes on the shipped FE, all with the real CLI:
     python scripts/fe_study.py plan                  # which FEs, from runs/fe-draws/*/diagnostics.json
     python scripts/fe_study.py run [--workers 2]     # every FE row, then the long row; finished runs skipped
     python scripts/fe_study.py run --rows shipped approach_10000 --seeds 0-9
-    python scripts/fe_study.py table --commit C      # rewrites the FE section of docs/baseline.md (C: the runs' code)
+    python scripts/fe_study.py table --commit C [C2 ...]  # rewrites the FE section of docs/baseline.md (the runs' code)
     python scripts/fe_study.py carry DEST            # finished runs and draws, small enough to commit
 
 The FEs (``scripts/fe_draws.py`` clones and diagnoses them):
@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from doc_section import check_commit, write_section
+from doc_section import check_commit, median_time_to_learn, write_section
 from fe_draws import DIAGNOSTICS, ROOT, SHIPPED, VALID_SUCCESS
 from fe_draws import RUNS as DRAWS
 from fe_draws import table as draws_table
@@ -185,6 +185,7 @@ class RowResult:
     mean_success: tuple[float, float, float]  # mean, CI
     values: tuple[float, float, float]  # mean state value at approach, grasp, retract
     first: list[int | None]  # per seed, the first evaluation episode at >= 80 %
+    last: int  # the last evaluation episode (every seed's: one training length)
 
     @property
     def n(self) -> int:
@@ -208,7 +209,7 @@ def row_result(row: FeRow, folder: str, seeds: range, at: tuple[int, ...]) -> Ro
     return RowResult(row, done, sum(o.reached for o in per),
                      [f"s{s} {o.tail_sequence}" for s, o in zip(done, per) if o.locked],
                      curve, (ms.mean, ms.ci[0], ms.ci[1]), values,  # type: ignore[arg-type]
-                     [o.episodes_to_threshold if o.reached else None for o in per])
+                     [o.episodes_to_threshold if o.reached else None for o in per], int(g.last_eval_episode))
 
 
 def clopper_pearson(k: int, n: int) -> tuple[float, float]:
@@ -279,12 +280,16 @@ def _row_line(r: RowResult, episodes: tuple[int, ...]) -> str:
     vals = " / ".join(f"{v:+.2f}" for v in r.values)
     return (f"| {r.row.name} | `{r.row.draw}` | {d.get('fixed_order_success', math.nan):.3f} | "
             f"{g['raw']:.2f} / {g['centred']:.2f} / {g['standardised']:.2f} | "
-            f"{r.n} ({seeds}) | {r.learned}/{r.n} = {r.learned / r.n:.2f} [{lo:.2f}, {hi:.2f}] | {locked} | "
+            f"{r.n} ({seeds}) | {r.learned}/{r.n} = {r.learned / r.n:.2f} [{lo:.2f}, {hi:.2f}] | "
+            f"{median_time_to_learn(r.first, r.last)} | {locked} | "
             f"{curve} | {m:.2f} [{mlo:.2f}, {mhi:.2f}] | {vals} |")
 
 
-def table(commit: str) -> None:
-    commit = check_commit(ROOT, commit)
+def table(commits: list[str]) -> None:
+    made_at = " and ".join(check_commit(ROOT, c) for c in commits)
+    if len(commits) > 1:
+        made_at += " (the runs were made at these commits; the code between them leaves a sweep's artifacts " \
+                   "byte-identical)"
     rows, missing = plan()
     at = (1000, 2000)
     results = [r for r in (row_result(row, row.name, SEEDS, at) for row in rows) if r is not None]
@@ -292,13 +297,14 @@ def table(commit: str) -> None:
              f"Every row: BBRL on raw fc2 with the reference's phase commands (row c above), {EPISODES} training "
              f"episodes, a greedy evaluation of {EVAL_EPISODES} episodes every {EVAL_EVERY}, seeds 0-{SEEDS[-1]}; "
              "only the behaviours (and so the FE) differ. Made by `python scripts/fe_draws.py run` (the draws) and "
-             f"`python scripts/fe_study.py run` then `... table` on a 2-core AMD EPYC VM, at commit {commit}.", "",
+             f"`python scripts/fe_study.py run` then `... table` on a 2-core AMD EPYC VM, at commit {made_at}.", "",
              "The draws, and what each FE gives the actor-critic to read (`introspect fe-diagnostics --behaviours B "
              "--sequence-episodes 20`; valid: fixed-order success ≥ 0.95):", "", draws_table().rstrip(), "",
              TABLE_HEADER + " greedy variability raw / centred / standardised | seeds | "
-             "learned (reached 80 %) [Clopper–Pearson 95 %] | locked | mean curve at 1 000 / 2 000 | "
+             "learned (reached 80 %) [Clopper–Pearson 95 %] | median time to learn [95 %] | locked | "
+             "mean curve at 1 000 / 2 000 | "
              "mean success over training [bootstrap 95 %] | mean state values (approach / grasp / retract) |",
-             "|" + "---|" * 10, *(_row_line(r, at) for r in results), ""]
+             "|" + "---|" * 11, *(_row_line(r, at) for r in results), ""]
     if missing:
         lines += ["Not run yet: " + "; ".join(missing) + ".", ""]
     lines += tests(results)
@@ -311,7 +317,8 @@ def table(commit: str) -> None:
         lines += ["", f"**The long row** (the shipped FE, {long.n} of {len(lseeds)} seeds × {eps} episodes, "
                   f"evaluation of {n_eval} every {every}): mean curve at 1 000 / 2 000 / 5 000: {curve} (the "
                   f"authors' 5 000-episode figure: about 0.60 at 1 000 and a plateau near 0.80); "
-                  f"{long.learned}/{long.n} seeds reached 80 % [{lo:.2f}, {hi:.2f}]; locked: "
+                  f"{long.learned}/{long.n} seeds reached 80 % [{lo:.2f}, {hi:.2f}], median time to learn "
+                  f"{median_time_to_learn(long.first, long.last)} (Kaplan-Meier); locked: "
                   f"{len(long.locked)}{': ' + ', '.join(long.locked) if long.locked else ''}."]
     lines += ["", "Commands (seed 0; the others change `--seed` and the folder):", ""]
     lines += [f"- **{r.name}** ({r.why}): `{' '.join(r.command(0))}`" for r in rows]
@@ -357,7 +364,7 @@ def main() -> None:
     r.add_argument("--no-long", action="store_true", help="leave out the shipped FE's 5 000-episode row")
     r.add_argument("--workers", type=int, default=2)
     t = sub.add_parser("table")
-    t.add_argument("--commit", required=True, help="the commit whose code made the runs")
+    t.add_argument("--commit", required=True, nargs="+", help="the commit (or commits) whose code made the runs")
     c = sub.add_parser("carry")
     c.add_argument("dest", type=Path)
     a = p.parse_args()

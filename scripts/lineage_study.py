@@ -38,7 +38,7 @@ import mujoco
 import numpy as np
 from scipy import stats
 
-from doc_section import check_commit, write_section
+from doc_section import check_commit, median_time_to_learn, write_section
 from introspect.errors import UsageError
 from introspect.experiments.analysis.aggregate import logrank_p, time_to_learn
 from introspect.experiments.analysis.results import load_run
@@ -285,15 +285,6 @@ def fisher_lines(rows: list[RowData]) -> list[str]:
     return lines
 
 
-def _median(first: list[int | None], last: list[int]) -> str:
-    """The median time to learn with its 95 % interval, as the table prints it."""
-    t = time_to_learn(first, last)
-    if t.median is None:
-        return "not reached"
-    low, high = t.median_ci
-    return f"{t.median:.0f} ({'—' if low is None else f'{low:.0f}'}–{'—' if high is None else f'{high:.0f}'})"
-
-
 def figure(rows: list[RowData], path: Path) -> None:
     fig, ax = plt.subplots(figsize=(6.4, 3.8))
     for r in rows:
@@ -332,13 +323,14 @@ def table(commit: str) -> None:
              "The median time to learn is the Kaplan-Meier median (a run that never learns is censored at its last "
              "evaluation; `analysis/aggregate.py`).",
              "", TABLE_HEADER + " learned by 1 000 / 2 000 (≥ 80 %) | learned by 2 000 (≥ 80 % of the ceiling) | "
-             "median time to learn (95 % CI) | block success at 1 000 / 2 000 | final success (mean) |",
+             "median time to learn [95 %] | block success at 1 000 / 2 000 | final success (mean) |",
              "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         n = len(r.seeds)
         lines.append(f"| {r.name} | {r.what} | `{r.behaviours}` ({r.ceiling:.3f}) | {_learned(r.first, 1000)}/{n} / "
                      f"{_learned(r.first, EPISODES)}/{n} | {_learned(r.first_relative, EPISODES)}/{n} | "
-                     f"{_median(r.first, r.last)} | {r.blocks[9]:.2f} / {r.blocks[-1]:.2f} | {np.mean(r.final):.2f} |")
+                     f"{median_time_to_learn(r.first, EPISODES)} | {r.blocks[9]:.2f} / {r.blocks[-1]:.2f} | "
+                     f"{np.mean(r.final):.2f} |")
     for name, what, ak, an, b1, b2 in AUTHORS:
         lines.append(f"| authors {name} | {what}; values read off their figure | about 0.85 | — / {ak}/{an} | — | — | "
                      f"{b1:.2f} / {b2:.2f} | — |")

@@ -75,5 +75,5 @@ def test_the_fisher_sentences_follow_their_numbers():
 
 
 def test_the_median_time_to_learn_or_not_reached():
-    assert ls._median([100, 200, 300, None, None], [2000] * 5).startswith("300")
-    assert ls._median([None, None, 300], [2000] * 3) == "not reached"
+    assert ls.median_time_to_learn([100, 200, 300, None, None], 2000).startswith("300 [")
+    assert ls.median_time_to_learn([None, None, 300], 2000) == "not reached by 2000"
