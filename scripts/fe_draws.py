@@ -32,6 +32,7 @@ import os
 import subprocess
 import sys
 import threading
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -153,17 +154,19 @@ def run(workers: int) -> None:
             print(line, flush=True)
 
 
-def table() -> str:
+def table(folder: Callable[[str], Path] | None = None) -> str:
+    """The draws' table, each draw read from ``folder(name)`` (default: this machine's ``runs/fe-draws``)."""
+    where = folder or (lambda name: RUNS / name)
     rows = ["| draw | cloning | fixed-order success | valid | fc2 std per dim | mean abs fc2 | offset | "
             "approach - grasp (std units) | grasp - retract (std units) | greedy variability raw / centred / "
             "standardised | sequences that solve the task |", "|" + "---|" * 11]
     names = ["shipped"] + [d.name for d in draws()] + ["converged"]
     for name in names:
-        f = RUNS / name / DIAGNOSTICS
+        f = where(name) / DIAGNOSTICS
         if not f.exists():
             continue
         d = json.loads(f.read_text())
-        cfg = SHIPPED / "config.json" if name == "shipped" else RUNS / name / "config.json"
+        cfg = SHIPPED / "config.json" if name == "shipped" else where(name) / "config.json"
         c = json.loads(cfg.read_text()) if cfg.exists() else {}
         cloning = f"seed {c.get('seed', '?')}, {' / '.join(map(str, c.get('episodes', [])))}"
         g, s = d["greedy_variability"], d["fixed_order_success"]

@@ -299,7 +299,7 @@ def table(commits: list[str]) -> None:
              "only the behaviours (and so the FE) differ. Made by `python scripts/fe_draws.py run` (the draws) and "
              f"`python scripts/fe_study.py run` then `... table` on a 2-core AMD EPYC VM, at commit {made_at}.", "",
              "The draws, and what each FE gives the actor-critic to read (`introspect fe-diagnostics --behaviours B "
-             "--sequence-episodes 20`; valid: fixed-order success ≥ 0.95):", "", draws_table().rstrip(), "",
+             "--sequence-episodes 20`; valid: fixed-order success ≥ 0.95):", "", draws_table(draw_folder).rstrip(), "",
              TABLE_HEADER + " greedy variability raw / centred / standardised | seeds | "
              "learned (reached 80 %) [Clopper–Pearson 95 %] | median time to learn [95 %] | locked | "
              "mean curve at 1 000 / 2 000 | "
