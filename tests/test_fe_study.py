@@ -63,7 +63,7 @@ def test_clopper_pearson_is_the_exact_binomial_interval(fe_study):
 def _result(fe_study, name: str, draw: str, learned: int, n: int = 20, mean: float = 0.3):
     row = fe_study.FeRow(name, draw, "")
     return fe_study.RowResult(row, list(range(n)), learned, [], {}, (mean, mean - 0.1, mean + 0.1), (0, 0, 0),
-                              [None] * n)
+                              [None] * n, 2000)
 
 
 def test_the_across_fe_tests_report_what_their_numbers_say(fe_study):
@@ -90,11 +90,11 @@ def test_the_table_without_runs_leaves_the_measured_tables_and_exits_2(fe_study,
     before = doc.read_bytes()
     monkeypatch.setattr(fe_study, "DOC", doc)
     with pytest.raises(SystemExit) as stop:
-        fe_study.table("HEAD")
+        fe_study.table(["HEAD"])
     assert stop.value.code == 2 and "nothing written" in capsys.readouterr().err
     assert doc.read_bytes() == before
     with pytest.raises(SystemExit) as stop:
-        fe_study.table("not-a-commit")
+        fe_study.table(["HEAD", "not-a-commit"])
     assert stop.value.code == 2 and "is not a commit" in capsys.readouterr().err
 
 
