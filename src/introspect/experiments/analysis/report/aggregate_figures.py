@@ -19,8 +19,10 @@ CAPTIONS = {
     IQM_CURVE: "Not in the paper — experiment 2: sample efficiency, the interquartile mean (IQM) of the seeds' "
                "evaluation success at each evaluation, with 95 % bootstrap bands over seeds.",
     TIME_TO_LEARN: "Not in the paper — experiment 2: the fraction of seeds that have learned (first evaluation "
-                   "at or above the threshold) by each episode, Kaplan-Meier with Greenwood's 95 % band; a seed "
-                   "that never learns is censored at its last evaluation.",
+                   "at or above the threshold) by each episode, Kaplan-Meier, with its 95 % band (exact "
+                   "Clopper-Pearson when no seed is censored before the last one learned, as when all train "
+                   "equally long; Greenwood's otherwise); a seed that never learns is censored at its last "
+                   "evaluation.",
 }
 
 
