@@ -295,8 +295,8 @@ def figure(rows: list[RowData], path: Path) -> None:
                         color=line.get_color())
     ax.errorbar([EPISODES], [1.0], yerr=[[1.0 - float(stats.binomtest(10, 10).proportion_ci().low)], [0.0]],
                 fmt="k*", capsize=3, label="authors' batch A (10 of 10, read off their figure)")
-    ax.set(xlabel="training episode", ylabel=f"runs learned (first evaluation ≥ {THRESHOLD:.0%})", ylim=(0, 1.05),
-           xlim=(0, EPISODES))
+    ax.set(xlabel="training episode", ylabel=f"runs learned (first evaluation ≥ {100 * THRESHOLD:g} %)", ylim=(0, 1.05),
+           xlim=(0, 1.04 * EPISODES))  # room for the authors' marker at the end
     ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -317,7 +317,7 @@ def table(commit: str) -> None:
              f"{len(SEEDS)} seeds × {EPISODES} training episodes, a greedy evaluation of {EVAL_EPISODES} "
              f"episodes every {EVAL_EVERY}. Made by `python scripts/lineage_study.py run ROW` and `... table` "
              f"at commit {commit} on a 2-core AMD EPYC VM, MuJoCo {mujoco.__version__}. \"Learned\": the run's first "
-             f"evaluation at ≥ {THRESHOLD:.0%}, or at ≥ {THRESHOLD:.0%} of its behaviours' own fixed-order "
+             f"evaluation at ≥ {100 * THRESHOLD:g} %, or at ≥ {100 * THRESHOLD:g} % of its behaviours' own fixed-order "
              "success on the row's env (the ceiling). The authors' statistic: the greedy training success "
              "in 100-episode blocks, mean over the runs (their test process plays blocks of greedy episodes). "
              "The median time to learn is the Kaplan-Meier median (a run that never learns is censored at its last "
@@ -334,7 +334,8 @@ def table(commit: str) -> None:
     for name, what, ak, an, b1, b2 in AUTHORS:
         lines.append(f"| authors {name} | {what}; values read off their figure | about 0.85 | — / {ak}/{an} | — | — | "
                      f"{b1:.2f} / {b2:.2f} | — |")
-    lines += ["", "![The fraction of runs learned by each episode (Kaplan-Meier), with Greenwood's 95 % bands]"
+    lines += ["", "![The fraction of runs learned by each episode (Kaplan-Meier), with exact 95 % bands: no run is "
+              "censored before the end]"
               "(baseline/lineage/fraction-learned.png)", "", *fisher_lines(rows), "", "The commands:", ""]
     lines += [f"- **{r.name}**: `{' '.join(ROWS[r.name].command(0))}` (seeds 0-{SEEDS[-1]})" for r in rows]
     write_section(DOC, START, END, lines, TABLE_HEADER)
