@@ -13,7 +13,8 @@ Rows, each 20 seeds x 2 000 episodes with a greedy evaluation of 20 episodes eve
 - ``a``: the shipped FE in the lineage environment, not re-cloned (``--cross-env``): what the actor-critic
   reads changes, the heads stay the same;
 - ``b``: the lineage draw with the highest fixed-order success;
-- ``c``: the lineage draw whose fixed-order success is nearest the authors' ~0.85.
+- ``c``: the lineage draw whose fixed-order success is nearest the authors' ~0.85, if one is within 0.05 of it;
+  else ``docs/baseline/fe-draws/seed_4`` (cloned on Gymnasium's env, 0.835 there), played on the lineage env.
 
 Every command is the real CLI. Runs go to ``runs/lineage/<row>/seed_<s>`` and draws to
 ``runs/lineage-draws/seed_<d>``; both resume with the same command, and finished ones are skipped.
@@ -56,7 +57,9 @@ EPISODES, EVAL_EVERY, EVAL_EPISODES = 2000, 100, 20
 LINEAGE = ("--goal", "fixed", "--block-yaw", "one_sided")
 CLONING = ("--grasp-gripper", "reference")  # the draws: the reference schedule with its per-stage gripper commands
 FIXED_ORDER_EPISODES = 200  # the draws' fixed-order evaluation (evaluate-behaviours, seed 123)
-AUTHORS_CEILING = 0.85  # the fixed-order success the authors' behaviours had, about (issue text; their figures)
+AUTHORS_CEILING = 0.85  # the fixed-order success the authors' behaviours had, about (read off their figures)
+NEAR = 0.05  # row c: a lineage draw this close to AUTHORS_CEILING, else FALLBACK
+FALLBACK = ROOT / "docs" / "baseline" / "fe-draws" / "seed_4"  # a Gymnasium-env draw at 0.835 fixed-order success
 EVALUATION = "evaluation.json"  # a draw's fixed-order success on its env, beside its behaviours
 FIXED_ORDER = "fixed_order.json"  # a row's behaviours' fixed-order success on the row's env, in the row's folder
 THRESHOLD = 0.8
@@ -91,14 +94,25 @@ class Row:
             return None
         if self.name == "b":
             return DRAWS / max(scores, key=lambda d: (scores[d], d))
-        return DRAWS / min(scores, key=lambda d: (abs(scores[d] - AUTHORS_CEILING), d))
+        near = min(scores, key=lambda d: (abs(scores[d] - AUTHORS_CEILING), d))
+        return DRAWS / near if abs(scores[near] - AUTHORS_CEILING) <= NEAR else FALLBACK
+
+    def flags(self) -> tuple[str, ...]:
+        """The environment's flags, and ``--cross-env`` for behaviours cloned on another env."""
+        return (*self.env, "--cross-env") if self.behaviours() == FALLBACK else self.env
+
+    def description(self) -> str:
+        if self.behaviours() == FALLBACK:
+            return (f"no lineage draw within {NEAR} of {AUTHORS_CEILING}: `{FALLBACK.name}` (cloned on Gymnasium's "
+                    "env, fixed-order success 0.835 there), lineage environment")
+        return self.what
 
     def command(self, seed: int) -> list[str]:
         beh = self.behaviours()
         assert beh is not None, f"row {self.name} needs the evaluated lineage draws"
         return ["introspect", "train-choreographer", "--variant", "bbrl", "--episodes", str(EPISODES),
                 "--eval-every", str(EVAL_EVERY), "--eval-episodes", str(EVAL_EPISODES), "--seed", str(seed),
-                "--behaviours", _rel(beh), *self.env, "--out", _rel(RUNS / self.name / f"seed_{seed}")]
+                "--behaviours", _rel(beh), *self.flags(), "--out", _rel(RUNS / self.name / f"seed_{seed}")]
 
 
 ROWS = {r.name: r for r in [
@@ -133,7 +147,7 @@ def fixed_order(row: Row) -> None:
     if done.exists():
         return
     log = RUNS / row.name / "fixed_order.log"
-    cmd = ["introspect", "evaluate-behaviours", "--behaviours", _rel(row.behaviours() or SHIPPED), *row.env,
+    cmd = ["introspect", "evaluate-behaviours", "--behaviours", _rel(row.behaviours() or SHIPPED), *row.flags(),
            "--episodes", str(FIXED_ORDER_EPISODES), "--json"]
     if _call(cmd, log) != 0:
         raise Failed(f"row {row.name}: evaluate-behaviours failed ({_rel(log)})")
@@ -244,7 +258,7 @@ def row_data(row: Row) -> RowData | None:
         return None
     ceiling = float(json.loads((RUNS / row.name / FIXED_ORDER).read_text())["success"])
     runs = [load_run(d) for d in dirs]
-    return RowData(row.name, row.what, _rel(row.behaviours() or SHIPPED), ceiling, list(SEEDS),
+    return RowData(row.name, row.description(), _rel(row.behaviours() or SHIPPED), ceiling, list(SEEDS),
                    [episodes_to_reach(r.eval_episodes, r.eval_success, THRESHOLD) for r in runs],
                    [episodes_to_reach(r.eval_episodes, r.eval_success, THRESHOLD * ceiling) for r in runs],
                    [int(r.eval_episodes[-1]) for r in runs],

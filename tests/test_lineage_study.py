@@ -77,3 +77,19 @@ def test_the_fisher_sentences_follow_their_numbers():
 def test_the_median_time_to_learn_or_not_reached():
     assert ls.median_time_to_learn([100, 200, 300, None, None], 2000).startswith("300 [")
     assert ls.median_time_to_learn([None, None, 300], 2000) == "not reached by 2000"
+
+
+def test_row_c_takes_a_lineage_draw_near_the_authors_ceiling_else_a_gymnasium_one(study, monkeypatch):
+    draws = study / "runs" / "lineage-draws"
+    monkeypatch.setattr(ls, "DRAWS", draws)
+    c, b = ls.ROWS["c"], ls.ROWS["b"]
+    assert c.behaviours() is None  # no draw evaluated yet
+    for d, success in (("seed_0", 0.99), ("seed_1", 0.96)):
+        (draws / d).mkdir(parents=True)
+        (draws / d / ls.EVALUATION).write_text(f'{{"success": {success}}}\n')
+    assert b.behaviours() == draws / "seed_0"
+    assert c.behaviours() == ls.FALLBACK and c.flags()[-1] == "--cross-env" and "seed_4" in c.description()
+    assert "--cross-env" not in b.flags() and "--cross-env" in c.command(0)
+    (draws / "seed_2").mkdir()
+    (draws / "seed_2" / ls.EVALUATION).write_text('{"success": 0.88}\n')
+    assert c.behaviours() == draws / "seed_2" and "--cross-env" not in c.flags() and c.description() == c.what
