@@ -21,6 +21,7 @@ from introspect.introspection import VAE, ActivationRecorder, VAEConfig, load_va
 from introspect.introspection.io import BehavioursUsed, load_vae_file
 from introspect.introspection.jobs import train_vae_job
 from introspect.loading import safe_torch_load
+from introspect.options import ConfigError
 
 ENV_ID = "CartPole-v1"
 LAYERS = ["mlp_extractor.policy_net.0", "mlp_extractor.policy_net.2"]
@@ -168,12 +169,17 @@ def test_public_functions_name_the_bad_argument():
         load_vae({k: v.numpy() for k, v in VAE(32).state_dict().items()})
     with pytest.raises(ValueError, match="32 columns"):
         vae.encode(torch.zeros(4, 16))
-    with pytest.raises(TypeError, match="floating-point torch.Tensor"):
+    with pytest.raises(TypeError, match="torch.float32 tensor"):
         vae.encode(np.zeros((4, 32), dtype=np.float32))
+    with pytest.raises(TypeError, match=r"torch.float32 tensor .*x.float\(\) converts\), got a torch.float64"):
+        vae.encode(torch.zeros(4, 32, dtype=torch.float64))  # named, not torch's matmul dtype error
     with pytest.raises(ValueError, match=r"N x 32"):
         vae_health(vae, np.zeros((4, 16), dtype=np.float32))
-    with pytest.raises(ValueError, match="no rows"):
-        vae_health(vae, np.zeros((0, 32), dtype=np.float32))
+    for rows in (0, 1):  # a variance over the data needs two rows (one gave NaN)
+        with pytest.raises(ValueError, match=f"has {rows} row"):
+            vae_health(vae, np.zeros((rows, 32), dtype=np.float32))
+    with pytest.raises(ConfigError, match="latent"):
+        VAEConfig(latent=0).validate()  # a 0-d state
     with pytest.raises(TypeError, match="vae must be"):
         vae_health(None, np.zeros((4, 32), dtype=np.float32))
 

@@ -27,7 +27,7 @@ def reconstructs_worse_than_mean(health: VaeHealth) -> bool:
 
 
 def vae_health(vae: VAE, activations: np.ndarray, batch_size: int = 4096) -> VaeHealth:
-    """Is the latent informative? Measured on ``activations`` (raw, N × ``vae.input_dim``, at least one row,
+    """Is the latent informative? Measured on ``activations`` (raw, N × ``vae.input_dim``, at least two rows,
     finite; a ValueError or TypeError naming the argument otherwise), without sampling.
 
     - ``active_units``: latent dims whose variance over the data of E[z|x] (the mean) exceeds
@@ -47,8 +47,9 @@ def vae_health(vae: VAE, activations: np.ndarray, batch_size: int = 4096) -> Vae
                         f"{type(activations).__name__} ({exc})") from None
     if x_np.ndim != 2 or x_np.shape[1] != vae.input_dim:
         raise ValueError(f"activations must be N x {vae.input_dim} (the VAE's input_dim), got shape {x_np.shape}")
-    if len(x_np) == 0:
-        raise ValueError("activations has no rows: the health of a VAE is measured on at least one")
+    if len(x_np) < 2:
+        raise ValueError(f"activations has {len(x_np)} row(s): the health of a VAE (a variance over the data) is "
+                         "measured on at least two")
     if not np.isfinite(x_np).all():
         raise ValueError("activations hold NaN or inf")
     x = torch.as_tensor(x_np)

@@ -36,7 +36,8 @@ class VAEConfig(Config):
     val_fraction: float = option(0.2, "share of *episodes* held out for validation (paper: 80/20)", low=0.01,
                                  high=0.99)
     seed: int = seed_option(0, "seed of init (torch.manual_seed), episode split, shuffling and sampling")
-    latent: int = option(LATENT, f"latent size (paper); the architecture check expects {LATENT}", cli=False)
+    latent: int = option(LATENT, f"latent size (paper); the architecture check expects {LATENT}", low=1,
+                         high=10**4, why="a latent this wide summarises nothing", cli=False)
     kl_reduction: str = option("sum", "sum: MSE and KL summed per row, batch-averaged (the reference's ELBO)",
                                choices=KL_REDUCTIONS)
     standardize: bool = option(True, "train on raw activations (an ablation: the posterior collapses, 0 active "
@@ -99,7 +100,7 @@ class VAE(nn.Module):
         """Return ``(mu, logvar)`` of q(z|x) for raw activations ``x`` (``[..., input_dim]``, finite).
 
         Raises:
-            TypeError: ``x`` is not a floating-point tensor.
+            TypeError: ``x`` is not a float32 tensor.
             ValueError: its last dimension is not ``input_dim``, or it holds NaN or inf.
         """
         _check_input(self, x, "x")
@@ -140,9 +141,10 @@ class VAE(nn.Module):
 
 def _check_input(vae: VAE, x: object, name: str) -> None:
     """Refuse what the encoder cannot read: not a float tensor, not ``[..., input_dim]``, NaN or inf."""
-    if not isinstance(x, torch.Tensor) or not x.is_floating_point():
+    if not isinstance(x, torch.Tensor) or x.dtype != torch.float32:
         what = f"a {x.dtype} tensor" if isinstance(x, torch.Tensor) else f"a {type(x).__name__}"
-        raise TypeError(f"{name} must be a floating-point torch.Tensor of raw activations, got {what}")
+        raise TypeError(f"{name} must be a torch.float32 tensor of raw activations (the VAE's weights are float32; "
+                        f"x.float() converts), got {what}")
     if x.ndim < 1 or x.shape[-1] != vae.input_dim:
         raise ValueError(f"{name} must have {vae.input_dim} columns (the VAE's input_dim), got shape {tuple(x.shape)}")
     if not bool(torch.isfinite(x).all()):
