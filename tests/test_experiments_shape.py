@@ -10,6 +10,7 @@ import pytest
 
 from introspect import experiments
 from introspect.choreographer.config import ChoreographerConfig
+from introspect.errors import UsageError
 from introspect.experiments.analysis.results import DECISION_POINTS
 from introspect.experiments.analysis.summary import (
     SCHEMA_VERSION,
@@ -17,6 +18,7 @@ from introspect.experiments.analysis.summary import (
     ValueCurves,
     same_noise,
 )
+from introspect.experiments.sweep.engine import SweepConfig
 from introspect.introspection.records import VaeHealth
 
 SRC = Path(experiments.__file__).parent.parent
@@ -214,3 +216,12 @@ def test_a_summary_with_an_unknown_field_is_refused():
     doc["experiment2"]["variants"]["bbrl"]["surprise"] = 1
     with pytest.raises(ValueError, match="GroupSummary: unknown field"):
         SweepSummary.from_json(doc)
+
+
+def test_a_sweep_config_checks_its_overrides_as_reproduce_does():
+    """SweepConfig.validate() refuses what reproduce would refuse later: an unknown preset field, a bad size."""
+    with pytest.raises(UsageError, match="unknown preset field.*exp3_seedz"):
+        SweepConfig(overrides={"exp3_seedz": 0}).validate()
+    with pytest.raises(UsageError, match="exp2_seeds must be positive"):
+        SweepConfig(overrides={"exp2_seeds": -3}).validate()
+    SweepConfig("smoke", overrides={"exp3_seeds": 0}).validate()  # a good one passes

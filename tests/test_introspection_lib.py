@@ -186,6 +186,10 @@ def test_split_by_episode():
     assert len(set(episodes[val])) == round(37 * 0.2)
     t2, v2 = split_by_episode(episodes, 0.2, seed=4)
     assert np.array_equal(val, v2)
+    ids = episodes.astype(float)
+    ids[3] = np.nan  # a missing id is refused as such (it read as "need at least 2 episodes")
+    with pytest.raises(ValueError, match="episodes hold NaN"):
+        split_by_episode(ids, 0.2, seed=4)
 
 
 def test_train_vae_loss_decreases_and_is_deterministic():

@@ -31,6 +31,8 @@ def split_by_episode(
         raise ValueError(f"episodes must be 1-D, got shape {episodes.shape}")
     if not 0.0 < val_fraction < 1.0:
         raise ValueError(f"val_fraction must be in (0, 1), got {val_fraction}")
+    if episodes.dtype.kind == "f" and not np.isfinite(episodes).all():
+        raise ValueError("episodes hold NaN or inf: each row needs the id of the episode it came from")
     unique = np.unique(episodes)  # sorted, so the split does not depend on row order
     if len(unique) < 2:
         raise ValueError(f"need at least 2 episodes to split, got {len(unique)}")

@@ -75,6 +75,13 @@ class SweepConfig(Config):
     rates: str | None = option(None, "with --plan: this machine's rates from an `introspect bench --json` output "
                                "instead of calibrating")
 
+    def validate(self) -> None:
+        """ConfigError naming the first field out of its bounds; then the preset with its overrides, checked as
+        ``reproduce`` checks it (a UsageError naming an unknown or out-of-bounds override: here, not later)."""
+        super().validate()
+        if self.preset_file is None:  # a preset file is read, and checked, by settings() when the sweep starts
+            self.settings()
+
     def settings(self) -> Preset:
         """The preset with this sweep's overrides (validated)."""
         base = preset_from_dict(read_json(self.preset_file, "preset file"), self.preset_file) if self.preset_file \
