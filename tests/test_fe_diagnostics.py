@@ -52,7 +52,13 @@ def test_diagnostics_of_the_shipped_behaviours():
     assert fe_diagnostics(None, config) == d  # same seed, same numbers
 
 
-@pytest.mark.parametrize("args, flag", [(["--inits", "0"], "--inits"), (["--episodes", "-1"], "--episodes"),
+def test_each_declared_minimum_is_one_the_diagnostics_can_run_at():
+    """The smallest values the options accept give numbers, not an internal error (one episode did)."""
+    d = fe_diagnostics(None, FEDiagnosticsConfig(episodes=2, inits=1, fixed_order_episodes=0))
+    assert d.states >= 2 * 3 and 0.0 <= d.greedy_variability["raw"] <= 1.0
+
+
+@pytest.mark.parametrize("args, flag", [(["--inits", "0"], "--inits"), (["--episodes", "1"], "--episodes"),
                                         (["--phase-commands", "x"], "--phase-commands")])
 def test_cli_refuses_bad_options_with_one_line(args, flag):
     r = subprocess.run([sys.executable, "-m", "introspect.cli", "fe-diagnostics", *args], capture_output=True,

@@ -38,7 +38,7 @@ from introspect.env import BEHAVIOURS
 from introspect.env.expert import ExpertDriver
 from introspect.env.runner import EpisodeRunner, make_env
 from introspect.env.seeds import FE_DIAGNOSTICS_STREAM, FE_SEQUENCE_STREAM, EpisodeSeed
-from introspect.options import Config, episodes_option, option, seed_option
+from introspect.options import Config, option, seed_option
 from introspect.records import JSONRecord
 
 __all__ = ["FEDiagnostics", "FEDiagnosticsConfig", "fe_diagnostics", "greedy_variability"]
@@ -49,8 +49,9 @@ MAX_INITS = 100_000  # one LSTM forward per initialisation, episode and decision
 
 @dataclass
 class FEDiagnosticsConfig(Config):
-    episodes: int = episodes_option(40, "expert episodes whose fc2 the diagnostics read", high=100_000,
-                                    why="every step's 128 values are kept in memory")
+    episodes: int = option(40, "expert episodes whose fc2 the diagnostics read (at least two: the greedy "
+                           "variability is a spread over episodes)", low=2, high=100_000,
+                           why="every step's 128 values are kept in memory")
     inits: int = option(300, "actor-critic initialisations of the greedy-variability metric", low=1,
                         high=MAX_INITS, why="one LSTM forward per initialisation, episode and decision point")
     init: str = option("reference", "actor-critic initialisation (as train-choreographer --init)", choices=INITS)
