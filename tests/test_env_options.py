@@ -13,6 +13,7 @@ import torch
 from introspect.behaviours.io import load_behaviours, save_behaviours
 from introspect.behaviours.networks import ReactiveNet
 from introspect.choreographer.config import ChoreographerConfig
+from introspect.choreographer.diagnostics import FEDiagnosticsConfig, fe_diagnostics
 from introspect.choreographer.jobs import run_choreographer
 from introspect.env.fetch_rot import FIXED_GOAL_HEIGHT, FIXED_GOAL_OFFSET
 from introspect.env.options import GYMNASIUM, LINEAGE, EnvOptions
@@ -137,3 +138,11 @@ def test_a_run_recorded_before_the_options_is_the_same_run_on_gymnasium(tmp_path
     with pytest.raises(UsageError, match="holds a different run"):
         run_choreographer(ChoreographerConfig(episodes=1, eval_every=1, eval_episodes=1, goal="fixed",
                                               cross_env=True), tmp_path / "run")
+
+
+def test_fe_diagnostics_reads_behaviours_on_the_env_they_were_cloned_on(tmp_path):
+    """Lineage behaviours are diagnosed in the lineage env, the fixed-order success included (it was refused)."""
+    torch.manual_seed(0)
+    save_behaviours(ReactiveNet(env=LINEAGE), tmp_path / "lin")
+    d = fe_diagnostics(tmp_path / "lin", FEDiagnosticsConfig(episodes=2, inits=1, fixed_order_episodes=2))
+    assert d.fixed_order_success is not None and 0.0 <= d.fixed_order_success <= 1.0

@@ -180,8 +180,9 @@ def fe_diagnostics(behaviours: ReactiveNet | str | Path | None, config: FEDiagno
     fixed = None
     if config.fixed_order_episodes:
         say("fixed-order success")
-        fixed = float(evaluate_behaviours(net, BehaviourEvaluationConfig(
-            episodes=config.fixed_order_episodes, seed=config.seed))["success"])
+        fixed = float(evaluate_behaviours(net, BehaviourEvaluationConfig(  # on the env they were cloned on
+            episodes=config.fixed_order_episodes, seed=config.seed, goal=policy.env.goal,
+            block_yaw=policy.env.block_yaw))["success"])
     say("fc2 on expert episodes")
     runner = EpisodeRunner(make_env(policy.env), 0.0, policy.approach_input_offset)  # where they were cloned
     observer = _Observer(policy)
