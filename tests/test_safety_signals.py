@@ -219,3 +219,13 @@ def test_a_ctrl_c_during_the_package_imports_is_held_until_they_end():
         assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     finally:
         signal.signal(signal.SIGINT, before)
+
+
+def test_an_interrupted_command_that_keeps_nothing_says_to_start_over():
+    """bench, expert, evaluate-behaviours and fe-diagnostics measure and print: nothing to resume."""
+    from introspect import cli
+
+    for command in ("bench", "expert", "evaluate-behaviours", "fe-diagnostics"):
+        assert cli._again(command) == "nothing was kept: run it again to start over"
+    for command in ("reproduce", "train-behaviours", "train-vae", "train-choreographer"):
+        assert cli._again(command, " (finished work is kept)").startswith("run the same command again to resume")

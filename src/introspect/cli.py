@@ -253,14 +253,14 @@ def cmd_predict_state(a: argparse.Namespace, config: PredictConfig) -> None:
 COMMANDS: dict[str, Command] = {
     "expert": Command(
         "run the hand-coded expert (observation noise is applied but never reaches it)",
-        ConfigRef("introspect.env.jobs", "EvaluationConfig"), json_flag, cmd_expert),
+        ConfigRef("introspect.env.jobs", "EvaluationConfig"), json_flag, cmd_expert, resumes=False),
     "train-behaviours": Command(
         "staged behaviour cloning of the reactive behaviours",
         ConfigRef("introspect.behaviours.jobs", "CloningConfig"), _args_train_behaviours, cmd_train_behaviours),
     "evaluate-behaviours": Command(
         "the learned heads drive all phases in the fixed order",
         ConfigRef("introspect.behaviours.jobs", "BehaviourEvaluationConfig"), _args_evaluate_behaviours,
-        cmd_evaluate_behaviours),
+        cmd_evaluate_behaviours, resumes=False),
     "collect-activations": Command(
         "record the feature network's activations on driven episodes",
         ConfigRef("introspect.introspection.jobs", "RecordingConfig"), _args_collect, cmd_collect),
@@ -275,7 +275,8 @@ COMMANDS: dict[str, Command] = {
         cmd_train_choreographer, required=("variant",)),
     "fe-diagnostics": Command(
         "what BBRL reads from a trained feature network, and how freely a greedy actor-critic explores on it",
-        ConfigRef("introspect.choreographer.jobs", "FEDiagnosticsConfig"), _args_fe_diagnostics, cmd_fe_diagnostics),
+        ConfigRef("introspect.choreographer.jobs", "FEDiagnosticsConfig"), _args_fe_diagnostics, cmd_fe_diagnostics,
+        resumes=False),
     "monitor": Command(
         "experiment 4: play episodes and record each step's internal state (latent, reconstruction error, KL)",
         ConfigRef("introspect.monitor.jobs", "MonitorConfig"), _args_monitor, cmd_monitor),
@@ -290,7 +291,7 @@ COMMANDS: dict[str, Command] = {
         "a GIF of one evaluation episode",
         ConfigRef("introspect.experiments.jobs", "RenderConfig"), _args_render, cmd_render),
     "bench": Command("throughput against the physics bound",
-                     ConfigRef("introspect.experiments.jobs", "BenchConfig"), json_flag, cmd_bench),
+                     ConfigRef("introspect.experiments.jobs", "BenchConfig"), json_flag, cmd_bench, resumes=False),
 }
 
 
@@ -344,6 +345,13 @@ def main(argv: list[str] | None = None) -> int:
         return _run(argv)
 
 
+def _again(command: str, kept: str = "") -> str:
+    """What to do after an interruption: resume, or (a command that keeps nothing) start over."""
+    if command in COMMANDS and not COMMANDS[command].resumes:
+        return "nothing was kept: run it again to start over"
+    return f"run the same command again to resume{kept}"
+
+
 def _run(argv: list[str] | None) -> int:
     command = ""
     if signals.PENDING:  # Ctrl-C while the console script loaded the CLI: nothing has started
@@ -368,8 +376,8 @@ def _run(argv: list[str] | None) -> int:
         cmd.run(args, cmd.config_from(args))
         if signals.RECEIVED:  # a signal whose exception some library swallowed: never exit 0 as if none came
             signum = signals.RECEIVED[-1]
-            return _fail(command, signals.stop_word(signum),
-                         "run the same command again to resume (finished work is kept)", 128 + signum)
+            return _fail(command, signals.stop_word(signum), _again(command, " (finished work is kept)"),
+                         128 + signum)
     except ConfigError as exc:  # a config field, and any other it names: each written as its flag
         config = COMMANDS[command].config_class() if COMMANDS[command].config else None
         return _fail(command, "error", exc.text(lambda name: flag_of(config, name) if config else name), 2)
@@ -379,7 +387,7 @@ def _run(argv: list[str] | None) -> int:
         return _fail(command, "failed", str(exc), 1)
     except KeyboardInterrupt as exc:
         signum = exc.signum if isinstance(exc, Interrupted) else signal.SIGINT
-        return _fail(command, signals.stop_word(signum), "run the same command again to resume", 128 + signum)
+        return _fail(command, signals.stop_word(signum), _again(command), 128 + signum)
     except MemoryError:
         return _fail(command, "failed", "out of memory", 1)
     except OSError as exc:
@@ -388,7 +396,7 @@ def _run(argv: list[str] | None) -> int:
     except Exception as exc:  # a bug: one line (INTROSPECT_TRACEBACK=1 shows the traceback)
         if signals.RECEIVED:  # an interrupt surfaced as another error (e.g. during an import)
             signum = signals.RECEIVED[-1]
-            return _fail(command, "interrupted", "run the same command again to resume", 128 + signum)
+            return _fail(command, "interrupted", _again(command), 128 + signum)
         if os.environ.get("INTROSPECT_TRACEBACK"):
             raise
         return _fail(command, "internal error", f"{type(exc).__name__}: {exc} (INTROSPECT_TRACEBACK=1 shows where; "

@@ -109,6 +109,7 @@ class Command:
     add_arguments: Callable[[argparse.ArgumentParser], None]
     run: Callable[[argparse.Namespace, Any], None]
     required: tuple[str, ...] = ()  # config fields with no default on the command line
+    resumes: bool = True  # False: it keeps nothing to go on from (it measures and prints), so it starts over
 
     def config_class(self) -> type:
         assert self.config is not None, "a command without a config"
