@@ -27,7 +27,6 @@ evaluation into ``carry/lineage``, small enough to commit, and ``run`` starts by
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
@@ -44,12 +43,13 @@ from introspect.errors import UsageError
 from introspect.experiments.analysis.aggregate import logrank_p, time_to_learn
 from introspect.experiments.analysis.results import load_run
 from introspect.experiments.analysis.stats import block_means, episodes_to_reach
-from run_record import copy_record, finished_runs  # scripts/run_record.py, beside this script
+from run_record import carry_study, finished_runs  # scripts/run_record.py, beside this script
 from script_main import Failed, Parser, run_main
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = ROOT / "runs" / "lineage"
 CARRIED = ROOT / "carry" / "lineage"
+CARRIED_DRAWS = ROOT / "carry" / "lineage-draws"
 DRAWS = ROOT / "runs" / "lineage-draws"
 SHIPPED = ROOT / "src" / "introspect" / "behaviours" / "weights" / "noise_0.00"
 SEEDS = range(20)
@@ -63,6 +63,7 @@ FALLBACK = ROOT / "docs" / "baseline" / "fe-draws" / "seed_4"  # a Gymnasium-env
 EVALUATION = "evaluation.json"  # a draw's fixed-order success on its env, beside its behaviours
 FIXED_ORDER = "fixed_order.json"  # a row's behaviours' fixed-order success on the row's env, in the row's folder
 THRESHOLD = 0.8
+VALID = 0.95  # a draw whose fixed-order success is below this is not a valid FE (as the FE study's rule)
 DOC = ROOT / "docs" / "baseline.md"
 CARRY = ROOT / "docs" / "baseline" / "lineage"
 START, END = "<!-- lineage_study.py table: start -->", "<!-- lineage_study.py table: end -->"
@@ -155,33 +156,18 @@ def fixed_order(row: Row) -> None:
 
 
 def carry() -> None:
-    """Each finished run's record and each row's fixed-order evaluation, into ``CARRIED``."""
-    runs = finished_runs(RUNS)
-    if not runs:
+    """Each finished run's record, each row's fixed-order evaluation and each evaluated draw, into ``carry/``."""
+    if not finished_runs(RUNS):
         raise UsageError(f"no finished run under {_rel(RUNS)}: nothing to carry")
-    new = [r for r in runs if not (CARRIED / r).exists()]
-    for r in new:
-        copy_record(RUNS / r, CARRIED / r)
-    for done in RUNS.glob(f"*/{FIXED_ORDER}"):
-        dest = CARRIED / done.parent.name / FIXED_ORDER
-        if not dest.exists():
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(done, dest)
-    print(f"{_rel(CARRIED)}: {len(new)} runs added, {len(runs) - len(new)} already there")
+    runs, draws = carry_study(RUNS, DRAWS, CARRIED, CARRIED_DRAWS, (FIXED_ORDER,), EVALUATION)
+    print(f"{_rel(CARRIED)}: {runs} runs and {draws} draws added")
 
 
 def restore() -> None:
-    """What ``CARRIED`` holds that ``RUNS`` does not, copied back (so ``run`` goes on where a carry stopped)."""
-    back = [r for r in finished_runs(CARRIED) if not (RUNS / r).exists()]
-    for r in back:
-        copy_record(CARRIED / r, RUNS / r)
-    for done in CARRIED.glob(f"*/{FIXED_ORDER}"):
-        dest = RUNS / done.parent.name / FIXED_ORDER
-        if not dest.exists():
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(done, dest)
-    if back:
-        print(f"{len(back)} finished runs copied back from {_rel(CARRIED)}", flush=True)
+    """What ``carry/`` holds that ``runs/`` does not, copied back (so ``run`` goes on where a carry stopped)."""
+    runs, draws = carry_study(CARRIED, CARRIED_DRAWS, RUNS, DRAWS, (FIXED_ORDER,), EVALUATION)
+    if runs or draws:
+        print(f"{runs} finished runs and {draws} draws copied back from {_rel(CARRIED.parent)}", flush=True)
 
 
 def run(names: list[str], workers: int) -> None:
@@ -317,6 +303,25 @@ def figure(rows: list[RowData], path: Path) -> None:
     plt.close(fig)
 
 
+def draws_table() -> list[str]:
+    """The lineage draws: each one's fixed-order success on the lineage env, valid or not, and its
+    ``fe-diagnostics`` readings."""
+    out = ["The FE draws cloned on the lineage environment (`python scripts/lineage_study.py clone`: the reference "
+           "schedule, `--grasp-gripper reference`, cloning seed = draw; fixed-order success over "
+           f"{FIXED_ORDER_EPISODES} episodes there; valid: ≥ 0.95):", "",
+           "| draw | fixed-order success | valid | fc2 std per dim | mean abs fc2 | "
+           "greedy variability raw / centred / standardised |", "|---|---|---|---|---|---|"]
+    for done in sorted(DRAWS.glob(f"seed_*/{EVALUATION}")):
+        success = float(json.loads(done.read_text())["success"])
+        diag_file = done.parent / "diagnostics.json"
+        d = json.loads(diag_file.read_text()) if diag_file.exists() else None
+        g = d["greedy_variability"] if d else None
+        read = (f"{d['fc2_std_per_dim']:.3f} | {d['fc2_mean_abs']:.3f} | "
+                f"{g['raw']:.2f} / {g['centred']:.2f} / {g['standardised']:.2f}") if d and g else "— | — | —"
+        out.append(f"| {done.parent.name} | {success:.3f} | {'yes' if success >= VALID else 'no'} | {read} |")
+    return out if len(out) > 4 else []
+
+
 def table(commit: str) -> None:
     commit = check_commit(ROOT, commit)
     restore()
@@ -348,6 +353,7 @@ def table(commit: str) -> None:
     for name, what, ak, an, b1, b2 in AUTHORS:
         lines.append(f"| authors {name} | {what}; values read off their figure | about 0.85 | — / {ak}/{an} | — | — | "
                      f"{b1:.2f} / {b2:.2f} | — |")
+    lines += ["", *draws_table()]
     lines += ["", "![The fraction of runs learned by each episode (Kaplan-Meier), with exact 95 % bands: no run is "
               "censored before the end]"
               "(baseline/lineage/fraction-learned.png)", "", *fisher_lines(rows), "", "The commands:", ""]

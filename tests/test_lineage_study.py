@@ -3,6 +3,7 @@ synthetic runs (the study itself is hours of training)."""
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -25,6 +26,8 @@ def _finished_run(folder: Path, tag: str) -> None:
 def study(tmp_path, monkeypatch):
     monkeypatch.setattr(ls, "RUNS", tmp_path / "runs" / "lineage")
     monkeypatch.setattr(ls, "CARRIED", tmp_path / "carry" / "lineage")
+    monkeypatch.setattr(ls, "DRAWS", tmp_path / "runs" / "lineage-draws")
+    monkeypatch.setattr(ls, "CARRIED_DRAWS", tmp_path / "carry" / "lineage-draws")
     monkeypatch.setattr(ls, "ROOT", tmp_path)
     return tmp_path
 
@@ -35,18 +38,25 @@ def test_carry_keeps_the_finished_runs_records_and_run_copies_them_back(study):
     (ls.RUNS / "a" / "seed_1").mkdir()  # unfinished: no result.json
     (ls.RUNS / "a" / "seed_1" / "train.csv").write_text("half\n")
     (ls.RUNS / "a" / ls.FIXED_ORDER).write_text('{"success": 1.0}\n')
+    for d, files in (("seed_0", ("behaviours.pt", ls.EVALUATION)), ("seed_1", ("behaviours.pt",))):
+        (ls.DRAWS / d).mkdir(parents=True)
+        for name in files:
+            (ls.DRAWS / d / name).write_text(f"{d} {name}\n")
     ls.carry()
+    assert sorted(p.name for p in ls.CARRIED_DRAWS.iterdir()) == ["seed_0"]  # evaluated draws only
     assert sorted(p.relative_to(ls.CARRIED).as_posix() for p in ls.CARRIED.rglob("*") if p.is_file()) == [
         "a/fixed_order.json", *(f"a/seed_0/{n}" for n in sorted(RUN_RECORD)),
         *(f"g/seed_0/{n}" for n in sorted(RUN_RECORD))]  # no checkpoint, nothing unfinished
 
     elsewhere = ls.RUNS.parent / "elsewhere"
     ls.RUNS.rename(elsewhere)
+    ls.DRAWS.rename(ls.RUNS.parent / "elsewhere-draws")
     _finished_run(ls.RUNS / "g" / "seed_0", "ours")  # a run already here is never overwritten
     ls.restore()
     assert (ls.RUNS / "a" / "seed_0" / "result.json").read_text() == "a0 result.json\n"
     assert (ls.RUNS / "g" / "seed_0" / "result.json").read_text() == "ours result.json\n"
     assert (ls.RUNS / "a" / ls.FIXED_ORDER).read_text() == '{"success": 1.0}\n'
+    assert (ls.DRAWS / "seed_0" / "behaviours.pt").read_text() == "seed_0 behaviours.pt\n"
     assert not list(ls.RUNS.rglob("*.part"))
 
 
@@ -93,3 +103,15 @@ def test_row_c_takes_a_lineage_draw_near_the_authors_ceiling_else_a_gymnasium_on
     (draws / "seed_2").mkdir()
     (draws / "seed_2" / ls.EVALUATION).write_text('{"success": 0.88}\n')
     assert c.behaviours() == draws / "seed_2" and "--cross-env" not in c.flags() and c.description() == c.what
+
+
+def test_the_draws_table_reports_every_draw_valid_or_not(study):
+    diag = {"fc2_std_per_dim": 0.06, "fc2_mean_abs": 0.26, "greedy_variability": {"raw": 0.32, "centred": 0.52,
+                                                                                  "standardised": 0.99}}
+    for d, success in (("seed_0", 0.985), ("seed_3", 0.92)):
+        (ls.DRAWS / d).mkdir(parents=True)
+        (ls.DRAWS / d / ls.EVALUATION).write_text(f'{{"success": {success}}}\n')
+    (ls.DRAWS / "seed_0" / "diagnostics.json").write_text(json.dumps(diag))
+    rows = [line for line in ls.draws_table() if line.startswith("| seed_")]
+    assert rows == ["| seed_0 | 0.985 | yes | 0.060 | 0.260 | 0.32 / 0.52 / 0.99 |",
+                    "| seed_3 | 0.920 | no | — | — | — |"]  # not diagnosed yet: dashes, still listed
