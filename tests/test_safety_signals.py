@@ -223,9 +223,11 @@ def test_a_ctrl_c_during_the_package_imports_is_held_until_they_end():
 
 def test_an_interrupted_command_that_keeps_nothing_says_to_start_over():
     """bench, expert, evaluate-behaviours and fe-diagnostics measure and print: nothing to resume."""
-    from introspect import cli
+    from introspect.cli import COMMANDS
+    from introspect.cli_arguments import again_hint
 
     for command in ("bench", "expert", "evaluate-behaviours", "fe-diagnostics"):
-        assert cli._again(command) == "nothing was kept: run it again to start over"
+        assert again_hint(COMMANDS[command]) == "nothing was kept: run it again to start over"
     for command in ("reproduce", "train-behaviours", "train-vae", "train-choreographer"):
-        assert cli._again(command, " (finished work is kept)").startswith("run the same command again to resume")
+        assert again_hint(COMMANDS[command], " (kept)") == "run the same command again to resume (kept)"
+    assert again_hint(None).startswith("run the same command again")  # no command named yet

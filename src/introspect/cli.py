@@ -19,6 +19,7 @@ from introspect.cli_arguments import (
     ConfigRef,
     OneLineParser,
     VersionAction,
+    again_hint,
     behaviours_flag,
     emit,
     existing_dir,
@@ -57,7 +58,7 @@ def cmd_train_behaviours(a: argparse.Namespace, config: CloningConfig) -> None:
     emit(train_behaviours(config, a.out, progress=not a.json), a.json)
 
 
-def _args_evaluate_behaviours(p: argparse.ArgumentParser) -> None:
+def _args_behaviours(p: argparse.ArgumentParser) -> None:  # --behaviours and --json
     behaviours_flag(p)
     json_flag(p)
 
@@ -81,11 +82,6 @@ def cmd_train_choreographer(a: argparse.Namespace, config: ChoreographerConfig) 
     from introspect.choreographer.jobs import run_choreographer
 
     emit(run_choreographer(config, a.out, a.behaviours, a.vae, progress=not a.json).to_json(), a.json)
-
-
-def _args_fe_diagnostics(p: argparse.ArgumentParser) -> None:
-    behaviours_flag(p)
-    json_flag(p)
 
 
 def cmd_fe_diagnostics(a: argparse.Namespace, config: FEDiagnosticsConfig) -> None:
@@ -259,7 +255,7 @@ COMMANDS: dict[str, Command] = {
         ConfigRef("introspect.behaviours.jobs", "CloningConfig"), _args_train_behaviours, cmd_train_behaviours),
     "evaluate-behaviours": Command(
         "the learned heads drive all phases in the fixed order",
-        ConfigRef("introspect.behaviours.jobs", "BehaviourEvaluationConfig"), _args_evaluate_behaviours,
+        ConfigRef("introspect.behaviours.jobs", "BehaviourEvaluationConfig"), _args_behaviours,
         cmd_evaluate_behaviours, resumes=False),
     "collect-activations": Command(
         "record the feature network's activations on driven episodes",
@@ -275,7 +271,7 @@ COMMANDS: dict[str, Command] = {
         cmd_train_choreographer, required=("variant",)),
     "fe-diagnostics": Command(
         "what BBRL reads from a trained feature network, and how freely a greedy actor-critic explores on it",
-        ConfigRef("introspect.choreographer.jobs", "FEDiagnosticsConfig"), _args_fe_diagnostics, cmd_fe_diagnostics,
+        ConfigRef("introspect.choreographer.jobs", "FEDiagnosticsConfig"), _args_behaviours, cmd_fe_diagnostics,
         resumes=False),
     "monitor": Command(
         "experiment 4: play episodes and record each step's internal state (latent, reconstruction error, KL)",
@@ -345,13 +341,6 @@ def main(argv: list[str] | None = None) -> int:
         return _run(argv)
 
 
-def _again(command: str, kept: str = "") -> str:
-    """What to do after an interruption: resume, or (a command that keeps nothing) start over."""
-    if command in COMMANDS and not COMMANDS[command].resumes:
-        return "nothing was kept: run it again to start over"
-    return f"run the same command again to resume{kept}"
-
-
 def _run(argv: list[str] | None) -> int:
     command = ""
     if signals.PENDING:  # Ctrl-C while the console script loaded the CLI: nothing has started
@@ -376,8 +365,8 @@ def _run(argv: list[str] | None) -> int:
         cmd.run(args, cmd.config_from(args))
         if signals.RECEIVED:  # a signal whose exception some library swallowed: never exit 0 as if none came
             signum = signals.RECEIVED[-1]
-            return _fail(command, signals.stop_word(signum), _again(command, " (finished work is kept)"),
-                         128 + signum)
+            return _fail(command, signals.stop_word(signum),
+                         again_hint(COMMANDS.get(command), " (finished work is kept)"), 128 + signum)
     except ConfigError as exc:  # a config field, and any other it names: each written as its flag
         config = COMMANDS[command].config_class() if COMMANDS[command].config else None
         return _fail(command, "error", exc.text(lambda name: flag_of(config, name) if config else name), 2)
@@ -387,7 +376,7 @@ def _run(argv: list[str] | None) -> int:
         return _fail(command, "failed", str(exc), 1)
     except KeyboardInterrupt as exc:
         signum = exc.signum if isinstance(exc, Interrupted) else signal.SIGINT
-        return _fail(command, signals.stop_word(signum), _again(command), 128 + signum)
+        return _fail(command, signals.stop_word(signum), again_hint(COMMANDS.get(command)), 128 + signum)
     except MemoryError:
         return _fail(command, "failed", "out of memory", 1)
     except OSError as exc:
@@ -396,7 +385,7 @@ def _run(argv: list[str] | None) -> int:
     except Exception as exc:  # a bug: one line (INTROSPECT_TRACEBACK=1 shows the traceback)
         if signals.RECEIVED:  # an interrupt surfaced as another error (e.g. during an import)
             signum = signals.RECEIVED[-1]
-            return _fail(command, "interrupted", _again(command), 128 + signum)
+            return _fail(command, "interrupted", again_hint(COMMANDS.get(command)), 128 + signum)
         if os.environ.get("INTROSPECT_TRACEBACK"):
             raise
         return _fail(command, "internal error", f"{type(exc).__name__}: {exc} (INTROSPECT_TRACEBACK=1 shows where; "

@@ -122,3 +122,10 @@ class Command:
 
     def config_from(self, a: argparse.Namespace) -> Any:
         return config_from_args(self.config_class(), a) if self.config is not None else None
+
+
+def again_hint(command: Command | None, kept: str = "") -> str:
+    """What to do after an interruption: resume, or (a command that keeps nothing) start over."""
+    if command is not None and not command.resumes:
+        return "nothing was kept: run it again to start over"
+    return f"run the same command again to resume{kept}"
