@@ -257,7 +257,8 @@ def test_report(sweep, tmp_path):
     figures = report.make_figures(summary, out / "figures", {"fig4_tsne": tsne, "video": tmp_path / "none.gif"})
     names = [p.name for p in figures]
     assert names == ["fig3_bbrl_success.png", "fig4_tsne.png", "fig5_variants_success.png", "fig6_state_values.png",
-                     "fig7_noise.png", "final_success_bars.png", "train_reward.png"]
+                     "fig7_noise.png", "final_success_bars.png", "train_reward.png",
+                     "agg_performance_profile.png", "agg_iqm_curve.png", "agg_time_to_learn.png"]
     assert all(p.is_file() and p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in figures)
     meta = RunMeta(preset="test", wall_time=3723.4, command="introspect reproduce --preset test",
                    machine="2 cores", date="2024-01-01")
