@@ -3,6 +3,7 @@ and the grouped cross-validation behind ``introspect predict-state``."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 
@@ -293,3 +294,50 @@ def test_predict_state_compares_noise_levels_only_under_one_vae(tmp_path, capsys
     assert err.splitlines() == [err] and "monitor record" in err
     assert cli.main(["predict-state", str(tmp_path / "m0"), "--out", str(tmp_path / "t4"), "--folds", "1"]) == 2
     assert "--folds must be at least 2" in capsys.readouterr().err
+
+
+def test_predict_state_refuses_a_record_given_twice(tmp_path, capsys):
+    """The same record twice, a copy of it, or its episodes under another provenance: one episode would sit
+    on both sides of a fold (the failure AUROC of pooled copies read 0.98)."""
+    record = synthetic_record(0.0, 0)
+    for name, r in (("m", record), ("copy", record),
+                    ("relabelled", dataclasses.replace(record, provenance=dataclasses.replace(record.provenance,
+                                                                                              seed=7)))):
+        (tmp_path / name).mkdir()
+        save_record(tmp_path / name / RECORD_FILE, r)
+    for second, what in (("m", "provenance"), ("copy", "provenance"), ("relabelled", "episodes")):
+        out = tmp_path / f"t_{second}"
+        assert cli.main(["predict-state", str(tmp_path / "m"), str(tmp_path / second), "--out", str(out)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.splitlines() == [err] and f"hold the same {what}" in err and second in err
+        assert not out.exists()
+    (tmp_path / "other").mkdir()
+    save_record(tmp_path / "other" / RECORD_FILE, synthetic_record(0.0, 1))
+    predict_state([tmp_path / "m", tmp_path / "other"], tmp_path / "ok", PredictConfig(folds=3, permuted=False,
+                                                                                        task="failure"))
+
+
+def test_predict_state_marks_a_task_it_cannot_fold_and_writes_the_rest(tmp_path):
+    """Failures in 3 episodes cannot fill 5 folds: the failure table says "not scored", the phase table is
+    scored, and both are written."""
+    record = synthetic_record(0.0, 0)
+    success = np.ones(record.episodes, bool)
+    success[[1, 7, 20]] = False
+    (tmp_path / "m").mkdir()
+    save_record(tmp_path / "m" / RECORD_FILE, dataclasses.replace(record, success=success))
+    result = predict_state([tmp_path / "m"], tmp_path / "t", PredictConfig(folds=5, permuted=False))
+    failure, phase = result.tables
+    assert all(c.score is None for c in failure.cells) and "not scored" in failure.note
+    assert phase.cells and all(c.score is not None for c in phase.cells)
+    assert "not scored" in (tmp_path / "t" / "tables.md").read_text().lower()
+
+
+def test_a_record_holding_nan_is_refused_naming_the_array_and_the_cell(tmp_path, capsys):
+    record = synthetic_record(0.0, 0)
+    acts = record.activations.copy()
+    acts[5, 3] = np.nan
+    (tmp_path / "m").mkdir()
+    save_record(tmp_path / "m" / RECORD_FILE, dataclasses.replace(record, activations=acts))
+    assert cli.main(["predict-state", str(tmp_path / "m"), "--out", str(tmp_path / "t")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err] and "activations row 5, column 3" in err and "monitor.npz" in err

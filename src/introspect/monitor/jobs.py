@@ -199,6 +199,7 @@ def predict_state(monitor_outputs: Sequence[str | Path], out: str | Path, config
         inputs.update({"VAE": Path(vae), "VAE's info file": vae_info_path(vae)})
     names = claim_folder(out, (TABLES_JSON, TABLES_MD), inputs)
     records = [read_monitor_output(p) for p in monitor_outputs]
+    refuse_duplicates(records, [str(p) for p in monitor_outputs])
     if vae is not None:
         torch.set_num_threads(1)
         # a record does not say which behaviours played it: the VAE's are not compared
@@ -217,6 +218,20 @@ def predict_state(monitor_outputs: Sequence[str | Path], out: str | Path, config
         atomic_write_text(names[TABLES_MD], tables_markdown(result))
         atomic_write_json(names[TABLES_JSON], result.to_json())
     return result
+
+
+def refuse_duplicates(records: Sequence[MonitorRecord], names: Sequence[str]) -> None:
+    """UsageError naming two records that hold the same episodes (the same provenance, or the same content
+    under another): pooled, one episode would be on both sides of a fold, and every score would read high."""
+    by_provenance: dict[MonitorProvenance, str] = {}
+    by_content: dict[str, str] = {}
+    for record, name in zip(records, names):
+        for seen, key, what in ((by_provenance, record.provenance, "provenance"),
+                                (by_content, record.content_sha256(), "episodes")):
+            if key in seen:
+                raise UsageError(f"monitor outputs {seen[key]} and {name} hold the same {what}: give each "
+                                 "record once")
+            seen[key] = name
 
 
 def _tables(records: list[MonitorRecord], config: PredictConfig, say: Callable[[str], None]) -> list[TaskTable]:

@@ -3,6 +3,7 @@ monitored episodes (:class:`MonitorRecord`: arrays plus :class:`MonitorProvenanc
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -102,6 +103,14 @@ class MonitorRecord:
     def episodes(self) -> int:
         return len(self.success)
 
+    def content_sha256(self) -> str:
+        """sha256 of what the episodes were: their network inputs, activations and outcomes (not the VAE's
+        reading, which another VAE changes): two records with the same digest hold the same episodes."""
+        digest = hashlib.sha256()
+        for a in (self.net_input, self.activations, self.phase, self.step, self.success):
+            digest.update(np.ascontiguousarray(a).tobytes())
+        return digest.hexdigest()
+
     def decision_rows(self, decision: int) -> np.ndarray:
         """Per episode, the row of decision point ``decision`` (its phase's first input), or -1 where the
         episode never reached it or no network ran after it."""
@@ -137,6 +146,20 @@ def load_record(path: str | Path) -> MonitorRecord:
     try:
         provenance = MonitorProvenance.from_json(json.loads(str(data["provenance"])))
         state = InternalStateTrace(**{k: data[k] for k in _STATE})
-        return MonitorRecord(state=state, provenance=provenance, **{k: data[k] for k in _ARRAYS})
+        record = MonitorRecord(state=state, provenance=provenance, **{k: data[k] for k in _ARRAYS})
     except (ValueError, TypeError) as exc:
         raise UsageError(f"monitor record {path}: {str(exc).splitlines()[0][:200]}") from None
+    bad = [where for name in ("net_input", "activations") if (where := _first_non_finite(name, data[name]))]
+    bad += record.state.non_finite()
+    if bad:
+        raise UsageError(f"monitor record {path} holds NaN or inf ({'; '.join(bad)}): it is not what "
+                         "`introspect monitor` writes")
+    return record
+
+
+def _first_non_finite(name: str, values: np.ndarray) -> str:
+    """"<name> row r, column c" of the first NaN or inf in a 2-D array, or "" if it has none."""
+    if not np.issubdtype(values.dtype, np.floating):
+        return ""
+    where = np.argwhere(~np.isfinite(values))
+    return f"{name} row {where[0][0]}, column {where[0][1]}" if len(where) else ""
