@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import gzip
 import json
 from pathlib import Path
@@ -10,6 +11,8 @@ from pathlib import Path
 import pytest
 
 from introspect.experiments.analysis import claims
+from introspect.experiments.analysis.gather import _vae_health_records
+from introspect.experiments.analysis.report.warnings import warning_sections
 from introspect.experiments.analysis.summary import SweepSummary
 
 EPISODES = list(range(0, 2001, 200))  # 11 evaluation points
@@ -391,3 +394,29 @@ def test_an_episodes_range_is_not_disagreed_with_before_its_upper_end():
     assert row(600).agree is None and row(600).need == claims.Need.EPISODES
     assert row(1000).agree is False
     assert "< 1000 evaluated episodes" in row(600).rule
+
+
+def test_a_vae_whose_health_cannot_be_read_is_shown_and_marks_what_reads_it(tmp_path):
+    """An unreadable vae.json, or one with numbers no VAE has (-5 active units, an R² of inf), is kept with
+    its problem: the health table and a warning show it, and the claims that read that VAE say so."""
+    good = {"active_units": 18, "latent": 50, "collapsed": False, "recon_r2": 0.4}
+    for name, text in (("ok", json.dumps({"health": good})), ("garbled", "{not json"),
+                       ("negative", json.dumps({"health": {**good, "active_units": -5}})),
+                       ("too_many", json.dumps({"health": {**good, "active_units": 51}})),
+                       ("r2", json.dumps({"health": {**good, "recon_r2": float("inf")}}))):
+        (tmp_path / f"{name}.json").write_text(text)
+    got = _vae_health_records(tmp_path, {0.0: "garbled.pt", 0.05: "ok.pt", 0.1: "negative.pt", 0.2: "too_many.pt",
+                                         0.3: "r2.pt"})
+    assert [(h.noise, h.health is None) for h in got] == [(0.0, True), (0.05, False), (0.1, True), (0.2, True),
+                                                            (0.3, True)]
+    assert "garbled.json" in got[0].problem and "active units -5" in got[2].problem
+    assert "active units 51" in got[3].problem and "R² inf" in got[4].problem
+    exp2 = _block(0.0, {"bbrl": _group(None), "means_fe": _group(700)})
+    summary = dataclasses.replace(_summary(exp2=exp2), vae=got)
+    assert SweepSummary.from_json(summary.to_json()) == summary
+    rows = _rows(summary)
+    assert "health here is unreadable" in rows["means_fe_episodes_to_80"].note
+    assert "unreadable" not in rows["bbrl_episodes_to_80"].note  # bbrl reads no VAE
+    judged = claims.judge(summary)
+    assert [n for n, _ in judged.unreadable_health] == [0.0, 0.1, 0.2, 0.3]
+    assert any("health record is unreadable" in s.title for s in warning_sections(summary, judged, None))

@@ -16,6 +16,7 @@ What ``collect_activations`` and ``train_vae_job`` return (:class:`RecordingResu
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -45,6 +46,22 @@ class VaeHealth(JSONRecord):
     standardized: bool | None = optional_field()
     standardize: bool | None = optional_field()  # an older record's name of ``standardized``
     other: dict[str, Any] = field(default_factory=dict, metadata=REST)
+
+    def problem(self) -> str | None:
+        """Why these numbers cannot be a VAE's health (active units outside [0, latent], a non-finite or
+        impossible R² or KL), in one line, or None."""
+        if self.latent is not None and not (isinstance(self.latent, int) and self.latent >= 1):
+            return f"latent {self.latent!r} is not a positive count"
+        au = self.active_units
+        if au is not None and not (isinstance(au, int) and 0 <= au <= (self.latent or au)):
+            return f"active units {au!r} is not a count in [0, {self.latent or 'latent'}]"
+        r2 = self.recon_r2
+        if r2 is not None and not (isinstance(r2, (int, float)) and math.isfinite(r2) and r2 <= 1):
+            return f"reconstruction R² {r2!r} is not a finite number at most 1"
+        kl = self.kl_total
+        if kl is not None and not (isinstance(kl, (int, float)) and math.isfinite(kl) and kl >= 0):
+            return f"total KL {kl!r} is not a finite number at least 0"
+        return None
 
     def __str__(self) -> str:
         """One short line: what a reader checks first (the per-dimension lists are in the record)."""

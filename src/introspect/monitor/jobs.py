@@ -226,12 +226,12 @@ def refuse_duplicates(records: Sequence[MonitorRecord], names: Sequence[str]) ->
     by_provenance: dict[MonitorProvenance, str] = {}
     by_content: dict[str, str] = {}
     for record, name in zip(records, names):
-        for seen, key, what in ((by_provenance, record.provenance, "provenance"),
-                                (by_content, record.content_sha256(), "episodes")):
-            if key in seen:
-                raise UsageError(f"monitor outputs {seen[key]} and {name} hold the same {what}: give each "
-                                 "record once")
-            seen[key] = name
+        content = record.content_sha256()
+        earlier, what = ((by_provenance[record.provenance], "provenance") if record.provenance in by_provenance
+                         else (by_content.get(content), "episodes"))
+        if earlier is not None:
+            raise UsageError(f"monitor outputs {earlier} and {name} hold the same {what}: give each record once")
+        by_provenance[record.provenance], by_content[content] = name, name
 
 
 def _tables(records: list[MonitorRecord], config: PredictConfig, say: Callable[[str], None]) -> list[TaskTable]:

@@ -147,7 +147,8 @@ def judge(summary: SweepSummary) -> Judgement:
                      collapsed_levels=tuple(vae.noise for vae in summary.vae or [] if collapsed[vae.noise]),
                      collapse_below=summary.collapse_threshold,
                      worse_than_mean_levels=tuple(vae.noise for vae in summary.vae or []
-                                                  if summary.vae_worse_than_mean(vae.noise)))
+                                                  if summary.vae_worse_than_mean(vae.noise)),
+                     unreadable_health=tuple((vae.noise, vae.problem) for vae in summary.vae or [] if vae.problem))
 
 
 def evaluate_claims(summary: SweepSummary) -> list[ClaimRow]:
@@ -188,6 +189,8 @@ def _claim_rows(summary: SweepSummary, collapsed: Mapping[float, bool]) -> list[
         if c.rule.reads_threshold and thr != 0.8:
             note = f"{note}; threshold here is {thr:g}, not 0.8"
         reads_collapsed = collapsed[c.noise] and any(v != BASELINE for v in c.variants)
+        if any(v != BASELINE for v in c.variants) and summary.vae_problem_at(c.noise):
+            note = f"{note}; the VAE's health here is unreadable, so whether it collapsed is unknown".lstrip("; ")
         rows.append(ClaimRow(key=c.key, claim=c.text, paper=to_jsonable(c.paper),
                              ours=to_jsonable(m.value if m else None), ours_text=m.text if m else None,
                              agree=None if verdict.agree is None else bool(verdict.agree), note=note,

@@ -18,7 +18,7 @@ from introspect.experiments.sweep.cost import sweep_cost
 from introspect.experiments.sweep.engine import run_mismatch, unplanned_runs
 from introspect.experiments.sweep.failures import FailedJob
 from introspect.experiments.sweep.plan import Job, Monitored, MonitorSpec, PredictSpec, SweepPlan
-from introspect.introspection.io import vae_info
+from introspect.introspection.io import vae_info, vae_info_path
 from introspect.introspection.records import TsneResult
 from introspect.loading import read_json_dict
 from introspect.machine import machine_info, software
@@ -44,15 +44,20 @@ def gather_summary(root: Path, planned: SweepPlan, failed_jobs: Sequence[FailedJ
 
 
 def _vae_health_records(root: Path, vaes: Mapping[float, str]) -> list[NoiseVaeHealth]:
-    """Each noise level's VAE health, as its training recorded it, by noise (an unreadable record is left out)."""
+    """Each noise level's VAE health, as its training recorded it, by noise; a record that cannot be read, or
+    whose numbers no VAE has, is kept with its problem (the report shows it, and marks what reads that VAE)."""
     out = []
     for noise, vae in vaes.items():
         try:
             info = vae_info(root / vae)
-        except UsageError:
+        except UsageError as exc:
+            out.append(NoiseVaeHealth(noise, None, str(exc)))
             continue
-        if info is not None and info.health is not None:
-            out.append(NoiseVaeHealth(noise, info.health))
+        if info is None or info.health is None:
+            continue
+        problem = info.health.problem()
+        out.append(NoiseVaeHealth(noise, None, f"{vae_info_path(root / vae)}: {problem}") if problem
+                   else NoiseVaeHealth(noise, info.health))
     return out
 
 

@@ -54,8 +54,9 @@ class ControlGain(JSONRecord):
 class Judgement:
     """What the analysis concludes from a summary beyond its numbers: each claim's verdict, the control's
     gains, and which VAEs collapsed (``collapsed``: keyed by every noise level the summary and the claims
-    name, each as they spell it; ``collapsed_levels``: the summary's collapsed VAEs, by noise) or reconstruct
-    worse than their data's mean (``worse_than_mean_levels``: R² < 0, by noise)."""
+    name, each as they spell it; ``collapsed_levels``: the summary's collapsed VAEs, by noise), reconstruct
+    worse than their data's mean (``worse_than_mean_levels``: R² < 0, by noise) or have a health record that
+    could not be read (``unreadable_health``: noise level and why)."""
 
     claims: list[ClaimRow]
     control_gains: list[ControlGain]
@@ -63,3 +64,4 @@ class Judgement:
     collapsed_levels: tuple[float, ...]
     collapse_below: int  # fewer active units than this and a VAE counts as collapsed
     worse_than_mean_levels: tuple[float, ...] = ()
+    unreadable_health: tuple[tuple[float, str], ...] = ()

@@ -222,10 +222,12 @@ class NoiseExperiment(JSONRecord):
 
 @dataclass(frozen=True)
 class NoiseVaeHealth(JSONRecord):
-    """The health of the VAE trained at one noise level."""
+    """The health of the VAE trained at one noise level, or why its record could not be read (``problem``:
+    ``vae.json`` unreadable, or numbers no VAE has; then ``health`` is None)."""
 
     noise: float
-    health: VaeHealth
+    health: VaeHealth | None
+    problem: str | None = field(default=None, metadata=OMIT_NONE)
 
 
 @dataclass(frozen=True)
@@ -313,12 +315,17 @@ class SweepSummary(JSONRecord):
         found = at_noise(self.vae or [], noise)
         return found.health if found is not None else None
 
+    def vae_problem_at(self, noise: float) -> str | None:
+        """Why the health of the VAE used at ``noise`` could not be read, or None."""
+        found = at_noise(self.vae or [], noise)
+        return found.problem if found is not None else None
+
     @property
     def collapse_threshold(self) -> int:
         """Fewer active units than this and a VAE counts as collapsed: the rule its health records
         (``introspection.health.COLLAPSED_BELOW`` when it was trained; today's for older summaries)."""
         for vae in self.vae or []:
-            if isinstance(vae.health.collapsed_below, int):
+            if vae.health is not None and isinstance(vae.health.collapsed_below, int):
                 return vae.health.collapsed_below
         return COLLAPSED_BELOW
 

@@ -206,6 +206,10 @@ def _exp1_items(summary: SweepSummary, judged: Judgement, figures: Sequence[Path
         rows: list[list[str | Cell | Written]] = []
         for vae in health:
             h, collapsed = vae.health, judged.collapsed[vae.noise]
+            if h is None:
+                rows.append([noise_text(vae.noise), f"unreadable: {vae.problem}", NONE, NONE, "unknown", NONE,
+                             NONE])
+                continue
             std = h.standardize if h.standardize is not None else h.standardized
             worse = " (worse than the mean)" if vae.noise in judged.worse_than_mean_levels else ""
             rows.append([noise_text(vae.noise), f"{_or_dash(h.active_units)} of {_or_dash(h.latent)}",
@@ -213,7 +217,7 @@ def _exp1_items(summary: SweepSummary, judged: Judgement, figures: Sequence[Path
                          NONE if not h.kl_per_dim else f"{sum(x or 0 for x in h.kl_per_dim):.2f}",
                          "YES" if collapsed else "no", NONE if std is None else ("yes" if std else "no"),
                          Plain(h.rows)])
-        active_above = health[0].health.threshold
+        active_above = next((vae.health.threshold for vae in health if vae.health is not None), None)
         items += [Paragraph("VAE health, one VAE per noise level. Active units: latent dimensions whose variance "
                             f"over the data of E[z|x] exceeds {0.01 if active_above is None else active_above:g} "
                             "(Burda et al. "

@@ -184,18 +184,17 @@ def _fig7(summary: SweepSummary) -> Figure | None:
 
 
 def _vae_kl(summary: SweepSummary) -> Figure | None:
-    items = [vae for vae in summary.vae or [] if vae.health.kl_per_dim]
+    items = [(vae.noise, vae.health) for vae in summary.vae or [] if vae.health and vae.health.kl_per_dim]
     if not items:
         return None
     fig = Figure(figsize=(5.6, 3.4))
     ax = fig.add_subplot(1, 1, 1)
-    for i, vae in enumerate(items):
-        h = vae.health
+    for i, (noise, h) in enumerate(items):
         kl = np.sort(_nan(h.kl_per_dim or []))[::-1]
         active = "?" if h.active_units is None else h.active_units
         latent = kl.size if h.latent is None else h.latent
         ax.plot(np.arange(1, kl.size + 1), kl, marker=".", ms=3, lw=1.2, color=f"C{i}",
-                label=f"noise {noise_text(vae.noise)}: {active}/{latent} active")
+                label=f"noise {noise_text(noise)}: {active}/{latent} active")
     ax.set_xlabel("latent dimension (sorted by KL)")
     ax.set_ylabel("mean KL per dimension (nats)")
     ax.grid(alpha=0.3)

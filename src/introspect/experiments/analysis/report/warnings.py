@@ -84,7 +84,18 @@ def _worse_than_mean(summary: SweepSummary, judged: Judgement) -> Section | None
         "information: the active units and the separation scores of Experiment 1 say how much.", warning=True)])
 
 
+def _unreadable_health(judged: Judgement) -> Section | None:
+    if not judged.unreadable_health:
+        return None
+    return Section("⚠ Warning: a VAE's health record is unreadable", [Paragraph(
+        "WARNING: the health of the VAE at " + "; ".join(f"noise {noise_text(n)} could not be read ({why})"
+                                                    for n, why in judged.unreadable_health)
+        + ". Whether it collapsed is unknown, so the claims that read it say so. Train that VAE again, or "
+        "restore its vae.json.", warning=True)])
+
+
 def warning_sections(summary: SweepSummary, judged: Judgement, preset: str | None) -> list[Section]:
     """The report's warnings, in order: the wiring check, then the VAEs' faults (none: an empty list)."""
-    found = (_wiring_check(summary, judged, preset), _collapsed(judged), _worse_than_mean(summary, judged))
+    found = (_wiring_check(summary, judged, preset), _collapsed(judged), _unreadable_health(judged),
+             _worse_than_mean(summary, judged))
     return [s for s in found if s is not None]
