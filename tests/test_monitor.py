@@ -311,10 +311,14 @@ def test_predict_state_refuses_a_record_given_twice(tmp_path, capsys):
         err = capsys.readouterr().err.strip()
         assert err.splitlines() == [err] and f"hold the same {what}" in err and second in err
         assert not out.exists()
+    # another controller that chose the same behaviours played the same episodes: never pooled with these
+    (tmp_path / "brief").mkdir()
+    save_record(tmp_path / "brief" / RECORD_FILE, dataclasses.replace(
+        record, provenance=dataclasses.replace(record.provenance, controller="runs/brief")))
     (tmp_path / "other").mkdir()
     save_record(tmp_path / "other" / RECORD_FILE, synthetic_record(0.0, 1))
-    predict_state([tmp_path / "m", tmp_path / "other"], tmp_path / "ok", PredictConfig(folds=3, permuted=False,
-                                                                                        task="failure"))
+    predict_state([tmp_path / "m", tmp_path / "brief", tmp_path / "other"], tmp_path / "ok",
+                  PredictConfig(folds=3, permuted=False, task="failure"))
 
 
 def test_predict_state_marks_a_task_it_cannot_fold_and_writes_the_rest(tmp_path):

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from introspect import cli
 from introspect.errors import UsageError
 from introspect.experiments import layout
 from introspect.experiments.analysis import build
@@ -207,6 +208,27 @@ def test_report_lists_run_folders_the_preset_does_not_plan(smoke_dir, tmp_path):
     assert summary["unplanned_runs"] == ["runs/exp2/noise_0.00/means/seed_7"]
     assert summary["failed"] == [] and summary["experiment2"]["variants"]["means"]["n_seeds"] == 1
     assert "seed_7" in (out / "report.md").read_text()
+
+
+def test_a_damaged_experiment_4_record_fails_its_job_and_the_rest_is_reported(smoke_dir, tmp_path, capsys):
+    """``{}`` as a tables.json: that job is listed as failed, naming what the record lacks; the report is made."""
+    from introspect.experiments.jobs import report
+
+    src, _ = smoke_dir
+    out = tmp_path / "sweep"
+    shutil.copytree(src, out)
+    damaged = sorted(out.glob("monitor/tables-*/tables.json"))
+    assert damaged, "the smoke preset makes experiment 4's tables"
+    damaged[0].write_text("{}")
+    report(out)
+    failed = json.loads((out / "summary.json").read_text())["failed_jobs"]
+    assert [j["output"] for j in failed] == [str(damaged[0].parent.relative_to(out))]
+    assert "no tables, records, folds" in failed[0]["message"] and "remove its folder" in failed[0]["message"]
+    assert "Failed jobs (1)" in (out / "report.md").read_text()
+    shutil.rmtree(out / "figures")
+    (out / "figures").write_text("")
+    assert cli.main(["report", str(out)]) == 2
+    assert "figures is a file, not a folder" in capsys.readouterr().err
 
 
 def test_report_refuses_a_sweep_that_is_still_running(smoke_dir):

@@ -78,9 +78,10 @@ def protect_inputs(inputs: Mapping[str, str | os.PathLike[str] | None]) -> Itera
 
 
 def file_kind(mode: int) -> str:
-    """What a file that is not a regular file is, in words ("a FIFO", "a device"...), from its mode."""
-    for test, name in ((stat.S_ISDIR, "a folder"), (stat.S_ISLNK, "a symbolic link"), (stat.S_ISCHR, "a device"),
-                       (stat.S_ISBLK, "a device"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket")):
+    """What a file is, in words ("a file", "a folder", "a FIFO", "a device"...), from its mode."""
+    for test, name in ((stat.S_ISREG, "a file"), (stat.S_ISDIR, "a folder"), (stat.S_ISLNK, "a symbolic link"),
+                       (stat.S_ISCHR, "a device"), (stat.S_ISBLK, "a device"), (stat.S_ISFIFO, "a FIFO"),
+                       (stat.S_ISSOCK, "a socket")):
         if test(mode):
             return name
     return "not a regular file"

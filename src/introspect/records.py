@@ -75,6 +75,10 @@ def _dataclass_from_json(tp: Any, value: Mapping[str, Any]) -> Any:
     unknown = {k: v for k, v in value.items() if k not in names}
     if unknown and rest is None:
         raise ValueError(f"{tp.__name__}: unknown field(s) {', '.join(sorted(unknown))}")
+    missing = [f.name for f in fields if f.name not in value and f.name != rest and f.init
+               and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
+    if missing:
+        raise ValueError(f"{tp.__name__}: no {', '.join(missing)}")
     kwargs = {k: _from_json(hints[k], v) for k, v in value.items() if k in names}
     if rest is not None:
         # a key recorded as null that reads as "not recorded" (None, left out of the JSON) stays with the

@@ -222,11 +222,13 @@ def predict_state(monitor_outputs: Sequence[str | Path], out: str | Path, config
 
 def refuse_duplicates(records: Sequence[MonitorRecord], names: Sequence[str]) -> None:
     """UsageError naming two records that hold the same episodes (the same provenance, or the same content
-    under another): pooled, one episode would be on both sides of a fold, and every score would read high."""
+    under another controller's name): pooled, one episode would be on both sides of a fold, and every score
+    would read high. Two controllers may play the same episodes (each choosing the same behaviours): their
+    records are never pooled together."""
     by_provenance: dict[MonitorProvenance, str] = {}
-    by_content: dict[str, str] = {}
+    by_content: dict[tuple[str, str], str] = {}
     for record, name in zip(records, names):
-        content = record.content_sha256()
+        content = (record.provenance.controller, record.content_sha256())
         earlier, what = ((by_provenance[record.provenance], "provenance") if record.provenance in by_provenance
                          else (by_content.get(content), "episodes"))
         if earlier is not None:

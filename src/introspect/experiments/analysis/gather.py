@@ -37,10 +37,11 @@ def gather_summary(root: Path, planned: SweepPlan, failed_jobs: Sequence[FailedJ
         cost = sweep_cost(root, [j.key for j in planned.jobs])
     except (UsageError, MachineFault):  # an unreadable cost record: a record of time spent, not a result
         cost = None
+    experiment4, unreadable = _experiment4(where, planned.jobs)
     return replace(summary, unplanned_runs=unplanned_runs(root, planned.jobs), experiment1=_tsne_result(where),
                    sweep_cost=cost, vae=_vae_health_records(root, planned.vaes) or None, machine=machine_info(),
-                   failed_jobs=list(failed_jobs) or None, experiment2_by_draw=by_draw,
-                   experiment4=_experiment4(where, planned.jobs), software=software())
+                   failed_jobs=[*failed_jobs, *unreadable] or None, experiment2_by_draw=by_draw,
+                   experiment4=experiment4, software=software())
 
 
 def _vae_health_records(root: Path, vaes: Mapping[float, str]) -> list[NoiseVaeHealth]:
@@ -77,20 +78,28 @@ def _record(path: Path, what: str, cls: Any) -> Any:
     try:
         return cls.from_json(read_json_dict(path, what))
     except (ValueError, TypeError) as exc:
-        raise UsageError(f"{path} is not a {what}: {str(exc)[:200]}; remove its folder to make it again") from None
+        raise UsageError(f"{path} is not a {what} ({str(exc)[:200]}); remove its folder to make it again") from None
 
 
-def _experiment4(where: SweepLayout, jobs: Sequence[Job]) -> Experiment4 | None:
-    """Experiment 4's finished records and tables (None when none is finished). The report's figure: the
+def _experiment4(where: SweepLayout, jobs: Sequence[Job]) -> tuple[Experiment4 | None, list[FailedJob]]:
+    """Experiment 4's finished records and tables (None when none is finished), and a failed job for each
+    finished one whose record cannot be read (the rest of the report is still made). The report's figure: the
     trained controller's record at the highest noise level that shows a succeeding and a failing episode,
     else any record's that does."""
-    records = [MonitoredRecord(j.spec.controller.value, j.spec.config.noise, j.output_dir,
-                               _record(where / j.done_file, "monitor result", MonitorResult))
-               for j in jobs if isinstance(j.spec, MonitorSpec) and j.done(where.root)]
-    tables = [_record(where / j.done_file, "prediction tables", StateTables)
-              for j in jobs if isinstance(j.spec, PredictSpec) and j.done(where.root)]
+    records, tables, unreadable = [], [], []
+    for j in jobs:
+        if not isinstance(j.spec, (MonitorSpec, PredictSpec)) or not j.done(where.root):
+            continue
+        try:
+            if isinstance(j.spec, MonitorSpec):
+                records.append(MonitoredRecord(j.spec.controller.value, j.spec.config.noise, j.output_dir,
+                                               _record(where / j.done_file, "monitor result", MonitorResult)))
+            else:
+                tables.append(_record(where / j.done_file, "prediction tables", StateTables))
+        except UsageError as exc:
+            unreadable.append(FailedJob(j.key, j.kind.value, j.output_dir, type(exc).__name__, str(exc)))
     if not records and not tables:
-        return None
+        return None, unreadable
     both = [r for r in records if r.result.figure.succeeded is not None and r.result.figure.failed is not None]
     shown = sorted(both, key=lambda r: (r.controller == Monitored.TRAINED.value, r.noise))
-    return Experiment4(records, tables, shown[-1].folder if shown else None)
+    return Experiment4(records, tables, shown[-1].folder if shown else None), unreadable

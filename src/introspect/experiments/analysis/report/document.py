@@ -339,7 +339,8 @@ def _sections(summary: SweepSummary, judged: Judgement, draws: list[Block], exp4
     if jobs:
         secs.append(Section(f"Failed jobs ({len(jobs)})", [
             Paragraph("Jobs that failed when the sweep last ran them; what they make is missing from this report. "
-                      "Running the same command again retries them."),
+                      "Running the same command again retries them; a finished job whose record is damaged is made "
+                      "again once its folder is removed."),
             Table(["job", "kind", "output", "reason"],
                   [[Cell.failed(j.key), j.kind, j.output,
                     j.error + (" (the machine is to blame)" if j.machine else "")] for j in jobs])]))
