@@ -345,6 +345,19 @@ def test_render_with_a_mujoco_gl_that_does_not_render_is_bad_input(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("gl", ["glfw", "osmesa"])
+def test_render_where_the_gl_platform_is_missing_says_what_is_missing(tmp_path, gl):
+    """glfw without a display, or osmesa without its library: one line naming what is missing and what to use
+    instead (not an internal error with the half-built viewer's tracebacks). A machine that has it renders."""
+    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"} | {"MUJOCO_GL": gl}
+    r = subprocess.run(CLI + ["render", "--out", str(tmp_path / "v.gif")], capture_output=True, text=True,
+                       timeout=300, env=env)
+    if r.returncode == 0:
+        pytest.skip(f"MUJOCO_GL={gl} renders on this machine")
+    err = _one_line(r, 2, f"MUJOCO_GL={gl}", "install it, or set MUJOCO_GL to", "egl")
+    assert "internal error" not in err and "Traceback" not in r.stderr and list(tmp_path.iterdir()) == []
+
+
 # ----------------------------------------------------------------------------- a failed job's fault is shown
 class _VideoHere:
     """The sweep's launcher, but the video job runs in this process (where the test breaks its renderer)."""

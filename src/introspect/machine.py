@@ -180,3 +180,20 @@ def mujoco_gl_problem(renders: bool) -> str | None:
     if renders and value not in render:
         return f"the environment variable MUJOCO_GL is {value!r}, which does not render: set it to {takes}"
     return None
+
+
+# what each offscreen platform needs on the machine (Linux), named where it is missing
+_GL_NEEDS = {"egl": "an EGL driver (Debian/Ubuntu: apt install libegl1)",
+             "osmesa": "the OSMesa library (Debian/Ubuntu: apt install libosmesa6)",
+             "glfw": "a display (DISPLAY is unset or cannot be opened) and GLFW"}
+
+
+def renderer_missing(exc: BaseException) -> str:
+    """The one line for an offscreen renderer that would not open (``exc``, what it raised): the MUJOCO_GL
+    platform, what it needs that this machine lacks, and what to use instead."""
+    value = os.environ.get("MUJOCO_GL", "egl")
+    need = _GL_NEEDS.get(value, "an OpenGL platform library")
+    others = [v for v in _GL_RENDER.get(platform.system(), ("glfw",)) if v != value]
+    why = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:160]
+    return (f"cannot render with MUJOCO_GL={value}: it needs {need}, which this machine lacks ({why}); install "
+            f"it, or set MUJOCO_GL to {' or '.join(others)}")

@@ -6,10 +6,15 @@ offscreen frame (MuJoCo EGL works on CPU-only machines).
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import io
+import sys
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import torch
 from PIL import Image, ImageDraw
@@ -25,6 +30,7 @@ from introspect.env.runner import BEHAVIOURS, HOLD, PHASES, EpisodeRunner, StepR
 from introspect.env.seeds import EVAL_SEED, EVAL_STREAM, EpisodeSeed
 from introspect.errors import UsageError
 from introspect.fileio import atomic_write_bytes, claim_outputs, protect_inputs
+from introspect.machine import renderer_missing
 from introspect.options import Config, option
 from introspect.rundir import CONFIG_FILE, MODEL_FILE
 
@@ -69,6 +75,7 @@ def render_episode(out: str | Path, run_dir: str | Path | None = None, behaviour
         env_options = EnvOptions.of(run)
         check_behaviours_env(policy.env, env_options, run.cross_env)
     env = make_env(env_options, render_mode="rgb_array", width=size[0], height=size[1])
+    _open_renderer(env)
     runner = EpisodeRunner(env, run.noise if run is not None else 0.0, policy.approach_input_offset)
     frames: list[Image.Image] = []
 
@@ -88,6 +95,30 @@ def render_episode(out: str | Path, run_dir: str | Path | None = None, behaviour
     with protect_inputs(inputs):
         atomic_write_bytes(out, buf.getvalue())
     return {"out": str(out), "frames": len(frames), "success": bool(result.success)}
+
+
+def _open_renderer(env: gym.Env) -> None:
+    """Render one frame, so that a renderer this machine cannot open is one line (UsageError naming what is
+    missing) before the episode runs. The GL libraries' own warnings, and the complaints of a viewer that
+    failed half-built as it is collected, say nothing more: they are dropped."""
+    env.reset(seed=0)
+    message = None
+    hook, sys.unraisablehook = sys.unraisablehook, lambda _: None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                env.render()
+            except Exception as exc:  # noqa: BLE001 - GL libraries raise their own (NullFunctionError...)
+                message = renderer_missing(exc)
+        if message is not None:  # out of the except block: the half-built viewer is freed here
+            with contextlib.suppress(Exception):
+                env.close()
+            gc.collect()
+    finally:
+        sys.unraisablehook = hook
+    if message is not None:
+        raise UsageError(message)
 
 
 def _check_is_a_run(folder: Path) -> None:
