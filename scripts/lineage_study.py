@@ -4,7 +4,7 @@ way the authors measured it: the fraction of runs that have learned by episode x
     python scripts/lineage_study.py run g a          # rows g and a (20 seeds each), seed-major, 2 workers
     python scripts/lineage_study.py clone 0 1 2      # lineage FE draws: cloned on that env, evaluated, diagnosed
     python scripts/lineage_study.py run b c          # rows on the lineage draws (picked from their evaluations)
-    python scripts/lineage_study.py table --commit C # docs/baseline.md's section, its figure and rows.json
+    python scripts/lineage_study.py table --commit C  # docs/baseline.md's section (C: the runs' commits)
     python scripts/lineage_study.py carry            # finished runs into carry/lineage, to go on elsewhere
 
 Rows, each 20 seeds x 2 000 episodes with a greedy evaluation of 20 episodes every 100 (as the FE study):
@@ -322,8 +322,8 @@ def draws_table() -> list[str]:
     return out if len(out) > 4 else []
 
 
-def table(commit: str) -> None:
-    commit = check_commit(ROOT, commit)
+def table(commits: list[str]) -> None:
+    made_at = " and ".join(check_commit(ROOT, c) for c in commits)
     restore()
     rows = [d for d in (row_data(r) for r in ROWS.values()) if d is not None]
     if not rows:
@@ -335,7 +335,8 @@ def table(commit: str) -> None:
              f"The lineage environment (protocol §2: `--goal fixed --block-yaw one_sided`). Each row: "
              f"{len(SEEDS)} seeds × {EPISODES} training episodes, a greedy evaluation of {EVAL_EPISODES} "
              f"episodes every {EVAL_EVERY}. Made by `python scripts/lineage_study.py run ROW` and `... table` "
-             f"at commit {commit} on a 2-core AMD EPYC VM, MuJoCo {mujoco.__version__}. \"Learned\": the run's first "
+             f"at commit{'s' if len(commits) > 1 else ''} {made_at} on a 2-core AMD EPYC VM, "
+             f"MuJoCo {mujoco.__version__}. \"Learned\": the run's first "
              f"evaluation at ≥ {100 * THRESHOLD:g} %, or at ≥ {100 * THRESHOLD:g} % of its behaviours' own fixed-order "
              "success on the row's env (the ceiling). The authors' statistic: the greedy training success "
              "in 100-episode blocks, mean over the runs (their test process plays blocks of greedy episodes). "
@@ -372,7 +373,7 @@ def main() -> None:
     c.add_argument("draws", nargs="+", type=int)
     c.add_argument("--workers", type=int, default=2)
     t = sub.add_parser("table", help="docs/baseline.md's section, its figure and rows.json")
-    t.add_argument("--commit", required=True)
+    t.add_argument("--commit", required=True, nargs="+", help="the commit(s) the runs were made at")
     sub.add_parser("carry", help="copy the finished runs' records into carry/lineage")
     a = ap.parse_args()
     if a.cmd == "carry":
