@@ -145,7 +145,7 @@ def cmd_reproduce(a: argparse.Namespace, config: SweepConfig) -> None:
     from introspect.experiments.jobs import ending_line, format_projection, plan_sweep, reproduce, starting_line
 
     if config.plan:
-        projection = plan_sweep(config)
+        projection = plan_sweep(config, a.out)
         print(json.dumps(projection.to_json(), sort_keys=True) if a.json else format_projection(projection))
         return
     if config.rates:

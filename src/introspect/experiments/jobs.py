@@ -35,14 +35,20 @@ from introspect.locks import DirectoryLock
 from introspect.machine import current_load
 
 
-def plan_sweep(config: SweepConfig) -> Projection:
+def plan_sweep(config: SweepConfig, out: str | Path | None = None) -> Projection:
     """``introspect reproduce --plan``: the preset's projection on ``--workers`` at the rates of ``--rates``
-    (a bench file) or of a calibration in this process (the bench's own measurements); runs no job, writes
-    nothing."""
+    (a bench file) or of a calibration in this process (the bench's own measurements); with ``out``, a sweep
+    folder of that preset, also what its unfinished jobs need. Runs no job, writes nothing."""
     config.validate()
+    preset = config.settings()
+    done = None
+    if out is not None and Path(out).is_dir():
+        jobs = plan(preset).jobs
+        check_sweep_folder(Path(out), preset, jobs)  # another preset's folder is refused, as reproduce would
+        done = {j.key for j in jobs if complete(Path(out), jobs, j)}
     t = time.perf_counter()
     rates = rates_from_bench(config.rates) if config.rates else measure_rates(CALIBRATION_EPISODES)
-    p = project(config.settings(), config.workers or os.cpu_count() or 1, rates)
+    p = project(preset, config.workers or os.cpu_count() or 1, rates, done)
     if not config.rates:  # rates measured here and now: how loaded the cores were says what they are worth
         p.rates = replace(rates, source=f"calibration, {time.perf_counter() - t:.0f} s")
         load = current_load()

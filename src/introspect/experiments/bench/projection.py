@@ -147,6 +147,9 @@ class Projection:
     critical_path_seconds: float = 0.0  # the longest chain: no number of workers is faster
     load_average: float | None = None  # the machine's 1-minute load as the rates were measured (None: not read)
     cores: int | None = None  # ... and its usable cores
+    # a sweep folder resumed: its jobs already finished, and the projected wall time of the rest (None: none)
+    jobs_done: int | None = None
+    remaining_seconds: float | None = None
 
     def load(self) -> Load | None:
         return None if self.load_average is None or self.cores is None else Load(self.load_average, self.cores)
@@ -181,8 +184,9 @@ def simulate(jobs: Sequence[Job], seconds: dict[str, float], workers: int,
     return clock.now
 
 
-def project(preset: Preset, workers: int, rates: Rates) -> Projection:
-    """The projection of ``preset`` on ``workers`` workers at ``rates``."""
+def project(preset: Preset, workers: int, rates: Rates, done: Collection[str] | None = None) -> Projection:
+    """The projection of ``preset`` on ``workers`` workers at ``rates``; with ``done`` (the keys of the jobs a
+    sweep folder has finished), also what remains."""
     jobs = plan(preset).jobs
     seconds = {j.key: job_seconds(j, rates) for j in jobs}
     p = Projection(preset.name, workers, len(jobs), rates)
@@ -193,6 +197,9 @@ def project(preset: Preset, workers: int, rates: Rates) -> Projection:
         kind.core_seconds += seconds[j.key]
     p.wall_seconds = simulate(jobs, seconds, workers)
     p.critical_path_seconds = simulate(jobs, seconds, len(jobs))
+    if done is not None:
+        p.jobs_done = sum(j.key in done for j in jobs)
+        p.remaining_seconds = simulate(jobs, seconds, workers, done)
     return p
 
 
@@ -233,6 +240,10 @@ def format_projection(p: Projection) -> str:
     lines.append(f"projected wall time on {p.workers} worker{'s' * (p.workers != 1)}: "
                  f"{duration_text(p.wall_seconds)} (its longest chain alone: "
                  f"{duration_text(p.critical_path_seconds)}); assumes each worker has a core of its own at these rates")
+    if p.jobs_done is not None and p.remaining_seconds is not None:
+        lines.append(f"its sweep folder has {p.jobs_done} of the {p.jobs} jobs done: the other {p.jobs - p.jobs_done} "
+                     f"are projected at {duration_text(p.remaining_seconds)} on {p.workers} "
+                     f"worker{'s' * (p.workers != 1)}")
     note = busy_note(p.load())
     if note:
         lines.append(note)
