@@ -173,3 +173,45 @@ def _as_nobody():
     for cap in (1, 2):  # PR_CAPBSET_DROP: gone from the capabilities the exec'd program gets
         if libc.prctl(24, cap, 0, 0, 0) != 0:
             os._exit(98)
+
+
+# ----------------------------------------------------------------------------- a job run in this process
+class JobsHere:
+    """The sweep's launcher, but the jobs ``here`` picks run in this process, where a test has broken what they
+    call (a renderer, a network); the others go to the real launcher's workers."""
+
+    def __init__(self, inner, here):
+        self.inner, self.slots, self.pick, self.done = inner, inner.slots, here, []
+
+    def submit(self, job, root):
+        from introspect.experiments.sweep.execute import run_job
+
+        if self.pick(job):
+            self.done.append((job, run_job(job, root)))
+        else:
+            self.inner.submit(job, root)
+
+    def wait_any(self):
+        if self.done:
+            out, self.done = self.done, []
+            return out
+        return self.inner.wait_any()
+
+    def close(self):
+        self.inner.close()
+
+    def abort(self):
+        self.inner.abort()
+
+
+@pytest.fixture()
+def jobs_here(monkeypatch):
+    """``jobs_here(pick)``: the sweeps this test starts run the jobs ``pick`` chooses in this process."""
+    from introspect.experiments.sweep import engine
+
+    real = engine.make_launcher
+
+    def install(pick):
+        monkeypatch.setattr(engine, "make_launcher", lambda *a, **k: JobsHere(real(*a, **k), pick))
+
+    return install

@@ -132,12 +132,34 @@ def test_sigkill_reproduce_then_resume_equals_uninterrupted(tmp_path):
     assert meta["wall_time"] == pytest.approx(sum(s["wall_seconds"] for s in sessions), abs=0.1)
 
 
-def test_nan_in_one_run_fails_that_run_only(tmp_path):
+def _poisoned(load):
+    """``load_behaviours``, but the network reads NaN (fc1's first weight) as it trains, while its state dict,
+    which names the behaviours to the check of the run's VAE, keeps the recorded weight: the run fails in
+    training, as a diverging one does, not as a run given other behaviours."""
+    import torch
+
+    def poisoned(*args, **kwargs):
+        net = load(*args, **kwargs)
+        weight = net.fc1.weight
+        recorded = weight.detach().clone()
+        with torch.no_grad():
+            weight[0, 0] = float("nan")
+        net.register_state_dict_post_hook(lambda module, state, prefix, meta: state.__setitem__(
+            prefix + "fc1.weight", recorded))
+        return net
+
+    return poisoned
+
+
+def test_nan_in_one_run_fails_that_run_only(tmp_path, monkeypatch, jobs_here):
+    from introspect.experiments import jobs
+    from introspect.experiments.sweep import execute
+
+    poisoned = "runs/exp2/noise_0.00/means/seed_0"
+    jobs_here(lambda job: job.key == poisoned)  # that run in this process, with its network poisoned
+    monkeypatch.setattr(execute, "load_behaviours", _poisoned(execute.load_behaviours))
     out = tmp_path / "nan"
-    env = {**os.environ, "INTROSPECT_INJECT_NAN": "runs/exp2/noise_0.00/means/seed_0"}
-    r = subprocess.run(_reproduce_cmd(out), capture_output=True, text=True, timeout=900, env=env)
-    assert r.returncode == 0, r.stderr[-2000:]
-    result = __import__("json").loads(r.stdout.strip().splitlines()[-1])
+    result = jobs.reproduce(jobs.SweepConfig(preset="smoke", workers=2), out, progress=False).to_json()
     assert any("means/seed_0" in f for f in result["failed"])
     failed = out / "runs/exp2/noise_0.00/means/seed_0/FAILED"
     assert failed.exists() and "non-finite" in failed.read_text()

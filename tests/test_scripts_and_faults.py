@@ -359,48 +359,19 @@ def test_render_where_the_gl_platform_is_missing_says_what_is_missing(tmp_path, 
 
 
 # ----------------------------------------------------------------------------- a failed job's fault is shown
-class _VideoHere:
-    """The sweep's launcher, but the video job runs in this process (where the test breaks its renderer)."""
-
-    def __init__(self, inner):
-        self.inner, self.slots, self.here = inner, inner.slots, []
-
-    def submit(self, job, root):
-        from introspect.experiments.sweep.execute import run_job
-        from introspect.experiments.sweep.plan import JobKind
-
-        if job.kind is JobKind.VIDEO:
-            self.here.append((job, run_job(job, root)))
-        else:
-            self.inner.submit(job, root)
-
-    def wait_any(self):
-        if self.here:
-            out, self.here = self.here, []
-            return out
-        return self.inner.wait_any()
-
-    def close(self):
-        self.inner.close()
-
-    def abort(self):
-        self.inner.abort()
-
-
 def test_a_failed_video_job_s_fault_reaches_the_console_the_summary_and_the_report(tmp_path, monkeypatch,
-                                                                                  capsys):
+                                                                                  capsys, jobs_here):
     from introspect.experiments import jobs
     from introspect.experiments.analysis.summary import SweepSummary
-    from introspect.experiments.sweep import engine as sweep
     from introspect.experiments.sweep import execute
+    from introspect.experiments.sweep.plan import JobKind
 
     why = "cannot create an OpenGL context (libOSMesa.so.8 not found)"
 
     def broken_renderer(*args, **kwargs):
         raise RuntimeError(why)
 
-    real = sweep.make_launcher
-    monkeypatch.setattr(sweep, "make_launcher", lambda *a, **k: _VideoHere(real(*a, **k)))
+    jobs_here(lambda job: job.kind is JobKind.VIDEO)
     monkeypatch.setattr(execute, "render_episode", broken_renderer)
     out = tmp_path / "smoke"
     small = {"train_behaviours": False, "exp3_seeds": 0, "exp2_variants": ("bbrl", "means"), "activation_episodes": 4,

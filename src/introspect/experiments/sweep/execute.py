@@ -16,13 +16,11 @@ import traceback
 from dataclasses import dataclass
 from functools import singledispatch
 from pathlib import Path
-from typing import Any
 
 import torch
 
 from introspect.behaviours.io import load_behaviours
 from introspect.behaviours.jobs import train_behaviours
-from introspect.behaviours.networks import ReactiveNet
 from introspect.choreographer.jobs import run_choreographer
 from introspect.errors import InUseError, MachineFault
 from introspect.experiments.sweep.cost import JobCost, PhysicsMeter
@@ -44,8 +42,6 @@ from introspect.introspection.experiment1 import tsne_job
 from introspect.introspection.jobs import collect_activations, train_vae_job
 from introspect.monitor.jobs import monitor, predict_state
 from introspect.rundir import RunDir
-
-INJECT_NAN = "INTROSPECT_INJECT_NAN"  # fault injection, for the reliability tests: a run key whose weights go NaN
 
 
 @dataclass(frozen=True)
@@ -121,26 +117,8 @@ def _(spec: TsneSpec, root: Path, key: str) -> None:
 @run_spec.register
 def _(spec: ChoreographerSpec, root: Path, key: str) -> None:
     net = load_behaviours(_behaviours_path(root, spec.behaviours))
-    if os.environ.get(INJECT_NAN) == key:
-        _poison(net)
     run_choreographer(spec.config, root / spec.out, net, root / spec.vae if spec.vae else None, progress=False,
                       provenance=spec.provenance())
-
-
-def _poison(net: ReactiveNet) -> None:
-    """The fault injection: the run's network reads NaN (fc1's first weight) as it trains, while its state dict,
-    which names the behaviours to the check of the run's VAE, keeps the recorded weight: the run fails in
-    training, as a diverging one does, not as a run given other behaviours."""
-    weight = net.fc1.weight
-    recorded = weight.detach().clone()
-    with torch.no_grad():
-        weight[0, 0] = float("nan")
-
-    def as_recorded(module: ReactiveNet, state: dict[str, torch.Tensor], prefix: str,
-                    local_metadata: dict[str, Any]) -> None:
-        state[prefix + "fc1.weight"] = recorded
-
-    net.register_state_dict_post_hook(as_recorded)
 
 
 @run_spec.register
