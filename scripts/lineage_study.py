@@ -4,6 +4,7 @@ way the authors measured it: the fraction of runs that have learned by episode x
     python scripts/lineage_study.py run g a          # rows g and a (20 seeds each), seed-major, 2 workers
     python scripts/lineage_study.py clone 0 1 2      # lineage FE draws: cloned on that env, evaluated, diagnosed
     python scripts/lineage_study.py run b c          # rows on the lineage draws (picked from their evaluations)
+    python scripts/lineage_study.py run cg           # c's behaviours in Gymnasium's env
     python scripts/lineage_study.py table --commit C  # docs/baseline.md's section (C: the runs' commits)
     python scripts/lineage_study.py carry            # finished runs into carry/lineage, to go on elsewhere
 
@@ -14,7 +15,8 @@ Rows, each 20 seeds x 2 000 episodes with a greedy evaluation of 20 episodes eve
   reads changes, the heads stay the same;
 - ``b``: the lineage draw with the highest fixed-order success;
 - ``c``: the lineage draw whose fixed-order success is nearest the authors' ~0.85, if one is within 0.05 of it;
-  else ``docs/baseline/fe-draws/seed_4`` (cloned on Gymnasium's env, 0.835 there), played on the lineage env.
+  else ``docs/baseline/fe-draws/seed_4`` (cloned on Gymnasium's env, 0.835 there), played on the lineage env;
+- ``cg``: c's behaviours in Gymnasium's environment, c's control: a draw and an env are told apart.
 
 Every command is the real CLI. Runs go to ``runs/lineage/<row>/seed_<s>`` and draws to
 ``runs/lineage-draws/seed_<d>``; both resume with the same command, and finished ones are skipped.
@@ -85,25 +87,32 @@ class Row:
     name: str
     what: str
     env: tuple[str, ...]  # the train-choreographer flags of its environment
+    picks: str = ""  # whose behaviours it plays: that row's rule ("": its own)
+    against: tuple[str, ...] = ("g",)  # the rows it is tested against, beside the authors' batches
+    label: str = ""  # how a row tested against it is told what it is
 
     def behaviours(self) -> Path | None:
         """The behaviours folder, or None while the draws that pick it are not evaluated."""
-        if self.name in ("g", "a"):
+        rule = self.picks or self.name
+        if rule in ("g", "a"):
             return SHIPPED
         scores = draw_scores()
         if not scores:
             return None
-        if self.name == "b":
+        if rule == "b":
             return DRAWS / max(scores, key=lambda d: (scores[d], d))
         near = min(scores, key=lambda d: (abs(scores[d] - AUTHORS_CEILING), d))
         return DRAWS / near if abs(scores[near] - AUTHORS_CEILING) <= NEAR else FALLBACK
 
     def flags(self) -> tuple[str, ...]:
-        """The environment's flags, and ``--cross-env`` for behaviours cloned on another env."""
-        return (*self.env, "--cross-env") if self.behaviours() == FALLBACK else self.env
+        """The environment's flags, and ``--cross-env`` for behaviours cloned on another env (the lineage draws
+        on the lineage env; the shipped ones and FALLBACK on Gymnasium's)."""
+        beh = self.behaviours()
+        cloned_on_lineage = beh is not None and beh.is_relative_to(DRAWS)
+        return (*self.env, "--cross-env") if cloned_on_lineage != bool(self.env) else self.env
 
     def description(self) -> str:
-        if self.behaviours() == FALLBACK:
+        if self.name == "c" and self.behaviours() == FALLBACK:
             return (f"no lineage draw within {NEAR} of {AUTHORS_CEILING}: `{FALLBACK.name}` (cloned on Gymnasium's "
                     "env, fixed-order success 0.835 there), lineage environment")
         return self.what
@@ -117,10 +126,15 @@ class Row:
 
 
 ROWS = {r.name: r for r in [
-    Row("g", "shipped FE, Gymnasium's environment (random goals, yaw ±0.3)", ()),
-    Row("a", "shipped FE, lineage environment, not re-cloned", (*LINEAGE, "--cross-env")),
+    Row("g", "shipped FE, Gymnasium's environment (random goals, yaw ±0.3)", (), against=(),
+        label="Gymnasium's env, the same MuJoCo"),
+    Row("a", "shipped FE, lineage environment, not re-cloned", LINEAGE),
     Row("b", "the lineage draw with the highest fixed-order success", LINEAGE),
-    Row("c", f"the lineage draw nearest {AUTHORS_CEILING} fixed-order success", LINEAGE),
+    Row("c", f"the lineage draw nearest {AUTHORS_CEILING} fixed-order success", LINEAGE,
+        label="the same behaviours on the lineage env"),
+    # c's control: its behaviours without the lineage env, so that the draw and the env are told apart
+    Row("cg", "row c's behaviours in Gymnasium's environment (c without the lineage env)", (), picks="c",
+        against=("c", "g")),
 ]}
 
 
@@ -263,18 +277,18 @@ def _learned(first: list[int | None], by: int) -> int:
 def fisher_lines(rows: list[RowData]) -> list[str]:
     """Each row against each of the authors' batches, its sentence built from its own numbers."""
     lines = []
-    g = next((r for r in rows if r.name == "g"), None)
+    by_name = {r.name: r for r in rows}
     for r in rows:
         k, n = _learned(r.first, EPISODES), len(r.seeds)
-        if g is not None and r is not g:
-            gk, gn = _learned(g.first, EPISODES), len(g.seeds)
-            p = float(stats.fisher_exact([[k, n - k], [gk, gn - gk]]).pvalue)
+        for other in (by_name[x] for x in ROWS[r.name].against if x in by_name):
+            ok, on = _learned(other.first, EPISODES), len(other.seeds)
+            p = float(stats.fisher_exact([[k, n - k], [ok, on - ok]]).pvalue)
             verdict = f"they differ (p = {_p(p)})" if p < 0.05 else f"cannot tell apart at these sizes (p = {_p(p)})"
-            lr = logrank_p(r.first, r.last, g.first, g.last)
+            lr = logrank_p(r.first, r.last, other.first, other.last)
             timing = ("no run of either learned" if lr is None else
                       f"the log-rank test of their times to learn: p = {_p(lr)}")
-            lines.append(f"- **{r.name}** against **g** (Gymnasium's env, the same MuJoCo): {k} of {n} against "
-                         f"{gk} of {gn} learned by {EPISODES}; Fisher's exact test: {verdict}; {timing}.")
+            lines.append(f"- **{r.name}** against **{other.name}** ({ROWS[other.name].label}): {k} of {n} against "
+                         f"{ok} of {on} learned by {EPISODES}; Fisher's exact test: {verdict}; {timing}.")
         for name, what, ak, an, _, _ in AUTHORS:
             p = float(stats.fisher_exact([[k, n - k], [ak, an - ak]]).pvalue)
             verdict = (f"fewer of ours learned (p = {_p(p)})" if p < 0.05 and k / n < ak / an else
