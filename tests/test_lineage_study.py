@@ -82,6 +82,14 @@ def test_the_fisher_sentences_follow_their_numbers():
     assert "20 of 20 learned" in same and "cannot tell apart" in same
     fewer = next(line for line in lines if line.startswith("- **a** against batch A"))
     assert "fewer of ours learned" in fewer
+    # a control row is tested against each row it names: cg against c (the same behaviours) and g
+    c, cg = _row("c", [800] * 15 + [None] * 5), _row("cg", [900] * 14 + [None] * 6)
+    lines = ls.fisher_lines([g, c, cg])
+    assert [line.split(":")[0] for line in lines if " against **" in line] == [
+        "- **c** against **g** (Gymnasium's env, the same MuJoCo)",
+        "- **cg** against **c** (the same behaviours on the lineage env)",
+        "- **cg** against **g** (Gymnasium's env, the same MuJoCo)"]
+    assert "14 of 20 against 15 of 20" in next(line for line in lines if line.startswith("- **cg** against **c**"))
 
 
 def test_the_median_time_to_learn_or_not_reached():
@@ -103,6 +111,12 @@ def test_row_c_takes_a_lineage_draw_near_the_authors_ceiling_else_a_gymnasium_on
     (draws / "seed_2").mkdir()
     (draws / "seed_2" / ls.EVALUATION).write_text('{"success": 0.88}\n')
     assert c.behaviours() == draws / "seed_2" and "--cross-env" not in c.flags() and c.description() == c.what
+    # cg, c's control, plays c's behaviours in Gymnasium's env: crossing envs only for a lineage draw
+    cg = ls.ROWS["cg"]
+    assert cg.behaviours() == draws / "seed_2" and cg.flags() == ("--cross-env",)
+    (draws / "seed_2" / ls.EVALUATION).write_text('{"success": 0.99}\n')
+    assert cg.behaviours() == ls.FALLBACK and cg.flags() == () and cg.description() == cg.what
+    assert ls.ROWS["a"].flags() == (*ls.LINEAGE, "--cross-env")  # the shipped FE was cloned on Gymnasium's env
 
 
 def test_the_draws_table_reports_every_draw_valid_or_not(study):
