@@ -132,6 +132,15 @@ class JSONRecord:
     def from_json(cls: type[_R], d: Mapping[str, Any]) -> _R:
         return _from_json(cls, d)
 
+    @classmethod
+    def from_checked_json(cls: type[_R], d: Mapping[str, Any]) -> _R:
+        """:meth:`from_json` after :func:`scalar_problem`: a file's record, every scalar of the right kind;
+        ValueError, one line saying what is wrong, if it is not one."""
+        problem = scalar_problem(cls, d)
+        if problem is not None:
+            raise ValueError(problem)
+        return cls.from_json(d)
+
 
 def scalar_problem(tp: type, values: Mapping[str, Any], required: tuple[str, ...] = ()) -> str | None:
     """Why ``values`` (parsed JSON) cannot be the dataclass ``tp``'s scalar fields (str, int, float, bool),

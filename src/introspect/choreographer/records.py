@@ -12,7 +12,7 @@ from typing import Any
 from introspect.choreographer.config import ChoreographerConfig
 from introspect.env import BEHAVIOURS
 from introspect.errors import UsageError
-from introspect.records import JSONRecord, scalar_problem
+from introspect.records import JSONRecord
 from introspect.rundir import RESULT_FILE, RunDir
 
 EPISODE, REWARD, SUCCESS, CHOICES = "episode", "reward", "success", "behaviours"
@@ -55,10 +55,7 @@ class RunResult(JSONRecord):
 def read_run_result(run_dir: str | Path) -> RunResult:
     """A finished run's result (UsageError naming the file and what is wrong in it)."""
     values = RunDir(run_dir, "choreographer run").read_result()
-    problem = scalar_problem(RunResult, values)
-    if problem is None:
-        try:
-            return RunResult.from_json(values)
-        except ValueError as exc:  # a key RunResult does not know
-            problem = str(exc)
-    raise UsageError(f"{Path(run_dir) / RESULT_FILE}: {problem}")
+    try:
+        return RunResult.from_checked_json(values)
+    except ValueError as exc:  # a scalar of the wrong kind, a key RunResult does not know
+        raise UsageError(f"{Path(run_dir) / RESULT_FILE}: {exc}") from None

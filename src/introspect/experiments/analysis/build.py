@@ -26,7 +26,6 @@ from introspect.experiments.sweep.plan import SweepPlan, plan
 from introspect.fileio import atomic_write_json, check_writable_dir, os_fault
 from introspect.loading import read_json, read_json_dict
 from introspect.monitor.jobs import FIGURE_FILE
-from introspect.records import scalar_problem
 
 
 def _read_preset(root: Path) -> Preset:
@@ -110,14 +109,10 @@ def build(root: Path, preset: Preset | None = None, wall_time: float | None = No
 
 def _read_meta(path: Path) -> RunMeta:
     """The ``meta.json`` of an earlier build (UsageError naming it if it is not one)."""
-    doc = read_json_dict(path, "meta")
-    problem = scalar_problem(RunMeta, doc)
-    if problem is None:
-        try:
-            return RunMeta.from_json(doc)
-        except ValueError as exc:  # a key it does not know
-            problem = str(exc)
-    raise UsageError(f"meta {path}: {problem}; remove it to rebuild it")
+    try:
+        return RunMeta.from_checked_json(read_json_dict(path, "meta"))
+    except ValueError as exc:  # a scalar of the wrong kind, a key it does not know
+        raise UsageError(f"meta {path}: {exc}; remove it to rebuild it") from None
 
 
 def best_variant(root: Path, planned: SweepPlan) -> str:
