@@ -304,7 +304,7 @@ def figure(rows: list[RowData], path: Path) -> None:
     for r in rows:
         t = time_to_learn(r.first, r.last)  # Kaplan-Meier: with one training length, the plain fraction
         x = np.r_[t.x, EPISODES]
-        (line,) = ax.step(x, np.r_[t.fraction, t.fraction[-1]], where="post", label=f"{r.name}: {r.what}")
+        (line,) = ax.step(x, np.r_[t.fraction, t.fraction[-1]], where="post", label=f"row {r.name}")  # the table says what each row is
         ax.fill_between(x, np.r_[t.low, t.low[-1]], np.r_[t.high, t.high[-1]], step="post", alpha=0.15,
                         color=line.get_color())
     ax.errorbar([EPISODES], [1.0], yerr=[[1.0 - float(stats.binomtest(10, 10).proportion_ci().low)], [0.0]],
@@ -337,7 +337,8 @@ def draws_table() -> list[str]:
 
 
 def table(commits: list[str]) -> None:
-    made_at = " and ".join(check_commit(ROOT, c) for c in commits)
+    checked = [check_commit(ROOT, c) for c in commits]
+    made_at = checked[0] if len(checked) == 1 else f"{', '.join(checked[:-1])} and {checked[-1]}"
     restore()
     rows = [d for d in (row_data(r) for r in ROWS.values()) if d is not None]
     if not rows:
