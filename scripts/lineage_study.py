@@ -304,7 +304,8 @@ def figure(rows: list[RowData], path: Path) -> None:
     for r in rows:
         t = time_to_learn(r.first, r.last)  # Kaplan-Meier: with one training length, the plain fraction
         x = np.r_[t.x, EPISODES]
-        (line,) = ax.step(x, np.r_[t.fraction, t.fraction[-1]], where="post", label=f"row {r.name}")  # the table says what each row is
+        # the legend names the row; the table says what it is
+        (line,) = ax.step(x, np.r_[t.fraction, t.fraction[-1]], where="post", label=f"row {r.name}")
         ax.fill_between(x, np.r_[t.low, t.low[-1]], np.r_[t.high, t.high[-1]], step="post", alpha=0.15,
                         color=line.get_color())
     ax.errorbar([EPISODES], [1.0], yerr=[[1.0 - float(stats.binomtest(10, 10).proportion_ci().low)], [0.0]],
