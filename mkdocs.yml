@@ -38,6 +38,7 @@ exclude_docs: |
   hooks/
 not_in_nav: |
   /baseline/fe-draws/README.md
+  /baseline/lineage-draws/README.md
   /sb3-example/results.md
   /monitor/tables.md
   /monitor/tables-noise.md

@@ -22,8 +22,9 @@ Every command is the real CLI. Runs go to ``runs/lineage/<row>/seed_<s>`` and dr
 ``runs/lineage-draws/seed_<d>``; both resume with the same command, and finished ones are skipped.
 A study too long for one machine's session goes on elsewhere: ``carry`` copies each finished run's record
 (its config, curves and result; not its checkpoint or TensorBoard folder) and each row's fixed-order
-evaluation into ``carry/lineage``, small enough to commit, and ``run`` starts by copying back whatever
-``carry/lineage`` holds that ``runs/lineage`` does not. A run folder already there is never overwritten.
+evaluation into ``carry/lineage``, small enough to commit, and each evaluated draw into
+``docs/baseline/lineage-draws`` (kept there for good); ``run`` and ``table`` start by copying back whatever
+those hold that ``runs/`` does not. A folder already there is never overwritten.
 """
 
 from __future__ import annotations
@@ -51,7 +52,7 @@ from script_main import Failed, Parser, run_main
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = ROOT / "runs" / "lineage"
 CARRIED = ROOT / "carry" / "lineage"
-CARRIED_DRAWS = ROOT / "carry" / "lineage-draws"
+CARRIED_DRAWS = ROOT / "docs" / "baseline" / "lineage-draws"  # the draws are kept: rows b and c read them
 DRAWS = ROOT / "runs" / "lineage-draws"
 SHIPPED = ROOT / "src" / "introspect" / "behaviours" / "weights" / "noise_0.00"
 SEEDS = range(20)
