@@ -1,18 +1,15 @@
 """BBRL on the authors' lineage environment (a fixed goal, a one-sided block yaw; protocol §2), measured the
 way the authors measured it: the fraction of runs that have learned by episode x (docs/baseline.md).
 
-    python scripts/lineage_study.py run g a          # rows g and a (20 seeds each), seed-major, 2 workers
     python scripts/lineage_study.py clone 0 1 2      # lineage FE draws: cloned on that env, evaluated, diagnosed
-    python scripts/lineage_study.py run b c          # rows on the lineage draws (picked from their evaluations)
-    python scripts/lineage_study.py run cg           # c's behaviours in Gymnasium's env
+    python scripts/lineage_study.py run g a b c cg   # rows (20 seeds each), seed-major, 2 workers
     python scripts/lineage_study.py table --commit C  # docs/baseline.md's section (C: the runs' commits)
     python scripts/lineage_study.py carry            # finished runs into carry/lineage, to go on elsewhere
 
 Rows, each 20 seeds x 2 000 episodes with a greedy evaluation of 20 episodes every 100 (as the FE study):
 
 - ``g``: the shipped FE in Gymnasium's environment (the reference point, on the same MuJoCo);
-- ``a``: the shipped FE in the lineage environment, not re-cloned (``--cross-env``): what the actor-critic
-  reads changes, the heads stay the same;
+- ``a``: the shipped FE in the lineage environment, not re-cloned (``--cross-env``);
 - ``b``: the lineage draw with the highest fixed-order success;
 - ``c``: the lineage draw whose fixed-order success is nearest the authors' ~0.85, if one is within 0.05 of it;
   else ``docs/baseline/fe-draws/seed_4`` (cloned on Gymnasium's env, 0.835 there), played on the lineage env;
@@ -20,11 +17,10 @@ Rows, each 20 seeds x 2 000 episodes with a greedy evaluation of 20 episodes eve
 
 Every command is the real CLI. Runs go to ``runs/lineage/<row>/seed_<s>`` and draws to
 ``runs/lineage-draws/seed_<d>``; both resume with the same command, and finished ones are skipped.
-A study too long for one machine's session goes on elsewhere: ``carry`` copies each finished run's record
-(its config, curves and result; not its checkpoint or TensorBoard folder) and each row's fixed-order
-evaluation into ``carry/lineage``, small enough to commit, and each evaluated draw into
-``docs/baseline/lineage-draws`` (kept there for good); ``run`` and ``table`` start by copying back whatever
-those hold that ``runs/`` does not. A folder already there is never overwritten.
+A study too long for one session goes on elsewhere: ``carry`` copies each finished run's record (config,
+curves, result) and each row's fixed-order evaluation into ``carry/lineage``, and each evaluated draw into
+``docs/baseline/lineage-draws`` (kept for good); ``run`` and ``table`` first copy back what those hold
+that ``runs/`` does not. A folder already there is never overwritten.
 """
 
 from __future__ import annotations
@@ -71,10 +67,8 @@ DOC = ROOT / "docs" / "baseline.md"
 CARRY = ROOT / "docs" / "baseline" / "lineage"
 START, END = "<!-- lineage_study.py table: start -->", "<!-- lineage_study.py table: end -->"
 TABLE_HEADER = "| row | what | behaviours (fixed-order success) |"  # never rewritten with fewer rows
-# The authors' BBRL, read off their figures (values read by eye, so approximate):
-# A: images/bbrl_success.png, 10 runs x 2 000 episodes: ~0.57 at 1 000, ~0.83 +- 0.05 at 2 000: all 10 learned;
-# B: images/bbrl.png, 10 runs x 5 000 episodes on longer-trained behaviours: ~0.60 / 0.72 at 1 000 / 2 000,
-#    0.82 +- 0.29 at 5 000: about 9 of 10 learned, by 5 000.
+# The authors' BBRL, read by eye off their figures (approximate): batch, what, runs learned of runs, block
+# success at 1 000 / 2 000 (A ends at 0.83 +- 0.05; B, on longer-trained behaviours, at 0.82 +- 0.29 by 5 000)
 AUTHORS = (("A", "10 runs × 2 000 episodes (`images/bbrl_success.png`)", 10, 10, 0.57, 0.83),
            ("B", "10 runs × 5 000 episodes (`images/bbrl.png`), learned by 5 000", 9, 10, 0.60, 0.72))
 
@@ -106,8 +100,7 @@ class Row:
         return DRAWS / near if abs(scores[near] - AUTHORS_CEILING) <= NEAR else FALLBACK
 
     def flags(self) -> tuple[str, ...]:
-        """The environment's flags, and ``--cross-env`` for behaviours cloned on another env (the lineage draws
-        on the lineage env; the shipped ones and FALLBACK on Gymnasium's)."""
+        """The env's flags, and ``--cross-env`` for behaviours cloned on another env (draws: the lineage env)."""
         beh = self.behaviours()
         cloned_on_lineage = beh is not None and beh.is_relative_to(DRAWS)
         return (*self.env, "--cross-env") if cloned_on_lineage != bool(self.env) else self.env
