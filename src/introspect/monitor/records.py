@@ -149,7 +149,8 @@ def load_record(path: str | Path) -> MonitorRecord:
         record = MonitorRecord(state=state, provenance=provenance, **{k: data[k] for k in _ARRAYS})
     except (ValueError, TypeError) as exc:
         raise UsageError(f"monitor record {path}: {str(exc).splitlines()[0][:200]}") from None
-    bad = [where for name in ("net_input", "activations") if (where := _first_non_finite(name, data[name]))]
+    bad = [where for name in ("net_input", "activations")
+           if (where := _first_non_finite(name, getattr(record, name)))]
     bad += record.state.non_finite()
     if bad:
         raise UsageError(f"monitor record {path} holds NaN or inf ({'; '.join(bad)}): it is not what "

@@ -188,8 +188,9 @@ def _claim_rows(summary: SweepSummary, collapsed: Mapping[float, bool]) -> list[
             note = f"cannot tell at this scale: needs {needs} ({told_by_text(told_by, verdict)}); {note}"
         if c.rule.reads_threshold and thr != 0.8:
             note = f"{note}; threshold here is {thr:g}, not 0.8"
-        reads_collapsed = collapsed[c.noise] and any(v != BASELINE for v in c.variants)
-        if any(v != BASELINE for v in c.variants) and summary.vae_problem_at(c.noise):
+        reads_vae = any(v != BASELINE for v in c.variants)
+        reads_collapsed = collapsed[c.noise] and reads_vae
+        if reads_vae and summary.vae_problem_at(c.noise):
             note = f"{note}; the VAE's health here is unreadable, so whether it collapsed is unknown".lstrip("; ")
         rows.append(ClaimRow(key=c.key, claim=c.text, paper=to_jsonable(c.paper),
                              ours=to_jsonable(m.value if m else None), ours_text=m.text if m else None,
