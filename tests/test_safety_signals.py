@@ -136,16 +136,25 @@ def _burn(seconds: float) -> None:
 
 
 def _before_the_console_scripts_first_line(returncode: int, err: str) -> bool:
-    """CPython's own start-up (site import), or the pip-made wrapper still finding ``_introspect_entry``: the
-    few ms before any line of ours runs, which no Python code can cover."""
+    """CPython's own start-up (site, the standard streams), or the pip-made wrapper still importing
+    ``_introspect_entry`` before its handlers are in place: the few ms before any line of ours can run,
+    which no Python code can cover. Every frame of the traceback is then importlib's own, the wrapper's
+    import line, or that module's body up to its handlers."""
     lines = [ln.strip() for ln in err.strip().splitlines()]
-    if err.startswith("Fatal Python error: init_import_site") or (returncode == -signal.SIGINT and not err):
+    if (returncode == -signal.SIGINT and not err) or err.startswith("Fatal Python error: init_"):
+        return True  # killed at once, or during the interpreter's initialisation (which runs no code of ours)
+    if lines[-1:] != ["KeyboardInterrupt"]:
+        return False
+    frames = [(ln, lines[i + 1] if i + 1 < len(lines) else "") for i, ln in enumerate(lines) if ln.startswith('File "')]
+    return bool(frames) and all(_not_ours_yet(frame, code) for frame, code in frames)
+
+
+def _not_ours_yet(frame: str, code: str) -> bool:
+    if frame.startswith('File "<frozen '):
         return True
-    # the traceback's frames: the wrapper's import line, then only importlib's own (finding the module)
-    frames = [ln for ln in lines if ln.startswith('File "')]
-    return (returncode == -signal.SIGINT and lines[-1:] == ["KeyboardInterrupt"]
-            and "from _introspect_entry import main" in lines and bool(frames) and frames[0].endswith("in <module>")
-            and all(f.startswith('File "<frozen importlib') for f in frames[1:]))
+    if frame.startswith(f'File "{CONSOLE_SCRIPT}"'):
+        return code == "from _introspect_entry import main"
+    return "_introspect_entry.py" in frame and (frame.endswith("in <module>") or frame.endswith("in _hold"))
 
 
 def _ctrl_c_at(moments: list[float], scratch: Path, loaded: bool) -> list[tuple[float, int]]:
