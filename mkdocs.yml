@@ -67,6 +67,7 @@ markdown_extensions:
 
 plugins:
   - search
+  - offline  # Material's: the search index ships as a script, so search works from disk (file://) too
   - mkdocstrings:
       default_handler: python
       handlers:
@@ -90,6 +91,7 @@ plugins:
 nav:
   - Home: index.md
   - Getting started: getting-started.md
+  - Troubleshooting: troubleshooting.md
   - How-to:
       - Add a paper claim: howto/add-a-paper-claim.md
       - Add a readout variant: howto/add-a-readout-variant.md
@@ -119,4 +121,7 @@ nav:
       - "Results: a Stable-Baselines3 learner": sb3-example.md
       - "Experiment 4: the monitor": monitor.md
   - Glossary: glossary.md
+  - Developers:
+      - Developing introspect: developing.md
+      - Architecture: architecture.md
   - Changelog: changelog.md

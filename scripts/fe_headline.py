@@ -54,6 +54,8 @@ def headline(sweeps: list[Path], commit: str) -> None:
         lo, hi = clopper_pearson(bbrl.seed_outcomes.reached, bbrl.n_seeds)
         cloned = (f"behaviours cloned for {' / '.join(map(str, preset['behaviour_episodes']))} episodes"
                   if preset["train_behaviours"] else "the shipped behaviours")
+        if preset.get("goal", "random") != "random" or preset.get("block_yaw", "symmetric") != "symmetric":
+            cloned += f", on the lineage env (goal {preset.get('goal')}, block yaw {preset.get('block_yaw')})"
         sizes = (f"{preset['exp2_seeds']} seeds × {preset['episodes']} episodes, evaluation of "
                  f"{preset['eval_episodes']} episodes every {preset['eval_every']}, VAE on "
                  f"{preset['activation_episodes']} recorded episodes × {preset['vae_epochs']} epochs")

@@ -135,8 +135,8 @@ def art():
     """Small real artifacts in a folder everyone may read (some tests run as an unprivileged user)."""
     from introspect.choreographer.config import ChoreographerConfig
     from introspect.choreographer.jobs import run_choreographer
+    from introspect.introspection.config import VAEConfig
     from introspect.introspection.jobs import train_vae_job
-    from introspect.introspection.vae import VAEConfig
 
     d = Path(tempfile.mkdtemp(prefix="introspect-safety-"))
     os.chmod(d, 0o755)

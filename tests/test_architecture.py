@@ -106,11 +106,12 @@ def test_every_stage_has_its_entry_point_module():
     for stage in STAGES:
         assert (SRC / stage / "jobs.py").is_file(), stage
     assert not (SRC / "pipeline_api.py").exists()
-    for cmd in cli.COMMANDS.values():  # the command line reaches a stage through its jobs module only
-        assert cmd.config is None or cmd.config.module.endswith(".jobs"), cmd.config
+    for cmd in cli.COMMANDS.values():  # a command's options come from its stage's config module
+        assert cmd.config is None or cmd.config.module.endswith(".config"), cmd.config
+        assert cmd.config is None or (SRC / cmd.config.module.split(".")[1] / "config.py").is_file(), cmd.config
     called = {n.module for n in ast.walk(ast.parse(Path(cli.__file__).read_text()))
               if isinstance(n, ast.ImportFrom) and n.module and n.module.count(".") >= 2}
-    assert all(m.endswith(".jobs") for m in called), called
+    assert all(m.endswith((".jobs", ".config")) for m in called), called  # what it runs, and what it parses
 
 
 def _configs():
@@ -153,7 +154,7 @@ def test_check_fields_names_the_field_and_the_cli_its_flag(capsys):
 
 
 def test_a_bool_field_is_a_switch_named_by_its_flag():
-    from introspect.introspection.vae import VAEConfig
+    from introspect.introspection.config import VAEConfig
 
     p = argparse.ArgumentParser()
     add_options(p, VAEConfig)

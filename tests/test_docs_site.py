@@ -29,18 +29,18 @@ def _hook(name: str):
 
 
 def test_a_new_config_field_appears_in_the_reference_without_editing_a_page(monkeypatch):
-    import introspect.env.jobs as env_jobs
+    import introspect.env.config as env_config
 
     assert "--grip-force" not in command_markdown("expert")
 
     @dataclasses.dataclass
-    class WithNewField(env_jobs.EvaluationConfig):
+    class WithNewField(env_config.EvaluationConfig):
         """EvaluationConfig and one more field, declared the way every option is."""
 
         grip_force: float = option(0.5, "how hard the gripper closes (a field only this test declares)",
                                    low=0.0, high=1.0)
 
-    monkeypatch.setattr(env_jobs, "EvaluationConfig", WithNewField)  # where cli.COMMANDS["expert"] finds it
+    monkeypatch.setattr(env_config, "EvaluationConfig", WithNewField)  # where cli.COMMANDS["expert"] finds it
     page = command_markdown("expert")
     row = next(line for line in page.splitlines() if line.startswith("| `--grip-force"))
     assert row == ("| `--grip-force GRIP_FORCE` | how hard the gripper closes (a field only this test declares) "

@@ -29,8 +29,8 @@ from introspect.experiments.sweep.plan import (
     brief_episodes,
     plan,
 )
+from introspect.introspection.config import VAEConfig
 from introspect.introspection.jobs import RecordingConfig, collect_activations, train_vae_job
-from introspect.introspection.vae import VAEConfig
 from introspect.monitor.figure import FigureEpisodes
 from introspect.monitor.jobs import SUMMARY_FILE, MonitorResult, read_monitor_output
 from introspect.monitor.predict import AUROC, Score

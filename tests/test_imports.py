@@ -4,6 +4,7 @@ function of a light module needs, or the console script's signal window. Any oth
 the package imported late to dodge a cycle, say) fails here: fix the layering instead."""
 
 import ast
+import importlib
 import subprocess
 import sys
 from pathlib import Path
@@ -26,6 +27,8 @@ ALLOWED = {
     ("introspect/introspection/sb3/recording.py", "stable_baselines3.common.vec_env"): EXTRA,
     ("introspect/tblog.py", "torch.utils.tensorboard"): EXTRA,
     ("introspect/machine.py", "torch"): HELP,
+    ("introspect/fileio.py", "torch"): HELP,
+    ("introspect/loading.py", "torch"): HELP,
     ("introspect/introspection/separation.py", "sklearn.metrics"): HEAVY,
     ("introspect/introspection/separation.py", "sklearn.model_selection"): HEAVY,
     ("introspect/introspection/separation.py", "sklearn.neighbors"): HEAVY,
@@ -73,3 +76,39 @@ def test_the_command_line_help_loads_no_stage():
             "print(heavy)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]", out
+
+
+HEAVY_MODULES = ("torch", "mujoco", "matplotlib", "sklearn", "scipy")
+
+
+def test_every_commands_help_loads_no_heavy_library():
+    """``introspect COMMAND --help`` reads only the command's config module (each stage's ``config.py``), so it
+    answers at once: no torch, MuJoCo, matplotlib, scikit-learn or SciPy is imported for any command's help."""
+    code = ("import contextlib, io, sys\n"
+            "from introspect import cli\n"
+            "for name in sorted(cli.COMMANDS):\n"
+            "    with contextlib.redirect_stdout(io.StringIO()) as out:\n"
+            "        try:\n"
+            "            cli.main([name, '--help'])\n"
+            "        except SystemExit as exc:\n"
+            "            assert exc.code == 0, (name, exc.code)\n"
+            "    assert '--help' in out.getvalue(), name\n"
+            f"print(sorted(m for m in {HEAVY_MODULES!r} if m in sys.modules))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]", out
+
+
+@pytest.mark.parametrize("package", ["introspect.introspection", "introspect.monitor"])
+def test_a_lazy_package_exports_what_it_declares(package):
+    """The stages whose public names load on first use: every name of ``__all__`` has a home, is the
+    object its home module defines, and the type checkers' eager imports name the same set."""
+    pkg = importlib.import_module(package)
+    assert set(pkg._HOME) == set(pkg.__all__)
+    for name, home in pkg._HOME.items():
+        assert getattr(pkg, name) is getattr(importlib.import_module(home), name), name
+    tree = ast.parse(Path(pkg.__file__).read_text())
+    eager = {a.asname or a.name for node in ast.walk(tree) if isinstance(node, ast.If)
+             for imp in node.body if isinstance(imp, ast.ImportFrom) for a in imp.names}
+    assert eager == set(pkg.__all__)
+    with pytest.raises(AttributeError, match="no attribute 'nothing_here'"):
+        pkg.nothing_here  # noqa: B018 -- the attribute read is what is tested

@@ -15,13 +15,13 @@ from introspect.choreographer.train import train_choreographer
 from introspect.env import BEHAVIOURS
 from introspect.errors import UsageError
 from introspect.fileio import atomic_write_json
+from introspect.introspection.config import ENCODER_POINT, VAEConfig
 from introspect.introspection.dataset import ActivationDataset, load_dataset
 from introspect.introspection.experiment1 import TsneConfig, TsneOutputs, tsne_job, tsne_outputs
 from introspect.introspection.io import VaeOutputs, vae_info, vae_outputs
 from introspect.introspection.jobs import RecordingConfig, collapse_warning, collect_activations, train_vae_job
-from introspect.introspection.recorder import ENCODER_POINT
 from introspect.introspection.records import TsneResult, VaeHealth, VaeInfo
-from introspect.introspection.vae import N_PARAMETERS, VAEConfig, load_vae
+from introspect.introspection.vae import N_PARAMETERS, load_vae
 from introspect.loading import safe_np_load, safe_torch_load
 
 

@@ -16,8 +16,8 @@ from introspect.experiments.layout import RunKey
 from introspect.experiments.sweep.execute import JobStatus, run_job
 from introspect.experiments.sweep.plan import ActivationsSpec, ChoreographerSpec, Job, VAESpec, choreographer_steps
 from introspect.experiments.sweep.schedule import run_graph
+from introspect.introspection.config import VAEConfig
 from introspect.introspection.jobs import RecordingConfig
-from introspect.introspection.vae import VAEConfig
 from introspect.rundir import RESULT_FILE
 
 

@@ -19,9 +19,9 @@ from introspect.choreographer.config import ChoreographerConfig
 from introspect.choreographer.records import Provenance
 from introspect.choreographer.train import train_choreographer
 from introspect.env.fetch_rot import NET_INPUT_DIM
+from introspect.introspection.config import VAEConfig
 from introspect.introspection.io import behaviours_used, load_vae_file
 from introspect.introspection.jobs import RecordingConfig, collect_activations, train_vae_job
-from introspect.introspection.vae import VAEConfig
 from introspect.monitor.jobs import RECORD_FILE, PredictConfig, predict_state, read_monitor_output
 from introspect.monitor.predict import (
     AUROC,

@@ -79,6 +79,7 @@ def test_the_fe_headline_section_reads_a_sweeps_experiment_2(smoke_dir, tmp_path
     assert [r.split(" | ")[0][2:] for r in rows] == list(summary["variants"])
     bbrl = summary["variants"]["bbrl"]["seed_outcomes"]
     assert f"BBRL learned in {bbrl['reached']} of {bbrl['n']} seeds" in text and "commit abc1234" in text
+    assert "lineage env" not in text  # smoke plays Gymnasium's env; a lineage sweep's line says so
 
 
 def test_a_sweep_over_two_fe_draws_clones_each_pools_them_and_reports_each(tmp_path):

@@ -25,7 +25,7 @@ from introspect.experiments.bench.result import BenchResult, SweepFailure, Sweep
 from introspect.experiments.jobs import SweepConfig
 from introspect.experiments.presets import PRESETS
 from introspect.experiments.sweep.plan import STEPS_PER_EPISODE, Job, VAESpec, plan
-from introspect.introspection.vae import VAEConfig
+from introspect.introspection.config import VAEConfig
 from introspect.machine import Load
 
 RATES = Rates(physics=1000.0, cloning=500.0, recording=800.0, training_bbrl=900.0, training_vae=600.0,

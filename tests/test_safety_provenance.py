@@ -16,7 +16,7 @@ from conftest import main, refused, snapshot
 def vae_ckpt(art, scratch, monkeypatch):
     """A VAE run killed after its first epoch: out.ckpt and out.csv, no model."""
     from introspect.introspection import jobs
-    from introspect.introspection.vae import VAEConfig
+    from introspect.introspection.config import VAEConfig
 
     real = jobs.train_vae
 
@@ -124,9 +124,9 @@ def test_tsne_refuses_data_the_vae_was_not_trained_on(art, scratch):
 
 
 def test_tsne_uses_the_vaes_split_seed(art, scratch):
+    from introspect.introspection.config import VAEConfig
     from introspect.introspection.experiment1 import TsneConfig, tsne_job
     from introspect.introspection.jobs import train_vae_job
-    from introspect.introspection.vae import VAEConfig
 
     train_vae_job(art / "data.npz", scratch / "v3.pt", VAEConfig(epochs=1, seed=3))
     r = tsne_job(art / "data.npz", scratch / "v3.pt", scratch / "t.png", TsneConfig(max_points=100))

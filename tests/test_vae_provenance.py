@@ -22,10 +22,11 @@ from introspect.choreographer.jobs import run_choreographer
 from introspect.choreographer.records import Provenance
 from introspect.errors import UsageError
 from introspect.fileio import atomic_write_json
+from introspect.introspection.config import VAEConfig
 from introspect.introspection.dataset import load_dataset
 from introspect.introspection.io import behaviours_sha256, behaviours_used, load_vae_file, vae_info, vae_info_path
 from introspect.introspection.jobs import RecordingConfig, collect_activations, train_vae_job
-from introspect.introspection.vae import VAE, VAEConfig, load_vae
+from introspect.introspection.vae import VAE, load_vae
 from introspect.loading import file_sha256, safe_torch_load
 
 

@@ -32,12 +32,12 @@ from introspect.machine import mujoco_gl_problem
 from introspect.options import ConfigError, flag_of
 
 if TYPE_CHECKING:  # the configs, for the annotations only: at run time a command imports its own stage
-    from introspect.behaviours.jobs import BehaviourEvaluationConfig, CloningConfig
-    from introspect.choreographer.jobs import ChoreographerConfig, FEDiagnosticsConfig
-    from introspect.env.jobs import EvaluationConfig
-    from introspect.experiments.jobs import BenchConfig, RenderConfig, SweepConfig
-    from introspect.introspection.jobs import RecordingConfig, TsneConfig, VAEConfig
-    from introspect.monitor.jobs import MonitorConfig, PredictConfig
+    from introspect.behaviours.config import BehaviourEvaluationConfig, CloningConfig
+    from introspect.choreographer.config import ChoreographerConfig, FEDiagnosticsConfig
+    from introspect.env.config import EvaluationConfig
+    from introspect.experiments.config import BenchConfig, RenderConfig, SweepConfig
+    from introspect.introspection.config import RecordingConfig, TsneConfig, VAEConfig
+    from introspect.monitor.config import MonitorConfig, PredictConfig
 
 
 # ---------------------------------------------------------------- commands
@@ -249,45 +249,45 @@ def cmd_predict_state(a: argparse.Namespace, config: PredictConfig) -> None:
 COMMANDS: dict[str, Command] = {
     "expert": Command(
         "run the hand-coded expert (observation noise is applied but never reaches it)",
-        ConfigRef("introspect.env.jobs", "EvaluationConfig"), json_flag, cmd_expert, resumes=False),
+        ConfigRef("introspect.env.config", "EvaluationConfig"), json_flag, cmd_expert, resumes=False),
     "train-behaviours": Command(
         "staged behaviour cloning of the reactive behaviours",
-        ConfigRef("introspect.behaviours.jobs", "CloningConfig"), _args_train_behaviours, cmd_train_behaviours),
+        ConfigRef("introspect.behaviours.config", "CloningConfig"), _args_train_behaviours, cmd_train_behaviours),
     "evaluate-behaviours": Command(
         "the learned heads drive all phases in the fixed order",
-        ConfigRef("introspect.behaviours.jobs", "BehaviourEvaluationConfig"), _args_behaviours,
+        ConfigRef("introspect.behaviours.config", "BehaviourEvaluationConfig"), _args_behaviours,
         cmd_evaluate_behaviours, resumes=False),
     "collect-activations": Command(
         "record the feature network's activations on driven episodes",
-        ConfigRef("introspect.introspection.jobs", "RecordingConfig"), _args_collect, cmd_collect),
+        ConfigRef("introspect.introspection.config", "RecordingConfig"), _args_collect, cmd_collect),
     "train-vae": Command("train the VAE on an activation dataset",
-                         ConfigRef("introspect.introspection.jobs", "VAEConfig"), _args_train_vae, cmd_train_vae),
+                         ConfigRef("introspect.introspection.config", "VAEConfig"), _args_train_vae, cmd_train_vae),
     "tsne": Command(
         "experiment 1: t-SNE of the latent and how well it separates the dataset's labels (behaviours)",
-        ConfigRef("introspect.introspection.jobs", "TsneConfig"), _args_tsne, cmd_tsne),
+        ConfigRef("introspect.introspection.config", "TsneConfig"), _args_tsne, cmd_tsne),
     "train-choreographer": Command(
         "train the LSTM actor-critic that orders the behaviours (one run)",
-        ConfigRef("introspect.choreographer.jobs", "ChoreographerConfig"), _args_train_choreographer,
+        ConfigRef("introspect.choreographer.config", "ChoreographerConfig"), _args_train_choreographer,
         cmd_train_choreographer, required=("variant",)),
     "fe-diagnostics": Command(
         "what BBRL reads from a trained feature network, and how freely a greedy actor-critic explores on it",
-        ConfigRef("introspect.choreographer.jobs", "FEDiagnosticsConfig"), _args_behaviours, cmd_fe_diagnostics,
+        ConfigRef("introspect.choreographer.config", "FEDiagnosticsConfig"), _args_behaviours, cmd_fe_diagnostics,
         resumes=False),
     "monitor": Command(
         "experiment 4: play episodes and record each step's internal state (latent, reconstruction error, KL)",
-        ConfigRef("introspect.monitor.jobs", "MonitorConfig"), _args_monitor, cmd_monitor),
+        ConfigRef("introspect.monitor.config", "MonitorConfig"), _args_monitor, cmd_monitor),
     "predict-state": Command(
         "experiment 4: predict failure, noise level and phase from monitored episodes (grouped cross-validation)",
-        ConfigRef("introspect.monitor.jobs", "PredictConfig"), _args_predict_state, cmd_predict_state),
+        ConfigRef("introspect.monitor.config", "PredictConfig"), _args_predict_state, cmd_predict_state),
     "reproduce": Command(
         "the whole pipeline, resumable: figures, numbers and report",
-        ConfigRef("introspect.experiments.jobs", "SweepConfig"), _args_reproduce, cmd_reproduce),
+        ConfigRef("introspect.experiments.config", "SweepConfig"), _args_reproduce, cmd_reproduce),
     "report": Command("rebuild summary.json and the report from finished runs", None, _args_report, cmd_report),
     "render": Command(
         "a GIF of one evaluation episode",
-        ConfigRef("introspect.experiments.jobs", "RenderConfig"), _args_render, cmd_render),
+        ConfigRef("introspect.experiments.config", "RenderConfig"), _args_render, cmd_render),
     "bench": Command("throughput against the physics bound",
-                     ConfigRef("introspect.experiments.jobs", "BenchConfig"), json_flag, cmd_bench, resumes=False),
+                     ConfigRef("introspect.experiments.config", "BenchConfig"), json_flag, cmd_bench, resumes=False),
 }
 
 

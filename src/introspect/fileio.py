@@ -23,7 +23,6 @@ from pathlib import Path
 from typing import Any, cast
 
 import numpy as np
-import torch
 
 from introspect.errors import MACHINE_ERRNOS, MachineFault, UsageError
 
@@ -162,6 +161,8 @@ def atomic_write_csv(path: str | os.PathLike[str], header: list[str], rows: Iter
 
 def torch_bytes(obj: Any) -> bytes:
     """What ``torch.save`` writes of ``obj``: the bytes :func:`atomic_torch_save` puts in its file."""
+    import torch  # the caller holds tensors, so torch is loaded already; this module stays light
+
     buf = io.BytesIO()
     torch.save(obj, buf)
     return buf.getvalue()

@@ -12,13 +12,15 @@ import warnings
 import zipfile
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
 
 from introspect.errors import MACHINE_ERRNOS, MachineFault, UsageError
 from introspect.fileio import file_kind, os_fault
+
+if TYPE_CHECKING:
+    import torch
 
 
 def file_sha256(path: str | os.PathLike[str]) -> str:
@@ -35,6 +37,8 @@ def file_sha256(path: str | os.PathLike[str]) -> str:
 def module_sha256(module: torch.nn.Module) -> str:
     """sha256 of a module's state dict (names, dtypes, shapes and bytes): which network a recording is of. The
     same for a network read from its file and for one in memory, however its file was saved."""
+    import torch  # the caller holds tensors or wants them, so torch is loaded: this module stays light
+
     h = hashlib.sha256()
     for name, t in module.state_dict().items():
         t = t.detach().cpu().contiguous()
@@ -58,6 +62,8 @@ def _readable_file(path: Path, what: str) -> None:
 
 def safe_torch_load(path: str | os.PathLike[str], what: str = "checkpoint") -> Any:
     """``torch.load(weights_only=True)``: a crafted pickle runs no code; any failure is a UsageError."""
+    import torch  # the caller holds tensors or wants them, so torch is loaded: this module stays light
+
     path = Path(path)
     _readable_file(path, what)
     try:
@@ -87,6 +93,8 @@ def load_checkpoint(path: str | os.PathLike[str], keys: Iterable[str], what: str
 def state_dict_problem(model: torch.nn.Module, state: object, finite: bool = True) -> str | None:
     """What keeps ``state`` from loading into ``model``, in one line (the first missing or unexpected
     key, a wrong shape, not a tensor, NaN/inf if ``finite``), or None if it fits."""
+    import torch  # the caller holds tensors or wants them, so torch is loaded: this module stays light
+
     if not isinstance(state, dict):
         return "is not a state dict"
     expected = model.state_dict()

@@ -6,34 +6,22 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import torch
 
-from introspect.behaviours.cloning import CloningConfig, train_behaviours
+from introspect.behaviours.cloning import train_behaviours
+from introspect.behaviours.config import BehaviourEvaluationConfig, CloningConfig
 from introspect.behaviours.driver import HeadsDriver, HeadsLanes
 from introspect.behaviours.io import load_behaviours
 from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
-from introspect.env.jobs import EvaluationConfig
-from introspect.env.lockstep import LOCKSTEP_LANES, run_lockstep
-from introspect.env.options import EnvOptions, check_behaviours_env, cross_env_option
+from introspect.env.config import LOCKSTEP_LANES
+from introspect.env.lockstep import run_lockstep
+from introspect.env.options import EnvOptions, check_behaviours_env
 from introspect.env.runner import EpisodeResult, EpisodeRunner, make_env, run_episodes, summarize
 from introspect.env.seeds import BEHAVIOUR_EVAL_STREAM, EpisodeSeed
-from introspect.options import option, seed_option
 
 __all__ = ["BehaviourEvaluationConfig", "CloningConfig", "evaluate_behaviours", "train_behaviours"]
-
-
-@dataclass
-class BehaviourEvaluationConfig(EvaluationConfig):
-    """The learned heads in the fixed order: the options of ``introspect evaluate-behaviours``."""
-
-    seed: int = seed_option(123, "evaluation seed")
-    cross_env: bool = cross_env_option()
-    sequential: bool = option(False, f"play the episodes one at a time (default: {LOCKSTEP_LANES} at a time in "
-                              "lockstep, one batched forward per step; the two may differ in the last bits, "
-                              "see docs/reproducibility.md)")
 
 
 def play_lockstep(policy: FrozenPolicy, config: BehaviourEvaluationConfig) -> list[EpisodeResult]:

@@ -13,6 +13,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from introspect.behaviours.config import APPROACH_INPUTS, FE_INITS
 from introspect.env import BEHAVIOURS
 from introspect.env.fetch_rot import NET_INPUT_DIM
 from introspect.env.options import BLOCK_YAWS, GOALS, GYMNASIUM, EnvOptions
@@ -52,16 +53,6 @@ class BehaviourHead(nn.Module):
         w = torch.cat([layer.weight for layer in layers], dim=0).detach().clone()
         b = torch.cat([layer.bias for layer in layers], dim=0).detach().clone()
         return w, b
-
-
-# How the FE's Linear weights start (protocol §4): Xavier-normal (reference, ``bbrl/models/feature_net.py``)
-# or PyTorch's default (the baseline study's older behaviours, docs/baseline/behaviours-default-init). Biases
-# and heads keep PyTorch's default.
-FE_INITS = ("xavier_normal", "pytorch")
-# What the FE reads in the approach phase (protocol §4, reference): the true observation, or one whose relative z
-# (``obs[8]``) carries the approach's +0.03 hover offset, as the reference edits it in place before the
-# network sees it. It is a property of the trained behaviours, so it travels in their state dict.
-APPROACH_INPUTS = {"true": 0.0, "hover": 0.03}
 
 
 class ReactiveNet(nn.Module):

@@ -9,5 +9,6 @@ VARIANTS = ("bbrl", "bbrl_scaled", "means_fe", "means", "means_logvar", "sample"
 INTERNAL_STATE_VARIANTS = ("means_fe", "means", "means_logvar", "sample")  # read the VAE encoder
 VAE_VARIANTS = ("bbrl_scaled", *INTERNAL_STATE_VARIANTS)  # need --vae FILE (the control: only its statistics)
 PAPER_VARIANTS = ("bbrl", *INTERNAL_STATE_VARIANTS)  # the paper's own (the control is ours)
+INITS = ("reference", "xavier_all")  # the actor-critic's initialisations (actor_critic.ActorCritic says which is which)
 PAPER_NAMES = {"bbrl": "BBRL", "bbrl_scaled": "control", "means_fe": "2A", "means": "2B", "means_logvar": "2C",
                "sample": "2D"}

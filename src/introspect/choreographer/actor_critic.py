@@ -5,11 +5,11 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from introspect.choreographer import INITS
+
 HIDDEN = 32
 N_BEHAVIOURS = 3
 
-
-INITS = ("reference", "xavier_all")
 
 
 class ActorCritic(nn.Module):

@@ -8,8 +8,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, ClassVar
 
-from introspect.choreographer import VAE_VARIANTS, VARIANTS
-from introspect.choreographer.actor_critic import INITS
+from introspect.choreographer import INITS, VAE_VARIANTS, VARIANTS
 from introspect.env.options import block_yaw_option, cross_env_option, goal_option
 from introspect.errors import UsageError
 from introspect.options import (
@@ -110,3 +109,23 @@ def read_run_config(run_dir: str | Path) -> ChoreographerConfig:
         except ConfigError as exc:  # a field of the file, not a flag: a UsageError of its own
             problem = str(exc)
     raise UsageError(f"{Path(run_dir) / CONFIG_FILE}: {problem}")
+
+
+MAX_INITS = 100_000  # one LSTM forward per initialisation, episode and decision point
+
+
+@dataclass
+class FEDiagnosticsConfig(Config):
+    episodes: int = option(40, "expert episodes whose fc2 the diagnostics read (at least two: the greedy "
+                           "variability is a spread over episodes)", low=2, high=100_000,
+                           why="every step's 128 values are kept in memory")
+    inits: int = option(300, "actor-critic initialisations of the greedy-variability metric", low=1,
+                        high=MAX_INITS, why="one LSTM forward per initialisation, episode and decision point")
+    init: str = option("reference", "actor-critic initialisation (as train-choreographer --init)", choices=INITS)
+    fixed_order_episodes: int = option(200, "episodes of the fixed-order success (0 skips it)", low=0,
+                                       high=100_000, why="an evaluation, not a training")
+    sequence_episodes: int = option(0, "episodes per fixed behaviour sequence, 27 sequences (0 skips them)",
+                                    low=0, high=10_000, why="27 sequences of that many episodes")
+    phase_commands: str = option("reference", "phase commands of the sequences (as train-choreographer)",
+                                 choices=PHASE_COMMANDS)
+    seed: int = seed_option(123, "seed of the diagnostic episodes and of the initialisations")

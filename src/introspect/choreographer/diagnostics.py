@@ -30,40 +30,19 @@ import torch
 from introspect.behaviours.io import load_behaviours
 from introspect.behaviours.jobs import BehaviourEvaluationConfig, evaluate_behaviours
 from introspect.behaviours.networks import FrozenPolicy, ReactiveNet
-from introspect.choreographer.actor_critic import INITS, ActorCritic
-from introspect.choreographer.config import PHASE_COMMANDS
+from introspect.choreographer.actor_critic import ActorCritic
+from introspect.choreographer.config import FEDiagnosticsConfig
 from introspect.choreographer.readouts import FeatureReadout
 from introspect.choreographer.train import ChoreographerDriver
 from introspect.env import BEHAVIOURS
 from introspect.env.expert import ExpertDriver
 from introspect.env.runner import EpisodeRunner, make_env
 from introspect.env.seeds import FE_DIAGNOSTICS_STREAM, FE_SEQUENCE_STREAM, EpisodeSeed
-from introspect.options import Config, option, seed_option
 from introspect.records import JSONRecord
 
 __all__ = ["FEDiagnostics", "FEDiagnosticsConfig", "fe_diagnostics", "greedy_variability"]
 
 READOUTS = ("raw", "centred", "standardised")  # the inputs whose greedy variability is measured
-MAX_INITS = 100_000  # one LSTM forward per initialisation, episode and decision point
-
-
-@dataclass
-class FEDiagnosticsConfig(Config):
-    episodes: int = option(40, "expert episodes whose fc2 the diagnostics read (at least two: the greedy "
-                           "variability is a spread over episodes)", low=2, high=100_000,
-                           why="every step's 128 values are kept in memory")
-    inits: int = option(300, "actor-critic initialisations of the greedy-variability metric", low=1,
-                        high=MAX_INITS, why="one LSTM forward per initialisation, episode and decision point")
-    init: str = option("reference", "actor-critic initialisation (as train-choreographer --init)", choices=INITS)
-    fixed_order_episodes: int = option(200, "episodes of the fixed-order success (0 skips it)", low=0,
-                                       high=100_000, why="an evaluation, not a training")
-    sequence_episodes: int = option(0, "episodes per fixed behaviour sequence, 27 sequences (0 skips them)",
-                                    low=0, high=10_000, why="27 sequences of that many episodes")
-    phase_commands: str = option("reference", "phase commands of the sequences (as train-choreographer)",
-                                 choices=PHASE_COMMANDS)
-    seed: int = seed_option(123, "seed of the diagnostic episodes and of the initialisations")
-
-
 @dataclass(frozen=True)
 class FEDiagnostics(JSONRecord):
     """One FE's diagnostics (``introspect fe-diagnostics --json``). Contrasts are mean |difference| per

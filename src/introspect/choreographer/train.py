@@ -39,8 +39,9 @@ from introspect.choreographer.records import (
 )
 from introspect.choreographer.reward import outcome_reward, phase_reward
 from introspect.env import BEHAVIOURS
+from introspect.env.config import LOCKSTEP_LANES
 from introspect.env.fetch_rot import FetchPickAndPlaceRotEnv
-from introspect.env.lockstep import LOCKSTEP_LANES, run_lockstep
+from introspect.env.lockstep import run_lockstep
 from introspect.env.options import EnvOptions
 from introspect.env.runner import (
     GRASP,

@@ -14,10 +14,6 @@ import numpy as np
 from introspect.env.runner import CommandRequest, Decision, Driver, EpisodeResult, EpisodeRunner, Play, Request
 from introspect.env.seeds import EpisodeSeed
 
-# Lanes of a lockstep evaluation (run_lockstep): the episodes batched in one forward. Part of what a run
-# computes (the batch size can move a matmul's last bits); beyond ~25 the batch saves no more overhead.
-LOCKSTEP_LANES = 25
-
 
 class LockstepDriver(Protocol):
     """Drives many episodes at once (:func:`run_lockstep`): one call answers every episode that waits

@@ -8,10 +8,8 @@ from typing import Any
 from introspect.choreographer import VARIANTS
 from introspect.env.options import GYMNASIUM, EnvOptions, block_yaw_option, goal_option
 from introspect.errors import UsageError
-from introspect.introspection.experiment1 import MAX_POINTS
-from introspect.introspection.jobs import MAX_RECORDED_EPISODES, RECORDING_DRIVERS
-from introspect.introspection.vae import MAX_EPOCHS
-from introspect.monitor.jobs import MAX_MONITOR_EPISODES, PredictConfig
+from introspect.introspection.config import MAX_EPOCHS, MAX_POINTS, MAX_RECORDED_EPISODES, RECORDING_DRIVERS
+from introspect.monitor.config import MAX_MONITOR_EPISODES, PredictConfig
 from introspect.options import Config, ConfigError, FieldName, config_from_json, episodes_option, option
 from introspect.protocol import (
     CLONING_EPISODES,

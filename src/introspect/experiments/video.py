@@ -11,7 +11,6 @@ import gc
 import io
 import sys
 import warnings
-from dataclasses import dataclass
 from pathlib import Path
 
 import gymnasium as gym
@@ -29,19 +28,10 @@ from introspect.env.options import EnvOptions, check_behaviours_env
 from introspect.env.runner import BEHAVIOURS, HOLD, PHASES, EpisodeRunner, StepRecord, make_env
 from introspect.env.seeds import EVAL_SEED, EVAL_STREAM, EpisodeSeed
 from introspect.errors import UsageError
+from introspect.experiments.config import RenderConfig
 from introspect.fileio import atomic_write_bytes, claim_outputs, protect_inputs
 from introspect.machine import renderer_missing
-from introspect.options import Config, option
 from introspect.rundir import CONFIG_FILE, MODEL_FILE
-
-
-@dataclass
-class RenderConfig(Config):
-    """Which episode to render: the options of ``introspect render``, one field each."""
-
-    episode: int = option(0, "which evaluation episode", low=0, high=2**31 - 1, why="an episode index")
-    size: tuple[int, int] = option((320, 240), "frame width and height in pixels", low=16, high=4096, cli=False)
-
 
 
 def render_episode(out: str | Path, run_dir: str | Path | None = None, behaviours: str | Path | None = None,

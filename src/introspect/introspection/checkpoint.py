@@ -16,7 +16,8 @@ from introspect.loading import state_dict_problem
 from introspect.options import flag_of
 
 if TYPE_CHECKING:
-    from introspect.introspection.vae import VAE, VAEConfig
+    from introspect.introspection.config import VAEConfig
+    from introspect.introspection.vae import VAE
 
 CKPT_KEYS = ("model", "optimizer", "epoch", "best_state", "best_val_loss", "history", "rng_state", "config")
 HISTORY_KEYS = tuple(f.name for f in fields(EpochLog))  # a history row's keys: the record's fields

@@ -21,7 +21,7 @@ from introspect.env.runner import Driver, EpisodeResult
 from introspect.env.seeds import EpisodeSeed
 from introspect.errors import UsageError
 from introspect.fileio import claim_outputs
-from introspect.introspection.recorder import ENCODER_POINT
+from introspect.introspection.config import ENCODER_POINT
 from introspect.loading import safe_np_load
 
 

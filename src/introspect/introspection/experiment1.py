@@ -15,6 +15,7 @@ from introspect.fileio import (
     claim_outputs,
     protect_inputs,
 )
+from introspect.introspection.config import MIN_TSNE_POINTS, VAE_DEFAULTS, TsneConfig
 from introspect.introspection.dataset import ActivationDataset, load_dataset
 from introspect.introspection.health import vae_health
 from introspect.introspection.io import (
@@ -28,16 +29,12 @@ from introspect.introspection.io import (
 )
 from introspect.introspection.records import TsneResult, VaeInfo
 from introspect.introspection.separation import latent_means, plot_tsne, separation_scores, tsne_2d
-from introspect.introspection.vae import VAEConfig
 from introspect.introspection.vae_training import split_by_episode
 from introspect.loading import file_sha256, read_json
-from introspect.options import MAX_SEED, Config, option, seed_option
-
-VAE_DEFAULTS = VAEConfig()  # the split of a VAE whose info file does not say: the config's defaults
+from introspect.options import MAX_SEED
 
 TSNE_RESULT_KEYS = ("latent", "raw_activations")  # what marks a .json as an earlier t-SNE result
-MIN_TSNE_POINTS = 10  # t-SNE (its perplexity must stay below the number of points) and 5-NN scores need a few
-MAX_POINTS = 1_000_000
+
 
 
 @dataclass(frozen=True)
@@ -95,19 +92,6 @@ def _check_pair(info: VaeInfo | None, data: ActivationDataset, data_path: Path, 
     if isinstance(info.data_sha256, str) and info.data_sha256 != file_sha256(data_path):
         raise UsageError(f"activation dataset {data_path} is not the one VAE {vae_path} was trained on "
                          f"({info.data or 'another file'}): its sha256 differs")
-
-
-@dataclass
-class TsneConfig(Config):
-    """Experiment 1's t-SNE: the options of ``introspect tsne``, one field each."""
-
-    seed: int | None = seed_option(None, "the VAE's --seed (its validation split; default: read from the VAE's "
-                                   ".json, else 0)")
-    max_points: int = option(3000, f"points embedded by t-SNE (at least {MIN_TSNE_POINTS})", low=MIN_TSNE_POINTS,
-                             high=MAX_POINTS, why="t-SNE is quadratic in memory")
-    val_fraction: float | None = option(None, "the VAE's validation fraction (default: from its .json, else "
-                                        f"{VAE_DEFAULTS.val_fraction})", cli=False)
-
 
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"

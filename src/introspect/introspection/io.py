@@ -12,7 +12,7 @@ import torch
 from introspect.behaviours.io import behaviours_file
 from introspect.behaviours.networks import ReactiveNet
 from introspect.errors import UsageError
-from introspect.introspection.recorder import ENCODER_POINT
+from introspect.introspection.config import ENCODER_POINT
 from introspect.introspection.records import VaeInfo
 from introspect.introspection.vae import INPUT_DIM, SCALER_KEYS, VAE, load_vae
 from introspect.loading import check_state_dict, file_sha256, module_sha256, read_json_dict, safe_torch_load

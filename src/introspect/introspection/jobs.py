@@ -10,7 +10,7 @@ import hashlib
 import json
 import math
 import sys
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any, cast
 
@@ -37,42 +37,23 @@ from introspect.fileio import (
     torch_bytes,
 )
 from introspect.introspection.checkpoint import CKPT_KEYS, CheckpointError
+from introspect.introspection.config import Point, RecordingConfig, TsneConfig, VAEConfig
 from introspect.introspection.dataset import ActivationDataset, RecordingDriver, claim_dataset_output, load_dataset
-from introspect.introspection.experiment1 import TsneConfig, tsne_job
+from introspect.introspection.experiment1 import tsne_job
 from introspect.introspection.health import reconstructs_worse_than_mean, vae_health
 from introspect.introspection.io import (
     VaeOutputs,
     behaviours_sha256,
     vae_outputs,
 )
-from introspect.introspection.recorder import ENCODER_POINT, POINTS, ActivationRecorder, Point
+from introspect.introspection.recorder import ActivationRecorder
 from introspect.introspection.records import EpochLog, RecordingResult, VaeHealth, VaeInfo, VaeTrainingResult
-from introspect.introspection.vae import VAEConfig, load_vae
+from introspect.introspection.vae import load_vae
 from introspect.introspection.vae_training import split_by_episode, train_vae
 from introspect.loading import file_sha256, load_checkpoint
 from introspect.locks import artifact_lock
-from introspect.options import Config, episodes_option, noise_option, option, seed_option
-from introspect.protocol import RECORDED_EPISODES
 
 __all__ = ["RecordingConfig", "TsneConfig", "VAEConfig", "collect_activations", "train_vae_job", "tsne_job"]
-
-RECORDING_DRIVERS = ("behaviours", "expert")  # who drives the recorded episodes
-MAX_RECORDED_EPISODES = 1_000_000  # activations are kept in memory: ~40 kB per episode (40 GB here)
-
-
-@dataclass
-class RecordingConfig(Config):
-    """The recorded episodes: the options of ``introspect collect-activations``, one field each."""
-
-    episodes: int = episodes_option(RECORDED_EPISODES, "recorded episodes (the paper's 2000)",
-                                    high=MAX_RECORDED_EPISODES, why="activations are kept in memory, ~40 kB an episode")
-    noise: float = noise_option("observation noise level in [0, 1]")
-    seed: int = seed_option(0, "run seed")
-    point: str = option(ENCODER_POINT, "record after the ELU (what the encoder reads) or before it", choices=POINTS)
-    driver: str = option("behaviours", "who drives the recorded episodes: the learned heads in the fixed order, "
-                         "sampled (the reference's code) or the expert (the paper's text)", choices=RECORDING_DRIVERS,
-                         label="recording driver")
-
 
 def collect_activations(behaviours: ReactiveNet | str | Path | None, out: str | Path,
                         config: RecordingConfig, progress: bool = False) -> RecordingResult:

@@ -9,18 +9,12 @@ same point it was recorded at.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Literal
 
 import torch
 from torch import nn
 from torch.utils.hooks import RemovableHandle
 
-Point = Literal["pre", "post"]
-# after the layer's activation function (what the encoder reads) or before it
-POINTS: tuple[Point, ...] = ("post", "pre")
-# where the encoder's inputs are recorded (what the readouts feed it): a recording's default, and the point
-# of a recording or a VAE whose record predates the choice
-ENCODER_POINT: Point = POINTS[0]
+from introspect.introspection.config import POINTS, Point
 
 # Modules that count as "the activation that follows a layer" when looking one up in the
 # parent. Softmax and friends are left out: they are output heads, not hidden nonlinearities.

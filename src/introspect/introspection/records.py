@@ -23,7 +23,7 @@ from typing import Any
 
 from introspect.env.options import GYMNASIUM, EnvOptions
 from introspect.errors import UsageError
-from introspect.introspection.recorder import ENCODER_POINT
+from introspect.introspection.config import ENCODER_POINT
 from introspect.records import REST, JSONRecord, optional_field
 
 

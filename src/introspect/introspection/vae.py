@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -13,49 +12,9 @@ import torch.nn.functional as F
 from torch import nn
 
 from introspect.behaviours.networks import ACTIVATION_DIM
+from introspect.introspection.config import KL_REDUCTIONS
 from introspect.loading import state_dict_problem
-from introspect.options import Config, flag_of, lr_option, option, seed_option
-from introspect.protocol import LATENT, VAE_EPOCHS
-
-KL_REDUCTIONS = ("sum", "mean", "batchmean")
-MAX_EPOCHS = 1_000_000
-# Config fields a resumed run may change. A checkpoint at epoch k continues to any --epochs >= k exactly as a
-# fresh run of that many epochs goes (nothing before the last epoch depends on the count: no schedule, the
-# best epoch is a running minimum), so more epochs continue the same run.
-RESUMABLE_FIELDS = ("epochs",)
-
-
-@dataclass
-class VAEConfig(Config):
-    """How the VAE trains: the options of ``introspect train-vae``, one field each."""
-
-    lr: float = lr_option(1e-3, "Adam learning rate (paper)")
-    batch_size: int = option(128, "minibatch size (paper)", low=1, high=10**7)
-    epochs: int = option(VAE_EPOCHS, "passes over the training split (paper)", low=1, high=MAX_EPOCHS,
-                         why="far beyond any useful VAE training")
-    val_fraction: float = option(0.2, "share of *episodes* held out for validation (paper: 80/20)", low=0.01,
-                                 high=0.99)
-    seed: int = seed_option(0, "seed of init (torch.manual_seed), episode split, shuffling and sampling")
-    latent: int = option(LATENT, f"latent size (paper); the architecture check expects {LATENT}", low=1,
-                         high=10**4, why="a latent this wide summarises nothing", cli=False)
-    kl_reduction: str = option("sum", "sum: MSE and KL summed per row, batch-averaged (the reference's ELBO)",
-                               choices=KL_REDUCTIONS)
-    standardize: bool = option(True, "train on raw activations (an ablation: the posterior collapses, 0 active "
-                               "units)", flag="--no-standardize")
-    std_floor: float = option(0.1, "a dim's std is at least this fraction of the median std (dead units stay "
-                              "tame)", low=1e-3, high=10.0, why="a floor above the median std would flatten every "
-                              "dimension's scale")
-    max_grad_norm: float = option(500.0, "gradient-norm clip of each step (not the paper's): ten times a healthy "
-                                  "step's norm, it only stops a rare exploding step", above=0.0)
-
-    def resume_mismatch(self, saved: Mapping[str, Any]) -> list[str]:
-        """The fields this run differs in from the config a checkpoint was started with (``saved``, as
-        ``asdict``), each as ``--flag (saved A, now B)``: every field but :data:`RESUMABLE_FIELDS`; one the
-        checkpoint does not record (it predates the field) is not compared."""
-        return [f"{flag_of(VAEConfig, f.name)} (saved {saved[f.name]!r}, now {getattr(self, f.name)!r})"
-                for f in fields(self) if f.name not in RESUMABLE_FIELDS and f.name in saved
-                and saved[f.name] != getattr(self, f.name)]
-
+from introspect.protocol import LATENT
 
 INPUT_DIM = ACTIVATION_DIM  # the activation vector: FE fc1 (128) ⊕ fc2 (128), post-ELU
 N_PARAMETERS = 327_812  # total parameters of the paper's architecture

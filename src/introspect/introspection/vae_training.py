@@ -14,8 +14,9 @@ import torch
 from tqdm import tqdm
 
 from introspect.introspection.checkpoint import CheckpointError, checkpoint_problem
+from introspect.introspection.config import VAEConfig
 from introspect.introspection.records import EpochLog
-from introspect.introspection.vae import INPUT_DIM, VAE, VAEConfig, input_statistics, vae_loss
+from introspect.introspection.vae import INPUT_DIM, VAE, input_statistics, vae_loss
 
 
 def split_by_episode(

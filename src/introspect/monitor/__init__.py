@@ -2,9 +2,38 @@
 going wrong, or that its senses are noisy? Episodes are played with every step's internal state recorded
 (:mod:`.play`), the VAE's reading of any network's activations is one function
 (:func:`.trace.internal_state_trace`), and one classifier, cross-validated by episode, predicts the
-outcome, the noise level and the phase (:mod:`.predict`, :mod:`.tasks`)."""
+outcome, the noise level and the phase (:mod:`.predict`, :mod:`.tasks`).
 
-from introspect.monitor.records import InternalStateTrace, MonitorProvenance, MonitorRecord
-from introspect.monitor.trace import internal_state_trace
+The stage's public names load on first use (PEP 562), as the introspection stage's do: importing its
+configs (:mod:`.config`) does not load torch through this package.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # the same names, eagerly, for type checkers and editors
+    from introspect.monitor.records import InternalStateTrace, MonitorProvenance, MonitorRecord
+    from introspect.monitor.trace import internal_state_trace
+
+_HOME = {  # public name -> the module that defines it
+    "InternalStateTrace": "introspect.monitor.records",
+    "MonitorProvenance": "introspect.monitor.records",
+    "MonitorRecord": "introspect.monitor.records",
+    "internal_state_trace": "introspect.monitor.trace",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _HOME:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(_HOME[name]), name)
+    globals()[name] = value  # once: later reads are plain attribute reads
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)
 
 __all__ = ["InternalStateTrace", "MonitorProvenance", "MonitorRecord", "internal_state_trace"]

@@ -26,6 +26,7 @@ from introspect.fileio import atomic_write_json, atomic_write_text, check_target
 from introspect.introspection.io import BehavioursUsed, behaviours_used, load_vae_file, vae_info, vae_info_path
 from introspect.introspection.vae import VAE
 from introspect.loading import file_sha256
+from introspect.monitor.config import TASKS, MonitorConfig, PredictConfig
 from introspect.monitor.figure import FigureEpisodes, plot_traces
 from introspect.monitor.play import play_monitored
 from introspect.monitor.predict import INTERVAL, MAX_ITER
@@ -35,7 +36,6 @@ from introspect.monitor.tasks import (
     FAILURE,
     NOISE,
     PHASE,
-    TASKS,
     Pool,
     StateTables,
     TaskTable,
@@ -46,23 +46,11 @@ from introspect.monitor.tasks import (
     pools,
 )
 from introspect.monitor.trace import internal_state_trace
-from introspect.options import Config, episodes_option, noise_option, option, seed_option
 from introspect.records import JSONRecord
 from introspect.rundir import CONFIG_FILE, MODEL_FILE
 
 RECORD_FILE, SUMMARY_FILE, FIGURE_FILE = "monitor.npz", "monitor.json", "monitor.png"
 TABLES_JSON, TABLES_MD = "tables.json", "tables.md"
-MAX_MONITOR_EPISODES = 100_000  # the record is kept in memory: ~50 kB an episode
-
-
-@dataclass
-class MonitorConfig(Config):
-    """The monitored episodes: the options of ``introspect monitor``, one field each."""
-
-    episodes: int = episodes_option(200, "monitored episodes", high=MAX_MONITOR_EPISODES,
-                                    why="the record is kept in memory, ~50 kB an episode")
-    noise: float = noise_option("observation noise level on the network input, in [0, 1]")
-    seed: int = seed_option(0, "seed of the episodes (their positions, noise and sampling)")
 
 
 @dataclass(frozen=True)
@@ -156,18 +144,6 @@ def monitor(out: str | Path, vae: str | Path, config: MonitorConfig, behaviours:
 def _timeouts(record: MonitorRecord) -> dict[str, int]:
     """Episodes whose step limit came in each driven phase."""
     return {b: int((record.timeout_phase == k).sum()) for k, b in enumerate(BEHAVIOURS)}
-
-
-@dataclass
-class PredictConfig(Config):
-    """The prediction tables: the options of ``introspect predict-state``, one field each."""
-
-    folds: int = option(5, "cross-validation folds, grouped by episode", low=2, high=50,
-                        why="each fold's test set would hold a few episodes")
-    seed: int = seed_option(0, "seed of the folds and of the classifier (random_state)")
-    permuted: bool = option(True, "skip the control on labels permuted across episodes (halves the time)",
-                            flag="--no-permuted")
-    task: str = option("all", "which tables", choices=("all", *TASKS))
 
 
 def read_monitor_output(path: str | Path) -> MonitorRecord:

@@ -11,12 +11,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from introspect.env import BEHAVIOURS
+from introspect.monitor.config import FAILURE, NOISE, PHASE
 from introspect.monitor.predict import AUROC, BALANCED_ACCURACY, Score, cross_validated, detector
 from introspect.monitor.records import MonitorProvenance, MonitorRecord
 from introspect.records import JSONRecord
-
-FAILURE, NOISE, PHASE = "failure", "noise", "phase"
-TASKS = (FAILURE, NOISE, PHASE)
 
 
 def _obs(r: MonitorRecord) -> np.ndarray:

@@ -26,7 +26,7 @@ import tempfile
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -41,8 +41,8 @@ from introspect.choreographer import PAPER_VARIANTS, VAE_VARIANTS
 from introspect.choreographer.config import ChoreographerConfig
 from introspect.choreographer.records import Provenance
 from introspect.choreographer.train import ChoreographerDriver, a2c_update, evaluate, make_learner, train_choreographer
+from introspect.env.config import LOCKSTEP_LANES
 from introspect.env.expert import ExpertDriver
-from introspect.env.lockstep import LOCKSTEP_LANES
 from introspect.env.runner import EPISODE_STEPS, EpisodeRunner, make_env
 from introspect.env.seeds import BENCH_STREAM, BENCH_TRAINING_STREAM, EpisodeSeed
 from introspect.errors import UsageError
@@ -57,20 +57,12 @@ from introspect.experiments.bench.result import (
     TwoProcesses,
     WholeProcess,
 )
+from introspect.experiments.config import BenchConfig
 from introspect.experiments.presets import PRESETS
 from introspect.experiments.sweep.cost import PhysicsMeter
 from introspect.experiments.sweep.engine import SweepConfig, reproduce
 from introspect.introspection.jobs import RecordingConfig, collect_activations
 from introspect.introspection.vae import VAE
-from introspect.options import (
-    EPISODES_WHY,
-    MAX_EPISODES,
-    MAX_WORKERS,
-    WORKERS_WHY,
-    Config,
-    episodes_option,
-    option,
-)
 from introspect.rundir import EVAL_CSV, TRAIN_CSV
 
 
@@ -242,19 +234,6 @@ def _sweep(preset: str, workers: int) -> SweepMeasure | SweepFailure:
                         cost.busy_core_seconds if cost else None, cost.efficiency if cost else None,
                         cost.physics_ratio if cost else None,
                         {k: b.share for k, b in cost.by_kind.items()} if cost else {}, tuple(r.failed))
-
-
-@dataclass
-class BenchConfig(Config):
-    """What the bench measures: the options of ``introspect bench``, one field each."""
-
-    episodes: int = episodes_option(40, "episodes per measurement")
-    process_episodes: int = option(400, "training episodes of the whole-process measurement (0 skips it)", low=0,
-                                   high=MAX_EPISODES, why=EPISODES_WHY)
-    sweep: bool = option(True, "skip the sweep measurement", flag="--no-sweep")
-    sweep_preset: str = option("smoke", "preset of the sweep measurement: a whole reproduce, its efficiency and "
-                               "physics ratio", choices=tuple(PRESETS))
-    sweep_workers: int = option(2, "workers of the sweep measurement", low=1, high=MAX_WORKERS, why=WORKERS_WHY)
 
 
 def run_bench(config: BenchConfig) -> BenchResult:

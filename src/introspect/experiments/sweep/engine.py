@@ -23,14 +23,14 @@ from typing import Any, Generic, Protocol, TypeVar
 
 from introspect import signals
 from introspect.choreographer.config import ChoreographerConfig
-from introspect.env.options import BLOCK_YAWS, GOALS
 from introspect.errors import MachineFault, UsageError
+from introspect.experiments.config import SweepConfig
 from introspect.experiments.layout import RUNS_GLOB, RunKey, SweepLayout
-from introspect.experiments.presets import MAX_SEEDS, PRESETS, Preset, preset_from_dict, with_earlier_values
+from introspect.experiments.presets import Preset, with_earlier_values
 from introspect.experiments.sweep.cost import SweepLog
 from introspect.experiments.sweep.execute import Fault, JobReturn
 from introspect.experiments.sweep.failures import FailedJob
-from introspect.experiments.sweep.launchers import BACKENDS, make_launcher
+from introspect.experiments.sweep.launchers import make_launcher
 from introspect.experiments.sweep.plan import (
     ChoreographerSpec,
     Job,
@@ -46,49 +46,8 @@ from introspect.fileio import atomic_write_json, check_writable_dir, os_fault
 from introspect.loading import read_json, read_json_dict
 from introspect.locks import DirectoryLock
 from introspect.monitor.tasks import StateTables
-from introspect.options import MAX_WORKERS, WORKERS_WHY, Config, episodes_option, flag_of, option
+from introspect.options import flag_of
 from introspect.rundir import CONFIG_FILE, MACHINE_KEY, MODEL_FILE, RESULT_FILE
-
-
-@dataclass
-class SweepConfig(Config):
-    """A sweep: the options of ``introspect reproduce``, one field each (``overrides``: any other preset
-    field, from Python only)."""
-
-    preset: str = option("quick", "sizes of every stage", choices=tuple(PRESETS))
-    preset_file: str | None = option(None, "a preset of your own, as JSON: the fields of a sweep folder's "
-                                     "preset.json, each checked (instead of --preset)")
-    workers: int | None = option(None, "parallel runs (default: number of cores)", low=1, high=MAX_WORKERS,
-                                 why=WORKERS_WHY)
-    backend: str = option("local", "local process pool or a Ray cluster", choices=BACKENDS)
-    ray_address: str | None = option(None, "address of a running Ray cluster (default: start one here)")
-    seeds: int | None = option(None, "override: experiment-2 seeds", low=1, high=MAX_SEEDS,
-                               why="one run per seed and variant")
-    episodes: int | None = episodes_option(None, "override: choreographer training episodes")
-    eval_episodes: int | None = episodes_option(None, "override: episodes per evaluation")
-    goal: str | None = option(None, "override: the environment's goals (default: the preset's)", choices=GOALS)
-    block_yaw: str | None = option(None, "override: the block's initial yaw (default: the preset's)",
-                                   choices=BLOCK_YAWS)
-    overrides: dict[str, Any] = option(None, "any other preset field: {name: value}", cli=False, default_factory=dict)
-    plan: bool = option(False, "print the job graph, the expected env steps per kind of job and a projected wall "
-                        "time on --workers (a few seconds of calibration); runs nothing, writes nothing")
-    rates: str | None = option(None, "with --plan: this machine's rates from an `introspect bench --json` output "
-                               "instead of calibrating")
-
-    def validate(self) -> None:
-        """ConfigError naming the first field out of its bounds; then the preset with its overrides, checked as
-        ``reproduce`` checks it (a UsageError naming an unknown or out-of-bounds override: here, not later)."""
-        super().validate()
-        if self.preset_file is None:  # a preset file is read, and checked, by settings() when the sweep starts
-            self.settings()
-
-    def settings(self) -> Preset:
-        """The preset with this sweep's overrides (validated)."""
-        base = preset_from_dict(read_json(self.preset_file, "preset file"), self.preset_file) if self.preset_file \
-            else PRESETS[self.preset]
-        return base.with_overrides(
-            **{"exp2_seeds": self.seeds, "episodes": self.episodes, "eval_episodes": self.eval_episodes,
-               "goal": self.goal, "block_yaw": self.block_yaw, **self.overrides})
 
 
 # ----------------------------------------------------------------------------- is this folder the preset's?

@@ -27,12 +27,10 @@ from introspect.env.runner import EPISODE_STEPS
 from introspect.experiments import layout
 from introspect.experiments.layout import GroupKey, RunKey
 from introspect.experiments.presets import Preset
-from introspect.introspection.experiment1 import TsneConfig
+from introspect.introspection.config import RecordingConfig, TsneConfig, VAEConfig
 from introspect.introspection.io import vae_info_path
-from introspect.introspection.jobs import RecordingConfig
-from introspect.introspection.vae import VAEConfig
+from introspect.monitor.config import FAILURE, NOISE, PHASE
 from introspect.monitor.jobs import RECORD_FILE, SUMMARY_FILE, TABLES_JSON, MonitorConfig, PredictConfig
-from introspect.monitor.tasks import FAILURE, NOISE, PHASE
 from introspect.rundir import CONFIG_FILE, MODEL_FILE, RESULT_FILE
 
 # ----------------------------------------------------------------------------- cost model

@@ -10,8 +10,9 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from introspect.introspection.config import Point
 from introspect.introspection.io import recording_problem
-from introspect.introspection.recorder import ActivationRecorder, Point
+from introspect.introspection.recorder import ActivationRecorder
 from introspect.introspection.records import VaeInfo
 from introspect.introspection.sb3.recording import SB3_SOURCE, layer_names, module_sha256, policy_of, recording_meta
 from introspect.introspection.vae import VAE

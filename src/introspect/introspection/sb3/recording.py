@@ -18,7 +18,8 @@ from torch import nn
 
 from introspect.errors import UsageError
 from introspect.fileio import atomic_savez
-from introspect.introspection.recorder import POINTS, ActivationRecorder, Point
+from introspect.introspection.config import POINTS, Point
+from introspect.introspection.recorder import ActivationRecorder
 from introspect.introspection.records import VaeInfo
 from introspect.loading import module_sha256
 

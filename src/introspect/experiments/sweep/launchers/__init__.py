@@ -7,12 +7,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Protocol
 
+from introspect.experiments.config import BACKENDS
 from introspect.experiments.sweep.execute import JobReturn
 from introspect.experiments.sweep.launchers.local import LocalLauncher
 from introspect.experiments.sweep.launchers.ray import RayLauncher
 from introspect.experiments.sweep.plan import Job
 
-BACKENDS = ("local", "ray")
 __all__ = ["BACKENDS", "Launcher", "LocalLauncher", "RayLauncher", "make_launcher"]
 
 
