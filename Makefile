@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q torch==2.13.0
 	$(PY) -m pip install -q -e '.[test]'
 	touch $(STAMP)
-	@$(PY) -c "from importlib.metadata import version as v; print(f'installed $(VENV): introspect {v(\"introspect\")}, torch {v(\"torch\")}, mujoco {v(\"mujoco\")}, and the test extra (pytest, Ray, TensorBoard, Stable-Baselines3). Next: make reproduce, or $(VENV)/bin/introspect reproduce --preset smoke --out runs/smoke')"
+	@$(PY) -c "from importlib.metadata import version as v; print(f'installed $(VENV): introspect {v(\"introspect\")}, torch {v(\"torch\")}, mujoco {v(\"mujoco\")}, and the test extra (pytest, Ray, TensorBoard, Stable-Baselines3, rliable). Next: make reproduce, or $(VENV)/bin/introspect reproduce --preset smoke --out runs/smoke')"
 
 install: $(STAMP)
 

@@ -114,8 +114,8 @@ def test_every_metric_is_deterministic():
 
 
 def test_point_estimates_equal_rliables_on_random_data():
-    """rliable's metrics (one task: a runs x 1 matrix); skipped where rliable is not installed (it is not a
-    dependency). Its median is the median over tasks of each task's mean, so with one task it is the mean."""
+    """rliable's metrics (one task: a runs x 1 matrix; rliable is in the test extra, not a dependency). Its
+    median is the median over tasks of each task's mean, so with one task it is the mean."""
     metrics = pytest.importorskip("rliable.metrics")
     rng = np.random.default_rng(7)
     for _ in range(20):
@@ -125,3 +125,31 @@ def test_point_estimates_equal_rliables_on_random_data():
         assert agg.aggregates(x).mean.value == pytest.approx(metrics.aggregate_mean(x[:, None]))
         assert agg.probability_of_improvement(x, y).value == pytest.approx(
             metrics.probability_of_improvement(x[:, None], y[:, None]))
+
+
+INTERVAL_TOLERANCE = 0.04  # two percentile bootstraps of 4 000 resamples each differ by their Monte Carlo error
+
+
+def test_intervals_agree_with_rliables_within_the_tolerance():
+    """The same 95 % percentile intervals as rliable's ``get_interval_estimates`` (its stratified bootstrap: one
+    task, so a bootstrap over runs), on random scores in [0, 1]: each end within INTERVAL_TOLERANCE."""
+    metrics = pytest.importorskip("rliable.metrics")
+    library = pytest.importorskip("rliable.library")
+    rng = np.random.default_rng(11)
+    named = {"iqm": metrics.aggregate_iqm, "mean": metrics.aggregate_mean,
+             "optimality_gap": lambda s: metrics.aggregate_optimality_gap(s, 1.0)}
+    for _ in range(3):
+        x, y = rng.uniform(0, 1, rng.integers(10, 25)), rng.uniform(0, 1, rng.integers(10, 25))
+        ours = agg.aggregates(x, n_resamples=4000)
+        _, theirs = library.get_interval_estimates({"x": x[:, None]},
+                                                   lambda s: np.array([f(s) for f in named.values()]), reps=4000,
+                                                   random_state=np.random.RandomState(0))
+        for k, name in enumerate(named):
+            low, high = getattr(ours, name).ci
+            assert low == pytest.approx(theirs["x"][0][k], abs=INTERVAL_TOLERANCE), name
+            assert high == pytest.approx(theirs["x"][1][k], abs=INTERVAL_TOLERANCE), name
+        mine = agg.probability_of_improvement(x, y, n_resamples=4000)
+        _, poi = library.get_interval_estimates({"xy": (x[:, None], y[:, None])}, metrics.probability_of_improvement,
+                                                reps=4000, random_state=np.random.RandomState(0))
+        assert mine.ci[0] == pytest.approx(poi["xy"][0][0], abs=INTERVAL_TOLERANCE)
+        assert mine.ci[1] == pytest.approx(poi["xy"][1][0], abs=INTERVAL_TOLERANCE)
