@@ -29,11 +29,12 @@ extra_css:
 
 # Build-time hooks (not pages): the CLI reference, rendered from the command line's own parsers; links
 # to repository files outside docs/ (they work on the repository) written as the files' paths; the
-# docstrings' Sphinx roles (:func:`x`) written as plain code.
+# docstrings' Sphinx roles (:func:`x`) written as plain code; every page checked for rendering faults.
 hooks:
   - docs/hooks/cli_reference.py
   - docs/hooks/repo_links.py
   - docs/hooks/docstring_roles.py
+  - docs/hooks/rendering.py
 exclude_docs: |
   hooks/
 not_in_nav: |

@@ -120,3 +120,19 @@ def test_every_page_is_in_the_navigation_and_every_entry_exists():
     pages = {p.relative_to(DOCS).as_posix() for p in DOCS.rglob("*.md")}
     assert entries <= pages, f"in the nav but missing: {sorted(entries - pages)}"
     assert pages - outside <= entries, f"pages not in the nav: {sorted(pages - outside - entries)}"
+
+
+def test_the_rendering_check_finds_each_fault_class_and_passes_a_clean_page():
+    hook = _hook("rendering")
+    clean = ("<table><thead><tr><th>kind</th><th>core time</th></tr></thead><tbody><tr><td>vae</td>"
+             "<td>44.0 min</td><td>p = 1.9e-05</td></tr></tbody></table><ol><li>a</li></ol>"
+             "<p><code>--retract-steps</code></p>")
+    assert hook.problems(clean) == []
+    faults = ("<table><thead><tr><th></th><th> </th></tr></thead><tbody><tr><td>2.689e+04</td></tr></tbody>"
+              "</table><ol start=\"5\"><li>x</li></ol><p>- -retract-steps</p>")
+    found = hook.problems(faults)
+    assert len(found) == 4 and any("header row is empty" in p for p in found) and any("starts at 5" in p for p in found)
+    assert any("2.689e+04" in p for p in found) and any("- -r" in p for p in found)
+    page = '<link href="/assets/x.css"><script src="/assets/y.js"></script><a href="//cdn.example/z">'
+    assert hook.relative_root(page) == '<link href="assets/x.css"><script src="assets/y.js"></script>' \
+                                       '<a href="//cdn.example/z">'

@@ -15,6 +15,7 @@ import dataclasses
 from typing import Any
 
 from introspect import cli
+from introspect.options import number_text
 
 USAGE_WIDTH = 76  # the usage block's line width (argparse would use the terminal's)
 
@@ -53,10 +54,6 @@ def _metavar(action: argparse.Action) -> str:
     return " ".join([str(name)] * count)
 
 
-def _num(x: Any) -> str:
-    return str(x) if isinstance(x, int) else f"{x:g}"
-
-
 def _field_meta(config_cls: type | None) -> dict[str, Any]:
     return {f.name: f.metadata for f in dataclasses.fields(config_cls)} if config_cls else {}
 
@@ -73,11 +70,11 @@ def _accepts(action: argparse.Action, meta: Any) -> str:
         return "one of " + ", ".join(f"`{c}`" for c in meta["choices"])
     low, above, high = meta.get("low"), meta.get("above"), meta.get("high")
     if low is None and above is None:
-        return kind if high is None else f"{kind} ≤ {_num(high)}"
-    start = f"[{_num(low)}" if low is not None else f"({_num(above)}"
+        return kind if high is None else f"{kind} ≤ {number_text(high)}"
+    start = f"[{number_text(low)}" if low is not None else f"({number_text(above)}"
     if high is None:
-        return f"{kind} ≥ {_num(low)}" if low is not None else f"{kind} > {_num(above)}"
-    return f"{kind} in {start}, {_num(high)}]"
+        return f"{kind} ≥ {number_text(low)}" if low is not None else f"{kind} > {number_text(above)}"
+    return f"{kind} in {start}, {number_text(high)}]"
 
 
 def _cell(text: str) -> str:

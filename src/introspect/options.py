@@ -137,16 +137,19 @@ def check_fields(config: Any) -> None:
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ConfigError(f.name, FieldName(f.name), f" must be a number, got {v!r}")
             if above is not None and v <= above:
-                raise ConfigError(f.name, FieldName(f.name), f" must be more than {_num(above)}, got {v!r}")
+                raise ConfigError(f.name, FieldName(f.name), f" must be more than {number_text(above)}, got {v!r}")
             if low is not None and v < low:
-                bound = "positive" if low == 1 else f"at least {_num(low)}"
+                bound = "positive" if low == 1 else f"at least {number_text(low)}"
                 raise ConfigError(f.name, FieldName(f.name), f" must be {bound}, got {v!r}")
             if high is not None and v > high:
-                raise ConfigError(f.name, FieldName(f.name), f" {v!r} is more than the limit {_num(high)}{_why(meta)}")
+                raise ConfigError(f.name, FieldName(f.name),
+                                  f" {v!r} is more than the limit {number_text(high)}{_why(meta)}")
 
 
-def _num(x: float) -> str:
-    return str(x) if isinstance(x, int) else f"{x:g}"
+def number_text(x: float) -> str:
+    """A bound as the messages and the CLI reference write it: ``1000000``, ``0.5``, ``1e-06`` (``:g``
+    alone would write a million as ``1e+06``)."""
+    return str(x) if isinstance(x, int) else f"{x:.12g}"
 
 
 def _why(meta: Any) -> str:

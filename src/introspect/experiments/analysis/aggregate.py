@@ -8,8 +8,8 @@ own statistics in :mod:`.stats`.
   bootstrap is a plain bootstrap over runs. They are written over scipy (``trim_mean``, ``bootstrap``), a few
   lines each, rather than depending on ``rliable``, which pulls in pandas, arch, statsmodels and seaborn.
   The point estimates equal rliable 1.2.0's on random data, and the intervals are within 0.04 of its own
-  (``tests/test_aggregate.py``; rliable is in the test extra). ``median`` here is the median over runs; rliable's is the median over tasks of each task's
-  mean, which with one task is the mean.
+  (``tests/test_aggregate.py``; rliable is in the test extra). ``median`` here is the median over runs;
+  rliable's is the median over tasks of each task's mean, which with one task is the mean.
 * Time to learn, a time-to-event question: a run has learned at its first evaluation at or above a threshold,
   and a run that never gets there is censored at its last evaluation. The Kaplan-Meier estimate of the
   fraction learned by episode x (``scipy.stats.ecdf`` on censored data, Greenwood's interval; the exact
