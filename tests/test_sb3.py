@@ -135,6 +135,16 @@ def test_wrapper_passes_check_env(teacher, vae, variant):
     assert env.observation_space.shape == (4 + extra,)
 
 
+def test_a_verbose_teacher_wraps_and_the_wrapper_shares_it(vae):
+    """A model whose logger writes to stdout (verbose=1) cannot be deep-copied; the wrapper keeps the frozen
+    policy and VAE as given, and spec.make() rebuilds it around the same ones."""
+    loud = PPO("MlpPolicy", ENV_ID, n_steps=64, batch_size=32, n_epochs=1, seed=0, device="cpu", verbose=1)
+    loud.learn(64)
+    env = InternalStateObservation(gym.make(ENV_ID), loud, vae, variant="means")
+    assert env.policy is loud.policy and env.vae is vae
+    check_env(env, skip_render_check=True)
+
+
 def test_wrapper_appends_the_latent_of_the_policys_activations(teacher, vae, recording):
     env = InternalStateObservation(gym.make(ENV_ID), teacher, vae, variant="means_logvar")
     obs, _ = env.reset(seed=3)  # the recording's first observation (same seed)

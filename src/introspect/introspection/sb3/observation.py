@@ -40,9 +40,11 @@ class InternalStateObservation(gym.ObservationWrapper, gym.utils.RecordConstruct
     def __init__(self, env: gym.Env, policy: Any, vae: VAE, variant: str = "means",
                  layers: str | Sequence[str] | None = None, point: Point = "post", seed: int = 0,
                  recording: Mapping[str, Any] | VaeInfo | None = None) -> None:
-        # recorded so that env.spec.make() rebuilds the wrapper (check_env does), in this process
-        gym.utils.RecordConstructorArgs.__init__(self, policy=policy, vae=vae, variant=variant, layers=layers,
-                                                 point=point, seed=seed, recording=recording)
+        # recorded so that env.spec.make() rebuilds the wrapper (check_env does), in this process; not deep-copied:
+        # the policy and the VAE are frozen, and a model's copy fails where its logger holds a stream (verbose=1)
+        gym.utils.RecordConstructorArgs.__init__(self, _disable_deepcopy=True, policy=policy, vae=vae,
+                                                 variant=variant, layers=layers, point=point, seed=seed,
+                                                 recording=recording)
         gym.ObservationWrapper.__init__(self, env)
         if variant not in SB3_VARIANTS:
             raise ValueError(f"unknown variant {variant!r}; choose from {', '.join(SB3_VARIANTS)}")
