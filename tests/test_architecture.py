@@ -20,7 +20,7 @@ SRC = Path(cli.__file__).parent
 STAGES = ["env", "behaviours", "introspection", "choreographer", "monitor", "experiments"]
 # below every stage
 SHARED = {"errors", "fileio", "loading", "locks", "options", "protocol", "records", "rundir", "machine", "signals",
-          "tblog"}
+          "tblog", "lazy"}
 
 
 ROOT = SRC.parent.parent

@@ -7,8 +7,9 @@ The stage's public names load on first use (PEP 562): importing one light module
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from introspect.lazy import lazy_exports
 
 if TYPE_CHECKING:  # the same names, eagerly, for type checkers and editors
     from introspect.introspection.config import VAEConfig
@@ -62,18 +63,6 @@ _HOME = {  # public name -> the module that defines it
 }
 
 
-def __getattr__(name: str) -> Any:
-    if name not in _HOME:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(_HOME[name]), name)
-    globals()[name] = value  # once: later reads are plain attribute reads
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(__all__)
-
-
 __all__ = [
     "ACTIVATION_TYPES",
     "ActivationRecorder",
@@ -100,3 +89,5 @@ __all__ = [
     "vae_health",
     "vae_loss",
 ]
+
+__getattr__, __dir__ = lazy_exports(__name__, _HOME, __all__)

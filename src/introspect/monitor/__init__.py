@@ -10,8 +10,9 @@ configs (:mod:`.config`) does not load torch through this package.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from introspect.lazy import lazy_exports
 
 if TYPE_CHECKING:  # the same names, eagerly, for type checkers and editors
     from introspect.monitor.records import InternalStateTrace, MonitorProvenance, MonitorRecord
@@ -24,16 +25,6 @@ _HOME = {  # public name -> the module that defines it
     "internal_state_trace": "introspect.monitor.trace",
 }
 
-
-def __getattr__(name: str) -> Any:
-    if name not in _HOME:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(_HOME[name]), name)
-    globals()[name] = value  # once: later reads are plain attribute reads
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(__all__)
-
 __all__ = ["InternalStateTrace", "MonitorProvenance", "MonitorRecord", "internal_state_trace"]
+
+__getattr__, __dir__ = lazy_exports(__name__, _HOME, __all__)
